@@ -1,0 +1,28 @@
+# arcgen: `make build` sets everything up, `make test` checks it.
+PYTHON ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed-stamp
+MODELS := $(wildcard examples/*.yaml)
+
+.PHONY: build test bench daq lint clean
+
+build: $(STAMP)
+	@for model in $(MODELS); do $(BIN)/arcgen build $$model || exit 1; done
+
+$(STAMP): pyproject.toml
+	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --disable-pip-version-check -e ".[test]"
+	touch $(STAMP)
+
+test: $(STAMP)
+	$(BIN)/python -m pytest
+
+bench: $(STAMP)
+	$(BIN)/python bench/run.py
+
+lint: $(STAMP)
+	$(BIN)/ruff check arcgen tests bench
+
+clean:
+	rm -rf $(VENV) build *.egg-info

@@ -1,0 +1,94 @@
+"""C99 backend: `<name>.h` and `<name>.c`, in double or in float throughout."""
+
+from __future__ import annotations
+
+import numpy as np
+import sympy as sp
+from sympy.codegen.ast import float32, float64, real
+from sympy.printing.c import C99CodePrinter
+
+from arcgen.backends.printing import StepPrinterMixin
+from arcgen.ir import StepIR
+from arcgen.render import render
+
+PRECISIONS = ("double", "float")
+RESERVED = {"s", "ref", "y", "xv", "diag", "status", "finite"}
+
+
+def c_literal(value: float, precision: str) -> str:
+    """The shortest C literal that reads back as exactly `value` in the given precision."""
+    if precision == "double":
+        text = repr(float(value))
+    else:
+        target = np.float32(value)
+        text = np.format_float_positional(target, unique=True, trim="0")
+        if len(text) > 12:
+            text = np.format_float_scientific(target, unique=True, trim="0")
+    if "e" not in text and "." not in text:
+        text += ".0"
+    return text + ("f" if precision == "float" else "")
+
+
+class CPrinter(StepPrinterMixin, C99CodePrinter):
+    """C99 expressions in `<name>_real`; helpers `<name>_min` / `<name>_max` for NaN-aware clamps."""
+
+    def __init__(self, name: str, precision: str) -> None:
+        alias = float32 if precision == "float" else float64
+        super().__init__({"type_aliases": {real: alias}})
+        self.name = name
+        self.precision = precision
+
+    def real_literal(self, value: float) -> str:
+        return c_literal(value, self.precision)
+
+    def select(self, condition: str, if_true: str, if_false: str) -> str:
+        return f"({condition} ? {if_true} : {if_false})"
+
+    def binary_min(self, a: str, b: str) -> str:
+        return f"{self.name}_min({a}, {b})"
+
+    def binary_max(self, a: str, b: str) -> str:
+        return f"{self.name}_max({a}, {b})"
+
+    def sqrt_call(self, arg: str) -> str:
+        return f"sqrt{'f' if self.precision == 'float' else ''}({arg})"
+
+
+def render_c(ir: StepIR, precision: str = "double") -> dict[str, str]:
+    """The files of the C backend: `<name>.h` and `<name>.c`."""
+    if precision not in PRECISIONS:
+        raise ValueError(f"precision must be one of {', '.join(PRECISIONS)}")
+    clash = RESERVED & {name for name, _ in ir.assignments}
+    if clash:
+        raise ValueError(f"quantity names clash with C parameter names: {sorted(clash)}")
+    printer = CPrinter(ir.name, precision)
+    truth: set[str] = set()  # assignments that hold a condition, not a number
+    assignments = []
+    for name, expr in ir.assignments:
+        is_truth = isinstance(expr, (sp.core.relational.Relational, sp.logic.boolalg.BooleanFunction)) or (
+            isinstance(expr, sp.Symbol) and expr.name in truth)
+        if is_truth:
+            truth.add(name)
+        assignments.append(("int" if is_truth else f"{ir.name}_real", name, printer.doprint(expr)))
+    outputs = [(o, printer.doprint(o.expr)) for o in ir.outputs]
+    code = " ".join([c for _, _, c in assignments] + [c for _, c in outputs])
+    context = {
+        "ir": ir,
+        "NAME": ir.name.upper(),
+        "precision": precision,
+        "real": f"{ir.name}_real",
+        "theta0": [c_literal(v, precision) for v in ir.state.init],
+        "theta_min": [c_literal(v, precision) for v in ir.state.min],
+        "theta_max": [c_literal(v, precision) for v in ir.state.max],
+        "assignments": assignments,
+        "outputs": outputs,
+        "flags": [(f, printer.doprint(f.expr)) for f in ir.flags],
+        "diag_outputs": [o for o in ir.outputs if o.name not in ir.state.next_outputs and o.name != "xv"],
+        "uses": {"min": f"{ir.name}_min(" in code, "max": f"{ir.name}_max(" in code},
+        "fabs": "fabsf" if precision == "float" else "fabs",
+        "zero": c_literal(0.0, precision),
+    }
+    return {
+        f"{ir.name}.h": render("c/step.h.j2", context | {"template": "c/step.h.j2"}),
+        f"{ir.name}.c": render("c/step.c.j2", context | {"template": "c/step.c.j2"}),
+    }

@@ -1,0 +1,95 @@
+"""`arcgen build`: model file → symbolic law → intermediate form → Python and C files, atomically."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import shutil
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from arcgen.backends import render_c, render_python
+from arcgen.ir import StepIR, lower
+from arcgen.model import ModelSpec
+from arcgen.symbolic.arc import arc_law
+
+MANIFEST = "manifest.json"
+
+
+@dataclass(frozen=True)
+class BuildResult:
+    path: Path
+    ir: StepIR
+    seconds: dict[str, float]  # derive, cse, render, write
+
+
+def generate(spec: ModelSpec, precision: str = "double") -> tuple[StepIR, dict[str, str], dict[str, float]]:
+    """All files of a build, in memory: {file name: text}, with the time of each stage."""
+    t0 = time.perf_counter()
+    law = arc_law(spec)
+    t1 = time.perf_counter()
+    ir = lower(law, spec)
+    t2 = time.perf_counter()
+    files = {**render_python(ir), **render_c(ir, precision), f"{ir.name}.ir.json": ir.to_json()}
+    files[MANIFEST] = manifest(ir, precision, files)
+    t3 = time.perf_counter()
+    return ir, files, {"derive": t1 - t0, "cse": t2 - t1, "render": t3 - t2}
+
+
+def manifest(ir: StepIR, precision: str, files: dict[str, str]) -> str:
+    """The machine-readable description of a build that the runtime reads."""
+    data = {
+        "name": ir.name,
+        "source": ir.source,
+        "precision": precision,
+        "files": {name: hashlib.sha256(text.encode()).hexdigest() for name, text in sorted(files.items())},
+        "ir_sha256": ir.digest(),
+        "ops_before_cse": ir.ops_before_cse,
+        "ops_after_cse": ir.ops_after_cse,
+        "inputs": {g.name: list(g.entries) for g in ir.inputs},
+        "outputs": [o.name for o in ir.outputs if o.name not in ir.state.next_outputs],
+        "state": {"name": ir.state.name, "init": list(ir.state.init), "min": list(ir.state.min),
+                  "max": list(ir.state.max)},
+        "constants": dict(ir.constants),
+        "status_bits": {name: bit for name, bit, _ in ir.fault_flags} | {f.name: f.bit for f in ir.flags},
+    }
+    return json.dumps(data, indent=1, sort_keys=True) + "\n"
+
+
+def build(spec: ModelSpec, out_dir: str | Path = "generated", precision: str = "double") -> BuildResult:
+    """Write `out_dir/<name>/`. All files appear at once or not at all: an earlier build of the
+    same name is replaced only after the new one is complete."""
+    ir, files, seconds = generate(spec, precision)
+    t0 = time.perf_counter()
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    target = out_dir / ir.name
+    staging = Path(tempfile.mkdtemp(prefix=f".{ir.name}.", dir=out_dir))
+    try:
+        for name, text in files.items():
+            (staging / name).write_text(text, encoding="utf-8")
+        _replace_dir(staging, target)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+    seconds["write"] = time.perf_counter() - t0
+    return BuildResult(path=target, ir=ir, seconds=seconds)
+
+
+def _replace_dir(new: Path, target: Path) -> None:
+    """Swap `new` into place of `target` with renames, so a reader sees the old or the new build."""
+    os.chmod(new, 0o755)
+    if not target.exists():
+        os.rename(new, target)
+        return
+    retired = Path(tempfile.mkdtemp(prefix=f".{target.name}.old.", dir=target.parent))
+    os.rename(target, retired / target.name)
+    try:
+        os.rename(new, target)
+    except OSError:
+        os.rename(retired / target.name, target)
+        raise
+    finally:
+        shutil.rmtree(retired, ignore_errors=True)

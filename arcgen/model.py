@@ -1,0 +1,333 @@
+"""Model files: YAML with units in, a validated `ModelSpec` of SI floats out.
+
+Every error is a `ModelError` whose message is one line naming the file, the line (where YAML
+knows it), the key and the problem. Nothing from the file is evaluated as code.
+"""
+
+from __future__ import annotations
+
+import difflib
+import math
+import re
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from arcgen.units import UnitError, to_si
+
+NAME_PATTERN = re.compile(r"[a-z_][a-z0-9_]*\Z")
+GAIN_FORMS = ("constant", "theorem")
+THETA_KEYS = tuple(f"theta{i}" for i in range(1, 7))
+# θ1, θ2 enter ẋ2 (accelerations); θ3..θ6 enter the scaled pressure rates.
+THETA_KINDS = ("acceleration", "acceleration", "rate", "rate", "rate", "rate")
+
+PLANT_KINDS = {
+    "A1": "area", "A2": "area", "Vh1": "volume", "Vh2": "volume",
+    "kq1": "flow_gain", "kq2": "flow_gain", "beta_e": "pressure", "Ps": "pressure", "Pr": "pressure",
+    "m": "mass", "b": "damping", "Fc": "force", "Ctm": "leakage", "Cem1": "leakage", "Cem2": "leakage",
+    "stroke": "length",
+}
+SCALING_KINDS = {"Sc3": "pressure", "Sc4": "voltage"}
+CONTROLLER_REQUIRED = {
+    "Ts": "time", "kp": "rate", "k2": "rate", "k3": "rate", "w2": "number", "w3": "number",
+}
+CONTROLLER_OPTIONAL = {
+    "eps2": "number", "eps3": "number", "delta_d": "acceleration", "c_theta3": "number",
+    "v_c": "velocity", "dp_min": "pressure", "xv_max": "voltage",
+}
+DEFAULT_V_C = 0.01  # m/s, ARC_SPEC §4
+DEFAULT_XV_MAX = 10.0  # V, ARC_SPEC §4
+DEFAULT_DP_MIN_FRACTION = 0.01  # of Ps - Pr, ARC_SPEC §4
+
+
+class ModelError(ValueError):
+    """A model file that cannot be built; the message is one line for the user."""
+
+
+@dataclass(frozen=True)
+class PlantParams:
+    """Cylinder and valve, SI: areas m², volumes m³, kq m³/(s·V·√Pa), pressures Pa, m kg."""
+
+    A1: float
+    A2: float
+    Vh1: float
+    Vh2: float
+    kq1: float
+    kq2: float
+    beta_e: float
+    Ps: float
+    Pr: float
+    m: float
+    b: float
+    Fc: float
+    Ctm: float
+    Cem1: float
+    Cem2: float
+    stroke: tuple[float, float]
+
+    @property
+    def Vh(self) -> float:
+        """Reference volume: both chambers hold it at the same position (ARC_SPEC §1)."""
+        return (self.Vh1 * self.A2 + self.Vh2 * self.A1) / (self.A1 + self.A2)
+
+
+@dataclass(frozen=True)
+class Scaling:
+    """Scales of (4): x3 = P1/Sc3 [Sc3 in Pa], u = xv/Sc4 [Sc4 in V]."""
+
+    Sc3: float
+    Sc4: float
+
+
+@dataclass(frozen=True)
+class ThetaSpec:
+    """One parameter of (6): initial estimate, projection bounds (7), adaptation rate γ."""
+
+    init: float
+    min: float
+    max: float
+    gamma: float
+
+
+@dataclass(frozen=True)
+class ControllerSpec:
+    """Controller settings of ARC_SPEC §2; eps2/eps3 are None when the ε term is absent."""
+
+    Ts: float
+    kp: float
+    k2: float
+    k3: float
+    w2: float
+    w3: float
+    gain_form: str
+    eps2: float | None
+    eps3: float | None
+    delta_d: float
+    c_theta3: tuple[float, ...]
+    v_c: float
+    dp_min: float
+    xv_max: float
+    theta: tuple[ThetaSpec, ...]
+
+
+@dataclass(frozen=True)
+class ModelSpec:
+    """A validated model file."""
+
+    name: str
+    plant: PlantParams
+    scaling: Scaling
+    controller: ControllerSpec
+    source: str
+
+    @property
+    def theta0(self) -> tuple[float, ...]:
+        return tuple(t.init for t in self.controller.theta)
+
+
+def nominal_theta(plant: PlantParams, scaling: Scaling) -> tuple[float, ...]:
+    """θ of (6) at the plant's nominal values; θ2 = dn is nominally 0."""
+    vh = plant.Vh
+    return (
+        scaling.Sc3 * plant.A1 / plant.m,
+        0.0,
+        plant.beta_e * scaling.Sc4 * plant.kq1 / (vh * math.sqrt(scaling.Sc3)),
+        plant.Ctm * plant.beta_e / vh,
+        plant.Cem1 * plant.beta_e / vh,
+        plant.Cem2 * plant.beta_e / vh,
+    )
+
+
+def load_model(path: str | Path) -> ModelSpec:
+    """Read and validate a model file."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ModelError(f"{path}: cannot read the model file ({exc.strerror or exc})") from None
+    except UnicodeDecodeError:
+        raise ModelError(f"{path}: the model file is not UTF-8 text") from None
+    return parse_model(text, source=path.name)
+
+
+def parse_model(text: str, source: str = "<model>") -> ModelSpec:
+    """Validate model-file text; `source` names it in messages and in generated files."""
+    doc = _Document(text, source)
+    return doc.model()
+
+
+class _Document:
+    """A composed YAML document that remembers the line of every key."""
+
+    def __init__(self, text: str, source: str) -> None:
+        self.source = source
+        self.lines: dict[str, int] = {}
+        try:
+            node = yaml.compose(text, Loader=yaml.SafeLoader)
+        except yaml.MarkedYAMLError as exc:
+            mark = exc.problem_mark or exc.context_mark
+            where = f"{source}:{mark.line + 1}" if mark else source
+            raise ModelError(f"{where}: YAML syntax error: {exc.problem or exc.context}") from None
+        except yaml.YAMLError as exc:
+            raise ModelError(f"{source}: YAML error: {exc}") from None
+        if node is None:
+            raise ModelError(f"{source}: the model file is empty")
+        self.data = self._value(node, "")
+
+    # -- YAML nodes to plain values, recording lines -------------------------------------------
+    def _value(self, node: yaml.Node, path: str) -> Any:
+        self.lines.setdefault(path, node.start_mark.line + 1)
+        if isinstance(node, yaml.MappingNode):
+            out: dict[str, Any] = {}
+            for key_node, value_node in node.value:
+                if not isinstance(key_node, yaml.ScalarNode):
+                    self._fail(path, "keys must be plain names", key_node.start_mark.line + 1)
+                key = str(key_node.value)
+                sub = f"{path}.{key}" if path else key
+                if key in out:
+                    self._fail(sub, "duplicate key", key_node.start_mark.line + 1)
+                self.lines[sub] = key_node.start_mark.line + 1
+                out[key] = self._value(value_node, sub)
+            return out
+        if isinstance(node, yaml.SequenceNode):
+            return [self._value(item, f"{path}[{i}]") for i, item in enumerate(node.value)]
+        try:
+            return yaml.SafeLoader("").construct_object(node)
+        except yaml.YAMLError as exc:
+            self._fail(path, f"cannot read the value ({exc})")
+
+    def _fail(self, path: str, problem: str, line: int | None = None) -> None:
+        line = line or self.lines.get(path)
+        where = f"{self.source}:{line}" if line else self.source
+        raise ModelError(f"{where}: {path or 'document'}: {problem}")
+
+    # -- structure ----------------------------------------------------------------------------
+    def _mapping(self, value: Any, path: str, required: tuple[str, ...], optional: tuple[str, ...] = ()) -> dict:
+        if not isinstance(value, dict):
+            self._fail(path, f"must be a mapping with keys {', '.join(required + optional)}")
+        allowed = required + optional
+        for key in value:
+            if key not in allowed:
+                close = difflib.get_close_matches(key, allowed, n=1)
+                hint = f" (did you mean {close[0]!r}?)" if close else f" (allowed: {', '.join(allowed)})"
+                self._fail(f"{path}.{key}" if path else key, f"unknown key{hint}")
+        for key in required:
+            if key not in value:
+                self._fail(path, f"missing key {key!r}")
+        return value
+
+    def _number(self, value: Any, path: str, kind: str) -> float:
+        try:
+            return to_si(value, kind)
+        except UnitError as exc:
+            self._fail(path, str(exc))
+
+    def _check(self, ok: bool, path: str, problem: str) -> None:
+        if not ok:
+            self._fail(path, problem)
+
+    # -- sections -----------------------------------------------------------------------------
+    def model(self) -> ModelSpec:
+        top = self._mapping(self.data, "", ("name", "plant", "scaling", "controller"))
+        name = top["name"]
+        self._check(isinstance(name, str) and bool(NAME_PATTERN.match(name)), "name",
+                    f"must be a C identifier in lower case ([a-z_][a-z0-9_]*), got {name!r}")
+        plant = self._plant(top["plant"])
+        scaling = self._scaling(top["scaling"])
+        controller = self._controller(top["controller"], plant, scaling)
+        return ModelSpec(name=name, plant=plant, scaling=scaling, controller=controller, source=self.source)
+
+    def _plant(self, raw: Any) -> PlantParams:
+        section = self._mapping(raw, "plant", tuple(PLANT_KINDS))
+        values: dict[str, Any] = {}
+        for key, kind in PLANT_KINDS.items():
+            if key != "stroke":
+                values[key] = self._number(section[key], f"plant.{key}", kind)
+        for key in ("A1", "A2", "Vh1", "Vh2", "kq1", "kq2", "beta_e", "m"):
+            self._check(values[key] > 0, f"plant.{key}", f"must be positive, got {values[key]:g}")
+        for key in ("b", "Fc", "Ctm", "Cem1", "Cem2"):
+            self._check(values[key] >= 0, f"plant.{key}", f"must not be negative, got {values[key]:g}")
+        self._check(values["Ps"] > values["Pr"], "plant.Ps", "supply pressure Ps must exceed return pressure Pr")
+        stroke = section["stroke"]
+        self._check(isinstance(stroke, list) and len(stroke) == 2, "plant.stroke", "must be a list [min, max]")
+        lo = self._number(stroke[0], "plant.stroke[0]", "length")
+        hi = self._number(stroke[1], "plant.stroke[1]", "length")
+        self._check(lo < hi, "plant.stroke", f"min must be less than max, got [{lo:g}, {hi:g}] m")
+        v1 = values["Vh1"] + values["A1"] * lo
+        v2 = values["Vh2"] - values["A2"] * hi
+        self._check(v1 > 0, "plant.stroke", f"chamber 1 volume Vh1 + A1*x1 is not positive at x1 = {lo:g} m")
+        self._check(v2 > 0, "plant.stroke", f"chamber 2 volume Vh2 - A2*x1 is not positive at x1 = {hi:g} m")
+        values["stroke"] = (lo, hi)
+        return PlantParams(**values)
+
+    def _scaling(self, raw: Any) -> Scaling:
+        section = self._mapping(raw, "scaling", tuple(SCALING_KINDS))
+        values = {key: self._number(section[key], f"scaling.{key}", kind) for key, kind in SCALING_KINDS.items()}
+        for key, value in values.items():
+            self._check(value > 0, f"scaling.{key}", f"must be positive, got {value:g}")
+        return Scaling(**values)
+
+    def _controller(self, raw: Any, plant: PlantParams, scaling: Scaling) -> ControllerSpec:
+        section = self._mapping(raw, "controller", (*CONTROLLER_REQUIRED, "gain_form", "theta"),
+                                tuple(CONTROLLER_OPTIONAL))
+        values: dict[str, Any] = {}
+        for key, kind in CONTROLLER_REQUIRED.items():
+            values[key] = self._number(section[key], f"controller.{key}", kind)
+            self._check(values[key] > 0, f"controller.{key}", f"must be positive, got {values[key]:g}")
+        form = section["gain_form"]
+        self._check(form in GAIN_FORMS, "controller.gain_form",
+                    f"must be one of {', '.join(GAIN_FORMS)}, got {form!r}")
+        values["gain_form"] = form
+        for key in ("eps2", "eps3"):
+            values[key] = None
+            if key in section and section[key] is not None:
+                values[key] = self._positive(section[key], f"controller.{key}", "number")
+        values["delta_d"] = 0.0
+        if "delta_d" in section:
+            values["delta_d"] = self._number(section["delta_d"], "controller.delta_d", "acceleration")
+            self._check(values["delta_d"] >= 0, "controller.delta_d", "must not be negative")
+        values["c_theta3"] = (1.0,) * 6
+        if "c_theta3" in section:
+            items = section["c_theta3"]
+            self._check(isinstance(items, list) and len(items) == 6, "controller.c_theta3",
+                        "must be a list of 6 positive numbers")
+            values["c_theta3"] = tuple(self._positive(v, f"controller.c_theta3[{i}]", "number")
+                                       for i, v in enumerate(items))
+        values["v_c"] = self._optional_positive(section, "v_c", "velocity", DEFAULT_V_C)
+        values["xv_max"] = self._optional_positive(section, "xv_max", "voltage", DEFAULT_XV_MAX)
+        values["dp_min"] = self._optional_positive(section, "dp_min", "pressure",
+                                                   DEFAULT_DP_MIN_FRACTION * (plant.Ps - plant.Pr))
+        self._check(values["dp_min"] < plant.Ps - plant.Pr, "controller.dp_min", "must be less than Ps - Pr")
+        values["theta"] = self._theta(section["theta"], nominal_theta(plant, scaling))
+        return ControllerSpec(**values)
+
+    def _positive(self, value: Any, path: str, kind: str) -> float:
+        number = self._number(value, path, kind)
+        self._check(number > 0, path, f"must be positive, got {number:g}")
+        return number
+
+    def _optional_positive(self, section: dict, key: str, kind: str, default: float) -> float:
+        if key not in section:
+            return default
+        return self._positive(section[key], f"controller.{key}", kind)
+
+    def _theta(self, raw: Any, nominal: tuple[float, ...]) -> tuple[ThetaSpec, ...]:
+        section = self._mapping(raw, "controller.theta", THETA_KEYS)
+        out = []
+        for i, (key, kind) in enumerate(zip(THETA_KEYS, THETA_KINDS)):
+            path = f"controller.theta.{key}"
+            entry = self._mapping(section[key], path, ("min", "max"), ("init", "gamma"))
+            lo = self._number(entry["min"], f"{path}.min", kind)
+            hi = self._number(entry["max"], f"{path}.max", kind)
+            self._check(lo < hi, f"{path}.min", f"must be less than max, got min {lo:g} >= max {hi:g}")
+            if i in (0, 2):
+                self._check(lo > 0, f"{path}.min", f"must be positive (θ{i + 1} > 0 physically), got {lo:g}")
+            init = self._number(entry["init"], f"{path}.init", kind) if "init" in entry else nominal[i]
+            self._check(lo <= init <= hi, f"{path}.init" if "init" in entry else path,
+                        f"initial value {init:g} is outside [{lo:g}, {hi:g}]")
+            gamma = self._number(entry.get("gamma", 0.0), f"{path}.gamma", "number")
+            self._check(gamma >= 0, f"{path}.gamma", f"must not be negative, got {gamma:g}")
+            out.append(ThetaSpec(init=init, min=lo, max=hi, gamma=gamma))
+        return tuple(out)

@@ -1,0 +1,122 @@
+"""The sampled closed loop: measure, command, hold, integrate — for a batch of runs at once.
+
+At sample k (t = k·Ts) the sensors measure the true state, each controller computes its rows'
+commands from the reference at t, and the plant integrates over [t, t + Ts] with the commands
+held (zero-order hold). All runs advance together; a run shorter than the longest one continues
+at its final reference, and its log is cut at its own duration.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from arcgen.model import PlantParams
+from arcgen.sim.controllers import Controller
+from arcgen.sim.plant import Plant, PlantConfig
+from arcgen.sim.sensors import SensorConfig, Sensors
+from arcgen.sim.trajectory import Trajectory
+
+
+@dataclass(frozen=True)
+class Run:
+    """One simulation: which experiment, which controller (a key of the controllers mapping)."""
+
+    experiment: str
+    controller: str
+    trajectory: Trajectory
+    plant: PlantConfig
+    seed: int
+
+
+@dataclass(frozen=True)
+class RunLog:
+    """A run's samples. State columns: x1, x2, P1, P2, spool xs (true values)."""
+
+    run: Run
+    t: np.ndarray
+    ref: np.ndarray
+    state: np.ndarray
+    y: np.ndarray
+    xv: np.ndarray
+    theta: np.ndarray | None
+    z: np.ndarray | None
+    status: int
+    diverged: bool
+
+    @property
+    def error(self) -> np.ndarray:
+        """Tracking error x1 − x1d of the true position [m]."""
+        return self.state[:, 0] - self.ref[:, 0]
+
+
+def simulate(
+    runs: Sequence[Run],
+    controllers: Mapping[str, Controller],
+    geometry: PlantParams,
+    sensors: SensorConfig,
+    dt: float,
+    progress: Callable[[float], None] | None = None,
+) -> list[RunLog]:
+    """Simulate all runs together and return their logs in the order given."""
+    lengths = [int(round(r.trajectory.duration / dt)) + 1 for r in runs]
+    n_steps = max(lengths)
+    t = np.arange(n_steps) * dt
+    ref = np.stack([r.trajectory.evaluate(t) for r in runs])  # (R, N, 4)
+    plant = Plant(geometry, [r.plant for r in runs])
+    sense = Sensors(sensors, dt, n_steps, [r.seed for r in runs])
+    groups: dict[str, np.ndarray] = {}
+    for i, r in enumerate(runs):
+        groups.setdefault(r.controller, []).append(i)
+    groups = {name: np.array(rows) for name, rows in groups.items()}
+    for name, rows in groups.items():
+        controllers[name].reset(len(rows))
+    adaptive = {name for name in groups if getattr(controllers[name], "theta", None) is not None}
+
+    n = len(runs)
+    states = np.empty((n, n_steps, 5))
+    measured = np.empty((n, n_steps, 4))
+    commands = np.empty((n, n_steps))
+    thetas = np.full((n, n_steps, 6), np.nan)
+    zs = np.full((n, n_steps, 2), np.nan)
+    u = np.zeros(n)
+    frozen = np.zeros(n, dtype=bool)
+    state = plant.initial_state(ref[:, 0, 0])
+    report_every = max(1, n_steps // 20)
+    for k in range(n_steps):
+        y = sense.measure(k, state)
+        for name, rows in groups.items():
+            controller = controllers[name]
+            u[rows] = controller.command(ref[rows, k], y[rows])
+            if name in adaptive:
+                thetas[rows, k] = controller.theta
+                zs[rows, k, 0] = controller.last.z2
+                zs[rows, k, 1] = controller.last.z3
+        states[:, k] = state[:5].T
+        measured[:, k] = y
+        commands[:, k] = u
+        advanced = plant.advance(k * dt, state, u, dt)
+        bad = ~np.all(np.isfinite(advanced), axis=0)
+        if bad.any() or frozen.any():
+            frozen |= bad
+            advanced[:, frozen] = state[:, frozen]
+        state = advanced
+        if progress is not None and (k % report_every == 0 or k == n_steps - 1):
+            progress((k + 1) / n_steps)
+
+    logs = []
+    for i, r in enumerate(runs):
+        m = lengths[i]
+        is_adaptive = r.controller in adaptive
+        status = getattr(controllers[r.controller], "status", None)
+        row_status = 0
+        if status is not None:
+            row_status = int(status[list(groups[r.controller]).index(i)])
+        logs.append(RunLog(
+            run=r, t=t[:m], ref=ref[i, :m], state=states[i, :m], y=measured[i, :m], xv=commands[i, :m],
+            theta=thetas[i, :m] if is_adaptive else None, z=zs[i, :m] if is_adaptive else None,
+            status=row_status, diverged=bool(frozen[i]),
+        ))
+    return logs

@@ -1,0 +1,93 @@
+"""What the controllers see: y = (x1, x2, P1, P2) measured at each sample (paper §4).
+
+- Position: the cylinder's LVDT with white Gaussian noise and the quantisation of a 12-bit
+  A/D over the stroke. The paper states a noise level "equivalent to 1 mm"; it is read here as a
+  band of about ±0.5 mm, i.e. σ = 0.25 mm.
+- Velocity: as in the paper, the backward difference of the measured position, filtered by a
+  second-order Butterworth low-pass (bilinear transform, cut-off prewarped).
+- Pressures: Gaussian noise and 12-bit quantisation over a 0–3000 psi (20.7 MPa) range.
+
+Noise is drawn per run from its own seed before the run starts, so a run sees the same noise
+whatever batch it is simulated in; runs that share a seed see identical noise.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+PSI = 6894.757293168
+
+
+@dataclass(frozen=True)
+class SensorConfig:
+    """Noise (1σ) and resolution in SI units; `exact` passes the true states through."""
+
+    position_noise: float = 0.25e-3
+    position_resolution: float = 0.4 / 4096
+    pressure_noise: float = 20.0e3
+    pressure_resolution: float = 3000.0 * PSI / 4096
+    velocity_cutoff_hz: float = 50.0
+    exact: bool = False
+
+    @classmethod
+    def ideal(cls) -> SensorConfig:
+        """Exact states, as Theorem 1 assumes."""
+        return cls(exact=True)
+
+    def describe(self) -> dict[str, object]:
+        return asdict(self)
+
+
+def butterworth2(cutoff_hz: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """(b, a) of the discrete 2nd-order Butterworth low-pass, a[0] = 1 (bilinear, prewarped)."""
+    k = math.tan(math.pi * cutoff_hz * dt)
+    norm = 1.0 + math.sqrt(2.0) * k + k * k
+    b = np.array((k * k, 2.0 * k * k, k * k)) / norm
+    a = np.array((1.0, 2.0 * (k * k - 1.0) / norm, (1.0 - math.sqrt(2.0) * k + k * k) / norm))
+    return b, a
+
+
+class Sensors:
+    """Measurements of R runs for `n_steps` samples of period dt; one seed per run."""
+
+    def __init__(self, config: SensorConfig, dt: float, n_steps: int, seeds: Sequence[int]) -> None:
+        self.config = config
+        self.dt = dt
+        self.n = len(seeds)
+        self.b, self.a = butterworth2(config.velocity_cutoff_hz, dt)
+        if config.exact:
+            return
+        noise = np.empty((3, self.n, n_steps))
+        for i, seed in enumerate(seeds):
+            rng = np.random.default_rng(seed)
+            noise[:, i, :] = rng.standard_normal((3, n_steps))
+        self.position_noise = noise[0] * config.position_noise
+        self.pressure_noise = noise[1:] * config.pressure_noise
+        self.previous = np.zeros(self.n)
+        self.z1 = np.zeros(self.n)
+        self.z2 = np.zeros(self.n)
+
+    @staticmethod
+    def _quantise(value: np.ndarray, step: float) -> np.ndarray:
+        return np.round(value / step) * step if step > 0 else value
+
+    def measure(self, k: int, state: np.ndarray) -> np.ndarray:
+        """y at sample k from the true state (6, R): shape (R, 4)."""
+        if self.config.exact:
+            return state[:4].T.copy()
+        c = self.config
+        x = self._quantise(state[0] + self.position_noise[:, k], c.position_resolution)
+        pressures = self._quantise(state[2:4] + self.pressure_noise[:, :, k], c.pressure_resolution)
+        if k == 0:
+            self.previous = x
+        diff = (x - self.previous) / self.dt
+        self.previous = x
+        b, a = self.b, self.a
+        v = b[0] * diff + self.z1
+        self.z1 = b[1] * diff - a[1] * v + self.z2
+        self.z2 = b[2] * diff - a[2] * v
+        return np.stack((x, v, pressures[0], pressures[1]), axis=-1)

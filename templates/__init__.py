@@ -1,0 +1,1 @@
+"""Templates of the generated files, one folder per backend."""

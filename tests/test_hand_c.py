@@ -1,0 +1,520 @@
+"""The hand-written C law (bench/hand/hand_arc.c) agrees with the Python reference of ARC_SPEC.md.
+
+The C file is compiled with the project's strict warning set, loaded with ctypes, and evaluated on
+random in-bounds operating points and on the pinned safety cases (non-finite inputs, x1 outside the
+stroke, pressures outside [Pr, Ps], theta_hat outside its bounds, valve saturation, overflow).
+
+Tolerance: |c - r| <= RTOL * max(|c|, |r|) + ATOL_UNIT * scale, with RTOL = 1e-12.  `scale` is the
+size of the operands the quantity is summed from at that point (e.g. |x3| + Ac*|x4| + operands of
+alpha2 for z3 = PL - alpha2; see operand_scales).  Two correct orders of evaluation differ by a few
+ulp of those operands, which is all that is left of a result when its operands nearly cancel, so the
+floor ATOL_UNIT = 1e-14 (about 45 ulp of the operands) only matters under cancellation.  The two
+implementations were seen to differ by at most about 10 ulp of the operands.
+"""
+
+from __future__ import annotations
+
+import copy
+import ctypes
+import math
+import shutil
+import subprocess
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from reference.arc_reference import paper_model, reference_step
+
+ROOT = Path(__file__).resolve().parents[1]
+HAND_DIR = ROOT / "bench" / "hand"
+CFLAGS = [
+    "-std=c99",
+    "-pedantic",
+    "-Wall",
+    "-Wextra",
+    "-Wshadow",
+    "-Wdouble-promotion",
+    "-Wfloat-conversion",
+    "-Wmissing-prototypes",
+    "-Wstrict-prototypes",
+    "-Werror",
+    "-O2",
+]
+RTOL = 1e-12
+ATOL_UNIT = 1e-14
+N_POINTS = 2000
+OUT_KEYS = ("xv", "xv_raw", "e1", "z2", "z3", "alpha2", "alpha3")
+THETA_KEYS = tuple(f"theta{i}" for i in range(1, 7))
+
+# Exposes the struct sizes so the ctypes mirror below can be checked against the compiler's layout.
+SIZES_C = """#include <stddef.h>
+#include "hand_arc.h"
+size_t hand_arc_model_size(void);
+size_t hand_arc_params_size(void);
+size_t hand_arc_model_size(void) { return sizeof(hand_arc_model); }
+size_t hand_arc_params_size(void) { return sizeof(hand_arc_params); }
+"""
+
+D6 = ctypes.c_double * 6
+
+
+class HandArcModel(ctypes.Structure):
+    """Mirror of `hand_arc_model` in hand_arc.h."""
+
+    _fields_ = [
+        (n, ctypes.c_double)
+        for n in (
+            "A1",
+            "A2",
+            "Vh1",
+            "Vh2",
+            "kq1",
+            "kq2",
+            "beta_e",
+            "Ps",
+            "Pr",
+            "m",
+            "b",
+            "Fc",
+            "Ctm",
+            "Cem1",
+            "Cem2",
+            "stroke_min",
+            "stroke_max",
+            "Sc3",
+            "Sc4",
+            "Ts",
+            "kp",
+            "k2",
+            "k3",
+            "w2",
+            "w3",
+        )
+    ] + [
+        ("theorem", ctypes.c_int),
+        ("eps2", ctypes.c_double),
+        ("eps3", ctypes.c_double),
+        ("delta_d", ctypes.c_double),
+        ("c_theta3", D6),
+        ("v_c", ctypes.c_double),
+        ("dp_min", ctypes.c_double),
+        ("xv_max", ctypes.c_double),
+        ("theta_init", D6),
+        ("theta_min", D6),
+        ("theta_max", D6),
+        ("gamma", D6),
+    ]
+
+
+def nominal_theta(model: dict[str, Any]) -> list[float]:
+    """theta1..theta6 of the plant (Section 1 of ARC_SPEC.md, eq. 6); theta2 = dn = 0 nominally."""
+    p, s = model["plant"], model["scaling"]
+    vh = (p["Vh1"] * p["A2"] + p["Vh2"] * p["A1"]) / (p["A1"] + p["A2"])
+    be = p["beta_e"]
+    return [
+        s["Sc3"] * p["A1"] / p["m"],
+        0.0,
+        be * s["Sc4"] * p["kq1"] / (vh * math.sqrt(s["Sc3"])),
+        p["Ctm"] * be / vh,
+        p["Cem1"] * be / vh,
+        p["Cem2"] * be / vh,
+    ]
+
+
+def _opt(table: dict[str, Any], key: str, default: float) -> float:
+    """table[key] as a float, or the default when it is absent or None."""
+    value = table.get(key)
+    return default if value is None else float(value)
+
+
+def to_c_model(model: dict[str, Any]) -> HandArcModel:
+    """Fill the C model struct from the nested SI dict, applying the documented defaults."""
+    p, s, c = model["plant"], model["scaling"], model["controller"]
+    m = HandArcModel()
+    for k in (
+        "A1",
+        "A2",
+        "Vh1",
+        "Vh2",
+        "kq1",
+        "kq2",
+        "beta_e",
+        "Ps",
+        "Pr",
+        "m",
+        "b",
+        "Fc",
+        "Ctm",
+        "Cem1",
+        "Cem2",
+    ):
+        setattr(m, k, float(p[k]))
+    m.stroke_min, m.stroke_max = (float(v) for v in p["stroke"])
+    m.Sc3, m.Sc4 = float(s["Sc3"]), float(s["Sc4"])
+    for k in ("Ts", "kp", "k2", "k3", "w2", "w3"):
+        setattr(m, k, float(c[k]))
+    m.theorem = {"constant": 0, "theorem": 1}[c["gain_form"]]
+    m.eps2 = _opt(c, "eps2", 0.0)  # absent -> 0 -> no robust term
+    m.eps3 = _opt(c, "eps3", 0.0)
+    m.delta_d = _opt(c, "delta_d", 0.0)
+    m.c_theta3 = D6(*(c.get("c_theta3") or [1.0] * 6))
+    m.v_c = _opt(c, "v_c", 0.01)
+    m.dp_min = _opt(c, "dp_min", 0.01 * (p["Ps"] - p["Pr"]))
+    m.xv_max = _opt(c, "xv_max", 10.0)
+    th = [c["theta"][k] for k in THETA_KEYS]
+    m.theta_init = D6(*(_opt(t, "init", n) for t, n in zip(th, nominal_theta(model))))
+    m.theta_min = D6(*(float(t["min"]) for t in th))
+    m.theta_max = D6(*(float(t["max"]) for t in th))
+    m.gamma = D6(*(_opt(t, "gamma", 0.0) for t in th))
+    return m
+
+
+class HandArc:
+    """One configured instance of the C law."""
+
+    def __init__(self, lib: ctypes.CDLL, model: dict[str, Any]) -> None:
+        self._lib = lib
+        self._model = to_c_model(model)
+        self._params = ctypes.create_string_buffer(lib.hand_arc_params_size())
+        lib.hand_arc_setup(self._params, ctypes.byref(self._model))
+
+    def step(self, ref: list[float], y: list[float], theta_hat: list[float]) -> dict[str, Any]:
+        r, yy, th, out = (
+            (ctypes.c_double * 4)(*ref),
+            (ctypes.c_double * 4)(*y),
+            D6(*theta_hat),
+            (ctypes.c_double * 7)(),
+        )
+        status = self._lib.hand_arc_step(self._params, r, yy, th, out)
+        res: dict[str, Any] = dict(zip(OUT_KEYS, out))
+        res["theta_next"] = list(th)
+        res["status"] = status
+        return res
+
+
+@pytest.fixture(scope="module")
+def lib(tmp_path_factory: pytest.TempPathFactory) -> ctypes.CDLL:
+    """hand_arc.c built as a shared library with the strict flags."""
+    cc = shutil.which("cc")
+    if cc is None:
+        pytest.skip("no C compiler (cc) on PATH")
+    d = tmp_path_factory.mktemp("hand_arc")
+    (d / "sizes.c").write_text(SIZES_C)
+    so = d / "libhand_arc.so"
+    cmd = [
+        cc,
+        *CFLAGS,
+        "-fPIC",
+        "-shared",
+        "-I",
+        str(HAND_DIR),
+        str(HAND_DIR / "hand_arc.c"),
+        str(d / "sizes.c"),
+        "-o",
+        str(so),
+        "-lm",
+    ]
+    res = subprocess.run(cmd, capture_output=True, text=True, check=False)
+    assert res.returncode == 0, res.stderr
+    so_lib = ctypes.CDLL(str(so))
+    so_lib.hand_arc_model_size.restype = ctypes.c_size_t
+    so_lib.hand_arc_params_size.restype = ctypes.c_size_t
+    so_lib.hand_arc_setup.restype = None
+    so_lib.hand_arc_setup.argtypes = [ctypes.c_void_p, ctypes.c_void_p]
+    so_lib.hand_arc_step.restype = ctypes.c_int
+    so_lib.hand_arc_step.argtypes = [ctypes.c_void_p] + [ctypes.POINTER(ctypes.c_double)] * 4
+    return so_lib
+
+
+# --- configurations --------------------------------------------------------------------------------
+
+
+def theorem_model() -> dict[str, Any]:
+    """Theorem 1 gains, both epsilon terms, delta_d > 0, all six parameters adapted."""
+    m = copy.deepcopy(paper_model())
+    m["name"] = "theorem_all_adapted"
+    c = m["controller"]
+    c.update(
+        gain_form="theorem",
+        eps2=5.0,
+        eps3=1.0e6,
+        delta_d=0.3,
+        w2=2.0,
+        w3=0.5,
+        c_theta3=[1.0, 0.5, 2.0, 1.5, 0.8, 1.2],
+    )
+    th = c["theta"]
+    for k, g in zip(THETA_KEYS, (0.02, 0.1, 0.005, 0.03, 0.04, 0.05)):
+        th[k]["gamma"] = g
+    for k in ("theta4", "theta5", "theta6"):
+        th[k].update(min=0.0, max=0.5, init=0.1)
+    return m
+
+
+def friction_leak_model() -> dict[str, Any]:
+    """Unequal volumes and flow gains, viscous + Coulomb friction, internal and external leakage."""
+    m = copy.deepcopy(paper_model())
+    m["name"] = "friction_leakage"
+    p = m["plant"]
+    p.update(
+        Vh1=6.0e-4,
+        Vh2=9.5e-4,
+        kq2=1.2 * p["kq1"],
+        b=1500.0,
+        Fc=400.0,
+        Ctm=2.0e-12,
+        Cem1=1.0e-12,
+        Cem2=1.5e-12,
+        Pr=2.0e5,
+    )
+    c = m["controller"]
+    c.update(gain_form="constant", eps3=1.0e6, v_c=0.02, dp_min=5.0e4, xv_max=8.0)
+    vh = (p["Vh1"] * p["A2"] + p["Vh2"] * p["A1"]) / (p["A1"] + p["A2"])
+    th = c["theta"]
+    th["theta3"]["gamma"] = 0.002
+    for k, coef in (("theta4", p["Ctm"]), ("theta5", p["Cem1"]), ("theta6", p["Cem2"])):
+        nom = coef * p["beta_e"] / vh
+        th[k].update(init=nom, min=0.0, max=4.0 * nom)
+    return m
+
+
+def theorem_plain_model() -> dict[str, Any]:
+    """Theorem 1 gains without epsilon terms (k2s1, k3s1 carry the whole robust part)."""
+    m = copy.deepcopy(paper_model())
+    m["name"] = "theorem_plain"
+    m["controller"]["gain_form"] = "theorem"
+    return m
+
+
+CONFIGS = {f.__name__: f for f in (paper_model, theorem_model, friction_leak_model, theorem_plain_model)}
+
+
+def theta_bounds(model: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
+    th = model["controller"]["theta"]
+    return np.array([th[k]["min"] for k in THETA_KEYS]), np.array([th[k]["max"] for k in THETA_KEYS])
+
+
+def random_points(model: dict[str, Any], n: int, seed: int) -> list[tuple[list[float], ...]]:
+    """Physically sensible operating points: x1 in the stroke, |x2| <= 0.5 m/s, pressures in
+    [Pr, Ps], the reference within a few mm / cm/s of the state, theta_hat within its bounds."""
+    rng = np.random.default_rng(seed)
+    p = model["plant"]
+    smin, smax = p["stroke"]
+    lo, hi = theta_bounds(model)
+    pts = []
+    for _ in range(n):
+        x1 = rng.uniform(smin, smax)
+        x2 = rng.uniform(-0.5, 0.5)
+        y = [x1, x2, rng.uniform(p["Pr"], p["Ps"]), rng.uniform(p["Pr"], p["Ps"])]
+        ref = [
+            x1 + rng.normal(0.0, 0.005),
+            x2 + rng.normal(0.0, 0.02),
+            rng.uniform(-3.0, 3.0),
+            rng.uniform(-30.0, 30.0),
+        ]
+        pts.append((ref, y, list(rng.uniform(lo, hi))))
+    return pts
+
+
+# --- comparison -----------------------------------------------------------------------------------
+
+
+def operand_scales(
+    model: dict[str, Any], ref: list[float], y: list[float], theta_hat: list[float], r: dict[str, Any]
+) -> dict[str, float]:
+    """Size of the operands each output is summed from, at this point (see the module docstring).
+
+    Built from the inputs and the reference's internals: e.g. z3 = PL - alpha2 gets
+    |x3| + Ac*|x4| + (operands of alpha2), and alpha3 = alpha3a - K*z3 gets
+    (operands of alpha3a) + |K|*(operands of z3).  Zero on the fault paths, whose outputs must match
+    exactly.
+    """
+    names = [*OUT_KEYS, *(f"theta_next{i}" for i in range(6))]
+    if r["status"] & 17:
+        return dict.fromkeys(names, 0.0)
+    p, sc, c = model["plant"], model["scaling"], model["controller"]
+    lo, hi = theta_bounds(model)
+    th = np.clip(theta_hat, lo, hi)
+    gamma = [_opt(c["theta"][k], "gamma", 0.0) for k in THETA_KEYS]
+    ac, kp, w23 = p["A2"] / p["A1"], c["kp"], c["w2"] / c["w3"]
+    x1d, dx1d, ddx1d, dddx1d = ref
+    x1, x2 = y[0], y[1]
+    x3, x4 = y[2] / sc["Sc3"], y[3] / sc["Sc3"]
+    bx2 = p["b"] / (sc["Sc3"] * p["A1"]) * x2
+    ffc = p["Fc"] / (sc["Sc3"] * p["A1"]) * math.tanh(x2 / _opt(c, "v_c", 0.01))
+    q, z2, z3, d2, phi3 = r["phi2"][0], r["z2"], r["z3"], r["dalpha2_dx2"], r["phi3"]
+
+    s_e1 = abs(x1) + abs(x1d)
+    s_z2 = abs(x2) + abs(dx1d) + kp * s_e1
+    s_q = (abs(ddx1d) + kp * abs(x2 - dx1d) + abs(th[1])) / th[0]
+    s_a2 = abs(bx2) + abs(ffc) + s_q + abs(bx2 + ffc + q - r["alpha2"])  # the last is |G*z2|
+    s_load = abs(x3) + ac * abs(x4) + abs(bx2) + abs(ffc)
+    s_z3 = abs(x3) + ac * abs(x4) + s_a2
+    s_adot = (
+        abs(r["dalpha2_dx1"] * x2)
+        + abs(d2) * (th[0] * s_load + abs(th[1]))
+        + sum(abs(d * v) for d, v in zip(r["dalpha2_dref"], (dx1d, ddx1d, dddx1d)))
+    )
+    flow = abs(r["alpha3a"] - phi3[2])  # (A1bar*h1 + A2bar*Ac*h2)*|x2|
+    s_a3a = w23 * abs(z2) * th[0] + th[2] * flow + sum(abs(t * f) for t, f in zip(th[3:], phi3[3:])) + s_adot
+    s_a3a /= th[2]
+    gain3 = (r["alpha3a"] - r["alpha3"]) / z3 if z3 != 0.0 else 0.0  # alpha3 = alpha3a - gain3*z3
+    s_a3 = s_a3a + abs(gain3) * s_z3
+    s_xv = s_a3 * sc["Sc4"] / (r["h1"] * r["g3"] + ac * r["h2"] * r["g4"])
+    s_phi3 = [w23 * abs(z2) + abs(d2) * s_load, abs(d2), s_a3a + flow, *(abs(f) for f in phi3[3:])]
+    s_phi2z2 = [abs(q * z2), abs(z2), 0.0, 0.0, 0.0, 0.0]
+    s_theta = [
+        abs(th[i])
+        + c["Ts"] * gamma[i] * (c["w2"] * s_phi2z2[i] + c["w3"] * (abs(phi3[i]) * s_z3 + abs(z3) * s_phi3[i]))
+        for i in range(6)
+    ]
+    scales = {"xv": s_xv, "xv_raw": s_xv, "e1": s_e1, "z2": s_z2, "z3": s_z3, "alpha2": s_a2, "alpha3": s_a3}
+    scales.update({f"theta_next{i}": v for i, v in enumerate(s_theta)})
+    return scales
+
+
+def close(a: float, b: float, scale: float) -> bool:
+    return abs(a - b) <= RTOL * max(abs(a), abs(b)) + ATOL_UNIT * scale
+
+
+def mismatches(
+    model: dict[str, Any],
+    c: dict[str, Any],
+    r: dict[str, Any],
+    ref: list[float],
+    y: list[float],
+    theta_hat: list[float],
+) -> list[str]:
+    """Human-readable list of disagreements between the C result `c` and the reference `r`."""
+    bad = []
+    if c["status"] != r["status"]:
+        bad.append(f"status C={c['status']} ref={r['status']}")
+    scales = operand_scales(model, ref, y, theta_hat, r)
+    for k in OUT_KEYS:
+        if not close(c[k], float(r[k]), scales[k]):
+            bad.append(f"{k} C={c[k]!r} ref={r[k]!r}")
+    for i, (a, b) in enumerate(zip(c["theta_next"], r["theta_next"])):
+        if not close(a, float(b), scales[f"theta_next{i}"]):
+            bad.append(f"theta_next[{i}] C={a!r} ref={b!r}")
+    return bad
+
+
+def check_points(lib: ctypes.CDLL, model: dict[str, Any], pts: list[tuple[list[float], ...]]) -> None:
+    law = HandArc(lib, model)
+    failures = []
+    for ref, y, th in pts:
+        c = law.step(ref, y, th)
+        r = reference_step(model, ref, y, th)
+        bad = mismatches(model, c, r, ref, y, th)
+        if bad:
+            failures.append(f"ref={ref} y={y} theta_hat={th}: " + "; ".join(bad))
+    assert not failures, f"{len(failures)} of {len(pts)} points differ, e.g.\n" + "\n".join(failures[:5])
+
+
+# --- tests ----------------------------------------------------------------------------------------
+
+
+def test_ctypes_struct_matches_c_layout(lib: ctypes.CDLL) -> None:
+    assert lib.hand_arc_model_size() == ctypes.sizeof(HandArcModel)
+
+
+@pytest.mark.parametrize("name", list(CONFIGS))
+def test_c_matches_reference_on_random_points(lib: ctypes.CDLL, name: str) -> None:
+    model = CONFIGS[name]()
+    check_points(lib, model, random_points(model, N_POINTS, seed=sum(map(ord, name))))
+
+
+@pytest.mark.parametrize("name", list(CONFIGS))
+def test_c_matches_reference_outside_stroke_pressure_and_theta_bounds(lib: ctypes.CDLL, name: str) -> None:
+    """x1 beyond either stroke end (h1, h2 at the end, flag 2), pressures beyond [Pr, Ps] (the dp_min
+    floor) and theta_hat beyond its bounds (clamped, flag 8)."""
+    model = CONFIGS[name]()
+    p = model["plant"]
+    smin, smax = p["stroke"]
+    lo, hi = theta_bounds(model)
+    pts = []
+    for i, (ref, y, th) in enumerate(random_points(model, 300, seed=7)):
+        if i % 2 == 0:
+            y[0] = smax + 0.05 if i % 4 == 0 else smin - 0.05
+            ref[0] = y[0] - 0.003
+        if i % 7 == 0:
+            y[2:] = (p["Ps"] + 2.0e5, p["Pr"] - 2.0e5) if i % 14 == 0 else (p["Pr"] - 1.0e5, p["Ps"] + 1.0e5)
+        if i % 3 != 2:
+            k = i % 6
+            th[k] = hi[k] + 0.5 * (hi[k] - lo[k]) if i % 5 < 2 else lo[k] - 0.5 * (hi[k] - lo[k])
+        pts.append((ref, y, th))
+    check_points(lib, model, pts)
+    law = HandArc(lib, model)
+    ref, y, th = pts[0]
+    assert law.step(ref, y, th)["status"] & 10 == 10
+
+
+def test_status_bits_follow_the_pinned_rules(lib: ctypes.CDLL) -> None:
+    model = paper_model()
+    law = HandArc(lib, model)
+    lo, hi = theta_bounds(model)
+    mid = list((lo + hi) / 2)
+    y = [0.0, 0.0, 3.0e6, 4.0e6]
+    assert law.step([0.0, 0.0, 0.0, 0.0], y, mid)["status"] == 0
+    sat = law.step([0.05, 0.0, 0.0, 0.0], y, mid)
+    assert sat["status"] == 4 and abs(sat["xv_raw"]) > 10.0 and abs(sat["xv"]) == 10.0
+    edge = law.step([0.2, 0.0, 0.0, 0.0], [0.2, 0.0, 3.0e6, 4.0e6], mid)
+    assert edge["status"] & 2 == 0  # the stroke ends themselves are inside
+    above = list(hi)
+    assert law.step([0.0, 0.0, 0.0, 0.0], y, above)["status"] & 8 == 0  # bounds themselves are inside
+
+
+@pytest.mark.parametrize("name", list(CONFIGS))
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
+def test_nonfinite_input_zeroes_outputs_and_keeps_theta(lib: ctypes.CDLL, name: str, bad: float) -> None:
+    model = CONFIGS[name]()
+    law = HandArc(lib, model)
+    lo, hi = theta_bounds(model)
+    init = list(to_c_model(model).theta_init)
+    ref, y, th = random_points(model, 1, seed=3)[0]
+    th[0] = hi[0] + 1.0  # an out-of-bounds finite entry is clamped, not reset
+    for i in range(14):
+        args = [list(ref), list(y), list(th)]
+        args[i // 4 if i < 8 else 2][i % 4 if i < 8 else i - 8] = bad
+        c = law.step(*args)
+        r = reference_step(model, *args)
+        assert c["status"] == 1 and r["status"] == 1
+        assert all(c[k] == 0.0 for k in OUT_KEYS)
+        assert all(float(r[k]) == 0.0 for k in OUT_KEYS)
+        expect = [
+            init[j] if not math.isfinite(t) else min(max(t, lo[j]), hi[j]) for j, t in enumerate(args[2])
+        ]
+        assert c["theta_next"] == expect
+        assert [float(v) for v in r["theta_next"]] == expect
+
+
+@pytest.mark.parametrize("name", list(CONFIGS))
+def test_overflow_is_a_numeric_fault_with_zero_outputs(lib: ctypes.CDLL, name: str) -> None:
+    """Finite but absurd inputs overflow inside the law: flag 16 (with 2 and 8 kept), zeros out,
+    theta_hat kept (clamped)."""
+    model = CONFIGS[name]()
+    law = HandArc(lib, model)
+    lo, hi = theta_bounds(model)
+    ref, _, th = random_points(model, 1, seed=5)[0]
+    th[1] = hi[1] + 1.0
+    for y in ([0.0, 1e308, 1e6, 1e6], [1e308, 0.0, 1e6, 1e6], [-0.5, -1e308, 1e6, 1e6]):
+        c = law.step(ref, y, th)
+        r = reference_step(model, ref, y, th)
+        smin, smax = model["plant"]["stroke"]
+        stroke = 2 if not smin <= y[0] <= smax else 0
+        assert c["status"] == 16 | 8 | stroke == r["status"]
+        assert all(c[k] == 0.0 for k in OUT_KEYS)
+        clamped = [min(max(t, lo[j]), hi[j]) for j, t in enumerate(th)]
+        assert c["theta_next"] == clamped == [float(v) for v in r["theta_next"]]
+
+
+def test_step_is_reentrant_and_deterministic(lib: ctypes.CDLL) -> None:
+    """Two configurations interleaved give the same answers as each run alone."""
+    a, b = HandArc(lib, paper_model()), HandArc(lib, theorem_model())
+    pa = random_points(paper_model(), 20, seed=11)
+    pb = random_points(theorem_model(), 20, seed=12)
+    alone = [a.step(*pt) for pt in pa], [b.step(*pt) for pt in pb]
+    mixed = [(a.step(*x), b.step(*z)) for x, z in zip(pa, pb)]
+    assert [m[0] for m in mixed] == alone[0]
+    assert [m[1] for m in mixed] == alone[1]
