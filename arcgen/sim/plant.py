@@ -56,6 +56,7 @@ class PlantConfig:
     p_laminar: float = 0.0
     valve_hz: float | None = None
     valve_damping: float = 0.7
+    valve_order: int = 2
     xv_limit: float = 10.0
     end_stops: bool = False
     dn: float = 0.0
@@ -124,19 +125,21 @@ class Plant:
             kinds = {_structure(getattr(c, name)) for c in configs}
             if len(kinds) > 1:
                 raise ValueError(f"runs of one batch must agree on whether {name} is used")
-        if len({c.substeps for c in configs}) > 1:
-            raise ValueError("runs of one batch must use the same number of substeps")
+        for name in ("substeps", "valve_order"):
+            if len({getattr(c, name) for c in configs}) > 1:
+                raise ValueError(f"runs of one batch must use the same {name}")
         first = configs[0]
         self.geometry = geometry
         self.n = len(configs)
         self.substeps = first.substeps
         self.ideal_valve = first.valve_hz is None
+        self.first_order_valve = first.valve_order == 1
         self.constant_beta = first.air_fraction == 0.0
         self.sqrt_orifice = first.p_laminar == 0.0
         self.end_stops = first.end_stops
         self.disturbed = any(c.disturbance != 0.0 for c in configs)
         col = {f.name: np.array([float(getattr(c, f.name) or 0.0) for c in configs])
-               for f in fields(PlantConfig) if f.name not in ("end_stops", "substeps")}
+               for f in fields(PlantConfig) if f.name not in ("end_stops", "substeps", "valve_order")}
         self.mass = col["mass"]
         self.inv_mass = 1.0 / col["mass"]
         self.b, self.Fc = col["b"], col["Fc"]
@@ -149,6 +152,7 @@ class Plant:
         self.kq1, self.kq2 = col["kq1"], col["kq2"]
         self.p_lam2 = col["p_laminar"] ** 2
         wv = 2.0 * math.pi * col["valve_hz"]
+        self.wv = wv
         self.wv2 = wv * wv
         self.two_zeta_wv = 2.0 * col["valve_damping"] * wv
         self.xv_limit = col["xv_limit"]
@@ -196,6 +200,10 @@ class Plant:
         if self.ideal_valve:
             xv = u
             out[4] = 0.0
+            out[5] = 0.0
+        elif self.first_order_valve:
+            xv = np.clip(xs, -self.xv_limit, self.xv_limit)
+            out[4] = self.wv * (u - xs)
             out[5] = 0.0
         else:
             xv = np.clip(xs, -self.xv_limit, self.xv_limit)

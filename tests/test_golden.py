@@ -1,0 +1,75 @@
+"""generated/ is exactly what `arcgen build` writes for examples/, under any PYTHONHASHSEED.
+
+Run `pytest tests/test_golden.py --update-golden` to rewrite generated/ on purpose.
+"""
+
+from __future__ import annotations
+
+import difflib
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+MODELS = sorted((ROOT / "examples").glob("*.yaml"))
+HASH_SEEDS = ("0", "4242")
+
+
+def fresh_build(out: Path, seed: str) -> None:
+    env = {**os.environ, "PYTHONHASHSEED": seed}
+    for model in MODELS:
+        subprocess.run([sys.executable, "-m", "arcgen.cli", "build", str(model), "--out", str(out)],
+                       check=True, env=env, capture_output=True, text=True)
+
+
+def tree(folder: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(folder)): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+def describe_difference(expected: dict[str, bytes], actual: dict[str, bytes]) -> str:
+    lines = []
+    for name in sorted(set(expected) | set(actual)):
+        if name not in actual:
+            lines.append(f"{name}: in generated/ but no longer built")
+        elif name not in expected:
+            lines.append(f"{name}: built but not in generated/")
+        elif expected[name] != actual[name]:
+            diff = difflib.unified_diff(expected[name].decode().splitlines(), actual[name].decode().splitlines(),
+                                        f"generated/{name}", f"fresh/{name}", lineterm="", n=1)
+            lines.extend(list(diff)[:40])
+    return "\n".join(lines)
+
+
+@pytest.fixture(scope="module")
+def fresh(tmp_path_factory: pytest.TempPathFactory) -> dict[str, dict[str, bytes]]:
+    builds = {}
+    for seed in HASH_SEEDS:
+        out = tmp_path_factory.mktemp(f"seed{seed}")
+        fresh_build(out, seed)
+        builds[seed] = tree(out)
+    return builds
+
+
+def test_examples_exist() -> None:
+    assert MODELS, "examples/ holds no model file"
+
+
+def test_build_is_identical_under_different_hash_seeds(fresh) -> None:
+    first, second = (fresh[s] for s in HASH_SEEDS)
+    assert first == second, describe_difference(first, second)
+
+
+def test_generated_folder_is_what_arcgen_build_writes(fresh, request: pytest.FixtureRequest) -> None:
+    built = fresh[HASH_SEEDS[0]]
+    committed = tree(ROOT / "generated")
+    if request.config.getoption("--update-golden") and built != committed:
+        shutil.rmtree(ROOT / "generated")
+        for name, data in built.items():
+            (ROOT / "generated" / name).parent.mkdir(parents=True, exist_ok=True)
+            (ROOT / "generated" / name).write_bytes(data)
+        pytest.skip("generated/ rewritten (--update-golden)")
+    assert built == committed, "generated/ is stale; run pytest --update-golden:\n" + describe_difference(committed, built)

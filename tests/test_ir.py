@@ -1,0 +1,101 @@
+"""The intermediate form and the derivation machinery behind it."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+import pytest
+import sympy as sp
+from support import CONFIGS, to_yaml
+
+from arcgen.backends import render_c, render_python
+from arcgen.ir import StepIR, expr_to_tree, lower, tree_to_expr
+from arcgen.model import parse_model
+from arcgen.symbolic.arc import arc_law
+from arcgen.symbolic.derivation import Derivation
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_chain_rule_through_named_quantities_matches_direct_differentiation() -> None:
+    x, y = sp.symbols("x y", real=True)
+    d = Derivation([x, y])
+    a = d.define("a", sp.sin(x) * y)
+    b = d.define("b", a**2 + sp.exp(a * x))
+    c = d.define("c", b / (1 + a**2) + y * b)
+    direct = d.expand(c)
+    for var in (x, y):
+        via_names = d.expand(d.diff(c, var))
+        assert sp.simplify(via_names - sp.diff(direct, var)) == 0
+
+
+def test_each_derivative_is_named_once_and_reused() -> None:
+    x = sp.Symbol("x", real=True)
+    d = Derivation([x])
+    a = d.define("a", x**3)
+    d.diff(a * a, x)
+    d.diff(a + 1, x)
+    assert [str(s) for s in d.definitions] == ["a", "d_a_d_x"]
+
+
+def test_undefined_symbols_and_redefinition_are_refused() -> None:
+    x, z = sp.symbols("x z", real=True)
+    d = Derivation([x])
+    d.define("a", 2 * x)
+    with pytest.raises(ValueError, match="undefined"):
+        d.define("b", x * z)
+    with pytest.raises(ValueError, match="twice"):
+        d.define("a", 3 * x)
+
+
+@pytest.mark.parametrize("name", CONFIGS)
+def test_ir_json_round_trip_renders_the_same_files(name: str) -> None:
+    spec = parse_model(to_yaml(CONFIGS[name]()), f"{name}.yaml")
+    ir = lower(arc_law(spec), spec)
+    again = StepIR.from_json(ir.to_json())
+    assert again.to_json() == ir.to_json()
+    assert render_python(again) == render_python(ir)
+    assert render_c(again, "float") == render_c(ir, "float")
+
+
+def test_expression_trees_cover_piecewise_min_max_and_relations() -> None:
+    x, y = sp.symbols("x y", real=True)
+    expr = sp.Piecewise((sp.Min(x, sp.Max(y, sp.Float(0.1))), sp.GreaterThan(x, 0)),
+                        (sp.sqrt(sp.Abs(y)) * sp.tanh(x) / 3, True))
+    assert tree_to_expr(expr_to_tree(expr)) == expr
+
+
+@pytest.mark.parametrize("name", CONFIGS)
+def test_cse_reduces_the_op_count(name: str) -> None:
+    spec = parse_model(to_yaml(CONFIGS[name]()), f"{name}.yaml")
+    ir = lower(arc_law(spec), spec)
+    assert 0 < ir.ops_after_cse < ir.ops_before_cse / 3
+
+
+def test_wheel_ships_the_templates(tmp_path: Path) -> None:
+    subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--quiet", "-w", str(tmp_path), str(ROOT)],
+                   check=True, capture_output=True)
+    (wheel,) = tmp_path.glob("arcgen-*.whl")
+    names = set(zipfile.ZipFile(wheel).namelist())
+    templates = {str(p.relative_to(ROOT / "templates")) for p in (ROOT / "templates").rglob("*.j2")}
+    assert templates and all(f"arcgen/templates/{t}" in names for t in templates), sorted(names)
+
+
+def test_installed_wheel_builds_the_example_byte_for_byte(tmp_path: Path) -> None:
+    subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--quiet", "-w", str(tmp_path), str(ROOT)],
+                   check=True, capture_output=True)
+    (wheel,) = tmp_path.glob("arcgen-*.whl")
+    target = tmp_path / "site"
+    subprocess.run([sys.executable, "-m", "pip", "install", "--no-deps", "--quiet", "--target", str(target), str(wheel)],
+                   check=True, capture_output=True)
+    script = ("import sys; sys.path.insert(0, sys.argv[1]); import arcgen, arcgen.cli; "
+              "assert arcgen.__file__.startswith(sys.argv[1]), arcgen.__file__; "
+              "sys.exit(arcgen.cli.main(['build', sys.argv[2], '--out', sys.argv[3]]))")
+    out = tmp_path / "out"
+    subprocess.run([sys.executable, "-c", script, str(target), str(ROOT / "examples" / "swing_arm.yaml"), str(out)],
+                   check=True, capture_output=True, cwd=tmp_path)
+    for file in (ROOT / "generated" / "swing_arm").iterdir():
+        assert (out / "swing_arm" / file.name).read_bytes() == file.read_bytes(), file.name
