@@ -153,6 +153,12 @@ def _step1(k: Constants, x1: ca.SX, x2: ca.SX, x1d: ca.SX, dx1d: ca.SX, ddx1d: c
     return Step1(e1=e1, z2=z2, q=q, phi2=phi2, alpha2=alpha2)
 
 
+def _alpha2_partials(alpha2: ca.SX, wrt: list[ca.SX], th: ca.SX) -> list[ca.SX]:
+    """∂α2/∂x1, ∂α2/∂x2, ∂α2/∂x1d, ∂α2/∂ẋ1d, ∂α2/∂ẍ1d (scalars) and ∂α2/∂θ̂ (6) by AD."""
+    grad = ca.jacobian(alpha2, ca.vertcat(*wrt, th))
+    return [grad[0, i] for i in range(len(wrt))] + [grad[0, len(wrt):].T]
+
+
 def alpha2_function(spec: ModelSpec) -> ca.Function:
     """α2 and its partial derivatives by CasADi's AD.
 
@@ -160,12 +166,10 @@ def alpha2_function(spec: ModelSpec) -> ca.Function:
     alpha2, d_x1, d_x2, d_x1d, d_dx1d, d_ddx1d (scalars) and d_theta (6).
     """
     k = constants(spec)
-    x1, x2, x1d, dx1d, ddx1d = (ca.SX.sym(n) for n in ALPHA2_INPUTS[:5])
+    args = [ca.SX.sym(n) for n in ALPHA2_INPUTS[:5]]
     th = ca.SX.sym("theta", 6)
-    alpha2 = _alpha2(k, x1, x2, x1d, dx1d, ddx1d, th)
-    grad = ca.jacobian(alpha2, ca.vertcat(x1, x2, x1d, dx1d, ddx1d, th))
-    parts = [grad[0, i] for i in range(5)] + [grad[0, 5:].T]
-    return ca.Function("alpha2_ad", [x1, x2, x1d, dx1d, ddx1d, th], [alpha2, *parts],
+    alpha2 = _step1(k, *args, th).alpha2
+    return ca.Function("alpha2_ad", [*args, th], [alpha2, *_alpha2_partials(alpha2, args, th)],
                        list(ALPHA2_INPUTS), list(ALPHA2_OUTPUTS))
 
 
@@ -203,27 +207,21 @@ def step_function(spec: ModelSpec, name: str | None = None) -> ca.Function:
     ref = ca.SX.sym("ref", 4)
     y = ca.SX.sym("y", 4)
     theta_hat = ca.SX.sym("theta_hat", 6)
-    x1d, dx1d, ddx1d, dddx1d = (ref[i] for i in range(4))
-    x1, x2, p1, p2 = (y[i] for i in range(4))
+    x1d, dx1d, ddx1d, dddx1d = ca.vertsplit(ref)
+    x1, x2, p1, p2 = ca.vertsplit(y)
     lo, hi = k.theta_min, k.theta_max
-
-    # the estimate clamped before use, and the position the chamber volumes are taken at
-    th = ca.vertcat(*(_clamp(theta_hat[i], lo[i], hi[i]) for i in range(6)))
-    theta_out = _any([ca.logic_or(theta_hat[i] < lo[i], theta_hat[i] > hi[i]) for i in range(6)])
-    stroke_out = ca.logic_or(x1 < k.stroke[0], x1 > k.stroke[1])
-    x1_h = _clamp(x1, *k.stroke)
+    # The law is written for an estimate within its bounds, th; the clamped theta_hat is put in last.
+    th = ca.SX.sym("theta_c", 6)
 
     # step 1 and the partials of alpha2 by AD
-    a2 = alpha2_function(spec)
-    alpha2, d_x1, d_x2, d_x1d, d_dx1d, d_ddx1d, d_theta = a2(x1, x2, x1d, dx1d, ddx1d, th)
-    e1 = x1 - x1d
-    z2 = x2 - dx1d + k.kp * e1
-    q = (ddx1d - k.kp * (x2 - dx1d) - th[1]) / th[0]
-    phi2 = ca.vertcat(q, 1.0, 0.0, 0.0, 0.0, 0.0)
+    s1 = _step1(k, x1, x2, x1d, dx1d, ddx1d, th)
+    alpha2, z2 = s1.alpha2, s1.z2
+    d_x1, d_x2, d_x1d, d_dx1d, d_ddx1d, d_theta = _alpha2_partials(alpha2, [x1, x2, x1d, dx1d, ddx1d], th)
 
-    # step 2
+    # step 2; h1, h2 at the position clamped to the stroke
     x3 = p1 / k.sc3
     x4 = p2 / k.sc3
+    x1_h = _clamp(x1, *k.stroke)
     h1 = k.vh / (k.vh1 + k.a1 * x1_h)
     h2 = k.vh / (k.vh2 - k.a2 * x1_h)
     load = x3 - k.ac * x4 - k.b_bar * x2 - _friction(k, x2)
@@ -259,16 +257,17 @@ def step_function(spec: ModelSpec, name: str | None = None) -> ca.Function:
     xv = _clamp(xv_raw, -k.xv_max, k.xv_max)
 
     # adaptation (8): Euler step and discontinuous projection; gamma = 0 is not adapted
-    tau = k.w2 * phi2 * z2 + k.w3 * phi3 * z3
+    tau = k.w2 * s1.phi2 * z2 + k.w3 * phi3 * z3
     updates = {i: th[i] + k.ts * k.gamma[i] * tau[i] for i in range(6) if k.gamma[i] != 0.0}
     theta_law = ca.vertcat(*(_clamp(updates[i], lo[i], hi[i]) if i in updates else th[i] for i in range(6)))
 
     # safety (ARC_SPEC §3 as pinned): non-finite input, numeric fault, flags
     finite_in = _all([_finite(v) for v in ca.vertsplit(ca.vertcat(ref, y, theta_hat))])
-    finite_out = _all([_finite(v) for v in (xv_raw, e1, z2, z3, alpha2, alpha3)]
+    finite_out = _all([_finite(v) for v in (xv_raw, s1.e1, z2, z3, alpha2, alpha3)]
                       + [_not_nan(v) for v in updates.values()])
     ok = ca.logic_and(finite_in, finite_out)
-    theta_keep = ca.vertcat(*(ca.if_else(_finite(theta_hat[i]), th[i], k.theta_init[i]) for i in range(6)))
+    theta_out = _any([ca.logic_or(theta_hat[i] < lo[i], theta_hat[i] > hi[i]) for i in range(6)])
+    stroke_out = ca.logic_or(x1 < k.stroke[0], x1 > k.stroke[1])
     input_flags = ca.if_else(stroke_out, STROKE_CLAMP, 0) + ca.if_else(theta_out, THETA_CLAMPED, 0)
     status = ca.if_else(
         finite_in,
@@ -276,9 +275,12 @@ def step_function(spec: ModelSpec, name: str | None = None) -> ca.Function:
                    NUMERIC_FAULT + input_flags),
         NONFINITE_INPUT,
     )
-    outputs = [ca.if_else(ok, v, 0.0) for v in (xv, xv_raw, e1, z2, z3, alpha2, alpha3)]
+    theta_keep = ca.vertcat(*(ca.if_else(_finite(theta_hat[i]), th[i], k.theta_init[i]) for i in range(6)))
+    outputs = [ca.if_else(ok, v, 0.0) for v in (xv, xv_raw, s1.e1, z2, z3, alpha2, alpha3)]
     theta_next = ca.if_else(ok, theta_law, ca.if_else(finite_in, th, theta_keep))
-    return ca.Function(name or f"casadi_{spec.name}", [ref, y, theta_hat], [*outputs, theta_next, status],
+    th_c = ca.vertcat(*(_clamp(theta_hat[i], lo[i], hi[i]) for i in range(6)))
+    results = ca.substitute([*outputs, theta_next, status], [th], [th_c])
+    return ca.Function(name or f"casadi_{spec.name}", [ref, y, theta_hat], results,
                        list(STEP_INPUTS), list(STEP_OUTPUTS))
 
 

@@ -75,19 +75,23 @@ def test_cse_reduces_the_op_count(name: str) -> None:
     assert 0 < ir.ops_after_cse < ir.ops_before_cse / 3
 
 
-def test_wheel_ships_the_templates(tmp_path: Path) -> None:
-    subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--quiet", "-w", str(tmp_path), str(ROOT)],
+@pytest.fixture(scope="module")
+def wheel(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A non-editable wheel of the project, as `pip install .` would build it."""
+    out = tmp_path_factory.mktemp("wheel")
+    subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--quiet", "-w", str(out), str(ROOT)],
                    check=True, capture_output=True)
-    (wheel,) = tmp_path.glob("arcgen-*.whl")
+    (path,) = out.glob("arcgen-*.whl")
+    return path
+
+
+def test_wheel_ships_the_templates(wheel: Path) -> None:
     names = set(zipfile.ZipFile(wheel).namelist())
     templates = {str(p.relative_to(ROOT / "templates")) for p in (ROOT / "templates").rglob("*.j2")}
     assert templates and all(f"arcgen/templates/{t}" in names for t in templates), sorted(names)
 
 
-def test_installed_wheel_builds_the_example_byte_for_byte(tmp_path: Path) -> None:
-    subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--quiet", "-w", str(tmp_path), str(ROOT)],
-                   check=True, capture_output=True)
-    (wheel,) = tmp_path.glob("arcgen-*.whl")
+def test_installed_wheel_builds_the_example_byte_for_byte(wheel: Path, tmp_path: Path) -> None:
     target = tmp_path / "site"
     subprocess.run([sys.executable, "-m", "pip", "install", "--no-deps", "--quiet", "--target", str(target), str(wheel)],
                    check=True, capture_output=True)

@@ -155,15 +155,14 @@ def plant_model(spec: ModelSpec, truth: PlantTruth | None = None) -> PlantModel:
     # Servovalve: saturated command through a first-order lag.
     xv_max = t["xv_max"]
     command = sp.Min(sp.Max(xv_cmd, -xv_max), xv_max)
-    rate = 2 * sp.pi * t["valve_hz"]
-    xv_dot = rate * (command - xv)
+    xv_dot = number(2.0 * math.pi * truth.valve_hz) * (command - xv)  # 1/τv = 2π·valve_hz
     rhs = (v, force / t["mass"], p1_dot, p2_dot, xv_dot)
 
     # At rest at x0, valve centred: force balance A1·P1 − A2·P2 + d = 0 with P1 + P2 = Ps + Pr,
     # the pressures a critically lapped valve settles to at null.
     x0 = sp.Symbol("x0", **real)
-    p1_rest = (A2 * (Ps + Pr) + t["d"]) / (A1 + A2)
-    p2_rest = (A1 * (Ps + Pr) - t["d"]) / (A1 + A2)
+    p1_rest = (A2 * (Ps + Pr) - t["d"]) / (A1 + A2)
+    p2_rest = (A1 * (Ps + Pr) + t["d"]) / (A1 + A2)
     rest = (x0, sp.S.Zero, p1_rest, p2_rest, sp.S.Zero)
     quantities = {"force": force, "friction": friction, "Q1": q1, "Q2": q2, "V1": v1, "V2": v2,
                   "dP1": dp1, "dP2": dp2, "xv_cmd_sat": command}
