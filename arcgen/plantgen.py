@@ -1,0 +1,207 @@
+"""`arcgen plant`: the physical plant (1)-(3) of a model file as C99, for simulation in C.
+
+The right-hand side ṡ = f(s, xv_cmd) of `arcgen.symbolic.plant` is CSE'd into one list of
+assignments and printed with the controller's C printer (exact literals, NaN-aware min/max);
+the template adds a classical RK4 step with the command held and the rest state. Output:
+`<out>/<name>_plant/` with `<name>_plant.h`, `<name>_plant.c` and `manifest.json`, written
+atomically like `arcgen build`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import hashlib
+import json
+import shutil
+import sys
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import sympy as sp
+
+from arcgen.backends.c import CPrinter, c_literal
+from arcgen.build import _replace_dir
+from arcgen.ir import TEMP_PREFIX
+from arcgen.model import ModelError, ModelSpec, load_model
+from arcgen.render import render
+from arcgen.symbolic.plant import INPUT_NAME, STATE_NAMES, STATE_UNITS, PlantModel, PlantTruth, plant_model
+
+MANIFEST = "manifest.json"
+STATE_DOCS = (
+    "rod position (head-end chamber grows with x)",
+    "rod velocity",
+    "head-end chamber pressure",
+    "rod-end chamber pressure",
+    "valve spool position, in the volts of the command it follows",
+)
+
+
+@dataclass(frozen=True)
+class Assignment:
+    """`const <ctype> <name> = <code>;` in the generated C."""
+
+    ctype: str
+    name: str
+    code: str
+
+
+@dataclass(frozen=True)
+class LoweredPlant:
+    """The plant as C code fragments: derivative assignments and outputs, rest state."""
+
+    name: str  # C prefix, <model>_plant
+    state_loads: tuple[tuple[str, int], ...]  # (symbol, index) read from s[] in the derivative
+    command_used: bool
+    assignments: tuple[Assignment, ...]
+    derivatives: tuple[str, ...]  # code of ṡ[i]
+    rest: tuple[str, ...]  # code of the rest state over x0
+    uses_min: bool
+    uses_max: bool
+    ops: int
+
+
+def lower_plant(model: PlantModel, prefix: str) -> LoweredPlant:
+    """One CSE over the five derivatives; temporaries are already in dependency order."""
+    printer = CPrinter(prefix, "double")
+    temps = sp.numbered_symbols(TEMP_PREFIX, real=True)
+    replacements, reduced = sp.cse(list(model.rhs), symbols=temps, order="canonical")
+    truth_names: set[sp.Symbol] = set()
+    assignments = []
+    for symbol, expr in replacements:
+        is_truth = isinstance(expr, (sp.core.relational.Relational, sp.logic.boolalg.BooleanFunction)) or (
+            expr in truth_names)
+        if is_truth:
+            truth_names.add(symbol)
+        assignments.append(Assignment("int" if is_truth else "double", str(symbol), printer.doprint(expr)))
+    derivatives = tuple(printer.doprint(e) for e in reduced)
+    used = set().union(*(e.free_symbols for _, e in replacements), *(e.free_symbols for e in reduced))
+    rest = tuple(printer.doprint(e) for e in model.rest)
+    code = " ".join([a.code for a in assignments] + list(derivatives) + list(rest))
+    ops = sum(sp.count_ops(e) for _, e in replacements) + sum(sp.count_ops(e) for e in reduced)
+    return LoweredPlant(
+        name=prefix,
+        state_loads=tuple((str(s), i) for i, s in enumerate(model.state) if s in used),
+        command_used=model.command in used,
+        assignments=tuple(assignments),
+        derivatives=derivatives,
+        rest=rest,
+        uses_min=f"{prefix}_min(" in code,
+        uses_max=f"{prefix}_max(" in code,
+        ops=int(ops),
+    )
+
+
+def generate_plant(spec: ModelSpec, truth: PlantTruth | None = None) -> dict[str, str]:
+    """All files of a plant build, in memory: {file name: text}."""
+    model = plant_model(spec, truth)
+    prefix = f"{spec.name}_plant"
+    lowered = lower_plant(model, prefix)
+    context = {
+        "spec": spec,
+        "plant": lowered,
+        "NAME": prefix.upper(),
+        "states": list(zip(STATE_NAMES, STATE_UNITS, STATE_DOCS)),
+        "command": INPUT_NAME,
+        "truth": dataclasses.asdict(model.truth),
+        "constants": {
+            "TS": c_literal(spec.controller.Ts, "double"),
+            "STROKE_MIN": c_literal(spec.plant.stroke[0], "double"),
+            "STROKE_MAX": c_literal(spec.plant.stroke[1], "double"),
+            "XV_MAX": c_literal(model.truth.xv_max, "double"),
+        },
+    }
+    files = {
+        f"{prefix}.h": render("c/plant.h.j2", context | {"template": "c/plant.h.j2"}),
+        f"{prefix}.c": render("c/plant.c.j2", context | {"template": "c/plant.c.j2"}),
+    }
+    files[MANIFEST] = json.dumps({
+        "name": prefix,
+        "model": spec.name,
+        "source": spec.source,
+        "state": list(STATE_NAMES),
+        "state_units": list(STATE_UNITS),
+        "input": INPUT_NAME,
+        "truth": dataclasses.asdict(model.truth),
+        "Ts": spec.controller.Ts,
+        "ops": lowered.ops,
+        "files": {n: hashlib.sha256(t.encode()).hexdigest() for n, t in sorted(files.items())},
+    }, indent=1, sort_keys=True) + "\n"
+    return files
+
+
+def build_plant(spec: ModelSpec, out_dir: str | Path, truth: PlantTruth | None = None) -> Path:
+    """Write `out_dir/<name>_plant/`: all files appear at once or not at all."""
+    files = generate_plant(spec, truth)
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    target = out_dir / f"{spec.name}_plant"
+    staging = Path(tempfile.mkdtemp(prefix=f".{target.name}.", dir=out_dir))
+    try:
+        for name, text in files.items():
+            (staging / name).write_text(text, encoding="utf-8")
+        _replace_dir(staging, target)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+    return target
+
+
+# -- command line ------------------------------------------------------------------------------
+
+TRUTH_FIELDS = tuple(f.name for f in dataclasses.fields(PlantTruth))
+
+
+def _setting(text: str) -> tuple[str, float]:
+    """NAME=VALUE of a --set option (SI)."""
+    name, sep, value = text.partition("=")
+    name = name.strip()
+    if not sep or name not in TRUTH_FIELDS:
+        raise argparse.ArgumentTypeError(f"expected NAME=VALUE with NAME one of {', '.join(TRUTH_FIELDS)}")
+    try:
+        return name, float(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{name}: {value!r} is not a number") from None
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    """Add the `plant` sub-command to an `arcgen` command line."""
+    parser = subparsers.add_parser(
+        "plant", help="generate the C simulation plant (1)-(3) of a model file",
+        description="Generate <name>_plant.h/.c: the nonlinear cylinder (1)-(3) with a first-order "
+                    "servovalve, with true parameters that may differ from the model file's.")
+    parser.add_argument("model", type=Path, help="the model file (YAML)")
+    parser.add_argument("--out", type=Path, default=Path("generated"), help="output folder (default: generated)")
+    parser.add_argument("--nominal", action="store_true",
+                        help="true parameters = the model file's (default: the stated differences)")
+    parser.add_argument("--set", dest="settings", metavar="NAME=VALUE", type=_setting, action="append",
+                        default=[], help=f"change one true parameter, SI units ({', '.join(TRUTH_FIELDS)})")
+    parser.set_defaults(func=run)
+    return parser
+
+
+def run(args: argparse.Namespace) -> int:
+    """Build the plant of `args.model` into `args.out`; 0 on success, 2 on a bad model or setting."""
+    try:
+        spec = load_model(args.model)
+        truth = PlantTruth.nominal(spec) if args.nominal else PlantTruth.default(spec)
+        truth = truth.replace(**dict(args.settings))
+        truth.check()
+    except (ModelError, ValueError) as exc:
+        print(f"arcgen: {exc}", file=sys.stderr)
+        return 2
+    path = build_plant(spec, args.out, truth)
+    print(f"{path}: plant of {spec.source}, RK4 over the 5 states")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """`python -m arcgen.plantgen MODEL --out DIR`: the `plant` sub-command on its own."""
+    parser = argparse.ArgumentParser(prog="arcgen")
+    add_parser(parser.add_subparsers(required=True, metavar="COMMAND"))
+    args = parser.parse_args(["plant", *(sys.argv[1:] if argv is None else argv)])
+    return args.func(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
