@@ -18,7 +18,7 @@ class Derivation:
         self.variables = tuple(variables)
         self.definitions: dict[sp.Symbol, sp.Expr] = {}
         self._derivatives: dict[tuple[sp.Symbol, sp.Symbol], sp.Expr] = {}
-        self._expanded: dict[sp.Symbol, sp.Expr] = {}
+        self._expanded: dict[sp.Symbol, sp.Expr] = {}  # filled on demand, in definition order
 
     def define(self, name: str, expr: sp.Expr) -> sp.Expr:
         """Name `expr`; constants and bare symbols are returned as they are, not named."""
@@ -32,7 +32,6 @@ class Derivation:
         if unknown:
             raise ValueError(f"quantity {name!r} uses undefined symbols {sorted(map(str, unknown))}")
         self.definitions[symbol] = expr
-        self._expanded[symbol] = expr.xreplace(self._expanded)
         return symbol
 
     def diff(self, expr: sp.Expr, variable: sp.Symbol) -> sp.Expr:
@@ -59,4 +58,6 @@ class Derivation:
 
     def expand(self, expr: sp.Expr) -> sp.Expr:
         """`expr` with every named quantity replaced by its definition (a DAG; nothing is copied)."""
+        for symbol in list(self.definitions)[len(self._expanded):]:
+            self._expanded[symbol] = self.definitions[symbol].xreplace(self._expanded)
         return sp.sympify(expr).xreplace(self._expanded)
