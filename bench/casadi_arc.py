@@ -184,6 +184,7 @@ def _not_nan(v: ca.SX) -> ca.SX:
 
 
 def _all(flags: list[ca.SX]) -> ca.SX:
+    """Logical and of the flags."""
     out = flags[0]
     for f in flags[1:]:
         out = ca.logic_and(out, f)
@@ -191,6 +192,7 @@ def _all(flags: list[ca.SX]) -> ca.SX:
 
 
 def _any(flags: list[ca.SX]) -> ca.SX:
+    """Logical or of the flags."""
     out = flags[0]
     for f in flags[1:]:
         out = ca.logic_or(out, f)
@@ -198,6 +200,7 @@ def _any(flags: list[ca.SX]) -> ca.SX:
 
 
 def _clamp(v: ca.SX, lo: float, hi: float) -> ca.SX:
+    """v clamped to [lo, hi] with fmin/fmax (C99 semantics: a NaN v gives lo)."""
     return ca.fmin(ca.fmax(v, lo), hi)
 
 

@@ -1,0 +1,381 @@
+"""`make bench`: build time, op counts and step timings of arcgen's output, against CasADi's generated C
+of the same law (bench/casadi_arc.py) and the hand-written C (bench/hand).
+
+All C implementations are compiled with the same compiler and flags, each as its own translation unit,
+linked into one harness (bench/harness.c) and timed in the same process, interleaved, median of the
+rounds, over a fixed array of random operating points.  Everything built goes to bench/.build/.
+Prints a table; asserts nothing.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import shlex
+import shutil
+import statistics
+import subprocess
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import casadi_arc
+import numpy as np
+
+from arcgen.build import build
+from arcgen.model import ModelSpec, load_model
+from arcgen.runtime import load
+
+ROOT = Path(__file__).resolve().parents[1]
+BENCH = ROOT / "bench"
+BUILD = BENCH / ".build"
+MODELS = [ROOT / "examples" / "swing_arm.yaml", *sorted((BENCH / "models").glob("*.yaml"))]
+
+N_POINTS = 4096  # a power of two (the harness cycles through them with a mask)
+ROUNDS = 15
+STEPS = 100_000
+PY_POINTS = 2000
+PY_ROUNDS = 3
+BATCH_ROWS = 10_000
+BATCH_ROUNDS = 5
+BASE_FLAGS = ["-std=c99"]
+FLAG_SETS = {"-O2": ["-O2"], "-O3 -march=native": ["-O3", "-march=native"]}
+IMPLS = ("generated", "generated_float", "casadi", "hand")
+
+GEN_ADAPTOR = """\
+#include "{name}.h"
+
+int {symbol}(const void *ref, const void *y, const void *theta, void *out);
+
+int {symbol}(const void *ref, const void *y, const void *theta, void *out)
+{{
+    const {name}_real *t = theta;
+    {name}_real *o = out;
+    {name}_state s;
+    {name}_diag d;
+    int i, status;
+    for (i = 0; i < 6; ++i)
+        s.theta_hat[i] = t[i];
+    status = {name}_step(&s, ref, y, &o[0], &d);
+    o[1] = d.xv_raw;
+    o[2] = d.e1;
+    o[3] = d.z2;
+    o[4] = d.z3;
+    o[5] = d.alpha2;
+    o[6] = d.alpha3;
+    for (i = 0; i < 6; ++i)
+        o[7 + i] = s.theta_hat[i];
+    return status;
+}}
+"""
+
+CASADI_ADAPTOR = """\
+#include "{fn}.h"
+
+int bench_casadi(const void *ref, const void *y, const void *theta, void *out);
+
+int bench_casadi(const void *ref, const void *y, const void *theta, void *out)
+{{
+    casadi_real *o = out, status, w[{fn}_SZ_W + 1];
+    casadi_int iw[{fn}_SZ_IW + 1];
+    const casadi_real *arg[3];
+    casadi_real *res[9];
+    int i;
+    arg[0] = ref;
+    arg[1] = y;
+    arg[2] = theta;
+    for (i = 0; i < 8; ++i)
+        res[i] = o + i;
+    res[8] = &status;
+    {fn}(arg, res, iw, w, 0);
+    return (int)status;
+}}
+"""
+
+HAND_ADAPTOR = """\
+#include "hand_arc.h"
+
+void bench_hand_init(void);
+int bench_hand(const void *ref, const void *y, const void *theta, void *out);
+
+static const hand_arc_model model = {{
+{fields}
+}};
+static hand_arc_params params;
+
+void bench_hand_init(void)
+{{
+    hand_arc_setup(&params, &model);
+}}
+
+int bench_hand(const void *ref, const void *y, const void *theta, void *out)
+{{
+    const double *t = theta;
+    double *o = out, th[6];
+    int i, status;
+    for (i = 0; i < 6; ++i)
+        th[i] = t[i];
+    status = hand_arc_step(&params, ref, y, th, o);
+    for (i = 0; i < 6; ++i)
+        o[7 + i] = th[i];
+    return status;
+}}
+"""
+
+
+def hand_model_fields(spec: ModelSpec) -> str:
+    """The initializer of `hand_arc_model` (bench/hand/hand_arc.h) for a model, in field order."""
+    p, s, c = spec.plant, spec.scaling, spec.controller
+
+    def arr(values: tuple[float, ...] | list[float]) -> str:
+        return "{" + ", ".join(repr(float(v)) for v in values) + "}"
+
+    values = [
+        p.A1, p.A2, p.Vh1, p.Vh2, p.kq1, p.kq2, p.beta_e, p.Ps, p.Pr, p.m, p.b, p.Fc, p.Ctm, p.Cem1, p.Cem2,
+        p.stroke[0], p.stroke[1], s.Sc3, s.Sc4, c.Ts, c.kp, c.k2, c.k3, c.w2, c.w3,
+    ]
+    fields = [repr(float(v)) for v in values]
+    fields.append("1" if c.gain_form == "theorem" else "0")
+    fields += [repr(float(c.eps2 or 0.0)), repr(float(c.eps3 or 0.0)), repr(float(c.delta_d)), arr(c.c_theta3),
+               repr(float(c.v_c)), repr(float(c.dp_min)), repr(float(c.xv_max))]
+    fields += [arr([getattr(t, key) for t in c.theta]) for key in ("init", "min", "max", "gamma")]
+    return ",\n".join(f"    {f}" for f in fields)
+
+
+def operating_points(spec: ModelSpec, n: int, seed: int) -> np.ndarray:
+    """n rows of (ref[4], y[4], theta_hat[6]): x1 in the stroke, |x2| <= 0.5 m/s, pressures in
+    [Pr, Ps], the reference within a few mm and cm/s of the state, theta_hat within its bounds."""
+    rng = np.random.default_rng(seed)
+    p = spec.plant
+    lo = np.array([t.min for t in spec.controller.theta])
+    hi = np.array([t.max for t in spec.controller.theta])
+    x1 = rng.uniform(*p.stroke, n)
+    x2 = rng.uniform(-0.5, 0.5, n)
+    ref = np.column_stack([x1 + rng.normal(0.0, 0.005, n), x2 + rng.normal(0.0, 0.02, n),
+                           rng.uniform(-3.0, 3.0, n), rng.uniform(-30.0, 30.0, n)])
+    y = np.column_stack([x1, x2, rng.uniform(p.Pr, p.Ps, n), rng.uniform(p.Pr, p.Ps, n)])
+    return np.column_stack([ref, y, rng.uniform(lo, hi, (n, 6))])
+
+
+def compiler() -> list[str]:
+    command = shlex.split(os.environ.get("CC", "cc"))
+    if not command or shutil.which(command[0]) is None:
+        sys.exit("bench: no C compiler (set CC)")
+    return command
+
+
+def compile_object(cc: list[str], flags: list[str], source: Path, obj: Path, extra: list[str]) -> float:
+    """Compile one translation unit; returns the wall time of the compiler."""
+    t0 = time.perf_counter()
+    res = subprocess.run([*cc, *BASE_FLAGS, *flags, *extra, "-c", str(source), "-o", str(obj)],
+                         capture_output=True, text=True, check=False)
+    elapsed = time.perf_counter() - t0
+    if res.returncode != 0:
+        sys.exit(f"bench: compiling {source} failed:\n{res.stderr}")
+    return elapsed
+
+
+COLD_GENERATE = """\
+import json, sys
+from arcgen.build import generate
+from arcgen.model import load_model
+ir, _, seconds = generate(load_model(sys.argv[1]), "double")
+print(json.dumps({**seconds, "ops_before_cse": ir.ops_before_cse, "ops_after_cse": ir.ops_after_cse}))
+"""
+
+
+def cold_generate(path: Path) -> dict[str, float]:
+    """`arcgen.build.generate` of one model in a fresh interpreter, as `arcgen build` runs it: its stage
+    times and op counts, independent of what was derived before in this process."""
+    res = subprocess.run([sys.executable, "-c", COLD_GENERATE, str(path)], capture_output=True, text=True,
+                         check=False)
+    if res.returncode != 0:
+        sys.exit(f"bench: generating {path} failed:\n{res.stderr}")
+    return json.loads(res.stdout)
+
+
+def best_of(fn: Callable[[], float], rounds: int) -> float:
+    """Median of `rounds` calls of a timing function."""
+    return statistics.median(fn() for _ in range(rounds))
+
+
+class ModelBench:
+    """Everything measured for one model file."""
+
+    def __init__(self, path: Path, cc: list[str]) -> None:
+        self.path = path
+        self.spec = load_model(path)
+        self.name = self.spec.name
+        self.cc = cc
+        self.dir = BUILD / self.name
+        BUILD.mkdir(parents=True, exist_ok=True)
+        (BUILD / ".gitignore").write_text("# build output of bench/run.py\n*\n")
+        if self.dir.exists():
+            shutil.rmtree(self.dir)
+        self.dir.mkdir(parents=True)
+        self.row: dict[str, object] = {}
+
+    # -- builds -----------------------------------------------------------------------------------
+    def build_all(self) -> None:
+        cold = cold_generate(self.path)
+        for stage in ("derive", "cse", "render"):
+            self.row[f"{stage} s"] = cold[stage]
+        self.row["ops before CSE"] = cold["ops_before_cse"]
+        self.row["ops after CSE"] = cold["ops_after_cse"]
+        self.gen_double = build(self.spec, self.dir / "double", "double").path
+        self.gen_float = build(self.spec, self.dir / "float", "float").path
+        t0 = time.perf_counter()
+        self.casadi_c, f = casadi_arc.generate_c(self.spec, self.dir / "casadi")
+        self.row["casadi SX+codegen s"] = time.perf_counter() - t0
+        self.casadi_fn = f.name()
+        self.row["casadi instructions"] = f.n_instructions()
+        adaptors = self.dir / "adaptors"
+        adaptors.mkdir()
+        (adaptors / "gen_double.c").write_text(GEN_ADAPTOR.format(name=self.name, symbol="bench_gen_double"))
+        (adaptors / "gen_float.c").write_text(GEN_ADAPTOR.format(name=self.name, symbol="bench_gen_float"))
+        (adaptors / "casadi.c").write_text(CASADI_ADAPTOR.format(fn=self.casadi_fn))
+        (adaptors / "hand.c").write_text(HAND_ADAPTOR.format(fields=hand_model_fields(self.spec)))
+        self.adaptors = adaptors
+        points = operating_points(self.spec, N_POINTS, seed=sum(map(ord, self.name)))
+        self.points_file = self.dir / "points.bin"
+        points.astype("<f8").tofile(self.points_file)
+        self.points = points
+
+    def harness(self, label: str, flags: list[str]) -> Path:
+        """Compile every translation unit with `flags` and link the harness."""
+        out = self.dir / label.replace(" ", "").replace("-", "_").strip("_")
+        out.mkdir()
+        n = self.name
+        rename = [f"-D{n}_step={n}_float_step", f"-D{n}_init={n}_float_init"]
+        hand = BENCH / "hand"
+        units = [
+            ("gen_double_step", self.gen_double / f"{n}.c", []),
+            ("gen_double", self.adaptors / "gen_double.c", ["-I", str(self.gen_double)]),
+            ("gen_float_step", self.gen_float / f"{n}.c", rename),
+            ("gen_float", self.adaptors / "gen_float.c", ["-I", str(self.gen_float), *rename]),
+            ("casadi_step", self.casadi_c, []),
+            ("casadi", self.adaptors / "casadi.c", ["-I", str(self.casadi_c.parent)]),
+            ("hand_step", hand / "hand_arc.c", []),
+            ("hand", self.adaptors / "hand.c", ["-I", str(hand)]),
+            ("harness", BENCH / "harness.c", []),
+        ]
+        objects = []
+        for unit, source, extra in units:
+            obj = out / f"{unit}.o"
+            elapsed = compile_object(self.cc, flags, source, obj, extra)
+            if unit == "gen_double_step" and label == "-O2":
+                self.row["compile s"] = elapsed
+            objects.append(str(obj))
+        exe = out / "harness"
+        res = subprocess.run([*self.cc, *flags, *objects, "-o", str(exe), "-lm"],
+                             capture_output=True, text=True, check=False)
+        if res.returncode != 0:
+            sys.exit(f"bench: linking the harness failed:\n{res.stderr}")
+        return exe
+
+    # -- measurements -----------------------------------------------------------------------------
+    def time_c(self) -> None:
+        for label, flags in FLAG_SETS.items():
+            exe = self.harness(label, flags)
+            res = subprocess.run([str(exe), str(self.points_file), str(ROUNDS), str(STEPS)],
+                                 capture_output=True, text=True, check=False)
+            if res.returncode != 0:
+                sys.exit(f"bench: the harness failed:\n{res.stderr}")
+            for line in res.stdout.splitlines():
+                kind, impl, *values = line.split()
+                if kind == "time":
+                    median, lo, hi = map(float, values)
+                    self.row[f"{impl} ns {label}"] = median
+                    self.row[f"{impl} spread {label}"] = (hi - lo) / median
+                elif kind == "check" and label == "-O2":
+                    self.row[f"{impl} max|dxv| V"] = float(values[0])
+                    self.row[f"{impl} status diffs"] = int(values[1])
+            gen, cas, hand = (self.row[f"{i} ns {label}"] for i in ("generated", "casadi", "hand"))
+            self.row[f"generated/casadi {label}"] = gen / cas
+            self.row[f"float/casadi {label}"] = self.row[f"generated_float ns {label}"] / cas
+            self.row[f"hand/casadi {label}"] = hand / cas
+
+    def time_python(self) -> None:
+        module = load(self.gen_double, "python").module
+        step, step_batch = module.step, module.step_batch
+        rows = [(tuple(p[:4]), tuple(p[4:8]), tuple(p[8:])) for p in self.points[:PY_POINTS].tolist()]
+
+        def scalar() -> float:
+            t0 = time.perf_counter()
+            for ref, y, th in rows:
+                step(ref, y, th)
+            return (time.perf_counter() - t0) / len(rows)
+
+        self.row["python us/step"] = best_of(scalar, PY_ROUNDS) * 1e6
+        reps = math.ceil(BATCH_ROWS / N_POINTS)
+        batch = np.tile(self.points, (reps, 1))[:BATCH_ROWS]
+        ref, y, th = batch[:, :4].copy(), batch[:, 4:8].copy(), batch[:, 8:].copy()
+
+        def vectorised() -> float:
+            t0 = time.perf_counter()
+            step_batch(ref, y, th)
+            return time.perf_counter() - t0
+
+        self.row["step_batch steps/s"] = BATCH_ROWS / best_of(vectorised, BATCH_ROUNDS)
+
+
+SECTIONS: list[tuple[str, list[str]]] = [
+    ("build (arcgen.build.generate in a fresh interpreter; cc -O2 -c of the generated step)",
+     ["derive s", "cse s", "render s", "compile s", "ops before CSE", "ops after CSE",
+      "casadi SX+codegen s", "casadi instructions"]),
+    *(
+        (f"C ns/step, {label} (median of {ROUNDS} x {STEPS} steps, {N_POINTS} points)",
+         [*(f"{i} ns {label}" for i in IMPLS), f"generated/casadi {label}", f"float/casadi {label}",
+          f"hand/casadi {label}", *(f"{i} spread {label}" for i in IMPLS)])
+        for label in FLAG_SETS
+    ),
+    ("Python (generated module, called directly)", ["python us/step", "step_batch steps/s"]),
+    ("agreement with the generated double step over all points (xv, status bits)",
+     [*(f"{i} max|dxv| V" for i in IMPLS[1:]), *(f"{i} status diffs" for i in IMPLS[1:])]),
+]
+
+
+def fmt(value: object) -> str:
+    if isinstance(value, int):
+        return str(value)
+    if isinstance(value, float):
+        if value == 0.0:
+            return "0"
+        if abs(value) >= 1e5 or abs(value) < 1e-3:
+            return f"{value:.3g}"
+        return f"{value:.4g}" if abs(value) < 10 else f"{value:.1f}"
+    return str(value)
+
+
+def print_table(benches: list[ModelBench]) -> None:
+    names = [b.name for b in benches]
+    width = max(len(k) for _, keys in SECTIONS for k in keys) + 2
+    col = max(14, *(len(n) + 2 for n in names))
+    print(f"{'':{width}}" + "".join(f"{n:>{col}}" for n in names))
+    for title, keys in SECTIONS:
+        print(f"-- {title}")
+        for key in keys:
+            print(f"{key:{width}}" + "".join(f"{fmt(b.row.get(key, '-')):>{col}}" for b in benches))
+
+
+def main() -> None:
+    cc = compiler()
+    version = subprocess.run([*cc, "--version"], capture_output=True, text=True, check=False).stdout
+    print(f"compiler: {' '.join(cc)} ({version.splitlines()[0] if version else '?'}); base flags "
+          f"{' '.join(BASE_FLAGS)}; models: {', '.join(str(m.relative_to(ROOT)) for m in MODELS)}")
+    print(f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs; spread = (max - min)/median of the "
+          "rounds: a large spread means other work shared the machine, rerun for stable numbers")
+    benches = []
+    for path in MODELS:
+        bench = ModelBench(path, cc)
+        bench.build_all()
+        bench.time_c()
+        bench.time_python()
+        benches.append(bench)
+    print_table(benches)
+
+
+if __name__ == "__main__":
+    main()
