@@ -9,6 +9,7 @@ MODELS := $(wildcard examples/*.yaml)
 
 build: $(STAMP)
 	@for model in $(MODELS); do $(BIN)/arcgen build $$model || exit 1; done
+	@$(MAKE) --no-print-directory -C examples/daq all
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -20,6 +21,9 @@ test: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python bench/run.py
+
+daq: $(STAMP)
+	@$(MAKE) --no-print-directory -C examples/daq run
 
 lint: $(STAMP)
 	$(BIN)/ruff check arcgen tests bench

@@ -64,18 +64,22 @@ def build(spec: ModelSpec, out_dir: str | Path = "generated", precision: str = "
     same name is replaced only after the new one is complete."""
     ir, files, seconds = generate(spec, precision)
     t0 = time.perf_counter()
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    target = out_dir / ir.name
-    staging = Path(tempfile.mkdtemp(prefix=f".{ir.name}.", dir=out_dir))
+    target = write_folder(Path(out_dir) / ir.name, files)
+    seconds["write"] = time.perf_counter() - t0
+    return BuildResult(path=target, ir=ir, seconds=seconds)
+
+
+def write_folder(target: Path, files: dict[str, str]) -> Path:
+    """Write `files` as the folder `target`, atomically: staged next to it, then swapped in."""
+    target.parent.mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(prefix=f".{target.name}.", dir=target.parent))
     try:
         for name, text in files.items():
             (staging / name).write_text(text, encoding="utf-8")
         _replace_dir(staging, target)
     finally:
         shutil.rmtree(staging, ignore_errors=True)
-    seconds["write"] = time.perf_counter() - t0
-    return BuildResult(path=target, ir=ir, seconds=seconds)
+    return target
 
 
 def _replace_dir(new: Path, target: Path) -> None:

@@ -1,4 +1,4 @@
-"""The `arcgen` command: build, eval, sim."""
+"""The `arcgen` command: build, eval, sim, plant."""
 
 from __future__ import annotations
 
@@ -11,6 +11,8 @@ from pathlib import Path
 import numpy as np
 
 from arcgen.model import ModelError, load_model
+from arcgen.plantgen import add_parser as add_plant_parser
+from arcgen.sim.cli import add_parser as add_sim_parser
 
 REF_COLUMNS = ("x1d", "dx1d", "ddx1d", "dddx1d")
 Y_COLUMNS = ("x1", "x2", "P1", "P2")
@@ -32,6 +34,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"arcgen: {exc}", file=sys.stderr)
         return 2
     except RuntimeError as exc:  # the runtime's errors: no compiler, not a build, ...
+        print(f"arcgen: {exc}", file=sys.stderr)
+        return 1
+    except OSError as exc:  # e.g. an output folder that is a file or not writable
         print(f"arcgen: {exc}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
@@ -59,12 +64,8 @@ def _parser() -> argparse.ArgumentParser:
                     help="start theta_hat at theta0 and carry it from row to row (replay a logged run)")
     ev.set_defaults(func=_eval)
 
-    try:
-        from arcgen.sim.cli import add_parser as add_sim_parser
-    except ImportError:
-        add_sim_parser = None
-    if add_sim_parser is not None:
-        add_sim_parser(sub)
+    add_sim_parser(sub)
+    add_plant_parser(sub)
     return parser
 
 
@@ -83,9 +84,9 @@ def _eval(args: argparse.Namespace) -> int:
     from arcgen.runtime import load
 
     step = load(args.build_dir, backend=args.backend)
-    header, rows = _read_csv(args.input, carry_theta=args.carry_theta)
-    values = np.array([[_cell(row, header, c, n + 2, args.input) for c in REF_COLUMNS + Y_COLUMNS]
-                       for n, row in enumerate(rows)], dtype=float).reshape(len(rows), 8)
+    header, rows, lines = _read_csv(args.input, carry_theta=args.carry_theta)
+    values = np.array([[_cell(row, header, c, line, args.input) for c in REF_COLUMNS + Y_COLUMNS]
+                       for line, row in zip(lines, rows)], dtype=float).reshape(len(rows), 8)
     ref, y = values[:, :4], values[:, 4:]
     if args.carry_theta:
         results = []
@@ -96,8 +97,8 @@ def _eval(args: argparse.Namespace) -> int:
             theta = result.theta_next
         table = [[*r[:7], *r.theta_next, r.status] for r in results]
     else:
-        theta = np.array([[_cell(row, header, c, n + 2, args.input) for c in THETA_COLUMNS]
-                          for n, row in enumerate(rows)], dtype=float).reshape(len(rows), 6)
+        theta = np.array([[_cell(row, header, c, line, args.input) for c in THETA_COLUMNS]
+                          for line, row in zip(lines, rows)], dtype=float).reshape(len(rows), 6)
         batch = step.step_batch(theta, ref, y)
         table = [[*(float(v[i]) for v in batch[:7]), *batch.theta_next[i], int(batch.status[i])]
                  for i in range(len(rows))]
@@ -105,14 +106,24 @@ def _eval(args: argparse.Namespace) -> int:
     return 0
 
 
-def _read_csv(path: Path, carry_theta: bool) -> tuple[list[str], list[list[str]]]:
+def _read_csv(path: Path, carry_theta: bool) -> tuple[list[str], list[list[str]], list[int]]:
+    """Header, the non-blank rows and the line of the file each row ends on."""
+    rows: list[list[str]] = []
+    lines: list[int] = []
     try:
-        with path.open(newline="") as handle:
+        with path.open(newline="", encoding="utf-8-sig") as handle:
             reader = csv.reader(handle)
             header = next(reader, None)
-            rows = [row for row in reader if row]
+            for row in reader:
+                if row:
+                    rows.append(row)
+                    lines.append(reader.line_num)
     except OSError as exc:
         raise UsageError(f"{path}: cannot read ({exc.strerror})") from None
+    except UnicodeDecodeError:
+        raise UsageError(f"{path}: not UTF-8 text") from None
+    except csv.Error as exc:
+        raise UsageError(f"{path}:{reader.line_num}: {exc}") from None
     if header is None:
         raise UsageError(f"{path}: empty file, expected a header row")
     header = [h.strip() for h in header]
@@ -120,10 +131,10 @@ def _read_csv(path: Path, carry_theta: bool) -> tuple[list[str], list[list[str]]
     missing = [c for c in needed if c not in header]
     if missing:
         raise UsageError(f"{path}: missing column(s) {', '.join(missing)}")
-    for n, row in enumerate(rows):
+    for line, row in zip(lines, rows):
         if len(row) != len(header):
-            raise UsageError(f"{path}:{n + 2}: {len(row)} fields, the header has {len(header)}")
-    return header, rows
+            raise UsageError(f"{path}:{line}: {len(row)} fields, the header has {len(header)}")
+    return header, rows, lines
 
 
 def _cell(row: list[str], header: list[str], column: str, line: int, path: Path) -> float:
@@ -137,13 +148,16 @@ def _cell(row: list[str], header: list[str], column: str, line: int, path: Path)
 def _write_csv(path: Path, header: list[str], rows: list[list[str]], table: list[list[float]]) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.tmp")
-    with tmp.open("w", newline="") as handle:
-        writer = csv.writer(handle, lineterminator="\n")
-        writer.writerow(header + list(OUTPUT_COLUMNS))
-        for row, values in zip(rows, table):
-            *reals, status = values
-            writer.writerow(row + [_number(v) for v in reals] + [str(int(status))])
-    tmp.replace(path)
+    try:
+        with tmp.open("w", newline="") as handle:
+            writer = csv.writer(handle, lineterminator="\n")
+            writer.writerow(header + list(OUTPUT_COLUMNS))
+            for row, values in zip(rows, table):
+                *reals, status = values
+                writer.writerow(row + [_number(v) for v in reals] + [str(int(status))])
+        tmp.replace(path)
+    finally:
+        tmp.unlink(missing_ok=True)
 
 
 def _number(value: float) -> str:

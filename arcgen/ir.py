@@ -52,6 +52,7 @@ class Output:
     expr: sp.Basic
     unit: str
     doc: str
+    checked: bool  # the step tests it for NaN/Inf; False where it is finite by construction
 
 
 @dataclass(frozen=True)
@@ -122,7 +123,9 @@ def lower(law: ArcLaw, spec: ModelSpec) -> StepIR:
     reads `z2 = ...`, `alpha2 = ...`); CSE adds temporaries for what they share. Quantities no
     output needs are dropped.
     """
-    targets = [*law.outputs.values(), *(f.condition for f in law.flags)]
+    input_flags = [f for f in law.flags if f.from_inputs]  # evaluated before the law, outside the CSE
+    result_flags = [f for f in law.flags if not f.from_inputs]
+    targets = [*law.outputs.values(), *(f.condition for f in result_flags)]
     definitions = {**law.guards, **law.derivation.definitions}
     needed = _needed(definitions, targets)
     named = [(s, e) for s, e in definitions.items() if s in needed]
@@ -138,9 +141,10 @@ def lower(law: ArcLaw, spec: ModelSpec) -> StepIR:
 
     c = spec.controller
     out = []
+    finite = _finite_by_construction(reduced_outputs, {*law.ref, *law.y, *law.theta_hat, *law.guards})
     for name, expr in zip(law.outputs, reduced_outputs):
         unit, doc = OUTPUT_DOCS.get(name, ("", f"estimate of theta{name[-1]} for the next sample"))
-        out.append(Output(name=name, expr=expr, unit=unit, doc=doc))
+        out.append(Output(name=name, expr=expr, unit=unit, doc=doc, checked=expr not in finite))
     theta_units = ("m/s^2", "m/s^2", "1/s", "1/s", "1/s", "1/s")
     return StepIR(
         name=spec.name,
@@ -164,7 +168,8 @@ def lower(law: ArcLaw, spec: ModelSpec) -> StepIR:
                    ("stroke_max", spec.plant.stroke[1])),
         assignments=assignments,
         outputs=tuple(out),
-        flags=tuple(StatusFlag(f.bit, f.name, f.doc, e, f.from_inputs) for f, e in zip(law.flags, reduced_flags)),
+        flags=(*(StatusFlag(f.bit, f.name, f.doc, f.condition, True) for f in input_flags),
+               *(StatusFlag(f.bit, f.name, f.doc, e, False) for f, e in zip(result_flags, reduced_flags))),
         ops_before_cse=int(ops_before),
         ops_after_cse=int(ops_after),
     )
@@ -181,6 +186,20 @@ def describe(spec: ModelSpec) -> tuple[tuple[str, str], ...]:
             else:
                 rows.append((f"{section}.{key}", repr(value)))
     return tuple(rows)
+
+
+def _finite_by_construction(outputs: list[sp.Basic], inputs: set[sp.Symbol]) -> set[sp.Basic]:
+    """Outputs that cannot be NaN or infinite once the inputs and the other outputs are finite:
+    (clamped) inputs, and constant-bound clamps of another output (a clamp passes NaN on, never Inf)."""
+    checked = {e for e in outputs if isinstance(e, sp.Symbol) and e not in inputs}
+    safe = set(inputs) & set(outputs)
+    for expr in outputs:
+        inner = expr
+        while isinstance(inner, (sp.Min, sp.Max)) and len(inner.args) == 2 and any(a.is_Number for a in inner.args):
+            inner = next(a for a in inner.args if not a.is_Number)
+        if inner is not expr and (inner in inputs or inner in checked):
+            safe.add(expr)
+    return safe
 
 
 def _needed(definitions: dict[sp.Symbol, sp.Expr], targets: list[sp.Basic]) -> set[sp.Symbol]:
@@ -286,7 +305,8 @@ def _ir_to_data(ir: StepIR) -> dict:
         "state": {k: list(v) if isinstance(v, tuple) else v for k, v in vars(ir.state).items()},
         "constants": [[k, v] for k, v in ir.constants],
         "assignments": [[n, expr_to_tree(e)] for n, e in ir.assignments],
-        "outputs": [{"name": o.name, "unit": o.unit, "doc": o.doc, "expr": expr_to_tree(o.expr)} for o in ir.outputs],
+        "outputs": [{"name": o.name, "unit": o.unit, "doc": o.doc, "checked": o.checked, "expr": expr_to_tree(o.expr)}
+                    for o in ir.outputs],
         "flags": [{"bit": f.bit, "name": f.name, "doc": f.doc, "from_inputs": f.from_inputs,
                    "expr": expr_to_tree(f.expr)} for f in ir.flags],
         "ops_before_cse": ir.ops_before_cse, "ops_after_cse": ir.ops_after_cse,
@@ -300,7 +320,8 @@ def _ir_from_data(data: dict) -> StepIR:
         state=State(**{k: tuple(v) if isinstance(v, list) else v for k, v in data["state"].items()}),
         constants=tuple((k, float(v)) for k, v in data["constants"]),
         assignments=tuple((n, tree_to_expr(t)) for n, t in data["assignments"]),
-        outputs=tuple(Output(o["name"], tree_to_expr(o["expr"]), o["unit"], o["doc"]) for o in data["outputs"]),
+        outputs=tuple(Output(o["name"], tree_to_expr(o["expr"]), o["unit"], o["doc"], o["checked"])
+                      for o in data["outputs"]),
         flags=tuple(StatusFlag(f["bit"], f["name"], f["doc"], tree_to_expr(f["expr"]), f["from_inputs"])
                     for f in data["flags"]),
         ops_before_cse=data["ops_before_cse"], ops_after_cse=data["ops_after_cse"],

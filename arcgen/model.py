@@ -9,6 +9,7 @@ from __future__ import annotations
 import difflib
 import math
 import re
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -18,6 +19,10 @@ import yaml
 from arcgen.units import UnitError, to_si
 
 NAME_PATTERN = re.compile(r"[a-z_][a-z0-9_]*\Z")
+# A model file has about a hundred values; YAML aliases could make millions of them out of a few lines.
+MAX_VALUES = 10_000
+# `1e-8` is a number in YAML 1.2 but a string to PyYAML (YAML 1.1 wants `1.0e-8`); read it as a number.
+PLAIN_FLOAT = re.compile(r"[-+]?(?:\d+\.?\d*|\.\d+)[eE][-+]?\d+")
 GAIN_FORMS = ("constant", "theorem")
 THETA_KEYS = tuple(f"theta{i}" for i in range(1, 7))
 # θ1, θ2 enter ẋ2 (accelerations); θ3..θ6 enter the scaled pressure rates.
@@ -140,6 +145,12 @@ def nominal_theta(plant: PlantParams, scaling: Scaling) -> tuple[float, ...]:
     )
 
 
+def safe_source(source: str) -> str:
+    """The file name as the generated files quote it: characters that could end a comment or a
+    docstring there (quotes, `*/`, newlines, ...) become `_`."""
+    return re.sub(r"[^A-Za-z0-9_.+-]", "_", source) or "_"
+
+
 def load_model(path: str | Path) -> ModelSpec:
     """Read and validate a model file."""
     path = Path(path)
@@ -164,21 +175,50 @@ class _Document:
     def __init__(self, text: str, source: str) -> None:
         self.source = source
         self.lines: dict[str, int] = {}
+        self._open: set[int] = set()  # the nodes being converted: an alias to one of them is a loop
+        self._count = 0
         try:
             node = yaml.compose(text, Loader=yaml.SafeLoader)
         except yaml.MarkedYAMLError as exc:
             mark = exc.problem_mark or exc.context_mark
             where = f"{source}:{mark.line + 1}" if mark else source
             raise ModelError(f"{where}: YAML syntax error: {exc.problem or exc.context}") from None
-        except yaml.YAMLError as exc:
-            raise ModelError(f"{source}: YAML error: {exc}") from None
+        except yaml.YAMLError as exc:  # e.g. a control character; the message's first line says which
+            raise ModelError(f"{source}: YAML error: {str(exc).splitlines()[0]}") from None
+        except RecursionError:
+            raise ModelError(f"{source}: YAML error: values nested too deeply") from None
         if node is None:
             raise ModelError(f"{source}: the model file is empty")
-        self.data = self._value(node, "")
+        try:
+            self.data = self._value(node, "")
+        except RecursionError:
+            raise ModelError(f"{source}: YAML error: values nested too deeply") from None
 
     # -- YAML nodes to plain values, recording lines -------------------------------------------
     def _value(self, node: yaml.Node, path: str) -> Any:
         self.lines.setdefault(path, node.start_mark.line + 1)
+        self._count += 1
+        if self._count > MAX_VALUES:
+            self._fail(path, f"the model file holds more than {MAX_VALUES} values (YAML aliases?)")
+        if id(node) in self._open:
+            self._fail(path, "a YAML alias refers to a value that contains it")
+        if isinstance(node, (yaml.MappingNode, yaml.SequenceNode)):
+            self._open.add(id(node))
+            try:
+                return self._collection(node, path)
+            finally:
+                self._open.discard(id(node))
+        if node.tag == "tag:yaml.org,2002:str" and node.style is None and PLAIN_FLOAT.fullmatch(node.value):
+            return float(node.value)
+        try:
+            return yaml.SafeLoader("").construct_object(node)
+        except yaml.MarkedYAMLError as exc:
+            self._fail(path, f"cannot read the value ({exc.problem or exc.context})")
+        except (yaml.YAMLError, ValueError, OverflowError) as exc:  # e.g. an integer of 5000 digits
+            first = (str(exc).splitlines() or [type(exc).__name__])[0]
+            self._fail(path, f"cannot read the value ({first})")
+
+    def _collection(self, node: yaml.MappingNode | yaml.SequenceNode, path: str) -> Any:
         if isinstance(node, yaml.MappingNode):
             out: dict[str, Any] = {}
             for key_node, value_node in node.value:
@@ -191,12 +231,7 @@ class _Document:
                 self.lines[sub] = key_node.start_mark.line + 1
                 out[key] = self._value(value_node, sub)
             return out
-        if isinstance(node, yaml.SequenceNode):
-            return [self._value(item, f"{path}[{i}]") for i, item in enumerate(node.value)]
-        try:
-            return yaml.SafeLoader("").construct_object(node)
-        except yaml.YAMLError as exc:
-            self._fail(path, f"cannot read the value ({exc})")
+        return [self._value(item, f"{path}[{i}]") for i, item in enumerate(node.value)]
 
     def _fail(self, path: str, problem: str, line: int | None = None) -> None:
         line = line or self.lines.get(path)
@@ -215,7 +250,7 @@ class _Document:
                 self._fail(f"{path}.{key}" if path else key, f"unknown key{hint}")
         for key in required:
             if key not in value:
-                self._fail(path, f"missing key {key!r}")
+                self._fail(f"{path}.{key}" if path else key, "missing key", self.lines.get(path))
         return value
 
     def _number(self, value: Any, path: str, kind: str) -> float:
@@ -237,7 +272,8 @@ class _Document:
         plant = self._plant(top["plant"])
         scaling = self._scaling(top["scaling"])
         controller = self._controller(top["controller"], plant, scaling)
-        return ModelSpec(name=name, plant=plant, scaling=scaling, controller=controller, source=self.source)
+        return ModelSpec(name=name, plant=plant, scaling=scaling, controller=controller,
+                         source=safe_source(self.source))
 
     def _plant(self, raw: Any) -> PlantParams:
         section = self._mapping(raw, "plant", tuple(PLANT_KINDS))
@@ -246,10 +282,11 @@ class _Document:
             if key != "stroke":
                 values[key] = self._number(section[key], f"plant.{key}", kind)
         for key in ("A1", "A2", "Vh1", "Vh2", "kq1", "kq2", "beta_e", "m"):
-            self._check(values[key] > 0, f"plant.{key}", f"must be positive, got {values[key]:g}")
+            self._check_positive(values[key], f"plant.{key}")
         for key in ("b", "Fc", "Ctm", "Cem1", "Cem2"):
             self._check(values[key] >= 0, f"plant.{key}", f"must not be negative, got {values[key]:g}")
-        self._check(values["Ps"] > values["Pr"], "plant.Ps", "supply pressure Ps must exceed return pressure Pr")
+        self._check(values["Ps"] > values["Pr"], "plant.Ps", f"supply pressure Ps must exceed return pressure Pr, "
+                    f"got Ps {values['Ps']:g} Pa, Pr {values['Pr']:g} Pa")
         stroke = section["stroke"]
         self._check(isinstance(stroke, list) and len(stroke) == 2, "plant.stroke", "must be a list [min, max]")
         lo = self._number(stroke[0], "plant.stroke[0]", "length")
@@ -266,7 +303,7 @@ class _Document:
         section = self._mapping(raw, "scaling", tuple(SCALING_KINDS))
         values = {key: self._number(section[key], f"scaling.{key}", kind) for key, kind in SCALING_KINDS.items()}
         for key, value in values.items():
-            self._check(value > 0, f"scaling.{key}", f"must be positive, got {value:g}")
+            self._check_positive(value, f"scaling.{key}")
         return Scaling(**values)
 
     def _controller(self, raw: Any, plant: PlantParams, scaling: Scaling) -> ControllerSpec:
@@ -275,7 +312,7 @@ class _Document:
         values: dict[str, Any] = {}
         for key, kind in CONTROLLER_REQUIRED.items():
             values[key] = self._number(section[key], f"controller.{key}", kind)
-            self._check(values[key] > 0, f"controller.{key}", f"must be positive, got {values[key]:g}")
+            self._check_positive(values[key], f"controller.{key}")
         form = section["gain_form"]
         self._check(form in GAIN_FORMS, "controller.gain_form",
                     f"must be one of {', '.join(GAIN_FORMS)}, got {form!r}")
@@ -287,7 +324,7 @@ class _Document:
         values["delta_d"] = 0.0
         if "delta_d" in section:
             values["delta_d"] = self._number(section["delta_d"], "controller.delta_d", "acceleration")
-            self._check(values["delta_d"] >= 0, "controller.delta_d", "must not be negative")
+            self._check(values["delta_d"] >= 0, "controller.delta_d", f"must not be negative, got {values['delta_d']:g}")
         values["c_theta3"] = (1.0,) * 6
         if "c_theta3" in section:
             items = section["c_theta3"]
@@ -299,14 +336,24 @@ class _Document:
         values["xv_max"] = self._optional_positive(section, "xv_max", "voltage", DEFAULT_XV_MAX)
         values["dp_min"] = self._optional_positive(section, "dp_min", "pressure",
                                                    DEFAULT_DP_MIN_FRACTION * (plant.Ps - plant.Pr))
-        self._check(values["dp_min"] < plant.Ps - plant.Pr, "controller.dp_min", "must be less than Ps - Pr")
-        values["theta"] = self._theta(section["theta"], nominal_theta(plant, scaling))
+        self._check(values["dp_min"] < plant.Ps - plant.Pr, "controller.dp_min",
+                    f"must be less than Ps - Pr = {plant.Ps - plant.Pr:g} Pa, got {values['dp_min']:g} Pa")
+        nominal = nominal_theta(plant, scaling)
+        for i, value in enumerate(nominal):
+            self._check(math.isfinite(value), "controller.theta", f"the nominal theta{i + 1} of these plant and "
+                                                                  f"scaling values is not a finite number")
+        values["theta"] = self._theta(section["theta"], nominal)
         return ControllerSpec(**values)
 
     def _positive(self, value: Any, path: str, kind: str) -> float:
         number = self._number(value, path, kind)
-        self._check(number > 0, path, f"must be positive, got {number:g}")
+        self._check_positive(number, path)
         return number
+
+    def _check_positive(self, number: float, path: str) -> None:
+        self._check(number > 0, path, f"must be positive, got {number:g}")
+        # the law divides by it: below the smallest normal float, 1/number is not finite
+        self._check(number >= sys.float_info.min, path, f"is too small to divide by, got {number:g}")
 
     def _optional_positive(self, section: dict, key: str, kind: str, default: float) -> float:
         if key not in section:
@@ -322,12 +369,19 @@ class _Document:
             lo = self._number(entry["min"], f"{path}.min", kind)
             hi = self._number(entry["max"], f"{path}.max", kind)
             self._check(lo < hi, f"{path}.min", f"must be less than max, got min {lo:g} >= max {hi:g}")
+            self._check(math.isfinite(hi - lo), f"{path}.max", f"max - min is too large, got [{lo:g}, {hi:g}]")
             if i in (0, 2):
                 self._check(lo > 0, f"{path}.min", f"must be positive (θ{i + 1} > 0 physically), got {lo:g}")
-            init = self._number(entry["init"], f"{path}.init", kind) if "init" in entry else nominal[i]
-            self._check(lo <= init <= hi, f"{path}.init" if "init" in entry else path,
-                        f"initial value {init:g} is outside [{lo:g}, {hi:g}]")
+            if "init" in entry:
+                init = self._number(entry["init"], f"{path}.init", kind)
+                self._check(lo <= init <= hi, f"{path}.init", f"initial value {init:g} is outside [{lo:g}, {hi:g}]")
+            else:
+                init = nominal[i]
+                self._check(lo <= init <= hi, path, f"no init given, and the nominal value {init:g} "
+                                                    f"is outside [{lo:g}, {hi:g}]")
             gamma = self._number(entry.get("gamma", 0.0), f"{path}.gamma", "number")
             self._check(gamma >= 0, f"{path}.gamma", f"must not be negative, got {gamma:g}")
             out.append(ThetaSpec(init=init, min=lo, max=hi, gamma=gamma))
+        self._check(math.isfinite(sum((t.max - t.min) * (t.max - t.min) for t in out)), "controller.theta",
+                    "the bounds are too far apart: |theta_max - theta_min|^2 is not a finite number")
         return tuple(out)

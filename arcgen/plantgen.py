@@ -13,16 +13,14 @@ import argparse
 import dataclasses
 import hashlib
 import json
-import shutil
 import sys
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import sympy as sp
 
-from arcgen.backends.c import CPrinter, c_literal
-from arcgen.build import _replace_dir
+from arcgen.backends.c import CPrinter, c_literal, helpers_used, typed_assignments
+from arcgen.build import write_folder
 from arcgen.ir import TEMP_PREFIX
 from arcgen.model import ModelError, ModelSpec, load_model
 from arcgen.render import render
@@ -36,6 +34,12 @@ STATE_DOCS = (
     "rod-end chamber pressure",
     "valve spool position, in the volts of the command it follows",
 )
+
+TRUTH_UNITS = {
+    "mass": "kg", "b": "N*s/m", "Fc": "N", "v_friction": "m/s", "d": "N", "Ctm": "m^3/(s*Pa)",
+    "Cem1": "m^3/(s*Pa)", "Cem2": "m^3/(s*Pa)", "beta_e": "Pa", "kq1": "m^3/(s*V*Pa^0.5)",
+    "kq2": "m^3/(s*V*Pa^0.5)", "valve_hz": "Hz", "xv_max": "V",
+}
 
 
 @dataclass(frozen=True)
@@ -57,8 +61,7 @@ class LoweredPlant:
     assignments: tuple[Assignment, ...]
     derivatives: tuple[str, ...]  # code of ṡ[i]
     rest: tuple[str, ...]  # code of the rest state over x0
-    uses_min: bool
-    uses_max: bool
+    uses: dict[str, bool]  # static helpers the code calls
     ops: int
 
 
@@ -67,14 +70,7 @@ def lower_plant(model: PlantModel, prefix: str) -> LoweredPlant:
     printer = CPrinter(prefix, "double")
     temps = sp.numbered_symbols(TEMP_PREFIX, real=True)
     replacements, reduced = sp.cse(list(model.rhs), symbols=temps, order="canonical")
-    truth_names: set[sp.Symbol] = set()
-    assignments = []
-    for symbol, expr in replacements:
-        is_truth = isinstance(expr, (sp.core.relational.Relational, sp.logic.boolalg.BooleanFunction)) or (
-            expr in truth_names)
-        if is_truth:
-            truth_names.add(symbol)
-        assignments.append(Assignment("int" if is_truth else "double", str(symbol), printer.doprint(expr)))
+    assignments = [Assignment(*typed) for typed in typed_assignments(printer, replacements, "double")]
     derivatives = tuple(printer.doprint(e) for e in reduced)
     used = set().union(*(e.free_symbols for _, e in replacements), *(e.free_symbols for e in reduced))
     rest = tuple(printer.doprint(e) for e in model.rest)
@@ -87,8 +83,7 @@ def lower_plant(model: PlantModel, prefix: str) -> LoweredPlant:
         assignments=tuple(assignments),
         derivatives=derivatives,
         rest=rest,
-        uses_min=f"{prefix}_min(" in code,
-        uses_max=f"{prefix}_max(" in code,
+        uses=helpers_used(prefix, code),
         ops=int(ops),
     )
 
@@ -104,7 +99,7 @@ def generate_plant(spec: ModelSpec, truth: PlantTruth | None = None) -> dict[str
         "NAME": prefix.upper(),
         "states": list(zip(STATE_NAMES, STATE_UNITS, STATE_DOCS)),
         "command": INPUT_NAME,
-        "truth": dataclasses.asdict(model.truth),
+        "truth": [(k, repr(v), TRUTH_UNITS[k]) for k, v in dataclasses.asdict(model.truth).items()],
         "constants": {
             "TS": c_literal(spec.controller.Ts, "double"),
             "STROKE_MIN": c_literal(spec.plant.stroke[0], "double"),
@@ -133,18 +128,7 @@ def generate_plant(spec: ModelSpec, truth: PlantTruth | None = None) -> dict[str
 
 def build_plant(spec: ModelSpec, out_dir: str | Path, truth: PlantTruth | None = None) -> Path:
     """Write `out_dir/<name>_plant/`: all files appear at once or not at all."""
-    files = generate_plant(spec, truth)
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    target = out_dir / f"{spec.name}_plant"
-    staging = Path(tempfile.mkdtemp(prefix=f".{target.name}.", dir=out_dir))
-    try:
-        for name, text in files.items():
-            (staging / name).write_text(text, encoding="utf-8")
-        _replace_dir(staging, target)
-    finally:
-        shutil.rmtree(staging, ignore_errors=True)
-    return target
+    return write_folder(Path(out_dir) / f"{spec.name}_plant", generate_plant(spec, truth))
 
 
 # -- command line ------------------------------------------------------------------------------

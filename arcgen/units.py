@@ -6,7 +6,8 @@ pint parses unit expressions with its own tokenizer; no text is ever evaluated a
 from __future__ import annotations
 
 import math
-from functools import lru_cache
+import re
+from functools import cache, lru_cache
 
 import pint
 
@@ -35,12 +36,25 @@ class UnitError(ValueError):
     """A value that is not a finite quantity of the expected dimension."""
 
 
+# The one form a quantity may take: a number, then a unit made of names, `*`, `/`, a space, one level
+# of parentheses and small numeric exponents (`^` or `**`), e.g. "3.1416 in^2", "0.18 in^3/(s*V*psi^0.5)",
+# "19 1/s", "19/s". pint alone would also accept arithmetic ("2**3 kg", "1 kg + 1 lb", "[1,2][0] kg") and
+# exponent towers that take forever to compute ("9**9**9 kg"); none of that is a quantity.
+_NUMBER = r"[+-]?(?:(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?|nan|inf(?:inity)?)(?![\d.])"
+_NAME = r"(?:[^\W\d]\w*|%)"
+_POWER = r"(?:\s*(?:\^|\*\*)\s*(?:[+-]?\d{1,2}(?:\.\d{1,6})?|\(\s*[+-]?\d{1,2}(?:\s*/\s*\d{1,2})?\s*\)))?"
+_GROUP = rf"\(\s*{_NAME}{_POWER}(?:\s*[*/]\s*{_NAME}{_POWER}|\s+{_NAME}{_POWER})*\s*\)"
+_FACTOR = rf"(?:{_NAME}|{_GROUP}){_POWER}"
+_UNIT = rf"(?:1?\s*/\s*)?{_FACTOR}(?:\s*[*/]\s*{_FACTOR}|\s+{_FACTOR})*"
+QUANTITY_PATTERN = re.compile(rf"\s*{_NUMBER}\s*(?:{_UNIT})?\s*", re.IGNORECASE)
+
+
 @lru_cache(maxsize=1)
 def _registry() -> pint.UnitRegistry:
     return pint.UnitRegistry(autoconvert_offset_to_baseunit=False)
 
 
-@lru_cache(maxsize=None)
+@cache
 def _dimensionality(kind: str):
     return _registry().get_dimensionality(DIMENSIONS[kind]) if DIMENSIONS[kind] else {}
 
@@ -50,7 +64,10 @@ def to_si(value: object, kind: str) -> float:
     if isinstance(value, bool) or value is None:
         raise UnitError(f"expected a number or a quantity with units, got {_show(value)}")
     if isinstance(value, (int, float)):
-        number = float(value)
+        try:
+            number = float(value)
+        except OverflowError:  # an integer beyond the range of a float
+            raise UnitError("must be finite, got an integer too large for a float") from None
     elif isinstance(value, str):
         number = _parse_quantity(value, kind)
     else:
@@ -62,19 +79,26 @@ def to_si(value: object, kind: str) -> float:
 
 def _parse_quantity(text: str, kind: str) -> float:
     ureg = _registry()
+    if not QUANTITY_PATTERN.fullmatch(text):
+        raise UnitError(f"cannot read {text!r} as a quantity with units (a number, then a unit)")
     try:
         quantity = ureg.Quantity(text)
-    except Exception:  # pint raises many kinds of parse errors; all mean the same to a user
+    except Exception:  # noqa: BLE001 - pint raises many kinds of parse errors, all one to a user
         raise UnitError(f"cannot read {text!r} as a quantity with units") from None
     if not isinstance(quantity, ureg.Quantity):
         raise UnitError(f"cannot read {text!r} as a quantity with units")
     if quantity.dimensionality != _dimensionality(kind):
-        want = DIMENSIONS[kind] or "dimensionless"
+        article = "an" if kind[0] in "aeiou" else "a"
+        want = f"{article} {kind.replace('_', ' ')} ({DIMENSIONS[kind] or 'dimensionless'})"
         raise UnitError(f"{text!r} has dimension {quantity.dimensionality or 'dimensionless'}, expected {want}")
-    magnitude = quantity.to_base_units().magnitude
-    if isinstance(magnitude, complex) or not isinstance(magnitude, (int, float)):
+    try:
+        magnitude = quantity.to_base_units().magnitude
+        number = float(magnitude) if isinstance(magnitude, (int, float)) else None
+    except (ArithmeticError, ValueError):  # e.g. more digits or a larger exponent than a float holds
+        raise UnitError(f"{text!r} is out of range") from None
+    if number is None:
         raise UnitError(f"cannot read {text!r} as a real quantity")
-    return float(magnitude)
+    return number
 
 
 def _show(value: object) -> str:

@@ -244,7 +244,8 @@ def test_a_missing_chain_rule_term_is_detected(case: Case, check: Callable[[Case
     own derivation, is flagged by every comparison."""
     law = case.law
     d, alpha2 = law.derivation, law.outputs["alpha2"]
-    short_dt = sum(d.diff(alpha2, law.ref[j]) * law.ref[j + 1] for j in range(2))
+    partials = d.gradient(alpha2, list(law.ref[:2]), f"alpha2_{check.__name__}")
+    short_dt = sum(partials[law.ref[j]] * law.ref[j + 1] for j in range(2))
     missing = law.quantities["dalpha2_dt"] - short_dt
     f = lambdify_inputs(law, [missing])
     wrong = case.arcgen.copy()

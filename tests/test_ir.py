@@ -20,25 +20,33 @@ from arcgen.symbolic.derivation import Derivation
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def test_chain_rule_through_named_quantities_matches_direct_differentiation() -> None:
+def test_reverse_mode_gradient_matches_direct_differentiation() -> None:
     x, y = sp.symbols("x y", real=True)
     d = Derivation([x, y])
     a = d.define("a", sp.sin(x) * y)
     b = d.define("b", a**2 + sp.exp(a * x))
     c = d.define("c", b / (1 + a**2) + y * b)
     direct = d.expand(c)
+    gradient = d.gradient(c, [x, y], "c")
     for var in (x, y):
-        via_names = d.expand(d.diff(c, var))
-        assert sp.simplify(via_names - sp.diff(direct, var)) == 0
+        assert sp.simplify(d.expand(gradient[var]) - sp.diff(direct, var)) == 0
 
 
-def test_each_derivative_is_named_once_and_reused() -> None:
-    x = sp.Symbol("x", real=True)
-    d = Derivation([x])
-    a = d.define("a", x**3)
-    d.diff(a * a, x)
-    d.diff(a + 1, x)
-    assert [str(s) for s in d.definitions] == ["a", "d_a_d_x"]
+def test_each_adjoint_is_named_once_and_reused() -> None:
+    x, y = sp.symbols("x y", real=True)
+    d = Derivation([x, y])
+    a = d.define("a", sp.sin(x) * y)
+    b = d.define("b", a**3 + a * x)
+    d.gradient(b**2 * a, [x, y], "f")
+    adjoints = [str(s) for s in d.definitions if str(s).startswith("d_f_d_")]
+    assert adjoints == ["d_f_d_b", "d_f_d_a"]
+
+
+def test_gradient_is_zero_for_variables_not_used() -> None:
+    x, y = sp.symbols("x y", real=True)
+    d = Derivation([x, y])
+    a = d.define("a", sp.cos(x))
+    assert d.gradient(a, [x, y], "a")[y] == 0
 
 
 def test_undefined_symbols_and_redefinition_are_refused() -> None:

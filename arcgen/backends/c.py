@@ -53,6 +53,27 @@ class CPrinter(StepPrinterMixin, C99CodePrinter):
     def sqrt_call(self, arg: str) -> str:
         return f"sqrt{'f' if self.precision == 'float' else ''}({arg})"
 
+    def clamp_call(self, value: str, lo: str, hi: str) -> str:
+        return f"{self.name}_clamp({value}, {lo}, {hi})"
+
+
+def typed_assignments(printer: CPrinter, assignments, real: str) -> list[tuple[str, str, str]]:
+    """(C type, name, code) of each assignment: `int` for a condition, `real` for a number."""
+    truth: set[str] = set()
+    out = []
+    for name, expr in assignments:
+        is_truth = isinstance(expr, (sp.core.relational.Relational, sp.logic.boolalg.BooleanFunction)) or (
+            isinstance(expr, sp.Symbol) and expr.name in truth)
+        if is_truth:
+            truth.add(name)
+        out.append(("int" if is_truth else real, str(name), printer.doprint(expr)))
+    return out
+
+
+def helpers_used(prefix: str, code: str) -> dict[str, bool]:
+    """Which of the static helpers of templates/c/helpers.c.j2 the printed code calls."""
+    return {helper: f"{prefix}_{helper}(" in code for helper in ("min", "max", "clamp")}
+
 
 def render_c(ir: StepIR, precision: str = "double") -> dict[str, str]:
     """The files of the C backend: `<name>.h` and `<name>.c`."""
@@ -62,14 +83,7 @@ def render_c(ir: StepIR, precision: str = "double") -> dict[str, str]:
     if clash:
         raise ValueError(f"quantity names clash with C parameter names: {sorted(clash)}")
     printer = CPrinter(ir.name, precision)
-    truth: set[str] = set()  # assignments that hold a condition, not a number
-    assignments = []
-    for name, expr in ir.assignments:
-        is_truth = isinstance(expr, (sp.core.relational.Relational, sp.logic.boolalg.BooleanFunction)) or (
-            isinstance(expr, sp.Symbol) and expr.name in truth)
-        if is_truth:
-            truth.add(name)
-        assignments.append(("int" if is_truth else f"{ir.name}_real", name, printer.doprint(expr)))
+    assignments = typed_assignments(printer, ir.assignments, f"{ir.name}_real")
     outputs = [(o, printer.doprint(o.expr)) for o in ir.outputs]
     code = " ".join([c for _, _, c in assignments] + [c for _, c in outputs])
     context = {
@@ -84,7 +98,7 @@ def render_c(ir: StepIR, precision: str = "double") -> dict[str, str]:
         "outputs": outputs,
         "flags": [(f, printer.doprint(f.expr)) for f in ir.flags],
         "diag_outputs": [o for o in ir.outputs if o.name not in ir.state.next_outputs and o.name != "xv"],
-        "uses": {"min": f"{ir.name}_min(" in code, "max": f"{ir.name}_max(" in code},
+        "uses": helpers_used(ir.name, code),
         "fabs": "fabsf" if precision == "float" else "fabs",
         "zero": c_literal(0.0, precision),
     }

@@ -24,6 +24,9 @@ class StepPrinterMixin:
     def sqrt_call(self, arg: str) -> str:
         raise NotImplementedError
 
+    def clamp_call(self, value: str, lo: str, hi: str) -> str:
+        raise NotImplementedError
+
     def _print_Float(self, expr: sp.Float) -> str:
         return self.real_literal(float(expr))
 
@@ -65,6 +68,10 @@ class StepPrinterMixin:
         return result
 
     def _print_Min(self, expr: sp.Min) -> str:
+        clamp = _as_clamp(expr)
+        if clamp:
+            value, lo, hi = clamp
+            return self.clamp_call(self._print(value), self._print(lo), self._print(hi))
         return self._fold(expr.args, self.binary_min)
 
     def _print_Max(self, expr: sp.Max) -> str:
@@ -78,3 +85,16 @@ class StepPrinterMixin:
         for value, condition in reversed(pieces):
             result = self.select(self._print(condition), self._print(value), result)
         return result
+
+
+def _as_clamp(expr: sp.Min) -> tuple[sp.Basic, sp.Number, sp.Number] | None:
+    """(value, lo, hi) when `expr` is Min(hi, Max(lo, value)) with constant bounds lo < hi."""
+    if len(expr.args) != 2:
+        return None
+    hi, inner = sorted(expr.args, key=lambda a: not a.is_Number)
+    if not (hi.is_Number and isinstance(inner, sp.Max) and len(inner.args) == 2):
+        return None
+    lo, value = sorted(inner.args, key=lambda a: not a.is_Number)
+    if not lo.is_Number or value.is_Number or not lo < hi:
+        return None
+    return value, lo, hi

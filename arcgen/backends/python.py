@@ -28,6 +28,9 @@ class ScalarPrinter(StepPrinterMixin, PythonCodePrinter):
     def sqrt_call(self, arg: str) -> str:
         return f"math.sqrt({arg})"
 
+    def clamp_call(self, value: str, lo: str, hi: str) -> str:
+        return f"_clamp({value}, {lo}, {hi})"
+
 
 class VectorPrinter(StepPrinterMixin, NumPyPrinter):
     """numpy arrays, element by element."""
@@ -49,6 +52,9 @@ class VectorPrinter(StepPrinterMixin, NumPyPrinter):
 
     def sqrt_call(self, arg: str) -> str:
         return f"numpy.sqrt({arg})"
+
+    def clamp_call(self, value: str, lo: str, hi: str) -> str:
+        return f"numpy.clip({value}, {lo}, {hi})"
 
     def _print_Or(self, expr) -> str:
         return "(" + " | ".join(self._print(a) for a in expr.args) + ")"

@@ -110,12 +110,13 @@ def arc_law(spec: ModelSpec) -> ArcLaw:
     alpha2 = d.define("alpha2", alpha2a - k2s1 * z2 / theta1_min + alpha2s2)
 
     # Step 2, (14)-(18): α̇2c by the chain rule, θ̂ held constant.
-    load = d.define("P_load", cyl.load_force(x2, x3, x4))
+    load = d.define("net_force", cyl.net_force(x2, x3, x4))
     x2dot_hat = d.define("x2dot_hat", th[0] * load + th[1])
-    dalpha2_dx1 = d.diff(alpha2, x1)
-    dalpha2_dx2 = d.diff(alpha2, x2)
-    dalpha2_dt = d.define("dalpha2_dt", sum(d.diff(alpha2, ref[j]) * ref[j + 1] for j in range(3)))
-    dalpha2_dtheta = [d.diff(alpha2, th[i]) for i in range(6)]
+    partials = d.gradient(alpha2, [x1, x2, x1d, dx1d, ddx1d, *th], "alpha2")
+    dalpha2_dx1 = d.define("dalpha2_dx1", partials[x1])
+    dalpha2_dx2 = d.define("dalpha2_dx2", partials[x2])
+    dalpha2_dt = d.define("dalpha2_dt", sum(partials[ref[j]] * ref[j + 1] for j in range(3)))
+    dalpha2_dtheta = [partials[t] for t in th]
     alpha2dot_c = d.define("alpha2dot_c", dalpha2_dx1 * x2 + dalpha2_dx2 * x2dot_hat + dalpha2_dt)
 
     z3 = d.define("z3", x3 - cyl.Ac * x4 - alpha2)

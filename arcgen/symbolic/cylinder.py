@@ -72,7 +72,7 @@ class ScaledCylinder:
         """F̄fc(x2): smooth Coulomb friction of the controller's model."""
         return self.Fcbar * sp.tanh(x2 / self.v_c)
 
-    def load_force(self, x2: sp.Expr, x3: sp.Expr, x4: sp.Expr) -> sp.Expr:
+    def net_force(self, x2: sp.Expr, x3: sp.Expr, x4: sp.Expr) -> sp.Expr:
         """x3 − Ac·x4 − b̄·x2 − F̄fc(x2): the bracket of ẋ2 in (6), multiplied by θ1."""
         return x3 - self.Ac * x4 - self.bbar * x2 - self.friction(x2)
 

@@ -1,12 +1,16 @@
-"""Named intermediate quantities and total derivatives through them.
+"""Named intermediate quantities and the chain rule over them.
 
 A backstepping design is a chain of quantities, each defined from the ones before. Keeping each
-quantity as a named symbol and applying the chain rule over the names (forward mode) keeps every
-expression small: d(q)/d(x2) is computed once and reused wherever q appears, instead of
-differentiating a fully expanded α2.
+quantity as a named symbol and applying the chain rule over the names keeps every expression small.
+The partial derivatives of one quantity with respect to many variables (α2 with respect to x1, x2,
+the reference and θ̂) are taken in reverse mode: one backward sweep names the adjoint ∂α2/∂s of
+every quantity s once (∂α2/∂q, through k2s1 and the ε bound as well as directly), and each partial
+derivative is then a short sum over the quantities that use that variable.
 """
 
 from __future__ import annotations
+
+from collections import defaultdict
 
 import sympy as sp
 
@@ -17,7 +21,6 @@ class Derivation:
     def __init__(self, variables: list[sp.Symbol]) -> None:
         self.variables = tuple(variables)
         self.definitions: dict[sp.Symbol, sp.Expr] = {}
-        self._derivatives: dict[tuple[sp.Symbol, sp.Symbol], sp.Expr] = {}
         self._expanded: dict[sp.Symbol, sp.Expr] = {}  # filled on demand, in definition order
 
     def define(self, name: str, expr: sp.Expr) -> sp.Expr:
@@ -34,30 +37,34 @@ class Derivation:
         self.definitions[symbol] = expr
         return symbol
 
-    def diff(self, expr: sp.Expr, variable: sp.Symbol) -> sp.Expr:
-        """Total derivative of `expr` with respect to an independent variable (chain rule)."""
-        if variable not in self.variables:
-            raise ValueError(f"{variable} is not an independent variable")
-        total = sp.S.Zero
-        for symbol in sorted(sp.sympify(expr).free_symbols, key=sp.default_sort_key):
-            inner = self._total(symbol, variable)
-            if inner != 0:
-                total += sp.diff(expr, symbol) * inner
-        return total
+    def gradient(self, expr: sp.Expr, variables: list[sp.Symbol], name: str) -> dict[sp.Symbol, sp.Expr]:
+        """∂expr/∂v for each independent variable v, by one reverse sweep over the definitions.
 
-    def _total(self, symbol: sp.Symbol, variable: sp.Symbol) -> sp.Expr:
-        if symbol == variable:
-            return sp.S.One
-        if symbol not in self.definitions:
-            return sp.S.Zero
-        key = (symbol, variable)
-        if key not in self._derivatives:
-            derivative = self.diff(self.definitions[symbol], variable)
-            self._derivatives[key] = self.define(f"d_{symbol}_d_{variable}", derivative)
-        return self._derivatives[key]
+        The adjoint ∂expr/∂s of every quantity s that `expr` depends on is named `d_{name}_d_{s}`.
+        """
+        unknown = set(variables) - set(self.variables)
+        if unknown:
+            raise ValueError(f"{sorted(map(str, unknown))} are not independent variables")
+        pending: dict[sp.Symbol, sp.Expr] = defaultdict(lambda: sp.S.Zero)
+        expr = sp.sympify(expr)
+        for symbol in _ordered(expr.free_symbols):
+            pending[symbol] += sp.diff(expr, symbol)
+        for symbol in reversed(list(self.definitions)):
+            adjoint = pending.pop(symbol, sp.S.Zero)
+            if adjoint == 0:
+                continue
+            adjoint = self.define(f"d_{name}_d_{symbol}", adjoint)
+            definition = self.definitions[symbol]
+            for used in _ordered(definition.free_symbols):
+                pending[used] += adjoint * sp.diff(definition, used)
+        return {v: pending.get(v, sp.S.Zero) for v in variables}
 
     def expand(self, expr: sp.Expr) -> sp.Expr:
         """`expr` with every named quantity replaced by its definition (a DAG; nothing is copied)."""
         for symbol in list(self.definitions)[len(self._expanded):]:
             self._expanded[symbol] = self.definitions[symbol].xreplace(self._expanded)
         return sp.sympify(expr).xreplace(self._expanded)
+
+
+def _ordered(symbols: set[sp.Symbol]) -> list[sp.Symbol]:
+    return sorted(symbols, key=sp.default_sort_key)

@@ -7,16 +7,16 @@
 
 #include <math.h>
 
-/* min(a, b); NaN if either is NaN, so that a NaN reaches the finiteness check. */
-static inline swing_arm_real swing_arm_min(swing_arm_real a, swing_arm_real b)
-{
-    return (b < a || b != b) ? b : a;
-}
-
 /* max(a, b); NaN if either is NaN. */
 static inline swing_arm_real swing_arm_max(swing_arm_real a, swing_arm_real b)
 {
     return (b > a || b != b) ? b : a;
+}
+
+/* value clamped to [lo, hi]; NaN stays NaN. */
+static inline swing_arm_real swing_arm_clamp(swing_arm_real value, swing_arm_real lo, swing_arm_real hi)
+{
+    return value < lo ? lo : value > hi ? hi : value;
 }
 
 static int swing_arm_all_finite(const swing_arm_real *v, int n)
@@ -90,14 +90,21 @@ int swing_arm_step(swing_arm_state *s, const swing_arm_real ref[4], const swing_
         const swing_arm_real theta5 = s->theta_hat[4];
         const swing_arm_real theta6 = s->theta_hat[5];
 
-        /* Total ops: 112 (1094 before CSE) */
-        const swing_arm_real x1_c = swing_arm_min(0.2, swing_arm_max(-0.2, x1));
-        const swing_arm_real theta1_c = swing_arm_min(5.6924, swing_arm_max(0.94873, theta1));
-        const swing_arm_real theta2_c = swing_arm_min(5.0, swing_arm_max(-5.0, theta2));
-        const swing_arm_real theta3_c = swing_arm_min(1.2013, swing_arm_max(0.24026, theta3));
-        const swing_arm_real theta4_c = swing_arm_min(1.0, swing_arm_max(0.0, theta4));
-        const swing_arm_real theta5_c = swing_arm_min(1.0, swing_arm_max(0.0, theta5));
-        const swing_arm_real theta6_c = swing_arm_min(1.0, swing_arm_max(0.0, theta6));
+        if (x1 > 0.2 || x1 < -0.2) {
+            status |= SWING_ARM_STROKE_CLAMP;
+        }
+        if (theta1 > 5.6924 || theta2 > 5.0 || theta3 > 1.2013 || theta4 > 1.0 || theta5 > 1.0 || theta6 > 1.0 || theta1 < 0.94873 || theta2 < -5.0 || theta3 < 0.24026 || theta4 < 0.0 || theta5 < 0.0 || theta6 < 0.0) {
+            status |= SWING_ARM_THETA_CLAMPED;
+        }
+
+        /* Total ops: 111 (1110 before CSE) */
+        const swing_arm_real x1_c = swing_arm_clamp(x1, -0.2, 0.2);
+        const swing_arm_real theta1_c = swing_arm_clamp(theta1, 0.94873, 5.6924);
+        const swing_arm_real theta2_c = swing_arm_clamp(theta2, -5.0, 5.0);
+        const swing_arm_real theta3_c = swing_arm_clamp(theta3, 0.24026, 1.2013);
+        const swing_arm_real theta4_c = swing_arm_clamp(theta4, 0.0, 1.0);
+        const swing_arm_real theta5_c = swing_arm_clamp(theta5, 0.0, 1.0);
+        const swing_arm_real theta6_c = swing_arm_clamp(theta6, 0.0, 1.0);
         const swing_arm_real x3 = 3.5606195478013176e-07*P1;
         const swing_arm_real x4 = 3.5606195478013176e-07*P2;
         const swing_arm_real e1 = x1 - x1d;
@@ -107,16 +114,13 @@ int swing_arm_step(swing_arm_state *s, const swing_arm_real ref[4], const swing_
         const swing_arm_real q = _tmp0*(-theta2_c + x2eq_dot);
         const swing_arm_real alpha2 = q - 20.026772632888175*z2;
         const swing_arm_real _tmp1 = 0.5273427552839318*x4;
-        const swing_arm_real P_load = -_tmp1 + x3;
-        const swing_arm_real x2dot_hat = P_load*theta1_c + theta2_c;
-        const swing_arm_real _tmp2 = 19.0*_tmp0;
-        const swing_arm_real d_q_d_x2 = -_tmp2;
-        const swing_arm_real d_alpha2_d_x2 = d_q_d_x2 - 20.026772632888175;
-        const swing_arm_real d_q_d_dx1d = _tmp2;
-        const swing_arm_real d_alpha2_d_dx1d = d_q_d_dx1d + 20.026772632888175;
-        const swing_arm_real d_q_d_ddx1d = _tmp0;
-        const swing_arm_real dalpha2_dt = d_alpha2_d_dx1d*ddx1d + d_q_d_ddx1d*dddx1d + 380.50868002487533*dx1d;
-        const swing_arm_real alpha2dot_c = d_alpha2_d_x2*x2dot_hat + dalpha2_dt - 380.50868002487533*x2;
+        const swing_arm_real net_force = -_tmp1 + x3;
+        const swing_arm_real x2dot_hat = net_force*theta1_c + theta2_c;
+        const swing_arm_real d_alpha2_d_x2eq_dot = _tmp0;
+        const swing_arm_real _tmp2 = 19.0*d_alpha2_d_x2eq_dot + 20.026772632888175;
+        const swing_arm_real dalpha2_dx2 = -_tmp2;
+        const swing_arm_real dalpha2_dt = _tmp2*ddx1d + d_alpha2_d_x2eq_dot*dddx1d + 380.50868002487533*dx1d;
+        const swing_arm_real alpha2dot_c = dalpha2_dt + dalpha2_dx2*x2dot_hat - 380.50868002487533*x2;
         const swing_arm_real z3 = -_tmp1 - alpha2 + x3;
         const swing_arm_real h1 = 0.0007660966729609269/(0.002026834656*x1_c + 0.0004994777107199999);
         const swing_arm_real h2 = 0.0007660966729609269/(0.0009066962511199997 - 0.001068836572*x1_c);
@@ -126,8 +130,8 @@ int swing_arm_step(swing_arm_state *s, const swing_arm_real ref[4], const swing_
         const swing_arm_real leak_1 = h1*x3;
         const swing_arm_real leak_2 = _tmp1*h2;
         const swing_arm_real alpha3a = (alpha2dot_c + flow_x2*theta3_c + leak_1*theta5_c - leak_2*theta6_c + leak_tm*theta4_c - theta1_c*z2)/theta3_c;
-        const swing_arm_real phi3_1 = -P_load*d_alpha2_d_x2 + z2;
-        const swing_arm_real phi3_2 = -d_alpha2_d_x2;
+        const swing_arm_real phi3_1 = -dalpha2_dx2*net_force + z2;
+        const swing_arm_real phi3_2 = -dalpha2_dx2;
         const swing_arm_real alpha3 = alpha3a - 79.08099558811287*z3;
         const int _tmp4 = alpha3 >= 0.0;
         const swing_arm_real g3 = sqrt(swing_arm_max(0.024549607595400976, (_tmp4 ? 2.4549607595400973 - x3 : x3)));
@@ -136,32 +140,25 @@ int swing_arm_step(swing_arm_state *s, const swing_arm_real ref[4], const swing_
         const swing_arm_real xv_raw = 0.08588*u;
         const swing_arm_real tau_1 = phi3_1*z3 + q*z2;
         const swing_arm_real tau_2 = phi3_2*z3 + z2;
-        const swing_arm_real out_xv = swing_arm_min(10.0, swing_arm_max(-10.0, xv_raw));
+        const swing_arm_real out_xv = swing_arm_clamp(xv_raw, -10.0, 10.0);
         const swing_arm_real out_xv_raw = xv_raw;
         const swing_arm_real out_e1 = e1;
         const swing_arm_real out_z2 = z2;
         const swing_arm_real out_z3 = z3;
         const swing_arm_real out_alpha2 = alpha2;
         const swing_arm_real out_alpha3 = alpha3;
-        const swing_arm_real out_theta_next1 = swing_arm_min(5.6924, swing_arm_max(0.94873, 1e-05*tau_1 + theta1_c));
-        const swing_arm_real out_theta_next2 = swing_arm_min(5.0, swing_arm_max(-5.0, 8e-05*tau_2 + theta2_c));
+        const swing_arm_real out_theta_next1 = swing_arm_clamp(1e-05*tau_1 + theta1_c, 0.94873, 5.6924);
+        const swing_arm_real out_theta_next2 = swing_arm_clamp(8e-05*tau_2 + theta2_c, -5.0, 5.0);
         const swing_arm_real out_theta_next3 = theta3_c;
         const swing_arm_real out_theta_next4 = theta4_c;
         const swing_arm_real out_theta_next5 = theta5_c;
         const swing_arm_real out_theta_next6 = theta6_c;
 
-        if (x1 > 0.2 || x1 < -0.2) {
-            status |= SWING_ARM_STROKE_CLAMP;
-        }
         if (fabs(xv_raw) > 10.0) {
             status |= SWING_ARM_XV_SATURATED;
         }
-        if (theta1 > 5.6924 || theta2 > 5.0 || theta3 > 1.2013 || theta4 > 1.0 || theta5 > 1.0 || theta6 > 1.0 || theta1 < 0.94873 || theta2 < -5.0 || theta3 < 0.24026 || theta4 < 0.0 || theta5 < 0.0 || theta6 < 0.0) {
-            status |= SWING_ARM_THETA_CLAMPED;
-        }
         if (
-            !isfinite(out_xv)
-            || !isfinite(out_xv_raw)
+            !isfinite(out_xv_raw)
             || !isfinite(out_e1)
             || !isfinite(out_z2)
             || !isfinite(out_z3)
@@ -169,10 +166,6 @@ int swing_arm_step(swing_arm_state *s, const swing_arm_real ref[4], const swing_
             || !isfinite(out_alpha3)
             || !isfinite(out_theta_next1)
             || !isfinite(out_theta_next2)
-            || !isfinite(out_theta_next3)
-            || !isfinite(out_theta_next4)
-            || !isfinite(out_theta_next5)
-            || !isfinite(out_theta_next6)
         ) {
             swing_arm_keep_state(s->theta_hat);
             swing_arm_fault_outputs(xv, diag);

@@ -27,8 +27,8 @@ OUTPUTS = ("xv", "xv_raw", "e1", "z2", "z3", "alpha2", "alpha3", )
 STATUS_NONFINITE_INPUT = 1  # an input was NaN or infinite; xv = 0, state kept
 STATUS_NUMERIC_FAULT = 16  # the law gave a non-finite value; xv = 0, state kept
 STATUS_STROKE_CLAMP = 2  # x1 outside the stroke; h1, h2 taken at the stroke end
-STATUS_XV_SATURATED = 4  # |xv_raw| > xv_max; xv clamped
 STATUS_THETA_CLAMPED = 8  # theta_hat outside its bounds; projected before use
+STATUS_XV_SATURATED = 4  # |xv_raw| > xv_max; xv clamped
 _INPUT_FLAGS = 10
 
 
@@ -40,6 +40,11 @@ def _min(a, b):
 def _max(a, b):
     """max(a, b), NaN if either is NaN."""
     return b if (b > a or b != b) else a
+
+
+def _clamp(value, lo, hi):
+    """value clamped to [lo, hi]; NaN stays NaN."""
+    return lo if value < lo else hi if value > hi else value
 
 
 def _safe_state(theta_hat):
@@ -54,15 +59,20 @@ def step(ref, y, theta_hat):
     if not all(math.isfinite(v) for v in inputs):
         return (0.0,) * len(OUTPUTS) + (_safe_state(theta_hat), STATUS_NONFINITE_INPUT)
     x1d, dx1d, ddx1d, dddx1d, x1, x2, P1, P2, theta1, theta2, theta3, theta4, theta5, theta6 = map(float, inputs)
+    status = 0
+    if (x1 > 0.2) or (x1 < -0.2):
+        status |= STATUS_STROKE_CLAMP
+    if (theta1 > 5.6924) or (theta2 > 5.0) or (theta3 > 1.2013) or (theta4 > 1.0) or (theta5 > 1.0) or (theta6 > 1.0) or (theta1 < 0.94873) or (theta2 < -5.0) or (theta3 < 0.24026) or (theta4 < 0.0) or (theta5 < 0.0) or (theta6 < 0.0):
+        status |= STATUS_THETA_CLAMPED
     try:
-        # Total ops: 112 (1094 before CSE)
-        x1_c = _min(0.2, _max(-0.2, x1))
-        theta1_c = _min(5.6924, _max(0.94873, theta1))
-        theta2_c = _min(5.0, _max(-5.0, theta2))
-        theta3_c = _min(1.2013, _max(0.24026, theta3))
-        theta4_c = _min(1.0, _max(0.0, theta4))
-        theta5_c = _min(1.0, _max(0.0, theta5))
-        theta6_c = _min(1.0, _max(0.0, theta6))
+        # Total ops: 111 (1110 before CSE)
+        x1_c = _clamp(x1, -0.2, 0.2)
+        theta1_c = _clamp(theta1, 0.94873, 5.6924)
+        theta2_c = _clamp(theta2, -5.0, 5.0)
+        theta3_c = _clamp(theta3, 0.24026, 1.2013)
+        theta4_c = _clamp(theta4, 0.0, 1.0)
+        theta5_c = _clamp(theta5, 0.0, 1.0)
+        theta6_c = _clamp(theta6, 0.0, 1.0)
         x3 = 3.5606195478013176e-07*P1
         x4 = 3.5606195478013176e-07*P2
         e1 = x1 - x1d
@@ -72,16 +82,13 @@ def step(ref, y, theta_hat):
         q = _tmp0*(-theta2_c + x2eq_dot)
         alpha2 = q - 20.026772632888175*z2
         _tmp1 = 0.5273427552839318*x4
-        P_load = -_tmp1 + x3
-        x2dot_hat = P_load*theta1_c + theta2_c
-        _tmp2 = 19.0*_tmp0
-        d_q_d_x2 = -_tmp2
-        d_alpha2_d_x2 = d_q_d_x2 - 20.026772632888175
-        d_q_d_dx1d = _tmp2
-        d_alpha2_d_dx1d = d_q_d_dx1d + 20.026772632888175
-        d_q_d_ddx1d = _tmp0
-        dalpha2_dt = d_alpha2_d_dx1d*ddx1d + d_q_d_ddx1d*dddx1d + 380.50868002487533*dx1d
-        alpha2dot_c = d_alpha2_d_x2*x2dot_hat + dalpha2_dt - 380.50868002487533*x2
+        net_force = -_tmp1 + x3
+        x2dot_hat = net_force*theta1_c + theta2_c
+        d_alpha2_d_x2eq_dot = _tmp0
+        _tmp2 = 19.0*d_alpha2_d_x2eq_dot + 20.026772632888175
+        dalpha2_dx2 = -_tmp2
+        dalpha2_dt = _tmp2*ddx1d + d_alpha2_d_x2eq_dot*dddx1d + 380.50868002487533*dx1d
+        alpha2dot_c = dalpha2_dt + dalpha2_dx2*x2dot_hat - 380.50868002487533*x2
         z3 = -_tmp1 - alpha2 + x3
         h1 = 0.0007660966729609269/(0.002026834656*x1_c + 0.0004994777107199999)
         h2 = 0.0007660966729609269/(0.0009066962511199997 - 0.001068836572*x1_c)
@@ -91,8 +98,8 @@ def step(ref, y, theta_hat):
         leak_1 = h1*x3
         leak_2 = _tmp1*h2
         alpha3a = (alpha2dot_c + flow_x2*theta3_c + leak_1*theta5_c - leak_2*theta6_c + leak_tm*theta4_c - theta1_c*z2)/theta3_c
-        phi3_1 = -P_load*d_alpha2_d_x2 + z2
-        phi3_2 = -d_alpha2_d_x2
+        phi3_1 = -dalpha2_dx2*net_force + z2
+        phi3_2 = -dalpha2_dx2
         alpha3 = alpha3a - 79.08099558811287*z3
         _tmp4 = (alpha3 >= 0.0)
         g3 = math.sqrt(_max(0.024549607595400976, (2.4549607595400973 - x3 if _tmp4 else x3)))
@@ -101,31 +108,26 @@ def step(ref, y, theta_hat):
         xv_raw = 0.08588*u
         tau_1 = phi3_1*z3 + q*z2
         tau_2 = phi3_2*z3 + z2
-        out_xv = _min(10.0, _max(-10.0, xv_raw))
+        out_xv = _clamp(xv_raw, -10.0, 10.0)
         out_xv_raw = xv_raw
         out_e1 = e1
         out_z2 = z2
         out_z3 = z3
         out_alpha2 = alpha2
         out_alpha3 = alpha3
-        out_theta_next1 = _min(5.6924, _max(0.94873, 1e-05*tau_1 + theta1_c))
-        out_theta_next2 = _min(5.0, _max(-5.0, 8e-05*tau_2 + theta2_c))
+        out_theta_next1 = _clamp(1e-05*tau_1 + theta1_c, 0.94873, 5.6924)
+        out_theta_next2 = _clamp(8e-05*tau_2 + theta2_c, -5.0, 5.0)
         out_theta_next3 = theta3_c
         out_theta_next4 = theta4_c
         out_theta_next5 = theta5_c
         out_theta_next6 = theta6_c
-        status = 0
-        if (x1 > 0.2) or (x1 < -0.2):
-            status |= STATUS_STROKE_CLAMP
         if (abs(xv_raw) > 10.0):
             status |= STATUS_XV_SATURATED
-        if (theta1 > 5.6924) or (theta2 > 5.0) or (theta3 > 1.2013) or (theta4 > 1.0) or (theta5 > 1.0) or (theta6 > 1.0) or (theta1 < 0.94873) or (theta2 < -5.0) or (theta3 < 0.24026) or (theta4 < 0.0) or (theta5 < 0.0) or (theta6 < 0.0):
-            status |= STATUS_THETA_CLAMPED
         outputs = (out_xv, out_xv_raw, out_e1, out_z2, out_z3, out_alpha2, out_alpha3, )
         theta_next = (out_theta_next1, out_theta_next2, out_theta_next3, out_theta_next4, out_theta_next5, out_theta_next6, )
-        finite = all(math.isfinite(v) for v in outputs + theta_next)
+        finite = all(math.isfinite(v) for v in (out_xv_raw, out_e1, out_z2, out_z3, out_alpha2, out_alpha3, out_theta_next1, out_theta_next2, ))
     except (ArithmeticError, ValueError):
-        status, finite = 0, False
+        finite = False
     if not finite:
         status = STATUS_NUMERIC_FAULT | (status & _INPUT_FLAGS)
         return (0.0,) * len(OUTPUTS) + (_safe_state(theta_hat), status)
@@ -146,13 +148,13 @@ def step_batch(ref, y, theta_hat):
     clean = numpy.where(finite_in[:, None], inputs, 0.0)
     x1d, dx1d, ddx1d, dddx1d, x1, x2, P1, P2, theta1, theta2, theta3, theta4, theta5, theta6 = clean.T
     with numpy.errstate(all="ignore"):
-        x1_c = numpy.minimum(0.2, numpy.maximum(-0.2, x1))
-        theta1_c = numpy.minimum(5.6924, numpy.maximum(0.94873, theta1))
-        theta2_c = numpy.minimum(5.0, numpy.maximum(-5.0, theta2))
-        theta3_c = numpy.minimum(1.2013, numpy.maximum(0.24026, theta3))
-        theta4_c = numpy.minimum(1.0, numpy.maximum(0.0, theta4))
-        theta5_c = numpy.minimum(1.0, numpy.maximum(0.0, theta5))
-        theta6_c = numpy.minimum(1.0, numpy.maximum(0.0, theta6))
+        x1_c = numpy.clip(x1, -0.2, 0.2)
+        theta1_c = numpy.clip(theta1, 0.94873, 5.6924)
+        theta2_c = numpy.clip(theta2, -5.0, 5.0)
+        theta3_c = numpy.clip(theta3, 0.24026, 1.2013)
+        theta4_c = numpy.clip(theta4, 0.0, 1.0)
+        theta5_c = numpy.clip(theta5, 0.0, 1.0)
+        theta6_c = numpy.clip(theta6, 0.0, 1.0)
         x3 = 3.5606195478013176e-07*P1
         x4 = 3.5606195478013176e-07*P2
         e1 = x1 - x1d
@@ -162,16 +164,13 @@ def step_batch(ref, y, theta_hat):
         q = _tmp0*(-theta2_c + x2eq_dot)
         alpha2 = q - 20.026772632888175*z2
         _tmp1 = 0.5273427552839318*x4
-        P_load = -_tmp1 + x3
-        x2dot_hat = P_load*theta1_c + theta2_c
-        _tmp2 = 19.0*_tmp0
-        d_q_d_x2 = -_tmp2
-        d_alpha2_d_x2 = d_q_d_x2 - 20.026772632888175
-        d_q_d_dx1d = _tmp2
-        d_alpha2_d_dx1d = d_q_d_dx1d + 20.026772632888175
-        d_q_d_ddx1d = _tmp0
-        dalpha2_dt = d_alpha2_d_dx1d*ddx1d + d_q_d_ddx1d*dddx1d + 380.50868002487533*dx1d
-        alpha2dot_c = d_alpha2_d_x2*x2dot_hat + dalpha2_dt - 380.50868002487533*x2
+        net_force = -_tmp1 + x3
+        x2dot_hat = net_force*theta1_c + theta2_c
+        d_alpha2_d_x2eq_dot = _tmp0
+        _tmp2 = 19.0*d_alpha2_d_x2eq_dot + 20.026772632888175
+        dalpha2_dx2 = -_tmp2
+        dalpha2_dt = _tmp2*ddx1d + d_alpha2_d_x2eq_dot*dddx1d + 380.50868002487533*dx1d
+        alpha2dot_c = dalpha2_dt + dalpha2_dx2*x2dot_hat - 380.50868002487533*x2
         z3 = -_tmp1 - alpha2 + x3
         h1 = 0.0007660966729609269/(0.002026834656*x1_c + 0.0004994777107199999)
         h2 = 0.0007660966729609269/(0.0009066962511199997 - 0.001068836572*x1_c)
@@ -181,8 +180,8 @@ def step_batch(ref, y, theta_hat):
         leak_1 = h1*x3
         leak_2 = _tmp1*h2
         alpha3a = (alpha2dot_c + flow_x2*theta3_c + leak_1*theta5_c - leak_2*theta6_c + leak_tm*theta4_c - theta1_c*z2)/theta3_c
-        phi3_1 = -P_load*d_alpha2_d_x2 + z2
-        phi3_2 = -d_alpha2_d_x2
+        phi3_1 = -dalpha2_dx2*net_force + z2
+        phi3_2 = -dalpha2_dx2
         alpha3 = alpha3a - 79.08099558811287*z3
         _tmp4 = (alpha3 >= 0.0)
         g3 = numpy.sqrt(numpy.maximum(0.024549607595400976, numpy.where(_tmp4, 2.4549607595400973 - x3, x3)))
@@ -191,26 +190,34 @@ def step_batch(ref, y, theta_hat):
         xv_raw = 0.08588*u
         tau_1 = phi3_1*z3 + q*z2
         tau_2 = phi3_2*z3 + z2
-        out_xv = numpy.broadcast_to(numpy.minimum(10.0, numpy.maximum(-10.0, xv_raw)), (n,))
+        out_xv = numpy.broadcast_to(numpy.clip(xv_raw, -10.0, 10.0), (n,))
         out_xv_raw = numpy.broadcast_to(xv_raw, (n,))
         out_e1 = numpy.broadcast_to(e1, (n,))
         out_z2 = numpy.broadcast_to(z2, (n,))
         out_z3 = numpy.broadcast_to(z3, (n,))
         out_alpha2 = numpy.broadcast_to(alpha2, (n,))
         out_alpha3 = numpy.broadcast_to(alpha3, (n,))
-        out_theta_next1 = numpy.broadcast_to(numpy.minimum(5.6924, numpy.maximum(0.94873, 1e-05*tau_1 + theta1_c)), (n,))
-        out_theta_next2 = numpy.broadcast_to(numpy.minimum(5.0, numpy.maximum(-5.0, 8e-05*tau_2 + theta2_c)), (n,))
+        out_theta_next1 = numpy.broadcast_to(numpy.clip(1e-05*tau_1 + theta1_c, 0.94873, 5.6924), (n,))
+        out_theta_next2 = numpy.broadcast_to(numpy.clip(8e-05*tau_2 + theta2_c, -5.0, 5.0), (n,))
         out_theta_next3 = numpy.broadcast_to(theta3_c, (n,))
         out_theta_next4 = numpy.broadcast_to(theta4_c, (n,))
         out_theta_next5 = numpy.broadcast_to(theta5_c, (n,))
         out_theta_next6 = numpy.broadcast_to(theta6_c, (n,))
     status = numpy.zeros(n, dtype=numpy.int64)
     status |= numpy.where(((x1 > 0.2) | (x1 < -0.2)), STATUS_STROKE_CLAMP, 0)
-    status |= numpy.where((abs(xv_raw) > 10.0), STATUS_XV_SATURATED, 0)
     status |= numpy.where(((theta1 > 5.6924) | (theta2 > 5.0) | (theta3 > 1.2013) | (theta1 < 0.94873) | (theta2 < -5.0) | (theta3 < 0.24026) | (theta4 > 1.0) | (theta5 > 1.0) | (theta6 > 1.0) | (theta4 < 0.0) | (theta5 < 0.0) | (theta6 < 0.0)), STATUS_THETA_CLAMPED, 0)
+    status |= numpy.where((abs(xv_raw) > 10.0), STATUS_XV_SATURATED, 0)
     outputs = numpy.stack([out_xv, out_xv_raw, out_e1, out_z2, out_z3, out_alpha2, out_alpha3, ])
     theta_next = numpy.stack([out_theta_next1, out_theta_next2, out_theta_next3, out_theta_next4, out_theta_next5, out_theta_next6, ], axis=1)
-    finite_out = numpy.isfinite(outputs).all(axis=0) & numpy.isfinite(theta_next).all(axis=1)
+    finite_out = numpy.ones(n, dtype=bool)
+    finite_out &= numpy.isfinite(out_xv_raw)
+    finite_out &= numpy.isfinite(out_e1)
+    finite_out &= numpy.isfinite(out_z2)
+    finite_out &= numpy.isfinite(out_z3)
+    finite_out &= numpy.isfinite(out_alpha2)
+    finite_out &= numpy.isfinite(out_alpha3)
+    finite_out &= numpy.isfinite(out_theta_next1)
+    finite_out &= numpy.isfinite(out_theta_next2)
     ok = finite_in & finite_out
     raw = theta_hat
     safe = numpy.where(numpy.isfinite(raw), numpy.clip(raw, THETA_MIN, THETA_MAX), THETA0)

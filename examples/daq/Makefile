@@ -1,0 +1,63 @@
+# The generated controller in a fixed-rate DAQ loop, on a simulated cylinder (see README.md).
+#
+#   make        generate the controller and the plant into build/, compile build/daq
+#   make run    run SECONDS (default 10) of control; the last stdout line is the JSON summary
+#
+# To run on hardware, replace hal_sim.c by your board's HAL and drop the plant (HAL_SRC, HAL_HDR).
+
+ROOT    := ../..
+ARCGEN  ?= $(ROOT)/.venv/bin/arcgen
+PYTHON  ?= $(ROOT)/.venv/bin/python
+MODEL   ?= ../swing_arm.yaml
+NAME    := swing_arm
+BUILD   := build
+SECONDS ?= 10
+# --rt: lock memory and run under SCHED_FIFO when permitted (a warning otherwise); RUNFLAGS= to skip.
+RUNFLAGS ?= --rt
+
+CC      ?= cc
+CFLAGS  ?= -O2
+WARN    := -std=c99 -pedantic -Wall -Wextra -Wshadow -Wdouble-promotion -Wfloat-conversion \
+           -Wmissing-prototypes -Wstrict-prototypes -Werror
+DEFS    := -D_POSIX_C_SOURCE=200809L
+LDLIBS  := -lm
+
+CONTROLLER := $(BUILD)/$(NAME)
+PLANT      := $(BUILD)/$(NAME)_plant
+# The generator itself: regenerate when it changes.
+GENERATOR  := $(wildcard $(ROOT)/arcgen/*.py $(ROOT)/arcgen/*/*.py $(ROOT)/templates/c/*.j2)
+
+# The hardware layer: the simulated cylinder. For a board: HAL_SRC := hal_myboard.c, HAL_HDR :=
+HAL_SRC := hal_sim.c $(PLANT)/$(NAME)_plant.c
+HAL_HDR := $(PLANT)/$(NAME)_plant.h
+SRC     := daq_main.c trajectory.c $(CONTROLLER)/$(NAME).c $(HAL_SRC)
+HDR     := hal.h trajectory.h $(BUILD)/daq_config.h $(CONTROLLER)/$(NAME).h $(HAL_HDR)
+
+.PHONY: all run clean
+
+all: $(BUILD)/daq
+
+run: all
+	@$(BUILD)/daq --seconds $(SECONDS) $(RUNFLAGS)
+
+# Controller: arcgen build writes build/swing_arm/ (C, Python, IR, manifest) atomically.
+$(CONTROLLER)/manifest.json: $(MODEL) $(GENERATOR)
+	$(ARCGEN) build $(MODEL) --out $(BUILD)
+$(CONTROLLER)/$(NAME).c $(CONTROLLER)/$(NAME).h: $(CONTROLLER)/manifest.json ;
+
+# Plant: the same model file's cylinder (1)-(3) with valve dynamics, build/swing_arm_plant/.
+$(PLANT)/manifest.json: $(MODEL) $(GENERATOR)
+	$(ARCGEN) plant $(MODEL) --out $(BUILD)
+$(PLANT)/$(NAME)_plant.c $(PLANT)/$(NAME)_plant.h: $(PLANT)/manifest.json ;
+
+# The sample period Ts, from the controller's manifest.
+$(BUILD)/daq_config.h: $(CONTROLLER)/manifest.json
+	$(PYTHON) -c 'import json, sys; c = json.load(open(sys.argv[1]))["constants"]; \
+	print("/* From %s; written by examples/daq/Makefile. */\n#define DAQ_TS_S %r" % (sys.argv[1], c["Ts"]))' \
+	$< > $@.tmp && mv $@.tmp $@
+
+$(BUILD)/daq: $(SRC) $(HDR)
+	$(CC) $(WARN) $(DEFS) $(CFLAGS) -I. -I$(BUILD) -I$(CONTROLLER) -I$(PLANT) -o $@ $(SRC) $(LDLIBS)
+
+clean:
+	rm -rf $(BUILD)
