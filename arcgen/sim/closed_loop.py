@@ -15,25 +15,29 @@ import numpy as np
 
 from arcgen.model import PlantParams
 from arcgen.sim.controllers import Controller
-from arcgen.sim.plant import Plant, PlantConfig
+from arcgen.sim.plant import STATE_SIZE, Plant, PlantConfig
 from arcgen.sim.sensors import SensorConfig, Sensors
 from arcgen.sim.trajectory import Trajectory
 
 
 @dataclass(frozen=True)
 class Run:
-    """One simulation: which experiment, which controller (a key of the controllers mapping)."""
+    """One simulation: which experiment, which controller (a key of the controllers mapping).
+
+    The cylinder starts at rest at `x0`, by default where the reference starts.
+    """
 
     experiment: str
     controller: str
     trajectory: Trajectory
     plant: PlantConfig
     seed: int
+    x0: float | None = None
 
 
 @dataclass(frozen=True)
 class RunLog:
-    """A run's samples. State columns: x1, x2, P1, P2, spool xs (true values)."""
+    """A run's samples; `state` columns are those of the plant state (true values)."""
 
     run: Run
     t: np.ndarray
@@ -61,29 +65,29 @@ def simulate(
     progress: Callable[[float], None] | None = None,
 ) -> list[RunLog]:
     """Simulate all runs together and return their logs in the order given."""
-    lengths = [int(round(r.trajectory.duration / dt)) + 1 for r in runs]
+    lengths = [round(r.trajectory.duration / dt) + 1 for r in runs]
     n_steps = max(lengths)
     t = np.arange(n_steps) * dt
     ref = np.stack([r.trajectory.evaluate(t) for r in runs])  # (R, N, 4)
     plant = Plant(geometry, [r.plant for r in runs])
     sense = Sensors(sensors, dt, n_steps, [r.seed for r in runs])
-    groups: dict[str, np.ndarray] = {}
+    rows_of: dict[str, list[int]] = {}
     for i, r in enumerate(runs):
-        groups.setdefault(r.controller, []).append(i)
-    groups = {name: np.array(rows) for name, rows in groups.items()}
+        rows_of.setdefault(r.controller, []).append(i)
+    groups = {name: np.array(rows) for name, rows in rows_of.items()}
     for name, rows in groups.items():
         controllers[name].reset(len(rows))
     adaptive = {name for name in groups if getattr(controllers[name], "theta", None) is not None}
 
     n = len(runs)
-    states = np.empty((n, n_steps, 5))
+    states = np.empty((n, n_steps, STATE_SIZE))
     measured = np.empty((n, n_steps, 4))
     commands = np.empty((n, n_steps))
     thetas = np.full((n, n_steps, 6), np.nan)
     zs = np.full((n, n_steps, 2), np.nan)
     u = np.zeros(n)
     frozen = np.zeros(n, dtype=bool)
-    state = plant.initial_state(ref[:, 0, 0])
+    state = plant.initial_state(np.array([ref[i, 0, 0] if r.x0 is None else r.x0 for i, r in enumerate(runs)]))
     report_every = max(1, n_steps // 20)
     for k in range(n_steps):
         y = sense.measure(k, state)
@@ -94,7 +98,7 @@ def simulate(
                 thetas[rows, k] = controller.theta
                 zs[rows, k, 0] = controller.last.z2
                 zs[rows, k, 1] = controller.last.z3
-        states[:, k] = state[:5].T
+        states[:, k] = state.T
         measured[:, k] = y
         commands[:, k] = u
         advanced = plant.advance(k * dt, state, u, dt)
@@ -113,7 +117,7 @@ def simulate(
         status = getattr(controllers[r.controller], "status", None)
         row_status = 0
         if status is not None:
-            row_status = int(status[list(groups[r.controller]).index(i)])
+            row_status = int(status[rows_of[r.controller].index(i)])
         logs.append(RunLog(
             run=r, t=t[:m], ref=ref[i, :m], state=states[i, :m], y=measured[i, :m], xv=commands[i, :m],
             theta=thetas[i, :m] if is_adaptive else None, z=zs[i, :m] if is_adaptive else None,

@@ -8,10 +8,13 @@ The same class runs the DRC: the step function built with Γ = 0 (`drc_variant`)
 from __future__ import annotations
 
 import dataclasses
+from pathlib import Path
 from typing import Any, Protocol
 
 import numpy as np
 
+import arcgen
+from arcgen.build import build
 from arcgen.model import ModelSpec
 
 
@@ -55,3 +58,8 @@ def drc_variant(spec: ModelSpec) -> ModelSpec:
     theta = tuple(dataclasses.replace(t, gamma=0.0) for t in controller.theta)
     return dataclasses.replace(spec, name=spec.name + "_drc",
                                controller=dataclasses.replace(controller, theta=theta))
+
+
+def generated_step(spec: ModelSpec, out_dir: Path, backend: str) -> arcgen.StepFunction:
+    """Build the model's generated code into `out_dir` and load it with the given backend."""
+    return arcgen.load(build(spec, out_dir).path, backend=backend)

@@ -1,17 +1,23 @@
 """The true cylinder: equations (1)–(3) with parameters the controller does not know.
 
-State per run (rows of shape (R,)): x1 [m], x2 [m/s], P1, P2 [Pa, the model's pressures, gauge
-when Pr = 0], spool position xs [V] and its rate [V/s]. Forces, in (1):
-  m·ẍ = A1·P1 − A2·P2 − b·ẋ − F_fc(ẋ) + F_stop + m·(dn + d̃(t)),
-  F_fc(v) = (Fc + (Fs − Fc)·exp(−(v/vs)²))·tanh(v/v_smooth)   (Stribeck; Fs = Fc: Coulomb).
-Chambers, (2), with the effective bulk modulus β(P) of `bulk_modulus`, and flows (3) through
-the spool opening xv = clamp(xs, ±xv_limit). The spool follows the command u as a second-order
-lag (ωv, ζv), or xv = u when the valve is ideal.
+State per run, rows of shape (R,) stacked as (7, R): x1 [m], x2 [m/s], P1, P2 [Pa, the model's
+pressures, gauge when Pr = 0], spool position xs [V], its rate [V/s] (second-order valve only),
+and the friction's bristle deflection zf [m] (LuGre only). Load, (1):
+  m·ẍ = A1·P1 − A2·P2 − F_f + F_stop + m·(dn + d̃(t)),
+with the friction F_f either
+  - "smooth": b·v + g(v)·tanh(v/v_smooth), a static law without stiction (the controller's own
+    model when Fs = Fc and v_smooth = v_c), or
+  - "lugre": the LuGre model, which has true stiction and pre-sliding:
+    żf = v − σ0·|v|·zf/g(v),  F_f = σ0·zf + σ1·żf + b·v,
+where g(v) = Fc + (Fs − Fc)·exp(−(v/vs)²) is the Stribeck curve. Chambers, (2), with the
+effective bulk modulus β(P) of `Plant.bulk_modulus`, and flows (3) through the spool opening
+xv = clamp(xs, ±xv_limit). The spool follows the command u as a first-order lag (bandwidth ωv)
+or a second-order one (ωv, ζv), or xv = u when the valve is ideal.
 
 `PlantConfig.realistic` is the swing arm as simulated for the paper's experiment;
 `PlantConfig.ideal` has exactly the structure of the controller's model (6) — constant βe, the
-square-root orifice law, tanh Coulomb friction with the controller's v_c, no valve dynamics,
-no end stops — with parameter values and a disturbance of one's choosing (Theorem 1).
+square-root orifice law, the controller's friction model, no valve dynamics, no end stops — with
+parameter values and a disturbance of one's choosing (Theorem 1).
 """
 
 from __future__ import annotations
@@ -29,23 +35,28 @@ P_VAPOUR = 2.0e3  # Pa absolute: the oil cavitates below this; chamber pressures
 POLYTROPIC = 1.4  # entrained air compresses adiabatically
 STOP_STIFFNESS = 1.0e8  # N/m, end stops of the realistic cylinder
 STOP_DAMPING_RATIO = 0.7
+FRICTION_MODELS = ("smooth", "lugre")
+STATE_SIZE = 7
 
 
 @dataclass(frozen=True)
 class PlantConfig:
-    """True parameters of one run; SI units (N·s/m, N, m³/(s·Pa), Pa, m³/(s·V·√Pa), Hz, V).
+    """True parameters of one run; SI units (N·s/m, N, N/m, m³/(s·Pa), Pa, m³/(s·V·√Pa), Hz, V).
 
     Numerical fields may differ between the runs of one batch; the structural choices
-    (`valve_hz` None or not, `air_fraction` zero or not, `p_laminar` zero or not, `end_stops`)
-    must be the same.
+    (`friction`, `valve_order`, `substeps`, and whether `valve_hz`, `air_fraction`,
+    `p_laminar`, `end_stops` are used) must be the same.
     """
 
     mass: float
+    friction: str = "smooth"
     b: float = 0.0
     Fc: float = 0.0
     Fs: float = 0.0
     v_stribeck: float = 0.01
     v_smooth: float = 1.0e-3
+    sigma0: float = 0.0
+    sigma1: float = 0.0
     Ctm: float = 0.0
     Cem1: float = 0.0
     Cem2: float = 0.0
@@ -56,7 +67,7 @@ class PlantConfig:
     p_laminar: float = 0.0
     valve_hz: float | None = None
     valve_damping: float = 0.7
-    valve_order: int = 2
+    valve_order: int = 1
     xv_limit: float = 10.0
     end_stops: bool = False
     dn: float = 0.0
@@ -64,22 +75,34 @@ class PlantConfig:
     disturbance_hz: float = 0.0
     substeps: int = 4
 
+    def __post_init__(self) -> None:
+        if self.friction not in FRICTION_MODELS:
+            raise ValueError(f"friction must be one of {', '.join(FRICTION_MODELS)}, got {self.friction!r}")
+        if self.friction == "lugre" and min(self.Fc, self.Fs, self.sigma0) <= 0.0:
+            raise ValueError("LuGre friction needs Fc, Fs and sigma0 > 0")
+        if self.valve_order not in (1, 2):
+            raise ValueError(f"valve_order must be 1 or 2, got {self.valve_order}")
+
     @classmethod
     def realistic(cls, spec: ModelSpec, mass: float) -> PlantConfig:
         """The simulated swing arm: every value here is an assumption stated in the report.
 
-        Friction: Stribeck with Fc = 300 N, Fs = 450 N (vs = 10 mm/s) and b = 2000 N·s/m
-        (about 2 %, 3 % and 4–6 % of the 14 kN full-pressure force); internal leakage
-        Ctm = 2e-13 m³/(s·Pa) (0.06 l/min at 5 MPa), external 1e-14; oil and hoses 2.4e8 Pa
-        (11 % below the nominal βe) with 1 % entrained air at atmospheric pressure; a laminar
-        orifice region below 10 kPa; the servovalve as a 10 Hz, ζ = 0.7 second-order lag with the
-        spool travel limited to the ±10 V command range; flow gains as identified (nominal).
+        Friction (LuGre): Fc = 200 N, Fs = 300 N, vs = 10 mm/s, b = 1000 N·s/m, bristle
+        stiffness σ0 = 2e6 N/m (150 µm of pre-sliding at breakaway), σ1 = 2000 N·s/m. The paper's
+        fast move retracts at 0.3 m/s, which at Ps = 1000 psi leaves about 760 N of piston force
+        for friction with the valve fully open; the paper reports that move as near but within
+        the limits, so the friction at 0.3 m/s (500 N here) must be below that.
+        Leakage: internal Ctm = 2e-13 m³/(s·Pa) (0.06 l/min at 5 MPa), external 1e-14.
+        Bulk modulus: oil and hoses 2.4e8 Pa (11 % below the nominal βe) with 1 % entrained air
+        at atmospheric pressure. Orifices: laminar below 10 kPa. Servovalve: a first-order lag
+        with a 10 Hz bandwidth (the paper's dynamic test), spool travel limited to the ±10 V
+        command range; flow gains as identified (the nominal kq1, kq2).
         """
         return cls(
-            mass=mass, b=2000.0, Fc=300.0, Fs=450.0, v_stribeck=0.01, v_smooth=1.0e-3,
-            Ctm=2.0e-13, Cem1=1.0e-14, Cem2=1.0e-14, beta_e=2.4e8, air_fraction=0.01,
-            kq1=spec.plant.kq1, kq2=spec.plant.kq2, p_laminar=1.0e4, valve_hz=10.0,
-            valve_damping=0.7, xv_limit=spec.controller.xv_max, end_stops=True, substeps=4,
+            mass=mass, friction="lugre", b=1000.0, Fc=200.0, Fs=300.0, v_stribeck=0.01,
+            sigma0=2.0e6, sigma1=2.0e3, Ctm=2.0e-13, Cem1=1.0e-14, Cem2=1.0e-14, beta_e=2.4e8,
+            air_fraction=0.01, kq1=spec.plant.kq1, kq2=spec.plant.kq2, p_laminar=1.0e4,
+            valve_hz=10.0, valve_order=1, xv_limit=spec.controller.xv_max, end_stops=True, substeps=3,
         )
 
     @classmethod
@@ -95,15 +118,17 @@ class PlantConfig:
     ) -> PlantConfig:
         """A plant with exactly the structure of (6): only the parameter values may differ.
 
-        Friction, leakage and flow gains are the model's (b, Fc·tanh(x2/v_c), Ctm, Cem1, Cem2,
-        kq1, kq2); `mass` and `beta_e` default to the model's; `dn` is θ2 and the disturbance
-        d̃(t) = disturbance·sin(2π·disturbance_hz·t) [m/s²] (|d̃| ≤ δd needs disturbance ≤ δd).
+        Friction, leakage and flow gains are the model's (b·x2 + Fc·tanh(x2/v_c), Ctm, Cem1,
+        Cem2, kq1, kq2); `mass` and `beta_e` default to the model's; `dn` is θ2 and the
+        disturbance d̃(t) = disturbance·sin(2π·disturbance_hz·t) [m/s²] (|d̃| ≤ δd needs
+        disturbance ≤ δd).
         """
         p = spec.plant
         return cls(
-            mass=p.m if mass is None else mass, b=p.b, Fc=p.Fc, Fs=p.Fc, v_smooth=spec.controller.v_c,
-            Ctm=p.Ctm, Cem1=p.Cem1, Cem2=p.Cem2, beta_e=p.beta_e if beta_e is None else beta_e,
-            kq1=p.kq1, kq2=p.kq2, xv_limit=spec.controller.xv_max, dn=dn, disturbance=disturbance,
+            mass=p.m if mass is None else mass, friction="smooth", b=p.b, Fc=p.Fc, Fs=p.Fc,
+            v_smooth=spec.controller.v_c, Ctm=p.Ctm, Cem1=p.Cem1, Cem2=p.Cem2,
+            beta_e=p.beta_e if beta_e is None else beta_e, kq1=p.kq1, kq2=p.kq2,
+            xv_limit=spec.controller.xv_max, dn=dn, disturbance=disturbance,
             disturbance_hz=disturbance_hz, substeps=substeps,
         )
 
@@ -112,7 +137,9 @@ class PlantConfig:
         return asdict(self)
 
 
-STRUCTURAL = ("valve_hz", "air_fraction", "p_laminar", "end_stops")
+STRUCTURAL = ("friction", "valve_order", "substeps")
+SWITCHES = ("valve_hz", "air_fraction", "p_laminar", "end_stops")
+NOT_NUMERIC = STRUCTURAL + ("end_stops",)
 
 
 class Plant:
@@ -122,16 +149,17 @@ class Plant:
         if not configs:
             raise ValueError("no plant configurations")
         for name in STRUCTURAL:
-            kinds = {_structure(getattr(c, name)) for c in configs}
-            if len(kinds) > 1:
-                raise ValueError(f"runs of one batch must agree on whether {name} is used")
-        for name in ("substeps", "valve_order"):
             if len({getattr(c, name) for c in configs}) > 1:
                 raise ValueError(f"runs of one batch must use the same {name}")
+        for name in SWITCHES:
+            if len({getattr(c, name) not in (None, False, 0.0) for c in configs}) > 1:
+                raise ValueError(f"runs of one batch must agree on whether {name} is used")
         first = configs[0]
+        g = geometry
         self.geometry = geometry
         self.n = len(configs)
         self.substeps = first.substeps
+        self.lugre = first.friction == "lugre"
         self.ideal_valve = first.valve_hz is None
         self.first_order_valve = first.valve_order == 1
         self.constant_beta = first.air_fraction == 0.0
@@ -139,17 +167,23 @@ class Plant:
         self.end_stops = first.end_stops
         self.disturbed = any(c.disturbance != 0.0 for c in configs)
         col = {f.name: np.array([float(getattr(c, f.name) or 0.0) for c in configs])
-               for f in fields(PlantConfig) if f.name not in ("end_stops", "substeps", "valve_order")}
-        self.mass = col["mass"]
+               for f in fields(PlantConfig) if f.name not in NOT_NUMERIC}
         self.inv_mass = 1.0 / col["mass"]
         self.b, self.Fc = col["b"], col["Fc"]
         self.Fs_extra = col["Fs"] - col["Fc"]
         self.inv_vstribeck = 1.0 / col["v_stribeck"]
-        self.inv_vsmooth = 1.0 / col["v_smooth"]
-        self.Ctm, self.Cem1, self.Cem2 = col["Ctm"], col["Cem1"], col["Cem2"]
+        self.inv_vsmooth = 1.0 / np.where(col["v_smooth"] > 0, col["v_smooth"], 1.0)
+        self.sigma0, self.sigma1 = col["sigma0"], col["sigma1"]
+        self.Ctm = col["Ctm"]
+        # Chamber quantities stacked as (2, R): row 0 the head end, row 1 the rod end.
+        self.Cem = np.stack((col["Cem1"], col["Cem2"]))
+        self.kq = np.stack((col["kq1"], col["kq2"]))
+        self.area = np.array([[g.A1], [g.A2]])
+        self.flow_sign = np.array([[1.0], [-1.0]])  # (2): Q1 enters chamber 1, Q2 leaves chamber 2
+        self.vh = np.array([[g.Vh1], [g.Vh2]])
+        self.rod_end = np.array([[False], [True]])
         self.beta = col["beta_e"]
         self.air = col["air_fraction"]
-        self.kq1, self.kq2 = col["kq1"], col["kq2"]
         self.p_lam2 = col["p_laminar"] ** 2
         wv = 2.0 * math.pi * col["valve_hz"]
         self.wv = wv
@@ -159,19 +193,16 @@ class Plant:
         self.dn = col["dn"]
         self.dist = col["disturbance"]
         self.dist_w = 2.0 * math.pi * col["disturbance_hz"]
-        self.stop_k = STOP_STIFFNESS
         self.stop_c = 2.0 * STOP_DAMPING_RATIO * np.sqrt(STOP_STIFFNESS * col["mass"])
 
     def initial_state(self, x0: np.ndarray) -> np.ndarray:
         """At rest at x0 with the valve centred and the piston forces balanced: P1·A1 = P2·A2,
         P1 + P2 = Ps + Pr (the pressures a critically lapped valve settles to at null)."""
         g = self.geometry
-        x0 = np.broadcast_to(np.asarray(x0, dtype=float), (self.n,))
         p2 = g.Pr + (g.Ps - g.Pr) * g.A1 / (g.A1 + g.A2)
-        p1 = g.A2 * p2 / g.A1
-        state = np.zeros((6, self.n))
-        state[0] = x0
-        state[2] = p1
+        state = np.zeros((STATE_SIZE, self.n))
+        state[0] = np.broadcast_to(np.asarray(x0, dtype=float), (self.n,))
+        state[2] = g.A2 * p2 / g.A1
         state[3] = p2
         return state
 
@@ -192,46 +223,55 @@ class Plant:
             return np.sqrt(np.maximum(dp, 0.0))
         return dp / np.sqrt(np.sqrt(dp * dp + self.p_lam2))
 
+    def friction(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Friction force F_f of the states (7, R) and the bristle rate żf (0 for "smooth")."""
+        v = s[1]
+        r = v * self.inv_vstribeck
+        stribeck = self.Fc + self.Fs_extra * np.exp(-r * r)
+        if not self.lugre:
+            return self.b * v + stribeck * np.tanh(v * self.inv_vsmooth), np.zeros_like(v)
+        zf = s[6]
+        dz = v - self.sigma0 * np.abs(v) * zf / stribeck
+        return self.sigma0 * zf + self.sigma1 * dz + self.b * v, dz
+
     def derivative(self, t: float, s: np.ndarray, u: np.ndarray) -> np.ndarray:
-        """ds/dt of the state (6, R) under the valve command u [V] (equations (1)–(3))."""
+        """ds/dt of the states (7, R) under the valve command u [V] (equations (1)–(3))."""
         g = self.geometry
-        x1, x2, p1, p2, xs, dxs = s
+        x1, x2 = s[0], s[1]
+        p = s[2:4]
         out = np.empty_like(s)
         if self.ideal_valve:
             xv = u
-            out[4] = 0.0
-            out[5] = 0.0
+            out[4:6] = 0.0
         elif self.first_order_valve:
-            xv = np.clip(xs, -self.xv_limit, self.xv_limit)
-            out[4] = self.wv * (u - xs)
+            xv = s[4]  # a first-order lag of a command within ±xv_limit stays within it
+            out[4] = self.wv * (u - xv)
             out[5] = 0.0
         else:
-            xv = np.clip(xs, -self.xv_limit, self.xv_limit)
+            xs, dxs = s[4], s[5]
+            xv = np.minimum(np.maximum(xs, -self.xv_limit), self.xv_limit)
             out[4] = dxs
             out[5] = self.wv2 * (u - xs) - self.two_zeta_wv * dxs
-        opening = xv >= 0.0
-        q1 = self.kq1 * xv * self._root(np.where(opening, g.Ps - p1, p1 - g.Pr))
-        q2 = self.kq2 * xv * self._root(np.where(opening, p2 - g.Pr, g.Ps - p2))
-        stribeck = self.Fc + self.Fs_extra * np.exp(-np.square(x2 * self.inv_vstribeck))
-        force = g.A1 * p1 - g.A2 * p2 - self.b * x2 - stribeck * np.tanh(x2 * self.inv_vsmooth)
+        # (3): for xv ≥ 0 chamber 1 sees Ps − P1 and chamber 2 P2 − Pr; for xv < 0 the reverse.
+        from_supply = (xv >= 0.0) != self.rod_end
+        q = self.kq * xv * self._root(np.where(from_supply, g.Ps - p, p - g.Pr))
+        friction, out[6] = self.friction(s)
+        force = g.A1 * p[0] - g.A2 * p[1] - friction
         if self.end_stops:
             lo, hi = g.stroke
-            depth = np.minimum(x1 - lo, 0.0) + np.maximum(x1 - hi, 0.0)
-            force -= np.where(depth != 0.0, self.stop_k * depth + self.stop_c * x2, 0.0)
+            if x1.min() < lo or x1.max() > hi:
+                depth = np.minimum(x1 - lo, 0.0) + np.maximum(x1 - hi, 0.0)
+                force -= np.where(depth != 0.0, STOP_STIFFNESS * depth + self.stop_c * x2, 0.0)
         acc = force * self.inv_mass + self.dn
         if self.disturbed:
             acc += self.dist * np.sin(self.dist_w * t)
-        cross = self.Ctm * (p1 - p2)
-        v1 = g.Vh1 + g.A1 * x1
-        v2 = g.Vh2 - g.A2 * x1
-        if self.constant_beta:
-            b1 = b2 = self.beta
-        else:
-            b1, b2 = self.bulk_modulus(p1), self.bulk_modulus(p2)
+        # (2): V1 = Vh1 + A1·x1, V2 = Vh2 − A2·x1; ±(Q − A·ẋ − Ctm·(P1 − P2)) − Cem·(P − Pr)
+        volume = self.vh + self.flow_sign * self.area * x1
+        net = self.flow_sign * (q - self.area * x2 - self.Ctm * (p[0] - p[1])) - self.Cem * (p - g.Pr)
+        beta = self.beta if self.constant_beta else self.bulk_modulus(p)
         out[0] = x2
         out[1] = acc
-        out[2] = b1 / v1 * (q1 - g.A1 * x2 - cross - self.Cem1 * (p1 - g.Pr))
-        out[3] = b2 / v2 * (-q2 + g.A2 * x2 + cross - self.Cem2 * (p2 - g.Pr))
+        out[2:4] = beta / volume * net
         return out
 
     def advance(self, t: float, s: np.ndarray, u: np.ndarray, dt: float) -> np.ndarray:
@@ -248,9 +288,3 @@ class Plant:
             if not self.constant_beta:
                 np.maximum(s[2:4], P_VAPOUR - P_ATM, out=s[2:4])
         return s
-
-
-def _structure(value: object) -> bool:
-    """Whether a structural option is switched on."""
-    return value is not None and value is not False and value != 0.0
-

@@ -4,7 +4,8 @@
   A/D over the stroke. The paper states a noise level "equivalent to 1 mm"; it is read here as a
   band of about ±0.5 mm, i.e. σ = 0.25 mm.
 - Velocity: as in the paper, the backward difference of the measured position, filtered by a
-  second-order Butterworth low-pass (bilinear transform, cut-off prewarped).
+  second-order Butterworth low-pass (bilinear transform, cut-off prewarped). The cut-off, 20 Hz,
+  is the one of `CUTOFFS` with the least velocity error on the fast move (`velocity_errors`).
 - Pressures: Gaussian noise and 12-bit quantisation over a 0–3000 psi (20.7 MPa) range.
 
 Noise is drawn per run from its own seed before the run starts, so a run sees the same noise
@@ -13,13 +14,18 @@ whatever batch it is simulated in; runs that share a seed see identical noise.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from arcgen.sim.plant import STATE_SIZE
+from arcgen.sim.trajectory import Trajectory
+
 PSI = 6894.757293168
+CUTOFFS = (10.0, 15.0, 20.0, 30.0, 40.0, 50.0, 70.0)  # Hz, candidates for the velocity filter
 
 
 @dataclass(frozen=True)
@@ -30,7 +36,7 @@ class SensorConfig:
     position_resolution: float = 0.4 / 4096
     pressure_noise: float = 20.0e3
     pressure_resolution: float = 3000.0 * PSI / 4096
-    velocity_cutoff_hz: float = 50.0
+    velocity_cutoff_hz: float = 20.0
     exact: bool = False
 
     @classmethod
@@ -91,3 +97,25 @@ class Sensors:
         self.z1 = b[1] * diff - a[1] * v + self.z2
         self.z2 = b[2] * diff - a[2] * v
         return np.stack((x, v, pressures[0], pressures[1]), axis=-1)
+
+
+def velocity_errors(trajectory: Trajectory, config: SensorConfig, dt: float, seed: int,
+                    cutoffs: Sequence[float]) -> dict[float, float]:
+    """RMS error [m/s] of the velocity estimate for each filter cut-off [Hz].
+
+    The cylinder is taken to follow the reference exactly, so the error is the estimator's own:
+    noise let through plus the lag of the filter. Used to choose the cut-off without reference
+    to any controller (the one with the least error on the fast move).
+    """
+    t = np.arange(round(trajectory.duration / dt) + 1) * dt
+    ref = trajectory.evaluate(t)
+    state = np.zeros((STATE_SIZE, 1))
+    out = {}
+    for cutoff in cutoffs:
+        sensors = Sensors(dataclasses.replace(config, velocity_cutoff_hz=cutoff), dt, len(t), [seed])
+        estimate = np.empty(len(t))
+        for k in range(len(t)):
+            state[0, 0] = ref[k, 0]
+            estimate[k] = sensors.measure(k, state)[0, 1]
+        out[cutoff] = float(np.sqrt(np.mean((estimate - ref[:, 1]) ** 2)))
+    return out

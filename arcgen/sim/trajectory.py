@@ -192,15 +192,22 @@ def gaussian_derivatives(x: np.ndarray, dt: float, sigma: float) -> np.ndarray:
     """x and its first three derivatives, smoothed with a Gaussian kernel of width `sigma` [s].
 
     Convolution with a Gaussian commutes with differentiation, so the derivatives are those of
-    one smooth (C∞) curve: the samples convolved with g, g', g'' and g'''. The ends are extended
-    with constant values (the reference is taken to be at rest before and after the data).
+    one smooth (C∞) curve: the samples convolved with g, g', g'' and g''' (cut at ±4σ, each
+    derivative kernel scaled to be exact on polynomials of its order). The ends are extended with
+    constant values (the reference is taken to be at rest before and after the data).
     """
     half = math.ceil(4.0 * sigma / dt)
     tau = np.arange(-half, half + 1) * dt
     g = np.exp(-0.5 * (tau / sigma) ** 2)
     g /= g.sum()
     u = tau / sigma**2
-    kernels = (g, -u * g, (u * u - 1.0 / sigma**2) * g, (3.0 * u / sigma**2 - u**3) * g)
+    kernels = [g, -u * g, (u * u - 1.0 / sigma**2) * g, (3.0 * u / sigma**2 - u**3) * g]
+    # Sampling and truncation spoil the moments: restore the vanishing ones (g'' must not see a
+    # constant, g''' not a ramp), then scale each kernel to be exact on t, t²/2, t³/6.
+    kernels[2] = kernels[2] - np.sum(kernels[2]) * g
+    kernels[3] = kernels[3] - np.sum(kernels[3] * tau) / np.sum(kernels[1] * tau) * kernels[1]
+    for order in (1, 2, 3):
+        kernels[order] /= np.sum(kernels[order] * (-tau) ** order) / math.factorial(order)
     padded = np.concatenate((np.full(half, x[0]), x, np.full(half, x[-1])))
     out = [np.convolve(padded, k, mode="valid") for k in kernels]
     return np.stack(out, axis=-1)

@@ -1,0 +1,145 @@
+"""`arcgen sim MODEL.yaml`: ARC, DRC and PID in closed loop with the simulated cylinder.
+
+Writes into --out: metrics.json ({experiment: {controller: figures of merit}}), PNG figures,
+report.md, and a cache/ folder (the generated code of the model and its DRC variant, and the
+tuned PID gains when they were not shipped).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+from arcgen.model import load_model
+from arcgen.sim import figures, report
+from arcgen.sim.controllers import AdaptiveController, drc_variant, generated_step
+from arcgen.sim.experiments import (
+    CONTROLLERS,
+    Experiment,
+    fast_move,
+    metrics_table,
+    paper_experiments,
+    run_experiments,
+    sine_experiments,
+    slow_move,
+)
+from arcgen.sim.pid import PIVF
+from arcgen.sim.plant import PlantConfig
+from arcgen.sim.sensors import CUTOFFS, SensorConfig, velocity_errors
+from arcgen.sim.trajectory import from_csv
+from arcgen.sim.tuning import TuningSettings, cached_or_tuned
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    """Add the `sim` sub-command; its `func` is `run`."""
+    parser = subparsers.add_parser(
+        "sim", help="simulate ARC, DRC and PID in closed loop with a nonlinear cylinder",
+        description=__doc__.split("\n\n")[0])
+    parser.add_argument("model", type=Path, help="the model file (YAML)")
+    which = parser.add_mutually_exclusive_group()
+    which.add_argument("--experiment", choices=("paper", "sine"), default="paper",
+                       help="paper: slow, slow with 4000 kg, fast point-to-point moves (default); "
+                            "sine: sinusoids of 0.1, 0.2 and 0.4 Hz")
+    which.add_argument("--trajectory", type=Path, metavar="FILE.csv",
+                       help="a reference from a CSV file with columns t,x or t,x,dx,ddx,dddx (SI)")
+    parser.add_argument("--backend", choices=("python", "c"), default="python",
+                        help="backend of the generated controllers (default: python)")
+    parser.add_argument("--out", type=Path, default=Path("sim_results"),
+                        help="output folder (default: sim_results)")
+    parser.add_argument("--seed", type=int, default=1, help="seed of the sensor noise (default: 1)")
+    parser.add_argument("--valve", choices=("first-order", "second-order"), default="first-order",
+                        help="servovalve model of the true plant: a 10 Hz lag of order 1 (default) or 2 (ζ = 0.7)")
+    parser.add_argument("--retune", action="store_true", help="tune the PID gains again even if they are cached")
+    parser.add_argument("--quiet", action="store_true", help="no progress messages")
+    parser.set_defaults(func=run)
+    return parser
+
+
+def _progress(say: Callable[[str], None], quiet: bool) -> Callable[[float], None] | None:
+    """Prints 10 %, 20 %, … on one line of stderr."""
+    if quiet:
+        return None
+    shown = [0]
+
+    def show(fraction: float) -> None:
+        tenth = int(fraction * 10 + 1e-9)
+        if tenth > shown[0]:
+            shown[0] = tenth
+            print(f" {10 * tenth}%", end="\n" if tenth == 10 else "", file=sys.stderr, flush=True)
+
+    return show
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the simulation study the arguments ask for; returns the exit code."""
+    def say(message: str) -> None:
+        if not args.quiet:
+            print(message, file=sys.stderr, flush=True)
+
+    started = time.perf_counter()
+    seconds: dict[str, float] = {}
+    spec = load_model(args.model)
+    ts, xv_max = spec.controller.Ts, spec.controller.xv_max
+    if args.trajectory is not None:
+        try:
+            trajectory = from_csv(args.trajectory, ts)
+        except (OSError, ValueError) as exc:
+            print(f"arcgen: {exc}", file=sys.stderr)
+            return 2
+        experiments = [Experiment(trajectory.name, trajectory, spec.plant.m, args.seed)]
+        name = "trajectory"
+    elif args.experiment == "sine":
+        experiments, name = sine_experiments(spec, args.seed), "sine"
+    else:
+        experiments, name = paper_experiments(spec, args.seed), "paper"
+
+    out: Path = args.out
+    cache = out / "cache"
+    out.mkdir(parents=True, exist_ok=True)
+    say(f"building the controllers of {spec.name} ({args.backend} backend)")
+    arc_step = generated_step(spec, cache / "build", args.backend)
+    drc_step = generated_step(drc_variant(spec), cache / "build", args.backend)
+    seconds["build"] = time.perf_counter() - started
+
+    plant = PlantConfig.realistic(spec, spec.plant.m)
+    if args.valve == "second-order":
+        plant = dataclasses.replace(plant, valve_order=2)
+    sensors = SensorConfig()
+    mark = time.perf_counter()
+    tuning, source = cached_or_tuned(cache, spec.plant, plant, sensors, slow_move(), ts, xv_max,
+                                     TuningSettings(), noise_seed=args.seed, retune=args.retune, progress=say)
+    say(f"PID gains ({source}): " + ", ".join(f"{k} = {v:.4g}" for k, v in dataclasses.asdict(tuning.gains).items()))
+    seconds["PID gains"] = time.perf_counter() - mark
+
+    factories = {
+        "ARC": lambda n: AdaptiveController(arc_step),
+        "DRC": lambda n: AdaptiveController(drc_step),
+        "PID": lambda n: PIVF([tuning.gains] * n, ts, xv_max),
+    }
+    longest = max(e.trajectory.duration for e in experiments)
+    say(f"simulating {len(experiments) * len(CONTROLLERS)} runs ({', '.join(e.name for e in experiments)} "
+        f"× {', '.join(CONTROLLERS)}; {longest:.1f} s of plant time):")
+    mark = time.perf_counter()
+    logs = run_experiments(spec, experiments, factories, plant, sensors, _progress(say, args.quiet))
+    seconds["simulation"] = time.perf_counter() - mark
+
+    mark = time.perf_counter()
+    metrics = metrics_table(logs)
+    (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n", encoding="utf-8")
+    theta1 = {e.name: report.true_theta1(spec, e.mass) for e in experiments}
+    written = figures.write_all(logs, spec, theta1, sensors.position_noise * 1e3, out)
+    table = velocity_errors(fast_move(), sensors, ts, args.seed, CUTOFFS)
+    seconds["figures and report"] = time.perf_counter() - mark
+    report.write(out / "report.md", spec, args.model, name, experiments, metrics, tuning, source, plant,
+                 sensors, table, args.backend, seconds, written)
+    for experiment, row in metrics.items():
+        say(f"{experiment}: " + "; ".join(
+            f"{c} RMS {v['rms_error_mm']:.3f} mm, max {v['max_abs_error_mm']:.2f} mm" for c, v in row.items()))
+    say(f"wrote {out / 'metrics.json'}, {out / 'report.md'} and {len(written)} figures "
+        f"in {time.perf_counter() - started:.1f} s")
+    return 0

@@ -1,0 +1,120 @@
+"""The experiments of the paper's §4 and their figures of merit.
+
+Paper experiment (Figs. 3–6): point-to-point moves of the swing cylinder, jerk-limited with
+jmax = 10·amax, between x = −0.15 m and +0.15 m and back (inside the stroke [−0.2, 0.2] m):
+  - `slow`: vmax = 0.1 m/s, amax = 0.2 m/s², 0.5 s at rest first, 2 s after each move (11.7 s);
+  - `slow_loaded`: the same with the 4000 kg equivalent mass of the 45 kg payload;
+  - `fast`: vmax = 0.3 m/s, amax = 3 m/s², 0.5 s first, 1.5 s after each move (5.9 s).
+Each experiment runs ARC, DRC and PID on the same plant with the same sensor noise.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from arcgen.model import ModelSpec
+from arcgen.sim.closed_loop import Run, RunLog, simulate
+from arcgen.sim.controllers import Controller
+from arcgen.sim.plant import PlantConfig
+from arcgen.sim.sensors import SensorConfig
+from arcgen.sim.trajectory import JerkProfile, Sinusoid, Trajectory, point_to_point
+
+CONTROLLERS = ("ARC", "DRC", "PID")
+POSITIONS = (-0.15, 0.15, -0.15)
+LOADED_MASS = 4000.0  # kg, with the 45 kg payload (paper §4)
+FINAL_WINDOW = 0.5  # s: the final error is the mean error over the last FINAL_WINDOW of a run
+SINE_FREQUENCIES = (0.1, 0.2, 0.4)  # Hz
+SINE_AMPLITUDE = 0.1  # m
+
+
+@dataclass(frozen=True)
+class Experiment:
+    """One reference on one plant; all controllers see the noise drawn from `seed`."""
+
+    name: str
+    trajectory: Trajectory
+    mass: float
+    seed: int
+
+
+def slow_move() -> JerkProfile:
+    """The slow point-to-point move: vmax = 0.1 m/s, amax = 0.2 m/s², jmax = 2 m/s³."""
+    return point_to_point("slow", POSITIONS, vmax=0.1, amax=0.2, jmax=2.0, dwell=2.0, dwell_start=0.5)
+
+
+def fast_move() -> JerkProfile:
+    """The fast point-to-point move: vmax = 0.3 m/s, amax = 3 m/s², jmax = 30 m/s³."""
+    return point_to_point("fast", POSITIONS, vmax=0.3, amax=3.0, jmax=30.0, dwell=1.5, dwell_start=0.5)
+
+
+def paper_experiments(spec: ModelSpec, seed: int) -> list[Experiment]:
+    """slow, slow_loaded, fast (module docstring)."""
+    m = spec.plant.m
+    slow = slow_move()
+    return [
+        Experiment("slow", slow, m, seed),
+        Experiment("slow_loaded", slow, LOADED_MASS, seed + 1),
+        Experiment("fast", fast_move(), m, seed + 2),
+    ]
+
+
+def sine_experiments(spec: ModelSpec, seed: int) -> list[Experiment]:
+    """x1d = −A·cos(2πft), A = 0.1 m, f = 0.1, 0.2, 0.4 Hz, two periods (at least 10 s)."""
+    out = []
+    for i, f in enumerate(SINE_FREQUENCIES):
+        name = f"sine_{f:g}Hz"
+        duration = max(2.0 / f, 10.0)
+        out.append(Experiment(name, Sinusoid(name, 0.0, SINE_AMPLITUDE, f, duration), spec.plant.m, seed + i))
+    return out
+
+
+def run_experiments(
+    spec: ModelSpec,
+    experiments: Sequence[Experiment],
+    controllers: Mapping[str, Callable[[int], Controller]],
+    plant: PlantConfig,
+    sensors: SensorConfig,
+    progress: Callable[[float], None] | None = None,
+) -> list[RunLog]:
+    """Every controller on every experiment, all in one batch.
+
+    `controllers` maps a name to a factory taking the number of rows it will run; `plant` is the
+    true plant, with its mass replaced by each experiment's.
+    """
+    runs = [
+        Run(e.name, name, e.trajectory, dataclasses.replace(plant, mass=e.mass), e.seed)
+        for e in experiments
+        for name in controllers
+    ]
+    instances = {name: make(len(experiments)) for name, make in controllers.items()}
+    return simulate(runs, instances, spec.plant, sensors, spec.controller.Ts, progress)
+
+
+def run_metrics(log: RunLog) -> dict[str, float | None]:
+    """Errors of the true position in mm, and θ̂1 at the start and end (None for the PID).
+
+    max |e| and RMS e over the whole run; the final error is |mean e| over the last 0.5 s
+    (the offset that remains at rest).
+    """
+    e = log.error
+    window = max(1, round(FINAL_WINDOW / (log.t[1] - log.t[0])))
+    theta = log.theta
+    return {
+        "max_abs_error_mm": float(np.max(np.abs(e)) * 1e3),
+        "final_error_mm": float(abs(np.mean(e[-window:])) * 1e3),
+        "rms_error_mm": float(np.sqrt(np.mean(e**2)) * 1e3),
+        "theta1_initial": None if theta is None else float(theta[0, 0]),
+        "theta1_final": None if theta is None else float(theta[-1, 0]),
+    }
+
+
+def metrics_table(logs: Sequence[RunLog]) -> dict[str, dict[str, dict[str, float | None]]]:
+    """{experiment: {controller: run_metrics}} in the order of the logs."""
+    table: dict[str, dict[str, dict[str, float | None]]] = {}
+    for log in logs:
+        table.setdefault(log.run.experiment, {})[log.run.controller] = run_metrics(log)
+    return table

@@ -1,0 +1,156 @@
+"""Figures of a comparison, as PNG files (matplotlib, Agg): the paper's Figs. 3–6 and more.
+
+- `trajectories.png`: the references (Fig. 3), position and velocity;
+- `errors_<experiment>.png`: tracking errors with the three controllers overlaid (Figs. 4–6),
+  full scale and zoomed on the model-based controllers;
+- `pressures.png`, `valve.png`, `theta.png`: chamber pressures, valve commands, and the
+  estimates θ̂1, θ̂2 against time.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402  (the backend is chosen first)
+import numpy as np  # noqa: E402
+
+from arcgen.model import ModelSpec  # noqa: E402
+from arcgen.sim.closed_loop import RunLog  # noqa: E402
+
+COLOURS = {"ARC": "tab:blue", "DRC": "tab:orange", "PID": "tab:green"}
+DPI = 110
+
+
+def _by_experiment(logs: Sequence[RunLog]) -> dict[str, list[RunLog]]:
+    out: dict[str, list[RunLog]] = {}
+    for log in logs:
+        out.setdefault(log.run.experiment, []).append(log)
+    return out
+
+
+def _save(fig: plt.Figure, path: Path) -> Path:
+    fig.tight_layout()
+    fig.savefig(path, dpi=DPI)
+    plt.close(fig)
+    return path
+
+
+def trajectories(logs: Sequence[RunLog], path: Path) -> Path:
+    """Desired position and velocity of every distinct reference (the paper's Fig. 3)."""
+    seen: dict[str, RunLog] = {}
+    for log in logs:
+        seen.setdefault(log.run.trajectory.name, log)
+    fig, (ax_x, ax_v) = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+    for name, log in seen.items():
+        ax_x.plot(log.t, log.ref[:, 0] * 1e3, label=name)
+        ax_v.plot(log.t, log.ref[:, 1], label=name)
+    ax_x.set_ylabel("desired position x1d [mm]")
+    ax_v.set_ylabel("desired velocity [m/s]")
+    ax_v.set_xlabel("time [s]")
+    ax_x.set_title("Reference trajectories")
+    ax_x.legend()
+    for ax in (ax_x, ax_v):
+        ax.grid(alpha=0.3)
+    return _save(fig, path)
+
+
+def errors(experiment: str, logs: Sequence[RunLog], noise_mm: float, path: Path) -> Path:
+    """Tracking errors x1 − x1d of the true position: all controllers, then ARC and DRC zoomed."""
+    fig, axes = plt.subplots(2, 1, figsize=(9, 6.5), sharex=True)
+    model_based = [log for log in logs if log.run.controller != "PID"]
+    for ax, group in zip(axes, (logs, model_based)):
+        for log in group:
+            c = log.run.controller
+            ax.plot(log.t, log.error * 1e3, color=COLOURS.get(c), lw=0.9, label=c)
+        for sign in (-1, 1):
+            ax.axhline(sign * noise_mm, color="grey", ls=":", lw=0.8)
+        ax.set_ylabel("tracking error [mm]")
+        ax.grid(alpha=0.3)
+        ax.legend(loc="upper right")
+    axes[0].set_title(f"Tracking errors, {experiment} (dotted: ±1σ of the position noise)")
+    if model_based:
+        peak = max(float(np.max(np.abs(log.error))) for log in model_based) * 1e3
+        axes[1].set_ylim(-1.15 * max(peak, noise_mm), 1.15 * max(peak, noise_mm))
+    axes[1].set_title("ARC and DRC only")
+    axes[1].set_xlabel("time [s]")
+    return _save(fig, path)
+
+
+def pressures(logs: Sequence[RunLog], spec: ModelSpec, path: Path) -> Path:
+    """Chamber pressures P1, P2 of every run, one row per experiment and one column per controller."""
+    groups = _by_experiment(logs)
+    controllers = list(dict.fromkeys(log.run.controller for log in logs))
+    fig, axes = plt.subplots(len(groups), len(controllers), figsize=(4 * len(controllers), 2.6 * len(groups)),
+                             sharex="row", sharey=True, squeeze=False)
+    for i, (experiment, group) in enumerate(groups.items()):
+        for log in group:
+            ax = axes[i, controllers.index(log.run.controller)]
+            ax.plot(log.t, log.state[:, 2] / 1e6, lw=0.8, label="P1 (head end)")
+            ax.plot(log.t, log.state[:, 3] / 1e6, lw=0.8, label="P2 (rod end)")
+            ax.axhline(spec.plant.Ps / 1e6, color="k", ls="--", lw=0.7, label="Ps")
+            ax.set_title(f"{experiment}, {log.run.controller}", fontsize=9)
+            ax.grid(alpha=0.3)
+        axes[i, 0].set_ylabel("pressure [MPa]")
+    for ax in axes[-1]:
+        ax.set_xlabel("time [s]")
+    axes[0, 0].legend(fontsize=8)
+    return _save(fig, path)
+
+
+def valve(logs: Sequence[RunLog], spec: ModelSpec, path: Path) -> Path:
+    """Valve commands of the three controllers, one panel per experiment."""
+    groups = _by_experiment(logs)
+    fig, axes = plt.subplots(len(groups), 1, figsize=(9, 2.6 * len(groups)), squeeze=False)
+    for ax, (experiment, group) in zip(axes[:, 0], groups.items()):
+        for log in group:
+            c = log.run.controller
+            ax.plot(log.t, log.xv, color=COLOURS.get(c), lw=0.6, label=c)
+        for sign in (-1, 1):
+            ax.axhline(sign * spec.controller.xv_max, color="k", ls="--", lw=0.7)
+        ax.set_title(f"Valve command, {experiment}", fontsize=10)
+        ax.set_ylabel("xv [V]")
+        ax.grid(alpha=0.3)
+        ax.legend(loc="upper right", fontsize=8)
+    axes[-1, 0].set_xlabel("time [s]")
+    return _save(fig, path)
+
+
+def theta(logs: Sequence[RunLog], true_theta1: dict[str, float], path: Path) -> Path:
+    """θ̂1 and θ̂2 of the adaptive controllers, with the true θ1 = Sc3·A1/m of each experiment."""
+    groups = _by_experiment(logs)
+    fig, axes = plt.subplots(len(groups), 2, figsize=(10, 2.6 * len(groups)), squeeze=False)
+    for i, (experiment, group) in enumerate(groups.items()):
+        for log in group:
+            if log.theta is None:
+                continue
+            c = log.run.controller
+            axes[i, 0].plot(log.t, log.theta[:, 0], color=COLOURS.get(c), label=c)
+            axes[i, 1].plot(log.t, log.theta[:, 1], color=COLOURS.get(c), label=c)
+        if experiment in true_theta1:
+            axes[i, 0].axhline(true_theta1[experiment], color="k", ls="--", lw=0.8, label="true θ1")
+        axes[i, 0].set_ylabel("θ̂1 [m/s²]")
+        axes[i, 1].set_ylabel("θ̂2 [m/s²]")
+        axes[i, 0].set_title(f"θ̂1 (inverse mass), {experiment}", fontsize=10)
+        axes[i, 1].set_title(f"θ̂2 (disturbance), {experiment}", fontsize=10)
+        for ax in axes[i]:
+            ax.grid(alpha=0.3)
+            ax.legend(fontsize=8)
+    for ax in axes[-1]:
+        ax.set_xlabel("time [s]")
+    return _save(fig, path)
+
+
+def write_all(logs: Sequence[RunLog], spec: ModelSpec, true_theta1: dict[str, float], noise_mm: float,
+              out: Path) -> list[Path]:
+    """Every figure of the comparison into `out`; returns the files written."""
+    paths = [trajectories(logs, out / "trajectories.png")]
+    for experiment, group in _by_experiment(logs).items():
+        paths.append(errors(experiment, group, noise_mm, out / f"errors_{experiment}.png"))
+    paths.append(pressures(logs, spec, out / "pressures.png"))
+    paths.append(valve(logs, spec, out / "valve.png"))
+    paths.append(theta(logs, true_theta1, out / "theta.png"))
+    return paths
