@@ -30,31 +30,20 @@ def c_literal(value: float, precision: str) -> str:
 
 
 class CPrinter(StepPrinterMixin, C99CodePrinter):
-    """C99 expressions in `<name>_real`; helpers `<name>_min` / `<name>_max` for NaN-aware clamps."""
+    """C99 expressions in `<name>_real`; `<name>_min/_max/_clamp` are the static helpers of helpers.c.j2."""
 
     def __init__(self, name: str, precision: str) -> None:
         alias = float32 if precision == "float" else float64
         super().__init__({"type_aliases": {real: alias}})
         self.name = name
         self.precision = precision
+        sqrt = "sqrtf" if precision == "float" else "sqrt"
+        self.forms = {"select": "({c} ? {a} : {b})", "min": f"{name}_min({{a}}, {{b}})",
+                      "max": f"{name}_max({{a}}, {{b}})", "clamp": f"{name}_clamp({{v}}, {{lo}}, {{hi}})",
+                      "sqrt": f"{sqrt}({{x}})"}
 
     def real_literal(self, value: float) -> str:
         return c_literal(value, self.precision)
-
-    def select(self, condition: str, if_true: str, if_false: str) -> str:
-        return f"({condition} ? {if_true} : {if_false})"
-
-    def binary_min(self, a: str, b: str) -> str:
-        return f"{self.name}_min({a}, {b})"
-
-    def binary_max(self, a: str, b: str) -> str:
-        return f"{self.name}_max({a}, {b})"
-
-    def sqrt_call(self, arg: str) -> str:
-        return f"sqrt{'f' if self.precision == 'float' else ''}({arg})"
-
-    def clamp_call(self, value: str, lo: str, hi: str) -> str:
-        return f"{self.name}_clamp({value}, {lo}, {hi})"
 
 
 def typed_assignments(printer: CPrinter, assignments, real: str) -> list[tuple[str, str, str]]:

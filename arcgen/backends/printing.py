@@ -7,25 +7,16 @@ import sympy as sp
 
 
 class StepPrinterMixin:
-    """Overrides for sympy code printers; a backend sets the language-specific hooks."""
+    """Overrides for sympy code printers. A backend gives `real_literal` and `forms`: how its
+    language writes a select, a NaN-propagating min/max/clamp and a square root."""
+
+    forms: dict[str, str] = {}  # keys select, min, max, clamp, sqrt; fields {c} {a} {b} {v} {lo} {hi} {x}
 
     def real_literal(self, value: float) -> str:
         raise NotImplementedError
 
-    def select(self, condition: str, if_true: str, if_false: str) -> str:
-        raise NotImplementedError
-
-    def binary_min(self, a: str, b: str) -> str:
-        raise NotImplementedError
-
-    def binary_max(self, a: str, b: str) -> str:
-        raise NotImplementedError
-
-    def sqrt_call(self, arg: str) -> str:
-        raise NotImplementedError
-
-    def clamp_call(self, value: str, lo: str, hi: str) -> str:
-        raise NotImplementedError
+    def form(self, key: str, **parts: str) -> str:
+        return self.forms[key].format(**parts)
 
     def _print_Float(self, expr: sp.Float) -> str:
         return self.real_literal(float(expr))
@@ -52,30 +43,30 @@ class StepPrinterMixin:
         base, exp = expr.args
         b = self.parenthesize(base, sp.printing.precedence.PRECEDENCE["Mul"] + 1)
         if exp == sp.S.Half:
-            return self.sqrt_call(self._print(base))
+            return self.form("sqrt", x=self._print(base))
         if exp == -sp.S.Half:
-            return f"({self.real_literal(1.0)}/{self.sqrt_call(self._print(base))})"
+            return f"({self.real_literal(1.0)}/{self.form('sqrt', x=self._print(base))})"
         if exp.is_Integer and 1 <= abs(int(exp)) <= 4:
             product = "*".join([b] * abs(int(exp)))
             return f"({product})" if exp > 0 else f"({self.real_literal(1.0)}/({product}))"
         return super()._print_Pow(expr)
 
-    def _fold(self, args, combine) -> str:
+    def _fold(self, args, key: str) -> str:
         printed = [self._print(a) for a in args]
         result = printed[0]
         for item in printed[1:]:
-            result = combine(result, item)
+            result = self.form(key, a=result, b=item)
         return result
 
     def _print_Min(self, expr: sp.Min) -> str:
         clamp = _as_clamp(expr)
         if clamp:
             value, lo, hi = clamp
-            return self.clamp_call(self._print(value), self._print(lo), self._print(hi))
-        return self._fold(expr.args, self.binary_min)
+            return self.form("clamp", v=self._print(value), lo=self._print(lo), hi=self._print(hi))
+        return self._fold(expr.args, "min")
 
     def _print_Max(self, expr: sp.Max) -> str:
-        return self._fold(expr.args, self.binary_max)
+        return self._fold(expr.args, "max")
 
     def _print_Piecewise(self, expr: sp.Piecewise) -> str:
         *pieces, (last, last_condition) = expr.args
@@ -83,7 +74,7 @@ class StepPrinterMixin:
             raise ValueError("a Piecewise must end with an otherwise-branch")
         result = self._print(last)
         for value, condition in reversed(pieces):
-            result = self.select(self._print(condition), self._print(value), result)
+            result = self.form("select", c=self._print(condition), a=self._print(value), b=result)
         return result
 
 

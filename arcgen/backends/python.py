@@ -11,50 +11,26 @@ from arcgen.render import render
 
 
 class ScalarPrinter(StepPrinterMixin, PythonCodePrinter):
-    """Python floats and the math module."""
+    """Python floats and the math module; _min, _max, _clamp are defined by the template."""
+
+    forms = {"select": "({a} if {c} else {b})", "min": "_min({a}, {b})", "max": "_max({a}, {b})",
+             "clamp": "_clamp({v}, {lo}, {hi})", "sqrt": "math.sqrt({x})"}
 
     def real_literal(self, value: float) -> str:
         return repr(value)
 
-    def select(self, condition: str, if_true: str, if_false: str) -> str:
-        return f"({if_true} if {condition} else {if_false})"
-
-    def binary_min(self, a: str, b: str) -> str:
-        return f"_min({a}, {b})"
-
-    def binary_max(self, a: str, b: str) -> str:
-        return f"_max({a}, {b})"
-
-    def sqrt_call(self, arg: str) -> str:
-        return f"math.sqrt({arg})"
-
-    def clamp_call(self, value: str, lo: str, hi: str) -> str:
-        return f"_clamp({value}, {lo}, {hi})"
-
 
 class VectorPrinter(StepPrinterMixin, NumPyPrinter):
     """numpy arrays, element by element."""
+
+    forms = {"select": "numpy.where({c}, {a}, {b})", "min": "numpy.minimum({a}, {b})",
+             "max": "numpy.maximum({a}, {b})", "clamp": "numpy.clip({v}, {lo}, {hi})", "sqrt": "numpy.sqrt({x})"}
 
     def __init__(self) -> None:
         super().__init__({"allow_unknown_functions": False})
 
     def real_literal(self, value: float) -> str:
         return repr(value)
-
-    def select(self, condition: str, if_true: str, if_false: str) -> str:
-        return f"numpy.where({condition}, {if_true}, {if_false})"
-
-    def binary_min(self, a: str, b: str) -> str:
-        return f"numpy.minimum({a}, {b})"
-
-    def binary_max(self, a: str, b: str) -> str:
-        return f"numpy.maximum({a}, {b})"
-
-    def sqrt_call(self, arg: str) -> str:
-        return f"numpy.sqrt({arg})"
-
-    def clamp_call(self, value: str, lo: str, hi: str) -> str:
-        return f"numpy.clip({value}, {lo}, {hi})"
 
     def _print_Or(self, expr) -> str:
         return "(" + " | ".join(self._print(a) for a in expr.args) + ")"
