@@ -147,7 +147,10 @@ def write(
         lines.append(f"| {name} | {getattr(g, name):.5g} | {unit} | {10 ** lo:g} – {10 ** hi:g} |")
     lines += ["", "Best RMS error after each generation [mm]: "
               + ", ".join(f"{h:.4f}" for h in tuning.history_mm) + ".", "",
-              "The gains are frozen and used unchanged in every experiment (also the loaded and fast ones).", ""]
+              "The gains are frozen and used unchanged in every experiment (also the loaded and fast ones). "
+              "The search has no explicit stability margin: gains that are best on one move can leave the "
+              "loop poorly damped where the plant is less damped (a heavier load, slower motion, smaller "
+              "valve openings).", ""]
 
     theta = nominal_theta(p, s)
     lines += ["## Assumptions", "",

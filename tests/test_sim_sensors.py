@@ -1,0 +1,75 @@
+"""Measurements (arcgen.sim.sensors): seeded noise, quantisation, the velocity estimate."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from arcgen.sim.experiments import fast_move
+from arcgen.sim.plant import STATE_SIZE
+from arcgen.sim.sensors import CUTOFFS, SensorConfig, Sensors, butterworth2, velocity_errors
+
+DT = 1e-3
+
+
+def _measure(sensors: Sensors, positions: np.ndarray, pressure: float = 3e6) -> np.ndarray:
+    """Measurements (N, R, 4) of states at the given positions (N, R), at rest in the state."""
+    state = np.zeros((STATE_SIZE, positions.shape[1]))
+    state[2:4] = pressure
+    out = []
+    for k, x in enumerate(positions):
+        state[0] = x
+        out.append(sensors.measure(k, state))
+    return np.array(out)
+
+
+def test_same_seed_same_noise_other_seed_other_noise() -> None:
+    positions = np.zeros((200, 3))
+    y = _measure(Sensors(SensorConfig(), DT, 200, [7, 7, 8]), positions)
+    again = _measure(Sensors(SensorConfig(), DT, 200, [7]), positions[:, :1])
+    np.testing.assert_array_equal(y[:, 0], y[:, 1])
+    np.testing.assert_array_equal(y[:, 0], again[:, 0])
+    assert np.abs(y[:, 0] - y[:, 2]).max() > 0
+
+
+def test_noise_level_and_quantisation() -> None:
+    config = SensorConfig()
+    y = _measure(Sensors(config, DT, 20000, [1]), np.zeros((20000, 1)))[:, 0]
+    assert np.std(y[:, 0]) == pytest.approx(np.hypot(config.position_noise, config.position_resolution / 12**0.5),
+                                            rel=0.05)
+    np.testing.assert_allclose(y[:, 0] / config.position_resolution, np.round(y[:, 0] / config.position_resolution),
+                               atol=1e-9)
+    assert np.std(y[:, 2]) == pytest.approx(config.pressure_noise, rel=0.05)
+    assert np.mean(y[:, 2]) == pytest.approx(3e6, abs=1e3)
+
+
+def test_exact_sensors_return_the_true_state() -> None:
+    state = np.arange(STATE_SIZE * 2, dtype=float).reshape(STATE_SIZE, 2)
+    y = Sensors(SensorConfig.ideal(), DT, 1, [0, 1]).measure(0, state)
+    np.testing.assert_array_equal(y, state[:4].T)
+
+
+def test_velocity_estimate_settles_on_a_ramp_with_the_filter_delay() -> None:
+    """Backward difference + Butterworth on a 0.2 m/s ramp: the estimate converges to 0.2 m/s."""
+    config = SensorConfig(position_noise=0.0, position_resolution=0.0)
+    t = np.arange(2000) * DT
+    y = _measure(Sensors(config, DT, len(t), [0]), 0.2 * t[:, None])[:, 0]
+    assert y[-1, 1] == pytest.approx(0.2, rel=1e-6)
+    assert abs(y[5, 1] - 0.2) > 0.05  # the filter does lag
+
+
+def test_butterworth_has_unit_dc_gain_and_minus_3_db_at_the_cutoff() -> None:
+    b, a = butterworth2(20.0, DT)
+    assert b.sum() / a.sum() == pytest.approx(1.0)
+    z = np.exp(1j * 2 * np.pi * 20.0 * DT)
+    gain = abs(np.polyval(b, z) / np.polyval(a, z))
+    assert gain == pytest.approx(2**-0.5, rel=1e-9)
+
+
+def test_default_cutoff_has_the_least_velocity_error_on_the_fast_move() -> None:
+    errors = velocity_errors(fast_move(), SensorConfig(), DT, 1, CUTOFFS)
+    assert min(errors, key=errors.get) == SensorConfig().velocity_cutoff_hz
+    other = velocity_errors(fast_move(), dataclasses.replace(SensorConfig(), position_noise=1e-3), DT, 1, (20.0,))
+    assert other[20.0] > errors[20.0]  # the table does depend on the noise

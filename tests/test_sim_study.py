@@ -1,0 +1,130 @@
+"""`arcgen sim` end to end on a short version of the paper's study, and the orderings it shows.
+
+The short study moves 0.1 m slowly (with and without the 4000 kg load) and 0.2 m fast, with the
+shipped PID gains, the generated controllers (Python backend) and the realistic plant and sensors.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import arcgen.sim.cli as sim_cli
+from arcgen.cli import main
+from arcgen.model import load_model
+from arcgen.sim.controllers import AdaptiveController, drc_variant, generated_step
+from arcgen.sim.experiments import LOADED_MASS, Experiment, run_experiments, slow_move
+from arcgen.sim.pid import PIVF, PIVFGains
+from arcgen.sim.plant import PlantConfig
+from arcgen.sim.sensors import SensorConfig
+from arcgen.sim.trajectory import point_to_point
+from arcgen.sim.tuning import TuningSettings, committed_results, tuning_key
+
+MODEL = Path(__file__).resolve().parents[1] / "examples" / "swing_arm.yaml"
+SPEC = load_model(MODEL)
+EXPERIMENTS = ("slow", "slow_loaded", "fast")
+CONTROLLERS = ("ARC", "DRC", "PID")
+
+
+def short_experiments(spec, seed: int) -> list[Experiment]:
+    slow = point_to_point("slow", (-0.05, 0.05), 0.1, 0.2, 2.0, dwell=0.5, dwell_start=0.3)
+    fast = point_to_point("fast", (-0.1, 0.1), 0.3, 3.0, 30.0, dwell=0.5, dwell_start=0.3)
+    return [Experiment("slow", slow, spec.plant.m, seed), Experiment("slow_loaded", slow, LOADED_MASS, seed + 1),
+            Experiment("fast", fast, spec.plant.m, seed + 2)]
+
+
+@pytest.fixture(scope="module")
+def study(tmp_path_factory) -> Path:
+    key = tuning_key(SPEC.plant, PlantConfig.realistic(SPEC, SPEC.plant.m), SensorConfig(), slow_move(),
+                     SPEC.controller.Ts, SPEC.controller.xv_max, TuningSettings(), 1)
+    if key not in committed_results():
+        pytest.fail("no shipped PID gains for this plant: the study would have to tune them first")
+    out = tmp_path_factory.mktemp("study")
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(sim_cli, "paper_experiments", short_experiments)
+        assert main(["sim", str(MODEL), "--experiment", "paper", "--out", str(out), "--quiet"]) == 0
+    return out
+
+
+@pytest.fixture(scope="module")
+def metrics(study: Path) -> dict:
+    return json.loads((study / "metrics.json").read_text())
+
+
+def test_metrics_file_has_every_experiment_controller_and_figure(metrics: dict) -> None:
+    keys = {"max_abs_error_mm", "final_error_mm", "rms_error_mm", "theta1_initial", "theta1_final"}
+    assert list(metrics) == list(EXPERIMENTS)
+    for row in metrics.values():
+        assert list(row) == list(CONTROLLERS)
+        for name, values in row.items():
+            assert set(values) == keys
+            assert all(np.isfinite(values[k]) and values[k] >= 0 for k in keys - {"theta1_initial", "theta1_final"})
+            adaptive = name != "PID"
+            assert (values["theta1_initial"] is not None) == adaptive
+            assert (values["theta1_final"] is not None) == adaptive
+
+
+def test_figures_and_report_are_written(study: Path) -> None:
+    pngs = sorted(study.glob("*.png"))
+    assert len(pngs) >= 4
+    for png in pngs:
+        assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 10_000
+    text = (study / "report.md").read_text()
+    for needle in ("| slow | ARC |", "## PID tuning", "## Assumptions", "Supply pressure", "Friction", "Servovalve",
+                   "Position: white Gaussian noise", "peak jerk", "PID/ARC"):
+        assert needle in text
+
+
+@pytest.mark.parametrize("experiment", EXPERIMENTS)
+def test_model_based_controllers_beat_the_pid(metrics: dict, experiment: str) -> None:
+    row = metrics[experiment]
+    assert row["ARC"]["rms_error_mm"] < row["PID"]["rms_error_mm"]
+    assert row["DRC"]["rms_error_mm"] < row["PID"]["rms_error_mm"]
+
+
+def test_arc_beats_drc_with_the_load_and_adapts_towards_it(metrics: dict) -> None:
+    loaded = metrics["slow_loaded"]
+    assert loaded["ARC"]["rms_error_mm"] < loaded["DRC"]["rms_error_mm"]
+    assert loaded["ARC"]["theta1_final"] < loaded["ARC"]["theta1_initial"]  # θ1 = Sc3·A1/m falls with m
+
+
+def test_arc_stays_within_5_mm_on_the_fast_move(metrics: dict) -> None:
+    assert metrics["fast"]["ARC"]["max_abs_error_mm"] <= 5.0
+
+
+def test_c_and_python_backends_give_the_same_closed_loop(tmp_path) -> None:
+    gains = PIVFGains(135.0, 2000.0, 3.7, 30.0, 0.3)
+    logs = {}
+    for backend in ("python", "c"):
+        arc = generated_step(SPEC, tmp_path / backend, backend)
+        drc = generated_step(drc_variant(SPEC), tmp_path / backend, backend)
+        factories = {"ARC": lambda n, s=arc: AdaptiveController(s), "DRC": lambda n, s=drc: AdaptiveController(s),
+                     "PID": lambda n: PIVF([gains] * n, SPEC.controller.Ts)}
+        move = point_to_point("m", (0.0, 0.01), 0.1, 0.2, 2.0, dwell=0.05)
+        logs[backend] = run_experiments(SPEC, [Experiment("m", move, 2200.0, 1)], factories,
+                                        PlantConfig.realistic(SPEC, 2200.0), SensorConfig())
+    for a, b in zip(logs["python"], logs["c"]):
+        np.testing.assert_allclose(a.xv, b.xv, rtol=1e-9, atol=1e-9)
+        np.testing.assert_allclose(a.error, b.error, rtol=1e-9, atol=1e-12)
+
+
+def test_cli_runs_a_reference_from_csv(tmp_path) -> None:
+    move = point_to_point("m", (0.0, 0.02), 0.1, 0.2, 2.0, dwell=0.2)
+    t = np.arange(0.0, move.duration, 0.005)
+    lines = ["t,x"] + [f"{ti:.4f},{xi:.9f}" for ti, xi in zip(t, move.evaluate(t)[:, 0])]
+    (tmp_path / "nudge.csv").write_text("\n".join(lines) + "\n")
+    out = tmp_path / "out"
+    assert main(["sim", str(MODEL), "--trajectory", str(tmp_path / "nudge.csv"), "--out", str(out), "--quiet"]) == 0
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert list(metrics) == ["nudge"] and list(metrics["nudge"]) == list(CONTROLLERS)
+    assert "Gaussian-kernel smoothing" in (out / "report.md").read_text()
+
+
+def test_cli_rejects_a_bad_csv_with_one_line(tmp_path, capsys) -> None:
+    (tmp_path / "bad.csv").write_text("time,position\n0,0\n1,1\n")
+    assert main(["sim", str(MODEL), "--trajectory", str(tmp_path / "bad.csv"), "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "header" in err[0]
