@@ -16,7 +16,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from arcgen.model import load_model
-from arcgen.sim import figures, report
+from arcgen.sim import report
 from arcgen.sim.controllers import AdaptiveController, drc_variant, generated_step
 from arcgen.sim.experiments import (
     CONTROLLERS,
@@ -132,6 +132,8 @@ def run(args: argparse.Namespace) -> int:
     metrics = metrics_table(logs)
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n", encoding="utf-8")
     theta1 = {e.name: report.true_theta1(spec, e.mass) for e in experiments}
+    from arcgen.sim import figures  # matplotlib: loaded only when figures are drawn
+
     written = figures.write_all(logs, spec, theta1, sensors.position_noise * 1e3, out)
     table = velocity_errors(fast_move(), sensors, ts, args.seed, CUTOFFS)
     seconds["figures and report"] = time.perf_counter() - mark
