@@ -11,12 +11,13 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 from dataclasses import dataclass
 from typing import Any
 
 import sympy as sp
 
-from arcgen.model import ModelSpec
+from arcgen.model import ModelError, ModelSpec
 from arcgen.symbolic.arc import OUTPUT_NAMES, ArcLaw
 
 TEMP_PREFIX = "_tmp"
@@ -137,6 +138,7 @@ def lower(law: ArcLaw, spec: ModelSpec) -> StepIR:
     reduced_outputs = reduced[len(named): len(named) + len(law.outputs)]
     reduced_flags = reduced[len(named) + len(law.outputs):]
     assignments = _schedule(replacements, reduced_named, reduced_outputs + reduced_flags)
+    _check_finite_constants(spec, [*assignments, *zip(law.outputs, reduced_outputs)])
     ops_after = sum(sp.count_ops(e) for _, e in assignments) + sum(sp.count_ops(e) for e in reduced_outputs)
 
     c = spec.controller
@@ -186,6 +188,15 @@ def describe(spec: ModelSpec) -> tuple[tuple[str, str], ...]:
             else:
                 rows.append((f"{section}.{key}", repr(value)))
     return tuple(rows)
+
+
+def _check_finite_constants(spec: ModelSpec, named: list[tuple[str, sp.Basic]]) -> None:
+    """Extreme model values can fold into an infinite or undefined constant; refuse such a build."""
+    for name, expr in named:
+        if expr.has(sp.oo, -sp.oo, sp.zoo, sp.nan) or any(
+                not math.isfinite(float(n)) for n in expr.atoms(sp.Float)):
+            raise ModelError(f"{spec.source}: the model's values make a constant of {name} infinite or "
+                             f"undefined; check for extreme values")
 
 
 def _finite_by_construction(outputs: list[sp.Basic], inputs: set[sp.Symbol]) -> set[sp.Basic]:
