@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 import pytest
 from reference.arc_reference import reference_step
-from support import CONFIGS, OUT_KEYS, mismatches, random_points, theta_bounds, to_yaml
+from support import CONFIGS, OUT_KEYS, edge_points, mismatches, random_points, theta_bounds, to_yaml
 
 from arcgen.model import ModelSpec, load_model, parse_model
 
@@ -73,25 +73,6 @@ def check(model: dict[str, Any], results: list[dict[str, Any]], pts: list[Point]
         if bad:
             failures.append(f"ref={ref} y={y} theta_hat={th}: " + "; ".join(bad))
     assert not failures, f"{len(failures)} of {len(pts)} points differ, e.g.\n" + "\n".join(failures[:5])
-
-
-def edge_points(model: dict[str, Any]) -> list[Point]:
-    """x1 beyond either stroke end, pressures beyond [Pr, Ps], theta_hat beyond its bounds."""
-    p = model["plant"]
-    smin, smax = p["stroke"]
-    lo, hi = theta_bounds(model)
-    pts = []
-    for i, (ref, y, th) in enumerate(random_points(model, 300, seed=7)):
-        if i % 2 == 0:
-            y[0] = smax + 0.05 if i % 4 == 0 else smin - 0.05
-            ref[0] = y[0] - 0.003
-        if i % 7 == 0:
-            y[2:] = (p["Ps"] + 2.0e5, p["Pr"] - 2.0e5) if i % 14 == 0 else (p["Pr"] - 1.0e5, p["Ps"] + 1.0e5)
-        if i % 3 != 2:
-            k = i % 6
-            th[k] = hi[k] + 0.5 * (hi[k] - lo[k]) if i % 5 < 2 else lo[k] - 0.5 * (hi[k] - lo[k])
-        pts.append((ref, y, th))
-    return pts
 
 
 def fault_points(model: dict[str, Any]) -> list[Point]:

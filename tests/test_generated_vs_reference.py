@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from reference.arc_reference import reference_step
-from support import CONFIGS, OUT_KEYS, THETA_KEYS, mismatches, random_points
+from support import CONFIGS, OUT_KEYS, edge_points, mismatches, random_points
 
 import arcgen
 from arcgen.model import load_model
@@ -44,24 +44,6 @@ def compare(model: dict, step_functions: dict[str, arcgen.StepFunction], points:
     assert not failures, f"{len(failures)} mismatches, e.g.\n" + "\n".join(failures[:6])
 
 
-def off_nominal_points(model: dict, seed: int) -> list:
-    """x1 beyond the stroke ends, pressures outside [Pr, Ps], theta_hat outside its bounds."""
-    rng = np.random.default_rng(seed)
-    p, th = model["plant"], model["controller"]["theta"]
-    lo = np.array([th[k]["min"] for k in THETA_KEYS])
-    hi = np.array([th[k]["max"] for k in THETA_KEYS])
-    points = []
-    for ref, y, theta in random_points(model, 300, seed):
-        span = p["stroke"][1] - p["stroke"][0]
-        y[0] = rng.choice([p["stroke"][0] - rng.uniform(0, 0.2 * span), p["stroke"][1] + rng.uniform(0, 0.2 * span), y[0]])
-        y[2] = rng.uniform(p["Pr"] - 0.1 * p["Ps"], 1.1 * p["Ps"])
-        y[3] = rng.uniform(p["Pr"] - 0.1 * p["Ps"], 1.1 * p["Ps"])
-        theta = list(np.where(rng.random(6) < 0.3, lo - 0.5 * (hi - lo) * rng.random(6),
-                              np.where(rng.random(6) < 0.3, hi + 0.5 * (hi - lo) * rng.random(6), theta)))
-        points.append((ref, y, theta))
-    return points
-
-
 @pytest.mark.parametrize("name", CONFIGS)
 def test_python_and_c_match_the_reference_on_random_points(name: str, steps) -> None:
     model = CONFIGS[name]()
@@ -71,7 +53,7 @@ def test_python_and_c_match_the_reference_on_random_points(name: str, steps) -> 
 @pytest.mark.parametrize("name", CONFIGS)
 def test_python_and_c_match_the_reference_off_the_nominal_range(name: str, steps) -> None:
     model = CONFIGS[name]()
-    compare(model, {b: steps(name, b) for b in ("python", "c")}, off_nominal_points(model, seed=11))
+    compare(model, {b: steps(name, b) for b in ("python", "c")}, edge_points(model))
 
 
 def spec_as_dict(path: Path) -> dict:

@@ -28,6 +28,7 @@ from support import (
     OUT_KEYS,
     THETA_KEYS,
     _opt,
+    edge_points,
     mismatches,
     random_points,
     theorem_model,
@@ -255,20 +256,7 @@ def test_c_matches_reference_outside_stroke_pressure_and_theta_bounds(lib: ctype
     """x1 beyond either stroke end (h1, h2 at the end, flag 2), pressures beyond [Pr, Ps] (the dp_min
     floor) and theta_hat beyond its bounds (clamped, flag 8)."""
     model = CONFIGS[name]()
-    p = model["plant"]
-    smin, smax = p["stroke"]
-    lo, hi = theta_bounds(model)
-    pts = []
-    for i, (ref, y, th) in enumerate(random_points(model, 300, seed=7)):
-        if i % 2 == 0:
-            y[0] = smax + 0.05 if i % 4 == 0 else smin - 0.05
-            ref[0] = y[0] - 0.003
-        if i % 7 == 0:
-            y[2:] = (p["Ps"] + 2.0e5, p["Pr"] - 2.0e5) if i % 14 == 0 else (p["Pr"] - 1.0e5, p["Ps"] + 1.0e5)
-        if i % 3 != 2:
-            k = i % 6
-            th[k] = hi[k] + 0.5 * (hi[k] - lo[k]) if i % 5 < 2 else lo[k] - 0.5 * (hi[k] - lo[k])
-        pts.append((ref, y, th))
+    pts = edge_points(model)
     check_points(lib, model, pts)
     law = HandArc(lib, model)
     ref, y, th = pts[0]
