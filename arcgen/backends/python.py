@@ -47,6 +47,8 @@ def render_python(ir: StepIR) -> dict[str, str]:
     scalar, vector = ScalarPrinter(), VectorPrinter()
     context = {
         "ir": ir,
+        "values": [o.name for o in ir.outputs if o.name not in ir.state.next_outputs],
+        "checked": [o.name for o in ir.outputs if o.checked],
         "scalar": [(name, scalar.doprint(expr)) for name, expr in ir.assignments],
         "scalar_outputs": [(o.name, scalar.doprint(o.expr)) for o in ir.outputs],
         "scalar_flags": [(f, scalar.doprint(f.expr)) for f in ir.flags],

@@ -22,7 +22,7 @@ STROKE_MAX = 0.2
 THETA0 = (2.58743869608, 0.0, 0.6511088263939443, 0.0, 0.0, 0.0)
 THETA_MIN = (0.94873, -5.0, 0.24026, 0.0, 0.0, 0.0)
 THETA_MAX = (5.6924, 5.0, 1.2013, 1.0, 1.0, 1.0)
-OUTPUTS = ("xv", "xv_raw", "e1", "z2", "z3", "alpha2", "alpha3", )
+OUTPUTS = ("xv", "xv_raw", "e1", "z2", "z3", "alpha2", "alpha3")
 
 STATUS_NONFINITE_INPUT = 1  # an input was NaN or infinite; xv = 0, state kept
 STATUS_NUMERIC_FAULT = 16  # the law gave a non-finite value; xv = 0, state kept
@@ -123,9 +123,9 @@ def step(ref, y, theta_hat):
         out_theta_next6 = theta6_c
         if (abs(xv_raw) > 10.0):
             status |= STATUS_XV_SATURATED
-        outputs = (out_xv, out_xv_raw, out_e1, out_z2, out_z3, out_alpha2, out_alpha3, )
-        theta_next = (out_theta_next1, out_theta_next2, out_theta_next3, out_theta_next4, out_theta_next5, out_theta_next6, )
-        finite = all(math.isfinite(v) for v in (out_xv_raw, out_e1, out_z2, out_z3, out_alpha2, out_alpha3, out_theta_next1, out_theta_next2, ))
+        outputs = (out_xv, out_xv_raw, out_e1, out_z2, out_z3, out_alpha2, out_alpha3)
+        theta_next = (out_theta_next1, out_theta_next2, out_theta_next3, out_theta_next4, out_theta_next5, out_theta_next6)
+        finite = all(math.isfinite(v) for v in (out_xv_raw, out_e1, out_z2, out_z3, out_alpha2, out_alpha3, out_theta_next1, out_theta_next2))
     except (ArithmeticError, ValueError):
         finite = False
     if not finite:
@@ -207,8 +207,8 @@ def step_batch(ref, y, theta_hat):
     status |= numpy.where(((x1 > 0.2) | (x1 < -0.2)), STATUS_STROKE_CLAMP, 0)
     status |= numpy.where(((theta1 > 5.6924) | (theta2 > 5.0) | (theta3 > 1.2013) | (theta1 < 0.94873) | (theta2 < -5.0) | (theta3 < 0.24026) | (theta4 > 1.0) | (theta5 > 1.0) | (theta6 > 1.0) | (theta4 < 0.0) | (theta5 < 0.0) | (theta6 < 0.0)), STATUS_THETA_CLAMPED, 0)
     status |= numpy.where((abs(xv_raw) > 10.0), STATUS_XV_SATURATED, 0)
-    outputs = numpy.stack([out_xv, out_xv_raw, out_e1, out_z2, out_z3, out_alpha2, out_alpha3, ])
-    theta_next = numpy.stack([out_theta_next1, out_theta_next2, out_theta_next3, out_theta_next4, out_theta_next5, out_theta_next6, ], axis=1)
+    outputs = numpy.stack([out_xv, out_xv_raw, out_e1, out_z2, out_z3, out_alpha2, out_alpha3])
+    theta_next = numpy.stack([out_theta_next1, out_theta_next2, out_theta_next3, out_theta_next4, out_theta_next5, out_theta_next6], axis=1)
     finite_out = numpy.ones(n, dtype=bool)
     finite_out &= numpy.isfinite(out_xv_raw)
     finite_out &= numpy.isfinite(out_e1)
