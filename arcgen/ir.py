@@ -137,7 +137,7 @@ def lower(law: ArcLaw, spec: ModelSpec) -> StepIR:
     reduced_named = [(s, e) for (s, _), e in zip(named, reduced)]
     reduced_outputs = reduced[len(named): len(named) + len(law.outputs)]
     reduced_flags = reduced[len(named) + len(law.outputs):]
-    assignments = _schedule(replacements, reduced_named, reduced_outputs + reduced_flags)
+    assignments = _reuse_reciprocals(_schedule(replacements, reduced_named, reduced_outputs + reduced_flags))
     _check_finite_constants(spec, [*assignments, *zip(law.outputs, reduced_outputs)])
     ops_after = sum(sp.count_ops(e) for _, e in assignments) + sum(sp.count_ops(e) for e in reduced_outputs)
 
@@ -235,6 +235,20 @@ def _inlined_op_count(named: list[tuple[sp.Symbol, sp.Expr]], outputs) -> int:
     for symbol, expr in named:
         weight[symbol] = tree_ops(expr)
     return sum(tree_ops(e) for e in outputs)
+
+
+def _reuse_reciprocals(assignments: tuple[tuple[str, sp.Basic], ...]) -> tuple[tuple[str, sp.Basic], ...]:
+    """Where `t = 1/v` is computed, write a later `v**-n` as `t**n`: a multiplication, not a division."""
+    powers: dict[sp.Basic, sp.Basic] = {}
+    out = []
+    for name, expr in assignments:
+        expr = expr.xreplace(powers) if powers else expr
+        out.append((name, expr))
+        if isinstance(expr, sp.Pow) and expr.exp == -1 and isinstance(expr.base, sp.Symbol):
+            reciprocal = sp.Symbol(name, real=True)
+            for n in range(2, 5):
+                powers[sp.Pow(expr.base, -n)] = sp.Pow(reciprocal, n)
+    return tuple(out)
 
 
 def _schedule(replacements, named, targets) -> tuple[tuple[str, sp.Basic], ...]:

@@ -47,8 +47,11 @@ class StepPrinterMixin:
         if exp == -sp.S.Half:
             return f"({self.real_literal(1.0)}/{self.form('sqrt', x=self._print(base))})"
         if exp.is_Integer and 1 <= abs(int(exp)) <= 4:
-            product = "*".join([b] * abs(int(exp)))
-            return f"({product})" if exp > 0 else f"({self.real_literal(1.0)}/({product}))"
+            n = abs(int(exp))
+            product = "*".join([b] * n)
+            if exp > 0:
+                return f"({product})"
+            return f"({self.real_literal(1.0)}/{product if n == 1 else f'({product})'})"
         return super()._print_Pow(expr)
 
     def _fold(self, args, key: str) -> str:

@@ -61,12 +61,12 @@ class ScaledCylinder:
         )
 
     def h1(self, x1: sp.Expr) -> sp.Expr:
-        """Vh/V1(x1), V1 = Vh1 + A1·x1."""
-        return self.Vh / (self.Vh1 + self.A1 * x1)
+        """Vh/V1(x1), V1 = Vh1 + A1·x1, as 1/(Vh1/Vh + (A1/Vh)·x1)."""
+        return 1 / (self.Vh1 / self.Vh + self.A1 / self.Vh * x1)
 
     def h2(self, x1: sp.Expr) -> sp.Expr:
-        """Vh/V2(x1), V2 = Vh2 − A2·x1."""
-        return self.Vh / (self.Vh2 - self.A2 * x1)
+        """Vh/V2(x1), V2 = Vh2 − A2·x1, as 1/(Vh2/Vh − (A2/Vh)·x1)."""
+        return 1 / (self.Vh2 / self.Vh - self.A2 / self.Vh * x1)
 
     def friction(self, x2: sp.Expr) -> sp.Expr:
         """F̄fc(x2): smooth Coulomb friction of the controller's model."""

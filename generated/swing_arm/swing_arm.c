@@ -110,7 +110,7 @@ int swing_arm_step(swing_arm_state *s, const swing_arm_real ref[4], const swing_
         const swing_arm_real e1 = x1 - x1d;
         const swing_arm_real z2 = -dx1d + 19.0*e1 + x2;
         const swing_arm_real x2eq_dot = ddx1d + 19.0*dx1d - 19.0*x2;
-        const swing_arm_real _tmp0 = (1.0/(theta1_c));
+        const swing_arm_real _tmp0 = (1.0/theta1_c);
         const swing_arm_real q = _tmp0*(-theta2_c + x2eq_dot);
         const swing_arm_real alpha2 = q - 20.026772632888175*z2;
         const swing_arm_real _tmp1 = 0.5273427552839318*x4;
@@ -122,8 +122,8 @@ int swing_arm_step(swing_arm_state *s, const swing_arm_real ref[4], const swing_
         const swing_arm_real dalpha2_dt = _tmp2*ddx1d + d_alpha2_d_x2eq_dot*dddx1d + 380.50868002487533*dx1d;
         const swing_arm_real alpha2dot_c = dalpha2_dt + dalpha2_dx2*x2dot_hat - 380.50868002487533*x2;
         const swing_arm_real z3 = -_tmp1 - alpha2 + x3;
-        const swing_arm_real h1 = 0.0007660966729609269/(0.002026834656*x1_c + 0.0004994777107199999);
-        const swing_arm_real h2 = 0.0007660966729609269/(0.0009066962511199997 - 0.001068836572*x1_c);
+        const swing_arm_real h1 = (1.0/(2.6456643496001377*x1_c + 0.6519773918212469));
+        const swing_arm_real h2 = (1.0/(1.1835272010980837 - 1.395171927674608*x1_c));
         const swing_arm_real flow_x2 = x2*(392.08120589729174*h1 + 109.03401214673792*h2);
         const swing_arm_real _tmp3 = 0.5273427552839318*h2;
         const swing_arm_real leak_tm = (_tmp3 + h1)*(x3 - x4);
