@@ -111,3 +111,11 @@ def test_installed_wheel_builds_the_example_byte_for_byte(wheel: Path, tmp_path:
                    check=True, capture_output=True, cwd=tmp_path)
     for file in (ROOT / "generated" / "swing_arm").iterdir():
         assert (out / "swing_arm" / file.name).read_bytes() == file.read_bytes(), file.name
+
+
+def test_a_reciprocal_once_computed_replaces_later_divisions() -> None:
+    spec = parse_model(to_yaml(CONFIGS["theorem_model"]()), "theorem.yaml")
+    ir = lower(arc_law(spec), spec)
+    theta1 = sp.Symbol("theta1_c", real=True)
+    divisions = [p for _, e in ir.assignments for p in e.atoms(sp.Pow) if p.base == theta1 and p.exp < 0]
+    assert divisions == [1 / theta1], divisions
