@@ -10,7 +10,7 @@ from support import CONFIGS, to_yaml
 
 import arcgen
 from arcgen.build import build
-from arcgen.model import parse_model
+from arcgen.model import load_model
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -32,9 +32,9 @@ def builds(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     out = tmp_path_factory.mktemp("builds")
     paths = {}
     for name, make in CONFIGS.items():
-        model = make()
-        (out / f"{name}.yaml").write_text(to_yaml(model, units=True))
-        paths[name] = build(parse_model(to_yaml(model, units=True), f"{name}.yaml"), out).path
+        model_file = out / f"{name}.yaml"
+        model_file.write_text(to_yaml(make(), units=True))
+        paths[name] = build(load_model(model_file), out).path
     return paths
 
 
