@@ -12,8 +12,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from arcgen.backends import render_c, render_python
-from arcgen.ir import StepIR, lower
-from arcgen.model import ModelSpec
+from arcgen.ir import LoweringError, StepIR, lower
+from arcgen.model import ModelError, ModelSpec
 from arcgen.symbolic.arc import arc_law
 
 MANIFEST = "manifest.json"
@@ -31,7 +31,10 @@ def generate(spec: ModelSpec, precision: str = "double") -> tuple[StepIR, dict[s
     t0 = time.perf_counter()
     law = arc_law(spec)
     t1 = time.perf_counter()
-    ir = lower(law, spec)
+    try:
+        ir = lower(law.step)
+    except LoweringError as exc:
+        raise ModelError(str(exc)) from None
     t2 = time.perf_counter()
     files = {**render_python(ir), **render_c(ir, precision), f"{ir.name}.ir.json": ir.to_json()}
     files[MANIFEST] = manifest(ir, precision, files)
@@ -50,11 +53,11 @@ def manifest(ir: StepIR, precision: str, files: dict[str, str]) -> str:
         "ops_before_cse": ir.ops_before_cse,
         "ops_after_cse": ir.ops_after_cse,
         "inputs": {g.name: list(g.entries) for g in ir.inputs},
-        "outputs": [o.name for o in ir.outputs if o.name not in ir.state.next_outputs],
+        "outputs": [o.name for o in ir.values],
         "state": {"name": ir.state.name, "init": list(ir.state.init), "min": list(ir.state.min),
                   "max": list(ir.state.max)},
-        "constants": dict(ir.constants),
-        "status_bits": {name: bit for name, bit, _ in ir.fault_flags} | {f.name: f.bit for f in ir.flags},
+        "constants": {c.name: c.value for c in ir.constants},
+        "status_bits": {b.name: b.bit for b in ir.status},
     }
     return json.dumps(data, indent=1, sort_keys=True) + "\n"
 

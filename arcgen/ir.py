@@ -1,10 +1,16 @@
-"""The intermediate form every backend renders: a small, frozen, serialisable step description.
+"""The contract between the math and the code: a step description in, a lowered `StepIR` out.
 
-A `StepIR` holds the step's inputs, its state vector (θ̂ with initial value and bounds), the
-folded constants a template needs, one ordered list of CSE'd assignments over all outputs at once,
-the outputs, the status flags and the op counts. It knows nothing of hydraulics or of any language:
-`lower(law, spec)` makes one from the symbolic law, and every backend is a pure function of it.
-JSON round-trips exactly (expressions as prefix trees; floats by their shortest repr).
+The symbolic side describes one evaluation of a step function as a `StepDescription`: named
+input arrays (entry names, units), the state it carries (initial value, bounds, which outputs are
+its next value), named quantities in definition order, outputs tagged by role, every status bit
+with its meaning, the fallback after a fault as data, and named constants. `lower()` takes only
+that: it orders the quantities, runs one CSE over all outputs and conditions at once, schedules
+each temporary right before its first use, reuses computed reciprocals, refuses constants that
+folded to Inf/NaN, and marks the outputs that are finite by construction. Every backend is a pure
+function of the resulting `StepIR`; nothing here knows of any model or language.
+
+JSON round-trips exactly (expressions as prefix trees; floats by their shortest repr), one
+assignment per line.
 """
 
 from __future__ import annotations
@@ -17,34 +23,141 @@ from typing import Any
 
 import sympy as sp
 
-from arcgen.model import ModelError, ModelSpec
-from arcgen.symbolic.arc import OUTPUT_NAMES, ArcLaw
-
 TEMP_PREFIX = "_tmp"
-NONFINITE_INPUT = 1
-NUMERIC_FAULT = 16
 
+# Output roles.
+COMMAND = "command"  # what the step drives: replaced by its fallback value after a fault
+DIAGNOSTIC = "diagnostic"  # what the step reports besides: replaced by its fallback value after a fault
+NEXT_STATE = "next_state"  # the state's value for the next sample
+RATE = "rate"  # the time derivative of the state, of a continuous-time model
+INITIAL_STATE = "initial_state"  # an entry of a state to start from
+ROLES = (COMMAND, DIAGNOSTIC, NEXT_STATE, RATE, INITIAL_STATE)
+
+# Kinds of status bits.
+NONFINITE_INPUT = "nonfinite_input"  # raised by the step when an input is NaN/Inf; the law is skipped
+NUMERIC_FAULT = "numeric_fault"  # raised by the step when a checked output is NaN/Inf
+INPUT_CONDITION = "input_condition"  # a condition on the inputs, evaluated before the law
+RESULT_CONDITION = "result_condition"  # a condition on the law's quantities
+STATUS_KINDS = (NONFINITE_INPUT, NUMERIC_FAULT, INPUT_CONDITION, RESULT_CONDITION)
+
+# State after a fault: each entry projected into [min, max], `init` where it is not finite.
+PROJECT = "project"
+
+
+class LoweringError(ValueError):
+    """A description that cannot be lowered to code that is finite; one line for the user."""
+
+
+# -- the description the symbolic side hands over -------------------------------------------------
 
 @dataclass(frozen=True)
-class InputGroup:
-    """An input array of the step: its name, entry names and units."""
+class InputArray:
+    """An input array of the step: its name, one symbol per entry, their units."""
 
     name: str
-    entries: tuple[str, ...]
+    symbols: tuple[sp.Symbol, ...]
     units: tuple[str, ...]
     doc: str
+
+    @property
+    def size(self) -> int:
+        return len(self.symbols)
 
 
 @dataclass(frozen=True)
 class State:
-    """The state vector the step carries from sample to sample."""
+    """The state the step carries from sample to sample: the input array `name`."""
 
     name: str
     entries: tuple[str, ...]
     init: tuple[float, ...]
     min: tuple[float, ...]
     max: tuple[float, ...]
-    next_outputs: tuple[str, ...]  # the outputs that are the next sample's state
+    next_outputs: tuple[str, ...]  # the outputs (role next_state) that are the next sample's state
+
+
+@dataclass(frozen=True)
+class OutputSpec:
+    """An output of the step: name, expression, unit, meaning and role (one of ROLES)."""
+
+    name: str
+    expr: sp.Basic
+    unit: str
+    doc: str
+    role: str
+
+
+@dataclass(frozen=True)
+class StatusBit:
+    """A status bit: its value, name, meaning, kind (one of STATUS_KINDS) and, for a condition,
+    the expression that raises it."""
+
+    bit: int
+    name: str
+    doc: str
+    kind: str
+    condition: sp.Basic | None = None
+
+    @property
+    def from_inputs(self) -> bool:
+        """It depends on the inputs only, so it still holds when a numeric fault replaces the outputs."""
+        return self.kind == INPUT_CONDITION
+
+
+@dataclass(frozen=True)
+class Fallback:
+    """What the step returns instead of the law's results after a fault, as data.
+
+    `outputs`: the value of each command and diagnostic output; `state`: how the state entering the
+    step becomes the state leaving it (PROJECT: projected into its bounds, `init` where not finite).
+    A numeric fault keeps the status bits of the input conditions.
+    """
+
+    outputs: tuple[tuple[str, float], ...]
+    state: str = PROJECT
+
+
+@dataclass(frozen=True)
+class Constant:
+    """A named constant of the step, for the generated files and their loaders (e.g. Ts)."""
+
+    name: str
+    value: float
+    unit: str
+    doc: str
+
+
+@dataclass(frozen=True)
+class StepDescription:
+    """One step function, described neutrally: what `lower()` needs and nothing more."""
+
+    name: str  # the prefix of every generated symbol
+    source: str  # where it came from, for the generated files' headers
+    description: tuple[tuple[str, str], ...]  # (key, text) rows for the headers
+    inputs: tuple[InputArray, ...]
+    state: State | None
+    definitions: tuple[tuple[sp.Symbol, sp.Expr], ...]  # named quantities, in definition order
+    finite_when_inputs_are: frozenset[sp.Symbol]  # quantities finite whenever the inputs are
+    outputs: tuple[OutputSpec, ...]
+    status: tuple[StatusBit, ...]
+    fallback: Fallback | None
+    constants: tuple[Constant, ...]
+
+
+# -- the lowered form every backend renders --------------------------------------------------------
+
+@dataclass(frozen=True)
+class InputGroup:
+    """An input array of the lowered step: its name, entry names and units."""
+
+    name: str
+    entries: tuple[str, ...]
+    units: tuple[str, ...]
+    doc: str
+
+    @property
+    def size(self) -> int:
+        return len(self.entries)
 
 
 @dataclass(frozen=True)
@@ -54,10 +167,13 @@ class Output:
     unit: str
     doc: str
     checked: bool  # the step tests it for NaN/Inf; False where it is finite by construction
+    role: str
 
 
 @dataclass(frozen=True)
 class StatusFlag:
+    """A status bit raised by a condition; `expr` is the condition after CSE."""
+
     bit: int
     name: str
     doc: str
@@ -71,32 +187,49 @@ class StepIR:
     source: str
     description: tuple[tuple[str, str], ...]  # the model's values, for the generated files' headers
     inputs: tuple[InputGroup, ...]
-    state: State
-    constants: tuple[tuple[str, float], ...]
+    state: State | None
+    constants: tuple[Constant, ...]
     assignments: tuple[tuple[str, sp.Basic], ...]
     outputs: tuple[Output, ...]
-    flags: tuple[StatusFlag, ...]
+    status: tuple[StatusBit, ...]  # every bit, conditions without their expressions (see `flags`)
+    flags: tuple[StatusFlag, ...]  # the condition bits, with their expressions
+    fallback: Fallback | None
     ops_before_cse: int
     ops_after_cse: int
 
-    @property
-    def fault_flags(self) -> tuple[tuple[str, int, str], ...]:
-        """The flags the step itself raises around the law (ARC_SPEC §3)."""
-        return (
-            ("NONFINITE_INPUT", NONFINITE_INPUT, "an input was NaN or infinite; xv = 0, state kept"),
-            ("NUMERIC_FAULT", NUMERIC_FAULT, "the law gave a non-finite value; xv = 0, state kept"),
-        )
+    def bit(self, kind: str) -> StatusBit:
+        """The status bit of a kind raised by the step itself (NONFINITE_INPUT, NUMERIC_FAULT)."""
+        (found,) = (b for b in self.status if b.kind == kind)
+        return found
 
     @property
     def input_flag_mask(self) -> int:
         """Flags that still hold when the outputs are replaced after a numeric fault."""
         return sum(f.bit for f in self.flags if f.from_inputs)
 
+    def role(self, role: str) -> tuple[Output, ...]:
+        """The outputs of one role, in order."""
+        return tuple(o for o in self.outputs if o.role == role)
+
+    @property
+    def command(self) -> Output:
+        (found,) = self.role(COMMAND)
+        return found
+
+    @property
+    def values(self) -> tuple[Output, ...]:
+        """The outputs a caller receives besides the next state: the command, then the diagnostics."""
+        return tuple(o for o in self.outputs if o.role in (COMMAND, DIAGNOSTIC))
+
+    def input(self, name: str) -> InputGroup:
+        (found,) = (g for g in self.inputs if g.name == name)
+        return found
+
     def constant(self, name: str) -> float:
-        return dict(self.constants)[name]
+        return {c.name: c.value for c in self.constants}[name]
 
     def to_json(self) -> str:
-        return json.dumps(_ir_to_data(self), indent=1, sort_keys=True) + "\n"
+        return _dump(_ir_to_data(self))
 
     @staticmethod
     def from_json(text: str) -> StepIR:
@@ -106,97 +239,79 @@ class StepIR:
         return hashlib.sha256(self.to_json().encode()).hexdigest()
 
 
-OUTPUT_DOCS = {
-    "xv": ("V", "valve command, saturated to +-xv_max"),
-    "xv_raw": ("V", "valve command before saturation"),
-    "e1": ("m", "tracking error x1 - x1d"),
-    "z2": ("m/s", "step-1 error z2 = x2 - x2eq"),
-    "z3": ("1", "step-2 error z3 = x3 - Ac*x4 - alpha2 (scaled pressure)"),
-    "alpha2": ("1", "virtual control alpha2 for the scaled load pressure"),
-    "alpha3": ("1", "virtual control alpha3 for the load flow"),
-}
+def lower(step: StepDescription) -> StepIR:
+    """Order the named quantities, run one CSE over all of them, the outputs and flags at once.
 
-
-def lower(law: ArcLaw, spec: ModelSpec) -> StepIR:
-    """Order the law's named quantities, run one CSE over all of them, the outputs and flags at once.
-
-    The named quantities of the derivation stay assignments of their own (so the generated code
-    reads `z2 = ...`, `alpha2 = ...`); CSE adds temporaries for what they share. Quantities no
-    output needs are dropped.
+    The named quantities stay assignments of their own (so the generated code reads `z2 = ...`,
+    `alpha2 = ...`); CSE adds temporaries for what they share. Quantities no output needs are
+    dropped. Input conditions are evaluated before the law, outside the CSE.
     """
-    input_flags = [f for f in law.flags if f.from_inputs]  # evaluated before the law, outside the CSE
-    result_flags = [f for f in law.flags if not f.from_inputs]
-    targets = [*law.outputs.values(), *(f.condition for f in result_flags)]
-    definitions = {**law.guards, **law.derivation.definitions}
+    _check_description(step)
+    conditions = [b for b in step.status if b.condition is not None]
+    input_flags = [b for b in conditions if b.kind == INPUT_CONDITION]
+    result_flags = [b for b in conditions if b.kind == RESULT_CONDITION]
+    output_exprs = [o.expr for o in step.outputs]
+    targets = [*output_exprs, *(b.condition for b in result_flags)]
+    definitions = dict(step.definitions)
     needed = _needed(definitions, targets)
-    named = [(s, e) for s, e in definitions.items() if s in needed]
-    ops_before = _inlined_op_count(named, law.outputs.values())
+    named = [(s, e) for s, e in step.definitions if s in needed]
+    ops_before = _inlined_op_count(named, output_exprs)
 
     temps = sp.numbered_symbols(TEMP_PREFIX, real=True)
     replacements, reduced = sp.cse([e for _, e in named] + targets, symbols=temps, order="canonical")
     reduced_named = [(s, e) for (s, _), e in zip(named, reduced)]
-    reduced_outputs = reduced[len(named): len(named) + len(law.outputs)]
-    reduced_flags = reduced[len(named) + len(law.outputs):]
+    reduced_outputs = reduced[len(named): len(named) + len(output_exprs)]
+    reduced_flags = reduced[len(named) + len(output_exprs):]
     assignments = _reuse_reciprocals(_schedule(replacements, reduced_named, reduced_outputs + reduced_flags))
-    _check_finite_constants(spec, [*assignments, *zip(law.outputs, reduced_outputs)])
+    _check_finite_constants(step.source, [*assignments, *zip((o.name for o in step.outputs), reduced_outputs)])
     ops_after = sum(sp.count_ops(e) for _, e in assignments) + sum(sp.count_ops(e) for e in reduced_outputs)
 
-    c = spec.controller
-    out = []
-    finite = _finite_by_construction(reduced_outputs, {*law.ref, *law.y, *law.theta_hat, *law.guards})
-    for name, expr in zip(law.outputs, reduced_outputs):
-        unit, doc = OUTPUT_DOCS.get(name, ("", f"estimate of theta{name[-1]} for the next sample"))
-        out.append(Output(name=name, expr=expr, unit=unit, doc=doc, checked=expr not in finite))
-    theta_units = ("m/s^2", "m/s^2", "1/s", "1/s", "1/s", "1/s")
+    inputs = {s for g in step.inputs for s in g.symbols}
+    finite = _finite_by_construction(reduced_outputs, inputs | set(step.finite_when_inputs_are))
+    outputs = tuple(Output(name=o.name, expr=expr, unit=o.unit, doc=o.doc, checked=expr not in finite, role=o.role)
+                    for o, expr in zip(step.outputs, reduced_outputs))
     return StepIR(
-        name=spec.name,
-        source=spec.source,
-        description=describe(spec),
-        inputs=(
-            InputGroup("ref", tuple(map(str, law.ref)), ("m", "m/s", "m/s^2", "m/s^3"),
-                       "reference x1d and its first three time derivatives"),
-            InputGroup("y", tuple(map(str, law.y)), ("m", "m/s", "Pa", "Pa"),
-                       "measurement: position, velocity, chamber pressures P1 (head), P2 (rod)"),
-            InputGroup("theta_hat", tuple(map(str, law.theta_hat)), theta_units,
-                       "parameter estimate theta_hat of (6) for this sample"),
-        ),
-        state=State(
-            name="theta_hat", entries=tuple(map(str, law.theta_hat)),
-            init=tuple(t.init for t in c.theta), min=tuple(t.min for t in c.theta),
-            max=tuple(t.max for t in c.theta),
-            next_outputs=tuple(n for n in law.outputs if n not in OUTPUT_NAMES),
-        ),
-        constants=(("Ts", c.Ts), ("xv_max", c.xv_max), ("stroke_min", spec.plant.stroke[0]),
-                   ("stroke_max", spec.plant.stroke[1])),
+        name=step.name,
+        source=step.source,
+        description=step.description,
+        inputs=tuple(InputGroup(g.name, tuple(map(str, g.symbols)), g.units, g.doc) for g in step.inputs),
+        state=step.state,
+        constants=step.constants,
         assignments=assignments,
-        outputs=tuple(out),
-        flags=(*(StatusFlag(f.bit, f.name, f.doc, f.condition, True) for f in input_flags),
-               *(StatusFlag(f.bit, f.name, f.doc, e, False) for f, e in zip(result_flags, reduced_flags))),
+        outputs=outputs,
+        status=tuple(StatusBit(b.bit, b.name, b.doc, b.kind) for b in sorted(step.status, key=lambda b: b.bit)),
+        flags=(*(StatusFlag(b.bit, b.name, b.doc, b.condition, True) for b in input_flags),
+               *(StatusFlag(b.bit, b.name, b.doc, e, False) for b, e in zip(result_flags, reduced_flags))),
+        fallback=step.fallback,
         ops_before_cse=int(ops_before),
         ops_after_cse=int(ops_after),
     )
 
 
-def describe(spec: ModelSpec) -> tuple[tuple[str, str], ...]:
-    """Every value of the model file, SI, as `section.key` = text."""
-    rows: list[tuple[str, str]] = []
-    for section in ("plant", "scaling", "controller"):
-        for key, value in vars(getattr(spec, section)).items():
-            if key == "theta":
-                for i, t in enumerate(value):
-                    rows.append((f"controller.theta{i + 1}", ", ".join(f"{k} {v!r}" for k, v in vars(t).items())))
-            else:
-                rows.append((f"{section}.{key}", repr(value)))
-    return tuple(rows)
+def _check_description(step: StepDescription) -> None:
+    """The description's own consistency: roles, kinds, distinct bits, the state's outputs."""
+    for o in step.outputs:
+        if o.role not in ROLES:
+            raise ValueError(f"output {o.name}: unknown role {o.role!r}")
+    bits = [b.bit for b in step.status]
+    if len(set(bits)) != len(bits) or any(b <= 0 or b & (b - 1) for b in bits):
+        raise ValueError(f"status bits must be distinct powers of two, got {bits}")
+    for b in step.status:
+        if b.kind not in STATUS_KINDS or (b.condition is None) != (b.kind in (NONFINITE_INPUT, NUMERIC_FAULT)):
+            raise ValueError(f"status bit {b.name}: kind {b.kind!r} and condition disagree")
+    if step.state is not None:
+        names = {o.name for o in step.outputs if o.role == NEXT_STATE}
+        if tuple(o.name for o in step.outputs if o.role == NEXT_STATE) != step.state.next_outputs or not names:
+            raise ValueError("the state's next_outputs must be the next_state outputs, in order")
 
 
-def _check_finite_constants(spec: ModelSpec, named: list[tuple[str, sp.Basic]]) -> None:
+def _check_finite_constants(source: str, named: list[tuple[str, sp.Basic]]) -> None:
     """Extreme model values can fold into an infinite or undefined constant; refuse such a build."""
     for name, expr in named:
         if expr.has(sp.oo, -sp.oo, sp.zoo, sp.nan) or any(
                 not math.isfinite(float(n)) for n in expr.atoms(sp.Float)):
-            raise ModelError(f"{spec.source}: the model's values make a constant of {name} infinite or "
-                             f"undefined; check for extreme values")
+            raise LoweringError(f"{source}: the model's values make a constant of {name} infinite or "
+                                f"undefined; check for extreme values")
 
 
 def _finite_by_construction(outputs: list[sp.Basic], inputs: set[sp.Symbol]) -> set[sp.Basic]:
@@ -323,31 +438,75 @@ def tree_to_expr(tree: Any) -> sp.Basic:
     return _FUNCTIONS[head](*args, evaluate=False)
 
 
+class _OneLine:
+    """A JSON value `_dump` writes on one line."""
+
+    def __init__(self, value: Any) -> None:
+        self.value = value
+
+
+def _dump(data: Any) -> str:
+    """JSON with sorted keys, indented, every `_OneLine` value (an assignment, an expression) on one line."""
+    lines: list[str] = []
+    parts: dict[str, str] = {}
+
+    def mark(value: Any) -> Any:
+        if isinstance(value, _OneLine):
+            key = f"\x00{len(parts)}\x00"
+            parts[json.dumps(key)] = json.dumps(value.value, separators=(", ", ": "), sort_keys=True)
+            return key
+        if isinstance(value, dict):
+            return {k: mark(v) for k, v in value.items()}
+        if isinstance(value, list):
+            return [mark(v) for v in value]
+        return value
+
+    for line in json.dumps(mark(data), indent=1, sort_keys=True).splitlines():
+        stripped = line.strip().rstrip(",")
+        key, sep, rest = stripped.partition(": ")
+        token = rest if sep and rest in parts else stripped
+        lines.append(line.replace(token, parts[token]) if token in parts else line)
+    return "\n".join(lines) + "\n"
+
+
+def _state_to_data(state: State | None) -> dict | None:
+    return None if state is None else {k: list(v) if isinstance(v, tuple) else v for k, v in vars(state).items()}
+
+
 def _ir_to_data(ir: StepIR) -> dict:
     return {
-        "name": ir.name, "source": ir.source, "description": [list(d) for d in ir.description],
-        "inputs": [vars(g) | {"entries": list(g.entries), "units": list(g.units)} for g in ir.inputs],
-        "state": {k: list(v) if isinstance(v, tuple) else v for k, v in vars(ir.state).items()},
-        "constants": [[k, v] for k, v in ir.constants],
-        "assignments": [[n, expr_to_tree(e)] for n, e in ir.assignments],
-        "outputs": [{"name": o.name, "unit": o.unit, "doc": o.doc, "checked": o.checked, "expr": expr_to_tree(o.expr)}
-                    for o in ir.outputs],
+        "name": ir.name, "source": ir.source, "description": [_OneLine(list(d)) for d in ir.description],
+        "inputs": [{"name": g.name, "doc": g.doc, "entries": _OneLine(list(g.entries)), "units": _OneLine(list(g.units))}
+                   for g in ir.inputs],
+        "state": _state_to_data(ir.state),
+        "constants": [_OneLine(vars(c)) for c in ir.constants],
+        "assignments": [_OneLine([n, expr_to_tree(e)]) for n, e in ir.assignments],
+        "outputs": [{"name": o.name, "unit": o.unit, "doc": o.doc, "checked": o.checked, "role": o.role,
+                     "expr": _OneLine(expr_to_tree(o.expr))} for o in ir.outputs],
+        "status": [_OneLine({"bit": b.bit, "name": b.name, "doc": b.doc, "kind": b.kind}) for b in ir.status],
         "flags": [{"bit": f.bit, "name": f.name, "doc": f.doc, "from_inputs": f.from_inputs,
-                   "expr": expr_to_tree(f.expr)} for f in ir.flags],
+                   "expr": _OneLine(expr_to_tree(f.expr))} for f in ir.flags],
+        "fallback": None if ir.fallback is None else {
+            "outputs": [_OneLine(list(o)) for o in ir.fallback.outputs], "state": ir.fallback.state},
         "ops_before_cse": ir.ops_before_cse, "ops_after_cse": ir.ops_after_cse,
     }
 
 
 def _ir_from_data(data: dict) -> StepIR:
+    state = data["state"]
+    fallback = data["fallback"]
     return StepIR(
         name=data["name"], source=data["source"], description=tuple(tuple(d) for d in data["description"]),
         inputs=tuple(InputGroup(g["name"], tuple(g["entries"]), tuple(g["units"]), g["doc"]) for g in data["inputs"]),
-        state=State(**{k: tuple(v) if isinstance(v, list) else v for k, v in data["state"].items()}),
-        constants=tuple((k, float(v)) for k, v in data["constants"]),
+        state=None if state is None else State(**{k: tuple(v) if isinstance(v, list) else v for k, v in state.items()}),
+        constants=tuple(Constant(c["name"], float(c["value"]), c["unit"], c["doc"]) for c in data["constants"]),
         assignments=tuple((n, tree_to_expr(t)) for n, t in data["assignments"]),
-        outputs=tuple(Output(o["name"], tree_to_expr(o["expr"]), o["unit"], o["doc"], o["checked"])
+        outputs=tuple(Output(o["name"], tree_to_expr(o["expr"]), o["unit"], o["doc"], o["checked"], o["role"])
                       for o in data["outputs"]),
+        status=tuple(StatusBit(b["bit"], b["name"], b["doc"], b["kind"]) for b in data["status"]),
         flags=tuple(StatusFlag(f["bit"], f["name"], f["doc"], tree_to_expr(f["expr"]), f["from_inputs"])
                     for f in data["flags"]),
+        fallback=None if fallback is None else Fallback(tuple((n, float(v)) for n, v in fallback["outputs"]),
+                                                        fallback["state"]),
         ops_before_cse=data["ops_before_cse"], ops_after_cse=data["ops_after_cse"],
     )

@@ -1,7 +1,8 @@
 """`arcgen plant`: the physical plant (1)-(3) of a model file as C99, for simulation in C.
 
-The right-hand side ṡ = f(s, xv_cmd) of `arcgen.symbolic.plant` is CSE'd into one list of
-assignments and printed with the controller's C printer (exact literals, NaN-aware min/max);
+The right-hand side ṡ = f(s, xv_cmd) of `arcgen.symbolic.plant` becomes a neutral step
+description, goes through the same `arcgen.ir.lower` as the controller (CSE, scheduling,
+reciprocal reuse, finite-constant checks) and is printed with the controller's C printer;
 the template adds a classical RK4 step with the command held and the rest state. Output:
 `<out>/<name>_plant/` with `<name>_plant.h`, `<name>_plant.c` and `manifest.json`, written
 atomically like `arcgen build`.
@@ -17,11 +18,9 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
-import sympy as sp
-
 from arcgen.backends.c import CPrinter, c_literal, helpers_used, typed_assignments
 from arcgen.build import write_folder
-from arcgen.ir import TEMP_PREFIX
+from arcgen.ir import INITIAL_STATE, RATE, InputArray, LoweringError, OutputSpec, StepDescription, lower
 from arcgen.model import ModelError, ModelSpec, load_model
 from arcgen.render import render
 from arcgen.symbolic.plant import INPUT_NAME, STATE_NAMES, STATE_UNITS, PlantModel, PlantTruth, plant_model
@@ -65,26 +64,55 @@ class LoweredPlant:
     ops: int
 
 
-def lower_plant(model: PlantModel, prefix: str) -> LoweredPlant:
-    """One CSE over the five derivatives; temporaries are already in dependency order."""
+def plant_steps(spec: ModelSpec, model: PlantModel) -> tuple[StepDescription, StepDescription]:
+    """The plant as two neutral descriptions for `lower()`: ṡ = f(s, xv_cmd), and the rest state over x0."""
+    prefix = f"{spec.name}_plant"
+    rates = tuple(OutputSpec(f"d{n}", e, f"({u})/s", f"time derivative of {n}", RATE)
+                  for n, u, e in zip(STATE_NAMES, STATE_UNITS, model.rhs))
+    derivative = StepDescription(
+        name=prefix, source=spec.source, description=(),
+        inputs=(InputArray("s", model.state, STATE_UNITS, "the plant's state"),
+                InputArray(INPUT_NAME, (model.command,), ("V",), "the valve command")),
+        state=None, definitions=(), finite_when_inputs_are=frozenset(), outputs=rates, status=(),
+        fallback=None, constants=())
+    rest = StepDescription(
+        name=prefix, source=spec.source, description=(),
+        inputs=(InputArray("x0", (model.x0,), ("m",), "position at rest"),),
+        state=None, definitions=(), finite_when_inputs_are=frozenset(),
+        outputs=tuple(OutputSpec(n, e, u, f"{n} at rest", INITIAL_STATE)
+                      for n, u, e in zip(STATE_NAMES, STATE_UNITS, model.rest)),
+        status=(), fallback=None, constants=())
+    return derivative, rest
+
+
+def lower_plant(model: PlantModel, spec: ModelSpec) -> LoweredPlant:
+    """The plant's derivative and rest state through `lower()` (one CSE, scheduling, reciprocal
+    reuse, finite-constant checks), printed with the controller's C printer."""
+    derivative_step, rest_step = plant_steps(spec, model)
+    try:
+        derivative, rest = lower(derivative_step), lower(rest_step)
+    except LoweringError as exc:
+        raise ModelError(str(exc)) from None
+    prefix = derivative.name
     printer = CPrinter(prefix, "double")
-    temps = sp.numbered_symbols(TEMP_PREFIX, real=True)
-    replacements, reduced = sp.cse(list(model.rhs), symbols=temps, order="canonical")
-    assignments = [Assignment(*typed) for typed in typed_assignments(printer, replacements, "double")]
-    derivatives = tuple(printer.doprint(e) for e in reduced)
-    used = set().union(*(e.free_symbols for _, e in replacements), *(e.free_symbols for e in reduced))
-    rest = tuple(printer.doprint(e) for e in model.rest)
-    code = " ".join([a.code for a in assignments] + list(derivatives) + list(rest))
-    ops = sum(sp.count_ops(e) for _, e in replacements) + sum(sp.count_ops(e) for e in reduced)
+    assignments = [Assignment(*typed) for typed in typed_assignments(printer, derivative.assignments, "double")]
+    derivatives = tuple(printer.doprint(o.expr) for o in derivative.outputs)
+    used = set().union(*(e.free_symbols for _, e in derivative.assignments),
+                       *(o.expr.free_symbols for o in derivative.outputs))
+    used_names = {s.name for s in used}
+    if rest.assignments:
+        raise ValueError("the rest state must be a list of closed-form values")
+    rest_code = tuple(printer.doprint(o.expr) for o in rest.outputs)
+    code = " ".join([a.code for a in assignments] + list(derivatives) + list(rest_code))
     return LoweredPlant(
         name=prefix,
-        state_loads=tuple((str(s), i) for i, s in enumerate(model.state) if s in used),
-        command_used=model.command in used,
+        state_loads=tuple((n, i) for i, n in enumerate(derivative.input("s").entries) if n in used_names),
+        command_used=INPUT_NAME in used_names,
         assignments=tuple(assignments),
         derivatives=derivatives,
-        rest=rest,
+        rest=rest_code,
         uses=helpers_used(prefix, code),
-        ops=int(ops),
+        ops=derivative.ops_after_cse,
     )
 
 
@@ -92,7 +120,7 @@ def generate_plant(spec: ModelSpec, truth: PlantTruth | None = None) -> dict[str
     """All files of a plant build, in memory: {file name: text}."""
     model = plant_model(spec, truth)
     prefix = f"{spec.name}_plant"
-    lowered = lower_plant(model, prefix)
+    lowered = lower_plant(model, spec)
     context = {
         "spec": spec,
         "plant": lowered,

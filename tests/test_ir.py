@@ -62,7 +62,7 @@ def test_undefined_symbols_and_redefinition_are_refused() -> None:
 @pytest.mark.parametrize("name", CONFIGS)
 def test_ir_json_round_trip_renders_the_same_files(name: str) -> None:
     spec = parse_model(to_yaml(CONFIGS[name]()), f"{name}.yaml")
-    ir = lower(arc_law(spec), spec)
+    ir = lower(arc_law(spec).step)
     again = StepIR.from_json(ir.to_json())
     assert again.to_json() == ir.to_json()
     assert render_python(again) == render_python(ir)
@@ -79,7 +79,7 @@ def test_expression_trees_cover_piecewise_min_max_and_relations() -> None:
 @pytest.mark.parametrize("name", CONFIGS)
 def test_cse_reduces_the_op_count(name: str) -> None:
     spec = parse_model(to_yaml(CONFIGS[name]()), f"{name}.yaml")
-    ir = lower(arc_law(spec), spec)
+    ir = lower(arc_law(spec).step)
     assert 0 < ir.ops_after_cse < ir.ops_before_cse / 3
 
 
@@ -115,7 +115,7 @@ def test_installed_wheel_builds_the_example_byte_for_byte(wheel: Path, tmp_path:
 
 def test_a_reciprocal_once_computed_replaces_later_divisions() -> None:
     spec = parse_model(to_yaml(CONFIGS["theorem_model"]()), "theorem.yaml")
-    ir = lower(arc_law(spec), spec)
+    ir = lower(arc_law(spec).step)
     theta1 = sp.Symbol("theta1_c", real=True)
     divisions = [p for _, e in ir.assignments for p in e.atoms(sp.Pow) if p.base == theta1 and p.exp < 0]
     assert divisions == [1 / theta1], divisions

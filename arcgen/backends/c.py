@@ -8,7 +8,7 @@ from sympy.codegen.ast import float32, float64, real
 from sympy.printing.c import C99CodePrinter
 
 from arcgen.backends.printing import StepPrinterMixin
-from arcgen.ir import StepIR
+from arcgen.ir import DIAGNOSTIC, NONFINITE_INPUT, NUMERIC_FAULT, PROJECT, StepIR
 from arcgen.render import render
 
 PRECISIONS = ("double", "float")
@@ -71,25 +71,36 @@ def render_c(ir: StepIR, precision: str = "double") -> dict[str, str]:
     clash = RESERVED & {name for name, _ in ir.assignments}
     if clash:
         raise ValueError(f"quantity names clash with C parameter names: {sorted(clash)}")
+    if ir.state is None or ir.fallback is None or ir.fallback.state != PROJECT:
+        raise ValueError("the C step needs a state and the fallback policy 'project'")
     printer = CPrinter(ir.name, precision)
-    assignments = typed_assignments(printer, ir.assignments, f"{ir.name}_real")
+    real_type = f"{ir.name}_real"
+    assignments = typed_assignments(printer, ir.assignments, real_type)
     outputs = [(o, printer.doprint(o.expr)) for o in ir.outputs]
     code = " ".join([c for _, _, c in assignments] + [c for _, c in outputs])
+    arrays = [g for g in ir.inputs if g.name != ir.state.name]
+    finite = [f"!{ir.name}_all_finite({g.name}, {g.size})" for g in arrays]
+    finite.append(f"!{ir.name}_all_finite(s->{ir.state.name}, {ir.name.upper()}_N_THETA)")
     context = {
         "ir": ir,
         "NAME": ir.name.upper(),
         "precision": precision,
-        "real": f"{ir.name}_real",
+        "real": real_type,
         "theta0": [c_literal(v, precision) for v in ir.state.init],
         "theta_min": [c_literal(v, precision) for v in ir.state.min],
         "theta_max": [c_literal(v, precision) for v in ir.state.max],
         "assignments": assignments,
         "outputs": outputs,
         "flags": [(f, printer.doprint(f.expr)) for f in ir.flags],
-        "diag_outputs": [o for o in ir.outputs if o.name not in ir.state.next_outputs and o.name != "xv"],
+        "command": ir.command,
+        "diag_outputs": ir.role(DIAGNOSTIC),
+        "fallback": [(name, c_literal(value, precision)) for name, value in ir.fallback.outputs],
+        "nonfinite": ir.bit(NONFINITE_INPUT),
+        "numeric_fault": ir.bit(NUMERIC_FAULT),
+        "arrays": ", ".join(f"const {real_type} {g.name}[{g.size}]" for g in arrays),
+        "arguments": ", ".join(g.name for g in arrays),
+        "finite_inputs": " || ".join(finite[:2]) + "".join(f"\n        || {f}" for f in finite[2:]),
         "uses": helpers_used(ir.name, code),
-        "fabs": "fabsf" if precision == "float" else "fabs",
-        "zero": c_literal(0.0, precision),
     }
     return {
         f"{ir.name}.h": render("c/step.h.j2", context | {"template": "c/step.h.j2"}),

@@ -6,7 +6,7 @@ from sympy.printing.numpy import NumPyPrinter
 from sympy.printing.pycode import PythonCodePrinter
 
 from arcgen.backends.printing import StepPrinterMixin
-from arcgen.ir import StepIR
+from arcgen.ir import NONFINITE_INPUT, NUMERIC_FAULT, PROJECT, StepIR
 from arcgen.render import render
 
 
@@ -42,13 +42,27 @@ class VectorPrinter(StepPrinterMixin, NumPyPrinter):
         return f"({self._print(expr.lhs)} {expr.rel_op} {self._print(expr.rhs)})"
 
 
+def python_tuple(items: list[str]) -> str:
+    """A Python tuple display of already printed items: (a, b), (a,) or ()."""
+    return f"({items[0]},)" if len(items) == 1 else f"({', '.join(items)})"
+
+
 def render_python(ir: StepIR) -> dict[str, str]:
     """The files of the Python backend: `<name>.py`."""
+    if ir.state is None or ir.fallback is None or ir.fallback.state != PROJECT:
+        raise ValueError("the Python step needs a state and the fallback policy 'project'")
     scalar, vector = ScalarPrinter(), VectorPrinter()
     context = {
         "ir": ir,
-        "values": [o.name for o in ir.outputs if o.name not in ir.state.next_outputs],
+        "values": [o.name for o in ir.values],
+        "next": f"{ir.state.name}_next",
         "checked": [o.name for o in ir.outputs if o.checked],
+        "fallback": python_tuple([repr(float(v)) for _, v in ir.fallback.outputs]),
+        "nonfinite": ir.bit(NONFINITE_INPUT),
+        "numeric_fault": ir.bit(NUMERIC_FAULT),
+        "arguments": ", ".join(g.name for g in ir.inputs),
+        "starred": ", ".join(f"*{g.name}" for g in ir.inputs),
+        "shapes": ", ".join(f"{g.name} (N, {g.size})" for g in ir.inputs),
         "scalar": [(name, scalar.doprint(expr)) for name, expr in ir.assignments],
         "scalar_outputs": [(o.name, scalar.doprint(o.expr)) for o in ir.outputs],
         "scalar_flags": [(f, scalar.doprint(f.expr)) for f in ir.flags],

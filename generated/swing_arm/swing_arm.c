@@ -147,12 +147,12 @@ int swing_arm_step(swing_arm_state *s, const swing_arm_real ref[4], const swing_
         const swing_arm_real out_z3 = z3;
         const swing_arm_real out_alpha2 = alpha2;
         const swing_arm_real out_alpha3 = alpha3;
-        const swing_arm_real out_theta_next1 = swing_arm_clamp(1e-05*tau_1 + theta1_c, 0.94873, 5.6924);
-        const swing_arm_real out_theta_next2 = swing_arm_clamp(8e-05*tau_2 + theta2_c, -5.0, 5.0);
-        const swing_arm_real out_theta_next3 = theta3_c;
-        const swing_arm_real out_theta_next4 = theta4_c;
-        const swing_arm_real out_theta_next5 = theta5_c;
-        const swing_arm_real out_theta_next6 = theta6_c;
+        const swing_arm_real out_theta1_next = swing_arm_clamp(1e-05*tau_1 + theta1_c, 0.94873, 5.6924);
+        const swing_arm_real out_theta2_next = swing_arm_clamp(8e-05*tau_2 + theta2_c, -5.0, 5.0);
+        const swing_arm_real out_theta3_next = theta3_c;
+        const swing_arm_real out_theta4_next = theta4_c;
+        const swing_arm_real out_theta5_next = theta5_c;
+        const swing_arm_real out_theta6_next = theta6_c;
 
         if (fabs(xv_raw) > 10.0) {
             status |= SWING_ARM_XV_SATURATED;
@@ -164,20 +164,20 @@ int swing_arm_step(swing_arm_state *s, const swing_arm_real ref[4], const swing_
             || !isfinite(out_z3)
             || !isfinite(out_alpha2)
             || !isfinite(out_alpha3)
-            || !isfinite(out_theta_next1)
-            || !isfinite(out_theta_next2)
+            || !isfinite(out_theta1_next)
+            || !isfinite(out_theta2_next)
         ) {
             swing_arm_keep_state(s->theta_hat);
             swing_arm_fault_outputs(xv, diag);
             return SWING_ARM_NUMERIC_FAULT | (status & 10);
         }
         *xv = out_xv;
-        s->theta_hat[0] = out_theta_next1;
-        s->theta_hat[1] = out_theta_next2;
-        s->theta_hat[2] = out_theta_next3;
-        s->theta_hat[3] = out_theta_next4;
-        s->theta_hat[4] = out_theta_next5;
-        s->theta_hat[5] = out_theta_next6;
+        s->theta_hat[0] = out_theta1_next;
+        s->theta_hat[1] = out_theta2_next;
+        s->theta_hat[2] = out_theta3_next;
+        s->theta_hat[3] = out_theta4_next;
+        s->theta_hat[4] = out_theta5_next;
+        s->theta_hat[5] = out_theta6_next;
         if (diag) {
             diag->xv_raw = out_xv_raw;
             diag->e1 = out_e1;

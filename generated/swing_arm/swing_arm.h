@@ -30,10 +30,10 @@
  *   alpha3  [1]  virtual control alpha3 for the load flow
  * Return value: status bits, 0 in normal operation:
  *   SWING_ARM_NONFINITE_INPUT (1): an input was NaN or infinite; xv = 0, state kept
- *   SWING_ARM_NUMERIC_FAULT (16): the law gave a non-finite value; xv = 0, state kept
  *   SWING_ARM_STROKE_CLAMP (2): x1 outside the stroke; h1, h2 taken at the stroke end
- *   SWING_ARM_THETA_CLAMPED (8): theta_hat outside its bounds; projected before use
  *   SWING_ARM_XV_SATURATED (4): |xv_raw| > xv_max; xv clamped
+ *   SWING_ARM_THETA_CLAMPED (8): theta_hat outside its bounds; projected before use
+ *   SWING_ARM_NUMERIC_FAULT (16): the law gave a non-finite value; xv = 0, state kept
  *
  * Model the constants were folded from (swing_arm.yaml, SI):
  *   plant.A1 = 0.002026834656
@@ -86,10 +86,10 @@ typedef double swing_arm_real;
 
 #define SWING_ARM_N_THETA 6
 #define SWING_ARM_NONFINITE_INPUT 1
-#define SWING_ARM_NUMERIC_FAULT 16
 #define SWING_ARM_STROKE_CLAMP 2
-#define SWING_ARM_THETA_CLAMPED 8
 #define SWING_ARM_XV_SATURATED 4
+#define SWING_ARM_THETA_CLAMPED 8
+#define SWING_ARM_NUMERIC_FAULT 16
 
 typedef struct {
     swing_arm_real theta_hat[SWING_ARM_N_THETA];

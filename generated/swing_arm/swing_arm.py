@@ -7,7 +7,7 @@ for many operating points at once on numpy arrays (one row each).
   ref = (x1d, dx1d, ddx1d, dddx1d)  [m, m/s, m/s^2, m/s^3]: reference x1d and its first three time derivatives
   y = (x1, x2, P1, P2)  [m, m/s, Pa, Pa]: measurement: position, velocity, chamber pressures P1 (head), P2 (rod)
   theta_hat = (theta1, theta2, theta3, theta4, theta5, theta6)  [m/s^2, m/s^2, 1/s, 1/s, 1/s, 1/s]: parameter estimate theta_hat of (6) for this sample
-Returns (xv, xv_raw, e1, z2, z3, alpha2, alpha3, theta_next, status); status holds the STATUS_* bits.
+Returns (xv, xv_raw, e1, z2, z3, alpha2, alpha3, theta_hat_next, status); status holds the STATUS_* bits.
 """
 
 import math
@@ -23,12 +23,13 @@ THETA0 = (2.58743869608, 0.0, 0.6511088263939443, 0.0, 0.0, 0.0)
 THETA_MIN = (0.94873, -5.0, 0.24026, 0.0, 0.0, 0.0)
 THETA_MAX = (5.6924, 5.0, 1.2013, 1.0, 1.0, 1.0)
 OUTPUTS = ("xv", "xv_raw", "e1", "z2", "z3", "alpha2", "alpha3")
+FALLBACK = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)  # the outputs after a fault
 
 STATUS_NONFINITE_INPUT = 1  # an input was NaN or infinite; xv = 0, state kept
-STATUS_NUMERIC_FAULT = 16  # the law gave a non-finite value; xv = 0, state kept
 STATUS_STROKE_CLAMP = 2  # x1 outside the stroke; h1, h2 taken at the stroke end
-STATUS_THETA_CLAMPED = 8  # theta_hat outside its bounds; projected before use
 STATUS_XV_SATURATED = 4  # |xv_raw| > xv_max; xv clamped
+STATUS_THETA_CLAMPED = 8  # theta_hat outside its bounds; projected before use
+STATUS_NUMERIC_FAULT = 16  # the law gave a non-finite value; xv = 0, state kept
 _INPUT_FLAGS = 10
 
 
@@ -57,7 +58,7 @@ def step(ref, y, theta_hat):
     """One controller evaluation on Python floats."""
     inputs = (*ref, *y, *theta_hat)
     if not all(math.isfinite(v) for v in inputs):
-        return (0.0,) * len(OUTPUTS) + (_safe_state(theta_hat), STATUS_NONFINITE_INPUT)
+        return FALLBACK + (_safe_state(theta_hat), STATUS_NONFINITE_INPUT)
     x1d, dx1d, ddx1d, dddx1d, x1, x2, P1, P2, theta1, theta2, theta3, theta4, theta5, theta6 = map(float, inputs)
     status = 0
     if (x1 > 0.2) or (x1 < -0.2):
@@ -115,29 +116,29 @@ def step(ref, y, theta_hat):
         out_z3 = z3
         out_alpha2 = alpha2
         out_alpha3 = alpha3
-        out_theta_next1 = _clamp(1e-05*tau_1 + theta1_c, 0.94873, 5.6924)
-        out_theta_next2 = _clamp(8e-05*tau_2 + theta2_c, -5.0, 5.0)
-        out_theta_next3 = theta3_c
-        out_theta_next4 = theta4_c
-        out_theta_next5 = theta5_c
-        out_theta_next6 = theta6_c
+        out_theta1_next = _clamp(1e-05*tau_1 + theta1_c, 0.94873, 5.6924)
+        out_theta2_next = _clamp(8e-05*tau_2 + theta2_c, -5.0, 5.0)
+        out_theta3_next = theta3_c
+        out_theta4_next = theta4_c
+        out_theta5_next = theta5_c
+        out_theta6_next = theta6_c
         if (abs(xv_raw) > 10.0):
             status |= STATUS_XV_SATURATED
         outputs = (out_xv, out_xv_raw, out_e1, out_z2, out_z3, out_alpha2, out_alpha3)
-        theta_next = (out_theta_next1, out_theta_next2, out_theta_next3, out_theta_next4, out_theta_next5, out_theta_next6)
-        finite = all(math.isfinite(v) for v in (out_xv_raw, out_e1, out_z2, out_z3, out_alpha2, out_alpha3, out_theta_next1, out_theta_next2))
+        theta_hat_next = (out_theta1_next, out_theta2_next, out_theta3_next, out_theta4_next, out_theta5_next, out_theta6_next)
+        finite = all(math.isfinite(v) for v in (out_xv_raw, out_e1, out_z2, out_z3, out_alpha2, out_alpha3, out_theta1_next, out_theta2_next))
     except (ArithmeticError, ValueError):
         finite = False
     if not finite:
         status = STATUS_NUMERIC_FAULT | (status & _INPUT_FLAGS)
-        return (0.0,) * len(OUTPUTS) + (_safe_state(theta_hat), status)
-    return outputs + (theta_next, status)
+        return FALLBACK + (_safe_state(theta_hat), status)
+    return outputs + (theta_hat_next, status)
 
 
 def step_batch(ref, y, theta_hat):
     """step() for N operating points at once: ref (N, 4), y (N, 4), theta_hat (N, 6) arrays.
 
-    Returns the outputs as arrays of shape (N,), theta_next (N, 6) and status (N,) as int64.
+    Returns the outputs as arrays of shape (N,), theta_hat_next (N, 6) and status (N,) as int64.
     """
     ref = numpy.asarray(ref, dtype=float)
     y = numpy.asarray(y, dtype=float)
@@ -197,18 +198,18 @@ def step_batch(ref, y, theta_hat):
         out_z3 = numpy.broadcast_to(z3, (n,))
         out_alpha2 = numpy.broadcast_to(alpha2, (n,))
         out_alpha3 = numpy.broadcast_to(alpha3, (n,))
-        out_theta_next1 = numpy.broadcast_to(numpy.clip(1e-05*tau_1 + theta1_c, 0.94873, 5.6924), (n,))
-        out_theta_next2 = numpy.broadcast_to(numpy.clip(8e-05*tau_2 + theta2_c, -5.0, 5.0), (n,))
-        out_theta_next3 = numpy.broadcast_to(theta3_c, (n,))
-        out_theta_next4 = numpy.broadcast_to(theta4_c, (n,))
-        out_theta_next5 = numpy.broadcast_to(theta5_c, (n,))
-        out_theta_next6 = numpy.broadcast_to(theta6_c, (n,))
+        out_theta1_next = numpy.broadcast_to(numpy.clip(1e-05*tau_1 + theta1_c, 0.94873, 5.6924), (n,))
+        out_theta2_next = numpy.broadcast_to(numpy.clip(8e-05*tau_2 + theta2_c, -5.0, 5.0), (n,))
+        out_theta3_next = numpy.broadcast_to(theta3_c, (n,))
+        out_theta4_next = numpy.broadcast_to(theta4_c, (n,))
+        out_theta5_next = numpy.broadcast_to(theta5_c, (n,))
+        out_theta6_next = numpy.broadcast_to(theta6_c, (n,))
     status = numpy.zeros(n, dtype=numpy.int64)
     status |= numpy.where(((x1 > 0.2) | (x1 < -0.2)), STATUS_STROKE_CLAMP, 0)
     status |= numpy.where(((theta1 > 5.6924) | (theta2 > 5.0) | (theta3 > 1.2013) | (theta1 < 0.94873) | (theta2 < -5.0) | (theta3 < 0.24026) | (theta4 > 1.0) | (theta5 > 1.0) | (theta6 > 1.0) | (theta4 < 0.0) | (theta5 < 0.0) | (theta6 < 0.0)), STATUS_THETA_CLAMPED, 0)
     status |= numpy.where((abs(xv_raw) > 10.0), STATUS_XV_SATURATED, 0)
     outputs = numpy.stack([out_xv, out_xv_raw, out_e1, out_z2, out_z3, out_alpha2, out_alpha3])
-    theta_next = numpy.stack([out_theta_next1, out_theta_next2, out_theta_next3, out_theta_next4, out_theta_next5, out_theta_next6], axis=1)
+    theta_hat_next = numpy.stack([out_theta1_next, out_theta2_next, out_theta3_next, out_theta4_next, out_theta5_next, out_theta6_next], axis=1)
     finite_out = numpy.ones(n, dtype=bool)
     finite_out &= numpy.isfinite(out_xv_raw)
     finite_out &= numpy.isfinite(out_e1)
@@ -216,14 +217,14 @@ def step_batch(ref, y, theta_hat):
     finite_out &= numpy.isfinite(out_z3)
     finite_out &= numpy.isfinite(out_alpha2)
     finite_out &= numpy.isfinite(out_alpha3)
-    finite_out &= numpy.isfinite(out_theta_next1)
-    finite_out &= numpy.isfinite(out_theta_next2)
+    finite_out &= numpy.isfinite(out_theta1_next)
+    finite_out &= numpy.isfinite(out_theta2_next)
     ok = finite_in & finite_out
     raw = theta_hat
     safe = numpy.where(numpy.isfinite(raw), numpy.clip(raw, THETA_MIN, THETA_MAX), THETA0)
     status = numpy.where(finite_in, numpy.where(finite_out, status,
                                                 STATUS_NUMERIC_FAULT | (status & _INPUT_FLAGS)),
                          STATUS_NONFINITE_INPUT)
-    outputs = numpy.where(ok, outputs, 0.0)
-    theta_next = numpy.where(ok[:, None], theta_next, safe)
-    return (*outputs, theta_next, status)
+    outputs = numpy.where(ok, outputs, numpy.array(FALLBACK)[:, None])
+    theta_hat_next = numpy.where(ok[:, None], theta_hat_next, safe)
+    return (*outputs, theta_hat_next, status)
