@@ -26,8 +26,10 @@ class BuildResult:
     seconds: dict[str, float]  # derive, cse, render, write
 
 
-def generate(spec: ModelSpec, precision: str = "double") -> tuple[StepIR, dict[str, str], dict[str, float]]:
-    """All files of a build, in memory: {file name: text}, with the time of each stage."""
+def generate(spec: ModelSpec, precision: str = "double",
+             fmu: int | None = None) -> tuple[StepIR, dict[str, str | bytes], dict[str, float]]:
+    """All files of a build, in memory: {file name: text, or bytes for the FMU of FMI `fmu`}, with the
+    time of each stage."""
     t0 = time.perf_counter()
     law = arc_law(spec)
     t1 = time.perf_counter()
@@ -37,18 +39,24 @@ def generate(spec: ModelSpec, precision: str = "double") -> tuple[StepIR, dict[s
         raise ModelError(str(exc)) from None
     t2 = time.perf_counter()
     files = {**render_python(ir), **render_c(ir, precision), f"{ir.name}.ir.json": ir.to_json()}
+    if fmu is not None:
+        from arcgen.backends.fmu.backend import controller_fmu
+
+        c_files = {n: files[n] for n in (f"{ir.name}.h", f"{ir.name}.c")}
+        files[f"{ir.name}.fmu"] = controller_fmu(ir, c_files, precision, fmu)
     files[MANIFEST] = manifest(ir, precision, files)
     t3 = time.perf_counter()
     return ir, files, {"derive": t1 - t0, "cse": t2 - t1, "render": t3 - t2}
 
 
-def manifest(ir: StepIR, precision: str, files: dict[str, str]) -> str:
+def manifest(ir: StepIR, precision: str, files: dict[str, str | bytes]) -> str:
     """The machine-readable description of a build that the runtime reads."""
     data = {
         "name": ir.name,
         "source": ir.source,
         "precision": precision,
-        "files": {name: hashlib.sha256(text.encode()).hexdigest() for name, text in sorted(files.items())},
+        "files": {name: hashlib.sha256(text if isinstance(text, bytes) else text.encode()).hexdigest()
+                  for name, text in sorted(files.items())},
         "ir_sha256": ir.digest(),
         "ops_before_cse": ir.ops_before_cse,
         "ops_after_cse": ir.ops_after_cse,
@@ -62,23 +70,24 @@ def manifest(ir: StepIR, precision: str, files: dict[str, str]) -> str:
     return json.dumps(data, indent=1, sort_keys=True) + "\n"
 
 
-def build(spec: ModelSpec, out_dir: str | Path = "generated", precision: str = "double") -> BuildResult:
-    """Write `out_dir/<name>/`. All files appear at once or not at all: an earlier build of the
-    same name is replaced only after the new one is complete."""
-    ir, files, seconds = generate(spec, precision)
+def build(spec: ModelSpec, out_dir: str | Path = "generated", precision: str = "double",
+          fmu: int | None = None) -> BuildResult:
+    """Write `out_dir/<name>/` (with `<name>.fmu` of FMI `fmu` if given). All files appear at once or
+    not at all: an earlier build of the same name is replaced only after the new one is complete."""
+    ir, files, seconds = generate(spec, precision, fmu)
     t0 = time.perf_counter()
     target = write_folder(Path(out_dir) / ir.name, files)
     seconds["write"] = time.perf_counter() - t0
     return BuildResult(path=target, ir=ir, seconds=seconds)
 
 
-def write_folder(target: Path, files: dict[str, str]) -> Path:
+def write_folder(target: Path, files: dict[str, str | bytes]) -> Path:
     """Write `files` as the folder `target`, atomically: staged next to it, then swapped in."""
     target.parent.mkdir(parents=True, exist_ok=True)
     staging = Path(tempfile.mkdtemp(prefix=f".{target.name}.", dir=target.parent))
     try:
         for name, text in files.items():
-            (staging / name).write_text(text, encoding="utf-8")
+            (staging / name).write_bytes(text if isinstance(text, bytes) else text.encode("utf-8"))
         _replace_dir(staging, target)
     finally:
         shutil.rmtree(staging, ignore_errors=True)

@@ -52,6 +52,8 @@ def _parser() -> argparse.ArgumentParser:
     build.add_argument("--out", type=Path, default=Path("generated"), help="output folder (default: generated)")
     build.add_argument("--precision", choices=("double", "float"), default="double",
                        help="real type of the generated C (default: double)")
+    build.add_argument("--fmu", type=int, choices=(2,),
+                       help="also write <name>.fmu, a Co-Simulation FMU of this FMI version (needs FMPy's headers)")
     build.set_defaults(func=_build)
 
     ev = sub.add_parser("eval", help="evaluate a build on every row of a CSV file")
@@ -73,10 +75,10 @@ def _build(args: argparse.Namespace) -> int:
     from arcgen.build import build
 
     spec = load_model(args.model)
-    result = build(spec, args.out, precision=args.precision)
+    result = build(spec, args.out, precision=args.precision, fmu=args.fmu)
     total = sum(result.seconds.values())
     print(f"{result.path}: {result.ir.ops_after_cse} ops ({result.ir.ops_before_cse} before CSE), "
-          f"{args.precision}, {total:.2f} s")
+          f"{args.precision}{f', FMI {args.fmu}.0 FMU' if args.fmu else ''}, {total:.2f} s")
     return 0
 
 

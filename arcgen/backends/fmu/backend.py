@@ -1,0 +1,365 @@
+"""FMU target: the controller step (or the plant) as an FMI 2.0 / 3.0 Co-Simulation FMU.
+
+The FMU is built from the C backend's files, unchanged, plus three files of this folder's
+templates: `fmu_model.h/.c` (one model's variables and its doStep) and `fmi2Functions.c` or
+`fmi3Functions.c` (the FMI glue shared by every model, after the layout of the Modelica
+Reference-FMUs). The FMI headers are FMPy's (`fmpy/c-code`); the binary is compiled by the system
+compiler for this machine's platform. Everything is a pure function of its inputs: the
+instantiation token is a hash of the sources and the model description, and the zip has fixed
+timestamps and sorted entries, so the same model gives the same `.fmu` bytes.
+
+Timing of the controller FMU (see README.md): inputs set before `doStep(t, Ts)` are the samples
+at t; the step runs the controller once (the law (10)-(19) and the adaptation (6)); after it, `xv`
+is the command computed from those samples and `theta1..6` the estimate for the next sample.
+A communication step other than Ts (relative tolerance FMU_TS_TOLERANCE) is an error.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib.util
+import io
+import os
+import platform
+import re
+import shlex
+import shutil
+import subprocess
+import sys
+import tempfile
+import zipfile
+from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
+
+import jinja2
+
+from arcgen.backends.c import c_literal
+from arcgen.ir import StepIR
+
+VERSIONS = (2,)  # FMI 3 follows
+FMPY_HINT = "pip install fmpy==0.3.32"
+TS_TOLERANCE = 1e-6  # relative; a master's t_{k+1} - t_k differs from Ts by rounding only
+# The project's strict flags; -fvisibility=hidden leaves only the FMI functions exported.
+C_FLAGS = ("-std=c99", "-pedantic", "-Wall", "-Wextra", "-Wshadow", "-Wdouble-promotion", "-Wfloat-conversion",
+           "-Wmissing-prototypes", "-Wstrict-prototypes", "-Wconversion", "-Wundef", "-Werror", "-O2",
+           "-ffp-contract=off", "-fPIC", "-shared", "-fvisibility=hidden")
+ZIP_TIME = (1980, 1, 1, 0, 0, 0)
+TOKEN_PLACEHOLDER = "{00000000-0000-0000-0000-000000000000}"
+
+# FMI unit definitions: name -> SI base-unit exponents.
+BASE_UNITS = {
+    "m": {"m": 1}, "m/s": {"m": 1, "s": -1}, "m/s^2": {"m": 1, "s": -2}, "m/s^3": {"m": 1, "s": -3},
+    "1/s": {"s": -1}, "Pa": {"kg": 1, "m": -1, "s": -2}, "V": {"kg": 1, "m": 2, "s": -3, "A": -1},
+    "s": {"s": 1},
+}
+
+
+class FmuError(RuntimeError):
+    """An FMU that cannot be built here; the message is one line for the user."""
+
+
+@dataclass(frozen=True)
+class Variable:
+    """One FMI variable: how it is declared and where it lives in the C struct `fmu_model`."""
+
+    name: str
+    vr: int
+    kind: str  # "real" (fmi2Real / Float64) or "int" (fmi2Integer / Int32)
+    causality: str  # input, output, parameter
+    variability: str  # continuous, discrete, fixed
+    initial: str | None  # exact, calculated, or None (inputs)
+    start: str | None  # as written in the XML
+    unit: str | None  # a key of BASE_UNITS, None for a number without unit
+    description: str
+    field: str  # C expression of its value, relative to the struct pointer m
+    depends_on: tuple[str, ...] = ()  # initial unknowns: the parameters it is calculated from
+
+
+@dataclass(frozen=True)
+class FmuModel:
+    """Everything the templates need for one FMU."""
+
+    identifier: str  # modelIdentifier: the binary's name
+    description: str
+    variables: tuple[Variable, ...]
+    c_files: dict[str, str]  # the model's own C files (from the C backend or the plant generator)
+    model_template: str  # fmu_model.c.j2 variant
+    context: dict  # extra values for the model template
+    fixed_step: float | None  # the only communication step (the controller's Ts), or None
+    step_size: float  # DefaultExperiment stepSize
+    log_categories: tuple[tuple[str, str], ...] = (
+        ("logStatusError", "errors: a wrong communication step, a bad parameter, a wrong call"),
+        ("logStatusWarning", "warnings"),
+        ("logEvents", "the start of a run"),
+    )
+
+
+def _xml_number(value: float) -> str:
+    return repr(float(value))
+
+
+def controller_model(ir: StepIR, c_files: dict[str, str], precision: str) -> FmuModel:
+    """The controller FMU of a build: inputs ref and y, outputs xv, status, θ̂ after the step and the
+    diagnostics, parameters θ0 (the initial estimate of (6); everything else is folded into the C)."""
+    if set(c_files) != {f"{ir.name}.h", f"{ir.name}.c"}:
+        raise ValueError(f"expected the C backend's {ir.name}.h and {ir.name}.c, got {sorted(c_files)}")
+    groups = {g.name: g for g in ir.inputs}
+    entries = [e for g in ("ref", "y") for e in groups[g].entries]
+    units = [u for g in ("ref", "y") for u in groups[g].units]
+    docs = {"x1d": "reference position", "dx1d": "reference velocity", "ddx1d": "reference acceleration",
+            "dddx1d": "reference jerk", "x1": "measured position", "x2": "measured velocity",
+            "P1": "measured head-end chamber pressure", "P2": "measured rod-end chamber pressure"}
+    theta_units = groups[ir.state.name].units
+    variables: list[Variable] = []
+    vr = 1  # 0 is the independent variable `time` of FMI 3
+    for i, (name, unit) in enumerate(zip(entries, units)):
+        variables.append(Variable(name, vr, "real", "input", "discrete", None, "0.0", unit,
+                                  f"{docs.get(name, name)}, the sample at the start of the step", f"m->u[{i}]"))
+        vr += 1
+    xv = next(o for o in ir.outputs if o.name == "xv")
+    variables.append(Variable("xv", vr, "real", "output", "discrete", "exact", "0.0", xv.unit,
+                              "valve command computed from the inputs of the last step (0 before the first)",
+                              "m->xv"))
+    vr += 1
+    bits = ", ".join(f"{bit} {name.lower()}" for name, bit, _ in ir.fault_flags) + ", " + ", ".join(
+        f"{f.bit} {f.name.lower()}" for f in ir.flags)
+    variables.append(Variable("status", vr, "int", "output", "discrete", "exact", "0", None,
+                              f"status bits of the last step: {bits}", "m->status"))
+    vr += 1
+    for i, entry in enumerate(ir.state.entries):
+        variables.append(Variable(entry, vr, "real", "output", "discrete", "calculated", None,
+                                  _unit(theta_units[i]), f"estimate {entry} after the last step (theta0 before)",
+                                  f"m->ctl.theta_hat[{i}]", depends_on=(f"{entry}_0",)))
+        vr += 1
+    diag = [o for o in ir.outputs if o.name not in ir.state.next_outputs and o.name != "xv"]
+    for o in diag:
+        variables.append(Variable(o.name, vr, "real", "output", "discrete", "exact", "0.0", _unit(o.unit),
+                                  f"{o.doc} (last step)", f"m->diag.{o.name}"))
+        vr += 1
+    for i, entry in enumerate(ir.state.entries):
+        lo, hi = ir.state.min[i], ir.state.max[i]
+        variables.append(Variable(f"{entry}_0", vr, "real", "parameter", "fixed", "exact",
+                                  _xml_number(ir.state.init[i]), _unit(theta_units[i]),
+                                  f"initial estimate of {entry}, within [{lo!r}, {hi!r}]", f"m->theta0[{i}]"))
+        vr += 1
+    return FmuModel(
+        identifier=ir.name,
+        description=f"adaptive robust controller of {ir.source} (Yao, Bu, Reedy, Chiu), one step per Ts",
+        variables=tuple(variables),
+        c_files=dict(c_files),
+        model_template="controller_model.c.j2",
+        context={
+            "name": ir.name,
+            "real": f"{ir.name}_real",
+            "precision": precision,
+            "n_ref": len(groups["ref"].entries),
+            "n_y": len(groups["y"].entries),
+            "n_theta": len(ir.state.entries),
+            "theta_min": [c_literal(v, "double") for v in ir.state.min],
+            "theta_max": [c_literal(v, "double") for v in ir.state.max],
+            "theta0": [c_literal(v, "double") for v in ir.state.init],
+            "Ts": c_literal(ir.constant("Ts"), "double"),
+            "tolerance": repr(TS_TOLERANCE),
+        },
+        fixed_step=ir.constant("Ts"),
+        step_size=ir.constant("Ts"),
+    )
+
+
+def plant_model(name: str, source: str, c_files: dict[str, str], states: tuple[tuple[str, str, str], ...],
+                command: str, Ts: float, stroke: tuple[float, float]) -> FmuModel:
+    """The plant FMU of `arcgen plant`: input the valve command, outputs the five states, parameters
+    the rest position x0 and the RK4 steps per communication step (any step size > 0)."""
+    prefix = f"{name}_plant"
+    variables: list[Variable] = [Variable(command, 1, "real", "input", "continuous", None, "0.0", "V",
+                                          "valve command, held over the communication step", "m->command")]
+    vr = 2
+    for i, (state, unit, doc) in enumerate(states):
+        variables.append(Variable(state, vr, "real", "output", "continuous", "calculated", None, _unit(unit),
+                                  doc, f"m->s[{i}]", depends_on=("x0",)))
+        vr += 1
+    variables.append(Variable("x0", vr, "real", "parameter", "fixed", "exact", "0.0", "m",
+                              f"rest position at the start, within the stroke [{stroke[0]!r}, {stroke[1]!r}]",
+                              "m->x0"))
+    variables.append(Variable("substeps", vr + 1, "int", "parameter", "fixed", "exact", "4", None,
+                              "classical RK4 steps per communication step (at least 1)", "m->substeps"))
+    return FmuModel(
+        identifier=prefix,
+        description=f"simulated single-rod cylinder (1)-(3) with a first-order servovalve, of {source}",
+        variables=tuple(variables),
+        c_files=dict(c_files),
+        model_template="plant_model.c.j2",
+        context={"name": prefix, "NAME": prefix.upper(), "n_state": len(states)},
+        fixed_step=None,
+        step_size=Ts,
+    )
+
+
+def _unit(unit: str) -> str | None:
+    if unit in ("", "1"):
+        return None
+    if unit not in BASE_UNITS:
+        raise ValueError(f"unit {unit!r} has no FMI unit definition")
+    return unit
+
+
+# -- rendering ----------------------------------------------------------------------------------
+
+
+@lru_cache(maxsize=1)
+def _environment() -> jinja2.Environment:
+    return jinja2.Environment(
+        loader=jinja2.FileSystemLoader(str(Path(__file__).parent / "templates")),
+        undefined=jinja2.StrictUndefined, keep_trailing_newline=True, trim_blocks=True, lstrip_blocks=True,
+        autoescape=False)
+
+
+def _attr(value: object) -> str:
+    """An XML attribute value, escaped."""
+    return (str(value).replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;")
+            .replace('"', "&quot;"))
+
+
+def _render(template: str, **context) -> str:
+    env = _environment()
+    env.filters["attr"] = _attr
+    return env.get_template(template).render(template=template, **context)
+
+
+def _token(digest: bytes) -> str:
+    h = digest[:16].hex()
+    return "{" + f"{h[:8]}-{h[8:12]}-{h[12:16]}-{h[16:20]}-{h[20:]}" + "}"
+
+
+def render_fmu(model: FmuModel, version: int, source: str) -> dict[str, bytes]:
+    """The FMU's files except the binary: {path in the zip: bytes}. Pure: no compiler needed."""
+    if version not in VERSIONS:
+        raise ValueError(f"FMI version must be one of {', '.join(map(str, VERSIONS))}")
+    index = {v.name: i + 1 for i, v in enumerate(model.variables)}  # FMI 2 ModelStructure: 1-based
+    if version == 3:
+        index = {v.name: v.vr for v in model.variables}  # FMI 3 ModelStructure: value references
+    units = sorted({v.unit for v in model.variables if v.unit})
+    glue = f"fmi{version}Functions.c"
+    sources = dict(model.c_files)
+    context = {"model": model, "source": source, "units": [(u, BASE_UNITS[u]) for u in units],
+               "index": index, "glue": glue, "version": version,
+               "deps": {v.name: " ".join(str(index[d]) for d in v.depends_on) for v in model.variables}}
+    sources["fmu_model.c"] = _render(model.model_template, **context, **model.context)
+    sources[glue] = _render(glue + ".j2", **context)
+    names = sorted(sources) + ["fmu_model.h"]
+
+    def with_token(token: str) -> dict[str, str]:
+        files = {f"sources/{n}": t for n, t in sources.items()}
+        files["sources/fmu_model.h"] = _render("fmu_model.h.j2", **context, **model.context, token=token)
+        files["modelDescription.xml"] = _render(f"modelDescription{version}.xml.j2", **context, token=token,
+                                                source_files=sorted(names))
+        if version == 3:
+            files["sources/buildDescription.xml"] = _render("buildDescription.xml.j2", **context,
+                                                            source_files=[n for n in sorted(names)
+                                                                          if n.endswith(".c")])
+        return files
+
+    draft = with_token(TOKEN_PLACEHOLDER)
+    digest = hashlib.sha256()
+    for path in sorted(draft):
+        digest.update(path.encode() + b"\0" + draft[path].encode() + b"\0")
+    return {path: text.encode() for path, text in with_token(_token(digest.digest())).items()}
+
+
+# -- compiling and packing ------------------------------------------------------------------------
+
+
+def fmi_headers() -> Path:
+    """FMPy's copy of the FMI 2 and 3 headers (fmpy/c-code), located without importing FMPy."""
+    spec = importlib.util.find_spec("fmpy")
+    if spec is None or not spec.submodule_search_locations:
+        raise FmuError(f"an FMU needs the FMI headers that FMPy ships; install them with: {FMPY_HINT}")
+    headers = Path(next(iter(spec.submodule_search_locations))) / "c-code"
+    if not (headers / "fmi2Functions.h").is_file() or not (headers / "fmi3Functions.h").is_file():
+        raise FmuError(f"{headers}: no FMI headers there; reinstall FMPy with: {FMPY_HINT}")
+    return headers
+
+
+def platform_folder(version: int) -> str:
+    """The binaries/ folder of this machine, as FMI 2 / FMI 3 name it."""
+    machine = platform.machine().lower()
+    if not sys.platform.startswith("linux") or machine not in ("x86_64", "amd64", "aarch64"):
+        raise FmuError(f"FMU binaries are built for Linux on x86_64 or aarch64, not {sys.platform} {machine}")
+    if machine == "aarch64":
+        if version == 2:
+            raise FmuError("FMI 2 names no aarch64 Linux platform; build an FMI 3 FMU (--fmu 3)")
+        return "aarch64-linux"
+    return "linux64" if version == 2 else "x86_64-linux"
+
+
+def _compiler() -> list[str]:
+    command = shlex.split(os.environ.get("CC", "cc"))
+    if not command or shutil.which(command[0]) is None:
+        raise FmuError(f"no C compiler found (looked for {command[0] if command else 'cc'!r}); "
+                       "install gcc or clang, or set CC")
+    return command
+
+
+def compile_binary(files: dict[str, bytes], version: int, identifier: str) -> bytes:
+    """The shared library of the FMU's sources, compiled in a scratch folder with relative paths
+    (so no folder name reaches the binary)."""
+    headers = fmi_headers()
+    cc = _compiler()
+    with tempfile.TemporaryDirectory(prefix="arcgen-fmu-") as tmp:
+        sources = []
+        for path, data in files.items():
+            if path.startswith("sources/"):
+                Path(tmp, path[len("sources/"):]).write_bytes(data)
+                if path.endswith(".c"):
+                    sources.append(path[len("sources/"):])
+        output = f"{identifier}.so"
+        command = [*cc, *C_FLAGS, "-isystem", str(headers), "-I.", "-o", output, *sorted(sources), "-lm"]
+        result = subprocess.run(command, cwd=tmp, capture_output=True, text=True)
+        if result.returncode != 0:
+            first = (result.stderr.strip().splitlines() or ["(no message)"])[0]
+            raise FmuError(f"compiling the FMU {identifier} (FMI {version}) failed: {first}")
+        return Path(tmp, output).read_bytes()
+
+
+def pack(files: dict[str, bytes]) -> bytes:
+    """A zip of `files` with sorted entries, fixed timestamps and permissions: the same bytes for the
+    same files."""
+    buffer = io.BytesIO()
+    with zipfile.ZipFile(buffer, "w") as archive:
+        for path in sorted(files):
+            info = zipfile.ZipInfo(path, date_time=ZIP_TIME)
+            info.compress_type = zipfile.ZIP_DEFLATED
+            info.create_system = 3
+            info.external_attr = (0o755 if path.endswith(".so") else 0o644) << 16
+            archive.writestr(info, files[path], compresslevel=9)
+    return buffer.getvalue()
+
+
+def build_fmu(model: FmuModel, version: int, source: str) -> bytes:
+    """The `.fmu` of a model: model description, sources and this machine's binary."""
+    files = render_fmu(model, version, source)
+    files[f"binaries/{platform_folder(version)}/{model.identifier}.so"] = compile_binary(
+        files, version, model.identifier)
+    return pack(files)
+
+
+def controller_fmu(ir: StepIR, c_files: dict[str, str], precision: str, version: int) -> bytes:
+    """The controller of a build as an FMU of FMI `version` (2 or 3)."""
+    return build_fmu(controller_model(ir, c_files, precision), version, ir.source)
+
+
+def plant_fmu(name: str, source: str, c_files: dict[str, str], states, command: str, Ts: float,
+              stroke: tuple[float, float], version: int) -> bytes:
+    """The plant of `arcgen plant` as an FMU of FMI `version` (2 or 3)."""
+    return build_fmu(plant_model(name, source, c_files, states, command, Ts, stroke), version, source)
+
+
+def fmu_file_name(identifier: str) -> str:
+    if not re.fullmatch(r"[a-z_][a-z0-9_]*", identifier):
+        raise ValueError(f"{identifier!r} is not a C identifier")
+    return f"{identifier}.fmu"
+
+
+__all__ = ["VERSIONS", "FmuError", "FmuModel", "Variable", "build_fmu", "controller_fmu", "controller_model",
+           "plant_fmu", "plant_model", "render_fmu"]

@@ -1,0 +1,156 @@
+"""The controller FMU (`arcgen build --fmu 2|3`): valid for FMPy, and the same numbers as the C step.
+
+FMPy is the judge: `fmpy.validation.validate_fmu` must report no problem, and `fmpy.simulate_fmu`
+drives the FMU from an input table (the rows of `arcgen.backends.mcu.rows`, fault rows included)
+with a communication step of Ts. Row k is applied at t_k = k*Ts; the output recorded at t_{k+1} is
+the result of the step on row k, and must equal the direct C call (`arcgen.load(build, "c")`,
+θ̂ carried from θ0) bit for bit: xv, status and θ̂.
+"""
+
+from __future__ import annotations
+
+import shutil
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import arcgen
+from arcgen.backends.fmu.backend import VERSIONS
+from arcgen.backends.mcu.rows import COLUMNS, input_rows
+from arcgen.build import build
+from arcgen.cli import main
+from arcgen.model import load_model
+
+fmpy = pytest.importorskip("fmpy", reason="needs FMPy: pip install fmpy==0.3.32")
+from fmpy import read_model_description, simulate_fmu  # noqa: E402
+from fmpy.validation import validate_fmu  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+MODEL = ROOT / "examples" / "swing_arm.yaml"
+THETA = tuple(f"theta{i}" for i in range(1, 7))
+
+pytestmark = pytest.mark.skipif(shutil.which("cc") is None, reason="needs a C compiler (cc)")
+
+
+@pytest.fixture(scope="module")
+def spec():
+    return load_model(MODEL)
+
+
+@pytest.fixture(scope="module")
+def fmus(spec, tmp_path_factory: pytest.TempPathFactory) -> dict[tuple[int, str], Path]:
+    """(FMI version, precision) -> build folder holding swing_arm.fmu."""
+    out = {}
+    for version in VERSIONS:
+        for precision in ("double", "float"):
+            if version == 3 and precision == "float":
+                continue
+            target = tmp_path_factory.mktemp(f"fmu{version}{precision}")
+            out[version, precision] = build(spec, target, precision=precision, fmu=version).path
+    return out
+
+
+def _table(rows: np.ndarray, Ts: float) -> np.ndarray:
+    """FMPy's input signal: the time column k*Ts (as simulate_fmu computes its communication points)."""
+    table = np.zeros(len(rows), dtype=[("time", np.float64)] + [(c, np.float64) for c in COLUMNS])
+    table["time"] = np.arange(len(rows)) * Ts
+    for i, column in enumerate(COLUMNS):
+        table[column] = rows[:, i]
+    return table
+
+
+def _bits(value: float) -> str:
+    return np.float64(value).tobytes().hex()
+
+
+@pytest.mark.parametrize("version", VERSIONS)
+def test_controller_fmu_validates_with_fmpy_without_problems(fmus, version: int) -> None:
+    assert validate_fmu(str(fmus[version, "double"] / "swing_arm.fmu")) == []
+
+
+@pytest.mark.parametrize("key", [(v, p) for v in VERSIONS for p in ("double", "float") if (v, p) != (3, "float")])
+def test_controller_fmu_driven_by_simulate_fmu_equals_the_direct_c_call_bit_for_bit(spec, fmus, key) -> None:
+    folder = fmus[key]
+    rows = input_rows(spec)
+    step = arcgen.load(folder, backend="c")
+    Ts = step.Ts
+    result = simulate_fmu(str((folder / "swing_arm.fmu").resolve()), start_time=0.0, stop_time=len(rows) * Ts,
+                          output_interval=Ts, input=_table(rows, Ts), output=["xv", "status", *THETA])
+    assert len(result) == len(rows) + 1
+    assert result["xv"][0] == 0.0 and result["status"][0] == 0
+    assert [_bits(result[t][0]) for t in THETA] == [_bits(v) for v in step.theta0.astype(step.dtype)]
+    theta = step.theta0
+    expected, got = [], []
+    for k, row in enumerate(rows):
+        r = step.step(theta, row[:4], row[4:])
+        theta = r.theta_next
+        expected.append((_bits(r.xv), r.status, *(_bits(v) for v in theta)))
+        got.append((_bits(result["xv"][k + 1]), int(result["status"][k + 1]),
+                    *(_bits(result[t][k + 1]) for t in THETA)))
+    assert got == expected
+    statuses = {e[1] for e in expected}
+    assert {1, 2, 4} <= {bit for s in statuses for bit in (1, 2, 4, 16) if s & bit}  # the fault rows ran
+
+
+def test_theta0_is_a_parameter_that_sets_the_initial_estimate(spec, fmus) -> None:
+    folder = fmus[2, "double"]
+    step = arcgen.load(folder, backend="c")
+    theta0 = step.theta0.copy()
+    theta0[0] = 0.5 * (step.theta_min[0] + step.theta_max[0])
+    rows = input_rows(spec)[:5]
+    result = simulate_fmu(str((folder / "swing_arm.fmu").resolve()), start_time=0.0, stop_time=5 * step.Ts,
+                          output_interval=step.Ts, input=_table(rows, step.Ts), output=["xv", "theta1"],
+                          start_values={"theta1_0": float(theta0[0])})
+    assert result["theta1"][0] == theta0[0]
+    r = step.step(theta0, rows[0, :4], rows[0, 4:])
+    assert _bits(result["xv"][1]) == _bits(r.xv) and _bits(result["theta1"][1]) == _bits(r.theta_next[0])
+
+
+@pytest.mark.parametrize("version", VERSIONS)
+def test_a_communication_step_other_than_Ts_is_an_error_with_a_logged_message(fmus, version: int) -> None:
+    folder = fmus[version, "double"]
+    messages: list[str] = []
+
+    def logger(*args) -> None:
+        messages.append(args[-1].decode())
+
+    with pytest.raises(Exception):
+        simulate_fmu(str((folder / "swing_arm.fmu").resolve()), stop_time=0.01, output_interval=0.002,
+                     logger=logger)
+    assert any("communication step size 0.002" in m and "Ts = 0.001" in m for m in messages), messages
+
+
+def test_an_out_of_bounds_theta0_is_refused_at_initialization_with_a_logged_message(fmus) -> None:
+    folder = fmus[2, "double"]
+    messages: list[str] = []
+    with pytest.raises(Exception):
+        simulate_fmu(str((folder / "swing_arm.fmu").resolve()), stop_time=0.01, output_interval=0.001,
+                     start_values={"theta1_0": 100.0}, logger=lambda *a: messages.append(a[-1].decode()))
+    assert any("theta1_0 = 100 is outside its bounds" in m for m in messages), messages
+
+
+@pytest.mark.parametrize("version", VERSIONS)
+def test_fmu_bytes_are_the_same_for_every_build_and_the_token_is_the_sources_hash(spec, fmus, version,
+                                                                                 tmp_path: Path) -> None:
+    again = build(spec, tmp_path, fmu=version).path / "swing_arm.fmu"
+    first = fmus[version, "double"] / "swing_arm.fmu"
+    assert again.read_bytes() == first.read_bytes()
+    with zipfile.ZipFile(first) as archive:
+        names = archive.namelist()
+        assert names == sorted(names)
+        assert {i.date_time for i in archive.infolist()} == {(1980, 1, 1, 0, 0, 0)}
+        header = archive.read("sources/fmu_model.h").decode()
+    token = read_model_description(str(first)).guid
+    assert f'#define FMU_TOKEN "{token}"' in header
+    other = build(spec, tmp_path / "float", precision="float", fmu=version).path / "swing_arm.fmu"
+    assert read_model_description(str(other)).guid != token  # other sources, other token
+
+
+def test_build_command_writes_the_fmu_and_lists_it_in_the_manifest(tmp_path: Path, capsys) -> None:
+    assert main(["build", str(MODEL), "--out", str(tmp_path), "--fmu", "2"]) == 0
+    assert "FMI 2.0 FMU" in capsys.readouterr().out
+    folder = tmp_path / "swing_arm"
+    assert zipfile.is_zipfile(folder / "swing_arm.fmu")
+    assert "swing_arm.fmu" in (folder / "manifest.json").read_text()
