@@ -35,7 +35,7 @@ from pathlib import Path
 import jinja2
 
 from arcgen.backends.c import c_literal
-from arcgen.ir import StepIR
+from arcgen.ir import DIAGNOSTIC, StepIR
 
 VERSIONS = (2,)  # FMI 3 follows
 FMPY_HINT = "pip install fmpy==0.3.32"
@@ -104,6 +104,8 @@ def controller_model(ir: StepIR, c_files: dict[str, str], precision: str) -> Fmu
     diagnostics, parameters θ0 (the initial estimate of (6); everything else is folded into the C)."""
     if set(c_files) != {f"{ir.name}.h", f"{ir.name}.c"}:
         raise ValueError(f"expected the C backend's {ir.name}.h and {ir.name}.c, got {sorted(c_files)}")
+    if ir.state is None:
+        raise ValueError(f"{ir.name}: a controller FMU needs a step with a state")
     groups = {g.name: g for g in ir.inputs}
     entries = [e for g in ("ref", "y") for e in groups[g].entries]
     units = [u for g in ("ref", "y") for u in groups[g].units]
@@ -117,13 +119,12 @@ def controller_model(ir: StepIR, c_files: dict[str, str], precision: str) -> Fmu
         variables.append(Variable(name, vr, "real", "input", "discrete", None, "0.0", unit,
                                   f"{docs.get(name, name)}, the sample at the start of the step", f"m->u[{i}]"))
         vr += 1
-    xv = next(o for o in ir.outputs if o.name == "xv")
-    variables.append(Variable("xv", vr, "real", "output", "discrete", "exact", "0.0", xv.unit,
-                              "valve command computed from the inputs of the last step (0 before the first)",
+    command = ir.command
+    variables.append(Variable(command.name, vr, "real", "output", "discrete", "exact", "0.0", _unit(command.unit),
+                              f"{command.doc}, computed from the inputs of the last step (0 before the first)",
                               "m->xv"))
     vr += 1
-    bits = ", ".join(f"{bit} {name.lower()}" for name, bit, _ in ir.fault_flags) + ", " + ", ".join(
-        f"{f.bit} {f.name.lower()}" for f in ir.flags)
+    bits = ", ".join(f"{b.bit} {b.name.lower()}" for b in sorted(ir.status, key=lambda b: b.bit))
     variables.append(Variable("status", vr, "int", "output", "discrete", "exact", "0", None,
                               f"status bits of the last step: {bits}", "m->status"))
     vr += 1
@@ -132,8 +133,7 @@ def controller_model(ir: StepIR, c_files: dict[str, str], precision: str) -> Fmu
                                   _unit(theta_units[i]), f"estimate {entry} after the last step (theta0 before)",
                                   f"m->ctl.theta_hat[{i}]", depends_on=(f"{entry}_0",)))
         vr += 1
-    diag = [o for o in ir.outputs if o.name not in ir.state.next_outputs and o.name != "xv"]
-    for o in diag:
+    for o in ir.role(DIAGNOSTIC):
         variables.append(Variable(o.name, vr, "real", "output", "discrete", "exact", "0.0", _unit(o.unit),
                                   f"{o.doc} (last step)", f"m->diag.{o.name}"))
         vr += 1
