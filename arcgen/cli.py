@@ -1,4 +1,4 @@
-"""The `arcgen` command: build, eval, sim, plant."""
+"""The `arcgen` command: build, eval, sim, plant, identify."""
 
 from __future__ import annotations
 
@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
+from arcgen.identify.cli import add_parser as add_identify_parser
 from arcgen.model import ModelError, load_model
 from arcgen.plantgen import add_parser as add_plant_parser
 from arcgen.sim.cli import add_parser as add_sim_parser
@@ -68,6 +69,7 @@ def _parser() -> argparse.ArgumentParser:
 
     add_sim_parser(sub)
     add_plant_parser(sub)
+    add_identify_parser(sub)
     return parser
 
 

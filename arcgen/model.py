@@ -45,6 +45,10 @@ CONTROLLER_OPTIONAL = {
 DEFAULT_V_C = 0.01  # m/s, ARC_SPEC §4
 DEFAULT_XV_MAX = 10.0  # V, ARC_SPEC §4
 DEFAULT_DP_MIN_FRACTION = 0.01  # of Ps - Pr, ARC_SPEC §4
+# Plant values `arcgen identify` can estimate from rig logs; in a model file they may be the word
+# IDENTIFY, which only `load_model(..., allow_identify=True)` accepts (each becomes NaN).
+IDENTIFIABLE = ("kq1", "kq2", "beta_e", "m", "b", "Fc")
+IDENTIFY = "identify"
 
 
 class ModelError(ValueError):
@@ -151,8 +155,12 @@ def safe_source(source: str) -> str:
     return re.sub(r"[^A-Za-z0-9_.+-]", "_", source) or "_"
 
 
-def load_model(path: str | Path) -> ModelSpec:
-    """Read and validate a model file."""
+def load_model(path: str | Path, allow_identify: bool = False) -> ModelSpec:
+    """Read and validate a model file.
+
+    With `allow_identify`, the plant values of IDENTIFIABLE may be the word `identify`; they are NaN
+    in the result, as are the θ initial values that depend on them (for `arcgen identify` only).
+    """
     path = Path(path)
     try:
         text = path.read_text(encoding="utf-8")
@@ -160,12 +168,13 @@ def load_model(path: str | Path) -> ModelSpec:
         raise ModelError(f"{path}: cannot read the model file ({exc.strerror or exc})") from None
     except UnicodeDecodeError:
         raise ModelError(f"{path}: the model file is not UTF-8 text") from None
-    return parse_model(text, source=path.name)
+    return parse_model(text, source=path.name, allow_identify=allow_identify)
 
 
-def parse_model(text: str, source: str = "<model>") -> ModelSpec:
+def parse_model(text: str, source: str = "<model>", allow_identify: bool = False) -> ModelSpec:
     """Validate model-file text; `source` names it in messages and in generated files."""
     doc = _Document(text, source)
+    doc.allow_identify = allow_identify
     return doc.model()
 
 
@@ -174,6 +183,7 @@ class _Document:
 
     def __init__(self, text: str, source: str) -> None:
         self.source = source
+        self.allow_identify = False
         self.lines: dict[str, int] = {}
         self._open: set[int] = set()  # the nodes being converted: an alias to one of them is a loop
         self._count = 0
@@ -278,13 +288,21 @@ class _Document:
     def _plant(self, raw: Any) -> PlantParams:
         section = self._mapping(raw, "plant", tuple(PLANT_KINDS))
         values: dict[str, Any] = {}
+        identified = set()
         for key, kind in PLANT_KINDS.items():
-            if key != "stroke":
+            if key in IDENTIFIABLE and section[key] == IDENTIFY:
+                self._check(self.allow_identify, f"plant.{key}", "is 'identify': run `arcgen identify "
+                            "MODEL.yaml LOG.csv ... --out IDENTIFIED.yaml` and build the file it writes")
+                values[key] = math.nan
+                identified.add(key)
+            elif key != "stroke":
                 values[key] = self._number(section[key], f"plant.{key}", kind)
         for key in ("A1", "A2", "Vh1", "Vh2", "kq1", "kq2", "beta_e", "m"):
-            self._check_positive(values[key], f"plant.{key}")
+            if key not in identified:
+                self._check_positive(values[key], f"plant.{key}")
         for key in ("b", "Fc", "Ctm", "Cem1", "Cem2"):
-            self._check(values[key] >= 0, f"plant.{key}", f"must not be negative, got {values[key]:g}")
+            if key not in identified:
+                self._check(values[key] >= 0, f"plant.{key}", f"must not be negative, got {values[key]:g}")
         self._check(values["Ps"] > values["Pr"], "plant.Ps", f"supply pressure Ps must exceed return pressure Pr, "
                     f"got Ps {values['Ps']:g} Pa, Pr {values['Pr']:g} Pa")
         stroke = section["stroke"]
@@ -340,7 +358,7 @@ class _Document:
                     f"must be less than Ps - Pr = {plant.Ps - plant.Pr:g} Pa, got {values['dp_min']:g} Pa")
         nominal = nominal_theta(plant, scaling)
         for i, value in enumerate(nominal):
-            self._check(math.isfinite(value), "controller.theta", f"the nominal theta{i + 1} of these plant and "
+            self._check(math.isfinite(value) or (self.allow_identify and math.isnan(value)), "controller.theta", f"the nominal theta{i + 1} of these plant and "
                                                                   f"scaling values is not a finite number")
         values["theta"] = self._theta(section["theta"], nominal)
         return ControllerSpec(**values)
@@ -377,7 +395,7 @@ class _Document:
                 self._check(lo <= init <= hi, f"{path}.init", f"initial value {init:g} is outside [{lo:g}, {hi:g}]")
             else:
                 init = nominal[i]
-                self._check(lo <= init <= hi, path, f"no init given, and the nominal value {init:g} "
+                self._check(lo <= init <= hi or (self.allow_identify and math.isnan(init)), path, f"no init given, and the nominal value {init:g} "
                                                     f"is outside [{lo:g}, {hi:g}]")
             gamma = self._number(entry.get("gamma", 0.0), f"{path}.gamma", "number")
             self._check(gamma >= 0, f"{path}.gamma", f"must not be negative, got {gamma:g}")

@@ -1,0 +1,150 @@
+"""Figures of an identification, as PNG files (matplotlib, Agg):
+
+- `segments.png`: each piece's position, with the samples each fit drew on marked;
+- `flows.png`: measured against predicted chamber flows in the quasi-steady samples (kq1, kq2);
+- `pressure_rates.png`: measured and predicted pressure rates (beta_e, valve lag);
+- `force.png`: the force balance, measured piston force against the fitted load (m, b, Fc);
+- `residuals.png`: the residual of every fit over time;
+- `output_error.png`: measured and simulated x1, P1, P2 in the output-error windows.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402  (the backend is chosen first)
+import numpy as np  # noqa: E402
+
+from arcgen.identify.pipeline import Identification  # noqa: E402
+
+DPI = 110
+MAX_ROWS = 7
+
+
+def _save(fig: plt.Figure, path: Path) -> Path:
+    fig.tight_layout()
+    fig.savefig(path, dpi=DPI)
+    plt.close(fig)
+    return path
+
+
+def segments(result: Identification, path: Path) -> Path:
+    feats = result.features[:MAX_ROWS]
+    fig, axes = plt.subplots(len(feats), 1, figsize=(9, 1.9 * len(feats) + 0.5), squeeze=False)
+    for ax, f in zip(axes[:, 0], feats):
+        t, x = f.piece.t, f.piece.x1 * 1e3
+        ax.plot(t, x, color="0.6", lw=0.8, label="x1")
+        for mask, colour, label in ((f.steady, "tab:blue", "constant speed (kq)"),
+                                    (f.accelerating, "tab:red", "accelerating (m)"),
+                                    (f.transient, "tab:green", "pressure transient (βe)")):
+            ax.plot(t[mask], x[mask], ".", ms=1.5, color=colour, label=label)
+        ax.set_ylabel("x1 [mm]")
+        ax.set_title(f.piece.name, fontsize=9)
+    axes[0, 0].legend(fontsize=7, loc="upper right", markerscale=5)
+    axes[-1, 0].set_xlabel("t [s]")
+    return _save(fig, path)
+
+
+def flows(result: Identification, path: Path) -> Path:
+    fit = result.equation_error[0]
+    fig, axes = plt.subplots(1, 2, figsize=(9, 4))
+    for ax, chamber in zip(axes, ("1", "2")):
+        measured = np.concatenate([s["measured" + chamber] for s in fit.series]) if fit.series else np.zeros(0)
+        predicted = np.concatenate([s["predicted" + chamber] for s in fit.series]) if fit.series else np.zeros(0)
+        ax.plot(measured * 6e4, predicted * 6e4, ".", ms=2)
+        if measured.size:
+            lim = np.nanmax(np.abs(np.concatenate((measured, predicted)))) * 6e4
+            ax.plot([-lim, lim], [-lim, lim], "k--", lw=0.8)
+        ax.set_xlabel(f"A{chamber}·ẋ + leakage [l/min]")
+        ax.set_ylabel(f"kq{chamber}·xv·√ΔP{chamber} [l/min]")
+        ax.set_title(f"chamber {chamber}, quasi-steady samples")
+    return _save(fig, path)
+
+
+def _busiest(result: Identification, key: str, count: int = 2) -> list[int]:
+    """The pieces with most samples marked by `key`."""
+    order = sorted(range(len(result.features)),
+                   key=lambda i: -int(np.count_nonzero(getattr(result.features[i], key))))
+    return sorted(order[:count])
+
+
+def pressure_rates(result: Identification, path: Path) -> Path:
+    fit = result.equation_error[1]
+    rows = _busiest(result, "transient")
+    fig, axes = plt.subplots(len(rows), 2, figsize=(10, 2.6 * len(rows) + 0.4), squeeze=False)
+    for r, i in enumerate(rows):
+        s = fit.series[i]
+        for c, chamber in enumerate(("1", "2")):
+            ax = axes[r, c]
+            ax.plot(s["t"], s["measured" + chamber] / 1e6, ".", ms=1.5, color="0.5", label="measured (filtered)")
+            ax.plot(s["t"], s["predicted" + chamber] / 1e6, ".", ms=1.5, color="tab:blue", label="predicted")
+            ax.set_ylabel(f"dP{chamber}/dt [MPa/s]")
+            ax.set_title(result.features[i].piece.name, fontsize=9)
+    axes[0, 0].legend(fontsize=7, markerscale=5)
+    for ax in axes[-1]:
+        ax.set_xlabel("t [s]")
+    return _save(fig, path)
+
+
+def force(result: Identification, path: Path) -> Path:
+    fit = result.equation_error[2]
+    rows = _busiest(result, "accelerating")
+    fig, axes = plt.subplots(len(rows), 1, figsize=(9, 2.6 * len(rows) + 0.4), squeeze=False)
+    for ax, i in zip(axes[:, 0], rows):
+        if i < len(fit.series):
+            s = fit.series[i]
+            ax.plot(s["t"], s["measured"] / 1e3, ".", ms=1.5, color="0.5", label="A1·P1 − A2·P2")
+            ax.plot(s["t"], s["predicted"] / 1e3, ".", ms=1.5, color="tab:red", label="m·ẍ + b·ẋ + Fc·tanh + F0")
+        ax.set_ylabel("force [kN]")
+        ax.set_title(result.features[i].piece.name, fontsize=9)
+    axes[0, 0].legend(fontsize=7, markerscale=5)
+    axes[-1, 0].set_xlabel("t [s]")
+    return _save(fig, path)
+
+
+def residuals(result: Identification, path: Path) -> Path:
+    fits = result.equation_error
+    fig, axes = plt.subplots(len(fits), 1, figsize=(9, 2.4 * len(fits) + 0.4), squeeze=False)
+    for ax, fit in zip(axes[:, 0], fits):
+        offset = 0.0
+        for s in fit.series:
+            if "measured" in s:
+                res = s["measured"] - s["predicted"]
+            else:
+                res = s.get("measured1", np.zeros(0)) - s.get("predicted1", np.zeros(0))
+            ax.plot(s["t"] + offset, res, ".", ms=1)
+            offset += float(s["t"][-1] - s["t"][0]) + 0.5 if len(s["t"]) else 0.0
+        ax.set_title(f"{fit.title}: residual (chamber 1 for the flows)", fontsize=9)
+        ax.set_ylabel(fit.unit)
+    axes[-1, 0].set_xlabel("t [s], pieces one after the other")
+    return _save(fig, path)
+
+
+def output_error(result: Identification, path: Path) -> Path:
+    fit = result.output_error
+    fig, axes = plt.subplots(3, 1, figsize=(9, 7), sharex=True)
+    if fit is not None:
+        offset = 0.0
+        for g in fit.series:
+            for w in range(min(len(g["t"]), 24)):
+                t = np.arange(g["t"].shape[1]) * (g["t"][w, 1] - g["t"][w, 0]) + offset
+                for ax, key, scale in zip(axes, ("x", "P1", "P2"), (1e3, 1e-6, 1e-6)):
+                    ax.plot(t, g[key][w] * scale, color="0.6", lw=0.8)
+                    ax.plot(t, g[key + "_sim"][w] * scale, color="tab:blue", lw=0.8)
+                offset = float(t[-1]) + 0.05
+    for ax, label in zip(axes, ("x1 [mm]", "P1 [MPa]", "P2 [MPa]")):
+        ax.set_ylabel(label)
+    axes[0].set_title("output error: measured (grey) and simulated (blue), windows one after the other",
+                      fontsize=9)
+    axes[-1].set_xlabel("window time [s]")
+    return _save(fig, path)
+
+
+def write_all(result: Identification, out: Path) -> list[Path]:
+    """Every figure into `out`."""
+    return [segments(result, out / "segments.png"), flows(result, out / "flows.png"),
+            pressure_rates(result, out / "pressure_rates.png"), force(result, out / "force.png"),
+            residuals(result, out / "residuals.png"), output_error(result, out / "output_error.png")]

@@ -1,0 +1,94 @@
+"""The identification, stage by stage: logs → features → equation error → output error.
+
+`identify` returns every fit (for the report) and the final estimates (for the model file): the
+output-error values where that stage ran, the equation-error values otherwise.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+from arcgen.identify.equation_error import Estimate, Fit, Known, flow_fit, force_fit, pressure_fit
+from arcgen.identify.excitation import missing_motion, poorly_determined, refusal
+from arcgen.identify.logs import IdentifyError, Log
+from arcgen.identify.segments import Features, features
+from arcgen.identify.signals import pieces
+from arcgen.model import IDENTIFIABLE, ModelSpec
+
+Say = Callable[[str], None]
+
+
+@dataclass
+class Identification:
+    """What `identify` found; `final` holds the values to write (SI), `tau` the valve's lag [s]."""
+
+    wanted: tuple[str, ...]
+    logs: list[Log]
+    features: list[Features]
+    equation_error: list[Fit]
+    output_error: Fit | None
+    final: dict[str, Estimate]
+    tau: Estimate
+    seconds: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def valve_hz(self) -> float:
+        return 1.0 / (2.0 * math.pi * self.tau.value)
+
+
+def wanted_parameters(spec: ModelSpec) -> tuple[str, ...]:
+    """The plant values the model file leaves to identification."""
+    return tuple(k for k in IDENTIFIABLE if math.isnan(getattr(spec.plant, k)))
+
+
+def identify(spec: ModelSpec, logs: Sequence[Log], say: Say, refine: bool = True) -> Identification:
+    """Run every stage; refuses (IdentifyError) a parameter the logs cannot identify."""
+    wanted = wanted_parameters(spec)
+    seconds: dict[str, float] = {}
+    mark = time.perf_counter()
+    feats = [features(p, spec.plant) for log in logs for p in pieces(log, spec.plant.Ps, spec.plant.Pr)]
+    if not feats:
+        raise IdentifyError("no log holds a stretch of 0.3 s without gaps")
+    seconds["segments"] = time.perf_counter() - mark
+    total = sum(f.piece.t[-1] - f.piece.t[0] for f in feats)
+    steady = sum(float(f.steady.sum()) * f.piece.dt for f in feats)
+    accel = sum(float(f.accelerating.sum()) * f.piece.dt for f in feats)
+    say(f"segments: {len(feats)} piece(s), {total:.1f} s; {steady:.2f} s at constant speed, "
+        f"{accel:.2f} s accelerating ({seconds['segments']:.1f} s)")
+    problems = missing_motion(feats, wanted)
+    if problems:
+        raise IdentifyError(refusal(problems))
+
+    known = Known(spec.plant, spec.controller.v_c)
+    mark = time.perf_counter()
+    flow = flow_fit(feats, known)
+    kq1 = flow.estimates["kq1"].value if "kq1" in flow.estimates else spec.plant.kq1
+    kq2 = flow.estimates["kq2"].value if "kq2" in flow.estimates else spec.plant.kq2
+    pressure = pressure_fit(feats, known, kq1, kq2)
+    force = force_fit(feats, known)
+    ee = [flow, pressure, force]
+    first = {n: e for fit in ee for n, e in fit.estimates.items()}
+    seconds["equation error"] = time.perf_counter() - mark
+    say("equation error: " + ", ".join(f"{n} = {first[n].value:.4g}" for n in wanted if n in first)
+        + f", valve {1.0 / (2.0 * math.pi * first['tau'].value):.3g} Hz ({seconds['equation error']:.1f} s)")
+    final = {n: first[n] for n in wanted}
+    tau = first["tau"]
+    oe = None
+    if refine:
+        from arcgen.identify.output_error import refine as output_error
+
+        mark = time.perf_counter()
+        oe = output_error(feats, known, first, wanted)
+        seconds["output error"] = time.perf_counter() - mark
+        final = {n: oe.estimates[n] for n in wanted}
+        tau = oe.estimates["tau"]
+        say("output error: " + ", ".join(f"{n} = {final[n].value:.4g}" for n in wanted)
+            + f", valve {1.0 / (2.0 * math.pi * tau.value):.3g} Hz ({seconds['output error']:.1f} s)")
+    problems = poorly_determined(final, wanted)
+    if problems:
+        raise IdentifyError(refusal(problems))
+    return Identification(wanted=wanted, logs=list(logs), features=feats, equation_error=ee, output_error=oe,
+                          final=final, tau=tau, seconds=seconds)

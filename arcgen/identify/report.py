@@ -1,0 +1,97 @@
+"""`--report DIR`: report.md (logs, segments, every fit with its condition number, the estimates
+of both stages with ±2σ intervals) and the PNG figures of `figures`, written atomically: into a
+temporary folder first, which then replaces DIR's files."""
+
+from __future__ import annotations
+
+import math
+import shutil
+import tempfile
+from pathlib import Path
+
+from arcgen.identify.equation_error import Estimate
+from arcgen.identify.output_error import WINDOW
+from arcgen.identify.pipeline import Identification
+from arcgen.identify.segments import FLOW_FILTER, FORCE_FILTER
+from arcgen.model import ModelSpec
+
+UNITS = {"kq1": "m³/(s·V·√Pa)", "kq2": "m³/(s·V·√Pa)", "beta_e": "Pa", "m": "kg", "b": "N·s/m", "Fc": "N",
+         "F0": "N", "tau": "s"}
+
+
+def _cell(e: Estimate | None) -> str:
+    if e is None:
+        return "–"
+    if not math.isfinite(e.sigma):
+        return f"{e.value:.5g}"
+    return f"{e.value:.5g} ± {2 * e.sigma:.2g}"
+
+
+def write_report(out: Path, result: Identification, spec: ModelSpec, model: Path, identified: str) -> list[Path]:
+    """report.md and the figures in `out`; returns the files."""
+    from arcgen.identify import figures  # matplotlib: loaded only when figures are drawn
+
+    out.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(dir=out, prefix=".report-") as tmp:
+        staging = Path(tmp)
+        pngs = figures.write_all(result, staging)
+        (staging / "report.md").write_text(_markdown(result, spec, model, identified, pngs), encoding="utf-8")
+        written = []
+        for path in [staging / "report.md", *pngs]:
+            target = out / path.name
+            shutil.move(str(path), str(target))
+            written.append(target)
+    return written
+
+
+def _markdown(result: Identification, spec: ModelSpec, model: Path, identified: str, pngs: list[Path]) -> str:
+    lines = [f"# Identification of `{model.name}`", ""]
+    lines += ["Parameters identified: " + ", ".join(f"`{n}`" for n in result.wanted)
+              + f"; valve bandwidth {result.valve_hz:.3g} Hz (first-order lag τ = {result.tau.value * 1e3:.3g} ms).",
+              ""]
+    lines += ["## Logs", "", "| piece | duration [s] | grid [ms] | σ(x1) [mm] | σ(P) [kPa] | constant speed [s] "
+              "| accelerating [s] | pressure transients [s] |", "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for f in result.features:
+        dt = f.piece.dt
+        lines.append(f"| {f.piece.name} | {f.piece.t[-1] - f.piece.t[0]:.2f} | {dt * 1e3:.3g} | {f.sigma_x * 1e3:.3g} "
+                     f"| {f.sigma_p / 1e3:.3g} | {f.steady.sum() * dt:.2f} | {f.accelerating.sum() * dt:.2f} "
+                     f"| {f.transient.sum() * dt:.2f} |")
+    lines += ["", "Noise levels are estimated from the logs (fourth differences); samples near the stroke ends "
+              "and chambers near cavitation are not used. See `segments.png`.", ""]
+    names = list(result.wanted) + ["tau", "F0"]
+    ee = {n: e for fit in result.equation_error for n, e in fit.estimates.items()}
+    oe = result.output_error.estimates if result.output_error is not None else {}
+    lines += ["## Estimates (±2σ)", "", "| parameter | unit | equation error | output error | written |",
+              "| --- | --- | --- | --- | --- |"]
+    for n in names:
+        written = f"{result.final[n].value:.6g}" if n in result.final else ("–" if n != "tau" else
+                                                                             f"{result.valve_hz:.4g} Hz")
+        lines.append(f"| `{n}` | {UNITS[n]} | {_cell(ee.get(n))} | {_cell(oe.get(n))} | {written} |")
+    lines += ["", "F0 is a constant force in the load equation (e.g. a weight); it is fitted, not written. "
+              "Intervals: residual variance × (JᵀJ)⁻¹, inflated by the residuals' correlation time; "
+              "they hold for the model's structure and say nothing of what it leaves out "
+              "(stiction, a valve of higher order, a bulk modulus that varies with pressure).", ""]
+    lines += ["## Fits", "", "| fit | samples | seconds | condition number | residual RMS |",
+              "| --- | --- | --- | --- | --- |"]
+    fits = [*result.equation_error, *([result.output_error] if result.output_error is not None else [])]
+    for fit in fits:
+        lines.append(f"| {fit.title} | {fit.samples} | {fit.seconds:.1f} | {fit.cond:.3g} | {fit.rms:.3g} {fit.unit} |")
+    lines += ["", "## Method", "",
+              f"1. Flow equation (2)-(3), quasi-steady samples (constant speed, command held, pressures steady): "
+              f"A·ẋ + leakage = kq·xv·√ΔP per chamber, linear least squares → kq1, kq2. Savitzky-Golay filter "
+              f"{FLOW_FILTER.window * 1e3:.0f} ms, order {FLOW_FILTER.order}, applied to both sides.",
+              "2. Pressure dynamics, all valid samples: the same equations with the compressibility term "
+              "(1/βe)·V·Ṗ, the spool xv a first-order lag of the command; 1/βe by linear least squares for each "
+              "τ, τ by a bounded scalar search.",
+              f"3. Force balance (1) in motion: A1·P1 − A2·P2 = m·ẍ + b·ẋ + Fc·tanh(ẋ/v_c) + F0, bounded linear "
+              f"least squares (b, Fc ≥ 0); filter {FORCE_FILTER.window * 1e3:.0f} ms, order {FORCE_FILTER.order}; "
+              f"v_c = {spec.controller.v_c:g} m/s from the model file (the controller's friction law).",
+              f"4. Output error: windows of {WINDOW:g} s, each simulated from the measured state under the logged "
+              "command (RK4), x1, P1, P2 compared with the logs in units of their noise; all parameters at once "
+              "by scipy.optimize.least_squares (soft-L1 loss), from the values of 1-3. The values written are "
+              "these.", "",
+              "## Timing", "", ", ".join(f"{k} {v:.1f} s" for k, v in result.seconds.items()), "",
+              "## Figures", ""]
+    lines += [f"![{p.stem}]({p.name})" for p in pngs]
+    lines += ["", "## The identified model file", "", "```yaml", identified.rstrip(), "```", ""]
+    return "\n".join(lines)

@@ -1,0 +1,54 @@
+"""Identification of simulated rigs whose truth is known: the project's nonlinear plant (LuGre
+friction with stiction, entrained air, laminar orifices, end stops, a first-order valve) under a
+position controller, logged with noise and quantisation at a non-uniform rate (`identify_rig`).
+
+Tolerances (the issue's): kq1, kq2 within 5 %, m within 15 %, beta_e within 25 %; and, for what
+the issue does not bound, b and Fc within 50 % (the controller's friction law is not the rig's
+LuGre law) and the valve's bandwidth within 30 %.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+from identify_rig import random_rig, record, short_programs, truth, write_log
+
+from arcgen.identify.cli import identify_files
+from arcgen.model import load_model
+
+ROOT = Path(__file__).resolve().parents[1]
+MODEL = ROOT / "examples" / "identify" / "arm.yaml"
+TOLERANCE = {"kq1": 0.05, "kq2": 0.05, "m": 0.15, "beta_e": 0.25, "b": 0.5, "Fc": 0.5}
+VALVE_TOLERANCE = 0.3
+# (seed, valve bandwidth Hz, position noise m, pressure noise Pa): a slow valve with little noise,
+# a fast valve with the most noise the rigs are drawn with
+RIGS = {"slow_valve_quiet": (1, 10.0, 0.05e-3, 5.0e3), "fast_valve_noisy": (2, 20.0, 0.3e-3, 30.0e3)}
+
+
+@pytest.fixture(scope="module")
+def rig_logs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, tuple[dict[str, float], list[Path]]]:
+    geometry = load_model(MODEL, allow_identify=True).plant
+    out = {}
+    for name, (seed, hz, sx, sp) in RIGS.items():
+        rig = random_rig(seed, valve_hz=hz, sigma_x=sx, sigma_p=sp)
+        folder = tmp_path_factory.mktemp(name)
+        programs = short_programs()
+        logs = [write_log(folder / f"{p.name}.csv", columns) for p, columns in zip(programs, record(rig, geometry, programs))]
+        out[name] = (truth(rig), logs)
+    return out
+
+
+def quiet(message: str) -> None:
+    del message
+
+
+@pytest.mark.parametrize("rig", sorted(RIGS))
+def test_identified_parameters_are_within_tolerance_of_the_truth(rig, rig_logs, tmp_path):
+    true, logs = rig_logs[rig]
+    result = identify_files(MODEL, logs, tmp_path / "id.yaml", None, quiet)
+    plant = load_model(tmp_path / "id.yaml").plant
+    errors = {k: getattr(plant, k) / true[k] - 1.0 for k in TOLERANCE}
+    for key, tolerance in TOLERANCE.items():
+        assert abs(errors[key]) <= tolerance, (key, errors)
+    assert abs(result.valve_hz / true["valve_hz"] - 1.0) <= VALVE_TOLERANCE, (result.valve_hz, true["valve_hz"])
