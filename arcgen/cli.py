@@ -53,7 +53,7 @@ def _parser() -> argparse.ArgumentParser:
     build.add_argument("--out", type=Path, default=Path("generated"), help="output folder (default: generated)")
     build.add_argument("--precision", choices=("double", "float"), default="double",
                        help="real type of the generated C (default: double)")
-    build.add_argument("--fmu", type=int, choices=(2,),
+    build.add_argument("--fmu", type=int, choices=(2, 3),
                        help="also write <name>.fmu, a Co-Simulation FMU of this FMI version (needs FMPy's headers)")
     build.set_defaults(func=_build)
 

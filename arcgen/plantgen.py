@@ -154,9 +154,16 @@ def generate_plant(spec: ModelSpec, truth: PlantTruth | None = None) -> dict[str
     return files
 
 
-def build_plant(spec: ModelSpec, out_dir: str | Path, truth: PlantTruth | None = None) -> Path:
-    """Write `out_dir/<name>_plant/`: all files appear at once or not at all."""
-    return write_folder(Path(out_dir) / f"{spec.name}_plant", generate_plant(spec, truth))
+def build_plant(spec: ModelSpec, out_dir: str | Path, truth: PlantTruth | None = None,
+                fmu: int | None = None) -> Path:
+    """Write `out_dir/<name>_plant/` (with `<name>_plant.fmu` of FMI `fmu` if given): all files
+    appear at once or not at all."""
+    files: dict[str, str | bytes] = dict(generate_plant(spec, truth))
+    if fmu is not None:
+        from arcgen.backends.fmu.backend import plant_fmu
+
+        files[f"{spec.name}_plant.fmu"] = plant_fmu(spec, files, fmu)
+    return write_folder(Path(out_dir) / f"{spec.name}_plant", files)
 
 
 # -- command line ------------------------------------------------------------------------------
@@ -188,6 +195,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
                         help="true parameters = the model file's (default: the stated differences)")
     parser.add_argument("--set", dest="settings", metavar="NAME=VALUE", type=_setting, action="append",
                         default=[], help=f"change one true parameter, SI units ({', '.join(TRUTH_FIELDS)})")
+    parser.add_argument("--fmu", type=int, choices=(2, 3),
+                        help="also write <name>_plant.fmu, a Co-Simulation FMU of this FMI version")
     parser.set_defaults(func=run)
     return parser
 
@@ -202,7 +211,7 @@ def run(args: argparse.Namespace) -> int:
     except (ModelError, ValueError) as exc:
         print(f"arcgen: {exc}", file=sys.stderr)
         return 2
-    path = build_plant(spec, args.out, truth)
+    path = build_plant(spec, args.out, truth, fmu=args.fmu)
     print(f"{path}: plant of {spec.source}, RK4 over the 5 states")
     return 0
 

@@ -45,8 +45,6 @@ def fmus(spec, tmp_path_factory: pytest.TempPathFactory) -> dict[tuple[int, str]
     out = {}
     for version in VERSIONS:
         for precision in ("double", "float"):
-            if version == 3 and precision == "float":
-                continue
             target = tmp_path_factory.mktemp(f"fmu{version}{precision}")
             out[version, precision] = build(spec, target, precision=precision, fmu=version).path
     return out
@@ -70,7 +68,7 @@ def test_controller_fmu_validates_with_fmpy_without_problems(fmus, version: int)
     assert validate_fmu(str(fmus[version, "double"] / "swing_arm.fmu")) == []
 
 
-@pytest.mark.parametrize("key", [(v, p) for v in VERSIONS for p in ("double", "float") if (v, p) != (3, "float")])
+@pytest.mark.parametrize("key", [(v, p) for v in VERSIONS for p in ("double", "float")])
 def test_controller_fmu_driven_by_simulate_fmu_equals_the_direct_c_call_bit_for_bit(spec, fmus, key) -> None:
     folder = fmus[key]
     rows = input_rows(spec)

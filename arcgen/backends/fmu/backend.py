@@ -36,8 +36,9 @@ import jinja2
 
 from arcgen.backends.c import c_literal
 from arcgen.ir import DIAGNOSTIC, StepIR
+from arcgen.model import ModelSpec
 
-VERSIONS = (2,)  # FMI 3 follows
+VERSIONS = (2, 3)
 FMPY_HINT = "pip install fmpy==0.3.32"
 TS_TOLERANCE = 1e-6  # relative; a master's t_{k+1} - t_k differs from Ts by rounding only
 # The project's strict flags; -fvisibility=hidden leaves only the FMI functions exported.
@@ -239,7 +240,7 @@ def render_fmu(model: FmuModel, version: int, source: str) -> dict[str, bytes]:
     index = {v.name: i + 1 for i, v in enumerate(model.variables)}  # FMI 2 ModelStructure: 1-based
     if version == 3:
         index = {v.name: v.vr for v in model.variables}  # FMI 3 ModelStructure: value references
-    units = sorted({v.unit for v in model.variables if v.unit})
+    units = sorted({v.unit for v in model.variables if v.unit} | ({"s"} if version == 3 else set()))
     glue = f"fmi{version}Functions.c"
     sources = dict(model.c_files)
     context = {"model": model, "source": source, "units": [(u, BASE_UNITS[u]) for u in units],
@@ -349,10 +350,17 @@ def controller_fmu(ir: StepIR, c_files: dict[str, str], precision: str, version:
     return build_fmu(controller_model(ir, c_files, precision), version, ir.source)
 
 
-def plant_fmu(name: str, source: str, c_files: dict[str, str], states, command: str, Ts: float,
-              stroke: tuple[float, float], version: int) -> bytes:
-    """The plant of `arcgen plant` as an FMU of FMI `version` (2 or 3)."""
-    return build_fmu(plant_model(name, source, c_files, states, command, Ts, stroke), version, source)
+def plant_fmu(spec: ModelSpec, plant_files: dict[str, str], version: int) -> bytes:
+    """The plant of `arcgen plant` (its files as `generate_plant` returns them) as an FMU of FMI
+    `version` (2 or 3)."""
+    from arcgen.plantgen import STATE_DOCS
+    from arcgen.symbolic.plant import INPUT_NAME, STATE_NAMES, STATE_UNITS
+
+    prefix = f"{spec.name}_plant"
+    c_files = {n: plant_files[n] for n in (f"{prefix}.h", f"{prefix}.c")}
+    states = tuple(zip(STATE_NAMES, STATE_UNITS, STATE_DOCS))
+    model = plant_model(spec.name, spec.source, c_files, states, INPUT_NAME, spec.controller.Ts, spec.plant.stroke)
+    return build_fmu(model, version, spec.source)
 
 
 def fmu_file_name(identifier: str) -> str:
