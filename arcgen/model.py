@@ -34,6 +34,7 @@ PLANT_KINDS = {
     "m": "mass", "b": "damping", "Fc": "force", "Ctm": "leakage", "Cem1": "leakage", "Cem2": "leakage",
     "stroke": "length",
 }
+PLANT_OPTIONAL = {"valve_bandwidth": "frequency"}
 SCALING_KINDS = {"Sc3": "pressure", "Sc4": "voltage"}
 CONTROLLER_REQUIRED = {
     "Ts": "time", "kp": "rate", "k2": "rate", "k3": "rate", "w2": "number", "w3": "number",
@@ -75,6 +76,9 @@ class PlantParams:
     Cem1: float
     Cem2: float
     stroke: tuple[float, float]
+    # the servovalve's first-order bandwidth in Hz (time constant 1/(2π·f)); None: not given. Used by
+    # the simulator's valve and the build-time loop check, not by the law.
+    valve_bandwidth: float | None = None
 
     @property
     def Vh(self) -> float:
@@ -286,7 +290,7 @@ class _Document:
                          source=safe_source(self.source))
 
     def _plant(self, raw: Any) -> PlantParams:
-        section = self._mapping(raw, "plant", tuple(PLANT_KINDS))
+        section = self._mapping(raw, "plant", tuple(PLANT_KINDS), tuple(PLANT_OPTIONAL))
         values: dict[str, Any] = {}
         identified = set()
         for key, kind in PLANT_KINDS.items():
@@ -315,6 +319,9 @@ class _Document:
         self._check(v1 > 0, "plant.stroke", f"chamber 1 volume Vh1 + A1*x1 is not positive at x1 = {lo:g} m")
         self._check(v2 > 0, "plant.stroke", f"chamber 2 volume Vh2 - A2*x1 is not positive at x1 = {hi:g} m")
         values["stroke"] = (lo, hi)
+        for key, kind in PLANT_OPTIONAL.items():
+            if key in section and section[key] is not None:
+                values[key] = self._positive(section[key], f"plant.{key}", kind)
         return PlantParams(**values)
 
     def _scaling(self, raw: Any) -> Scaling:

@@ -22,6 +22,7 @@ DIMENSIONS: dict[str, str] = {
     "damping": "[mass] / [time]",
     "time": "[time]",
     "rate": "1 / [time]",
+    "frequency": "1 / [time]",  # in Hz: an angular frequency (rad/s, rpm) is divided by 2π
     "velocity": "[length] / [time]",
     "acceleration": "[length] / [time] ** 2",
     "voltage": "[mass] * [length] ** 2 / [time] ** 3 / [current]",
@@ -98,6 +99,12 @@ def _parse_quantity(text: str, kind: str) -> float:
         raise UnitError(f"{text!r} is out of range") from None
     if number is None:
         raise UnitError(f"cannot read {text!r} as a real quantity")
+    if kind == "frequency":
+        angle = dict(quantity.to_base_units().unit_items()).get("radian", 0)
+        if angle not in (0, 1):
+            raise UnitError(f"{text!r} is not a frequency (Hz) or an angular frequency (rad/s)")
+        if angle == 1:  # rad/s, rpm, cycle/s: f = ω / 2π
+            number /= 2.0 * math.pi
     return number
 
 

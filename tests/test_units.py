@@ -272,3 +272,24 @@ def test_where_the_conversion_is_exact_both_spellings_build_identical_bytes(tmp_
     files = {units: {p.name: p.read_bytes() for p in sorted(d.iterdir())} for units, d in dirs.items()}
     assert len(files[False]) >= 5
     assert files[False] == files[True]
+
+
+# --- plant.valve_bandwidth --------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(("text", "hz"), [
+    ("10 Hz", 10.0), ("0.25 kHz", 250.0), ("10 1/s", 10.0), ("600 rpm", 10.0), ("10 cycle/s", 10.0),
+    (f"{20 * math.pi!r} rad/s", 10.0),
+])
+def test_a_frequency_is_in_hz_and_an_angular_frequency_is_divided_by_two_pi(text: str, hz: float) -> None:
+    assert to_si(text, "frequency") == pytest.approx(hz, rel=SPEC_RTOL, abs=0.0)
+
+
+def test_the_valve_bandwidth_is_optional_and_read_as_a_positive_frequency() -> None:
+    text = to_yaml(CONFIGS["paper_model"](), units=True)
+    assert parse_model(text, "model.yaml").plant.valve_bandwidth is None
+    with_bandwidth = text.replace("\nplant:\n", "\nplant:\n  valve_bandwidth: '40 Hz'\n", 1)
+    assert parse_model(with_bandwidth, "model.yaml").plant.valve_bandwidth == 40.0
+    for bad, says in (("'-5 Hz'", "positive"), ("'5 m'", "dimension"), ("0", "positive")):
+        with pytest.raises(ModelError, match=rf"model\.yaml:\d+: plant\.valve_bandwidth: .*{says}"):
+            parse_model(text.replace("\nplant:\n", f"\nplant:\n  valve_bandwidth: {bad}\n", 1), "model.yaml")
