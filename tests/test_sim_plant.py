@@ -128,3 +128,58 @@ def test_batched_runs_equal_single_runs() -> None:
         single = Plant(SPEC.plant, [config])
         alone = _run(single, single.initial_state(np.zeros(1)), lambda t, i=i: command(t)[i:i + 1], 0.3)
         np.testing.assert_allclose(together[:, :, i], alone[:, :, 0], rtol=1e-12, atol=1e-12)
+
+
+PSI = 6894.757293168
+# Every numeric field a robustness sweep varies, different in each run of one batch.
+VARIED = [
+    dict(mass=1500.0, beta_e=1.5e8, valve_hz=8.0, valve_damping=0.7, b=500.0, Fc=150.0, Fs=200.0,
+         Ps=1200 * PSI, Pr=0.0, kq1=0.95 * SPEC.plant.kq1, kq2=0.95 * SPEC.plant.kq2, load_force=-150.0),
+    dict(mass=5000.0, beta_e=3.0e8, valve_hz=25.0, valve_damping=1.0, b=3000.0, Fc=400.0, Fs=600.0,
+         Ps=2000 * PSI, Pr=0.3e6, kq1=1.05 * SPEC.plant.kq1, kq2=1.05 * SPEC.plant.kq2, load_force=200.0),
+]
+
+
+def test_every_swept_parameter_varies_per_run_within_one_batch() -> None:
+    base = dataclasses.replace(PlantConfig.realistic(SPEC, 2200.0), valve_order=2)
+    configs = [dataclasses.replace(base, **v) for v in VARIED]
+    batch = Plant(SPEC.plant, configs)
+    command = lambda t: np.array([4.0, -3.0]) * math.sin(6 * t)  # noqa: E731
+    together = _run(batch, batch.initial_state(np.zeros(2)), command, 0.3)
+    for i, config in enumerate(configs):
+        single = Plant(SPEC.plant, [config])
+        alone = _run(single, single.initial_state(np.zeros(1)), lambda t, i=i: command(t)[i:i + 1], 0.3)
+        np.testing.assert_allclose(together[:, :, i], alone[:, :, 0], rtol=1e-12, atol=1e-12)
+    assert np.abs(together[-1, 0, 0] - together[-1, 0, 1]) > 1e-3  # the runs did differ
+
+
+def test_rest_state_balances_the_load_force_between_the_runs_own_supply_and_return() -> None:
+    configs = [dataclasses.replace(PlantConfig.ideal(SPEC), Ps=p * PSI, Pr=r, load_force=f)
+               for p, r, f in ((1200, 0.0, 0.0), (2000, 0.2e6, 300.0), (1500, 0.0, -500.0))]
+    plant = Plant(SPEC.plant, configs)
+    state = plant.initial_state(np.zeros(3))
+    g = SPEC.plant
+    for i, c in enumerate(configs):
+        p1, p2 = state[2, i], state[3, i]
+        assert p1 + p2 == pytest.approx(c.Ps + c.Pr, rel=1e-12)
+        assert g.A1 * p1 - g.A2 * p2 + c.load_force == pytest.approx(0.0, abs=1e-9)
+    after = _run(plant, state, lambda t: np.zeros(3), 0.2)
+    assert np.abs(after[:, 0]).max() < 1e-9  # balanced: nothing moves with the valve at null
+
+
+def test_steady_speed_follows_each_runs_own_supply_pressure() -> None:
+    """At a constant 2 V the ideal plant's steady speed obeys (3) with the run's Ps (no friction)."""
+    configs = [dataclasses.replace(PlantConfig.ideal(SPEC), Ps=p * PSI) for p in (1200.0, 2000.0)]
+    plant = Plant(SPEC.plant, configs)
+    states = _run(plant, plant.initial_state(np.full(2, -0.15)), lambda t: np.full(2, 2.0), 1.5)
+    g = SPEC.plant
+    for i, c in enumerate(configs):
+        _, v, p1, p2 = states[-1, :4, i]
+        assert g.A1 * v == pytest.approx(g.kq1 * 2.0 * math.sqrt(c.Ps - p1), rel=3e-3)
+        assert g.A1 * p1 == pytest.approx(g.A2 * p2, rel=5e-3)
+    assert states[-1, 1, 1] > 1.2 * states[-1, 1, 0]
+
+
+def test_supply_must_exceed_return() -> None:
+    with pytest.raises(ValueError, match="Ps"):
+        Plant(SPEC.plant, [dataclasses.replace(PlantConfig.ideal(SPEC), Ps=1e6, Pr=2e6)])

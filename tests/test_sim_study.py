@@ -55,7 +55,8 @@ def metrics(study: Path) -> dict:
 
 
 def test_metrics_file_has_every_experiment_controller_and_figure(metrics: dict) -> None:
-    keys = {"max_abs_error_mm", "final_error_mm", "rms_error_mm", "theta1_initial", "theta1_final"}
+    keys = {"max_abs_error_mm", "final_error_mm", "rms_error_mm", "saturated_fraction", "theta1_initial",
+            "theta1_final"}
     assert list(metrics) == list(EXPERIMENTS)
     for row in metrics.values():
         assert list(row) == list(CONTROLLERS)

@@ -129,7 +129,7 @@ def run(args: argparse.Namespace) -> int:
     seconds["simulation"] = time.perf_counter() - mark
 
     mark = time.perf_counter()
-    metrics = metrics_table(logs)
+    metrics = metrics_table(logs, xv_max)
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n", encoding="utf-8")
     theta1 = {e.name: report.true_theta1(spec, e.mass) for e in experiments}
     from arcgen.sim import figures  # matplotlib: loaded only when figures are drawn

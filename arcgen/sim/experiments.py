@@ -72,6 +72,42 @@ def sine_experiments(spec: ModelSpec, seed: int) -> list[Experiment]:
     return out
 
 
+@dataclass(frozen=True)
+class Case:
+    """One run of a batch: an experiment's reference and noise seed, a controller, a true rig.
+
+    The rig's mass is used as it is (the experiment's `mass` is not applied); `seed` overrides
+    the experiment's noise seed when given.
+    """
+
+    experiment: Experiment
+    controller: str
+    rig: PlantConfig
+    seed: int | None = None
+
+
+def simulate_cases(
+    spec: ModelSpec,
+    cases: Sequence[Case],
+    controllers: Mapping[str, Callable[[int], Controller]],
+    sensors: SensorConfig,
+    progress: Callable[[float], None] | None = None,
+) -> list[RunLog]:
+    """Any (experiment, controller, rig) runs in one vectorised batch; logs in the order given.
+
+    `controllers` maps a name to a factory taking the number of rows that controller runs; its
+    rows are the cases naming it, in their order (a PIVF built with one gain set per row can so
+    give every rig its own gains). The rigs must share their structure (`Plant`).
+    """
+    runs = [Run(c.experiment.name, c.controller, c.experiment.trajectory, c.rig,
+                c.experiment.seed if c.seed is None else c.seed) for c in cases]
+    counts: dict[str, int] = {}
+    for c in cases:
+        counts[c.controller] = counts.get(c.controller, 0) + 1
+    instances = {name: controllers[name](n) for name, n in counts.items()}
+    return simulate(runs, instances, spec.plant, sensors, spec.controller.Ts, progress)
+
+
 def run_experiments(
     spec: ModelSpec,
     experiments: Sequence[Experiment],
@@ -94,8 +130,9 @@ def run_experiments(
     return simulate(runs, instances, spec.plant, sensors, spec.controller.Ts, progress)
 
 
-def run_metrics(log: RunLog) -> dict[str, float | None]:
-    """Errors of the true position in mm, and θ̂1 at the start and end (None for the PID).
+def run_metrics(log: RunLog, xv_max: float = 10.0) -> dict[str, float | None]:
+    """Errors of the true position in mm, the share of samples with the valve command at ±xv_max,
+    and θ̂1 at the start and end (None for the PID).
 
     max |e| and RMS e over the whole run; the final error is |mean e| over the last 0.5 s
     (the offset that remains at rest).
@@ -107,14 +144,15 @@ def run_metrics(log: RunLog) -> dict[str, float | None]:
         "max_abs_error_mm": float(np.max(np.abs(e)) * 1e3),
         "final_error_mm": float(abs(np.mean(e[-window:])) * 1e3),
         "rms_error_mm": float(np.sqrt(np.mean(e**2)) * 1e3),
+        "saturated_fraction": float(np.mean(np.abs(log.xv) >= xv_max * (1.0 - 1e-9))),
         "theta1_initial": None if theta is None else float(theta[0, 0]),
         "theta1_final": None if theta is None else float(theta[-1, 0]),
     }
 
 
-def metrics_table(logs: Sequence[RunLog]) -> dict[str, dict[str, dict[str, float | None]]]:
+def metrics_table(logs: Sequence[RunLog], xv_max: float = 10.0) -> dict[str, dict[str, dict[str, float | None]]]:
     """{experiment: {controller: run_metrics}} in the order of the logs."""
     table: dict[str, dict[str, dict[str, float | None]]] = {}
     for log in logs:
-        table.setdefault(log.run.experiment, {})[log.run.controller] = run_metrics(log)
+        table.setdefault(log.run.experiment, {})[log.run.controller] = run_metrics(log, xv_max)
     return table

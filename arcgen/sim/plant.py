@@ -3,7 +3,9 @@
 State per run, rows of shape (R,) stacked as (7, R): x1 [m], x2 [m/s], P1, P2 [Pa, the model's
 pressures, gauge when Pr = 0], spool position xs [V], its rate [V/s] (second-order valve only),
 and the friction's bristle deflection zf [m] (LuGre only). Load, (1):
-  m·ẍ = A1·P1 − A2·P2 − F_f + F_stop + m·(dn + d̃(t)),
+  m·ẍ = A1·P1 − A2·P2 − F_f + F_stop + F_load + m·(dn + d̃(t)),
+with F_load a constant external force on the rod (a force-level disturbance, N: a preload) and
+dn, d̃ acceleration-level ones (the controller's own θ2 = dn of (6) and its d̃ of (7)),
 with the friction F_f either
   - "smooth": b·v + g(v)·tanh(v/v_smooth), a static law without stiction (the controller's own
     model when Fs = Fc and v_smooth = v_c), or
@@ -11,7 +13,8 @@ with the friction F_f either
     żf = v − σ0·|v|·zf/g(v),  F_f = σ0·zf + σ1·żf + b·v,
 where g(v) = Fc + (Fs − Fc)·exp(−(v/vs)²) is the Stribeck curve. Chambers, (2), with the
 effective bulk modulus β(P) of `Plant.bulk_modulus`, and flows (3) through the spool opening
-xv = clamp(xs, ±xv_limit). The spool follows the command u as a first-order lag (bandwidth ωv)
+xv = clamp(xs, ±xv_limit), between the run's own supply Ps and return Pr (by default the model
+file's). The spool follows the command u as a first-order lag (bandwidth ωv)
 or a second-order one (ωv, ζv), or xv = u when the valve is ideal.
 
 `PlantConfig.realistic` is the swing arm as simulated for the paper's experiment;
@@ -45,7 +48,10 @@ class PlantConfig:
 
     Numerical fields may differ between the runs of one batch; the structural choices
     (`friction`, `valve_order`, `substeps`, and whether `valve_hz`, `air_fraction`,
-    `p_laminar`, `end_stops` are used) must be the same.
+    `p_laminar`, `end_stops` are used) must be the same. `Ps`, `Pr` are the true supply and
+    return pressures (None: the model file's); `load_force` [N] is a constant external force on
+    the rod, positive towards +x1 (a force-level disturbance); `dn` and `disturbance` [m/s²] are
+    acceleration-level ones.
     """
 
     mass: float
@@ -71,9 +77,12 @@ class PlantConfig:
     xv_limit: float = 10.0
     end_stops: bool = False
     dn: float = 0.0
+    load_force: float = 0.0
     disturbance: float = 0.0
     disturbance_hz: float = 0.0
     substeps: int = 4
+    Ps: float | None = None
+    Pr: float | None = None
 
     def __post_init__(self) -> None:
         if self.friction not in FRICTION_MODELS:
@@ -133,13 +142,19 @@ class PlantConfig:
         )
 
     def describe(self) -> dict[str, object]:
-        """All fields, for reports and cache keys."""
-        return asdict(self)
+        """All fields, for reports and cache keys; `Ps`, `Pr` and `load_force` only when set, so
+        that the keys of results computed before they existed stay valid."""
+        out = asdict(self)
+        for name in OPTIONAL_FIELDS:
+            if out[name] in (None, 0.0):
+                del out[name]
+        return out
 
 
+OPTIONAL_FIELDS = ("Ps", "Pr", "load_force")
 STRUCTURAL = ("friction", "valve_order", "substeps")
 SWITCHES = ("valve_hz", "air_fraction", "p_laminar", "end_stops")
-NOT_NUMERIC = STRUCTURAL + ("end_stops",)
+NOT_NUMERIC = STRUCTURAL + ("end_stops", "Ps", "Pr")
 
 
 class Plant:
@@ -191,19 +206,24 @@ class Plant:
         self.two_zeta_wv = 2.0 * col["valve_damping"] * wv
         self.xv_limit = col["xv_limit"]
         self.dn = col["dn"]
+        self.load_force = col["load_force"]
+        self.Ps = np.array([g.Ps if c.Ps is None else float(c.Ps) for c in configs])
+        self.Pr = np.array([g.Pr if c.Pr is None else float(c.Pr) for c in configs])
+        if np.any(self.Ps <= self.Pr):
+            raise ValueError("the supply pressure Ps must be above the return pressure Pr")
         self.dist = col["disturbance"]
         self.dist_w = 2.0 * math.pi * col["disturbance_hz"]
         self.stop_c = 2.0 * STOP_DAMPING_RATIO * np.sqrt(STOP_STIFFNESS * col["mass"])
 
     def initial_state(self, x0: np.ndarray) -> np.ndarray:
-        """At rest at x0 with the valve centred and the piston forces balanced: P1·A1 = P2·A2,
-        P1 + P2 = Ps + Pr (the pressures a critically lapped valve settles to at null)."""
+        """At rest at x0 with the valve centred and the forces balanced: A1·P1 − A2·P2 + F_load = 0
+        and P1 + P2 = Ps + Pr (the pressures a critically lapped valve settles to at null)."""
         g = self.geometry
-        p2 = g.Pr + (g.Ps - g.Pr) * g.A1 / (g.A1 + g.A2)
+        total = self.Ps + self.Pr
         state = np.zeros((STATE_SIZE, self.n))
         state[0] = np.broadcast_to(np.asarray(x0, dtype=float), (self.n,))
-        state[2] = g.A2 * p2 / g.A1
-        state[3] = p2
+        state[2] = (g.A2 * total - self.load_force) / (g.A1 + g.A2)
+        state[3] = (g.A1 * total + self.load_force) / (g.A1 + g.A2)
         return state
 
     def bulk_modulus(self, p: np.ndarray) -> np.ndarray:
@@ -254,9 +274,9 @@ class Plant:
             out[5] = self.wv2 * (u - xs) - self.two_zeta_wv * dxs
         # (3): for xv ≥ 0 chamber 1 sees Ps − P1 and chamber 2 P2 − Pr; for xv < 0 the reverse.
         from_supply = (xv >= 0.0) != self.rod_end
-        q = self.kq * xv * self._root(np.where(from_supply, g.Ps - p, p - g.Pr))
+        q = self.kq * xv * self._root(np.where(from_supply, self.Ps - p, p - self.Pr))
         friction, out[6] = self.friction(s)
-        force = g.A1 * p[0] - g.A2 * p[1] - friction
+        force = g.A1 * p[0] - g.A2 * p[1] - friction + self.load_force
         if self.end_stops:
             lo, hi = g.stroke
             if x1.min() < lo or x1.max() > hi:
@@ -267,7 +287,7 @@ class Plant:
             acc += self.dist * np.sin(self.dist_w * t)
         # (2): V1 = Vh1 + A1·x1, V2 = Vh2 − A2·x1; ±(Q − A·ẋ − Ctm·(P1 − P2)) − Cem·(P − Pr)
         volume = self.vh + self.flow_sign * self.area * x1
-        net = self.flow_sign * (q - self.area * x2 - self.Ctm * (p[0] - p[1])) - self.Cem * (p - g.Pr)
+        net = self.flow_sign * (q - self.area * x2 - self.Ctm * (p[0] - p[1])) - self.Cem * (p - self.Pr)
         beta = self.beta if self.constant_beta else self.bulk_modulus(p)
         out[0] = x2
         out[1] = acc
