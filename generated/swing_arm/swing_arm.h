@@ -52,6 +52,7 @@
  *   plant.Cem1 = 0.0
  *   plant.Cem2 = 0.0
  *   plant.stroke = (-0.2, 0.2)
+ *   plant.valve_bandwidth = None
  *   scaling.Sc3 = 2808500.0
  *   scaling.Sc4 = 0.08588
  *   controller.Ts = 0.001
