@@ -9,6 +9,8 @@ MODELS := $(wildcard examples/*.yaml)
 
 build: $(STAMP)
 	@for model in $(MODELS); do $(BIN)/arcgen build $$model || exit 1; done
+	@for model in $(MODELS); do $(BIN)/arcgen build $$model --out generated/float --precision float || exit 1; done
+	@for model in $(MODELS); do $(BIN)/arcgen plant $$model --out generated || exit 1; done
 	@$(MAKE) --no-print-directory -C examples/daq all
 
 $(STAMP): pyproject.toml

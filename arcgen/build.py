@@ -1,4 +1,4 @@
-"""`arcgen build`: model file → symbolic law → intermediate form → Python and C files, atomically."""
+"""`arcgen build`: model file → symbolic law → intermediate form → every registered backend's files, atomically."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from arcgen.backends import render_c, render_python
+from arcgen.backends import BACKENDS, resolve_options
 from arcgen.ir import LoweringError, StepIR, lower
 from arcgen.model import ModelError, ModelSpec
 from arcgen.symbolic.arc import arc_law
@@ -27,9 +27,11 @@ class BuildResult:
 
 
 def generate(spec: ModelSpec, precision: str = "double",
-             fmu: int | None = None) -> tuple[StepIR, dict[str, str | bytes], dict[str, float]]:
-    """All files of a build, in memory: {file name: text, or bytes for the FMU of FMI `fmu`}, with the
-    time of each stage."""
+             fmu: int | None = None) -> tuple[StepIR, dict[str, bytes], dict[str, float]]:
+    """All files of a build, in memory: {file name: bytes}, with the time of each stage.
+
+    Every registered backend renders the same IR; `precision` is the option of that name of the
+    backends that have one. With `fmu`, also `<name>.fmu` of that FMI version."""
     t0 = time.perf_counter()
     law = arc_law(spec)
     t1 = time.perf_counter()
@@ -38,36 +40,48 @@ def generate(spec: ModelSpec, precision: str = "double",
     except LoweringError as exc:
         raise ModelError(str(exc)) from None
     t2 = time.perf_counter()
-    files = {**render_python(ir), **render_c(ir, precision), f"{ir.name}.ir.json": ir.to_json()}
+    files: dict[str, bytes] = {}
+    rendered: dict[str, dict] = {}
+    for backend in BACKENDS.values():
+        options = resolve_options(backend, {"precision": precision})
+        own = backend.render(ir, options)
+        clash = sorted(set(own) & set(files))
+        if clash:
+            raise ValueError(f"backend {backend.name} writes {', '.join(clash)}, written already")
+        files.update(own)
+        rendered[backend.name] = {"files": sorted(own), "options": options}
     if fmu is not None:
         from arcgen.backends.fmu.backend import controller_fmu
 
-        c_files = {n: files[n] for n in (f"{ir.name}.h", f"{ir.name}.c")}
+        c_files = {n: files[n].decode() for n in (f"{ir.name}.h", f"{ir.name}.c")}
         files[f"{ir.name}.fmu"] = controller_fmu(ir, c_files, precision, fmu)
-    files[MANIFEST] = manifest(ir, precision, files)
+        rendered["fmu"] = {"files": [f"{ir.name}.fmu"], "options": {"version": str(fmu)}}
+    files[f"{ir.name}.ir.json"] = ir.to_json().encode()
+    files[MANIFEST] = manifest(ir, precision, files, rendered)
     t3 = time.perf_counter()
     return ir, files, {"derive": t1 - t0, "cse": t2 - t1, "render": t3 - t2}
 
 
-def manifest(ir: StepIR, precision: str, files: dict[str, str | bytes]) -> str:
-    """The machine-readable description of a build that the runtime reads."""
+def manifest(ir: StepIR, precision: str, files: dict[str, bytes], backends: dict[str, dict]) -> bytes:
+    """The machine-readable description of a build that the runtime reads: the step's interface
+    (inputs with their sizes, outputs, state, constants, status bits) and each backend's files."""
     data = {
         "name": ir.name,
         "source": ir.source,
         "precision": precision,
-        "files": {name: hashlib.sha256(text if isinstance(text, bytes) else text.encode()).hexdigest()
-                  for name, text in sorted(files.items())},
+        "files": {name: hashlib.sha256(data).hexdigest() for name, data in sorted(files.items())},
+        "backends": backends,
         "ir_sha256": ir.digest(),
         "ops_before_cse": ir.ops_before_cse,
         "ops_after_cse": ir.ops_after_cse,
         "inputs": {g.name: list(g.entries) for g in ir.inputs},
         "outputs": [o.name for o in ir.values],
         "state": {"name": ir.state.name, "init": list(ir.state.init), "min": list(ir.state.min),
-                  "max": list(ir.state.max)},
+                  "max": list(ir.state.max), "next": list(ir.state.next_outputs)},
         "constants": {c.name: c.value for c in ir.constants},
         "status_bits": {b.name: b.bit for b in ir.status},
     }
-    return json.dumps(data, indent=1, sort_keys=True) + "\n"
+    return (json.dumps(data, indent=1, sort_keys=True) + "\n").encode()
 
 
 def build(spec: ModelSpec, out_dir: str | Path = "generated", precision: str = "double",

@@ -18,11 +18,11 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
-from arcgen.backends.c import CPrinter, c_literal, helpers_used, typed_assignments
+from arcgen.backends.c.printer import CPrinter, c_literal, helpers_used, typed_assignments
 from arcgen.build import write_folder
 from arcgen.ir import INITIAL_STATE, RATE, InputArray, LoweringError, OutputSpec, StepDescription, lower
 from arcgen.model import ModelError, ModelSpec, load_model
-from arcgen.render import render
+from arcgen.render import render, template_path
 from arcgen.symbolic.plant import INPUT_NAME, STATE_NAMES, STATE_UNITS, PlantModel, PlantTruth, plant_model
 
 MANIFEST = "manifest.json"
@@ -136,8 +136,8 @@ def generate_plant(spec: ModelSpec, truth: PlantTruth | None = None) -> dict[str
         },
     }
     files = {
-        f"{prefix}.h": render("c/plant.h.j2", context | {"template": "c/plant.h.j2"}),
-        f"{prefix}.c": render("c/plant.c.j2", context | {"template": "c/plant.c.j2"}),
+        f"{prefix}.h": render("c/plant.h.j2", context | {"template": template_path("c/plant.h.j2")}),
+        f"{prefix}.c": render("c/plant.c.j2", context | {"template": template_path("c/plant.c.j2")}),
     }
     files[MANIFEST] = json.dumps({
         "name": prefix,

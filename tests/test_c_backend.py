@@ -1,4 +1,5 @@
-"""The generated C: strict-clean in both precisions, prefixed symbols, libm only, float really float."""
+"""The generated C: strict-clean in both precisions (step, batch shim and simulated plant), prefixed
+symbols, libm only, float really float."""
 
 from __future__ import annotations
 
@@ -15,6 +16,7 @@ from support import CONFIGS, random_points, to_yaml
 import arcgen
 from arcgen.build import build
 from arcgen.model import parse_model
+from arcgen.plantgen import build_plant
 
 STRICT = ["-std=c99", "-pedantic", "-Wall", "-Wextra", "-Wshadow", "-Wdouble-promotion", "-Wfloat-conversion",
           "-Wmissing-prototypes", "-Wstrict-prototypes", "-Wconversion", "-Wcast-qual", "-Wundef", "-Werror", "-O2"]
@@ -32,10 +34,10 @@ def both_precisions(tmp_path_factory: pytest.TempPathFactory) -> dict[tuple[str,
     return out
 
 
-def compile_object(build_dir: Path, tmp_path: Path) -> Path:
-    name = build_dir.name
-    obj = tmp_path / f"{name}.o"
-    result = subprocess.run([CC, *STRICT, "-c", str(build_dir / f"{name}.c"), "-o", str(obj)],
+def compile_object(build_dir: Path, tmp_path: Path, file: str | None = None) -> Path:
+    name = file or f"{build_dir.name}.c"
+    obj = tmp_path / f"{Path(name).stem}.o"
+    result = subprocess.run([CC, *STRICT, "-c", str(build_dir / name), "-o", str(obj)],
                             capture_output=True, text=True)
     assert result.returncode == 0, result.stderr
     return obj
@@ -50,6 +52,24 @@ def symbols(obj: Path, *flags: str) -> set[str]:
 @pytest.mark.parametrize("name", CONFIGS)
 def test_c_compiles_clean_under_strict_flags(both_precisions, name: str, precision: str, tmp_path: Path) -> None:
     compile_object(both_precisions[name, precision], tmp_path)
+
+
+@pytest.mark.parametrize("precision", ["double", "float"])
+def test_batch_shim_compiles_clean_and_exports_only_its_entry_point(both_precisions, precision: str,
+                                                                    tmp_path: Path) -> None:
+    for name in CONFIGS:
+        build_dir = both_precisions[name, precision]
+        obj = compile_object(build_dir, tmp_path, f"{build_dir.name}_batch.c")
+        assert symbols(obj, "-g", "--defined-only") == {f"{build_dir.name}_batch"}
+
+
+def test_simulated_plant_compiles_clean_under_strict_flags_with_libm_only(tmp_path: Path) -> None:
+    spec = parse_model(to_yaml(CONFIGS["friction_leak_model"]()), "plant.yaml")
+    folder = build_plant(spec, tmp_path)
+    obj = compile_object(folder, tmp_path)
+    prefix = folder.name + "_"
+    assert symbols(obj, "-g", "--defined-only") == {prefix + "rest", prefix + "derivative", prefix + "step"}
+    assert symbols(obj, "-u") <= LIBM
 
 
 @pytest.mark.parametrize("precision", ["double", "float"])

@@ -1,4 +1,6 @@
-"""generated/ is exactly what `arcgen build` writes for examples/, under any PYTHONHASHSEED.
+"""generated/ is exactly what arcgen writes for examples/, under any PYTHONHASHSEED: for each model
+the double build (generated/<name>/), the float build (generated/float/<name>/) and the simulated
+plant (generated/<name>_plant/).
 
 Run `pytest tests/test_golden.py --update-golden` to rewrite generated/ on purpose.
 """
@@ -19,11 +21,19 @@ MODELS = sorted((ROOT / "examples").glob("*.yaml"))
 HASH_SEEDS = ("0", "4242")
 
 
+def commands(model: Path, out: Path) -> list[list[str]]:
+    """The arcgen commands whose output generated/ holds for one model (as `make build` runs them)."""
+    return [["build", str(model), "--out", str(out)],
+            ["build", str(model), "--out", str(out / "float"), "--precision", "float"],
+            ["plant", str(model), "--out", str(out)]]
+
+
 def fresh_build(out: Path, seed: str) -> None:
     env = {**os.environ, "PYTHONHASHSEED": seed}
     for model in MODELS:
-        subprocess.run([sys.executable, "-m", "arcgen.cli", "build", str(model), "--out", str(out)],
-                       check=True, env=env, capture_output=True, text=True)
+        for command in commands(model, out):
+            subprocess.run([sys.executable, "-m", "arcgen.cli", *command], check=True, env=env,
+                           capture_output=True, text=True)
 
 
 def tree(folder: Path) -> dict[str, bytes]:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 import zipfile
@@ -11,7 +12,7 @@ import pytest
 import sympy as sp
 from support import CONFIGS, to_yaml
 
-from arcgen.backends import render_c, render_python
+from arcgen.backends import BACKENDS
 from arcgen.ir import StepIR, expr_to_tree, lower, tree_to_expr
 from arcgen.model import parse_model
 from arcgen.symbolic.arc import arc_law
@@ -59,14 +60,25 @@ def test_undefined_symbols_and_redefinition_are_refused() -> None:
         d.define("a", 3 * x)
 
 
+def test_ir_json_has_one_assignment_per_line() -> None:
+    spec = parse_model(to_yaml(CONFIGS["theorem_model"]()), "theorem.yaml")
+    ir = lower(arc_law(spec).step)
+    lines = ir.to_json().splitlines()
+    start = lines.index(' "assignments": [') + 1
+    block = lines[start: start + len(ir.assignments) + 1]
+    assert block[-1] == " ],"
+    assert [json.loads(x.strip().rstrip(","))[0] for x in block[:-1]] == [n for n, _ in ir.assignments]
+
+
 @pytest.mark.parametrize("name", CONFIGS)
 def test_ir_json_round_trip_renders_the_same_files(name: str) -> None:
     spec = parse_model(to_yaml(CONFIGS[name]()), f"{name}.yaml")
     ir = lower(arc_law(spec).step)
     again = StepIR.from_json(ir.to_json())
     assert again.to_json() == ir.to_json()
-    assert render_python(again) == render_python(ir)
-    assert render_c(again, "float") == render_c(ir, "float")
+    for backend in BACKENDS.values():
+        for options in ({}, {"precision": "float"} if "precision" in backend.options else {}):
+            assert backend.render(again, options) == backend.render(ir, options), backend.name
 
 
 def test_expression_trees_cover_piecewise_min_max_and_relations() -> None:
@@ -93,10 +105,11 @@ def wheel(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return path
 
 
-def test_wheel_ships_the_templates(wheel: Path) -> None:
+def test_wheel_ships_the_templates_of_every_backend_folder(wheel: Path) -> None:
     names = set(zipfile.ZipFile(wheel).namelist())
-    templates = {str(p.relative_to(ROOT / "templates")) for p in (ROOT / "templates").rglob("*.j2")}
-    assert templates and all(f"arcgen/templates/{t}" in names for t in templates), sorted(names)
+    templates = {p.relative_to(ROOT).as_posix() for p in (ROOT / "arcgen" / "backends").glob("*/templates/*.j2")}
+    assert {t.split("/")[2] for t in templates} >= {"c", "python"}
+    assert templates <= names, sorted(templates - names)
 
 
 def test_installed_wheel_builds_the_example_byte_for_byte(wheel: Path, tmp_path: Path) -> None:

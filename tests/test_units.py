@@ -158,7 +158,7 @@ def masked_text(text: str) -> str:
 @dataclasses.dataclass(frozen=True)
 class Spelling:
     spec: ModelSpec
-    files: dict[str, str]
+    files: dict[str, bytes]
     ir: Any
     build_dir: Path
 
@@ -206,7 +206,7 @@ def test_si_and_other_units_generate_files_of_the_same_structure(
                 data.pop("files"), data.pop("ir_sha256")
             assert masked_text(json.dumps(a, sort_keys=True)) == masked_text(json.dumps(b, sort_keys=True))
         else:
-            assert masked_text(si.files[file]) == masked_text(other.files[file]), file
+            assert masked_text(si.files[file].decode()) == masked_text(other.files[file].decode()), file
 
 
 @pytest.mark.parametrize("backend", ["python", "c"])

@@ -1,6 +1,65 @@
-"""Code generators: each renders a StepIR into the files of one language."""
+"""Backends: each renders a `StepIR` into the files of one target, and is one line of the registry.
 
-from arcgen.backends.c import render_c
-from arcgen.backends.python import render_python
+A backend is a folder `arcgen/backends/<name>/` with `printer.py` (how its language writes an
+expression), `backend.py` (the `Backend`: its name, options and `render`) and `templates/`;
+see README.md beside this file. `arcgen build` renders every registered backend.
+"""
 
-__all__ = ["render_c", "render_python"]
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Protocol, runtime_checkable
+
+from arcgen.ir import StepIR
+
+
+@runtime_checkable
+class Backend(Protocol):
+    """A target of `arcgen build`: a pure function of the IR and its options."""
+
+    name: str
+    options: Mapping[str, tuple[str, ...]]  # option -> allowed values, the first is the default
+
+    def render(self, ir: StepIR, options: Mapping[str, str]) -> dict[str, bytes]:
+        """The backend's files, {path inside the build folder: content}."""
+        ...
+
+
+BACKENDS: dict[str, Backend] = {}
+
+
+def register(backend: Backend) -> Backend:
+    """Add a backend to the registry; `arcgen build` renders them in the order registered."""
+    if not isinstance(backend, Backend) or not backend.name.isidentifier():
+        raise TypeError(f"{backend!r} is not a Backend with an identifier for a name")
+    if backend.name in BACKENDS:
+        raise ValueError(f"a backend named {backend.name!r} is registered already")
+    BACKENDS[backend.name] = backend
+    return backend
+
+
+def unregister(name: str) -> None:
+    """Remove a backend from the registry."""
+    del BACKENDS[name]
+
+
+def resolve_options(backend: Backend, options: Mapping[str, str]) -> dict[str, str]:
+    """The backend's own options out of `options`, defaults filled in, values checked."""
+    chosen = {}
+    for key, allowed in sorted(backend.options.items()):
+        value = options.get(key, allowed[0])
+        if value not in allowed:
+            raise ValueError(f"{backend.name}: option {key} must be one of {', '.join(allowed)}, got {value!r}")
+        chosen[key] = value
+    return chosen
+
+
+def _register_builtin() -> None:
+    from arcgen.backends.c.backend import CBackend
+    from arcgen.backends.python.backend import PythonBackend
+
+    register(PythonBackend())
+    register(CBackend())
+
+
+_register_builtin()

@@ -1,45 +1,22 @@
-"""Python backend: a scalar step on `math` and a vectorised step on numpy arrays."""
+"""The Python backend: `<name>.py` with `step` on Python floats and `step_batch` on numpy arrays."""
 
 from __future__ import annotations
 
-from sympy.printing.numpy import NumPyPrinter
-from sympy.printing.pycode import PythonCodePrinter
+from collections.abc import Mapping
 
-from arcgen.backends.printing import StepPrinterMixin
+from arcgen.backends.python.printer import ScalarPrinter, VectorPrinter
 from arcgen.ir import NONFINITE_INPUT, NUMERIC_FAULT, PROJECT, StepIR
-from arcgen.render import render
+from arcgen.render import render, template_path
 
 
-class ScalarPrinter(StepPrinterMixin, PythonCodePrinter):
-    """Python floats and the math module; _min, _max, _clamp are defined by the template."""
+class PythonBackend:
+    """`render(ir, {})`: one module, `math` and numpy only."""
 
-    forms = {"select": "({a} if {c} else {b})", "min": "_min({a}, {b})", "max": "_max({a}, {b})",
-             "clamp": "_clamp({v}, {lo}, {hi})", "sqrt": "math.sqrt({x})"}
+    name = "python"
+    options: dict[str, tuple[str, ...]] = {}
 
-    def real_literal(self, value: float) -> str:
-        return repr(value)
-
-
-class VectorPrinter(StepPrinterMixin, NumPyPrinter):
-    """numpy arrays, element by element."""
-
-    forms = {"select": "numpy.where({c}, {a}, {b})", "min": "numpy.minimum({a}, {b})",
-             "max": "numpy.maximum({a}, {b})", "clamp": "numpy.clip({v}, {lo}, {hi})", "sqrt": "numpy.sqrt({x})"}
-
-    def __init__(self) -> None:
-        super().__init__({"allow_unknown_functions": False})
-
-    def real_literal(self, value: float) -> str:
-        return repr(value)
-
-    def _print_Or(self, expr) -> str:
-        return "(" + " | ".join(self._print(a) for a in expr.args) + ")"
-
-    def _print_And(self, expr) -> str:
-        return "(" + " & ".join(self._print(a) for a in expr.args) + ")"
-
-    def _print_Relational(self, expr) -> str:
-        return f"({self._print(expr.lhs)} {expr.rel_op} {self._print(expr.rhs)})"
+    def render(self, ir: StepIR, options: Mapping[str, str]) -> dict[str, bytes]:
+        return {path: text.encode() for path, text in render_python(ir).items()}
 
 
 def python_tuple(items: list[str]) -> str:
@@ -69,6 +46,6 @@ def render_python(ir: StepIR) -> dict[str, str]:
         "vector": [(name, vector.doprint(expr)) for name, expr in ir.assignments],
         "vector_outputs": [(o.name, vector.doprint(o.expr)) for o in ir.outputs],
         "vector_flags": [(f, vector.doprint(f.expr)) for f in ir.flags],
-        "template": "python/step.py.j2",
+        "template": template_path("python/step.py.j2"),
     }
     return {f"{ir.name}.py": render("python/step.py.j2", context)}

@@ -1,1 +1,0 @@
-"""Templates of the generated files, one folder per backend."""
