@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 import pytest
 from identify_rig import random_rig, record, short_programs, truth, write_log
 
@@ -52,3 +53,23 @@ def test_identified_parameters_are_within_tolerance_of_the_truth(rig, rig_logs, 
     for key, tolerance in TOLERANCE.items():
         assert abs(errors[key]) <= tolerance, (key, errors)
     assert abs(result.valve_hz / true["valve_hz"] - 1.0) <= VALVE_TOLERANCE, (result.valve_hz, true["valve_hz"])
+
+
+def test_reordering_logs_and_their_columns_changes_no_estimate(rig_logs, tmp_path):
+    _, logs = rig_logs["slow_valve_quiet"]
+    first = tmp_path / "first.yaml"
+    identify_files(MODEL, logs, first, None, quiet)
+    orders = [("P2", "x1", "t", "P1", "u"), ("u", "P1", "P2", "t", "x1"), ("x1", "t", "u", "P2", "P1")]
+    shuffled = []
+    for i, log in enumerate(reversed(logs)):
+        columns = read_columns(log)
+        shuffled.append(write_log(tmp_path / log.name, columns, orders[i % len(orders)]))
+    second = tmp_path / "second.yaml"
+    identify_files(MODEL, shuffled, second, None, quiet)
+    assert second.read_text() == first.read_text()
+
+
+def read_columns(path: Path) -> dict[str, np.ndarray]:
+    header = path.read_text().splitlines()[0].split(",")
+    data = np.loadtxt(path, delimiter=",", skiprows=1)
+    return {name: data[:, j] for j, name in enumerate(header)}

@@ -1,0 +1,104 @@
+"""From a rig the development never saw to a controller: identify → build → closed loop.
+
+The rig is drawn from HELD_OUT, a seed fixed before any run on it and never tuned: its mass,
+bulk modulus, entrained air, flow gains, LuGre friction, leakage, valve bandwidth (10-20 Hz),
+noise levels and (non-uniform) sample rate all come from the draw. The issue's numbers: kq1, kq2
+within 5 %, m within 15 %, beta_e within 25 %; the identified model builds; its ARC, on that rig,
+tracks within 1.3 times the RMS error of an ARC built from the true parameters.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import pytest
+from identify_rig import random_rig, record, short_programs, truth, write_log
+
+import arcgen
+from arcgen.cli import main
+from arcgen.identify.cli import identify_files
+from arcgen.identify.rewrite import rewrite
+from arcgen.model import load_model
+from arcgen.sim.closed_loop import Run, simulate
+from arcgen.sim.controllers import AdaptiveController
+from arcgen.sim.sensors import SensorConfig
+from arcgen.sim.trajectory import point_to_point
+
+ROOT = Path(__file__).resolve().parents[1]
+MODEL = ROOT / "examples" / "identify" / "arm.yaml"
+HELD_OUT = 9173
+DONE_WHEN = {"kq1": 0.05, "kq2": 0.05, "m": 0.15, "beta_e": 0.25}
+RMS_RATIO = 1.3
+PNG = b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.fixture(scope="module")
+def held_out(tmp_path_factory: pytest.TempPathFactory):
+    """The held-out rig, its logs (one with its columns in another order), and the identification."""
+    folder = tmp_path_factory.mktemp("held_out")
+    rig = random_rig(HELD_OUT)
+    geometry = load_model(MODEL, allow_identify=True).plant
+    programs = short_programs()
+    logs = []
+    for i, (p, columns) in enumerate(zip(programs, record(rig, geometry, programs))):
+        order = ("t", "u", "x1", "P1", "P2") if i % 2 == 0 else ("P2", "P1", "x1", "u", "t")
+        logs.append(write_log(folder / f"{p.name}.csv", columns, order))
+    out = folder / "arm_identified.yaml"
+    result = identify_files(MODEL, logs, out, folder / "report", lambda message: None)
+    return rig, out, result, folder
+
+
+def test_held_out_rig_parameters_meet_the_issue_tolerances(held_out):
+    rig, out, _, _ = held_out
+    true = truth(rig)
+    plant = load_model(out).plant
+    errors = {k: getattr(plant, k) / true[k] - 1.0 for k in DONE_WHEN}
+    assert all(abs(errors[k]) <= tol for k, tol in DONE_WHEN.items()), errors
+
+
+def test_identified_model_builds_as_written(held_out, tmp_path, capsys):
+    _, out, _, _ = held_out
+    assert main(["build", str(out), "--out", str(tmp_path)]) == 0, capsys.readouterr().err
+    assert (tmp_path / "swing_arm" / "swing_arm.c").is_file()
+
+
+def test_report_has_the_estimates_table_and_real_png_figures(held_out):
+    _, _, result, folder = held_out
+    report = (folder / "report" / "report.md").read_text()
+    for heading in ("## Estimates (±2σ)", "## Fits", "condition number", "| `kq1` |", "| `beta_e` |"):
+        assert heading in report
+    figures = sorted((folder / "report").glob("*.png"))
+    assert [f.stem for f in figures] == ["flows", "force", "output_error", "pressure_rates", "residuals",
+                                         "segments"]
+    for figure in figures:
+        data = figure.read_bytes()
+        assert data[:8] == PNG and len(data) > 10_000
+        assert f"![{figure.stem}]({figure.name})" in report
+    assert result.output_error is not None and np.isfinite(result.output_error.cond)
+
+
+def test_identified_arc_tracks_within_1_3_times_the_arc_of_the_true_parameters(held_out, tmp_path):
+    rig, out, _, _ = held_out
+    true = truth(rig)
+    true_model = tmp_path / "arm_true.yaml"
+    values = {k: true[k] for k in ("kq1", "kq2", "beta_e", "m", "b", "Fc")}
+    true_model.write_text(rewrite(MODEL.read_text(), values, {}, "arm_true.yaml"))
+    specs = {"true": load_model(true_model), "identified": load_model(out)}
+    steps = {}
+    for name, spec in specs.items():
+        code = main(["build", str(true_model if name == "true" else out), "--out", str(tmp_path / name)])
+        assert code == 0
+        steps[name] = arcgen.load(tmp_path / name / spec.name, backend="python")
+    ts = specs["true"].controller.Ts
+    move = point_to_point("move", (-0.12, 0.12, -0.12), vmax=0.2, amax=2.0, jmax=20.0, dwell=0.4, dwell_start=0.2)
+    plant = dataclasses.replace(rig.plant, substeps=2)  # RK4 steps of 0.5 ms at Ts = 1 ms
+    sensors = SensorConfig(position_noise=rig.sigma_x, position_resolution=rig.x_step,
+                           pressure_noise=rig.sigma_p, pressure_resolution=rig.p_step)
+    runs = [Run("move", name, move, plant, seed=HELD_OUT) for name in steps]
+    controllers = {name: AdaptiveController(step) for name, step in steps.items()}
+    logs = simulate(runs, controllers, specs["true"].plant, sensors, ts)
+    rms = {log.run.controller: float(np.sqrt(np.mean(log.error**2))) for log in logs}
+    assert not any(log.diverged for log in logs)
+    assert rms["identified"] <= RMS_RATIO * rms["true"], rms
