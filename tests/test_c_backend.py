@@ -110,7 +110,7 @@ def test_float_build_xv_is_within_10_mV_of_the_double_reference(both_precisions,
     step = arcgen.load(both_precisions[name, "float"], backend="c")
     points = random_points(model, 4000, seed=5)
     ref, y, theta = (np.array([p[i] for p in points]) for i in range(3))
-    got = step.step_batch(theta, ref, y).xv
+    got = step.step_batch(ref=ref, y=y, theta_hat=theta).xv
     expected = np.array([reference_step(model, r, m, t)["xv"] for r, m, t in points])
     within = np.abs(got - expected) <= 0.01
     assert within.mean() >= 0.999, f"only {within.mean():.4%} within 10 mV; worst {np.abs(got - expected).max():.3g} V"

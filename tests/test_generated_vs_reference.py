@@ -31,8 +31,9 @@ def batch_rows(result: arcgen.StepResult) -> list[dict]:
 
 def compare(model: dict, step_functions: dict[str, arcgen.StepFunction], points: list) -> None:
     ref, y, theta = (np.array([p[i] for p in points]) for i in range(3))
-    candidates = {name: [as_dict(f.step(t, r, m)) for r, m, t in points] for name, f in step_functions.items()}
-    candidates.update({f"{name} batch": batch_rows(f.step_batch(theta, ref, y))
+    candidates = {name: [as_dict(f.step(ref=r, y=m, theta_hat=t)) for r, m, t in points]
+                  for name, f in step_functions.items()}
+    candidates.update({f"{name} batch": batch_rows(f.step_batch(ref=ref, y=y, theta_hat=theta))
                        for name, f in step_functions.items()})
     failures = []
     for i, (r, m, t) in enumerate(points):

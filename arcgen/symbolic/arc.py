@@ -136,7 +136,7 @@ def step1(d: Derivation, cyl: ScaledCylinder, g: Settings, ref, y, th) -> Step1:
     phi2 = (q, sp.S.One, sp.S.Zero, sp.S.Zero, sp.S.Zero, sp.S.Zero)
     k2s1 = g.k2
     if g.theorem:
-        k2s1 = d.define("k2s1", g.k2 + sum((g.c_phi2[i] * g.gamma[i] * phi2[i]) ** 2 for i in range(6)))
+        k2s1 = d.define("k2s1", g.k2 + sum((g.c_phi2[i] * g.gamma[i] * phi2[i]) ** 2 for i in range(len(th))))
     alpha2s2 = sp.S.Zero
     if g.eps2 is not None:
         bound2 = d.define("hbar2", g.theta_range_norm * sp.sqrt(sum(p**2 for p in phi2)) + g.delta_d)
@@ -172,8 +172,8 @@ def step2(d: Derivation, cyl: ScaledCylinder, g: Settings, ref, y, th, x1c, x3, 
     phi3 = tuple(d.define(f"phi3_{i + 1}", p) for i, p in enumerate(phi3))
     k3s1 = g.k3
     if g.theorem:
-        k3s1 = d.define("k3s1", g.k3 + sum((dalpha2_dtheta[i] * g.c_theta3[i]) ** 2 for i in range(6))
-                        + sum((g.c_phi3[i] * g.gamma[i] * phi3[i]) ** 2 for i in range(6)))
+        k3s1 = d.define("k3s1", g.k3 + sum((dalpha2_dtheta[i] * g.c_theta3[i]) ** 2 for i in range(len(th)))
+                        + sum((g.c_phi3[i] * g.gamma[i] * phi3[i]) ** 2 for i in range(len(th))))
     alpha3s2 = sp.S.Zero
     if g.eps3 is not None:
         bound3 = d.define("hbar3", g.theta_range_norm * sp.sqrt(sum(p**2 for p in phi3))
@@ -182,7 +182,7 @@ def step2(d: Derivation, cyl: ScaledCylinder, g: Settings, ref, y, th, x1c, x3, 
     alpha3 = d.define("alpha3", alpha3a - k3s1 * z3 / g.lo[2] + alpha3s2)
     quantities = {
         "dalpha2_dx1": dalpha2_dx1, "dalpha2_dx2": dalpha2_dx2, "dalpha2_dt": dalpha2_dt,
-        **{f"dalpha2_dtheta{i + 1}": dalpha2_dtheta[i] for i in range(6)},
+        **{f"dalpha2_d{t}": p for t, p in zip(THETA_NAMES, dalpha2_dtheta)},
         "alpha2dot_c": alpha2dot_c, "x2dot_hat": x2dot_hat, "alpha3a": alpha3a, "k3s1": k3s1,
     }
     return Step2(z3=z3, alpha3=alpha3, phi3=phi3, h1=h1, h2=h2, quantities=quantities)
@@ -204,9 +204,9 @@ def flow_inverse(d: Derivation, cyl: ScaledCylinder, spec: ModelSpec, x3, x4, s2
 def adaptation(d: Derivation, g: Settings, ts: sp.Expr, th, s1: Step1, s2: Step2) -> tuple[list, list]:
     """(8): τ = τ3 = w2·φ2·z2 + w3·φ3·z3, θ̂next = Proj(θ̂ + Ts·Γ·τ) by explicit Euler.
     Returns (τ, θ̂next)."""
-    tau = [d.define(f"tau_{i + 1}", g.w2 * s1.phi2[i] * s1.z2 + g.w3 * s2.phi3[i] * s2.z3) for i in range(6)]
+    tau = [d.define(f"tau_{i + 1}", g.w2 * s1.phi2[i] * s1.z2 + g.w3 * s2.phi3[i] * s2.z3) for i in range(len(th))]
     theta_next = [clamp(th[i] + ts * g.gamma[i] * tau[i], g.lo[i], g.hi[i]) if g.gamma[i] != 0 else th[i]
-                  for i in range(6)]
+                  for i in range(len(th))]
     return tau, theta_next
 
 
@@ -258,9 +258,9 @@ def arc_law(spec: ModelSpec) -> ArcLaw:
     quantities = {
         **s2.quantities, "k2s1": s1.k2s1, "u": flow["u"], "h1": s2.h1, "h2": s2.h2, "g3": flow["g3"],
         "g4": flow["g4"],
-        **{f"phi2_{i + 1}": s1.phi2[i] for i in range(6)},
-        **{f"phi3_{i + 1}": s2.phi3[i] for i in range(6)},
-        **{f"tau_{i + 1}": tau[i] for i in range(6)},
+        **{f"phi2_{i + 1}": p for i, p in enumerate(s1.phi2)},
+        **{f"phi3_{i + 1}": p for i, p in enumerate(s2.phi3)},
+        **{f"tau_{i + 1}": p for i, p in enumerate(tau)},
     }
     status = status_bits(x1, theta_hat, flow["xv_raw"], g, stroke, number(c.xv_max))
     step = describe_step(spec, ref, y, theta_hat, guards, d, outputs, status)
