@@ -144,6 +144,21 @@ def test_a_given_value_is_not_asked_of_the_logs(tmp_path, capsys):
     assert parse_model((tmp_path / "o.yaml").read_text()).plant.kq1 > 0
 
 
+def test_a_valve_bandwidth_the_model_file_gives_is_kept_and_not_written_again(tmp_path, capsys):
+    text = MODEL.read_text()
+    for key, value in (("m", "2200"), ("beta_e", "2.7e8"), ("b", "0"), ("Fc", "0")):
+        text = text.replace(f"  {key}: identify", f"  {key}: {value}", 1)
+    text = text.replace("  Ctm: 0 ", '  valve_bandwidth: "15 Hz"\n  Ctm: 0 ', 1)
+    model = tmp_path / "model.yaml"
+    model.write_text(text)
+    log = write_log(tmp_path / "ramp.csv", synthetic("ramp"))
+    code, err = run(["identify", str(model), str(log), "--out", str(tmp_path / "o.yaml"), "--quiet"], capsys)
+    assert code == 0, err
+    out = (tmp_path / "o.yaml").read_text()
+    assert out.count("valve_bandwidth") == 1 and '  valve_bandwidth: "15 Hz"\n' in out
+    assert parse_model(out).plant.valve_bandwidth == pytest.approx(15.0)
+
+
 def test_log_order_and_column_order_do_not_change_what_is_read(tmp_path):
     logs = []
     for i, kind in enumerate(("ramp", "rest", "ramp")):

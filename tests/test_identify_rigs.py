@@ -52,7 +52,7 @@ def test_identified_parameters_are_within_tolerance_of_the_truth(rig, rig_logs, 
     errors = {k: getattr(plant, k) / true[k] - 1.0 for k in TOLERANCE}
     for key, tolerance in TOLERANCE.items():
         assert abs(errors[key]) <= tolerance, (key, errors)
-    assert abs(result.valve_hz / true["valve_hz"] - 1.0) <= VALVE_TOLERANCE, (result.valve_hz, true["valve_hz"])
+    assert abs(plant.valve_bandwidth / true["valve_hz"] - 1.0) <= VALVE_TOLERANCE, (result.valve_hz, true)
 
 
 def test_reordering_logs_and_their_columns_changes_no_estimate(rig_logs, tmp_path):

@@ -58,6 +58,15 @@ def test_held_out_rig_parameters_meet_the_issue_tolerances(held_out):
     assert all(abs(errors[k]) <= tol for k, tol in DONE_WHEN.items()), errors
 
 
+def test_identified_valve_bandwidth_is_written_and_within_30_percent(held_out):
+    rig, out, result, _ = held_out
+    written = load_model(out).plant.valve_bandwidth
+    assert written == pytest.approx(result.valve_hz, rel=1e-5)
+    assert abs(written / truth(rig)["valve_hz"] - 1.0) <= 0.3
+    line = next(x for x in out.read_text().splitlines() if x.startswith("  valve_bandwidth: "))
+    assert "# Hz, identified first-order valve lag, ±2σ" in line
+
+
 def test_identified_model_builds_as_written(held_out, tmp_path, capsys):
     _, out, _, _ = held_out
     assert main(["build", str(out), "--out", str(tmp_path)]) == 0, capsys.readouterr().err

@@ -113,23 +113,20 @@ def _logs(feats: Sequence[Features], masks: Sequence[np.ndarray]) -> int:
     return len({f.piece.name.split("[")[0] for f, mk in zip(feats, masks) if np.any(mk)})
 
 
-def flow_terms(f: Features, plant: PlantParams, tau: float) -> dict[str, np.ndarray]:
-    """The flow filter applied to each term of the two chamber equations (valve lag τ)."""
+def flow_terms(f: Features, plant: PlantParams, tau: float,
+               fixed: dict[str, np.ndarray] | None = None) -> dict[str, np.ndarray]:
+    """The flow filter applied to each term of the two chamber equations (valve lag τ).
+
+    `fixed`, the terms that do not depend on τ from an earlier call, saves recomputing them."""
     p, dt, flt = f.piece, f.piece.dt, FLOW_FILTER
     xv = valve_lag(p.u, dt, tau)
     r1, r2 = orifice_roots(xv, p.P1, p.P2, p.Ps, p.Pr)
-    leak1, leak2 = leakage_flows(plant, p.P1, p.P2, p.Pr)
-    V1, V2 = chamber_volumes(plant, f.x_f)
-    return {
-        "lhs1": plant.A1 * f.v_f + flt.smooth(leak1, dt),
-        "lhs2": plant.A2 * f.v_f + flt.smooth(leak2, dt),
-        "g1": flt.smooth(xv * r1, dt),
-        "g2": flt.smooth(xv * r2, dt),
-        "c1": -V1 * f.dP1_f,
-        "c2": V2 * f.dP2_f,
-        "V1": V1,
-        "V2": V2,
-    }
+    if fixed is None:
+        leak1, leak2 = leakage_flows(plant, p.P1, p.P2, p.Pr)
+        V1, V2 = chamber_volumes(plant, f.x_f)
+        fixed = {"lhs1": plant.A1 * f.v_f + flt.smooth(leak1, dt), "lhs2": plant.A2 * f.v_f + flt.smooth(leak2, dt),
+                 "c1": -V1 * f.dP1_f, "c2": V2 * f.dP2_f, "V1": V1, "V2": V2}
+    return {**fixed, "g1": flt.smooth(xv * r1, dt), "g2": flt.smooth(xv * r2, dt)}
 
 
 def flow_fit(feats: Sequence[Features], known: Known) -> Fit:
@@ -167,8 +164,10 @@ def pressure_fit(feats: Sequence[Features], known: Known, kq1: float, kq2: float
     masks = [f.valid for f in feats]
     fixed_beta = known.given("beta_e")
 
+    fixed = [flow_terms(f, plant, 0.0) for f in feats]
+
     def system(tau: float) -> tuple[np.ndarray, np.ndarray, list[dict[str, np.ndarray]]]:
-        terms = [flow_terms(f, plant, tau) for f in feats]
+        terms = [flow_terms(f, plant, tau, fx) for f, fx in zip(feats, fixed)]
         rows_y, rows_x = [], []
         for tm, mk in zip(terms, masks):
             rows_y += [(tm["lhs1"][mk] - kq1 * tm["g1"][mk]) / plant.A1,
@@ -188,12 +187,12 @@ def pressure_fit(feats: Sequence[Features], known: Known, kq1: float, kq2: float
     if known.tau is not None:
         tau = known.tau
     else:
-        grid = np.geomspace(*TAU_RANGE, 15)
+        grid = np.geomspace(*TAU_RANGE, 11)
         costs = [solve(t)[3] for t in grid]
         best = int(np.argmin(costs))
         lo, hi = np.log(grid[max(best - 1, 0)]), np.log(grid[min(best + 1, len(grid) - 1)])
         result = minimize_scalar(lambda s: solve(math.exp(s))[3], bounds=(lo, hi), method="bounded",
-                                 options={"xatol": 1e-3})
+                                 options={"xatol": 5e-3})
         tau = math.exp(result.x)
     inv_beta, sigma_inv, cond, _, res, terms = solve(tau)
     seconds = _seconds(feats, masks)

@@ -22,6 +22,13 @@ from arcgen.identify.pipeline import Identification  # noqa: E402
 
 DPI = 110
 MAX_ROWS = 7
+MAX_POINTS = 4000  # per curve: a long log is thinned evenly before it is drawn
+
+
+def _thin(*arrays: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Every k-th sample, so that no curve has more than MAX_POINTS."""
+    step = max(1, -(-len(arrays[0]) // MAX_POINTS))
+    return tuple(a[::step] for a in arrays)
 
 
 def _save(fig: plt.Figure, path: Path) -> Path:
@@ -36,11 +43,11 @@ def segments(result: Identification, path: Path) -> Path:
     fig, axes = plt.subplots(len(feats), 1, figsize=(9, 1.9 * len(feats) + 0.5), squeeze=False)
     for ax, f in zip(axes[:, 0], feats):
         t, x = f.piece.t, f.piece.x1 * 1e3
-        ax.plot(t, x, color="0.6", lw=0.8, label="x1")
+        ax.plot(*_thin(t, x), color="0.6", lw=0.8, label="x1")
         for mask, colour, label in ((f.steady, "tab:blue", "constant speed (kq)"),
                                     (f.accelerating, "tab:red", "accelerating (m)"),
                                     (f.transient, "tab:green", "pressure transient (βe)")):
-            ax.plot(t[mask], x[mask], ".", ms=1.5, color=colour, label=label)
+            ax.plot(*_thin(t[mask], x[mask]), ".", ms=1.5, color=colour, label=label)
         ax.set_ylabel("x1 [mm]")
         ax.set_title(f.piece.name, fontsize=9)
     axes[0, 0].legend(fontsize=7, loc="upper right", markerscale=5)
@@ -54,7 +61,7 @@ def flows(result: Identification, path: Path) -> Path:
     for ax, chamber in zip(axes, ("1", "2")):
         measured = np.concatenate([s["measured" + chamber] for s in fit.series]) if fit.series else np.zeros(0)
         predicted = np.concatenate([s["predicted" + chamber] for s in fit.series]) if fit.series else np.zeros(0)
-        ax.plot(measured * 6e4, predicted * 6e4, ".", ms=2)
+        ax.plot(*_thin(measured * 6e4, predicted * 6e4), ".", ms=2)
         if measured.size:
             lim = np.nanmax(np.abs(np.concatenate((measured, predicted)))) * 6e4
             ax.plot([-lim, lim], [-lim, lim], "k--", lw=0.8)
@@ -79,8 +86,9 @@ def pressure_rates(result: Identification, path: Path) -> Path:
         s = fit.series[i]
         for c, chamber in enumerate(("1", "2")):
             ax = axes[r, c]
-            ax.plot(s["t"], s["measured" + chamber] / 1e6, ".", ms=1.5, color="0.5", label="measured (filtered)")
-            ax.plot(s["t"], s["predicted" + chamber] / 1e6, ".", ms=1.5, color="tab:blue", label="predicted")
+            ax.plot(*_thin(s["t"], s["measured" + chamber] / 1e6), ".", ms=1.5, color="0.5",
+                    label="measured (filtered)")
+            ax.plot(*_thin(s["t"], s["predicted" + chamber] / 1e6), ".", ms=1.5, color="tab:blue", label="predicted")
             ax.set_ylabel(f"dP{chamber}/dt [MPa/s]")
             ax.set_title(result.features[i].piece.name, fontsize=9)
     axes[0, 0].legend(fontsize=7, markerscale=5)
@@ -96,8 +104,9 @@ def force(result: Identification, path: Path) -> Path:
     for ax, i in zip(axes[:, 0], rows):
         if i < len(fit.series):
             s = fit.series[i]
-            ax.plot(s["t"], s["measured"] / 1e3, ".", ms=1.5, color="0.5", label="A1·P1 − A2·P2")
-            ax.plot(s["t"], s["predicted"] / 1e3, ".", ms=1.5, color="tab:red", label="m·ẍ + b·ẋ + Fc·tanh + F0")
+            ax.plot(*_thin(s["t"], s["measured"] / 1e3), ".", ms=1.5, color="0.5", label="A1·P1 − A2·P2")
+            ax.plot(*_thin(s["t"], s["predicted"] / 1e3), ".", ms=1.5, color="tab:red",
+                    label="m·ẍ + b·ẋ + Fc·tanh + F0")
         ax.set_ylabel("force [kN]")
         ax.set_title(result.features[i].piece.name, fontsize=9)
     axes[0, 0].legend(fontsize=7, markerscale=5)
@@ -115,7 +124,7 @@ def residuals(result: Identification, path: Path) -> Path:
                 res = s["measured"] - s["predicted"]
             else:
                 res = s.get("measured1", np.zeros(0)) - s.get("predicted1", np.zeros(0))
-            ax.plot(s["t"] + offset, res, ".", ms=1)
+            ax.plot(*_thin(s["t"] + offset, res), ".", ms=1)
             offset += float(s["t"][-1] - s["t"][0]) + 0.5 if len(s["t"]) else 0.0
         ax.set_title(f"{fit.title}: residual (chamber 1 for the flows)", fontsize=9)
         ax.set_ylabel(fit.unit)

@@ -44,6 +44,11 @@ def wanted_parameters(spec: ModelSpec) -> tuple[str, ...]:
     return tuple(k for k in IDENTIFIABLE if math.isnan(getattr(spec.plant, k)))
 
 
+def tau_of(estimates: dict[str, Estimate], known: Known) -> float:
+    """The valve's time constant: the model file's, or the one estimated."""
+    return known.tau if known.tau is not None else estimates["tau"].value
+
+
 def identify(spec: ModelSpec, logs: Sequence[Log], say: Say, refine: bool = True) -> Identification:
     """Run every stage; refuses (IdentifyError) a parameter the logs cannot identify."""
     wanted = wanted_parameters(spec)
@@ -62,7 +67,8 @@ def identify(spec: ModelSpec, logs: Sequence[Log], say: Say, refine: bool = True
     if problems:
         raise IdentifyError(refusal(problems))
 
-    known = Known(spec.plant, spec.controller.v_c)
+    given_hz = getattr(spec.plant, "valve_bandwidth", None)  # a valve the model file states is not fitted
+    known = Known(spec.plant, spec.controller.v_c, None if given_hz is None else 1.0 / (2.0 * math.pi * given_hz))
     mark = time.perf_counter()
     flow = flow_fit(feats, known)
     kq1 = flow.estimates["kq1"].value if "kq1" in flow.estimates else spec.plant.kq1
@@ -73,9 +79,9 @@ def identify(spec: ModelSpec, logs: Sequence[Log], say: Say, refine: bool = True
     first = {n: e for fit in ee for n, e in fit.estimates.items()}
     seconds["equation error"] = time.perf_counter() - mark
     say("equation error: " + ", ".join(f"{n} = {first[n].value:.4g}" for n in wanted if n in first)
-        + f", valve {1.0 / (2.0 * math.pi * first['tau'].value):.3g} Hz ({seconds['equation error']:.1f} s)")
+        + f", valve {1.0 / (2.0 * math.pi * tau_of(first, known)):.3g} Hz ({seconds['equation error']:.1f} s)")
     final = {n: first[n] for n in wanted}
-    tau = first["tau"]
+    tau = first["tau"] if known.tau is None else Estimate("tau", known.tau, 0.0, "given", "the model file")
     oe = None
     if refine:
         from arcgen.identify.output_error import refine as output_error
