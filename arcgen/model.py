@@ -16,13 +16,21 @@ from typing import Any
 
 import yaml
 
-from arcgen.units import UnitError, to_si
+from arcgen.cnames import reserved_reason
+from arcgen.units import SI_UNITS, UnitError, clip, to_si
 
 NAME_PATTERN = re.compile(r"[a-z_][a-z0-9_]*\Z")
+# the longest name: every generated symbol and file name is built from it (`NAME_fault_outputs`, ...)
+MAX_NAME = 48
 # A model file has about a hundred values; YAML aliases could make millions of them out of a few lines.
 MAX_VALUES = 10_000
 # `1e-8` is a number in YAML 1.2 but a string to PyYAML (YAML 1.1 wants `1.0e-8`); read it as a number.
-PLAIN_FLOAT = re.compile(r"[-+]?(?:\d+\.?\d*|\.\d+)[eE][-+]?\d+")
+PLAIN_FLOAT = re.compile(r"[-+]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)[eE][-+]?[0-9]+")
+# YAML 1.1 (PyYAML) also reads `36:40` (sexagesimal: 2200), `0x898`, `017` (octal: 15), `0b11` and
+# `1_000` as numbers; YAML 1.2 reads none of them so. A plain number must be one of these plain forms.
+PLAIN_INT = re.compile(r"[-+]?(?:0|[1-9][0-9]*)")
+PLAIN_DECIMAL = re.compile(r"[-+]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][-+]?[0-9]+)?|[-+]?\.(?:inf|Inf|INF)"
+                           r"|\.(?:nan|NaN|NAN)")
 GAIN_FORMS = ("constant", "theorem")
 THETA_KEYS = tuple(f"theta{i}" for i in range(1, 7))
 # θ1, θ2 enter ẋ2 (accelerations); θ3..θ6 enter the scaled pressure rates.
@@ -34,7 +42,6 @@ PLANT_KINDS = {
     "m": "mass", "b": "damping", "Fc": "force", "Ctm": "leakage", "Cem1": "leakage", "Cem2": "leakage",
     "stroke": "length",
 }
-PLANT_OPTIONAL = {"valve_bandwidth": "frequency"}
 SCALING_KINDS = {"Sc3": "pressure", "Sc4": "voltage"}
 CONTROLLER_REQUIRED = {
     "Ts": "time", "kp": "rate", "k2": "rate", "k3": "rate", "w2": "number", "w3": "number",
@@ -42,6 +49,25 @@ CONTROLLER_REQUIRED = {
 CONTROLLER_OPTIONAL = {
     "eps2": "number", "eps3": "number", "delta_d": "acceleration", "c_theta3": "number",
     "v_c": "velocity", "dp_min": "pressure", "xv_max": "voltage",
+}
+PLANT_OPTIONAL = {"valve_bandwidth": "frequency"}
+# Plausible SI values, [low, high] inclusive, generous by orders of magnitude on either side of any
+# hydraulic axis (README's key table): a value outside is a typo or a unit slip, and far outside it
+# overflows the law's arithmetic (Pr = -1e300 psi, gamma = 1e308, xv_max = 1e-300 V).
+RANGES: dict[str, tuple[float, float]] = {
+    "plant.A1": (1e-9, 100.0), "plant.A2": (1e-9, 100.0), "plant.Vh1": (1e-12, 1e3), "plant.Vh2": (1e-12, 1e3),
+    "plant.kq1": (1e-16, 1.0), "plant.kq2": (1e-16, 1.0), "plant.beta_e": (1e5, 1e12),
+    "plant.Ps": (-1e5, 1e9), "plant.Pr": (-1e5, 1e9), "plant.m": (1e-6, 1e9), "plant.b": (0.0, 1e12),
+    "plant.Fc": (0.0, 1e10), "plant.Ctm": (0.0, 1e-3), "plant.Cem1": (0.0, 1e-3), "plant.Cem2": (0.0, 1e-3),
+    "plant.stroke": (-1e3, 1e3), "plant.valve_bandwidth": (1e-3, 1e6),
+    "scaling.Sc3": (1.0, 1e10), "scaling.Sc4": (1e-9, 1e6),
+    "controller.Ts": (1e-9, 10.0), "controller.kp": (1e-6, 1e9), "controller.k2": (1e-6, 1e9),
+    "controller.k3": (1e-6, 1e9), "controller.w2": (1e-9, 1e9), "controller.w3": (1e-9, 1e9),
+    "controller.eps2": (1e-12, 1e12), "controller.eps3": (1e-12, 1e12), "controller.delta_d": (0.0, 1e9),
+    "controller.c_theta3": (1e-6, 1e6), "controller.v_c": (1e-9, 1e3), "controller.dp_min": (1e-6, 1e9),
+    "controller.xv_max": (1e-6, 1e4), "controller.theta.min": (-1e12, 1e12),
+    "controller.theta.max": (-1e12, 1e12), "controller.theta.init": (-1e12, 1e12),
+    "controller.theta.gamma": (0.0, 1e12),
 }
 DEFAULT_V_C = 0.01  # m/s, ARC_SPEC §4
 DEFAULT_XV_MAX = 10.0  # V, ARC_SPEC §4
@@ -159,6 +185,13 @@ def safe_source(source: str) -> str:
     return re.sub(r"[^A-Za-z0-9_.+-]", "_", source) or "_"
 
 
+def printable(text: str, limit: int = 120) -> str:
+    """`text` as one line of a message: control and other unprintable characters escaped (a key holding
+    a newline must not split the message), at most `limit` characters (then an ellipsis)."""
+    shown = "".join(c if c.isprintable() else repr(c)[1:-1] for c in text[: limit + 1])
+    return shown if len(shown) <= limit else shown[: limit - 1] + "…"
+
+
 def load_model(path: str | Path, allow_identify: bool = False) -> ModelSpec:
     """Read and validate a model file.
 
@@ -191,6 +224,7 @@ class _Document:
         self.lines: dict[str, int] = {}
         self._open: set[int] = set()  # the nodes being converted: an alias to one of them is a loop
         self._count = 0
+        self._numbers: list[tuple[str, float, str]] = []  # (path, SI value, kind) not yet range-checked
         try:
             node = yaml.compose(text, Loader=yaml.SafeLoader)
         except yaml.MarkedYAMLError as exc:
@@ -224,6 +258,11 @@ class _Document:
                 self._open.discard(id(node))
         if node.tag == "tag:yaml.org,2002:str" and node.style is None and PLAIN_FLOAT.fullmatch(node.value):
             return float(node.value)
+        if node.tag in ("tag:yaml.org,2002:int", "tag:yaml.org,2002:float") and node.style is None:
+            plain = PLAIN_INT if node.tag.endswith("int") else PLAIN_DECIMAL
+            if not plain.fullmatch(node.value):
+                self._fail(path, f"{clip(node.value)!r} is a YAML 1.1 number form (sexagesimal, hexadecimal, octal, "
+                                 f"binary or with '_'); write the number in plain decimal")
         try:
             return yaml.SafeLoader("").construct_object(node)
         except yaml.MarkedYAMLError as exc:
@@ -250,7 +289,7 @@ class _Document:
     def _fail(self, path: str, problem: str, line: int | None = None) -> None:
         line = line or self.lines.get(path)
         where = f"{self.source}:{line}" if line else self.source
-        raise ModelError(f"{where}: {path or 'document'}: {problem}")
+        raise ModelError(f"{where}: {printable(path) or 'document'}: {problem}")
 
     # -- structure ----------------------------------------------------------------------------
     def _mapping(self, value: Any, path: str, required: tuple[str, ...], optional: tuple[str, ...] = ()) -> dict:
@@ -259,7 +298,7 @@ class _Document:
         allowed = required + optional
         for key in value:
             if key not in allowed:
-                close = difflib.get_close_matches(key, allowed, n=1)
+                close = difflib.get_close_matches(key[:100], allowed, n=1)
                 hint = f" (did you mean {close[0]!r}?)" if close else f" (allowed: {', '.join(allowed)})"
                 self._fail(f"{path}.{key}" if path else key, f"unknown key{hint}")
         for key in required:
@@ -269,9 +308,21 @@ class _Document:
 
     def _number(self, value: Any, path: str, kind: str) -> float:
         try:
-            return to_si(value, kind)
+            number = to_si(value, kind)
         except UnitError as exc:
             self._fail(path, str(exc))
+        self._numbers.append((path, number, kind))
+        return number
+
+    def _check_ranges(self) -> None:
+        """Every number read since the last call against RANGES, in the order of the file."""
+        for path, number, kind in sorted(self._numbers, key=lambda item: self.lines.get(item[0], 0)):
+            key = re.sub(r"\[\d+\]", "", re.sub(r"\.theta\d\.", ".", path))
+            lo, hi = RANGES[key]
+            unit = f" {SI_UNITS[kind]}" if SI_UNITS[kind] else ""
+            self._check(lo <= number <= hi, path, f"{number:g}{unit} is outside the plausible range "
+                                                  f"[{lo:g}, {hi:g}]{unit}")
+        self._numbers.clear()
 
     def _check(self, ok: bool, path: str, problem: str) -> None:
         if not ok:
@@ -282,7 +333,10 @@ class _Document:
         top = self._mapping(self.data, "", ("name", "plant", "scaling", "controller"))
         name = top["name"]
         self._check(isinstance(name, str) and bool(NAME_PATTERN.match(name)), "name",
-                    f"must be a C identifier in lower case ([a-z_][a-z0-9_]*), got {name!r}")
+                    f"must be a C identifier in lower case ([a-z_][a-z0-9_]*), got {clip(repr(name))}")
+        self._check(len(name) <= MAX_NAME, "name", f"must be at most {MAX_NAME} characters, got {len(name)}")
+        reason = reserved_reason(name)
+        self._check(reason is None, "name", f"{name!r} is reserved: {reason}")
         plant = self._plant(top["plant"])
         scaling = self._scaling(top["scaling"])
         controller = self._controller(top["controller"], plant, scaling)
@@ -322,6 +376,7 @@ class _Document:
         for key, kind in PLANT_OPTIONAL.items():
             if key in section and section[key] is not None:
                 values[key] = self._positive(section[key], f"plant.{key}", kind)
+        self._check_ranges()
         return PlantParams(**values)
 
     def _scaling(self, raw: Any) -> Scaling:
@@ -329,6 +384,7 @@ class _Document:
         values = {key: self._number(section[key], f"scaling.{key}", kind) for key, kind in SCALING_KINDS.items()}
         for key, value in values.items():
             self._check_positive(value, f"scaling.{key}")
+        self._check_ranges()
         return Scaling(**values)
 
     def _controller(self, raw: Any, plant: PlantParams, scaling: Scaling) -> ControllerSpec:
@@ -339,8 +395,8 @@ class _Document:
             values[key] = self._number(section[key], f"controller.{key}", kind)
             self._check_positive(values[key], f"controller.{key}")
         form = section["gain_form"]
-        self._check(form in GAIN_FORMS, "controller.gain_form",
-                    f"must be one of {', '.join(GAIN_FORMS)}, got {form!r}")
+        self._check(isinstance(form, str) and form in GAIN_FORMS, "controller.gain_form",
+                    f"must be one of {', '.join(GAIN_FORMS)}, got {clip(repr(form))}")
         values["gain_form"] = form
         for key in ("eps2", "eps3"):
             values[key] = None
@@ -367,7 +423,9 @@ class _Document:
         for i, value in enumerate(nominal):
             self._check(math.isfinite(value) or (self.allow_identify and math.isnan(value)), "controller.theta", f"the nominal theta{i + 1} of these plant and "
                                                                   f"scaling values is not a finite number")
+        self._check_ranges()
         values["theta"] = self._theta(section["theta"], nominal)
+        self._check_ranges()
         return ControllerSpec(**values)
 
     def _positive(self, value: Any, path: str, kind: str) -> float:

@@ -33,6 +33,20 @@ DIMENSIONS: dict[str, str] = {
 }
 
 
+# The SI unit of each kind, as messages print it.
+SI_UNITS: dict[str, str] = {
+    "length": "m", "area": "m^2", "volume": "m^3", "pressure": "Pa", "mass": "kg", "force": "N",
+    "damping": "N*s/m", "time": "s", "rate": "1/s", "frequency": "Hz", "velocity": "m/s",
+    "acceleration": "m/s^2", "voltage": "V", "flow_gain": "m^3/(s*V*Pa^0.5)", "leakage": "m^3/(s*Pa)",
+    "number": "",
+}
+# The longest quantity string read: "4850.169768067307 lb" or "0.1820 in^3/(s*V*psi^0.5)" are 20-30.
+# Checked before any pattern or pint sees the text, so that no text costs more than a bounded time.
+MAX_QUANTITY = 100
+# The longest part of a value a message quotes.
+MAX_SHOWN = 40
+
+
 class UnitError(ValueError):
     """A value that is not a finite quantity of the expected dimension."""
 
@@ -41,9 +55,11 @@ class UnitError(ValueError):
 # of parentheses and small numeric exponents (`^` or `**`), e.g. "3.1416 in^2", "0.18 in^3/(s*V*psi^0.5)",
 # "19 1/s", "19/s". pint alone would also accept arithmetic ("2**3 kg", "1 kg + 1 lb", "[1,2][0] kg") and
 # exponent towers that take forever to compute ("9**9**9 kg"); none of that is a quantity.
-_NUMBER = r"[+-]?(?:(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?|nan|inf(?:inity)?)(?![\d.])"
-_NAME = r"(?:[^\W\d]\w*|%)"
-_POWER = r"(?:\s*(?:\^|\*\*)\s*(?:[+-]?\d{1,2}(?:\.\d{1,6})?|\(\s*[+-]?\d{1,2}(?:\s*/\s*\d{1,2})?\s*\)))?"
+# Digits are ASCII only (Python's float() also reads "١٢٣" and "1_000"); every repetition is unambiguous
+# (a digit run is one \d+, never \d+\d*), so a match takes time linear in the text.
+_NUMBER = r"[+-]?(?:(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?|nan|inf(?:inity)?)(?![0-9.])"
+_NAME = r"(?:[^\W\d_][^\W\d]*|%)"
+_POWER = r"(?:\s*(?:\^|\*\*)\s*(?:[+-]?[0-9]{1,2}(?:\.[0-9]{1,6})?|\(\s*[+-]?[0-9]{1,2}(?:\s*/\s*[0-9]{1,2})?\s*\)))?"
 _GROUP = rf"\(\s*{_NAME}{_POWER}(?:\s*[*/]\s*{_NAME}{_POWER}|\s+{_NAME}{_POWER})*\s*\)"
 _FACTOR = rf"(?:{_NAME}|{_GROUP}){_POWER}"
 _UNIT = rf"(?:1?\s*/\s*)?{_FACTOR}(?:\s*[*/]\s*{_FACTOR}|\s+{_FACTOR})*"
@@ -79,6 +95,8 @@ def to_si(value: object, kind: str) -> float:
 
 
 def _parse_quantity(text: str, kind: str) -> float:
+    if len(text) > MAX_QUANTITY:
+        raise UnitError(f"cannot read {clip(text)!r} as a quantity with units: longer than {MAX_QUANTITY} characters")
     ureg = _registry()
     if not QUANTITY_PATTERN.fullmatch(text):
         raise UnitError(f"cannot read {text!r} as a quantity with units (a number, then a unit)")
@@ -109,4 +127,9 @@ def _parse_quantity(text: str, kind: str) -> float:
 
 
 def _show(value: object) -> str:
-    return "nothing" if value is None else repr(value)
+    return "nothing" if value is None else clip(repr(value), MAX_SHOWN + 2)
+
+
+def clip(text: str, limit: int = MAX_SHOWN) -> str:
+    """At most `limit` characters of `text`, an ellipsis marking a cut."""
+    return text if len(text) <= limit else text[: limit - 1] + "…"

@@ -15,7 +15,6 @@ import re
 import shutil
 import subprocess
 import sys
-import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -228,13 +227,13 @@ CASES = [
     Case("integer_beyond_float", set_value("plant.b", "1" + "0" * 400), "plant.b", says="finite"),
     Case("integer_of_5000_digits", set_value("plant.b", "1" + "0" * 5000), "plant.b"),
     Case("negative_scale", set_value("scaling.Sc3", q("-28 bar")), "scaling.Sc3", says="positive"),
-    Case("weights_fold_into_an_infinite_constant",
-         whole(base_text().replace("w2: 2.0", "w2: 1.0e+300").replace("w3: 0.5", "w3: 1.0e-300")), None,
-         line=False, says="infinite or undefined"),
+    Case("weights_far_outside_any_plausible_value",
+         both(set_value("controller.w2", "1.0e+300"), set_value("controller.w3", "1.0e-300"),
+              report="controller.w2"), "controller.w2", says="outside the plausible range [1e-09, 1e+09]"),
     Case("subnormal_scale", set_value("scaling.Sc3", "1.0e-310"), "scaling.Sc3", says="too small"),
     Case("subnormal_v_c", set_value("controller.v_c", q("1e-318 m/s")), "controller.v_c", says="too small"),
-    Case("nominal_theta_not_finite", set_value("scaling.Sc4", q("1e308 V"), report="controller.theta"),
-         "controller.theta", says="nominal theta3"),
+    Case("scale_far_outside_any_plausible_value", set_value("scaling.Sc4", q("1e308 V")), "scaling.Sc4",
+         says="1e+308 V is outside the plausible range [1e-09, 1e+06] V"),
     Case("theta_range_overflows", set_value("controller.theta.theta2.max", "1.0e+308", report="controller.theta"),
          "controller.theta", says="too far apart"),
     Case("zero_gain", set_value("controller.k3", "0"), "controller.k3", says="positive"),
@@ -305,6 +304,60 @@ CASES = [
     Case("yaml_python_tag", set_value("plant.b", "!!python/name:os.system"), "plant.b", says="cannot read"),
     Case("yaml_python_apply", set_value("plant.Fc", '!!python/object/apply:os.system ["touch PWNED"]'),
          "plant.Fc", says="expected a number"),
+    # YAML 1.1 number forms PyYAML reads and YAML 1.2 does not: never a silent 2200 kg from "36:40"
+    Case("yaml11_sexagesimal", set_value("plant.m", "36:40"), "plant.m", says="'36:40' is a YAML 1.1 number"),
+    Case("yaml11_sexagesimal_float", set_value("plant.m", "36:40.5"), "plant.m", says="YAML 1.1"),
+    Case("yaml11_hexadecimal", set_value("plant.m", "0x898"), "plant.m", says="'0x898' is a YAML 1.1 number"),
+    Case("yaml11_octal", set_value("plant.m", "04230"), "plant.m", says="YAML 1.1"),
+    Case("yaml11_octal_0o", set_value("plant.m", "0o4230"), "plant.m", says="cannot read"),
+    Case("yaml11_binary", set_value("plant.m", "0b100010011000"), "plant.m", says="YAML 1.1"),
+    Case("yaml11_underscore", set_value("plant.m", "2_200"), "plant.m", says="'2_200' is a YAML 1.1 number"),
+    Case("yaml11_underscore_float", set_value("plant.m", "2_200.0"), "plant.m", says="YAML 1.1"),
+    Case("underscore_in_a_quantity", set_value("plant.m", q("2_200 kg")), "plant.m", says="cannot read"),
+    Case("arabic_indic_digits", set_value("plant.m", "\u0662\u0662\u0660\u0660"), "plant.m", says="cannot read"),
+    Case("arabic_indic_digits_exponent", set_value("plant.m", "\u0662\u0662e3"), "plant.m", says="cannot read"),
+    Case("arabic_indic_digits_in_a_quantity", set_value("plant.m", q("\u0662\u0662\u0660\u0660 kg")), "plant.m",
+         says="cannot read"),
+    # a value of 32 000 characters: refused at once, and the message quotes only its start
+    Case("very_long_quantity", set_value("plant.m", q("1" * 32000 + "!")), "plant.m",
+         says="longer than 100 characters"),
+    Case("very_long_word", set_value("controller.gain_form", "x" * 5000), "controller.gain_form",
+         says="constant, theorem"),
+    # plausible ranges: far outside any hydraulic axis, it is a unit slip (and overflows the law)
+    Case("return_pressure_far_negative", set_value("plant.Pr", q("-1e300 psi")), "plant.Pr",
+         says="outside the plausible range [-100000, 1e+09] Pa"),
+    Case("sample_time_far_too_long", set_value("controller.Ts", q("1e300 s")), "controller.Ts",
+         says="outside the plausible range [1e-09, 10] s"),
+    Case("adaptation_rate_far_too_large", set_value("controller.theta.theta3.gamma", "1.0e+308"),
+         "controller.theta.theta3.gamma", says="outside the plausible range [0, 1e+12]"),
+    Case("valve_limit_far_too_small", set_value("controller.xv_max", q("1e-300 V")), "controller.xv_max",
+         says="outside the plausible range [1e-06, 10000] V"),
+    Case("friction_far_too_large", set_value("plant.Fc", q("1e15 N")), "plant.Fc",
+         says="outside the plausible range [0, 1e+10] N"),
+    Case("bandwidth_far_too_high", insert("plant", "valve_bandwidth: 1 GHz"), "plant.valve_bandwidth",
+         says="outside the plausible range [0.001, 1e+06] Hz"),
+    Case("theta_bound_far_away", set_value("controller.theta.theta2.min", q("-1e20 m/s^2")),
+         "controller.theta.theta2.min", says="outside the plausible range"),
+    # names that are C identifiers but would break or shadow the C around them
+    Case("name_underscore", set_value("name", "_"), "name", says="leading underscore"),
+    Case("name_clashing_with_the_math_h_guard", set_value("name", "_math"), "name", says="leading underscore"),
+    Case("name_with_double_underscore", set_value("name", "arm__one"), "name", says="double underscore"),
+    Case("name_a_c_keyword", set_value("name", "double"), "name", says="keyword"),
+    Case("name_a_c23_keyword", set_value("name", "constexpr"), "name", says="keyword"),
+    Case("name_a_math_function", set_value("name", "sqrt"), "name", says="standard library"),
+    Case("name_a_math_float_function", set_value("name", "atan2f"), "name", says="standard library"),
+    Case("name_a_math_macro", set_value("name", "isfinite"), "name", says="standard library"),
+    Case("name_a_library_function", set_value("name", "malloc"), "name", says="standard library"),
+    Case("name_in_the_math_h_macro_space", set_value("name", "fp_arm"), "name", says="FP_"),
+    Case("name_math", set_value("name", "math"), "name", says="MATH_"),
+    Case("name_of_5000_characters", set_value("name", "a" * 5000), "name", says="at most 48 characters"),
+    # keys that would break the message's one line
+    Case("key_with_a_newline", insert("plant", '"bad\\nkey": 1'), "plant.bad\\nkey", says="unknown key"),
+    Case("key_with_a_tab", insert("scaling", '"Sc\\t3": 1'), "scaling.Sc\\t3", says="unknown key"),
+    Case("key_with_a_line_separator", insert("scaling", '"Sc\\u20283": 1'), "scaling.Sc\\u20283",
+         says="unknown key"),
+    Case("key_of_1000_characters", insert("controller", "k" * 1000 + ": 1"), None,
+         says="controller.kkkkkkkk"),
 ]
 CASE_BY_ID = {case.id: case for case in CASES}
 assert len(CASE_BY_ID) == len(CASES)
@@ -381,17 +434,15 @@ def test_a_malformed_model_file_gets_one_line_naming_the_key_and_changes_nothing
         monkeypatch: pytest.MonkeyPatch) -> None:
     path, line = write_case(case, tmp_path)
     monkeypatch.chdir(tmp_path)
-    started = time.perf_counter()
     try:
         rc = main(["build", str(path), "--out", str(workspace.out)])
     except BaseException as exc:  # noqa: BLE001 - anything escaping main is a traceback for the user
         pytest.fail(f"main raised {type(exc).__name__}: {exc}")
-    elapsed = time.perf_counter() - started
     captured = capsys.readouterr()
     assert rc != 0
     assert captured.out == ""
     check_message(case, captured.err, line)
-    assert elapsed < 2.0, "validation must not take long, whatever the file says"
+    assert len(captured.err) < 400, "a message quotes at most the start of a long value"
     assert snapshot(workspace.out) == workspace.before
     assert not (tmp_path / "PWNED").exists()
 

@@ -16,7 +16,7 @@ from collections.abc import Mapping
 import yaml
 
 from arcgen.identify.logs import IdentifyError
-from arcgen.model import IDENTIFY, ModelError, PlantParams, parse_model
+from arcgen.model import IDENTIFY, RANGES, ModelError, PlantParams, parse_model
 
 VALVE_KEY = "valve_bandwidth"
 
@@ -75,7 +75,9 @@ def rewrite(text: str, values: Mapping[str, float], notes: Mapping[str, str], so
             joined = comment
         out[line] = head.rstrip() + (pad + joined if joined else "") + newline
     result = "".join(out)
-    if valve_hz is not None and model_has_valve_key() and _child(plant, VALVE_KEY) is None:
+    low, high = RANGES.get(f"plant.{VALVE_KEY}", (0.0, float("inf")))
+    plausible = valve_hz is not None and low <= valve_hz <= high  # a slow ramp gives no bandwidth
+    if plausible and model_has_valve_key() and _child(plant, VALVE_KEY) is None:
         result = _insert_after(result, plant, f"{VALVE_KEY}: {number(valve_hz)}", f"Hz, {valve_note}")
     try:
         parse_model(result, source=source)
