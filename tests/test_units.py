@@ -293,3 +293,35 @@ def test_the_valve_bandwidth_is_optional_and_read_as_a_positive_frequency() -> N
     for bad, says in (("'-5 Hz'", "positive"), ("'5 m'", "dimension"), ("0", "positive")):
         with pytest.raises(ModelError, match=rf"model\.yaml:\d+: plant\.valve_bandwidth: .*{says}"):
             parse_model(text.replace("\nplant:\n", f"\nplant:\n  valve_bandwidth: {bad}\n", 1), "model.yaml")
+
+
+# --- bounded work on any text -----------------------------------------------------------------
+
+
+def test_a_long_quantity_is_refused_before_any_pattern_or_pint_reads_it(monkeypatch: pytest.MonkeyPatch) -> None:
+    import arcgen.units as units
+
+    class Untouchable:
+        def fullmatch(self, text: str) -> None:
+            raise AssertionError("the quantity pattern ran on a long text")
+
+    monkeypatch.setattr(units, "QUANTITY_PATTERN", Untouchable())
+    monkeypatch.setattr(units, "_registry", lambda: pytest.fail("pint read a long text"))
+    with pytest.raises(UnitError) as info:
+        to_si("1" * 32000 + "!", "mass")
+    message = str(info.value)
+    assert "longer than 100 characters" in message and "…" in message and len(message) < 150
+
+
+@pytest.mark.parametrize("text", ["\u0662\u0662\u0660\u0660 kg", "2_200 kg", "\uff12\uff12\uff10\uff10 kg",
+                                  "2200 k\u0662g"])
+def test_a_quantity_takes_ascii_digits_only(text: str) -> None:
+    with pytest.raises(UnitError, match="cannot read"):
+        to_si(text, "mass")
+
+
+@pytest.mark.parametrize("name", ["total", "stroke_rig", "arm2", "swing_arm", "a" * 48, "exp_rig", "mathx"])
+def test_ordinary_names_are_accepted(name: str) -> None:
+    text = to_yaml(CONFIGS["paper_model"](), units=False)
+    spec = parse_model(re.sub(r"(?m)^name: .*$", f"name: {name}", text), "model.yaml")
+    assert spec.name == name
