@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-stamp
 MODELS := $(wildcard examples/*.yaml)
 
-.PHONY: build test bench daq lint clean
+.PHONY: build test bench daq mcu lint clean
 
 build: $(STAMP)
 	@for model in $(MODELS); do $(BIN)/arcgen build $$model || exit 1; done
@@ -26,6 +26,9 @@ bench: $(STAMP)
 
 daq: $(STAMP)
 	@$(MAKE) --no-print-directory -C examples/daq run
+
+mcu: $(STAMP)
+	@$(MAKE) --no-print-directory -C examples/mcu run
 
 lint: $(STAMP)
 	$(BIN)/ruff check arcgen tests bench

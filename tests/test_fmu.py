@@ -152,3 +152,14 @@ def test_build_command_writes_the_fmu_and_lists_it_in_the_manifest(tmp_path: Pat
     folder = tmp_path / "swing_arm"
     assert zipfile.is_zipfile(folder / "swing_arm.fmu")
     assert "swing_arm.fmu" in (folder / "manifest.json").read_text()
+
+
+def test_without_fmpys_headers_the_build_stops_with_one_line_naming_the_install_and_writes_nothing(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys) -> None:
+    import arcgen.backends.fmu.backend as backend
+
+    monkeypatch.setattr(backend.importlib.util, "find_spec", lambda name: None)
+    assert main(["build", str(MODEL), "--out", str(tmp_path), "--fmu", "3"]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "pip install fmpy==0.3.32" in err[0]
+    assert not (tmp_path / "swing_arm").exists()
