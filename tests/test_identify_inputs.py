@@ -14,11 +14,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 from identify_rig import write_log
 
 from arcgen.cli import main
-from arcgen.identify.logs import read_logs
+from arcgen.identify.logs import Log, read_logs
 from arcgen.identify.rewrite import rewrite
+from arcgen.identify.signals import pieces
 from arcgen.model import IDENTIFIABLE, parse_model
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -159,18 +162,51 @@ def test_a_valve_bandwidth_the_model_file_gives_is_kept_and_not_written_again(tm
     assert parse_model(out).plant.valve_bandwidth == pytest.approx(15.0)
 
 
-def test_log_order_and_column_order_do_not_change_what_is_read(tmp_path):
-    logs = []
-    for i, kind in enumerate(("ramp", "rest", "ramp")):
-        logs.append(synthetic(kind, seed=i))
-    orders = [("t", "u", "x1", "P1", "P2"), ("P2", "x1", "t", "P1", "u"), ("u", "P1", "P2", "t", "x1")]
-    paths_a = [write_log(tmp_path / f"a{i}.csv", c, order=orders[0]) for i, c in enumerate(logs)]
-    paths_b = [write_log(tmp_path / f"b{i}.csv", c, order=orders[(i + 1) % 3]) for i, c in enumerate(logs)]
-    first = read_logs(paths_a)
-    second = read_logs(paths_b[::-1])
-    for a, b in zip(first, second):
-        for column in ("t", "u", "x1", "P1", "P2"):
+COLUMNS = ("t", "u", "x1", "P1", "P2")
+THREE_LOGS = [synthetic(kind, duration=0.5, seed=i) for i, kind in enumerate(("ramp", "rest", "ramp"))]
+
+
+@settings(max_examples=15, deadline=None, derandomize=True,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(log_order=st.permutations(range(3)), column_orders=st.lists(st.permutations(COLUMNS), min_size=3, max_size=3))
+def test_log_order_and_column_order_do_not_change_what_is_read(tmp_path, log_order, column_orders):
+    reference = read_logs([write_log(tmp_path / f"r{i}.csv", c) for i, c in enumerate(THREE_LOGS)])
+    paths = [write_log(tmp_path / f"p{i}.csv", THREE_LOGS[i], order=tuple(column_orders[k]))
+             for k, i in enumerate(log_order)]
+    shuffled = read_logs(paths)
+    assert [log.digest() for log in shuffled] == [log.digest() for log in reference]
+    for a, b in zip(reference, shuffled):
+        for column in COLUMNS:
             assert np.array_equal(getattr(a, column), getattr(b, column))
+
+
+def test_measured_supply_pressure_replaces_the_model_files(tmp_path, capsys):
+    text = MODEL.read_text()
+    for key, value in (("m", "2200"), ("beta_e", "2.7e8"), ("b", "0"), ("Fc", "0")):
+        text = text.replace(f"  {key}: identify", f"  {key}: {value}", 1)
+    model = tmp_path / "model.yaml"
+    model.write_text(text)
+    columns = synthetic("ramp")
+    plain = write_log(tmp_path / "plain.csv", columns)
+    columns["Ps"] = np.full_like(columns["t"], 0.8 * PS)
+    measured = write_log(tmp_path / "measured.csv", columns, order=("t", "u", "x1", "P1", "P2", "Ps"))
+    kq = []
+    for log in (plain, measured):
+        out = tmp_path / f"{log.stem}.yaml"
+        assert main(["identify", str(model), str(log), "--out", str(out), "--quiet"]) == 0, capsys.readouterr().err
+        kq.append(parse_model(out.read_text()).plant.kq1)
+    # extending (u > 0): the head end sees Ps - P1 = 0.7 Ps from the model file, 0.5 Ps measured
+    assert kq[1] / kq[0] == pytest.approx(math.sqrt(0.7 / 0.5), rel=0.01)
+
+
+def test_a_gap_in_a_log_splits_it_into_pieces():
+    columns = synthetic("ramp", duration=3.0)
+    keep = (columns["t"] < 1.0) | (columns["t"] > 1.5)
+    log = Log(name="gap.csv", **{k: v[keep] for k, v in columns.items()})
+    parts = pieces(log, PS, 0.0)
+    assert [p.name for p in parts] == ["gap.csv[1]", "gap.csv[2]"]
+    assert parts[0].t[-1] < 1.0 < 1.5 < parts[1].t[0]
+    assert all(np.allclose(np.diff(p.t), p.dt) for p in parts)
 
 
 def test_rewrite_changes_only_the_identify_values_and_adds_a_comment():
