@@ -31,7 +31,8 @@ def generate(spec: ModelSpec, precision: str = "double",
     """All files of a build, in memory: {file name: bytes}, with the time of each stage.
 
     Every registered backend renders the same IR; `precision` is the option of that name of the
-    backends that have one. With `fmu`, also `<name>.fmu` of that FMI version."""
+    backends that have one, `fmu` the `fmi` option (the FMU backend writes `<name>.fmu` of that
+    FMI version; nothing without it)."""
     t0 = time.perf_counter()
     law = arc_law(spec)
     t1 = time.perf_counter()
@@ -43,19 +44,15 @@ def generate(spec: ModelSpec, precision: str = "double",
     files: dict[str, bytes] = {}
     rendered: dict[str, dict] = {}
     for backend in BACKENDS.values():
-        options = resolve_options(backend, {"precision": precision})
+        options = resolve_options(backend, {"precision": precision, "fmi": str(fmu) if fmu else "none"})
         own = backend.render(ir, options)
+        if not own:  # a target not asked for, e.g. the FMU without --fmu
+            continue
         clash = sorted(set(own) & set(files))
         if clash:
             raise ValueError(f"backend {backend.name} writes {', '.join(clash)}, written already")
         files.update(own)
         rendered[backend.name] = {"files": sorted(own), "options": options}
-    if fmu is not None:
-        from arcgen.backends.fmu.backend import controller_fmu
-
-        c_files = {n: files[n].decode() for n in (f"{ir.name}.h", f"{ir.name}.c")}
-        files[f"{ir.name}.fmu"] = controller_fmu(ir, c_files, precision, fmu)
-        rendered["fmu"] = {"files": [f"{ir.name}.fmu"], "options": {"version": str(fmu)}}
     files[f"{ir.name}.ir.json"] = ir.to_json().encode()
     files[MANIFEST] = manifest(ir, precision, files, rendered)
     t3 = time.perf_counter()

@@ -9,6 +9,8 @@ the result of the step on row k, and must equal the direct C call (`arcgen.load(
 
 from __future__ import annotations
 
+import hashlib
+import json
 import shutil
 import zipfile
 from pathlib import Path
@@ -17,6 +19,7 @@ import numpy as np
 import pytest
 
 import arcgen
+from arcgen.backends import BACKENDS
 from arcgen.backends.fmu.backend import VERSIONS
 from arcgen.backends.mcu.rows import COLUMNS, input_rows
 from arcgen.build import build
@@ -151,7 +154,19 @@ def test_build_command_writes_the_fmu_and_lists_it_in_the_manifest(tmp_path: Pat
     assert "FMI 2.0 FMU" in capsys.readouterr().out
     folder = tmp_path / "swing_arm"
     assert zipfile.is_zipfile(folder / "swing_arm.fmu")
-    assert "swing_arm.fmu" in (folder / "manifest.json").read_text()
+    manifest = json.loads((folder / "manifest.json").read_text())
+    assert manifest["backends"]["fmu"] == {"files": ["swing_arm.fmu"], "options": {"fmi": "2", "precision": "double"}}
+    assert manifest["files"]["swing_arm.fmu"] == hashlib.sha256((folder / "swing_arm.fmu").read_bytes()).hexdigest()
+
+
+def test_the_fmu_is_a_registered_backend_that_writes_nothing_unless_asked(spec, fmus, tmp_path: Path) -> None:
+    fmu = BACKENDS["fmu"]
+    result = build(spec, tmp_path)
+    assert not (result.path / "swing_arm.fmu").exists()
+    assert "fmu" not in json.loads((result.path / "manifest.json").read_text())["backends"]
+    assert fmu.render(result.ir, {"fmi": "none", "precision": "double"}) == {}
+    files = fmu.render(result.ir, {"fmi": "3", "precision": "float"})
+    assert files == {"swing_arm.fmu": (fmus[3, "float"] / "swing_arm.fmu").read_bytes()}
 
 
 def test_without_fmpys_headers_the_build_stops_with_one_line_naming_the_install_and_writes_nothing(

@@ -56,10 +56,12 @@ def resolve_options(backend: Backend, options: Mapping[str, str]) -> dict[str, s
 
 def _register_builtin() -> None:
     from arcgen.backends.c.backend import CBackend
+    from arcgen.backends.fmu.backend import FmuBackend
     from arcgen.backends.python.backend import PythonBackend
 
     register(PythonBackend())
     register(CBackend())
+    register(FmuBackend())
 
 
 _register_builtin()

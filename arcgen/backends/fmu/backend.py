@@ -1,5 +1,8 @@
 """FMU target: the controller step (or the plant) as an FMI 2.0 / 3.0 Co-Simulation FMU.
 
+`FmuBackend` is the registered backend (`arcgen build --fmu 2|3` sets its `fmi` option);
+`plant_fmu` makes the FMU of `arcgen plant --fmu 2|3`.
+
 The FMU is built from the C backend's files, unchanged, plus three files of this folder's
 templates: `fmu_model.h/.c` (one model's variables and its doStep) and `fmi2Functions.c` or
 `fmi3Functions.c` (the FMI glue shared by every model, after the layout of the Modelica
@@ -28,13 +31,15 @@ import subprocess
 import sys
 import tempfile
 import zipfile
+from collections.abc import Mapping
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
 
 import jinja2
 
-from arcgen.backends.c import c_literal
+from arcgen.backends.c.backend import PRECISIONS, render_c
+from arcgen.backends.c.printer import c_literal
 from arcgen.ir import DIAGNOSTIC, StepIR
 from arcgen.model import ModelSpec
 
@@ -350,6 +355,24 @@ def controller_fmu(ir: StepIR, c_files: dict[str, str], precision: str, version:
     return build_fmu(controller_model(ir, c_files, precision), version, ir.source)
 
 
+class FmuBackend:
+    """`render(ir, {"fmi": "none" | "2" | "3", "precision": ...})`: `<name>.fmu`, the controller as a
+    Co-Simulation FMU of that FMI version around the C backend's step of that precision; no file
+    with fmi "none" (the default: an FMU is built only when asked for, `arcgen build --fmu`)."""
+
+    name = "fmu"
+    options = {"fmi": ("none", *(str(v) for v in VERSIONS)), "precision": PRECISIONS}
+
+    def render(self, ir: StepIR, options: Mapping[str, str]) -> dict[str, bytes]:
+        version = options.get("fmi", "none")
+        if version == "none":
+            return {}
+        precision = options.get("precision", PRECISIONS[0])
+        c = render_c(ir, precision)
+        c_files = {n: c[n] for n in (f"{ir.name}.h", f"{ir.name}.c")}
+        return {f"{ir.name}.fmu": controller_fmu(ir, c_files, precision, int(version))}
+
+
 def plant_fmu(spec: ModelSpec, plant_files: dict[str, str], version: int) -> bytes:
     """The plant of `arcgen plant` (its files as `generate_plant` returns them) as an FMU of FMI
     `version` (2 or 3)."""
@@ -369,5 +392,5 @@ def fmu_file_name(identifier: str) -> str:
     return f"{identifier}.fmu"
 
 
-__all__ = ["VERSIONS", "FmuError", "FmuModel", "Variable", "build_fmu", "controller_fmu", "controller_model",
+__all__ = ["VERSIONS", "FmuBackend", "FmuError", "FmuModel", "Variable", "build_fmu", "controller_fmu", "controller_model",
            "plant_fmu", "plant_model", "render_fmu"]
