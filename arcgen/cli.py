@@ -46,6 +46,7 @@ def main(argv: list[str] | None = None) -> int:
 
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="arcgen", description=__doc__)
+    parser.add_argument("--version", action="version", version=f"arcgen {_version()}")
     sub = parser.add_subparsers(required=True, metavar="COMMAND")
 
     build = sub.add_parser("build", help="generate the Python and C step functions of a model file")
@@ -73,6 +74,16 @@ def _parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _version() -> str:
+    """The installed package's version (pyproject.toml)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("arcgen")
+    except PackageNotFoundError:
+        return "unknown (not installed)"
+
+
 def _build(args: argparse.Namespace) -> int:
     from arcgen.build import build
 
@@ -96,14 +107,14 @@ def _eval(args: argparse.Namespace) -> int:
         results = []
         theta = step.theta0
         for i in range(len(rows)):
-            result = step.step(theta, ref[i], y[i])
+            result = step.step(ref[i], y[i], theta)
             results.append(result)
             theta = result.theta_next
         table = [[*r[:7], *r.theta_next, r.status] for r in results]
     else:
         theta = np.array([[_cell(row, header, c, line, args.input) for c in THETA_COLUMNS]
                           for line, row in zip(lines, rows)], dtype=float).reshape(len(rows), 6)
-        batch = step.step_batch(theta, ref, y)
+        batch = step.step_batch(ref, y, theta)
         table = [[*(float(v[i]) for v in batch[:7]), *batch.theta_next[i], int(batch.status[i])]
                  for i in range(len(rows))]
     _write_csv(args.output, header, rows, table)

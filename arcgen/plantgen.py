@@ -19,7 +19,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from arcgen.backends.c.printer import CPrinter, c_literal, helpers_used, typed_assignments
-from arcgen.build import write_folder
+from arcgen.build import BUILD_FORMAT, BUILD_MARKER, write_folder
 from arcgen.ir import INITIAL_STATE, RATE, InputArray, LoweringError, OutputSpec, StepDescription, lower
 from arcgen.model import ModelError, ModelSpec, load_model
 from arcgen.render import render, template_path
@@ -140,6 +140,7 @@ def generate_plant(spec: ModelSpec, truth: PlantTruth | None = None) -> dict[str
         f"{prefix}.c": render("c/plant.c.j2", context | {"template": template_path("c/plant.c.j2")}),
     }
     files[MANIFEST] = json.dumps({
+        BUILD_MARKER: BUILD_FORMAT,
         "name": prefix,
         "model": spec.name,
         "source": spec.source,

@@ -1,30 +1,51 @@
 """Load a build behind one interface: `arcgen.load(build_dir, backend="python" | "c")`.
 
+The loader trusts nothing it reads: the manifest is validated key by key, every file a backend uses
+is checked against the manifest's sha256 before it is used (the checked bytes are the ones
+executed or compiled), and the C build's real type must be the manifest's `precision`.
+
 The C backend is compiled with the system compiler into a shared library, cached by the content
-hash of its sources and flags, and called through ctypes.
+hash of its sources and flags in a private folder (0700, owned by the user). Each library has the
+sha256 of its bytes stored beside it; the bytes are verified before `dlopen` (through the verified
+file descriptor), and a missing, empty or corrupt entry is compiled again. Symbolic links at the
+cache folder or an entry are refused.
+
+Both backends take `(ref, y, theta_hat)` in that order, like the generated module, and validate
+them the same way (`check_vector`, `check_table`): one line naming the argument and its shape.
 """
 
 from __future__ import annotations
 
 import ctypes
+import errno
 import hashlib
-import importlib.util
 import json
+import math
 import os
+import re
 import shlex
 import shutil
+import stat
 import subprocess
+import sys
 import tempfile
+import threading
+import types
+from numbers import Real
 from pathlib import Path
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 
 from arcgen.build import MANIFEST
+from arcgen.model import NAME_PATTERN
 from arcgen.render import render
 
 BACKENDS = ("python", "c")
 C_FLAGS = ("-std=c99", "-O2", "-fPIC", "-shared")
+RESULT_OUTPUTS = ("xv", "xv_raw", "e1", "z2", "z3", "alpha2", "alpha3")
+INPUT_ORDER = ("ref", "y", "theta_hat")
+SHA256 = re.compile(r"[0-9a-f]{64}\Z")
 
 
 class RuntimeBackendError(RuntimeError):
@@ -45,83 +66,316 @@ class StepResult(NamedTuple):
     status: int | np.ndarray
 
 
+# -- the manifest --------------------------------------------------------------------------------
+
+
+class _Manifest:
+    """The keys of a manifest the runtime relies on, each checked; `where` names the file."""
+
+    def __init__(self, data: Any, where: str) -> None:
+        self.where = where
+        if not isinstance(data, dict):
+            self._fail("", "not a JSON object")
+        self.data = data
+        self.name = self._get("name", str)
+        if not NAME_PATTERN.match(self.name) or len(self.name) > 200:
+            self._fail("name", f"{self.name[:60]!r} is not a C identifier ([a-z_][a-z0-9_]*)")
+        self.precision = self._get("precision", str)
+        if self.precision not in ("double", "float"):
+            self._fail("precision", f"{self.precision[:20]!r} is neither 'double' nor 'float'")
+        files = self._get("files", dict)
+        for file, digest in files.items():
+            if not isinstance(digest, str) or not SHA256.match(digest):
+                self._fail(f"files.{file}", "not a sha256 in hex")
+        self.files: dict[str, str] = files
+        inputs = self._get("inputs", dict)
+        self.sizes: dict[str, int] = {}
+        self.entries: dict[str, tuple[str, ...]] = {}
+        for group in INPUT_ORDER:
+            names = inputs.get(group)
+            if not isinstance(names, list) or not names or not all(isinstance(n, str) for n in names):
+                self._fail(f"inputs.{group}", "missing or not a list of entry names")
+            self.sizes[group] = len(names)
+            self.entries[group] = tuple(names)
+        outputs = self._get("outputs", list)
+        if sorted(outputs) != sorted(RESULT_OUTPUTS) or outputs[0] != "xv":
+            self._fail("outputs", f"expected xv first and the outputs {', '.join(RESULT_OUTPUTS)}")
+        self.outputs: list[str] = outputs
+        state = self._get("state", dict)
+        n_theta = self.sizes["theta_hat"]
+        self.state: dict[str, np.ndarray] = {}
+        for key in ("init", "min", "max"):
+            values = state.get(key)
+            if (not isinstance(values, list) or len(values) != n_theta
+                    or not all(_is_real(v) and math.isfinite(v) for v in values)):
+                self._fail(f"state.{key}", f"missing or not {n_theta} finite numbers")
+            self.state[key] = np.array(values, dtype=float)
+        constants = self._get("constants", dict)
+        self.constants: dict[str, float] = {}
+        for key in ("Ts", "xv_max", "stroke_min", "stroke_max"):
+            value = constants.get(key)
+            if not _is_real(value) or not math.isfinite(value):
+                self._fail(f"constants.{key}", "missing or not a finite number")
+            self.constants[key] = float(value)
+        bits = self._get("status_bits", dict)
+        if not all(isinstance(b, int) and not isinstance(b, bool) and b > 0 for b in bits.values()):
+            self._fail("status_bits", "not a table of positive integers")
+        self.status_bits: dict[str, int] = bits
+
+    def _get(self, key: str, kind: type) -> Any:
+        if key not in self.data:
+            self._fail(key, "missing")
+        value = self.data[key]
+        if not isinstance(value, kind):
+            self._fail(key, f"expected a {'JSON ' + {dict: 'object', list: 'list', str: 'string'}[kind]}")
+        return value
+
+    def _fail(self, key: str, problem: str) -> None:
+        raise RuntimeBackendError(f"{self.where}: {key + ': ' if key else ''}{problem}")
+
+    def verified(self, build_dir: Path, file: str) -> bytes:
+        """The bytes of `file` of the build, after checking them against the manifest's sha256."""
+        if file not in self.files:
+            raise RuntimeBackendError(f"{self.where}: files: {file} is not listed")
+        path = build_dir / file
+        try:
+            data = path.read_bytes()
+        except OSError as exc:
+            raise RuntimeBackendError(f"{path}: cannot read ({exc.strerror})") from None
+        if hashlib.sha256(data).hexdigest() != self.files[file]:
+            raise RuntimeBackendError(f"{path}: does not match the sha256 in {MANIFEST} (edited after the build?)")
+        return data
+
+
+def read_manifest(build_dir: Path) -> _Manifest:
+    """The checked manifest of a build folder, or a one-line RuntimeBackendError."""
+    path = build_dir / MANIFEST
+    try:
+        data = json.loads(path.read_bytes())
+    except (OSError, ValueError):
+        raise RuntimeBackendError(f"{build_dir}: not an arcgen build (no readable {MANIFEST})") from None
+    return _Manifest(data, str(path))
+
+
+# -- argument checks, the same for every backend --------------------------------------------------
+
+_FAST_REALS = frozenset({float, int, np.float64, np.float32, np.int64, np.int32})
+
+
+def _is_real(value: object) -> bool:
+    """A real number: int, float or a numpy real scalar; not bool, str, None or complex."""
+    if type(value) in _FAST_REALS:
+        return True
+    return (isinstance(value, (Real, np.floating, np.integer))
+            and not isinstance(value, (bool, np.bool_)))
+
+
+def _shape_text(value: object) -> str:
+    if isinstance(value, np.ndarray):
+        return f"an array of shape {value.shape} and dtype {value.dtype}"
+    if isinstance(value, (str, bytes)) or value is None:
+        return f"{type(value).__name__} {value!r:.40}"
+    try:
+        n = len(value)  # type: ignore[arg-type]
+    except TypeError:
+        return f"a {type(value).__name__}"
+    return f"a {type(value).__name__} of {n} value{'s' if n != 1 else ''}"
+
+
+def check_vector(value: object, name: str, size: int) -> tuple[float, ...]:
+    """`value` as a tuple of exactly `size` real numbers (finite or not), or a one-line ValueError."""
+    kind = type(value)
+    if kind is tuple:
+        values = value
+    elif kind is list:
+        values = tuple(value)  # type: ignore[arg-type]
+    elif kind is np.ndarray:
+        values = tuple(value.tolist()) if value.dtype.kind in "fiu" and value.ndim == 1 else ()  # type: ignore[union-attr]
+    elif isinstance(value, (str, bytes)):
+        values = ()
+    else:
+        try:
+            values = tuple(value)  # type: ignore[arg-type]
+        except TypeError:
+            values = ()
+    if len(values) == size and (_FAST_REALS.issuperset(map(type, values)) or all(map(_is_real, values))):
+        return values  # type: ignore[return-value]
+    raise ValueError(f"step: {name} must be {size} real numbers, got {_shape_text(value)}")
+
+
+def check_table(value: object, name: str, size: int) -> np.ndarray:
+    """`value` as a float64 array of shape (N, size) (one row of `size` is N = 1), or a one-line ValueError."""
+    expected = f"step_batch: {name} must be real numbers of shape (N, {size})"
+    if isinstance(value, (str, bytes)) or value is None:
+        raise ValueError(f"{expected}, got {_shape_text(value)}")
+    if not isinstance(value, np.ndarray):
+        try:
+            objects = np.asarray(value, dtype=object)
+        except ValueError:
+            raise ValueError(f"{expected}, got rows of different lengths") from None
+        flat = objects.ravel().tolist()
+        if not set(map(type, flat)) <= _FAST_REALS:
+            for v in flat:
+                if isinstance(v, (list, tuple, np.ndarray)):
+                    raise ValueError(f"{expected}, got rows of different lengths")
+                if not _is_real(v):
+                    raise ValueError(f"{expected}, got a value of type {type(v).__name__}")
+        value = objects.astype(float) if objects.size else np.zeros(objects.shape)
+    elif value.dtype.kind not in "fiu":
+        raise ValueError(f"{expected}, got {_shape_text(value)}")
+    if value.ndim == 1 and value.shape[0] == size:
+        value = value[np.newaxis, :]
+    if value.ndim != 2 or value.shape[1] != size:
+        raise ValueError(f"{expected}, got {_shape_text(value)}")
+    return np.ascontiguousarray(value, dtype=np.float64)
+
+
 class StepFunction:
-    """A generated controller step; `step` for one sample, `step_batch` for many rows at once."""
+    """A generated controller step; `step` for one sample, `step_batch` for many rows at once.
+
+    Both take `(ref, y, theta_hat)`: ref = (x1d, dx1d, ddx1d, dddx1d), y = (x1, x2, P1, P2),
+    theta_hat = θ̂ of this sample (6 values); step_batch takes one row of each per evaluation.
+    """
 
     backend = ""
 
-    def __init__(self, build_dir: Path, manifest: dict) -> None:
+    def __init__(self, build_dir: Path, manifest: _Manifest) -> None:
         self.build_dir = build_dir
-        self.manifest = manifest
-        self.name: str = manifest["name"]
-        state = manifest["state"]
-        self.theta0 = np.array(state["init"], dtype=float)
-        self.theta_min = np.array(state["min"], dtype=float)
-        self.theta_max = np.array(state["max"], dtype=float)
-        constants = manifest["constants"]
-        self.Ts: float = constants["Ts"]
-        self.xv_max: float = constants["xv_max"]
-        self.stroke = (constants["stroke_min"], constants["stroke_max"])
-        self.status_bits: dict[str, int] = manifest["status_bits"]
+        self.manifest = manifest.data
+        self.name: str = manifest.name
+        self.precision = manifest.precision
+        self.sizes = manifest.sizes
+        self.outputs = manifest.outputs
+        self.theta0 = manifest.state["init"]
+        self.theta_min = manifest.state["min"]
+        self.theta_max = manifest.state["max"]
+        self.Ts: float = manifest.constants["Ts"]
+        self.xv_max: float = manifest.constants["xv_max"]
+        self.stroke = (manifest.constants["stroke_min"], manifest.constants["stroke_max"])
+        self.status_bits: dict[str, int] = manifest.status_bits
 
-    def step(self, theta_hat, ref, y) -> StepResult:
+    def _tables(self, ref: object, y: object, theta_hat: object) -> tuple[np.ndarray, ...]:
+        sizes = self.sizes
+        tables = (check_table(ref, "ref", sizes["ref"]), check_table(y, "y", sizes["y"]),
+                  check_table(theta_hat, "theta_hat", sizes["theta_hat"]))
+        rows = [t.shape[0] for t in tables]
+        if len(set(rows)) != 1:
+            raise ValueError(f"step_batch: ref, y and theta_hat must have the same number of rows, "
+                             f"got {rows[0]}, {rows[1]} and {rows[2]}")
+        return tables
+
+    def step(self, ref, y, theta_hat) -> StepResult:
         raise NotImplementedError
 
-    def step_batch(self, theta_hat, ref, y) -> StepResult:
+    def step_batch(self, ref, y, theta_hat) -> StepResult:
         raise NotImplementedError
 
 
 class PythonStep(StepFunction):
     backend = "python"
 
-    def __init__(self, build_dir: Path, manifest: dict) -> None:
+    def __init__(self, build_dir: Path, manifest: _Manifest) -> None:
         super().__init__(build_dir, manifest)
-        path = build_dir / f"{self.name}.py"
-        digest = hashlib.sha256(path.read_bytes()).hexdigest()[:16]
-        spec = importlib.util.spec_from_file_location(f"arcgen_generated_{self.name}_{digest}", path)
-        module = importlib.util.module_from_spec(spec)
-        spec.loader.exec_module(module)
+        file = f"{self.name}.py"
+        source = manifest.verified(build_dir, file)
+        digest = hashlib.sha256(source).hexdigest()[:16]
+        module = types.ModuleType(f"arcgen_generated_{self.name}_{digest}")
+        module.__file__ = str(build_dir / file)
+        try:
+            exec(compile(source, module.__file__, "exec"), module.__dict__)  # the verified bytes
+        except Exception as exc:  # noqa: BLE001 - any failure of a generated module is one line
+            raise RuntimeBackendError(f"{build_dir / file}: cannot be loaded ({type(exc).__name__}: {exc})") from None
         self.module = module
+        self._index = [manifest.outputs.index(o) for o in RESULT_OUTPUTS]
 
-    def step(self, theta_hat, ref, y) -> StepResult:
-        *outputs, theta_next, status = self.module.step(tuple(ref), tuple(y), tuple(theta_hat))
-        return StepResult(*outputs, np.array(theta_next, dtype=float), status)
+    def step(self, ref, y, theta_hat) -> StepResult:
+        sizes = self.sizes
+        r = self.module.step(check_vector(ref, "ref", sizes["ref"]), check_vector(y, "y", sizes["y"]),
+                             check_vector(theta_hat, "theta_hat", sizes["theta_hat"]))
+        return StepResult._make((*[r[i] for i in self._index], np.array(r[-2], dtype=float), r[-1]))
 
-    def step_batch(self, theta_hat, ref, y) -> StepResult:
-        *outputs, theta_next, status = self.module.step_batch(
-            np.atleast_2d(ref), np.atleast_2d(y), np.atleast_2d(theta_hat))
-        return StepResult(*outputs, theta_next, status)
+    def step_batch(self, ref, y, theta_hat) -> StepResult:
+        *outputs, theta_next, status = self.module.step_batch(*self._tables(ref, y, theta_hat))
+        return StepResult(*(outputs[i] for i in self._index), theta_next, status)
 
 
 class CStep(StepFunction):
     backend = "c"
 
-    def __init__(self, build_dir: Path, manifest: dict) -> None:
+    def __init__(self, build_dir: Path, manifest: _Manifest) -> None:
         super().__init__(build_dir, manifest)
-        self.dtype = np.float32 if manifest["precision"] == "float" else np.float64
-        self.n_out = len(manifest["outputs"])
-        self.library_path = compile_library(build_dir, manifest)
-        library = ctypes.CDLL(str(self.library_path))
-        self._batch = getattr(library, f"{self.name}_batch")
+        name = self.name
+        header = manifest.verified(build_dir, f"{name}.h").decode("utf-8", "replace")
+        source = manifest.verified(build_dir, f"{name}.c").decode("utf-8", "replace")
+        real = re.search(rf"^typedef (double|float) {name}_real;$", header, re.M)
+        if real is None:
+            raise RuntimeBackendError(f"{build_dir / (name + '.h')}: no 'typedef double|float {name}_real;'")
+        if real.group(1) != manifest.precision:
+            raise RuntimeBackendError(f"{build_dir / MANIFEST}: precision: {manifest.precision!r} but "
+                                      f"{name}.h declares {real.group(1)}")
+        diag = re.search(rf"typedef struct \{{\s*{name}_real ([a-z0-9_, ]+);\s*\}} {name}_diag;", header)
+        fields = [f.strip() for f in diag.group(1).split(",")] if diag else []
+        if sorted(fields) != sorted(manifest.outputs[1:]):
+            raise RuntimeBackendError(f"{build_dir / (name + '.h')}: {name}_diag does not hold the outputs "
+                                      f"{', '.join(manifest.outputs[1:])}")
+        self.dtype = np.float32 if manifest.precision == "float" else np.float64
+        ctype = ctypes.c_float if manifest.precision == "float" else ctypes.c_double
+        sources = {f"{name}.c": source, f"{name}.h": header, f"{name}_batch.c": _batch_source(manifest)}
+        library, self.library_path = load_library(name, sources)
+        # The scalar entry point, on preallocated buffers; PyDLL: a 100 ns call keeps the GIL.
+        scalar = ctypes.PyDLL(library._name, handle=library._handle)
+        # One buffer: ref | y | state (theta_hat in, theta_next out) | xv | diag, filled and read
+        # with one slice each.
+        n_in = self.sizes["ref"] + self.sizes["y"]
+        n_theta = self.sizes["theta_hat"]
+        self._buffer = (ctype * (n_in + n_theta + 1 + len(fields)))()
+        self._n_in, self._n_theta = n_in, n_theta
+        size = ctypes.sizeof(ctype)
+        offsets = (n_in, 0, self.sizes["ref"], n_in + n_theta, n_in + n_theta + 1)  # state, ref, y, xv, diag
+        self._step = getattr(scalar, f"{name}_step")  # (state*, ref*, y*, xv*, diag*) -> int
+        self._step.restype = ctypes.c_int  # no argtypes: the byref arguments below are all it gets
+        self._lock = threading.Lock()
+        self._args = tuple(ctypes.byref(self._buffer, k * size) for k in offsets)
+        self._diag_index = [fields.index(o) for o in RESULT_OUTPUTS[1:]]
+        self._batch = getattr(library, f"{name}_batch")
         self._batch.restype = ctypes.c_int
         self._batch.argtypes = [ctypes.c_int] + [ctypes.c_void_p] * 5
+        self._out_index = [manifest.outputs.index(o) for o in RESULT_OUTPUTS]
 
-    def step(self, theta_hat, ref, y) -> StepResult:
-        result = self.step_batch([theta_hat], [ref], [y])
-        return StepResult(*(float(v[0]) for v in result[:7]), result.theta_next[0], int(result.status[0]))
+    def step(self, ref, y, theta_hat) -> StepResult:
+        sizes, buffer = self.sizes, self._buffer
+        values = (check_vector(ref, "ref", sizes["ref"]) + check_vector(y, "y", sizes["y"])
+                  + check_vector(theta_hat, "theta_hat", sizes["theta_hat"]))
+        n_in, n_theta = self._n_in, self._n_theta
+        with self._lock:  # the buffer is this object's: one call at a time
+            buffer[:n_in + n_theta] = values
+            status = self._step(*self._args)
+            out = buffer[n_in:]
+        diag = out[n_theta + 1:]
+        return StepResult._make((out[n_theta], *[diag[i] for i in self._diag_index],
+                                 np.array(out[:n_theta], dtype=np.float64), status))
 
-    def step_batch(self, theta_hat, ref, y) -> StepResult:
-        ref = np.ascontiguousarray(np.atleast_2d(ref), dtype=self.dtype)
-        y = np.ascontiguousarray(np.atleast_2d(y), dtype=self.dtype)
-        theta = np.array(np.atleast_2d(theta_hat), dtype=self.dtype, order="C")
+    def step_batch(self, ref, y, theta_hat) -> StepResult:
+        ref, y, theta = self._tables(ref, y, theta_hat)
+        ref, y = np.ascontiguousarray(ref, dtype=self.dtype), np.ascontiguousarray(y, dtype=self.dtype)
+        theta = np.array(theta, dtype=self.dtype, order="C")  # written in place: theta_next
         n = ref.shape[0]
-        if ref.shape != (n, 4) or y.shape != (n, 4) or theta.shape != (n, len(self.theta0)):
-            raise ValueError("step_batch needs ref (N, 4), y (N, 4) and theta_hat (N, 6)")
-        out = np.empty((n, self.n_out), dtype=self.dtype)
+        out = np.empty((n, len(self.outputs)), dtype=self.dtype)
         status = np.empty(n, dtype=np.intc)
-        self._batch(n, ref.ctypes.data, y.ctypes.data, theta.ctypes.data, out.ctypes.data, status.ctypes.data)
-        outputs = out.astype(float).T
-        return StepResult(*outputs, theta.astype(float), status.astype(np.int64))
+        if n:
+            self._batch(n, ref.ctypes.data, y.ctypes.data, theta.ctypes.data, out.ctypes.data,
+                        status.ctypes.data)
+        columns = out.astype(np.float64, copy=False).T
+        return StepResult(*(columns[i] for i in self._out_index), theta.astype(np.float64, copy=False),
+                          status.astype(np.int64))
+
+
+def _batch_source(manifest: _Manifest) -> str:
+    return render("c/batch.c.j2", {"name": manifest.name, "n_theta": manifest.sizes["theta_hat"],
+                                   "outputs": manifest.outputs, "template": "c/batch.c.j2"})
+
+
+# -- the compile cache ---------------------------------------------------------------------------
 
 
 def cache_dir() -> Path:
@@ -137,39 +391,126 @@ def compiler() -> list[str]:
     return command
 
 
-def compile_library(build_dir: Path, manifest: dict) -> Path:
-    """The shared library of a C build, compiled once per content hash."""
-    name = manifest["name"]
-    sources = {f"{name}.c": (build_dir / f"{name}.c").read_text(), f"{name}.h": (build_dir / f"{name}.h").read_text()}
-    sources[f"{name}_batch.c"] = render("c/batch.c.j2", {"name": name, "n_theta": len(manifest["state"]["init"]),
-                                                         "outputs": manifest["outputs"],
-                                                         "template": "c/batch.c.j2"})
+def _check_owned(st: os.stat_result, path: Path, what: str) -> None:
+    if hasattr(os, "geteuid") and st.st_uid != os.geteuid():
+        raise RuntimeBackendError(f"{path}: {what} owned by another user (uid {st.st_uid}); refusing to use it")
+    if st.st_mode & 0o022:
+        raise RuntimeBackendError(f"{path}: {what} is group- or world-writable; refusing to use it")
+
+
+def private_cache_dir() -> Path:
+    """The cache folder: created 0700, refused when it is a link, another user's or writable by others."""
+    path = cache_dir()
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        try:
+            os.mkdir(path, 0o700)
+        except FileExistsError:
+            pass
+        st = os.lstat(path)
+    except OSError as exc:
+        raise RuntimeBackendError(f"{path}: cannot create the compile cache ({exc.strerror})") from None
+    if stat.S_ISLNK(st.st_mode):
+        raise RuntimeBackendError(f"{path}: the compile cache is a symbolic link; refusing to use it")
+    if not stat.S_ISDIR(st.st_mode):
+        raise RuntimeBackendError(f"{path}: the compile cache is not a folder")
+    _check_owned(st, path, "the compile cache")
+    if stat.S_IMODE(st.st_mode) != 0o700:
+        os.chmod(path, 0o700)
+    return path
+
+
+def _read_entry(path: Path) -> tuple[int, bytes] | None:
+    """(an open descriptor, its bytes) of a cache entry, None if absent; links and foreign files refused."""
+    try:
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_CLOEXEC", 0))
+    except FileNotFoundError:
+        return None
+    except OSError as exc:
+        if exc.errno == errno.ELOOP or os.path.islink(path):
+            raise RuntimeBackendError(f"{path}: a cache entry is a symbolic link; refusing to use it") from None
+        raise RuntimeBackendError(f"{path}: cannot read the cache entry ({exc.strerror})") from None
+    try:
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode):
+            raise RuntimeBackendError(f"{path}: a cache entry is not a regular file; refusing to use it")
+        _check_owned(st, path, "a cache entry")
+        chunks = []
+        while chunk := os.read(fd, 1 << 20):
+            chunks.append(chunk)
+        return fd, b"".join(chunks)
+    except BaseException:
+        os.close(fd)
+        raise
+
+
+def load_library(name: str, sources: dict[str, str]) -> tuple[ctypes.CDLL, Path]:
+    """The shared library of a C build's sources, compiled once per content hash and verified."""
     cc = compiler()
     key = hashlib.sha256(json.dumps([cc, C_FLAGS, sorted(sources.items())]).encode()).hexdigest()[:20]
-    library = cache_dir() / f"lib{name}-{key}.so"
-    if library.exists():
-        return library
-    library.parent.mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryDirectory(prefix="arcgen-cc-") as tmp:
+    cache = private_cache_dir()
+    library, digest_file = cache / f"lib{name}-{key}.so", cache / f"lib{name}-{key}.sha256"
+    for attempt in range(2):
+        entry = _read_entry(library)
+        if entry is not None:
+            fd, data = entry
+            try:
+                stored = _read_entry(digest_file)
+                if stored is not None:
+                    os.close(stored[0])
+                if stored is not None and data and stored[1].decode("ascii", "replace").strip() == hashlib.sha256(data).hexdigest():
+                    return _dlopen(fd, library), library
+            finally:
+                os.close(fd)
+        if attempt == 0:
+            _compile(cc, name, sources, cache, library, digest_file)
+    raise RuntimeBackendError(f"{library}: the compiled library does not match its sha256 after compiling")
+
+
+# Libraries dlopen'ed through /proc/self/fd/N, by (device, inode): their descriptors stay open, as
+# glibc knows a loaded library by that name and a reused number would alias a different file.
+_LOADED: dict[tuple[int, int], tuple[int, ctypes.CDLL]] = {}
+
+
+def _dlopen(fd: int, library: Path) -> ctypes.CDLL:
+    """dlopen the verified descriptor itself (Linux), so the bytes checked are the bytes loaded."""
+    st = os.fstat(fd)
+    if (st.st_dev, st.st_ino) in _LOADED:
+        return _LOADED[st.st_dev, st.st_ino][1]
+    linux = sys.platform.startswith("linux") and os.path.isdir("/proc/self/fd")
+    keep = os.dup(fd) if linux else -1
+    try:
+        handle = ctypes.CDLL(f"/proc/self/fd/{keep}" if linux else str(library))
+    except OSError as exc:
+        if keep >= 0:
+            os.close(keep)
+        raise RuntimeBackendError(f"{library}: cannot be loaded ({str(exc).splitlines()[0]})") from None
+    _LOADED[st.st_dev, st.st_ino] = keep, handle
+    return handle
+
+
+def _compile(cc: list[str], name: str, sources: dict[str, str], cache: Path, library: Path, digest_file: Path) -> None:
+    with tempfile.TemporaryDirectory(prefix=".arcgen-cc-", dir=cache) as tmp:
         for file, text in sources.items():
             Path(tmp, file).write_text(text)
         output = Path(tmp, library.name)
-        command = [*cc, *C_FLAGS, "-o", str(output), f"{tmp}/{name}.c", f"{tmp}/{name}_batch.c", "-lm"]
-        result = subprocess.run(command, capture_output=True, text=True)
+        command = [*cc, *C_FLAGS, "-o", library.name, f"{name}.c", f"{name}_batch.c", "-lm"]
+        result = subprocess.run(command, capture_output=True, text=True, cwd=tmp)
         if result.returncode != 0:
             first = (result.stderr.strip().splitlines() or ["(no message)"])[0]
             raise RuntimeBackendError(f"compiling {name}.c failed: {first}")
+        os.chmod(output, 0o700)
+        digest = Path(tmp, digest_file.name)
+        digest.write_text(hashlib.sha256(output.read_bytes()).hexdigest() + "\n")
+        os.chmod(digest, 0o600)
         os.replace(output, library)  # atomic: a concurrent loader sees the whole library or none
-    return library
+        os.replace(digest, digest_file)
 
 
 def load(build_dir: str | Path, backend: str = "python") -> StepFunction:
-    """The step function of a build directory (as written by `arcgen build`)."""
+    """The step function of a build directory (as written by `arcgen build`), checked against its manifest."""
     build_dir = Path(build_dir)
     if backend not in BACKENDS:
         raise RuntimeBackendError(f"unknown backend {backend!r} (use one of {', '.join(BACKENDS)})")
-    try:
-        manifest = json.loads((build_dir / MANIFEST).read_text())
-    except (OSError, ValueError):
-        raise RuntimeBackendError(f"{build_dir}: not an arcgen build (no readable {MANIFEST})") from None
+    manifest = read_manifest(build_dir)
     return PythonStep(build_dir, manifest) if backend == "python" else CStep(build_dir, manifest)

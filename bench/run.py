@@ -321,6 +321,31 @@ class ModelBench:
         self.row["step_batch steps/s"] = BATCH_ROWS / best_of(vectorised, BATCH_ROUNDS)
 
 
+    def time_runtime(self) -> None:
+        """`arcgen.load(...)`: µs per scalar `step` (validation and the result included) and rows/s of
+        `step_batch`, for both backends, on the same points."""
+        rows = [(tuple(p[:4]), tuple(p[4:8]), tuple(p[8:])) for p in self.points[:PY_POINTS].tolist()]
+        reps = math.ceil(BATCH_ROWS / N_POINTS)
+        batch = np.tile(self.points, (reps, 1))[:BATCH_ROWS]
+        ref, y, th = batch[:, :4].copy(), batch[:, 4:8].copy(), batch[:, 8:].copy()
+        for backend in ("python", "c"):
+            function = load(self.gen_double, backend)
+
+            def scalar() -> float:
+                t0 = time.perf_counter()
+                for r, m, t in rows:
+                    function.step(r, m, t)
+                return (time.perf_counter() - t0) / len(rows)
+
+            def vectorised() -> float:
+                t0 = time.perf_counter()
+                function.step_batch(ref, y, th)
+                return time.perf_counter() - t0
+
+            self.row[f"load({backend}).step us/call"] = best_of(scalar, PY_ROUNDS) * 1e6
+            self.row[f"load({backend}).step_batch rows/s"] = BATCH_ROWS / best_of(vectorised, BATCH_ROUNDS)
+
+
 SECTIONS: list[tuple[str, list[str]]] = [
     ("build (arcgen.build.generate in a fresh interpreter; cc -O2 -c of the generated step)",
      ["derive s", "cse s", "render s", "compile s", "ops before CSE", "ops after CSE",
@@ -332,6 +357,10 @@ SECTIONS: list[tuple[str, list[str]]] = [
         for label in FLAG_SETS
     ),
     ("Python (generated module, called directly)", ["python us/step", "step_batch steps/s"]),
+    (f"arcgen.load(build, backend): scalar step (median of {PY_ROUNDS} x {PY_POINTS} calls), "
+     f"step_batch of {BATCH_ROWS} rows",
+     [*(f"load({b}).step us/call" for b in ("python", "c")),
+      *(f"load({b}).step_batch rows/s" for b in ("python", "c"))]),
     ("agreement with the generated double step over all points (xv, status bits)",
      [*(f"{i} max|dxv| V" for i in IMPLS[1:]), *(f"{i} status diffs" for i in IMPLS[1:])]),
 ]
@@ -373,6 +402,7 @@ def main() -> None:
         bench.build_all()
         bench.time_c()
         bench.time_python()
+        bench.time_runtime()
         benches.append(bench)
     print_table(benches)
 

@@ -44,7 +44,7 @@ def test_fuzzed_steps_stay_finite_and_bounded(steps, name: str, backend: str) ->
     @FUZZ
     @given(ROW)
     def run(row: list[float]) -> None:
-        result = step.step(row[8:], row[:4], row[4:8])
+        result = step.step(row[:4], row[4:8], row[8:])
         check_invariants(step, row, result.xv, list(result[:7]), result.theta_next, result.status)
 
     run()
@@ -58,7 +58,7 @@ def test_fuzzed_batches_stay_finite_and_bounded(steps, backend: str) -> None:
     @given(st.lists(ROW, min_size=1, max_size=20))
     def run(rows: list[list[float]]) -> None:
         table = np.array(rows)
-        result = step.step_batch(table[:, 8:], table[:, :4], table[:, 4:8])
+        result = step.step_batch(table[:, :4], table[:, 4:8], table[:, 8:])
         for i, row in enumerate(rows):
             check_invariants(step, row, result.xv[i], [v[i] for v in result[:7]], result.theta_next[i],
                              int(result.status[i]))
@@ -70,7 +70,7 @@ def test_a_nonfinite_theta_entry_restarts_from_theta0(steps) -> None:
     step = steps("theorem_model", "c")
     theta = step.theta0.copy()
     theta[0], theta[4] = math.nan, math.inf
-    result = step.step(theta, [0.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1e6, 1e6])
+    result = step.step([0.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1e6, 1e6], theta)
     assert result.status == 1 and result.xv == 0.0
     assert result.theta_next[0] == step.theta0[0] and result.theta_next[4] == step.theta0[4]
     assert np.array_equal(result.theta_next[[1, 2, 3, 5]], step.theta0[[1, 2, 3, 5]])

@@ -217,8 +217,8 @@ def test_si_and_other_units_give_step_functions_that_agree_to_1e_12(
     monkeypatch.setenv("ARCGEN_CACHE_DIR", str(tmp_path_factory.getbasetemp() / "units-cache"))
     points = random_points(CONFIGS[name](), 300, seed=7)
     ref, y, theta = (np.array([p[i] for p in points], dtype=float) for i in range(3))
-    a = arcgen.load(spellings[name, False].build_dir, backend=backend).step_batch(theta, ref, y)
-    b = arcgen.load(spellings[name, True].build_dir, backend=backend).step_batch(theta, ref, y)
+    a = arcgen.load(spellings[name, False].build_dir, backend=backend).step_batch(ref, y, theta)
+    b = arcgen.load(spellings[name, True].build_dir, backend=backend).step_batch(ref, y, theta)
     np.testing.assert_array_equal(a.status, b.status)
     for field, x, z in zip(a._fields, a, b):
         x, z = np.asarray(x, dtype=float), np.asarray(z, dtype=float)

@@ -45,7 +45,7 @@ class AdaptiveController:
 
     def command(self, ref: np.ndarray, y: np.ndarray) -> np.ndarray:
         self.theta = self.next_theta
-        result = self.step_function.step_batch(self.theta, ref, y)
+        result = self.step_function.step_batch(ref, y, self.theta)
         self.next_theta = np.asarray(result.theta_next, dtype=float)
         self.status = self.status | np.asarray(result.status, dtype=int)
         self.last = result
