@@ -85,7 +85,7 @@ def test_controller_fmu_driven_by_simulate_fmu_equals_the_direct_c_call_bit_for_
     theta = step.theta0
     expected, got = [], []
     for k, row in enumerate(rows):
-        r = step.step(theta, row[:4], row[4:])
+        r = step.step(row[:4], row[4:], theta)
         theta = r.theta_next
         expected.append((_bits(r.xv), r.status, *(_bits(v) for v in theta)))
         got.append((_bits(result["xv"][k + 1]), int(result["status"][k + 1]),
@@ -105,7 +105,7 @@ def test_theta0_is_a_parameter_that_sets_the_initial_estimate(spec, fmus) -> Non
                           output_interval=step.Ts, input=_table(rows, step.Ts), output=["xv", "theta1"],
                           start_values={"theta1_0": float(theta0[0])})
     assert result["theta1"][0] == theta0[0]
-    r = step.step(theta0, rows[0, :4], rows[0, 4:])
+    r = step.step(rows[0, :4], rows[0, 4:], theta0)
     assert _bits(result["xv"][1]) == _bits(r.xv) and _bits(result["theta1"][1]) == _bits(r.theta_next[0])
 
 

@@ -96,7 +96,7 @@ def direct_loop(controller: Path, plant_folder: Path, tmp: Path) -> list[tuple]:
     for k in range(STEPS):
         t = k * step.Ts
         y = list(plant.state)[:4]
-        r = step.step(theta, reference(t), y)
+        r = step.step(reference(t), y, theta)
         theta = r.theta_next
         plant.step(r.xv, step.Ts)
         log.append((r.xv, r.status, *theta, *plant.state))
