@@ -39,7 +39,6 @@ import numpy as np
 
 from arcgen.build import MANIFEST
 from arcgen.model import NAME_PATTERN
-from arcgen.render import render
 
 BACKENDS = ("python", "c")
 C_FLAGS = ("-std=c99", "-O2", "-fPIC", "-shared")
@@ -88,6 +87,16 @@ class _Manifest:
             if not isinstance(digest, str) or not SHA256.match(digest):
                 self._fail(f"files.{file}", "not a sha256 in hex")
         self.files: dict[str, str] = files
+        backends = self._get("backends", dict)
+        self.backend_files: dict[str, list[str]] = {}
+        for backend, entry in backends.items():
+            listed = entry.get("files") if isinstance(entry, dict) else None
+            if not isinstance(listed, list) or not all(isinstance(f, str) and f in files for f in listed):
+                self._fail(f"backends.{backend}.files", "not a list of files the manifest lists")
+            bad = next((f for f in listed if "/" in f or "\\" in f or f.startswith(".")), None)
+            if bad is not None:
+                self._fail(f"backends.{backend}.files", f"{bad[:60]!r} is not a plain file name")
+            self.backend_files[backend] = listed
         inputs = self._get("inputs", dict)
         self.sizes: dict[str, int] = {}
         self.entries: dict[str, tuple[str, ...]] = {}
@@ -132,6 +141,16 @@ class _Manifest:
 
     def _fail(self, key: str, problem: str) -> None:
         raise RuntimeBackendError(f"{self.where}: {key + ': ' if key else ''}{problem}")
+
+    def files_of(self, backend: str, required: tuple[str, ...]) -> list[str]:
+        """The files of `backend` (backends.<backend>.files), which must include `required`."""
+        if backend not in self.backend_files:
+            self._fail(f"backends.{backend}", "missing: the build has no files for this backend")
+        listed = self.backend_files[backend]
+        for file in required:
+            if file not in listed:
+                self._fail(f"backends.{backend}.files", f"{file} is not listed")
+        return listed
 
     def verified(self, build_dir: Path, file: str) -> bytes:
         """The bytes of `file` of the build, after checking them against the manifest's sha256."""
@@ -277,6 +296,7 @@ class PythonStep(StepFunction):
     def __init__(self, build_dir: Path, manifest: _Manifest) -> None:
         super().__init__(build_dir, manifest)
         file = f"{self.name}.py"
+        manifest.files_of("python", (file,))
         source = manifest.verified(build_dir, file)
         digest = hashlib.sha256(source).hexdigest()[:16]
         module = types.ModuleType(f"arcgen_generated_{self.name}_{digest}")
@@ -305,8 +325,9 @@ class CStep(StepFunction):
     def __init__(self, build_dir: Path, manifest: _Manifest) -> None:
         super().__init__(build_dir, manifest)
         name = self.name
-        header = manifest.verified(build_dir, f"{name}.h").decode("utf-8", "replace")
-        source = manifest.verified(build_dir, f"{name}.c").decode("utf-8", "replace")
+        files = manifest.files_of("c", (f"{name}.h", f"{name}.c", f"{name}_batch.c"))
+        sources = {f: manifest.verified(build_dir, f).decode("utf-8", "replace") for f in files}
+        header = sources[f"{name}.h"]
         real = re.search(rf"^typedef (double|float) {name}_real;$", header, re.M)
         if real is None:
             raise RuntimeBackendError(f"{build_dir / (name + '.h')}: no 'typedef double|float {name}_real;'")
@@ -320,7 +341,6 @@ class CStep(StepFunction):
                                       f"{', '.join(manifest.outputs[1:])}")
         self.dtype = np.float32 if manifest.precision == "float" else np.float64
         ctype = ctypes.c_float if manifest.precision == "float" else ctypes.c_double
-        sources = {f"{name}.c": source, f"{name}.h": header, f"{name}_batch.c": _batch_source(manifest)}
         library, self.library_path = load_library(name, sources)
         # The scalar entry point, on preallocated buffers; PyDLL: a 100 ns call keeps the GIL.
         scalar = ctypes.PyDLL(library._name, handle=library._handle)
@@ -368,11 +388,6 @@ class CStep(StepFunction):
         columns = out.astype(np.float64, copy=False).T
         return StepResult(*(columns[i] for i in self._out_index), theta.astype(np.float64, copy=False),
                           status.astype(np.int64))
-
-
-def _batch_source(manifest: _Manifest) -> str:
-    return render("c/batch.c.j2", {"name": manifest.name, "n_theta": manifest.sizes["theta_hat"],
-                                   "outputs": manifest.outputs, "template": "c/batch.c.j2"})
 
 
 # -- the compile cache ---------------------------------------------------------------------------
@@ -494,7 +509,7 @@ def _compile(cc: list[str], name: str, sources: dict[str, str], cache: Path, lib
         for file, text in sources.items():
             Path(tmp, file).write_text(text)
         output = Path(tmp, library.name)
-        command = [*cc, *C_FLAGS, "-o", library.name, f"{name}.c", f"{name}_batch.c", "-lm"]
+        command = [*cc, *C_FLAGS, "-o", library.name, *sorted(f for f in sources if f.endswith(".c")), "-lm"]
         result = subprocess.run(command, capture_output=True, text=True, cwd=tmp)
         if result.returncode != 0:
             first = (result.stderr.strip().splitlines() or ["(no message)"])[0]

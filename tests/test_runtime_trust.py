@@ -172,7 +172,7 @@ def test_a_manifest_name_that_is_not_a_c_identifier_is_refused(build_copy: Path,
         refused(build_copy, backend, "name: ")
 
 
-@pytest.mark.parametrize("key", ["state", "name", "files", "precision", "inputs", "outputs", "constants",
+@pytest.mark.parametrize("key", ["state", "name", "files", "backends", "precision", "inputs", "outputs", "constants",
                                  "status_bits"])
 def test_a_manifest_missing_a_key_is_one_line_naming_it(build_copy: Path, key: str, capsys, tmp_path: Path) -> None:
     edit_manifest(build_copy, **{key: None})
