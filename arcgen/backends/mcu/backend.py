@@ -109,7 +109,7 @@ def host_results(build_dir: Path, rows: np.ndarray) -> list[str]:
     theta = step.theta0
     lines = []
     for row in rows:
-        r = step.step(theta, row[:4], row[4:])
+        r = step.step(row[:4], row[4:], theta)
         theta = r.theta_next
         lines.append(" ".join([float_bits([r.xv])[0][2:], str(r.status), *(b[2:] for b in float_bits(theta))]))
     return lines
