@@ -14,6 +14,7 @@ from arcgen.identify.cli import add_parser as add_identify_parser
 from arcgen.model import ModelError, load_model
 from arcgen.plantgen import add_parser as add_plant_parser
 from arcgen.sim.cli import add_parser as add_sim_parser
+from arcgen.sweep.cli import add_parser as add_sweep_parser
 
 REF_COLUMNS = ("x1d", "dx1d", "ddx1d", "dddx1d")
 Y_COLUMNS = ("x1", "x2", "P1", "P2")
@@ -69,6 +70,7 @@ def _parser() -> argparse.ArgumentParser:
     ev.set_defaults(func=_eval)
 
     add_sim_parser(sub)
+    add_sweep_parser(sub)
     add_plant_parser(sub)
     add_identify_parser(sub)
     return parser

@@ -1,0 +1,175 @@
+"""One batch of draws as one vectorised simulation: the unit of work of a Dask task.
+
+A `BatchTask` holds everything a worker needs (the model, the experiments, the draws, the
+controllers, the base rig); `run_batch` builds the generated controllers once per worker
+process, simulates every draw × experiment × controller of the batch together (one `Plant`
+batch; each controller steps all its rows at once with `step_batch`), and returns one
+`RunRecord` per run and the error traces of the batch's worst runs of each controller.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import tempfile
+import threading
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+import arcgen
+from arcgen.build import build
+from arcgen.model import ModelSpec, PlantParams
+from arcgen.sim.closed_loop import Run
+from arcgen.sim.controllers import AdaptiveController, Controller, drc_variant
+from arcgen.sim.experiments import FINAL_WINDOW, Experiment
+from arcgen.sim.pid import PIVF, PIVFGains
+from arcgen.sim.plant import PlantConfig
+from arcgen.sim.sensors import SensorConfig
+from arcgen.sweep.draws import Draw
+from arcgen.sweep.loop import RunOutcome, run_loop
+from arcgen.sweep.rig import true_rig
+
+CONTROLLERS = ("ARC", "DRC", "PID")
+METRICS = ("rms_error_mm", "max_abs_error_mm", "final_error_mm", "saturated_fraction", "diverged", "status_bits")
+
+
+@dataclass(frozen=True)
+class BatchTask:
+    """Draws to simulate; each experiment's `seed` is an offset added to the draw's noise seed."""
+
+    spec: ModelSpec
+    experiments: tuple[Experiment, ...]
+    draws: tuple[Draw, ...]
+    controllers: tuple[str, ...]
+    backend: str
+    base_plant: PlantConfig
+    sensors: SensorConfig
+    pid_gains: PIVFGains | None
+    worst_per_controller: int = 3
+    trace_every: int = 5
+
+
+@dataclass(frozen=True)
+class RunRecord:
+    """One row of runs.csv: draw, experiment, controller, the drawn values and the metrics."""
+
+    draw: int
+    experiment: str
+    controller: str
+    values: tuple[tuple[str, float], ...]
+    metrics: tuple[tuple[str, float], ...]
+
+    def metric(self, name: str) -> float:
+        return dict(self.metrics)[name]
+
+
+@dataclass(frozen=True)
+class Trace:
+    """The error of one run [m], every `every`-th sample of period dt (float32)."""
+
+    record: RunRecord
+    dt: float
+    every: int
+    error: np.ndarray
+
+
+@dataclass(frozen=True)
+class BatchResult:
+    records: tuple[RunRecord, ...]
+    traces: tuple[Trace, ...]
+
+
+def badness(record: RunRecord) -> tuple[float, float, int]:
+    """Sort key of the worst runs (greatest worst): diverged first, then by RMS error; of equals,
+    the lower draw."""
+    return (record.metric("diverged"), record.metric("rms_error_mm"), -record.draw)
+
+
+def outcome_metrics(outcome: RunOutcome, dt: float) -> dict[str, float]:
+    """The metrics of runs.csv, by the formulas of `arcgen.sim.experiments.run_metrics` (mm)."""
+    e = outcome.error
+    window = max(1, round(FINAL_WINDOW / dt))
+    return {
+        "rms_error_mm": float(np.sqrt(np.mean(e**2)) * 1e3),
+        "max_abs_error_mm": float(np.max(np.abs(e)) * 1e3),
+        "final_error_mm": float(abs(np.mean(e[-window:])) * 1e3),
+        "saturated_fraction": float(np.mean(outcome.saturated)),
+        "diverged": float(outcome.diverged),
+        "status_bits": float(outcome.status),
+    }
+
+
+_steps: dict[tuple[str, str], arcgen.StepFunction] = {}
+_lock = threading.Lock()
+_build_root: list[Path] = []
+
+
+def spec_digest(spec: ModelSpec) -> str:
+    return hashlib.sha256(repr(spec).encode()).hexdigest()[:16]
+
+
+def step_function(spec: ModelSpec, backend: str) -> arcgen.StepFunction:
+    """The generated step of `spec`, built once per process into a private folder."""
+    key = (spec_digest(spec), backend)
+    with _lock:
+        if key not in _steps:
+            if not _build_root:
+                _build_root.append(Path(tempfile.mkdtemp(prefix="arcgen-sweep-")))
+            result = build(spec, _build_root[0] / key[0])
+            _steps[key] = arcgen.load(result.path, backend=backend)
+        return _steps[key]
+
+
+def make_controller(task: BatchTask, name: str, n: int) -> Controller:
+    """A controller of `n` rows: ARC (the model), DRC (its Γ = 0 variant) or PID (frozen gains)."""
+    if name == "ARC":
+        return AdaptiveController(step_function(task.spec, task.backend))
+    if name == "DRC":
+        return AdaptiveController(step_function(drc_variant(task.spec), task.backend))
+    if name == "PID" and task.pid_gains is not None:
+        return PIVF([task.pid_gains] * n, task.spec.controller.Ts, task.spec.controller.xv_max)
+    raise ValueError(f"unknown controller {name!r}")
+
+
+def run_batch(task: BatchTask) -> BatchResult:
+    """Simulate the task's runs (module docstring); records in draw, experiment, controller order."""
+    ts = task.spec.controller.Ts
+    keyed: list[tuple[RunRecord, Run, PlantParams]] = []
+    for d in task.draws:
+        values = d.as_dict()
+        for e in task.experiments:
+            plant, geometry = true_rig(task.base_plant, task.spec.plant, values, e.mass)
+            for name in task.controllers:
+                record = RunRecord(d.index, e.name, name, d.values, ())
+                keyed.append((record, Run(e.name, name, e.trajectory, plant, d.noise_seed + e.seed), geometry))
+    by_geometry: dict[PlantParams, list[int]] = {}
+    for i, (_, _, geometry) in enumerate(keyed):
+        by_geometry.setdefault(geometry, []).append(i)
+    outcomes: list[RunOutcome | None] = [None] * len(keyed)
+    for geometry, indices in by_geometry.items():
+        runs = [keyed[i][1] for i in indices]
+        counts = {name: sum(r.controller == name for r in runs) for name in task.controllers}
+        controllers = {name: make_controller(task, name, n) for name, n in counts.items() if n}
+        for i, outcome in zip(indices, run_loop(runs, controllers, geometry, task.sensors, ts,
+                                                task.spec.controller.xv_max)):
+            outcomes[i] = outcome
+    records = []
+    for (record, _, _), outcome in zip(keyed, outcomes):
+        metrics = tuple(outcome_metrics(outcome, ts).items())
+        records.append(RunRecord(record.draw, record.experiment, record.controller, record.values, metrics))
+    return BatchResult(tuple(records), worst_traces(records, outcomes, task, ts))
+
+
+def worst_traces(records: Sequence[RunRecord], outcomes: Sequence[RunOutcome], task: BatchTask,
+                 dt: float) -> tuple[Trace, ...]:
+    """The error traces of the `worst_per_controller` worst runs of each controller."""
+    traces = []
+    for name in task.controllers:
+        mine = [i for i, r in enumerate(records) if r.controller == name]
+        mine.sort(key=lambda i: badness(records[i]), reverse=True)
+        for i in mine[: task.worst_per_controller]:
+            error = outcomes[i].error[:: task.trace_every].astype(np.float32)
+            traces.append(Trace(records[i], dt, task.trace_every, error))
+    return tuple(traces)

@@ -1,0 +1,149 @@
+"""`arcgen sweep` and `arcgen tune`: Monte-Carlo robustness of the simulated rig on Dask."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import sys
+import tempfile
+from collections.abc import Callable
+from pathlib import Path
+
+from arcgen.model import load_model
+from arcgen.sweep.distributions import KINDS
+from arcgen.sweep.draws import VaryError, draw, parse_varies
+from arcgen.sweep.execute import SCHEDULERS, Executor, SchedulerError, check_scheduler
+from arcgen.sweep.plan import SetupError, parse_controllers, pid_gains, sweep_spec
+from arcgen.sweep.rig import help_table
+from arcgen.sweep.sweep import SweepResult, SweepSpec, run_sweep
+
+SWEEP_ERRORS = (VaryError, SchedulerError, SetupError)
+DEFAULT_LIMIT_MM = 1.0
+
+
+def _common(parser: argparse.ArgumentParser) -> None:
+    """The arguments `sweep` and `tune` share."""
+    parser.add_argument("model", type=Path, help="the model file (YAML)")
+    which = parser.add_mutually_exclusive_group()
+    which.add_argument("--experiment", choices=("paper", "sine"), default="paper",
+                       help="the experiments of `arcgen sim` (default: paper)")
+    which.add_argument("--trajectory", type=Path, metavar="FILE.csv",
+                       help="a reference from a CSV file with columns t,x or t,x,dx,ddx,dddx (SI)")
+    parser.add_argument("--draws", type=int, required=True, metavar="N", help="number of draws of the rig")
+    parser.add_argument("--vary", action="append", default=[], metavar="NAME=DIST",
+                        help=f"a rig parameter and its distribution (repeat for more); DIST: "
+                             f"{', '.join(k + '(...)' for k in KINDS)} or a number, SI")
+    parser.add_argument("--seed", type=int, default=1, help="seed of the draws and their noise (default: 1)")
+    parser.add_argument("--backend", choices=("python", "c"), default="c",
+                        help="backend of the generated controllers (default: c)")
+    parser.add_argument("--valve", choices=("first-order", "second-order"), default="first-order",
+                        help="servovalve model of the true rig, as in `arcgen sim` (default: first-order)")
+    parser.add_argument("--scheduler", default="local", metavar="|".join(SCHEDULERS) + "|tcp://HOST:PORT",
+                        help="where batches run (default: local, a distributed.LocalCluster, one worker "
+                             "process per core); tcp://HOST:PORT: a running `dask scheduler`")
+    parser.add_argument("--workers", type=int, metavar="N",
+                        help="worker processes of local, processes and threads (default: one per core)")
+    parser.add_argument("--batch-size", type=int, metavar="DRAWS",
+                        help="draws per batch (default: as many as memory allows with every worker busy)")
+    parser.add_argument("--limit-mm", type=float, default=DEFAULT_LIMIT_MM,
+                        help=f"a draw survives if its worst RMS error is at most this (default: {DEFAULT_LIMIT_MM})")
+    parser.add_argument("--quiet", action="store_true", help="no progress")
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    """Add `sweep` (and `tune`, from arcgen.sweep.tune) sub-commands; `sweep`'s `func` is `run`."""
+    parser = subparsers.add_parser(
+        "sweep", help="Monte-Carlo robustness sweep of ARC, DRC and PID over the true rig's parameters",
+        description="Draw the true rig's parameters N times and simulate every draw × experiment × controller "
+                    "in batches on Dask. Writes runs.csv, summary.json, figures, report.md into --out.",
+        epilog="rig parameters (NAME of --vary), SI:\n" + help_table(),
+        formatter_class=argparse.RawDescriptionHelpFormatter)
+    _common(parser)
+    parser.add_argument("--controllers", default="ARC,DRC,PID", help="comma-separated (default: ARC,DRC,PID)")
+    parser.add_argument("--out", type=Path, default=Path("sweep_results"), help="output folder (default: sweep_results)")
+    parser.set_defaults(func=run)
+    return parser
+
+
+def say_to_stderr(quiet: bool) -> Callable[[str], None]:
+    def say(message: str) -> None:
+        if not quiet:
+            print(message, file=sys.stderr, flush=True)
+    return say
+
+
+def prepare(args: argparse.Namespace, controllers: tuple[str, ...], cache: Path) -> SweepSpec:
+    """The sweep of the arguments; raises one of SWEEP_ERRORS (or ModelError) before anything
+    is written, except the PID gains' cache when they had to be tuned."""
+    varies = parse_varies(args.vary)
+    check_scheduler(args.scheduler)
+    if args.workers is not None and args.workers < 1:
+        raise SetupError(f"--workers {args.workers}: need at least 1")
+    if not args.limit_mm > 0:
+        raise SetupError(f"--limit-mm {args.limit_mm}: must be positive")
+    spec = load_model(args.model)
+    sweep = sweep_spec(spec, args.experiment, args.trajectory, varies, args.draws, args.seed, controllers,
+                       args.backend, args.valve, args.batch_size, None)
+    if "PID" in controllers:
+        import dataclasses
+
+        gains = pid_gains(spec, sweep.base_plant, sweep.sensors, cache, say_to_stderr(args.quiet))
+        sweep = dataclasses.replace(sweep, pid_gains=gains)
+    return sweep
+
+
+def write_outputs(out: Path, files: dict[str, str], draw_figures: Callable[[Path], list[Path]]) -> list[Path]:
+    """Write text files and figures into a staging folder beside `out`, then move them in."""
+    out.parent.mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
+    try:
+        for name, text in files.items():
+            (staging / name).write_text(text, encoding="utf-8")
+        draw_figures(staging)
+        out.mkdir(exist_ok=True)
+        moved = []
+        for item in sorted(staging.iterdir()):
+            os.replace(item, out / item.name)
+            moved.append(out / item.name)
+        return moved
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+
+
+def run(args: argparse.Namespace) -> int:
+    """`arcgen sweep`; returns the exit code."""
+    from arcgen.sweep import figures, report
+    from arcgen.sweep.outputs import runs_csv, summary_json
+
+    say = say_to_stderr(args.quiet)
+    try:
+        controllers = parse_controllers(args.controllers)
+        sweep = prepare(args, controllers, args.out / "cache")
+        with Executor(args.scheduler, progress=not args.quiet, workers=args.workers) as executor:
+            say(f"sweep: {args.draws} draws × {len(sweep.experiments)} experiments × {len(controllers)} "
+                f"controllers on {executor.describe()}")
+            result = run_sweep(sweep, executor)
+    except SWEEP_ERRORS as exc:
+        print(f"arcgen: {exc}", file=sys.stderr)
+        return 2
+    varied = [v.name for v in sweep.varies]
+    noise = {t.record.draw: draw(sweep.seed, t.record.draw, sweep.varies).noise_seed for t in result.traces}
+
+    def draw_all(folder: Path) -> list[Path]:
+        written = figures.write_all(result.records, result.traces, varied, args.limit_mm, folder)
+        report.write(folder / "report.md", sweep, result, args.model, args.trajectory, args.valve, args.limit_mm,
+                     written, noise)
+        return written
+
+    write_outputs(args.out, {"runs.csv": runs_csv(result.records, varied),
+                             "summary.json": summary_json(result.records)}, draw_all)
+    say(summary_line(result))
+    say(f"wrote {args.out / 'runs.csv'}, summary.json, report.md and figures")
+    return 0
+
+
+def summary_line(result: SweepResult) -> str:
+    return (f"{len(result.records)} runs in {result.seconds:.1f} s on {result.where} "
+            f"({result.batches} batches of up to {result.batch_size} draws): "
+            f"{result.run_steps_per_second:,.0f} run-steps/s")
