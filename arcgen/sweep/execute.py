@@ -26,7 +26,6 @@ from tqdm import tqdm
 LOCAL_SCHEDULERS = ("synchronous", "threads", "processes")
 SCHEDULERS = (*LOCAL_SCHEDULERS, "local")
 _ADDRESS = re.compile(r"^tcp://[A-Za-z0-9.\-\[\]:]+:\d{1,5}$")
-CONNECT_TIMEOUT = "10s"
 
 
 class SchedulerError(ValueError):
@@ -81,7 +80,7 @@ class Executor:
             self._owned.insert(0, self.client)
         elif isinstance(self.scheduler, str) and self.scheduler.startswith("tcp://"):
             try:
-                self.client = Client(self.scheduler, timeout=CONNECT_TIMEOUT)
+                self.client = Client(self.scheduler, timeout=dask.config.get("distributed.comm.timeouts.connect"))
             except (OSError, TimeoutError) as exc:
                 first = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
                 raise SchedulerError(f"cannot reach the Dask scheduler at {self.scheduler}: {first}") from None
