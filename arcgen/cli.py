@@ -15,6 +15,7 @@ from arcgen.model import ModelError, load_model
 from arcgen.plantgen import add_parser as add_plant_parser
 from arcgen.sim.cli import add_parser as add_sim_parser
 from arcgen.sweep.cli import add_parser as add_sweep_parser
+from arcgen.sweep.cli import add_tune_parser
 
 REF_COLUMNS = ("x1d", "dx1d", "ddx1d", "dddx1d")
 Y_COLUMNS = ("x1", "x2", "P1", "P2")
@@ -71,6 +72,7 @@ def _parser() -> argparse.ArgumentParser:
 
     add_sim_parser(sub)
     add_sweep_parser(sub)
+    add_tune_parser(sub)
     add_plant_parser(sub)
     add_identify_parser(sub)
     return parser

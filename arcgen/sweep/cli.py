@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import shutil
 import sys
@@ -86,8 +87,6 @@ def prepare(args: argparse.Namespace, controllers: tuple[str, ...], cache: Path)
     sweep = sweep_spec(spec, args.experiment, args.trajectory, varies, args.draws, args.seed, controllers,
                        args.backend, args.valve, args.batch_size, None)
     if "PID" in controllers:
-        import dataclasses
-
         gains = pid_gains(spec, sweep.base_plant, sweep.sensors, cache, say_to_stderr(args.quiet))
         sweep = dataclasses.replace(sweep, pid_gains=gains)
     return sweep
@@ -147,3 +146,82 @@ def summary_line(result: SweepResult) -> str:
     return (f"{len(result.records)} runs in {result.seconds:.1f} s on {result.where} "
             f"({result.batches} batches of up to {result.batch_size} draws): "
             f"{result.run_steps_per_second:,.0f} run-steps/s")
+
+
+def add_tune_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    """Add the `tune` sub-command; its `func` is `run_tune`."""
+    from arcgen.sweep.tune import DEFAULT_TUNE, METHODS, TUNABLE
+
+    parser = subparsers.add_parser(
+        "tune", help="choose ARC gains that minimise the p95 RMS error over a robustness sweep",
+        description="Search the ARC gains (log-gains, scipy.optimize) for the least p95 RMS tracking error over "
+                    "a sweep with no diverged draw and a bounded valve saturation; every candidate is a sweep on "
+                    "the same scheduler. Writes the model file with the chosen gains (every other line kept) and "
+                    "TUNED.tune.json with the before/after summaries.",
+        epilog="rig parameters (NAME of --vary), SI:\n" + help_table(),
+        formatter_class=argparse.RawDescriptionHelpFormatter)
+    _common(parser)
+    parser.add_argument("--tune", default=",".join(DEFAULT_TUNE),
+                        help=f"comma-separated gains from {', '.join(TUNABLE)} (default: {','.join(DEFAULT_TUNE)})")
+    parser.add_argument("--method", choices=METHODS, default=METHODS[0], help="optimiser (default: nelder-mead)")
+    parser.add_argument("--budget", type=int, default=40, help="most candidate sweeps, the start included (default: 40)")
+    parser.add_argument("--max-saturation", type=float, default=0.05,
+                        help="most p95 fraction of samples with the valve command at its limit (default: 0.05)")
+    parser.add_argument("--out", type=Path, required=True, metavar="TUNED.yaml", help="the tuned model file")
+    parser.set_defaults(func=run_tune)
+    return parser
+
+
+def run_tune(args: argparse.Namespace) -> int:
+    """`arcgen tune`; returns the exit code."""
+    import json
+
+    from arcgen.model import parse_model
+    from arcgen.sweep.outputs import summary
+    from arcgen.sweep.tune import TuneError, gain, key_path, parse_gains, tune
+    from arcgen.sweep.yamledit import EditError, replace_values
+
+    say = say_to_stderr(args.quiet)
+    try:
+        if args.budget < 2:
+            raise SetupError(f"--budget {args.budget}: need at least 2 candidates (the start and one more)")
+        if not 0.0 <= args.max_saturation <= 1.0:
+            raise SetupError(f"--max-saturation {args.max_saturation}: must be within [0, 1]")
+        sweep = prepare(args, ("ARC",), args.out.parent / "cache")
+        text = args.model.read_text(encoding="utf-8")
+        names = parse_gains(args.tune, sweep.spec)
+        with Executor(args.scheduler, progress=not args.quiet, workers=args.workers) as executor:
+            say(f"tune {', '.join(names)} ({args.method}, at most {args.budget} sweeps of {args.draws} draws) "
+                f"on {executor.describe()}")
+            result = tune(sweep, names, executor, args.method, args.budget, args.max_saturation, args.limit_mm, say)
+        chosen, before, after = result.after.gains, result.before.score, result.after.score
+        header = (
+            f"Gains {', '.join(names)} chosen by `arcgen tune` ({args.method} over log-gains, "
+            f"{result.evaluations} candidate sweeps):\n"
+            f"least p95 RMS tracking error of ARC over {args.draws} draws (seed {args.seed}) of the "
+            f"{sweep.experiment_set} experiments with {' '.join('--vary ' + v.text for v in sweep.varies) or 'no --vary'}"
+            f" ({args.valve} valve),\nno diverged draw and p95 saturated fraction <= {args.max_saturation:g}.\n"
+            f"Before: p95 RMS {before.p95_rms_mm:.4g} mm, {before.diverged} diverged, survived {before.survived:.0%}"
+            f" (<= {args.limit_mm:g} mm); after: p95 RMS {after.p95_rms_mm:.4g} mm, {after.diverged} diverged, "
+            f"survived {after.survived:.0%}.\n"
+            "Was: " + ", ".join(f"{n} = {gain(sweep.spec, n):.6g}" for n in names) + ".")
+        tuned = replace_values(text, {key_path(n): v for n, v in chosen.items()}, header, args.model.name)
+        parse_model(tuned, source=args.out.name)
+    except (*SWEEP_ERRORS, TuneError, EditError) as exc:
+        print(f"arcgen: {exc}", file=sys.stderr)
+        return 2
+    report = {"method": args.method, "evaluations": result.evaluations, "gains_before": result.before.gains,
+              "gains_after": chosen, "cost_history": list(result.history),
+              "before": {"score": dataclasses.asdict(before), "summary": summary(result.before.records)},
+              "after": {"score": dataclasses.asdict(after), "summary": summary(result.after.records)}}
+    files = {args.out: tuned, args.out.with_suffix(".tune.json"): json.dumps(report, indent=2) + "\n"}
+    for path, content in files.items():
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(f".{path.name}.tmp")
+        tmp.write_text(content, encoding="utf-8")
+        os.replace(tmp, path)
+    say(f"before: p95 RMS {before.p95_rms_mm:.4g} mm, {before.diverged} diverged, survived {before.survived:.0%}; "
+        f"after: p95 RMS {after.p95_rms_mm:.4g} mm, {after.diverged} diverged, survived {after.survived:.0%}")
+    say(f"wrote {args.out} and {args.out.with_suffix('.tune.json')}")
+    return 0
+

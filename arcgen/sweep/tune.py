@@ -1,0 +1,201 @@
+"""`arcgen tune`: ARC gains chosen to minimise the p95 RMS error over a sweep.
+
+The search runs over the natural logarithms of the listed gains (kp, k2, k3 of (10)–(19), and
+the adaptation rates γ1 … γ6 of Γ), each within two decades of the model file's value. Every
+candidate is the ARC generated from the model with those gains, evaluated as a whole sweep
+(the same draws, noise and scheduler for every candidate). The cost is the p95 over the draws
+of the RMS tracking error of the worst experiment (the largest of the experiments' p95);
+a candidate with a diverged draw or whose p95 saturated fraction exceeds the limit costs
+INFEASIBLE plus its violation. Optimisers (scipy.optimize): Nelder–Mead from the model's gains
+(deterministic), or differential evolution seeded with --seed, whose generations are evaluated
+as one map over the cluster.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import optimize
+
+from arcgen.model import ModelSpec
+from arcgen.sweep.batch import RunRecord, run_batch
+from arcgen.sweep.execute import Executor
+from arcgen.sweep.sweep import SweepSpec, batch_size, tasks_of
+
+TUNABLE = ("kp", "k2", "k3", *(f"gamma{i}" for i in range(1, 7)))
+DEFAULT_TUNE = ("kp", "k2", "k3", "gamma1", "gamma2")
+METHODS = ("nelder-mead", "differential-evolution")
+SPAN = math.log(100.0)  # each log-gain within two decades of the model's
+INFEASIBLE = 1.0e3  # mm: added to the cost of a candidate with a diverged draw or too much saturation
+
+
+class TuneError(ValueError):
+    """A tuning request that cannot be carried out; one line."""
+
+
+def parse_gains(text: str, spec: ModelSpec) -> tuple[str, ...]:
+    names = tuple(n.strip() for n in text.split(",") if n.strip())
+    if not names:
+        raise TuneError("--tune: name at least one of " + ", ".join(TUNABLE))
+    for name in names:
+        if name not in TUNABLE:
+            raise TuneError(f"--tune: unknown gain {name!r} (use {', '.join(TUNABLE)})")
+        if names.count(name) > 1:
+            raise TuneError(f"--tune: {name} given more than once")
+        if not gain(spec, name) > 0:
+            raise TuneError(f"--tune {name}: the model's value is {gain(spec, name):g}; the search over "
+                            "log-gains needs a positive start (set it in the model file)")
+    return names
+
+
+def gain(spec: ModelSpec, name: str) -> float:
+    if name.startswith("gamma"):
+        return spec.controller.theta[int(name[5:]) - 1].gamma
+    return getattr(spec.controller, name)
+
+
+def key_path(name: str) -> tuple[str, ...]:
+    """Where a gain is in the model file."""
+    if name.startswith("gamma"):
+        return ("controller", "theta", f"theta{name[5:]}", "gamma")
+    return ("controller", name)
+
+
+def with_gains(spec: ModelSpec, values: dict[str, float]) -> ModelSpec:
+    controller = spec.controller
+    theta = list(controller.theta)
+    plain = {}
+    for name, value in values.items():
+        if name.startswith("gamma"):
+            i = int(name[5:]) - 1
+            theta[i] = dataclasses.replace(theta[i], gamma=value)
+        else:
+            plain[name] = value
+    return dataclasses.replace(spec, controller=dataclasses.replace(controller, theta=tuple(theta), **plain))
+
+
+@dataclass(frozen=True)
+class Score:
+    """A candidate's figures over the sweep (ARC)."""
+
+    p95_rms_mm: float
+    diverged: int
+    p95_saturated: float
+    survived: float
+
+    def cost(self, max_saturation: float) -> float:
+        if self.diverged == 0 and self.p95_saturated <= max_saturation:
+            return self.p95_rms_mm
+        return INFEASIBLE + 10.0 * self.diverged + 100.0 * max(0.0, self.p95_saturated - max_saturation) \
+            + min(self.p95_rms_mm, INFEASIBLE)
+
+
+def score(records: Sequence[RunRecord], limit_mm: float) -> Score:
+    experiments = list(dict.fromkeys(r.experiment for r in records))
+    p95 = max(float(np.percentile([r.metric("rms_error_mm") for r in records if r.experiment == e], 95))
+              for e in experiments)
+    saturated = max(float(np.percentile([r.metric("saturated_fraction") for r in records if r.experiment == e], 95))
+                    for e in experiments)
+    worst: dict[int, float] = {}
+    for r in records:
+        value = math.inf if r.metric("diverged") else r.metric("rms_error_mm")
+        worst[r.draw] = max(worst.get(r.draw, -math.inf), value)
+    survived = float(np.mean([w <= limit_mm for w in worst.values()]))
+    return Score(p95, int(sum(r.metric("diverged") for r in records)), saturated, survived)
+
+
+@dataclass(frozen=True)
+class Candidate:
+    gains: dict[str, float]
+    score: Score
+    cost: float
+    records: tuple[RunRecord, ...]
+
+
+@dataclass(frozen=True)
+class TuneResult:
+    before: Candidate
+    after: Candidate
+    evaluations: int
+    method: str
+    history: tuple[float, ...]
+
+
+class Tuner:
+    """Evaluates candidates as sweeps on one executor and remembers the best."""
+
+    def __init__(self, sweep: SweepSpec, names: tuple[str, ...], executor: Executor, max_saturation: float,
+                 limit_mm: float, say: Callable[[str], None]) -> None:
+        self.sweep = dataclasses.replace(sweep, controllers=("ARC",))
+        self.names = names
+        self.executor = executor
+        self.max_saturation = max_saturation
+        self.limit_mm = limit_mm
+        self.say = say
+        self.start = np.log([gain(sweep.spec, n) for n in names])
+        self.evaluated: list[Candidate] = []
+        self._cache: dict[tuple[float, ...], Candidate] = {}
+
+    def gains_of(self, x: np.ndarray) -> dict[str, float]:
+        return {n: float(math.exp(v)) for n, v in zip(self.names, x)}
+
+    def evaluate(self, xs: Sequence[np.ndarray]) -> list[Candidate]:
+        """Every candidate's sweep, all batches of all candidates in one map."""
+        fresh = [x for x in xs if tuple(x) not in self._cache]
+        tasks, owners = [], []
+        for j, x in enumerate(fresh):
+            candidate = dataclasses.replace(self.sweep, spec=with_gains(self.sweep.spec, self.gains_of(x)))
+            for task in tasks_of(candidate, batch_size(candidate, self.executor.n_workers)):
+                tasks.append(task)
+                owners.append(j)
+        n = len(self.evaluated)
+        results = self.executor.map(run_batch, tasks, f"candidates {n + 1}–{n + len(fresh)}") if tasks else []
+        for j, x in enumerate(fresh):
+            records = tuple(r for o, res in zip(owners, results) if o == j for r in res.records)
+            s = score(records, self.limit_mm)
+            c = Candidate(self.gains_of(x), s, s.cost(self.max_saturation), records)
+            self._cache[tuple(x)] = c
+            self.evaluated.append(c)
+            self.say(f"tune {len(self.evaluated)}: " + ", ".join(f"{k} = {v:.4g}" for k, v in c.gains.items())
+                     + f": p95 RMS {s.p95_rms_mm:.4g} mm, {s.diverged} diverged, "
+                       f"p95 saturated {s.p95_saturated:.3f}, survived {s.survived:.0%}")
+        return [self._cache[tuple(x)] for x in xs]
+
+    def best(self) -> Candidate:
+        return min(self.evaluated, key=lambda c: c.cost)
+
+
+def tune(sweep: SweepSpec, names: tuple[str, ...], executor: Executor, method: str, budget: int,
+         max_saturation: float, limit_mm: float, say: Callable[[str], None]) -> TuneResult:
+    """The gains of least cost (module docstring) within `budget` candidate sweeps."""
+    tuner = Tuner(sweep, names, executor, max_saturation, limit_mm, say)
+    before = tuner.evaluate([tuner.start])[0]
+    bounds = optimize.Bounds(tuner.start - SPAN, tuner.start + SPAN)
+    if method == "nelder-mead":
+        simplex = np.vstack([tuner.start, tuner.start + 0.5 * np.eye(len(names))])
+        optimize.minimize(lambda x: tuner.evaluate([x])[0].cost, tuner.start, method="Nelder-Mead",
+                          bounds=bounds, options={"initial_simplex": simplex, "maxfev": max(1, budget - 1),
+                                                  "xatol": 0.01, "fatol": 1e-3})
+    else:
+        population = max(5, 2 * len(names))
+        generations = max(1, (budget - 1) // population - 1)
+
+        def costs(xt: np.ndarray) -> np.ndarray:
+            return np.array([c.cost for c in tuner.evaluate(list(np.atleast_2d(xt.T)))])
+
+        optimize.differential_evolution(
+            costs, bounds, seed=sweep.seed, popsize=1, init=_initial_population(tuner.start, population, sweep.seed),
+            maxiter=generations, polish=False, vectorized=True, updating="deferred", tol=0.0)
+    return TuneResult(before=before, after=tuner.best(), evaluations=len(tuner.evaluated), method=method,
+                      history=tuple(c.cost for c in tuner.evaluated))
+
+
+def _initial_population(start: np.ndarray, size: int, seed: int) -> np.ndarray:
+    """The model's gains and size − 1 others, log-uniform within one decade of them (seeded)."""
+    rng = np.random.default_rng(seed)
+    others = start + rng.uniform(-math.log(10.0), math.log(10.0), (size - 1, len(start)))
+    return np.vstack([start, others])

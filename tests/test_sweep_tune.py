@@ -1,0 +1,72 @@
+"""`arcgen tune`: on a rig where the paper's gains limit-cycle (a 10 Hz second-order valve with a
+light arm), the gains it writes have a lower p95 RMS error over the same sweep; the model file
+keeps every other line."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from arcgen.cli import main
+from arcgen.model import load_model
+from arcgen.sweep.yamledit import EditError, replace_values
+
+MODEL = Path(__file__).resolve().parents[1] / "examples" / "swing_arm.yaml"
+
+
+def write_move_csv(path: Path) -> Path:
+    """A 20 mm move in 0.5 s, then 0.3 s at rest (columns t, x)."""
+    t = np.arange(801) * 1e-3
+    x = 0.01 * (1.0 - np.cos(np.pi * np.minimum(t, 0.5) / 0.5))
+    path.write_text("t,x\n" + "".join(f"{a:.3f},{b:.9f}\n" for a, b in zip(t, x)), encoding="utf-8")
+    return path
+
+
+def test_tune_lowers_the_p95_rms_error_where_the_paper_gains_limit_cycle(tmp_path: Path) -> None:
+    out = tmp_path / "tuned.yaml"
+    args = ["tune", str(MODEL), "--trajectory", str(write_move_csv(tmp_path / "move.csv")), "--draws", "2",
+            "--vary", "m=uniform(1500,2500)", "--valve", "second-order", "--tune", "kp,k2,k3", "--budget", "10",
+            "--scheduler", "synchronous", "--out", str(out), "--quiet"]
+    assert main(args) == 0
+    result = json.loads(out.with_suffix(".tune.json").read_text())
+    before, after = result["before"]["score"], result["after"]["score"]
+    assert before["p95_saturated"] > 0.05  # the untuned gains are poor here: the valve command sits at its limit
+    assert after["p95_rms_mm"] < 0.5 * before["p95_rms_mm"]
+    assert after["diverged"] == 0 and after["p95_saturated"] <= 0.05
+    tuned = load_model(out)
+    assert {n: getattr(tuned.controller, n) for n in ("kp", "k2", "k3")} == result["gains_after"]
+    old, new = MODEL.read_text().splitlines(), out.read_text().splitlines()
+    header = [line for line in new if line not in old]
+    assert all(line.startswith("#") or line.split(":")[0].strip() in ("kp", "k2", "k3") for line in header)
+    assert [line for line in old if line not in new] == ['  kp: "19 1/s"', '  k2: "19 1/s"', '  k3: "19 1/s"']
+    assert "arcgen tune" in new[0] and "Was: kp = 19" in out.read_text()
+
+
+def test_a_flow_mapping_value_is_replaced_in_place_with_its_comment_kept() -> None:
+    text = "a:\n  b: {min: 1, gamma: 0.01}   # keep me\n  c: 2\n"
+    edited = replace_values(text, {("a", "b", "gamma"): 0.5}, "tuned", "x.yaml")
+    assert edited == "# tuned\na:\n  b: {min: 1, gamma: 0.5}   # keep me\n  c: 2\n"
+
+
+def test_a_missing_key_cannot_be_edited() -> None:
+    with pytest.raises(EditError, match="no key a.z"):
+        replace_values("a:\n  b: 1\n", {("a", "z"): 1.0}, "", "x.yaml")
+
+
+@pytest.mark.parametrize(("extra", "problem"), [
+    (["--tune", "kp,zeta"], "unknown gain 'zeta'"),
+    (["--tune", "gamma3"], "needs a positive start"),
+    (["--budget", "1"], "--budget 1"),
+    (["--vary", "valve_hz=uniform(25,8)"], "lower bound"),
+])
+def test_tune_refusals_are_one_line_and_write_nothing(
+        tmp_path: Path, capsys: pytest.CaptureFixture, extra: list[str], problem: str) -> None:
+    out = tmp_path / "tuned.yaml"
+    code = main(["tune", str(MODEL), "--draws", "2", "--scheduler", "synchronous", "--out", str(out),
+                 "--quiet", "--vary", "m=uniform(1500,2500)", *extra])
+    err = capsys.readouterr().err
+    assert code != 0 and len(err.strip().splitlines()) == 1 and problem in err
+    assert list(tmp_path.iterdir()) == []
