@@ -118,14 +118,15 @@ def test_a_parameter_varied_twice_is_refused() -> None:
 
 def test_true_rig_sets_each_parameter_of_the_plant() -> None:
     base = PlantConfig.realistic(SPEC, SPEC.plant.m)
-    values = {"m": 3000.0, "beta_e": 2e8, "valve_hz": 15.0, "b": 500.0, "Fc": 400.0, "kq_scale": 1.05, "F_d": 600.0}
-    plant, geometry = true_rig(base, SPEC.plant, values, LOADED_MASS)
+    values = {"m": 3000.0, "beta_e": 2e8, "valve_hz": 15.0, "b": 500.0, "Fc": 400.0, "kq_scale": 1.05,
+              "load_force": 600.0, "Ps": 6e6, "Pr": 2e5, "valve_damping": 0.5}
+    plant = true_rig(base, SPEC.plant, values, LOADED_MASS)
     assert plant.mass == 3000.0 + LOADED_MASS - SPEC.plant.m  # the payload stays on top of the drawn arm
     assert (plant.beta_e, plant.valve_hz, plant.b, plant.Fc) == (2e8, 15.0, 500.0, 400.0)
     assert plant.Fs / plant.Fc == pytest.approx(base.Fs / base.Fc, rel=1e-15)
     assert (plant.kq1, plant.kq2) == (base.kq1 * 1.05, base.kq2 * 1.05)
-    assert plant.dn == pytest.approx(600.0 / plant.mass, rel=1e-15)
-    assert geometry == SPEC.plant
+    assert (plant.load_force, plant.Ps, plant.Pr, plant.valve_damping) == (600.0, 6e6, 2e5, 0.5)
+    assert true_rig(base, SPEC.plant, {}, SPEC.plant.m) == base
 
 
 def test_the_help_lists_every_rig_parameter_with_its_unit(capsys: pytest.CaptureFixture) -> None:
@@ -134,13 +135,13 @@ def test_the_help_lists_every_rig_parameter_with_its_unit(capsys: pytest.Capture
     text = capsys.readouterr().out
     for p in PARAMETERS.values():
         assert p.name in text and f"[{p.unit}]" in text
-    assert {"m", "beta_e", "valve_hz", "b", "Fc", "Ps", "kq_scale", "F_d"} <= set(PARAMETERS)
+    assert {"m", "beta_e", "valve_hz", "b", "Fc", "Ps", "kq_scale", "load_force"} <= set(PARAMETERS)
 
 
 def test_lean_loop_gives_the_errors_and_metrics_of_simulate_to_the_last_bit() -> None:
     base = PlantConfig.realistic(SPEC, SPEC.plant.m)
-    plants = [true_rig(base, SPEC.plant, {"m": m, "valve_hz": hz}, SPEC.plant.m)[0]
-              for m, hz in ((1800.0, 9.0), (4500.0, 22.0))]
+    plants = [true_rig(base, SPEC.plant, {"m": m, "valve_hz": hz, "Ps": ps, "load_force": f}, SPEC.plant.m)
+              for m, hz, ps, f in ((1800.0, 9.0, 5e6, 300.0), (4500.0, 22.0, 8e6, -500.0))]
     runs = [Run("short", name, SHORT, plant, seed) for name in ("ARC", "PID") for plant, seed in zip(plants, (5, 6))]
     make = {"ARC": lambda: AdaptiveController(step_function(SPEC, "c")), "PID": lambda: PIVF([GAINS] * 2, DT)}
     logs = simulate(runs, {k: f() for k, f in make.items()}, SPEC.plant, SensorConfig(), DT)
@@ -180,6 +181,7 @@ REFUSALS = [
     (["--draws", "0"], "--draws 0"),
     (["--scheduler", "mpi://x"], "--scheduler"),
     (["--controllers", "ARC,LQR"], "unknown controller 'LQR'"),
+    (["--vary", "Pr=uniform(8e6,9e6)"], "is not above the return pressure"),
 ]
 
 
@@ -187,7 +189,7 @@ REFUSALS = [
 def test_refusals_print_one_line_exit_nonzero_and_write_nothing(
         tmp_path: Path, capsys: pytest.CaptureFixture, extra: list[str], problem: str) -> None:
     out = tmp_path / "out"
-    args = ["sweep", str(MODEL), "--draws", "2", "--vary", "valve_hz=uniform(8,25)", "--out", str(out),
+    args = ["sweep", str(MODEL), "--draws", "8", "--vary", "valve_hz=uniform(8,25)", "--out", str(out),
             "--scheduler", "synchronous", "--quiet"]
     code = main(args + extra)
     err = capsys.readouterr().err

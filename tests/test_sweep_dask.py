@@ -38,7 +38,8 @@ def write_short_csv(path: Path) -> Path:
 def sweep_args(csv_path: Path, out: Path, scheduler: str) -> list[str]:
     return ["sweep", str(MODEL), "--trajectory", str(csv_path), "--draws", "5", "--seed", "3",
             "--vary", "m=uniform(1500,5000)", "--vary", "valve_hz=uniform(8,25)", "--vary", "Fc=loguniform(50,500)",
-            "--controllers", "ARC,PID", "--batch-size", "2", "--scheduler", scheduler, "--out", str(out), "--quiet"]
+            "--vary", "Ps=uniform(5e6,8e6)", "--controllers", "ARC,DRC", "--batch-size", "2",
+            "--scheduler", scheduler, "--out", str(out), "--quiet"]
 
 
 @pytest.fixture(scope="module")

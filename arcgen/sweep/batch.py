@@ -9,6 +9,7 @@ batch; each controller steps all its rows at once with `step_batch`), and return
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import tempfile
 import threading
@@ -20,7 +21,7 @@ import numpy as np
 
 import arcgen
 from arcgen.build import build
-from arcgen.model import ModelSpec, PlantParams
+from arcgen.model import ModelSpec
 from arcgen.sim.closed_loop import Run
 from arcgen.sim.controllers import AdaptiveController, Controller, drc_variant
 from arcgen.sim.experiments import FINAL_WINDOW, Experiment
@@ -136,29 +137,20 @@ def make_controller(task: BatchTask, name: str, n: int) -> Controller:
 def run_batch(task: BatchTask) -> BatchResult:
     """Simulate the task's runs (module docstring); records in draw, experiment, controller order."""
     ts = task.spec.controller.Ts
-    keyed: list[tuple[RunRecord, Run, PlantParams]] = []
+    records: list[RunRecord] = []
+    runs: list[Run] = []
     for d in task.draws:
         values = d.as_dict()
         for e in task.experiments:
-            plant, geometry = true_rig(task.base_plant, task.spec.plant, values, e.mass)
+            plant = true_rig(task.base_plant, task.spec.plant, values, e.mass)
             for name in task.controllers:
-                record = RunRecord(d.index, e.name, name, d.values, ())
-                keyed.append((record, Run(e.name, name, e.trajectory, plant, d.noise_seed + e.seed), geometry))
-    by_geometry: dict[PlantParams, list[int]] = {}
-    for i, (_, _, geometry) in enumerate(keyed):
-        by_geometry.setdefault(geometry, []).append(i)
-    outcomes: list[RunOutcome | None] = [None] * len(keyed)
-    for geometry, indices in by_geometry.items():
-        runs = [keyed[i][1] for i in indices]
-        counts = {name: sum(r.controller == name for r in runs) for name in task.controllers}
-        controllers = {name: make_controller(task, name, n) for name, n in counts.items() if n}
-        for i, outcome in zip(indices, run_loop(runs, controllers, geometry, task.sensors, ts,
-                                                task.spec.controller.xv_max)):
-            outcomes[i] = outcome
-    records = []
-    for (record, _, _), outcome in zip(keyed, outcomes):
-        metrics = tuple(outcome_metrics(outcome, ts).items())
-        records.append(RunRecord(record.draw, record.experiment, record.controller, record.values, metrics))
+                records.append(RunRecord(d.index, e.name, name, d.values, ()))
+                runs.append(Run(e.name, name, e.trajectory, plant, d.noise_seed + e.seed))
+    counts = {name: sum(r.controller == name for r in runs) for name in task.controllers}
+    controllers = {name: make_controller(task, name, n) for name, n in counts.items()}
+    outcomes = run_loop(runs, controllers, task.spec.plant, task.sensors, ts, task.spec.controller.xv_max)
+    records = [dataclasses.replace(r, metrics=tuple(outcome_metrics(o, ts).items()))
+               for r, o in zip(records, outcomes)]
     return BatchResult(tuple(records), worst_traces(records, outcomes, task, ts))
 
 

@@ -49,6 +49,7 @@ def run_loop(runs: Sequence[Run], controllers: Mapping[str, Controller], geometr
     for name, rows in groups.items():
         controllers[name].reset(len(rows))
 
+    saturation = xv_limit * (1.0 - 1e-9)  # as run_metrics counts it
     n = len(runs)
     position = np.empty((n, n_steps))
     saturated = np.empty((n, n_steps), dtype=bool)
@@ -60,7 +61,7 @@ def run_loop(runs: Sequence[Run], controllers: Mapping[str, Controller], geometr
         for name, rows in groups.items():
             u[rows] = controllers[name].command(ref[rows, k], y[rows])
         position[:, k] = state[0]
-        saturated[:, k] = np.abs(u) >= xv_limit
+        saturated[:, k] = np.abs(u) >= saturation
         advanced = plant.advance(k * dt, state, u, dt)
         bad = ~np.all(np.isfinite(advanced), axis=0)
         if bad.any() or frozen.any():

@@ -17,7 +17,7 @@ from arcgen.sim.sensors import SensorConfig
 from arcgen.sim.trajectory import from_csv
 from arcgen.sim.tuning import TuningSettings, cached_or_tuned
 from arcgen.sweep.batch import CONTROLLERS
-from arcgen.sweep.draws import Vary
+from arcgen.sweep.draws import Vary, draws
 from arcgen.sweep.sweep import SweepSpec
 
 PID_NOISE_SEED = 1  # the PID's gains are tuned once, on the nominal rig with this noise (arcgen sim's default)
@@ -75,6 +75,14 @@ def sweep_spec(spec: ModelSpec, experiment: str, trajectory: Path | None, varies
         raise SetupError(f"--batch-size {batch}: need at least 1 draw per batch")
     if seed < 0:
         raise SetupError(f"--seed {seed}: must not be negative")
+    names = {v.name for v in varies}
+    if names & {"Ps", "Pr"}:
+        for d in draws(seed, n_draws, varies):
+            values = d.as_dict()
+            ps, pr = values.get("Ps", spec.plant.Ps), values.get("Pr", spec.plant.Pr)
+            if not ps > pr:
+                raise SetupError(f"draw {d.index}: supply pressure Ps = {ps:g} Pa is not above the return "
+                                 f"pressure Pr = {pr:g} Pa")
     name, experiments = experiments_of(spec, experiment, trajectory)
     return SweepSpec(spec=spec, experiment_set=name, experiments=experiments, varies=tuple(varies),
                      n_draws=n_draws, seed=seed, controllers=controllers, backend=backend,

@@ -1,8 +1,8 @@
 """The parameters of the simulated true rig that a sweep may vary (`--vary NAME=DIST`).
 
 Each has a unit (SI), a range of valid values, and how it sets the true plant of a run
-(`arcgen.sim.plant.PlantConfig`, and the cylinder geometry for the supply pressure while the
-plant takes it from there). The controller never sees these values: it keeps the model file's.
+(`arcgen.sim.plant.PlantConfig`; every numeric field of it may differ within one batch). The
+controller never sees these values: it keeps the model file's.
 """
 
 from __future__ import annotations
@@ -14,8 +14,6 @@ from dataclasses import dataclass
 
 from arcgen.model import PlantParams
 from arcgen.sim.plant import PlantConfig
-
-PLANT_FIELDS = frozenset(f.name for f in dataclasses.fields(PlantConfig))
 
 
 @dataclass(frozen=True)
@@ -46,9 +44,10 @@ PARAMETERS: dict[str, RigParameter] = {p.name: p for p in (
     RigParameter("valve_damping", "1", "damping ratio of the second-order valve (--valve second-order)"),
     RigParameter("b", "N*s/m", "viscous friction coefficient", lower_open=False),
     RigParameter("Fc", "N", "Coulomb friction; the static friction Fs keeps its ratio to Fc"),
-    RigParameter("Ps", "Pa", "supply pressure (gauge)"),
+    RigParameter("Ps", "Pa", "supply pressure (gauge; above Pr)"),
+    RigParameter("Pr", "Pa", "return pressure (gauge; below Ps)", lower_open=False),
     RigParameter("kq_scale", "1", "factor on both true flow gains kq1, kq2 (1.05 = +5 % flow-gain error)"),
-    RigParameter("F_d", "N", "constant disturbance force on the load (+ pushes towards +x1)",
+    RigParameter("load_force", "N", "constant disturbance force on the rod (+ pushes towards +x1)",
                  lower=-math.inf, lower_open=False),
 )}
 
@@ -61,25 +60,20 @@ def help_table() -> str:
                      for p in PARAMETERS.values())
 
 
-def supply_pressure_per_run() -> bool:
-    """Whether the plant takes the supply pressure per run (else from the shared geometry)."""
-    return "Ps" in PLANT_FIELDS
-
-
 def true_rig(base: PlantConfig, geometry: PlantParams, values: Mapping[str, float],
-             experiment_mass: float) -> tuple[PlantConfig, PlantParams]:
-    """The true plant and geometry of one run: `base` with the drawn `values` applied.
+             experiment_mass: float) -> PlantConfig:
+    """The true plant of one run: `base` with the drawn `values` applied.
 
     `experiment_mass` is the mass the experiment simulates at the model's nominal mass
     (`geometry.m`); a drawn `m` replaces the nominal mass and keeps the experiment's extra
-    payload. `F_d` [N] enters the load equation (1) as dn = F_d/m.
+    payload.
     """
     changes: dict[str, float] = {}
     mass = experiment_mass
     if "m" in values:
         mass = values["m"] + (experiment_mass - geometry.m)
     changes["mass"] = mass
-    for name in ("beta_e", "valve_hz", "valve_damping", "b"):
+    for name in ("beta_e", "valve_hz", "valve_damping", "b", "Ps", "Pr", "load_force"):
         if name in values:
             changes[name] = values[name]
     if "Fc" in values:
@@ -88,10 +82,4 @@ def true_rig(base: PlantConfig, geometry: PlantParams, values: Mapping[str, floa
     if "kq_scale" in values:
         changes["kq1"] = base.kq1 * values["kq_scale"]
         changes["kq2"] = base.kq2 * values["kq_scale"]
-    if "F_d" in values:
-        changes["dn"] = base.dn + values["F_d"] / mass
-    if "Ps" in values and supply_pressure_per_run():
-        changes["Ps"] = values["Ps"]
-    elif "Ps" in values:
-        geometry = dataclasses.replace(geometry, Ps=values["Ps"])
-    return dataclasses.replace(base, **changes), geometry
+    return dataclasses.replace(base, **changes)
