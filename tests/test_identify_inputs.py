@@ -147,6 +147,21 @@ def test_a_given_value_is_not_asked_of_the_logs(tmp_path, capsys):
     assert parse_model((tmp_path / "o.yaml").read_text()).plant.kq1 > 0
 
 
+def test_a_command_of_the_wrong_sign_is_refused_with_the_convention(tmp_path, capsys):
+    text = MODEL.read_text()
+    for key, value in (("m", "2200"), ("beta_e", "2.7e8"), ("b", "0"), ("Fc", "0")):
+        text = text.replace(f"  {key}: identify", f"  {key}: {value}", 1)
+    model = tmp_path / "model.yaml"
+    model.write_text(text)
+    columns = synthetic("ramp")
+    columns["u"] = -columns["u"]  # a rig whose positive command retracts
+    log = write_log(tmp_path / "inverted.csv", columns)
+    message = refused_model(tmp_path, model, [log], capsys)
+    assert message.startswith("arcgen: the logs cannot identify plant.kq1: the flow through the valve and the "
+                              "motion disagree in sign")
+    assert "u > 0 must extend the rod" in message
+
+
 def test_a_valve_bandwidth_the_model_file_gives_is_kept_and_not_written_again(tmp_path, capsys):
     text = MODEL.read_text()
     for key, value in (("m", "2200"), ("beta_e", "2.7e8"), ("b", "0"), ("Fc", "0")):

@@ -44,6 +44,22 @@ def wanted_parameters(spec: ModelSpec) -> tuple[str, ...]:
     return tuple(k for k in IDENTIFIABLE if math.isnan(getattr(spec.plant, k)))
 
 
+def implausible(estimates: dict[str, Estimate], wanted: Sequence[str]) -> dict[str, str]:
+    """Equation-error values that no cylinder has: a sign convention of the logs, not a fit, is wrong."""
+    out = {}
+    for name in ("kq1", "kq2"):
+        e = estimates.get(name)
+        if name in wanted and e is not None and not e.value > 0:
+            out[name] = (f"the flow through the valve and the motion disagree in sign (kq = {e.value:.3g}); "
+                         "u > 0 must extend the rod (fill the head end, x1 increasing) and P1 must be the head end")
+    for name, what in (("beta_e", "the pressure rates do not follow the flows"),
+                       ("m", "the piston force does not follow the acceleration")):
+        e = estimates.get(name)
+        if name in wanted and e is not None and not (e.value > 0 and math.isfinite(e.value)):
+            out[name] = f"{what} (a first estimate of {e.value:.3g}); check the pressure columns and their units"
+    return out
+
+
 def tau_of(estimates: dict[str, Estimate], known: Known) -> float:
     """The valve's time constant: the model file's, or the one estimated."""
     return known.tau if known.tau is not None else estimates["tau"].value
@@ -80,6 +96,9 @@ def identify(spec: ModelSpec, logs: Sequence[Log], say: Say, refine: bool = True
     seconds["equation error"] = time.perf_counter() - mark
     say("equation error: " + ", ".join(f"{n} = {first[n].value:.4g}" for n in wanted if n in first)
         + f", valve {1.0 / (2.0 * math.pi * tau_of(first, known)):.3g} Hz ({seconds['equation error']:.1f} s)")
+    signs = implausible(first, wanted)
+    if signs:
+        raise IdentifyError(refusal(signs))
     final = {n: first[n] for n in wanted}
     tau = first["tau"] if known.tau is None else Estimate("tau", known.tau, 0.0, "given", "the model file")
     oe = None
