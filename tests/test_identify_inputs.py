@@ -296,3 +296,13 @@ def test_plan_refuses_logs(tmp_path, capsys):
     log = write_log(tmp_path / "ramp.csv", synthetic("ramp"))
     message = refused_model(tmp_path, MODEL, [log, "--plan"], capsys)
     assert message == "arcgen: --plan takes the model file only, not logs"
+
+
+def test_the_model_file_itself_is_not_overwritten(tmp_path, capsys):
+    model = tmp_path / "arm.yaml"
+    shutil.copy(MODEL, model)
+    log = write_log(tmp_path / "ramp.csv", synthetic("ramp"))
+    code, err = run(["identify", str(model), str(log), "--out", str(model), "--quiet"], capsys)
+    assert code == 2
+    assert err.strip() == f"arcgen: {model}: --out is the model file itself; write the identified model to another file"
+    assert model.read_text() == MODEL.read_text()

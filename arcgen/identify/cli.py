@@ -78,6 +78,8 @@ def identify_files(model: Path, log_paths: Sequence[Path], out: Path, report: Pa
     from arcgen.identify.pipeline import identify, wanted_parameters
     from arcgen.identify.rewrite import number, rewrite
 
+    if out.resolve() == model.resolve():
+        raise IdentifyError(f"{out}: --out is the model file itself; write the identified model to another file")
     spec = load_model(model, allow_identify=True)
     text = model.read_text(encoding="utf-8")  # load_model has read it: it is UTF-8 text
     if not wanted_parameters(spec):
