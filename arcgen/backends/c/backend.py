@@ -65,5 +65,5 @@ def render_c(ir: StepIR, precision: str = "double") -> dict[str, str]:
         "finite_inputs": " || ".join(finite[:2]) + "".join(f"\n        || {f}" for f in finite[2:]),
         "uses": helpers_used(ir.name, code),
     }
-    templates = {f"{ir.name}.h": "c/step.h.j2", f"{ir.name}.c": "c/step.c.j2", f"{ir.name}_batch.c": "c/step_batch.c.j2"}
+    templates = {f"{ir.name}.h": "c/step.h.j2", f"{ir.name}.c": "c/step.c.j2", f"{ir.name}_batch.c": "c/batch.c.j2"}
     return {path: render(t, context | {"template": template_path(t)}) for path, t in templates.items()}
