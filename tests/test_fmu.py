@@ -11,7 +11,9 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 import shutil
+import sys
 import zipfile
 from pathlib import Path
 
@@ -178,3 +180,26 @@ def test_without_fmpys_headers_the_build_stops_with_one_line_naming_the_install_
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "pip install fmpy==0.3.32" in err[0]
     assert not (tmp_path / "swing_arm").exists()
+
+
+@pytest.mark.parametrize("version", VERSIONS)
+def test_the_fmus_sources_rebuild_with_fmpys_cmake_project_into_a_binary_giving_the_same_results(
+        spec, fmus, version: int, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The sources folder is a complete source FMU: FMPy's own build (its CMake project over the
+    SourceFiles of FMI 2 / the buildDescription.xml of FMI 3) makes a binary with the same numbers."""
+    from fmpy.build import build_platform_binary
+
+    monkeypatch.setenv("PATH", f"{Path(sys.executable).parent}:{os.environ.get('PATH', '')}")
+    if shutil.which("cmake") is None:
+        pytest.skip("needs cmake (a dependency of FMPy): pip install fmpy==0.3.32")
+    fmu = fmus[version, "double"] / "swing_arm.fmu"
+    source = tmp_path / "source"
+    with zipfile.ZipFile(fmu) as archive:
+        archive.extractall(source, members=[n for n in archive.namelist() if not n.startswith("binaries/")])
+    (tmp_path / "cmake").mkdir()
+    build_platform_binary(str(source), build_dir=str(tmp_path / "cmake"))
+    assert list((source / "binaries").rglob("swing_arm.so"))
+    rows = input_rows(spec)[::3]
+    runs = [simulate_fmu(str(path.resolve()), stop_time=len(rows) * 1e-3, output_interval=1e-3,
+                         input=_table(rows, 1e-3), output=["xv", "status", *THETA]) for path in (fmu, source)]
+    assert runs[0].tobytes() == runs[1].tobytes()
