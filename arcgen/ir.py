@@ -203,11 +203,6 @@ class StepIR:
         return found
 
     @property
-    def fault_flags(self) -> tuple[tuple[str, int, str], ...]:
-        """(name, bit, doc) of the bits the step raises itself around the law, in bit order."""
-        return tuple((b.name, b.bit, b.doc) for b in self.status if b.kind in (NONFINITE_INPUT, NUMERIC_FAULT))
-
-    @property
     def input_flag_mask(self) -> int:
         """Flags that still hold when the outputs are replaced after a numeric fault."""
         return sum(f.bit for f in self.flags if f.from_inputs)
