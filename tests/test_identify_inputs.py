@@ -306,3 +306,13 @@ def test_the_model_file_itself_is_not_overwritten(tmp_path, capsys):
     assert code == 2
     assert err.strip() == f"arcgen: {model}: --out is the model file itself; write the identified model to another file"
     assert model.read_text() == MODEL.read_text()
+
+
+@pytest.mark.parametrize(("column", "factor", "says"), [
+    ("P1", 1e-5, "column P1 stays within"), ("x1", 1e3, "column x1 is outside the stroke")])
+def test_a_log_in_other_units_is_refused_naming_the_column(tmp_path, capsys, column, factor, says):
+    columns = synthetic("ramp")
+    columns[column] = columns[column] * factor  # bar instead of Pa; mm instead of m
+    log = write_log(tmp_path / "units.csv", columns)
+    message = refused(tmp_path, [log], capsys)
+    assert message.startswith(f"arcgen: units.csv: {says}")

@@ -44,6 +44,23 @@ def wanted_parameters(spec: ModelSpec) -> tuple[str, ...]:
     return tuple(k for k in IDENTIFIABLE if math.isnan(getattr(spec.plant, k)))
 
 
+def check_units(log: Log, spec: ModelSpec) -> None:
+    """Refuse a log whose pressures or positions are plainly not in SI (bar, psi, mm)."""
+    plant = spec.plant
+    span = plant.Ps - plant.Pr
+    for name in ("P1", "P2"):
+        peak = float(max(abs(getattr(log, name).max() - plant.Pr), abs(getattr(log, name).min() - plant.Pr)))
+        if peak < 0.02 * span:
+            raise IdentifyError(f"{log.name}: column {name} stays within {peak:.3g} Pa of Pr, under 2 % of Ps − Pr = "
+                                f"{span:.3g} Pa: pressures must be in Pa")
+    lo, hi = plant.stroke
+    length = hi - lo
+    outside = float(((log.x1 < lo - length) | (log.x1 > hi + length)).mean())
+    if outside > 0.5:
+        raise IdentifyError(f"{log.name}: column x1 is outside the stroke [{lo:g}, {hi:g}] m by more than its length in "
+                            f"{100 * outside:.0f} % of the samples: positions must be in m, on the model file's axis")
+
+
 def implausible(estimates: dict[str, Estimate], wanted: Sequence[str]) -> dict[str, str]:
     """Equation-error values that no cylinder has: a sign convention of the logs, not a fit, is wrong."""
     out = {}
@@ -68,6 +85,8 @@ def tau_of(estimates: dict[str, Estimate], known: Known) -> float:
 def identify(spec: ModelSpec, logs: Sequence[Log], say: Say, refine: bool = True) -> Identification:
     """Run every stage; refuses (IdentifyError) a parameter the logs cannot identify."""
     wanted = wanted_parameters(spec)
+    for log in logs:
+        check_units(log, spec)
     seconds: dict[str, float] = {}
     mark = time.perf_counter()
     feats = [features(p, spec.plant) for log in logs for p in pieces(log, spec.plant.Ps, spec.plant.Pr)]
