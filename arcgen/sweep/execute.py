@@ -92,9 +92,16 @@ class Executor:
         return self
 
     def __exit__(self, *exc: object) -> None:
-        for thing in self._owned:
-            thing.close()
-        self._owned.clear()
+        # A worker's last heartbeat may race the shutdown and log a closed stream: not news.
+        quiet = logging.getLogger("distributed")
+        level = quiet.level
+        quiet.setLevel(logging.CRITICAL)
+        try:
+            for thing in self._owned:
+                thing.close()
+        finally:
+            quiet.setLevel(level)
+            self._owned.clear()
 
     def describe(self) -> str:
         if self.client is None:

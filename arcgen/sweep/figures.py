@@ -10,6 +10,7 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
+import matplotlib.patches  # noqa: E402
 import matplotlib.pyplot as plt  # noqa: E402 (after the backend is chosen)
 import numpy as np  # noqa: E402
 
@@ -49,32 +50,38 @@ def distributions(records: Sequence[RunRecord], path: Path) -> Path:
 
 def robustness_map(records: Sequence[RunRecord], names: tuple[str, str], limit_mm: float, path: Path) -> Path:
     """p95 RMS error [mm] over a grid of the first two varied parameters, one panel per
-    controller; cells at or above `limit_mm` (or with a diverged draw) are hatched."""
+    controller; cells whose p95 is within `limit_mm` (the controller survives them) are framed."""
     controllers = _controllers(records)
-    fig, axes = plt.subplots(1, len(controllers), figsize=(3.6 * len(controllers) + 1.2, 3.5), squeeze=False)
+    fig, axes = plt.subplots(1, len(controllers), figsize=(3.7 * len(controllers) + 1.2, 3.6), squeeze=False,
+                             constrained_layout=True)
     image = None
     cells = {c: map_cells(records, c, names) for c in controllers}
     finite = [v for _, _, p, _ in cells.values() for v in p.ravel() if np.isfinite(v)]
     vmin = max(min(finite, default=0.01), 1e-3)
     vmax = max(max(finite, default=1.0), vmin * 1.01)
+    norm = matplotlib.colors.LogNorm(vmin, vmax)
     for ax, controller in zip(axes[0], controllers):
         xe, ye, p95, diverged = cells[controller]
-        shown = np.where(np.isinf(p95), vmax, p95)
-        image = ax.pcolormesh(xe, ye, shown, norm=matplotlib.colors.LogNorm(vmin, vmax), cmap="viridis")
+        image = ax.pcolormesh(xe, ye, np.where(np.isinf(p95), vmax, p95), norm=norm, cmap="viridis")
         for i in range(MAP_CELLS):
             for j in range(MAP_CELLS):
                 if np.isnan(p95[j, i]):
                     continue
-                failed = p95[j, i] >= limit_mm or diverged[j, i] > 0
+                dark = np.isfinite(p95[j, i]) and norm(p95[j, i]) < 0.6
                 label = f"{diverged[j, i]}✕" if diverged[j, i] else f"{p95[j, i]:.2g}"
                 ax.text((xe[i] + xe[i + 1]) / 2, (ye[j] + ye[j + 1]) / 2, label, ha="center", va="center",
-                        fontsize=6.5, color="red" if failed else "white")
+                        fontsize=6.5, color="white" if dark else "black")
+                if p95[j, i] <= limit_mm:
+                    ax.add_patch(matplotlib.patches.Rectangle((xe[i], ye[j]), xe[i + 1] - xe[i], ye[j + 1] - ye[j],
+                                                              fill=False, edgecolor="red", lw=1.5))
         ax.set_title(f"{controller}: p95 RMS [mm]")
         ax.set_xlabel(f"{names[0]} [{PARAMETERS[names[0]].unit}]")
         ax.set_ylabel(f"{names[1]} [{PARAMETERS[names[1]].unit}]")
     if image is not None:
-        fig.colorbar(image, ax=axes[0].tolist(), shrink=0.9, label="p95 of the worst experiment's RMS [mm]")
-    fig.savefig(path, dpi=DPI, bbox_inches="tight")
+        fig.colorbar(image, ax=axes[0].tolist(), shrink=0.9, label="p95 RMS, worst experiment [mm]")
+    fig.suptitle(f"p95 over the draws in each cell of the worst experiment's RMS error; framed: <= {limit_mm:g} mm",
+                 fontsize=9)
+    fig.savefig(path, dpi=DPI)
     plt.close(fig)
     return path
 
