@@ -10,6 +10,7 @@ tracking error and whether the valve command sat at its limit, so this loop keep
 
 from __future__ import annotations
 
+import inspect
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
@@ -33,6 +34,13 @@ class RunOutcome:
     diverged: bool
 
 
+def _sensors(config: SensorConfig, dt: float, n_steps: int, seeds: list[int], geometry: PlantParams) -> Sensors:
+    """The sensors as `simulate` makes them (a `Sensors` that models the cylinder takes its geometry)."""
+    if len(inspect.signature(Sensors).parameters) > 4:
+        return Sensors(config, dt, n_steps, seeds, geometry)
+    return Sensors(config, dt, n_steps, seeds)
+
+
 def run_loop(runs: Sequence[Run], controllers: Mapping[str, Controller], geometry: PlantParams,
              sensors: SensorConfig, dt: float, xv_limit: float) -> list[RunOutcome]:
     """All runs together, as `simulate` runs them; outcomes in the order of `runs`."""
@@ -41,7 +49,7 @@ def run_loop(runs: Sequence[Run], controllers: Mapping[str, Controller], geometr
     t = np.arange(n_steps) * dt
     ref = np.stack([r.trajectory.evaluate(t) for r in runs])  # (R, N, 4)
     plant = Plant(geometry, [r.plant for r in runs])
-    sense = Sensors(sensors, dt, n_steps, [r.seed for r in runs])
+    sense = _sensors(sensors, dt, n_steps, [r.seed for r in runs], geometry)
     rows_of: dict[str, list[int]] = {}
     for i, r in enumerate(runs):
         rows_of.setdefault(r.controller, []).append(i)
