@@ -17,6 +17,7 @@ from arcgen.sweep.draws import VaryError, draw, parse_varies
 from arcgen.sweep.execute import SCHEDULERS, Executor, SchedulerError, check_scheduler
 from arcgen.sweep.plan import SetupError, parse_controllers, pid_gains, sweep_spec
 from arcgen.sweep.rig import help_table
+from arcgen.sweep.robustness import ranges_of
 from arcgen.sweep.sweep import SweepResult, SweepSpec, run_sweep
 
 SWEEP_ERRORS = (VaryError, SchedulerError, SetupError)
@@ -130,7 +131,8 @@ def run(args: argparse.Namespace) -> int:
     noise = {t.record.draw: draw(sweep.seed, t.record.draw, sweep.varies).noise_seed for t in result.traces}
 
     def draw_all(folder: Path) -> list[Path]:
-        written = figures.write_all(result.records, result.traces, varied, args.limit_mm, folder)
+        written = figures.write_all(result.records, result.traces, varied, args.limit_mm, folder,
+                                    ranges_of(sweep.varies))
         report.write(folder / "report.md", sweep, result, args.model, args.trajectory, args.valve, args.limit_mm,
                      written, noise)
         return written

@@ -16,7 +16,7 @@ import numpy as np  # noqa: E402
 
 from arcgen.sweep.batch import RunRecord, Trace  # noqa: E402
 from arcgen.sweep.rig import PARAMETERS  # noqa: E402
-from arcgen.sweep.robustness import MAP_CELLS, map_cells  # noqa: E402
+from arcgen.sweep.robustness import MAP_CELLS, Ranges, map_cells  # noqa: E402
 
 DPI = 90
 
@@ -48,14 +48,15 @@ def distributions(records: Sequence[RunRecord], path: Path) -> Path:
     return path
 
 
-def robustness_map(records: Sequence[RunRecord], names: tuple[str, str], limit_mm: float, path: Path) -> Path:
+def robustness_map(records: Sequence[RunRecord], names: tuple[str, str], limit_mm: float, path: Path,
+                   ranges: Ranges | None = None) -> Path:
     """p95 RMS error [mm] over a grid of the first two varied parameters, one panel per
     controller; cells whose p95 is within `limit_mm` (the controller survives them) are framed."""
     controllers = _controllers(records)
     fig, axes = plt.subplots(1, len(controllers), figsize=(3.7 * len(controllers) + 1.2, 3.6), squeeze=False,
                              constrained_layout=True)
     image = None
-    cells = {c: map_cells(records, c, names) for c in controllers}
+    cells = {c: map_cells(records, c, names, ranges) for c in controllers}
     finite = [v for _, _, p, _ in cells.values() for v in p.ravel() if np.isfinite(v)]
     vmin = max(min(finite, default=0.01), 1e-3)
     vmax = max(max(finite, default=1.0), vmin * 1.01)
@@ -107,9 +108,9 @@ def worst_traces(traces: Sequence[Trace], path: Path) -> Path:
 
 
 def write_all(records: Sequence[RunRecord], traces: Sequence[Trace], varied: Sequence[str], limit_mm: float,
-              out: Path) -> list[Path]:
+              out: Path, ranges: Ranges | None = None) -> list[Path]:
     written = [distributions(records, out / "error_distributions.png")]
     if len(varied) >= 2:
-        written.append(robustness_map(records, (varied[0], varied[1]), limit_mm, out / "robustness_map.png"))
+        written.append(robustness_map(records, (varied[0], varied[1]), limit_mm, out / "robustness_map.png", ranges))
     written.append(worst_traces(traces, out / "worst_runs.png"))
     return written

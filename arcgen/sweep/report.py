@@ -11,7 +11,7 @@ import numpy as np
 from arcgen.sweep.batch import RunRecord
 from arcgen.sweep.outputs import summary
 from arcgen.sweep.rig import PARAMETERS
-from arcgen.sweep.robustness import map_cells, survival, worst_per_draw
+from arcgen.sweep.robustness import Ranges, map_cells, ranges_of, survival, worst_per_draw
 from arcgen.sweep.sweep import SweepResult, SweepSpec
 
 REPLAY_FLAG = "--rig"  # `arcgen sim --rig NAME=VALUE`: the true-rig values of a draw
@@ -81,7 +81,8 @@ def write(path: Path, sweep: SweepSpec, result: SweepResult, model: Path, trajec
     for controller in sweep.controllers:
         lines.append(f"| {controller} | {survival(result.records, controller, limit_mm):.1%} |")
     if len(varied) >= 2:
-        lines += ["", _map_section(result.records, sweep.controllers, (varied[0], varied[1]), limit_mm)]
+        lines += ["", _map_section(result.records, sweep.controllers, (varied[0], varied[1]), limit_mm,
+                                       ranges_of(sweep.varies))]
     lines += ["", "## Worst runs", "",
               "Each command replays the draw with `arcgen sim` (the same noise and rig values; it runs all "
               "of the experiment set's experiments and ARC, DRC, PID).", ""]
@@ -102,14 +103,14 @@ def write(path: Path, sweep: SweepSpec, result: SweepResult, model: Path, trajec
 
 
 def _map_section(records: Sequence[RunRecord], controllers: Sequence[str], names: tuple[str, str],
-                 limit_mm: float) -> str:
+                 limit_mm: float, ranges: Ranges) -> str:
     """Per map cell, the share of draws each controller survives."""
     header = f"### Robustness map: draws survived per cell of {names[0]} × {names[1]}"
     lines = [header, "", f"| {names[0]} | {names[1]} | draws | " + " | ".join(controllers) + " |",
              "| --- | --- | --- | " + " | ".join("---" for _ in controllers) + " |"]
     worst = {c: worst_per_draw(records, c) for c in controllers}
     first = controllers[0]
-    xe, ye, _, _ = map_cells(records, first, names)
+    xe, ye, _, _ = map_cells(records, first, names, ranges)
     values = {r.draw: dict(r.values) for r in records if r.controller == first}
     for j in range(len(ye) - 1):
         for i in range(len(xe) - 1):

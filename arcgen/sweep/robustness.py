@@ -6,11 +6,12 @@ infinite if any of them diverged. It survives when that is at most the limit (`-
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 
 from arcgen.sweep.batch import RunRecord
+from arcgen.sweep.draws import Vary
 
 MAP_CELLS = 6
 
@@ -31,14 +32,23 @@ def survival(records: Sequence[RunRecord], controller: str, limit_mm: float) -> 
     return float(np.mean(worst <= limit_mm)) if len(worst) else 0.0
 
 
-def cell_edges(values: np.ndarray) -> np.ndarray:
-    low, high = float(values.min()), float(values.max())
+Ranges = Mapping[str, tuple[float, float]]
+
+
+def ranges_of(varies: Sequence[Vary]) -> dict[str, tuple[float, float]]:
+    """The map's axis range of each parameter drawn from uniform or loguniform: its bounds."""
+    return {v.name: (v.dist.args[0], v.dist.args[1]) for v in varies if v.dist.kind in ("uniform", "loguniform")}
+
+
+def cell_edges(values: np.ndarray, bounds: tuple[float, float] | None = None) -> np.ndarray:
+    """MAP_CELLS equal cells over `bounds`, or over the values' range."""
+    low, high = bounds if bounds is not None else (float(values.min()), float(values.max()))
     if high <= low:
         high = low + 1.0
     return np.linspace(low, high, MAP_CELLS + 1)
 
 
-def map_cells(records: Sequence[RunRecord], controller: str, names: tuple[str, str]
+def map_cells(records: Sequence[RunRecord], controller: str, names: tuple[str, str], ranges: Ranges | None = None
               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """(x edges, y edges, p95 [mm], diverged draws) per cell [row y, column x] of the draws'
     worst-experiment RMS; p95 is NaN for an empty cell and inf if a draw in it diverged."""
@@ -48,7 +58,8 @@ def map_cells(records: Sequence[RunRecord], controller: str, names: tuple[str, s
     x = np.array([values[d][names[0]] for d in draws])
     y = np.array([values[d][names[1]] for d in draws])
     w = np.array([worst[d] for d in draws])
-    xe, ye = cell_edges(x), cell_edges(y)
+    ranges = ranges or {}
+    xe, ye = cell_edges(x, ranges.get(names[0])), cell_edges(y, ranges.get(names[1]))
     ix = np.clip(np.searchsorted(xe, x, side="right") - 1, 0, MAP_CELLS - 1)
     iy = np.clip(np.searchsorted(ye, y, side="right") - 1, 0, MAP_CELLS - 1)
     p95 = np.full((MAP_CELLS, MAP_CELLS), np.nan)
