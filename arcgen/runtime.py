@@ -377,8 +377,9 @@ class CStep(StepFunction):
 
     def step_batch(self, ref, y, theta_hat) -> StepResult:
         ref, y, theta = self._tables(ref, y, theta_hat)
-        ref, y = np.ascontiguousarray(ref, dtype=self.dtype), np.ascontiguousarray(y, dtype=self.dtype)
-        theta = np.array(theta, dtype=self.dtype, order="C")  # written in place: theta_next
+        with np.errstate(over="ignore"):  # float build: a double beyond FLT_MAX becomes inf, status 1
+            ref, y = np.ascontiguousarray(ref, dtype=self.dtype), np.ascontiguousarray(y, dtype=self.dtype)
+            theta = np.array(theta, dtype=self.dtype, order="C")  # written in place: theta_next
         n = ref.shape[0]
         out = np.empty((n, len(self.outputs)), dtype=self.dtype)
         status = np.empty(n, dtype=np.intc)

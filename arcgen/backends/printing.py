@@ -54,6 +54,9 @@ class StepPrinterMixin:
             return f"({self.real_literal(1.0)}/{product if n == 1 else f'({product})'})"
         return super()._print_Pow(expr)
 
+    def _print_clamp(self, value: sp.Basic, lo: sp.Number, hi: sp.Number) -> str:
+        return self.form("clamp", v=self._print(value), lo=self._print(lo), hi=self._print(hi))
+
     def _fold(self, args, key: str) -> str:
         printed = [self._print(a) for a in args]
         result = printed[0]
@@ -64,8 +67,7 @@ class StepPrinterMixin:
     def _print_Min(self, expr: sp.Min) -> str:
         clamp = _as_clamp(expr)
         if clamp:
-            value, lo, hi = clamp
-            return self.form("clamp", v=self._print(value), lo=self._print(lo), hi=self._print(hi))
+            return self._print_clamp(*clamp)
         return self._fold(expr.args, "min")
 
     def _print_Max(self, expr: sp.Max) -> str:

@@ -7,6 +7,14 @@
 
 #include <math.h>
 
+/* The step's guarantees (never NaN out, a fault bit for a non-finite value) rest on isfinite() and
+ * on NaN comparing false: -ffast-math (or -ffinite-math-only) lets the compiler delete both. */
+#if defined(__FAST_MATH__) || defined(__FINITE_MATH_ONLY__)
+#if defined(__FAST_MATH__) || (__FINITE_MATH_ONLY__ != 0)
+#error "swing_arm.c must not be compiled with -ffast-math or -ffinite-math-only"
+#endif
+#endif
+
 /* max(a, b); NaN if either is NaN. */
 static inline swing_arm_real swing_arm_max(swing_arm_real a, swing_arm_real b)
 {

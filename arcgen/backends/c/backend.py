@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 
-from arcgen.backends.c.printer import CPrinter, c_literal, helpers_used, typed_assignments
+from arcgen.backends.c.printer import CPrinter, c_bound_literal, c_literal, float_inward, helpers_used, typed_assignments
 from arcgen.ir import DIAGNOSTIC, NONFINITE_INPUT, NUMERIC_FAULT, PROJECT, StepIR
 from arcgen.render import render, template_path
 
@@ -46,9 +46,9 @@ def render_c(ir: StepIR, precision: str = "double") -> dict[str, str]:
         "NAME": ir.name.upper(),
         "precision": precision,
         "real": real_type,
-        "theta0": [c_literal(v, precision) for v in ir.state.init],
-        "theta_min": [c_literal(v, precision) for v in ir.state.min],
-        "theta_max": [c_literal(v, precision) for v in ir.state.max],
+        "theta0": float_inward(ir.state.init, ir.state.min, ir.state.max, precision),
+        "theta_min": [c_bound_literal(v, precision, 1) for v in ir.state.min],
+        "theta_max": [c_bound_literal(v, precision, -1) for v in ir.state.max],
         "assignments": assignments,
         "outputs": outputs,
         "flags": [(f, printer.doprint(f.expr)) for f in ir.flags],

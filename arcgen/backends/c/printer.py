@@ -24,6 +24,31 @@ def c_literal(value: float, precision: str) -> str:
     return text + ("f" if precision == "float" else "")
 
 
+def c_bound_literal(value: float, precision: str, direction: int) -> str:
+    """The literal of a bound in `precision`, rounded inward: direction +1 gives the smallest real of
+    that precision >= value (a lower bound), -1 the largest <= value (an upper bound). In float, a
+    bound rounded to nearest can lie outside the double bound (0.94873 -> 0.9487299919)."""
+    if precision == "double":
+        return c_literal(value, precision)
+    target = np.float32(value)
+    if direction > 0 and float(target) < value:
+        target = np.nextafter(target, np.float32(np.inf))
+    elif direction < 0 and float(target) > value:
+        target = np.nextafter(target, np.float32(-np.inf))
+    return c_literal(float(target), precision)
+
+
+def float_inward(values: tuple[float, ...], lo: tuple[float, ...], hi: tuple[float, ...], precision: str) -> list[str]:
+    """Literals of `values` kept inside the inward-rounded [lo, hi] (theta0 of a float build)."""
+    out = []
+    for v, a, b in zip(values, lo, hi):
+        low, high = (float(np.float32(c_bound_literal(x, precision, d).rstrip("f")))
+                     for x, d in ((a, 1), (b, -1)))
+        nearest = float(np.float32(v)) if precision == "float" else v
+        out.append(c_literal(min(max(nearest, low), high), precision))
+    return out
+
+
 class CPrinter(StepPrinterMixin, C99CodePrinter):
     """C99 expressions in `<name>_real`; `<name>_min/_max/_clamp` are the static helpers of helpers.c.j2."""
 
@@ -39,6 +64,25 @@ class CPrinter(StepPrinterMixin, C99CodePrinter):
 
     def real_literal(self, value: float) -> str:
         return c_literal(value, self.precision)
+
+    def _print_clamp(self, value: sp.Basic, lo: sp.Number, hi: sp.Number) -> str:
+        """clamp with its bounds rounded inward, so the result lies in the exact [lo, hi]."""
+        return self.form("clamp", v=self._print(value), lo=c_bound_literal(float(lo), self.precision, 1),
+                         hi=c_bound_literal(float(hi), self.precision, -1))
+
+    def _print_Relational(self, expr) -> str:
+        """x < c, x <= c, x > c, x >= c against a constant: the literal rounded so that the comparison
+        in `<name>_real` is the exact comparison with c (x < c iff x < the smallest float >= c)."""
+        lhs, rhs, op = expr.lhs, expr.rhs, expr.rel_op
+        if self.precision != "float" or op not in ("<", "<=", ">", ">="):
+            return super()._print_Relational(expr)
+        flip = {"<": ">", "<=": ">=", ">": "<", ">=": "<="}
+        if lhs.is_Number and not rhs.is_Number:
+            lhs, rhs, op = rhs, lhs, flip[op]
+        if not rhs.is_Number or lhs.is_Number:
+            return super()._print_Relational(expr)
+        direction = 1 if op in ("<", ">=") else -1
+        return f"{self._print(lhs)} {op} {c_bound_literal(float(rhs), self.precision, direction)}"
 
 
 def typed_assignments(printer: CPrinter, assignments, real: str) -> list[tuple[str, str, str]]:

@@ -7,6 +7,14 @@
 
 #include <math.h>
 
+/* The step's guarantees (never NaN out, a fault bit for a non-finite value) rest on isfinite() and
+ * on NaN comparing false: -ffast-math (or -ffinite-math-only) lets the compiler delete both. */
+#if defined(__FAST_MATH__) || defined(__FINITE_MATH_ONLY__)
+#if defined(__FAST_MATH__) || (__FINITE_MATH_ONLY__ != 0)
+#error "swing_arm.c must not be compiled with -ffast-math or -ffinite-math-only"
+#endif
+#endif
+
 /* max(a, b); NaN if either is NaN. */
 static inline swing_arm_real swing_arm_max(swing_arm_real a, swing_arm_real b)
 {
@@ -34,8 +42,8 @@ static int swing_arm_all_finite(const swing_arm_real *v, int n)
 static void swing_arm_keep_state(swing_arm_real theta[SWING_ARM_N_THETA])
 {
     static const swing_arm_real theta0[SWING_ARM_N_THETA] = { 2.5874386f, 0.0f, 0.6511088f, 0.0f, 0.0f, 0.0f };
-    static const swing_arm_real lo[SWING_ARM_N_THETA] = { 0.94873f, -5.0f, 0.24026f, 0.0f, 0.0f, 0.0f };
-    static const swing_arm_real hi[SWING_ARM_N_THETA] = { 5.6924f, 5.0f, 1.2013f, 1.0f, 1.0f, 1.0f };
+    static const swing_arm_real lo[SWING_ARM_N_THETA] = { 0.94873005f, -5.0f, 0.24026f, 0.0f, 0.0f, 0.0f };
+    static const swing_arm_real hi[SWING_ARM_N_THETA] = { 5.6924f, 5.0f, 1.2012999f, 1.0f, 1.0f, 1.0f };
     int i;
     for (i = 0; i < SWING_ARM_N_THETA; ++i) {
         theta[i] = !isfinite(theta[i]) ? theta0[i] : theta[i] < lo[i] ? lo[i] : theta[i] > hi[i] ? hi[i] : theta[i];
@@ -90,18 +98,18 @@ int swing_arm_step(swing_arm_state *s, const swing_arm_real ref[4], const swing_
         const swing_arm_real theta5 = s->theta_hat[4];
         const swing_arm_real theta6 = s->theta_hat[5];
 
-        if (x1 > 0.2f || x1 < -0.2f) {
+        if (x1 > 0.19999999f || x1 < -0.19999999f) {
             status |= SWING_ARM_STROKE_CLAMP;
         }
-        if (theta1 > 5.6924f || theta2 > 5.0f || theta3 > 1.2013f || theta4 > 1.0f || theta5 > 1.0f || theta6 > 1.0f || theta1 < 0.94873f || theta2 < -5.0f || theta3 < 0.24026f || theta4 < 0.0f || theta5 < 0.0f || theta6 < 0.0f) {
+        if (theta1 > 5.6924f || theta2 > 5.0f || theta3 > 1.2012999f || theta4 > 1.0f || theta5 > 1.0f || theta6 > 1.0f || theta1 < 0.94873005f || theta2 < -5.0f || theta3 < 0.24026f || theta4 < 0.0f || theta5 < 0.0f || theta6 < 0.0f) {
             status |= SWING_ARM_THETA_CLAMPED;
         }
 
         /* Total ops: 111 (1110 before CSE) */
-        const swing_arm_real x1_c = swing_arm_clamp(x1, -0.2f, 0.2f);
-        const swing_arm_real theta1_c = swing_arm_clamp(theta1, 0.94873f, 5.6924f);
+        const swing_arm_real x1_c = swing_arm_clamp(x1, -0.19999999f, 0.19999999f);
+        const swing_arm_real theta1_c = swing_arm_clamp(theta1, 0.94873005f, 5.6924f);
         const swing_arm_real theta2_c = swing_arm_clamp(theta2, -5.0f, 5.0f);
-        const swing_arm_real theta3_c = swing_arm_clamp(theta3, 0.24026f, 1.2013f);
+        const swing_arm_real theta3_c = swing_arm_clamp(theta3, 0.24026f, 1.2012999f);
         const swing_arm_real theta4_c = swing_arm_clamp(theta4, 0.0f, 1.0f);
         const swing_arm_real theta5_c = swing_arm_clamp(theta5, 0.0f, 1.0f);
         const swing_arm_real theta6_c = swing_arm_clamp(theta6, 0.0f, 1.0f);
@@ -147,7 +155,7 @@ int swing_arm_step(swing_arm_state *s, const swing_arm_real ref[4], const swing_
         const swing_arm_real out_z3 = z3;
         const swing_arm_real out_alpha2 = alpha2;
         const swing_arm_real out_alpha3 = alpha3;
-        const swing_arm_real out_theta1_next = swing_arm_clamp(0.00001f*tau_1 + theta1_c, 0.94873f, 5.6924f);
+        const swing_arm_real out_theta1_next = swing_arm_clamp(0.00001f*tau_1 + theta1_c, 0.94873005f, 5.6924f);
         const swing_arm_real out_theta2_next = swing_arm_clamp(0.00008f*tau_2 + theta2_c, -5.0f, 5.0f);
         const swing_arm_real out_theta3_next = theta3_c;
         const swing_arm_real out_theta4_next = theta4_c;

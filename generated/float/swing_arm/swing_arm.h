@@ -20,7 +20,9 @@
  *       measurement: position, velocity, chamber pressures P1 (head), P2 (rod)
  * Output: *xv [V], the valve command for this sample, saturated to +-10.0 V.
  * State: s->theta_hat[6] = { theta1, theta2, theta3, theta4, theta5, theta6 }: the estimate for this
- *   sample on entry, the estimate for the next sample on return; kept within its bounds.
+ *   sample on entry, the estimate for the next sample on return; kept within its bounds,
+ *   in float rounded inward (never outside the model file's): min = { 0.94873005f, -5.0f, 0.24026f, 0.0f, 0.0f, 0.0f },
+ *   max = { 5.6924f, 5.0f, 1.2012999f, 1.0f, 1.0f, 1.0f }.
  * Diagnostics (diag may be NULL):
  *   xv_raw  [V]  valve command before saturation
  *   e1      [m]  tracking error x1 - x1d
