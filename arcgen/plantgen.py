@@ -19,6 +19,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from arcgen.backends.c.printer import CPrinter, c_literal, helpers_used, typed_assignments
+from arcgen.backends.c.misra import PLANT_RULES, deviation_record
 from arcgen.build import BUILD_FORMAT, BUILD_MARKER, write_folder
 from arcgen.ir import INITIAL_STATE, RATE, InputArray, LoweringError, OutputSpec, StepDescription, lower
 from arcgen.model import ModelError, ModelSpec, load_model
@@ -139,6 +140,7 @@ def generate_plant(spec: ModelSpec, truth: PlantTruth | None = None) -> dict[str
         f"{prefix}.h": render("c/plant.h.j2", context | {"template": template_path("c/plant.h.j2")}),
         f"{prefix}.c": render("c/plant.c.j2", context | {"template": template_path("c/plant.c.j2")}),
     }
+    files[f"{prefix}_misra.txt"] = deviation_record(prefix, sorted(files), PLANT_RULES)
     files[MANIFEST] = json.dumps({
         BUILD_MARKER: BUILD_FORMAT,
         "name": prefix,

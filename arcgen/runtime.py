@@ -334,8 +334,9 @@ class CStep(StepFunction):
         if real.group(1) != manifest.precision:
             raise RuntimeBackendError(f"{build_dir / MANIFEST}: precision: {manifest.precision!r} but "
                                       f"{name}.h declares {real.group(1)}")
-        diag = re.search(rf"typedef struct \{{\s*{name}_real ([a-z0-9_, ]+);\s*\}} {name}_diag;", header)
-        fields = [f.strip() for f in diag.group(1).split(",")] if diag else []
+        diag = re.search(rf"typedef struct \{{([^}}]*)\}} {name}_diag;", header)
+        fields = [f.strip() for d in re.findall(rf"{name}_real ([a-z0-9_, ]+);", diag.group(1) if diag else "")
+                  for f in d.split(",")]
         if sorted(fields) != sorted(manifest.outputs[1:]):
             raise RuntimeBackendError(f"{build_dir / (name + '.h')}: {name}_diag does not hold the outputs "
                                       f"{', '.join(manifest.outputs[1:])}")

@@ -38,7 +38,7 @@ void swing_arm_plant_derivative(const double s[SWING_ARM_PLANT_N_STATE], double 
     const double xv_valve = s[4];
 
     /* Total ops: 46 */
-    const int _tmp0 = xv_valve >= 0.0;
+    const _Bool _tmp0 = xv_valve >= 0.0;
     const double _tmp1 = 1e-13*P1 - 1e-13*P2;
 
     ds[0] = v;
@@ -50,7 +50,10 @@ void swing_arm_plant_derivative(const double s[SWING_ARM_PLANT_N_STATE], double 
 
 void swing_arm_plant_step(double s[SWING_ARM_PLANT_N_STATE], double xv_cmd, double h)
 {
-    double k1[SWING_ARM_PLANT_N_STATE], k2[SWING_ARM_PLANT_N_STATE], k3[SWING_ARM_PLANT_N_STATE], k4[SWING_ARM_PLANT_N_STATE];
+    double k1[SWING_ARM_PLANT_N_STATE];
+    double k2[SWING_ARM_PLANT_N_STATE];
+    double k3[SWING_ARM_PLANT_N_STATE];
+    double k4[SWING_ARM_PLANT_N_STATE];
     double tmp[SWING_ARM_PLANT_N_STATE];
     int i;
 

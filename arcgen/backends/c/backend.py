@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 
+from arcgen.backends.c.misra import STEP_RULES, deviation_record
 from arcgen.backends.c.printer import CPrinter, c_bound_literal, c_literal, float_inward, helpers_used, typed_assignments
 from arcgen.ir import DIAGNOSTIC, NONFINITE_INPUT, NUMERIC_FAULT, PROJECT, StepIR
 from arcgen.render import render, template_path
@@ -66,4 +67,6 @@ def render_c(ir: StepIR, precision: str = "double") -> dict[str, str]:
         "uses": helpers_used(ir.name, code),
     }
     templates = {f"{ir.name}.h": "c/step.h.j2", f"{ir.name}.c": "c/step.c.j2", f"{ir.name}_batch.c": "c/batch.c.j2"}
-    return {path: render(t, context | {"template": template_path(t)}) for path, t in templates.items()}
+    files = {path: render(t, context | {"template": template_path(t)}) for path, t in templates.items()}
+    files[f"{ir.name}_misra.txt"] = deviation_record(ir.name, sorted(templates), STEP_RULES)
+    return files

@@ -86,7 +86,7 @@ class CPrinter(StepPrinterMixin, C99CodePrinter):
 
 
 def typed_assignments(printer: CPrinter, assignments, real: str) -> list[tuple[str, str, str]]:
-    """(C type, name, code) of each assignment: `int` for a condition, `real` for a number."""
+    """(C type, name, code) of each assignment: `_Bool` for a condition, `real` for a number."""
     truth: set[str] = set()
     out = []
     for name, expr in assignments:
@@ -94,7 +94,8 @@ def typed_assignments(printer: CPrinter, assignments, real: str) -> list[tuple[s
             isinstance(expr, sp.Symbol) and expr.name in truth)
         if is_truth:
             truth.add(name)
-        out.append(("int" if is_truth else real, str(name), printer.doprint(expr)))
+        # a condition is a _Bool (essentially Boolean, MISRA C:2012 rules 10.3 and 14.4)
+        out.append(("_Bool" if is_truth else real, str(name), printer.doprint(expr)))
     return out
 
 

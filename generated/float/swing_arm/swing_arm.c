@@ -6,6 +6,7 @@
 #include "swing_arm.h"
 
 #include <math.h>
+#include <stddef.h>
 
 /* The step's guarantees (never NaN out, a fault bit for a non-finite value) rest on isfinite() and
  * on NaN comparing false: -ffast-math (or -ffinite-math-only) lets the compiler delete both. */
@@ -53,7 +54,7 @@ static void swing_arm_keep_state(swing_arm_real theta[SWING_ARM_N_THETA])
 static void swing_arm_fault_outputs(swing_arm_real *xv, swing_arm_diag *diag)
 {
     *xv = 0.0f;
-    if (diag) {
+    if (diag != NULL) {
         diag->xv_raw = 0.0f;
         diag->e1 = 0.0f;
         diag->z2 = 0.0f;
@@ -141,7 +142,7 @@ int swing_arm_step(swing_arm_state *s, const swing_arm_real ref[4], const swing_
         const swing_arm_real phi3_1 = -dalpha2_dx2*net_force + z2;
         const swing_arm_real phi3_2 = -dalpha2_dx2;
         const swing_arm_real alpha3 = alpha3a - 79.08099f*z3;
-        const int _tmp4 = alpha3 >= 0.0f;
+        const _Bool _tmp4 = alpha3 >= 0.0f;
         const swing_arm_real g3 = sqrtf(swing_arm_max(0.024549607f, (_tmp4 ? 2.4549608f - x3 : x3)));
         const swing_arm_real g4 = 1.0362637f*sqrtf(swing_arm_max(0.024549607f, (_tmp4 ? x4 : 2.4549608f - x4)));
         const swing_arm_real u = alpha3/(_tmp3*g4 + g3*h1);
@@ -186,7 +187,7 @@ int swing_arm_step(swing_arm_state *s, const swing_arm_real ref[4], const swing_
         s->theta_hat[3] = out_theta4_next;
         s->theta_hat[4] = out_theta5_next;
         s->theta_hat[5] = out_theta6_next;
-        if (diag) {
+        if (diag != NULL) {
             diag->xv_raw = out_xv_raw;
             diag->e1 = out_e1;
             diag->z2 = out_z2;

@@ -99,7 +99,12 @@ typedef struct {
 } swing_arm_state;
 
 typedef struct {
-    swing_arm_real xv_raw, e1, z2, z3, alpha2, alpha3;
+    swing_arm_real xv_raw;
+    swing_arm_real e1;
+    swing_arm_real z2;
+    swing_arm_real z3;
+    swing_arm_real alpha2;
+    swing_arm_real alpha3;
 } swing_arm_diag;
 
 /* theta_hat := theta0, the initial estimate of the model file. */

@@ -13,7 +13,8 @@ int swing_arm_batch(int n, const swing_arm_real *ref, const swing_arm_real *y,
 int swing_arm_batch(int n, const swing_arm_real *ref, const swing_arm_real *y,
                     swing_arm_real *theta_hat, swing_arm_real *out, int *status)
 {
-    int i, j;
+    int i;
+    int j;
     for (i = 0; i < n; ++i) {
         swing_arm_state s;
         swing_arm_diag d;
