@@ -203,3 +203,51 @@ def test_the_fmus_sources_rebuild_with_fmpys_cmake_project_into_a_binary_giving_
     runs = [simulate_fmu(str(path.resolve()), stop_time=len(rows) * 1e-3, output_interval=1e-3,
                          input=_table(rows, 1e-3), output=["xv", "status", *THETA]) for path in (fmu, source)]
     assert runs[0].tobytes() == runs[1].tobytes()
+
+
+@pytest.mark.parametrize("version", VERSIONS)
+def test_a_saved_fmu_state_and_its_serialized_copy_replay_the_same_steps(spec, fmus, version: int) -> None:
+    """canGetAndSetFMUState: after restoring a state taken at step 10 (directly or through its
+    serialized bytes) the next steps give the same xv and θ̂ bits as the first time."""
+    from fmpy import extract
+    from fmpy.fmi2 import FMU2Slave
+    from fmpy.fmi3 import FMU3Slave
+
+    path = fmus[version, "double"] / "swing_arm.fmu"
+    description = read_model_description(str(path))
+    vrs = {v.name: v.valueReference for v in description.modelVariables}
+    fmu = (FMU2Slave if version == 2 else FMU3Slave)(
+        guid=description.guid, unzipDirectory=extract(str(path)), modelIdentifier="swing_arm", instanceName="c")
+    get, put = (fmu.getReal, fmu.setReal) if version == 2 else (fmu.getFloat64, fmu.setFloat64)
+    fmu.instantiate()
+    if version == 2:
+        fmu.setupExperiment(startTime=0.0)
+        fmu.enterInitializationMode()
+    else:
+        fmu.enterInitializationMode(startTime=0.0)
+    fmu.exitInitializationMode()
+    rows = input_rows(spec)
+    inputs = [vrs[c] for c in COLUMNS]
+    outputs = [vrs["xv"], *(vrs[t] for t in THETA)]
+
+    def run(first: int, last: int) -> list[str]:
+        out = []
+        for k in range(first, last):
+            put(inputs, list(rows[k]))
+            fmu.doStep(k * 1e-3, 1e-3)
+            out += [_bits(v) for v in get(outputs)]
+        return out
+
+    run(0, 10)
+    state = fmu.getFMUState()
+    serialized = fmu.serializeFMUstate(state) if version == 2 else fmu.serializeFMUState(state)
+    first = run(10, 30)
+    fmu.setFMUState(state)
+    assert run(10, 30) == first
+    copy = fmu.deSerializeFMUstate(serialized) if version == 2 else fmu.deserializeFMUState(serialized)
+    fmu.setFMUState(copy)
+    assert run(10, 30) == first
+    fmu.freeFMUState(state)
+    fmu.freeFMUState(copy)
+    fmu.terminate()
+    fmu.freeInstance()
