@@ -5,13 +5,17 @@ from __future__ import annotations
 import argparse
 import csv
 import math
+import os
+import re
 import sys
+import tempfile
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
 
 from arcgen.identify.cli import add_parser as add_identify_parser
-from arcgen.model import ModelError, load_model
+from arcgen.model import ModelError, load_model, printable
 from arcgen.plantgen import add_parser as add_plant_parser
 from arcgen.sim.cli import add_parser as add_sim_parser
 from arcgen.sweep.cli import add_parser as add_sweep_parser
@@ -100,83 +104,203 @@ def _build(args: argparse.Namespace) -> int:
 
 
 def _eval(args: argparse.Namespace) -> int:
+    """Stream the input CSV in chunks of CHUNK_ROWS rows into a private temp file beside the output,
+    which replaces the output only when every row has been computed and written."""
     from arcgen.runtime import load
 
     step = load(args.build_dir, backend=args.backend)
-    header, rows, lines = _read_csv(args.input, carry_theta=args.carry_theta)
-    values = np.array([[_cell(row, header, c, line, args.input) for c in REF_COLUMNS + Y_COLUMNS]
-                       for line, row in zip(lines, rows)], dtype=float).reshape(len(rows), 8)
-    ref, y = values[:, :4], values[:, 4:]
-    if args.carry_theta:
-        results = []
+    with _CsvInput(args.input, carry_theta=args.carry_theta) as source, _AtomicOutput(args.output) as out:
+        writer = csv.writer(out.handle, lineterminator="\n")
+        writer.writerow(source.header + list(OUTPUT_COLUMNS))
+        out.handle.flush()
         theta = step.theta0
-        for i in range(len(rows)):
-            result = step.step(ref[i], y[i], theta)
-            results.append(result)
-            theta = result.theta_next
-        table = [[*r[:7], *r.theta_next, r.status] for r in results]
-    else:
-        theta = np.array([[_cell(row, header, c, line, args.input) for c in THETA_COLUMNS]
-                          for line, row in zip(lines, rows)], dtype=float).reshape(len(rows), 6)
-        batch = step.step_batch(ref, y, theta)
-        table = [[*(float(v[i]) for v in batch[:7]), *batch.theta_next[i], int(batch.status[i])]
-                 for i in range(len(rows))]
-    _write_csv(args.output, header, rows, table)
+        for rows, lines in source.chunks():
+            values = source.values(rows, lines, REF_COLUMNS + Y_COLUMNS)
+            ref, y = values[:, :4], values[:, 4:]
+            if args.carry_theta:
+                table = []
+                for i in range(len(rows)):
+                    result = step.step(ref[i], y[i], theta)
+                    table.append([*result[:7], *result.theta_next, result.status])
+                    theta = result.theta_next
+            else:
+                batch = step.step_batch(ref, y, source.values(rows, lines, THETA_COLUMNS))
+                reals = np.column_stack([*(np.asarray(v, dtype=float) for v in batch[:7]),
+                                         np.asarray(batch.theta_next, dtype=float)]).tolist()
+                table = [[*r, s] for r, s in zip(reals, np.asarray(batch.status).tolist())]
+            for row, result in zip(rows, table):
+                *reals, status = result
+                writer.writerow(row + [_number(v) for v in reals] + [str(int(status))])
+            out.handle.flush()
     return 0
 
 
-def _read_csv(path: Path, carry_theta: bool) -> tuple[list[str], list[list[str]], list[int]]:
-    """Header, the non-blank rows and the line of the file each row ends on."""
-    rows: list[list[str]] = []
-    lines: list[int] = []
-    try:
-        with path.open(newline="", encoding="utf-8-sig") as handle:
-            reader = csv.reader(handle)
-            header = next(reader, None)
-            for row in reader:
-                if row:
-                    rows.append(row)
-                    lines.append(reader.line_num)
-    except OSError as exc:
-        raise UsageError(f"{path}: cannot read ({exc.strerror})") from None
-    except UnicodeDecodeError:
-        raise UsageError(f"{path}: not UTF-8 text") from None
-    except csv.Error as exc:
-        raise UsageError(f"{path}:{reader.line_num}: {exc}") from None
-    if header is None:
-        raise UsageError(f"{path}: empty file, expected a header row")
-    header = [h.strip() for h in header]
-    needed = REF_COLUMNS + Y_COLUMNS + (() if carry_theta else THETA_COLUMNS)
-    missing = [c for c in needed if c not in header]
-    if missing:
-        raise UsageError(f"{path}: missing column(s) {', '.join(missing)}")
-    for line, row in zip(lines, rows):
-        if len(row) != len(header):
-            raise UsageError(f"{path}:{line}: {len(row)} fields, the header has {len(header)}")
-    return header, rows, lines
+# Rows read, computed and written at a time: memory stays bounded whatever the length of the file.
+CHUNK_ROWS = 65536
+# A number in an input cell: ASCII decimal (Python's float() would also take "1_000", "١٢٣" and
+# "0x1p3"'s relatives), or one of the non-finite words a logger writes for a failed sensor
+# ("nan", "inf", "-inf", "infinity"), which the step answers with status 1 (ARC_SPEC §3).
+_DECIMAL = r"[ \t]*[+-]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?[ \t]*"
+_NON_FINITE = r"[ \t]*[+-]?(?:nan|inf|infinity)[ \t]*"
+CELL_PATTERN = re.compile(rf"(?:{_DECIMAL}|{_NON_FINITE})\Z", re.IGNORECASE)
+DECIMAL_PATTERN = re.compile(rf"{_DECIMAL}\Z")
 
 
-def _cell(row: list[str], header: list[str], column: str, line: int, path: Path) -> float:
-    text = row[header.index(column)].strip()
-    try:
-        return float(text)
-    except ValueError:
-        raise UsageError(f"{path}:{line}: column {column}: {text!r} is not a number") from None
+class _CsvInput:
+    """The input CSV: header checked on entry, then the non-blank rows in chunks, each row checked."""
+
+    def __init__(self, path: Path, carry_theta: bool) -> None:
+        self.path = path
+        self.carry_theta = carry_theta
+
+    def __enter__(self) -> _CsvInput:
+        try:
+            self._handle = self.path.open(newline="", encoding="utf-8-sig")
+        except OSError as exc:
+            raise UsageError(f"{self.path}: cannot read ({exc.strerror})") from None
+        try:
+            self._reader = csv.reader(self._handle, strict=True)
+            first = self._next_row()
+            if first is None:
+                raise UsageError(f"{self.path}: empty file, expected a header row")
+            self.header, _ = first
+            self._check_header()
+            self._pending = self._next_data_row()
+            if self._pending is None:
+                raise UsageError(f"{self.path}: no data rows, only a header")
+        except BaseException:
+            self._handle.close()
+            raise
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._handle.close()
+
+    def _next_row(self) -> tuple[list[str], int] | None:
+        """The next record and the line it starts on, or None at the end of the file."""
+        start = self._reader.line_num + 1
+        try:
+            row = next(self._reader, None)
+        except UnicodeDecodeError:
+            raise UsageError(f"{self.path}: not UTF-8 text") from None
+        except csv.Error as exc:
+            problem = "a quoted field is not closed" if "unexpected end of data" in str(exc) else str(exc)
+            raise UsageError(f"{self.path}:{start}: {problem}") from None
+        return None if row is None else (row, start)
+
+    def _next_data_row(self) -> tuple[list[str], int] | None:
+        while (item := self._next_row()) is not None:
+            row, start = item
+            if row:
+                if len(row) != len(self.header):
+                    raise UsageError(f"{self.path}:{start}: {len(row)} fields, the header has {len(self.header)}")
+                return row, self._reader.line_num
+        return None
+
+    def _check_header(self) -> None:
+        self.header = [h.strip() for h in self.header]
+        seen: dict[str, int] = {}
+        for i, name in enumerate(self.header, 1):
+            if name in seen:
+                raise UsageError(f"{self.path}:1: column '{_shown(name)}' appears twice (columns {seen[name]} "
+                                 f"and {i})")
+            if name in OUTPUT_COLUMNS:
+                raise UsageError(f"{self.path}:1: column '{_shown(name)}' is an output column of eval; "
+                                 "rename or drop it")
+            seen[name] = i
+        needed = REF_COLUMNS + Y_COLUMNS + (() if self.carry_theta else THETA_COLUMNS)
+        missing = [c for c in needed if c not in seen]
+        if missing:
+            raise UsageError(f"{self.path}: missing column(s) {', '.join(missing)}")
+        self._index = {name: i - 1 for name, i in seen.items()}
+
+    def chunks(self) -> Iterator[tuple[list[list[str]], list[int]]]:
+        """The data rows, at most CHUNK_ROWS at a time, with the line each ends on."""
+        while self._pending is not None:
+            rows, lines = [], []
+            while self._pending is not None and len(rows) < CHUNK_ROWS:
+                rows.append(self._pending[0])
+                lines.append(self._pending[1])
+                self._pending = self._next_data_row()
+            yield rows, lines
+
+    def values(self, rows: list[list[str]], lines: list[int], columns: tuple[str, ...]) -> np.ndarray:
+        """The cells of `columns` as an (n, len(columns)) array; a cell that is not a number is refused."""
+        index = [self._index[c] for c in columns]
+        cells = [[row[i] for i in index] for row in rows]
+        for line, row in zip(lines, cells):
+            if not all(CELL_PATTERN.match(cell) for cell in row):
+                for column, cell in zip(columns, row):
+                    _cell(cell, column, line, self.path)
+        values = np.array(cells, dtype=float).reshape(len(rows), len(columns))
+        overflow = np.isinf(values)
+        if overflow.any():  # "1e999" reads as inf: a finite-looking cell whose value is not finite
+            for r, c in zip(*np.nonzero(overflow)):
+                _cell(cells[r][c], columns[c], lines[r], self.path)
+        return values
 
 
-def _write_csv(path: Path, header: list[str], rows: list[list[str]], table: list[list[float]]) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    try:
-        with tmp.open("w", newline="") as handle:
-            writer = csv.writer(handle, lineterminator="\n")
-            writer.writerow(header + list(OUTPUT_COLUMNS))
-            for row, values in zip(rows, table):
-                *reals, status = values
-                writer.writerow(row + [_number(v) for v in reals] + [str(int(status))])
-        tmp.replace(path)
-    finally:
-        tmp.unlink(missing_ok=True)
+def _cell(text: str, column: str, line: int, path: Path) -> float:
+    """One input cell as a float, or a UsageError naming the file, line, column and the problem."""
+    if not CELL_PATTERN.match(text):
+        raise UsageError(f"{path}:{line}: column {column}: '{_shown(text.strip())}' is not a number")
+    value = float(text)
+    if math.isinf(value) and DECIMAL_PATTERN.match(text):
+        raise UsageError(f"{path}:{line}: column {column}: '{_shown(text.strip())}' is beyond the range of a "
+                         "double (write inf if the logger meant an infinite value)")
+    return value
+
+
+def _shown(text: str) -> str:
+    return printable(text, 40)
+
+
+class _AtomicOutput:
+    """A private temp file beside `path` (mkstemp: a fresh name opened with O_EXCL, so a link planted at
+    any name is never followed), moved over `path` with os.replace on success, removed on failure; a
+    folder made for it is removed again on failure."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self._made: list[Path] = []
+
+    def __enter__(self) -> _AtomicOutput:
+        missing = [p for p in (self.path.parent, *self.path.parent.parents) if not p.exists()]
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._made = list(missing)
+        try:
+            fd, name = tempfile.mkstemp(prefix=f".{self.path.name[:100]}.", suffix=".tmp", dir=self.path.parent)
+        except BaseException:
+            self._remove_made()
+            raise
+        self._tmp = Path(name)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.fchmod(fd, 0o666 & ~umask)
+        self.handle = os.fdopen(fd, "w", newline="", encoding="utf-8")
+        return self
+
+    def __exit__(self, kind: type[BaseException] | None, *exc: object) -> None:
+        try:
+            if kind is None:
+                self.handle.flush()
+                os.fsync(self.handle.fileno())
+                self.handle.close()
+                os.replace(self._tmp, self.path)
+                return
+        finally:
+            if not self.handle.closed:
+                self.handle.close()
+            if self._tmp.exists() or self._tmp.is_symlink():
+                self._tmp.unlink()
+                self._remove_made()
+
+    def _remove_made(self) -> None:
+        for folder in self._made:  # innermost first
+            try:
+                folder.rmdir()
+            except OSError:
+                break
 
 
 def _number(value: float) -> str:

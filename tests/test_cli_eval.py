@@ -353,10 +353,78 @@ def csv_nul_byte(model: dict[str, Any]) -> tuple[bytes, list[str], str]:
     return "\n".join([",".join(INPUT_COLUMNS), lines[0], "1\0,2", ""]).encode(), [], "in.csv:3:"
 
 
+def csv_unterminated_quote(model: dict[str, Any]) -> tuple[bytes, list[str], str]:
+    lines = _good_lines(model)
+    return "\n".join([",".join(("note", *INPUT_COLUMNS)), "a," + lines[0], '"b,' + lines[1], "c," + lines[2],
+                      ""]).encode(), [], "in.csv:3: a quoted field is not closed"
+
+
+def csv_text_after_a_closing_quote(model: dict[str, Any]) -> tuple[bytes, list[str], str]:
+    lines = _good_lines(model)
+    return "\n".join([",".join(("note", *INPUT_COLUMNS)), '"a"b,' + lines[0], ""]).encode(), [], "in.csv:2:"
+
+
+def csv_duplicate_column(model: dict[str, Any]) -> tuple[bytes, list[str], str]:
+    lines = _good_lines(model)
+    header = ",".join((*INPUT_COLUMNS, "x2"))
+    return "\n".join([header, *(line + ",0.5" for line in lines), ""]).encode(), [], \
+        "in.csv:1: column 'x2' appears twice (columns 6 and 15)"
+
+
+def csv_an_output_column_as_input(model: dict[str, Any]) -> tuple[bytes, list[str], str]:
+    lines = _good_lines(model)
+    return "\n".join([",".join((*INPUT_COLUMNS, "status")), *(line + ",0" for line in lines), ""]).encode(), [], \
+        "in.csv:1: column 'status' is an output column"
+
+
+def _one_cell(model: dict[str, Any], index: int, text: str) -> bytes:
+    lines = _good_lines(model)
+    fields = lines[1].split(",")
+    fields[index] = text
+    return "\n".join([",".join(INPUT_COLUMNS), lines[0], ",".join(fields), lines[2], ""]).encode()
+
+
+def csv_underscore_digits(model: dict[str, Any]) -> tuple[bytes, list[str], str]:
+    return _one_cell(model, 6, "3_000_000"), [], "in.csv:3: column P1: '3_000_000' is not a number"
+
+
+def csv_arabic_indic_digits(model: dict[str, Any]) -> tuple[bytes, list[str], str]:
+    return _one_cell(model, 6, "\u0663\u0660\u0660\u0660\u0660\u0660\u0660"), [], "in.csv:3: column P1:"
+
+
+def csv_fullwidth_digits(model: dict[str, Any]) -> tuple[bytes, list[str], str]:
+    return _one_cell(model, 0, "\uff10.\uff11"), [], "in.csv:3: column x1d:"
+
+
+def csv_overflow_to_infinity(model: dict[str, Any]) -> tuple[bytes, list[str], str]:
+    return _one_cell(model, 7, "1e999"), [], "in.csv:3: column P2: '1e999' is beyond the range of a double"
+
+
+def csv_overflow_in_a_theta_column(model: dict[str, Any]) -> tuple[bytes, list[str], str]:
+    return _one_cell(model, 12, "-2e308"), [], "in.csv:3: column theta5: '-2e308' is beyond the range"
+
+
+def csv_hexadecimal(model: dict[str, Any]) -> tuple[bytes, list[str], str]:
+    return _one_cell(model, 3, "0x10"), [], "in.csv:3: column dddx1d: '0x10' is not a number"
+
+
+def csv_header_only(model: dict[str, Any]) -> tuple[bytes, list[str], str]:
+    return (",".join(INPUT_COLUMNS) + "\n\n").encode(), [], "in.csv: no data rows, only a header"
+
+
+def csv_newline_in_a_header_name(model: dict[str, Any]) -> tuple[bytes, list[str], str]:
+    lines = _good_lines(model)
+    return "\n".join(['"no\nte",' + ",".join(INPUT_COLUMNS) + ',"no\nte"', *(f"a,{line},b" for line in lines),
+                      ""]).encode(), [], "in.csv:1: column 'no\\nte' appears twice (columns 1 and 16)"
+
+
 CSV_CASES = {f.__name__.removeprefix("csv_"): f for f in (
     csv_missing_column, csv_missing_measurement_with_carry, csv_not_a_number, csv_empty_cell, csv_empty_file,
-    csv_short_row, csv_not_utf8, csv_nul_byte)}
-CSV_CASES_BY_SUBPROCESS = ("missing_column", "not_a_number", "empty_file")
+    csv_short_row, csv_not_utf8, csv_nul_byte, csv_unterminated_quote, csv_text_after_a_closing_quote,
+    csv_duplicate_column, csv_an_output_column_as_input, csv_underscore_digits, csv_arabic_indic_digits,
+    csv_fullwidth_digits, csv_overflow_to_infinity, csv_overflow_in_a_theta_column, csv_hexadecimal,
+    csv_header_only, csv_newline_in_a_header_name)}
+CSV_CASES_BY_SUBPROCESS = ("missing_column", "not_a_number", "empty_file", "header_only", "unterminated_quote")
 
 
 def _one_line_error(stderr: str) -> str:
@@ -405,3 +473,149 @@ def test_eval_of_a_missing_input_file_is_one_line_and_no_output(workspace: Works
     assert rc != 0
     assert "nope.csv: cannot read" in _one_line_error(capsys.readouterr().err)
     assert not (tmp_path / "out.csv").exists()
+
+
+# --- streaming and atomic output ----------------------------------------------------------------
+
+
+class Recorder:
+    """Wraps arcgen.runtime.load: records the rows of every step_batch call, and can run a callback
+    (with the call's number) before a call."""
+
+    def __init__(self, monkeypatch: pytest.MonkeyPatch, before: Any = None) -> None:
+        import arcgen.runtime
+
+        self.sizes: list[int] = []
+        real_load = arcgen.runtime.load
+
+        def load(*args: Any, **kwargs: Any) -> Any:
+            step = real_load(*args, **kwargs)
+            real_batch = step.step_batch
+
+            def step_batch(ref: Any, y: Any, theta: Any) -> Any:
+                self.sizes.append(len(ref))
+                if before is not None:
+                    before(len(self.sizes))
+                return real_batch(ref, y, theta)
+
+            step.step_batch = step_batch
+            return step
+
+        monkeypatch.setattr(arcgen.runtime, "load", load)
+
+
+def test_eval_streams_the_rows_in_chunks_and_writes_each_chunk_before_reading_the_next(
+        workspace: Workspace, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    built = workspace.builds["paper_model"]
+    inputs = operating_rows(built.model, 40, seed=21)  # 48 rows
+    write_csv(tmp_path / "in.csv", INPUT_COLUMNS, inputs)
+    args = ["eval", str(built.build_dir), "--input", str(tmp_path / "in.csv")]
+    assert main([*args, "--output", str(tmp_path / "whole.csv")]) == 0
+
+    import arcgen.cli
+
+    monkeypatch.setattr(arcgen.cli, "CHUNK_ROWS", 10)
+    out = tmp_path / "chunked" / "out.csv"
+    written: list[int] = []
+
+    def before(call: int) -> None:  # the temp file beside the output already holds the earlier chunks
+        temps = [p for p in out.parent.iterdir() if p.name != out.name]
+        assert len(temps) == 1 and not out.exists()
+        written.append(temps[0].read_text().count("\n"))
+
+    recorder = Recorder(monkeypatch, before)
+    assert main([*args, "--output", str(out)]) == 0
+    assert recorder.sizes == [10, 10, 10, 10, 8]  # memory bounded by the chunk, not by the file
+    assert written == [1, 11, 21, 31, 41]  # header, then 10 rows more per chunk
+    assert out.read_bytes() == (tmp_path / "whole.csv").read_bytes()
+    assert sorted(p.name for p in out.parent.iterdir()) == ["out.csv"]
+
+
+def test_carry_theta_carries_the_estimate_across_chunks(workspace: Workspace, tmp_path: Path,
+                                                        monkeypatch: pytest.MonkeyPatch) -> None:
+    built = workspace.builds["theorem_model"]
+    write_csv(tmp_path / "log.csv", (*REF_COLUMNS, *Y_COLUMNS), logged_run(built.model, 25))
+    args = ["eval", str(built.build_dir), "--input", str(tmp_path / "log.csv"), "--carry-theta"]
+    assert main([*args, "--output", str(tmp_path / "whole.csv")]) == 0
+    import arcgen.cli
+
+    monkeypatch.setattr(arcgen.cli, "CHUNK_ROWS", 4)
+    assert main([*args, "--output", str(tmp_path / "chunked.csv")]) == 0
+    assert (tmp_path / "chunked.csv").read_bytes() == (tmp_path / "whole.csv").read_bytes()
+
+
+def test_eval_never_writes_through_a_link_planted_at_a_temp_or_output_name(workspace: Workspace,
+                                                                          tmp_path: Path) -> None:
+    built = workspace.builds["paper_model"]
+    write_csv(tmp_path / "in.csv", INPUT_COLUMNS, operating_rows(built.model, 3, seed=2))
+    victim = tmp_path / "victim.txt"
+    victim.write_text("precious\n")
+    results = tmp_path / "results"
+    results.mkdir()
+    for name in (".out.csv.tmp", "out.csv.tmp", ".out.csv"):  # names a fixed-name scheme would use
+        (results / name).symlink_to(victim)
+    (results / "out.csv").symlink_to(victim)
+    assert main(["eval", str(built.build_dir), "--input", str(tmp_path / "in.csv"),
+                 "--output", str(results / "out.csv")]) == 0
+    assert victim.read_text() == "precious\n"
+    out = results / "out.csv"
+    assert not out.is_symlink() and out.read_text().startswith(",".join(INPUT_COLUMNS))
+    assert sorted(p.name for p in results.iterdir()) == [".out.csv", ".out.csv.tmp", "out.csv", "out.csv.tmp"]
+    assert oct((results / "out.csv").stat().st_mode & 0o777) == oct(0o666 & ~current_umask())
+
+
+def current_umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+def test_two_evals_to_one_output_never_mix_rows(workspace: Workspace, tmp_path: Path,
+                                                monkeypatch: pytest.MonkeyPatch) -> None:
+    """A second eval to the same output runs to completion while the first is between two chunks:
+    each writes its own temp file, so the output is the whole of one run, never a mix."""
+    built = workspace.builds["paper_model"]
+    write_csv(tmp_path / "a.csv", INPUT_COLUMNS, operating_rows(built.model, 22, seed=4))
+    write_csv(tmp_path / "b.csv", INPUT_COLUMNS, operating_rows(built.model, 22, seed=5))
+    out = tmp_path / "shared" / "out.csv"
+    for name in ("a", "b"):
+        assert main(["eval", str(built.build_dir), "--input", str(tmp_path / f"{name}.csv"),
+                     "--output", str(tmp_path / f"{name}-alone.csv")]) == 0
+    import arcgen.cli
+
+    monkeypatch.setattr(arcgen.cli, "CHUNK_ROWS", 10)
+    second: list[int] = []
+
+    def before(call: int) -> None:
+        if call == 2:  # the first eval has written one chunk of a; b runs whole now
+            monkeypatch.setattr(arcgen.cli, "CHUNK_ROWS", 1000)
+            second.append(main(["eval", str(built.build_dir), "--input", str(tmp_path / "b.csv"),
+                                "--output", str(out)]))
+            assert out.read_bytes() == (tmp_path / "b-alone.csv").read_bytes()
+
+    Recorder(monkeypatch, before)
+    assert main(["eval", str(built.build_dir), "--input", str(tmp_path / "a.csv"), "--output", str(out)]) == 0
+    assert second == [0]
+    assert out.read_bytes() == (tmp_path / "a-alone.csv").read_bytes()
+    assert sorted(p.name for p in out.parent.iterdir()) == ["out.csv"]
+
+
+def test_a_bad_row_after_the_first_chunk_leaves_the_old_output_and_no_temp_file(
+        workspace: Workspace, tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+        capsys: pytest.CaptureFixture[str]) -> None:
+    built = workspace.builds["paper_model"]
+    rows = [[_text(v) for v in row] for row in operating_rows(built.model, 30, seed=8)]
+    rows[25][4] = "1e999"
+    with (tmp_path / "in.csv").open("w", newline="") as handle:
+        csv.writer(handle, lineterminator="\n").writerows([list(INPUT_COLUMNS), *rows])
+    out = tmp_path / "out.csv"
+    out.write_text("an earlier result\n")
+    import arcgen.cli
+
+    monkeypatch.setattr(arcgen.cli, "CHUNK_ROWS", 10)
+    recorder = Recorder(monkeypatch)
+    assert main(["eval", str(built.build_dir), "--input", str(tmp_path / "in.csv"), "--output", str(out)]) != 0
+    assert recorder.sizes == [10, 10]  # two chunks computed and written to the temp file before the bad row
+    assert "in.csv:27: column x1: '1e999' is beyond the range of a double" in _one_line_error(capsys.readouterr().err)
+    assert out.read_text() == "an earlier result\n"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["in.csv", "out.csv"]
