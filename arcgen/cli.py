@@ -118,25 +118,25 @@ def _eval(args: argparse.Namespace) -> int:
             values = source.values(rows, lines, REF_COLUMNS + Y_COLUMNS)
             ref, y = values[:, :4], values[:, 4:]
             if args.carry_theta:
-                table = []
+                reals, status = [], []
                 for i in range(len(rows)):
                     result = step.step(ref[i], y[i], theta)
-                    table.append([*result[:7], *result.theta_next, result.status])
+                    reals.append([*result[:7], *result.theta_next])
+                    status.append(result.status)
                     theta = result.theta_next
             else:
                 batch = step.step_batch(ref, y, source.values(rows, lines, THETA_COLUMNS))
                 reals = np.column_stack([*(np.asarray(v, dtype=float) for v in batch[:7]),
                                          np.asarray(batch.theta_next, dtype=float)]).tolist()
-                table = [[*r, s] for r, s in zip(reals, np.asarray(batch.status).tolist())]
-            for row, result in zip(rows, table):
-                *reals, status = result
-                writer.writerow(row + [_number(v) for v in reals] + [str(int(status))])
+                status = np.asarray(batch.status).tolist()
+            for row, values, bits in zip(rows, reals, status):
+                writer.writerow([*row, *map(_number, values), str(int(bits))])
             out.handle.flush()
     return 0
 
 
 # Rows read, computed and written at a time: memory stays bounded whatever the length of the file.
-CHUNK_ROWS = 65536
+CHUNK_ROWS = 16384
 # A number in an input cell: ASCII decimal (Python's float() would also take "1_000", "١٢٣" and
 # "0x1p3"'s relatives), or one of the non-finite words a logger writes for a failed sensor
 # ("nan", "inf", "-inf", "infinity"), which the step answers with status 1 (ARC_SPEC §3).
@@ -144,6 +144,9 @@ _DECIMAL = r"[ \t]*[+-]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?[ \t
 _NON_FINITE = r"[ \t]*[+-]?(?:nan|inf|infinity)[ \t]*"
 CELL_PATTERN = re.compile(rf"(?:{_DECIMAL}|{_NON_FINITE})\Z", re.IGNORECASE)
 DECIMAL_PATTERN = re.compile(rf"{_DECIMAL}\Z")
+# Cells joined by a character no valid cell holds: one match checks a whole row.
+_SEP = "\x1f"
+ROW_PATTERN = re.compile(rf"(?:{_DECIMAL}|{_NON_FINITE})(?:{_SEP}(?:{_DECIMAL}|{_NON_FINITE}))*\Z", re.IGNORECASE)
 
 
 class _CsvInput:
@@ -229,7 +232,7 @@ class _CsvInput:
         index = [self._index[c] for c in columns]
         cells = [[row[i] for i in index] for row in rows]
         for line, row in zip(lines, cells):
-            if not all(CELL_PATTERN.match(cell) for cell in row):
+            if not ROW_PATTERN.match(_SEP.join(row)):
                 for column, cell in zip(columns, row):
                     _cell(cell, column, line, self.path)
         values = np.array(cells, dtype=float).reshape(len(rows), len(columns))
@@ -304,6 +307,7 @@ class _AtomicOutput:
 
 
 def _number(value: float) -> str:
+    """A result as text: the shortest repr that reads back to the same double."""
     return repr(float(value)) if math.isfinite(value) else str(value)
 
 

@@ -362,7 +362,8 @@ CASES = [
 CASE_BY_ID = {case.id: case for case in CASES}
 assert len(CASE_BY_ID) == len(CASES)
 BY_SUBPROCESS = ("yaml_tab_indent", "not_utf8", "missing_theta_min", "pressure_as_force", "theta_min_above_max",
-                 "python_call", "yaml_alias_bomb", "yaml_python_apply")
+                 "python_call", "yaml_alias_bomb", "yaml_python_apply", "yaml11_sexagesimal", "very_long_quantity",
+                 "name_clashing_with_the_math_h_guard", "key_with_a_newline", "adaptation_rate_far_too_large")
 
 
 # --- fixtures and checks ------------------------------------------------------------------------
