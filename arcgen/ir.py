@@ -132,6 +132,7 @@ class StepDescription:
     """One step function, described neutrally: what `lower()` needs and nothing more."""
 
     name: str  # the prefix of every generated symbol
+    title: str  # what the step is, in a few words, for the generated files' first lines
     source: str  # where it came from, for the generated files' headers
     description: tuple[tuple[str, str], ...]  # (key, text) rows for the headers
     inputs: tuple[InputArray, ...]
@@ -184,6 +185,7 @@ class StatusFlag:
 @dataclass(frozen=True)
 class StepIR:
     name: str
+    title: str
     source: str
     description: tuple[tuple[str, str], ...]  # the model's values, for the generated files' headers
     inputs: tuple[InputGroup, ...]
@@ -272,6 +274,7 @@ def lower(step: StepDescription) -> StepIR:
                     for o, expr in zip(step.outputs, reduced_outputs))
     return StepIR(
         name=step.name,
+        title=step.title,
         source=step.source,
         description=step.description,
         inputs=tuple(InputGroup(g.name, tuple(map(str, g.symbols)), g.units, g.doc) for g in step.inputs),
@@ -475,7 +478,7 @@ def _state_to_data(state: State | None) -> dict | None:
 
 def _ir_to_data(ir: StepIR) -> dict:
     return {
-        "name": ir.name, "source": ir.source, "description": [_OneLine(list(d)) for d in ir.description],
+        "name": ir.name, "title": ir.title, "source": ir.source, "description": [_OneLine(list(d)) for d in ir.description],
         "inputs": [{"name": g.name, "doc": g.doc, "entries": _OneLine(list(g.entries)), "units": _OneLine(list(g.units))}
                    for g in ir.inputs],
         "state": _state_to_data(ir.state),
@@ -496,7 +499,7 @@ def _ir_from_data(data: dict) -> StepIR:
     state = data["state"]
     fallback = data["fallback"]
     return StepIR(
-        name=data["name"], source=data["source"], description=tuple(tuple(d) for d in data["description"]),
+        name=data["name"], title=data["title"], source=data["source"], description=tuple(tuple(d) for d in data["description"]),
         inputs=tuple(InputGroup(g["name"], tuple(g["entries"]), tuple(g["units"]), g["doc"]) for g in data["inputs"]),
         state=None if state is None else State(**{k: tuple(v) if isinstance(v, list) else v for k, v in state.items()}),
         constants=tuple(Constant(c["name"], float(c["value"]), c["unit"], c["doc"]) for c in data["constants"]),

@@ -71,13 +71,13 @@ def plant_steps(spec: ModelSpec, model: PlantModel) -> tuple[StepDescription, St
     rates = tuple(OutputSpec(f"d{n}", e, f"({u})/s", f"time derivative of {n}", RATE)
                   for n, u, e in zip(STATE_NAMES, STATE_UNITS, model.rhs))
     derivative = StepDescription(
-        name=prefix, source=spec.source, description=(),
+        name=prefix, title="simulated single-rod cylinder", source=spec.source, description=(),
         inputs=(InputArray("s", model.state, STATE_UNITS, "the plant's state"),
                 InputArray(INPUT_NAME, (model.command,), ("V",), "the valve command")),
         state=None, definitions=(), finite_when_inputs_are=frozenset(), outputs=rates, status=(),
         fallback=None, constants=())
     rest = StepDescription(
-        name=prefix, source=spec.source, description=(),
+        name=prefix, title="simulated single-rod cylinder", source=spec.source, description=(),
         inputs=(InputArray("x0", (model.x0,), ("m",), "position at rest"),),
         state=None, definitions=(), finite_when_inputs_are=frozenset(),
         outputs=tuple(OutputSpec(n, e, u, f"{n} at rest", INITIAL_STATE)

@@ -279,6 +279,7 @@ def describe_step(spec: ModelSpec, ref, y, theta_hat, guards, d: Derivation, out
             for n, (t, u) in zip(NEXT_NAMES, THETA)]
     return StepDescription(
         name=spec.name,
+        title="adaptive robust controller step (Yao, Bu, Reedy, Chiu) for a single-rod cylinder",
         source=spec.source,
         description=describe(spec),
         inputs=(
