@@ -8,6 +8,7 @@ Run `pytest tests/test_golden.py --update-golden` to rewrite generated/ on purpo
 from __future__ import annotations
 
 import difflib
+import json
 import os
 import shutil
 import subprocess
@@ -29,11 +30,13 @@ def commands(model: Path, out: Path) -> list[list[str]]:
 
 
 def fresh_build(out: Path, seed: str) -> None:
+    """Every command of every model in one interpreter started with the hash seed `seed`."""
     env = {**os.environ, "PYTHONHASHSEED": seed}
-    for model in MODELS:
-        for command in commands(model, out):
-            subprocess.run([sys.executable, "-m", "arcgen.cli", *command], check=True, env=env,
-                           capture_output=True, text=True)
+    script = ("import json, sys\nfrom arcgen.cli import main\n"
+              "sys.exit(max(main(command) for command in json.loads(sys.argv[1])))")
+    every = [command for model in MODELS for command in commands(model, out)]
+    subprocess.run([sys.executable, "-c", script, json.dumps(every)], check=True, env=env,
+                   capture_output=True, text=True)
 
 
 def tree(folder: Path) -> dict[str, bytes]:
