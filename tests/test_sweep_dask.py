@@ -11,6 +11,7 @@ import signal
 import subprocess
 import sys
 import time
+import warnings
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -56,8 +57,11 @@ def synchronous_csv(short_csv: Path, tmp_path_factory: pytest.TempPathFactory) -
 
 @pytest.fixture(scope="module")
 def local_client() -> Iterator[Client]:
-    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
-                      silence_logs=logging.ERROR) as cluster, Client(cluster) as client:
+    with warnings.catch_warnings():  # "port 8787 in use": the scheduler's health routes move to a free port
+        warnings.simplefilter("ignore", UserWarning)
+        cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
+                               silence_logs=logging.ERROR)
+    with cluster, Client(cluster) as client:
         yield client
 
 
@@ -140,3 +144,16 @@ def test_an_unreachable_scheduler_is_one_line_and_writes_nothing(
     err = capsys.readouterr().err
     assert code != 0 and len(err.strip().splitlines()) == 1 and "cannot reach the Dask scheduler" in err
     assert not out.exists()
+
+
+def _fail(task: int) -> int:
+    raise ValueError(f"bad task {task}\nsecond line")
+
+
+def test_a_failing_batch_is_one_line_naming_its_error(local_client: Client) -> None:
+    from arcgen.sweep.execute import BatchError
+
+    with Executor(local_client, progress=False) as executor, pytest.raises(BatchError, match=r"ValueError: bad task"):
+        executor.map(_fail, [1], "test")
+    with Executor("synchronous", progress=False) as executor, pytest.raises(BatchError, match=r"^a batch failed"):
+        executor.map(_fail, [2], "test")

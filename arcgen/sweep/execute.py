@@ -16,6 +16,7 @@ import logging
 import os
 import re
 import sys
+import warnings
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -30,6 +31,10 @@ _ADDRESS = re.compile(r"^tcp://[A-Za-z0-9.\-\[\]:]+:\d{1,5}$")
 
 class SchedulerError(ValueError):
     """A scheduler that cannot be used; one line."""
+
+
+class BatchError(RuntimeError):
+    """A batch that failed where it ran; one line naming the error."""
 
 
 def check_scheduler(text: str) -> str:
@@ -73,8 +78,10 @@ class Executor:
         elif self.scheduler == "local":
             from distributed import LocalCluster
 
-            cluster = LocalCluster(n_workers=self.n_workers, threads_per_worker=1, processes=True,
-                                   dashboard_address=None, silence_logs=logging.ERROR)
+            with warnings.catch_warnings():  # "port 8787 in use": its health routes move to a free port
+                warnings.simplefilter("ignore", UserWarning)
+                cluster = LocalCluster(n_workers=self.n_workers, threads_per_worker=1, processes=True,
+                                       dashboard_address=None, silence_logs=logging.CRITICAL)
             self._owned.append(cluster)
             self.client = Client(cluster)
             self._owned.insert(0, self.client)
@@ -110,7 +117,16 @@ class Executor:
         return f"{kind}, {self.n_workers} worker(s)"
 
     def map(self, fn: Callable[[Any], Any], tasks: Sequence[Any], desc: str) -> list[Any]:
-        """fn(task) for every task, results in the order of `tasks`."""
+        """fn(task) for every task, results in the order of `tasks`; `BatchError` if one fails."""
+        try:
+            return self._map(fn, tasks, desc)
+        except (BatchError, KeyboardInterrupt):
+            raise
+        except Exception as exc:  # noqa: BLE001 (whatever a worker raised, as one line)
+            first = (str(exc).strip().splitlines() or [""])[0]
+            raise BatchError(f"a batch failed: {type(exc).__name__}: {first}") from None
+
+    def _map(self, fn: Callable[[Any], Any], tasks: Sequence[Any], desc: str) -> list[Any]:
         with tqdm(total=len(tasks), desc=desc, unit="batch", file=sys.stderr, disable=not self.progress,
                   dynamic_ncols=True, leave=False) as bar:
             if self.client is not None:
