@@ -182,6 +182,7 @@ REFUSALS = [
     (["--scheduler", "mpi://x"], "--scheduler"),
     (["--controllers", "ARC,LQR"], "unknown controller 'LQR'"),
     (["--vary", "Pr=uniform(8e6,9e6)"], "is not above the return pressure"),
+    (["--valve", "third-order"], "--valve"),
 ]
 
 

@@ -1,6 +1,6 @@
-"""`arcgen tune`: on a rig where the paper's gains limit-cycle (a 10 Hz second-order valve with a
-light arm), the gains it writes have a lower p95 RMS error over the same sweep; the model file
-keeps every other line."""
+"""`arcgen tune`: on a rig where the paper's gains limit-cycle (a slow 5 Hz valve with a light arm),
+the gains it writes have a lower p95 RMS error over the same sweep; the model file keeps every
+other line."""
 
 from __future__ import annotations
 
@@ -28,7 +28,7 @@ def write_move_csv(path: Path) -> Path:
 def test_tune_lowers_the_p95_rms_error_where_the_paper_gains_limit_cycle(tmp_path: Path) -> None:
     out = tmp_path / "tuned.yaml"
     args = ["tune", str(MODEL), "--trajectory", str(write_move_csv(tmp_path / "move.csv")), "--draws", "2",
-            "--vary", "m=uniform(1500,2500)", "--valve", "second-order", "--tune", "kp,k2,k3", "--budget", "10",
+            "--vary", "m=uniform(1500,2500)", "--vary", "valve_hz=5", "--tune", "kp,k2,k3", "--budget", "10",
             "--scheduler", "synchronous", "--out", str(out), "--quiet"]
     assert main(args) == 0
     result = json.loads(out.with_suffix(".tune.json").read_text())

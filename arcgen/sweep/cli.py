@@ -39,8 +39,8 @@ def _common(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=1, help="seed of the draws and their noise (default: 1)")
     parser.add_argument("--backend", choices=("python", "c"), default="c",
                         help="backend of the generated controllers (default: c)")
-    parser.add_argument("--valve", choices=("first-order", "second-order"), default="first-order",
-                        help="servovalve model of the true rig, as in `arcgen sim` (default: first-order)")
+    parser.add_argument("--valve", default=None, metavar="MODEL",
+                        help="servovalve of the true rig, as `arcgen sim --valve` takes it (default: its default)")
     parser.add_argument("--scheduler", default="local", metavar="|".join(SCHEDULERS) + "|tcp://HOST:PORT",
                         help="where batches run (default: local, a distributed.LocalCluster, one worker "
                              "process per core); tcp://HOST:PORT: a running `dask scheduler`")
@@ -202,7 +202,8 @@ def run_tune(args: argparse.Namespace) -> int:
             f"{result.evaluations} candidate sweeps):\n"
             f"least p95 RMS tracking error of ARC over {args.draws} draws (seed {args.seed}) of the "
             f"{sweep.experiment_set} experiments with {' '.join('--vary ' + v.text for v in sweep.varies) or 'no --vary'}"
-            f" ({args.valve} valve),\nno diverged draw and p95 saturated fraction <= {args.max_saturation:g}.\n"
+            f" (valve {args.valve or 'as arcgen sim by default'}),\n"
+            f"no diverged draw and p95 saturated fraction <= {args.max_saturation:g}.\n"
             f"Before: p95 RMS {before.p95_rms_mm:.4g} mm, {before.diverged} diverged, survived {before.survived:.0%}"
             f" (<= {args.limit_mm:g} mm); after: p95 RMS {after.p95_rms_mm:.4g} mm, {after.diverged} diverged, "
             f"survived {after.survived:.0%}.\n"

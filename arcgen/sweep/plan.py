@@ -52,10 +52,23 @@ def experiments_of(spec: ModelSpec, experiment: str, trajectory: Path | None) ->
     return "paper", tuple(paper_experiments(spec, 0))
 
 
-def base_plant(spec: ModelSpec, valve: str) -> PlantConfig:
-    """The realistic rig of `arcgen sim` (PlantConfig.realistic), with its valve order."""
+def base_plant(spec: ModelSpec, valve: str | None) -> PlantConfig:
+    """The realistic rig of `arcgen sim` (PlantConfig.realistic) with the servovalve `arcgen sim
+    --valve` gives it (its own parser of the text where it has one)."""
+    from arcgen.sim import cli as sim_cli
+
     plant = PlantConfig.realistic(spec, spec.plant.m)
-    return dataclasses.replace(plant, valve_order=2) if valve == "second-order" else plant
+    parse_valve = getattr(sim_cli, "valve_fields", None)
+    if parse_valve is not None:
+        try:
+            return dataclasses.replace(plant, **parse_valve(valve, spec))
+        except ValueError as exc:
+            raise SetupError(f"--valve: {exc}") from None
+    if valve in (None, "first-order"):
+        return plant
+    if valve == "second-order":
+        return dataclasses.replace(plant, valve_order=2)
+    raise SetupError(f"--valve {valve!r}: use first-order or second-order")
 
 
 def pid_gains(spec: ModelSpec, plant: PlantConfig, sensors: SensorConfig, cache: Path,
@@ -67,7 +80,7 @@ def pid_gains(spec: ModelSpec, plant: PlantConfig, sensors: SensorConfig, cache:
 
 
 def sweep_spec(spec: ModelSpec, experiment: str, trajectory: Path | None, varies: Sequence[Vary], n_draws: int,
-               seed: int, controllers: tuple[str, ...], backend: str, valve: str, batch: int | None,
+               seed: int, controllers: tuple[str, ...], backend: str, valve: str | None, batch: int | None,
                gains: PIVFGains | None) -> SweepSpec:
     if n_draws < 1:
         raise SetupError(f"--draws {n_draws}: need at least 1 draw")

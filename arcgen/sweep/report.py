@@ -28,14 +28,14 @@ def sim_has_rig_flag() -> bool:
     return any(REPLAY_FLAG in action.option_strings for action in sim._actions)
 
 
-def replay_command(sweep: SweepSpec, model: Path, trajectory: Path | None, valve: str, record: RunRecord,
+def replay_command(sweep: SweepSpec, model: Path, trajectory: Path | None, valve: str | None, record: RunRecord,
                    noise_seed: int) -> str:
     """`arcgen sim` with the draw's noise seed and rig values: it reruns the draw's experiments
     with ARC, DRC and PID (the run is the row of `record.experiment` and `record.controller`)."""
     words = ["arcgen", "sim", str(model)]
     words += ["--trajectory", str(trajectory)] if trajectory is not None else ["--experiment", sweep.experiment_set]
     words += ["--backend", sweep.backend, "--seed", str(noise_seed)]
-    if valve != "first-order":
+    if valve is not None:
         words += ["--valve", valve]
     for name, value in record.values:
         words += [REPLAY_FLAG, f"{name}={value!r}"]
@@ -46,7 +46,7 @@ def _fmt(value: float) -> str:
     return "∞" if np.isinf(value) else f"{value:.3g}"
 
 
-def write(path: Path, sweep: SweepSpec, result: SweepResult, model: Path, trajectory: Path | None, valve: str,
+def write(path: Path, sweep: SweepSpec, result: SweepResult, model: Path, trajectory: Path | None, valve: str | None,
           limit_mm: float, figures: Sequence[Path], noise_seeds: dict[int, int]) -> None:
     varied = [v.name for v in sweep.varies]
     table = summary(result.records)
@@ -54,7 +54,8 @@ def write(path: Path, sweep: SweepSpec, result: SweepResult, model: Path, trajec
         f"# Robustness sweep of {sweep.spec.name}", "",
         f"Model `{model}`; experiments `{sweep.experiment_set}` "
         f"({', '.join(e.name for e in sweep.experiments)}); controllers {', '.join(sweep.controllers)} "
-        f"({sweep.backend} backend); {sweep.n_draws} draws, seed {sweep.seed}; valve {valve}.", "",
+        f"({sweep.backend} backend); {sweep.n_draws} draws, seed {sweep.seed}; valve "
+        f"{valve or 'as arcgen sim by default'}.", "",
         "## The rig's parameters drawn", "",
         "| name | unit | distribution | meaning |", "| --- | --- | --- | --- |",
         *(f"| `{v.name}` | {PARAMETERS[v.name].unit} | `{v.dist.text}` | {PARAMETERS[v.name].meaning} |"
