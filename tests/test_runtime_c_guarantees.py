@@ -96,3 +96,17 @@ def test_the_generated_c_refuses_fast_math(tmp_path: Path, flag: str) -> None:
                               capture_output=True, text=True)
         assert fast.returncode != 0
         assert "must not be compiled with -ffast-math or -ffinite-math-only" in fast.stderr
+
+
+@pytest.mark.parametrize("backend", ["python", "c"])
+def test_an_infinite_adaptation_step_is_a_numeric_fault_that_keeps_theta_hat(backend: str) -> None:
+    """y = (0, 0, 1e200, 1e6): finite inputs, but tau and theta_hat + Ts*Gamma*tau are infinite; the
+    clamp used to turn that into theta_max with status 4 only. Now: NUMERIC_FAULT, xv = 0, θ̂ kept."""
+    step = arcgen.load(ROOT / "generated" / "swing_arm", backend=backend)
+    fault = step.status_bits["NUMERIC_FAULT"]
+    theta = step.theta0
+    one = step.step((0.0, 0.0, 0.0, 0.0), (0.0, 0.0, 1e200, 1e6), theta)
+    many = step.step_batch([(0.0, 0.0, 0.0, 0.0)] * 2, [(0.0, 0.0, 1e200, 1e6), (0.0, 0.0, 3e6, 4e6)], [theta] * 2)
+    assert one.status & fault and one.xv == 0.0 and np.array_equal(one.theta_next, theta)
+    assert many.status[0] & fault and many.xv[0] == 0.0 and np.array_equal(many.theta_next[0], theta)
+    assert many.status[1] & fault == 0  # the fault is of that row only

@@ -11,6 +11,7 @@ by role, status bits and fault fallback; `arcgen.ir.lower` takes it from there.
 from __future__ import annotations
 
 import math
+import sys
 from dataclasses import dataclass
 
 import sympy as sp
@@ -205,9 +206,19 @@ def adaptation(d: Derivation, g: Settings, ts: sp.Expr, th, s1: Step1, s2: Step2
     """(8): τ = τ3 = w2·φ2·z2 + w3·φ3·z3, θ̂next = Proj(θ̂ + Ts·Γ·τ) by explicit Euler.
     Returns (τ, θ̂next)."""
     tau = [d.define(f"tau_{i + 1}", g.w2 * s1.phi2[i] * s1.z2 + g.w3 * s2.phi3[i] * s2.z3) for i in range(len(th))]
-    theta_next = [clamp(th[i] + ts * g.gamma[i] * tau[i], g.lo[i], g.hi[i]) if g.gamma[i] != 0 else th[i]
-                  for i in range(len(th))]
+    theta_next = [projected_update(th[i] + ts * g.gamma[i] * tau[i], g.lo[i], g.hi[i]) if g.gamma[i] != 0
+                  else th[i] for i in range(len(th))]
     return tau, theta_next
+
+
+DBL_MAX = sp.Float(sys.float_info.max, 17)
+
+
+def projected_update(update: sp.Expr, lo: sp.Expr, hi: sp.Expr) -> sp.Expr:
+    """Proj(θ̂ + Ts·Γ·τ) of (8), but the update itself where it is not finite: a clamp would turn an
+    infinite τ into a bound and hide it, while a non-finite next estimate is a numeric fault (θ̂
+    kept, ARC_SPEC §3). |u| <= DBL_MAX is false exactly for ±Inf and NaN."""
+    return sp.Piecewise((clamp(update, lo, hi), sp.Abs(update) <= DBL_MAX), (update, True))
 
 
 def status_bits(x1, theta_hat, xv_raw, g: Settings, stroke, xv_max) -> tuple[StatusBit, ...]:

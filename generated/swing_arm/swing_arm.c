@@ -106,7 +106,7 @@ int swing_arm_step(swing_arm_state *s, const swing_arm_real ref[4], const swing_
             status |= SWING_ARM_THETA_CLAMPED;
         }
 
-        /* Total ops: 111 (1110 before CSE) */
+        /* Total ops: 115 (1306 before CSE) */
         const swing_arm_real x1_c = swing_arm_clamp(x1, -0.2, 0.2);
         const swing_arm_real theta1_c = swing_arm_clamp(theta1, 0.94873, 5.6924);
         const swing_arm_real theta2_c = swing_arm_clamp(theta2, -5.0, 5.0);
@@ -149,6 +149,8 @@ int swing_arm_step(swing_arm_state *s, const swing_arm_real ref[4], const swing_
         const swing_arm_real xv_raw = 0.08588*u;
         const swing_arm_real tau_1 = phi3_1*z3 + q*z2;
         const swing_arm_real tau_2 = phi3_2*z3 + z2;
+        const swing_arm_real _tmp5 = 1e-05*tau_1 + theta1_c;
+        const swing_arm_real _tmp6 = 8e-05*tau_2 + theta2_c;
         const swing_arm_real out_xv = swing_arm_clamp(xv_raw, -10.0, 10.0);
         const swing_arm_real out_xv_raw = xv_raw;
         const swing_arm_real out_e1 = e1;
@@ -156,8 +158,8 @@ int swing_arm_step(swing_arm_state *s, const swing_arm_real ref[4], const swing_
         const swing_arm_real out_z3 = z3;
         const swing_arm_real out_alpha2 = alpha2;
         const swing_arm_real out_alpha3 = alpha3;
-        const swing_arm_real out_theta1_next = swing_arm_clamp(1e-05*tau_1 + theta1_c, 0.94873, 5.6924);
-        const swing_arm_real out_theta2_next = swing_arm_clamp(8e-05*tau_2 + theta2_c, -5.0, 5.0);
+        const swing_arm_real out_theta1_next = (fabs(_tmp5) <= 1.7976931348623157e+308 ? swing_arm_clamp(_tmp5, 0.94873, 5.6924) : _tmp5);
+        const swing_arm_real out_theta2_next = (fabs(_tmp6) <= 1.7976931348623157e+308 ? swing_arm_clamp(_tmp6, -5.0, 5.0) : _tmp6);
         const swing_arm_real out_theta3_next = theta3_c;
         const swing_arm_real out_theta4_next = theta4_c;
         const swing_arm_real out_theta5_next = theta5_c;

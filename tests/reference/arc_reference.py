@@ -438,6 +438,8 @@ def _law_outputs(law: _Law, ref: Sequence[float], y: Sequence[float], theta_c: S
         _clamp(th + law.ts * gam * ta, lo, hi) if gam != 0.0 else th
         for th, gam, ta, lo, hi in zip(theta_c, law.gamma, tau, law.theta_min, law.theta_max, strict=True)
     ]
+    # the unclamped updates of the adapted entries: a non-finite one is a numeric fault
+    theta_update = [th + law.ts * gam * ta for th, gam, ta in zip(theta_c, law.gamma, tau, strict=True) if gam != 0.0]
 
     return {
         "xv_raw": law.sc4 * u,
@@ -447,6 +449,7 @@ def _law_outputs(law: _Law, ref: Sequence[float], y: Sequence[float], theta_c: S
         "alpha2": alpha2,
         "alpha3": alpha3,
         "theta_next": theta_next,
+        "theta_update": theta_update,
         "dalpha2_dx1": a2s.d_x1,
         "dalpha2_dx2": a2s.d_x2,
         "dalpha2_dt": dalpha2_dt,
@@ -505,7 +508,7 @@ def reference_step(model: dict, ref: Sequence[float], y: Sequence[float], theta_
         status |= STATUS_STROKE_CLAMP
 
     result = _law_outputs(law, ref, y, theta_c)
-    checked = (*(result[name] for name in _SCALAR_OUTPUTS[1:]), *result["theta_next"])
+    checked = (*(result[name] for name in _SCALAR_OUTPUTS[1:]), *result["theta_next"], *result["theta_update"])
     if not all(math.isfinite(v) for v in checked):
         result.update(dict.fromkeys(_SCALAR_OUTPUTS, 0.0))
         result["theta_next"] = list(theta_c)

@@ -30,7 +30,8 @@ def c_bound_literal(value: float, precision: str, direction: int) -> str:
     bound rounded to nearest can lie outside the double bound (0.94873 -> 0.9487299919)."""
     if precision == "double":
         return c_literal(value, precision)
-    target = np.float32(value)
+    with np.errstate(over="ignore"):  # beyond FLT_MAX: inf, then the largest float below
+        target = np.float32(value)
     if direction > 0 and float(target) < value:
         target = np.nextafter(target, np.float32(np.inf))
     elif direction < 0 and float(target) > value:

@@ -66,7 +66,7 @@ def step(ref, y, theta_hat):
     if (theta1 > 5.6924) or (theta2 > 5.0) or (theta3 > 1.2013) or (theta4 > 1.0) or (theta5 > 1.0) or (theta6 > 1.0) or (theta1 < 0.94873) or (theta2 < -5.0) or (theta3 < 0.24026) or (theta4 < 0.0) or (theta5 < 0.0) or (theta6 < 0.0):
         status |= STATUS_THETA_CLAMPED
     try:
-        # Total ops: 111 (1110 before CSE)
+        # Total ops: 115 (1306 before CSE)
         x1_c = _clamp(x1, -0.2, 0.2)
         theta1_c = _clamp(theta1, 0.94873, 5.6924)
         theta2_c = _clamp(theta2, -5.0, 5.0)
@@ -109,6 +109,8 @@ def step(ref, y, theta_hat):
         xv_raw = 0.08588*u
         tau_1 = phi3_1*z3 + q*z2
         tau_2 = phi3_2*z3 + z2
+        _tmp5 = 1e-05*tau_1 + theta1_c
+        _tmp6 = 8e-05*tau_2 + theta2_c
         out_xv = _clamp(xv_raw, -10.0, 10.0)
         out_xv_raw = xv_raw
         out_e1 = e1
@@ -116,8 +118,8 @@ def step(ref, y, theta_hat):
         out_z3 = z3
         out_alpha2 = alpha2
         out_alpha3 = alpha3
-        out_theta1_next = _clamp(1e-05*tau_1 + theta1_c, 0.94873, 5.6924)
-        out_theta2_next = _clamp(8e-05*tau_2 + theta2_c, -5.0, 5.0)
+        out_theta1_next = (_clamp(_tmp5, 0.94873, 5.6924) if (abs(_tmp5) <= 1.7976931348623157e+308) else _tmp5)
+        out_theta2_next = (_clamp(_tmp6, -5.0, 5.0) if (abs(_tmp6) <= 1.7976931348623157e+308) else _tmp6)
         out_theta3_next = theta3_c
         out_theta4_next = theta4_c
         out_theta5_next = theta5_c
@@ -191,6 +193,8 @@ def step_batch(ref, y, theta_hat):
         xv_raw = 0.08588*u
         tau_1 = phi3_1*z3 + q*z2
         tau_2 = phi3_2*z3 + z2
+        _tmp5 = 1e-05*tau_1 + theta1_c
+        _tmp6 = 8e-05*tau_2 + theta2_c
         out_xv = numpy.broadcast_to(numpy.clip(xv_raw, -10.0, 10.0), (n,))
         out_xv_raw = numpy.broadcast_to(xv_raw, (n,))
         out_e1 = numpy.broadcast_to(e1, (n,))
@@ -198,8 +202,8 @@ def step_batch(ref, y, theta_hat):
         out_z3 = numpy.broadcast_to(z3, (n,))
         out_alpha2 = numpy.broadcast_to(alpha2, (n,))
         out_alpha3 = numpy.broadcast_to(alpha3, (n,))
-        out_theta1_next = numpy.broadcast_to(numpy.clip(1e-05*tau_1 + theta1_c, 0.94873, 5.6924), (n,))
-        out_theta2_next = numpy.broadcast_to(numpy.clip(8e-05*tau_2 + theta2_c, -5.0, 5.0), (n,))
+        out_theta1_next = numpy.broadcast_to(numpy.where((abs(_tmp5) <= 1.7976931348623157e+308), numpy.clip(_tmp5, 0.94873, 5.6924), _tmp5), (n,))
+        out_theta2_next = numpy.broadcast_to(numpy.where((abs(_tmp6) <= 1.7976931348623157e+308), numpy.clip(_tmp6, -5.0, 5.0), _tmp6), (n,))
         out_theta3_next = numpy.broadcast_to(theta3_c, (n,))
         out_theta4_next = numpy.broadcast_to(theta4_c, (n,))
         out_theta5_next = numpy.broadcast_to(theta5_c, (n,))
