@@ -214,7 +214,7 @@ class _CsvInput:
         needed = REF_COLUMNS + Y_COLUMNS + (() if self.carry_theta else THETA_COLUMNS)
         missing = [c for c in needed if c not in seen]
         if missing:
-            raise UsageError(f"{self.path}: missing column(s) {', '.join(missing)}")
+            raise UsageError(f"{self.path}:{self._reader.line_num}: missing column(s) {', '.join(missing)}")
         self._index = {name: i - 1 for name, i in seen.items()}
 
     def chunks(self) -> Iterator[tuple[list[list[str]], list[int]]]:

@@ -308,13 +308,13 @@ def _good_lines(model: dict[str, Any]) -> list[str]:
 def csv_missing_column(model: dict[str, Any]) -> tuple[bytes, list[str], str]:
     header = ",".join(c for c in INPUT_COLUMNS if c != "theta3")
     lines = [",".join(line.split(",")[:10] + line.split(",")[11:]) for line in _good_lines(model)]
-    return "\n".join([header, *lines, ""]).encode(), [], "missing column(s) theta3"
+    return "\n".join([header, *lines, ""]).encode(), [], "in.csv:1: missing column(s) theta3"
 
 
 def csv_missing_measurement_with_carry(model: dict[str, Any]) -> tuple[bytes, list[str], str]:
     header = ",".join(c for c in (*REF_COLUMNS, *Y_COLUMNS) if c != "P2")
     lines = [",".join(line.split(",")[:7]) for line in _good_lines(model)]
-    return "\n".join([header, *lines, ""]).encode(), ["--carry-theta"], "missing column(s) P2"
+    return "\n".join([header, *lines, ""]).encode(), ["--carry-theta"], "in.csv:1: missing column(s) P2"
 
 
 def csv_not_a_number(model: dict[str, Any]) -> tuple[bytes, list[str], str]:
