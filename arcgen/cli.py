@@ -100,6 +100,11 @@ def _build(args: argparse.Namespace) -> int:
     total = sum(result.seconds.values())
     print(f"{result.path}: {result.ir.ops_after_cse} ops ({result.ir.ops_before_cse} before CSE), "
           f"{args.precision}{f', FMI {args.fmu}.0 FMU' if args.fmu else ''}, {total:.2f} s")
+    from arcgen.loopcheck import warning
+
+    message = warning(spec, result.path, args.model.name)
+    if message is not None:
+        print(message, file=sys.stderr)
     return 0
 
 

@@ -10,7 +10,7 @@ plant:                      # the controller's model of the cylinder and valve
   kq1: "0.1820 in^3/(s*V*psi^0.5)"
   kq2: "0.1886 in^3/(s*V*psi^0.5)"
   beta_e: "2.71e8 Pa"
-  Ps: "1000 psi"            # assumed
+  Ps: "1500 psi"            # assumed (ARC_SPEC §4; 1200-2000 psi is the plausible range)
   Pr: "0 psi"               # assumed (gauge)
   m: "2200 kg"              # the arm without load
   b: 0                      # no viscous or Coulomb friction in the controller (as in the paper)

@@ -57,7 +57,7 @@ def _paper_config_from_spec() -> dict:
         "kq1": 0.1820 * kq_unit,
         "kq2": 0.1886 * kq_unit,
         "beta_e": 2.71e8,
-        "Ps": 1000.0 * PSI,
+        "Ps": 1500.0 * PSI,  # ARC_SPEC §4 (revised from 1000 psi)
         "Pr": 0.0,
         "m": 2200.0,
         "b": 0.0,

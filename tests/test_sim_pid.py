@@ -14,7 +14,9 @@ from arcgen.sim.pid import PIVF, PIVFGains
 from arcgen.sim.plant import PlantConfig
 from arcgen.sim.sensors import SensorConfig
 from arcgen.sim.trajectory import point_to_point
+from arcgen.sim import vendor_tuning
 from arcgen.sim.tuning import TuningSettings, cached_or_tuned, committed_results, rms_errors, tune_pid, tuning_key
+from arcgen.sim.vendor_tuning import VendorSettings
 
 MODEL = Path(__file__).resolve().parents[1] / "examples" / "swing_arm.yaml"
 SPEC = load_model(MODEL)
@@ -89,3 +91,30 @@ def test_shipped_gains_are_for_the_shipped_plant_and_reproduce_their_error() -> 
     gains = PIVFGains(**record["gains"])
     rms = rms_errors(SPEC.plant, plant, SensorConfig(), slow_move(), DT, SPEC.controller.xv_max, [gains], 1)
     assert rms[0] * 1e3 == pytest.approx(record["rms_mm"], rel=1e-9)
+
+
+QUICK = VendorSettings(sgp_start=40.0, sgp_steps=10, sgv_steps=6, sgi_steps=6, feedforward_grid=5,
+                       move=(-0.05, 0.05))
+
+
+def test_vendor_procedure_gives_a_clean_step_and_stops_where_the_next_rung_is_not(tmp_path) -> None:
+    """Steps 3 and 4 of the procedure: the final SGP, SGV, SGI settle a step with ≤ 10 % overshoot
+    and no ringing; one more ×1.25 of SGP (with SGI = 0) overshoots more than 5 % or rings."""
+    plant = PlantConfig.realistic(SPEC, SPEC.plant.m)
+    args = (SPEC.plant, plant, SensorConfig(), DT, SPEC.controller.xv_max, QUICK)
+    tuned, source = vendor_tuning.cached_or_tuned(tmp_path, *args)
+    assert source == "tuned" and len(tuned.log) == 7
+    again, source = vendor_tuning.cached_or_tuned(tmp_path, *args)
+    assert source == "cache" and again == tuned
+    g = tuned.gains
+    assert min(g.SGP, g.SGV, g.SGVF) > 0 and g.SGI >= 0 and g.SGAF >= 0
+    rig = vendor_tuning._Rig(*args)
+    final, pd_next = rig.steps([g, PIVFGains(g.SGP * QUICK.sgp_ratio, 0.0, g.SGV, 0.0, 0.0)])
+    assert final[0] <= QUICK.overshoot_pid and not final[1]
+    assert pd_next[0] > QUICK.overshoot_pd or pd_next[1]
+
+
+def test_shipped_vendor_gains_are_for_the_shipped_rig() -> None:
+    key = vendor_tuning.vendor_key(SPEC.plant, PlantConfig.realistic(SPEC, SPEC.plant.m), SensorConfig(), DT,
+                                   SPEC.controller.xv_max, VendorSettings())
+    assert key in vendor_tuning.committed_results(), "retune: arcgen sim examples/swing_arm.yaml --retune"

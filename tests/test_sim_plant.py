@@ -82,7 +82,7 @@ def test_steady_motion_obeys_the_orifice_law() -> None:
     """Ideal plant, no friction or leakage, a constant 2 V: at the (slowly drifting) steady speed
     the flows of (3) equal A·ẋ and the piston forces balance."""
     plant = Plant(SPEC.plant, [PlantConfig.ideal(SPEC)])
-    states = _run(plant, plant.initial_state(np.array([-0.15])), lambda t: np.full(1, 2.0), 1.5)
+    states = _run(plant, plant.initial_state(np.array([-0.15])), lambda t: np.full(1, 2.0), 2.5)
     _, v, p1, p2 = states[-1, :4, 0]
     g = SPEC.plant
     assert abs(states[-1, 1, 0] - states[-100, 1, 0]) < 1e-3 * v  # steady (h1, h2 drift with x)

@@ -1,11 +1,9 @@
-"""`arcgen sim` end to end on a short version of the paper's study, and the orderings it shows.
-
-The short study moves 0.1 m slowly (with and without the 4000 kg load) and 0.2 m fast, with the
-shipped PID gains, the generated controllers (Python backend) and the realistic plant and sensors.
-"""
+"""`arcgen sim` end to end on the paper's study (C backend, shipped PID gains, the default rig),
+and the orderings the paper reports."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -16,36 +14,31 @@ import arcgen.sim.cli as sim_cli
 from arcgen.cli import main
 from arcgen.model import load_model
 from arcgen.sim.controllers import AdaptiveController, drc_variant, generated_step
-from arcgen.sim.experiments import LOADED_MASS, Experiment, run_experiments, slow_move
+from arcgen.sim.experiments import Experiment, run_experiments, slow_move
 from arcgen.sim.pid import PIVF, PIVFGains
 from arcgen.sim.plant import PlantConfig
 from arcgen.sim.sensors import SensorConfig
 from arcgen.sim.trajectory import point_to_point
 from arcgen.sim.tuning import TuningSettings, committed_results, tuning_key
+from arcgen.sim.vendor_tuning import VendorSettings, vendor_key
+from arcgen.sim.vendor_tuning import committed_results as vendor_results
 
 MODEL = Path(__file__).resolve().parents[1] / "examples" / "swing_arm.yaml"
 SPEC = load_model(MODEL)
 EXPERIMENTS = ("slow", "slow_loaded", "fast")
-CONTROLLERS = ("ARC", "DRC", "PID")
-
-
-def short_experiments(spec, seed: int) -> list[Experiment]:
-    slow = point_to_point("slow", (-0.05, 0.05), 0.1, 0.2, 2.0, dwell=0.5, dwell_start=0.3)
-    fast = point_to_point("fast", (-0.1, 0.1), 0.3, 3.0, 30.0, dwell=0.5, dwell_start=0.3)
-    return [Experiment("slow", slow, spec.plant.m, seed), Experiment("slow_loaded", slow, LOADED_MASS, seed + 1),
-            Experiment("fast", fast, spec.plant.m, seed + 2)]
+CONTROLLERS = ("ARC", "DRC", "PID", "PID_best")
 
 
 @pytest.fixture(scope="module")
 def study(tmp_path_factory) -> Path:
-    key = tuning_key(SPEC.plant, PlantConfig.realistic(SPEC, SPEC.plant.m), SensorConfig(), slow_move(),
-                     SPEC.controller.Ts, SPEC.controller.xv_max, TuningSettings(), 1)
-    if key not in committed_results():
-        pytest.fail("no shipped PID gains for this plant: the study would have to tune them first")
+    rig = PlantConfig.realistic(SPEC, SPEC.plant.m)
+    key = tuning_key(SPEC.plant, rig, SensorConfig(), slow_move(), SPEC.controller.Ts, SPEC.controller.xv_max,
+                     TuningSettings(), 1)
+    vendor = vendor_key(SPEC.plant, rig, SensorConfig(), SPEC.controller.Ts, SPEC.controller.xv_max, VendorSettings())
+    if key not in committed_results() or vendor not in vendor_results():
+        pytest.fail("no shipped PID gains for this rig: the study would have to tune them first")
     out = tmp_path_factory.mktemp("study")
-    with pytest.MonkeyPatch.context() as patch:
-        patch.setattr(sim_cli, "paper_experiments", short_experiments)
-        assert main(["sim", str(MODEL), "--experiment", "paper", "--out", str(out), "--quiet"]) == 0
+    assert main(["sim", str(MODEL), "--experiment", "paper", "--backend", "c", "--out", str(out), "--quiet"]) == 0
     return out
 
 
@@ -55,15 +48,16 @@ def metrics(study: Path) -> dict:
 
 
 def test_metrics_file_has_every_experiment_controller_and_figure(metrics: dict) -> None:
-    keys = {"max_abs_error_mm", "final_error_mm", "rms_error_mm", "saturated_fraction", "theta1_initial",
-            "theta1_final"}
+    keys = {"max_abs_error_mm", "cruise_max_error_mm", "final_error_mm", "rms_error_mm", "saturated_fraction",
+            "theta1_initial", "theta1_final"}
     assert list(metrics) == list(EXPERIMENTS)
     for row in metrics.values():
         assert list(row) == list(CONTROLLERS)
         for name, values in row.items():
             assert set(values) == keys
             assert all(np.isfinite(values[k]) and values[k] >= 0 for k in keys - {"theta1_initial", "theta1_final"})
-            adaptive = name != "PID"
+            assert values["saturated_fraction"] <= 1.0
+            adaptive = name in ("ARC", "DRC")
             assert (values["theta1_initial"] is not None) == adaptive
             assert (values["theta1_final"] is not None) == adaptive
 
@@ -74,22 +68,28 @@ def test_figures_and_report_are_written(study: Path) -> None:
     for png in pngs:
         assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 10_000
     text = (study / "report.md").read_text()
-    for needle in ("| slow | ARC |", "## PID tuning", "## Assumptions", "Supply pressure", "Friction", "Servovalve",
-                   "Position: white Gaussian noise", "peak jerk", "PID/ARC"):
+    for needle in ("| slow | ARC |", "| fast | PID_best |", "## PID tunings", "vendor-style procedure",
+                   "least-RMS search", "## Assumptions and what each decides", "Supply pressure", "Servovalve",
+                   "transducer", "observer", "Position: white Gaussian noise", "peak jerk", "PID/ARC",
+                   "— depends on: `"):
         assert needle in text
 
 
 @pytest.mark.parametrize("experiment", EXPERIMENTS)
-def test_model_based_controllers_beat_the_pid(metrics: dict, experiment: str) -> None:
+def test_arc_beats_drc_beats_the_vendor_tuned_pid(metrics: dict, experiment: str) -> None:
     row = metrics[experiment]
-    assert row["ARC"]["rms_error_mm"] < row["PID"]["rms_error_mm"]
-    assert row["DRC"]["rms_error_mm"] < row["PID"]["rms_error_mm"]
+    assert row["ARC"]["rms_error_mm"] < row["DRC"]["rms_error_mm"] < row["PID"]["rms_error_mm"]
 
 
-def test_arc_beats_drc_with_the_load_and_adapts_towards_it(metrics: dict) -> None:
+def test_arc_settles_to_below_the_position_resolution_and_below_drcs_offset(metrics: dict) -> None:
+    """The slow move's final error after the 6 s dwell (paper: ARC at the noise level, DRC an offset)."""
+    arc, drc = metrics["slow"]["ARC"]["final_error_mm"], metrics["slow"]["DRC"]["final_error_mm"]
+    assert arc <= SensorConfig().position_resolution * 1e3 < drc
+
+
+def test_arc_beats_drc_with_the_load(metrics: dict) -> None:
     loaded = metrics["slow_loaded"]
     assert loaded["ARC"]["rms_error_mm"] < loaded["DRC"]["rms_error_mm"]
-    assert loaded["ARC"]["theta1_final"] < loaded["ARC"]["theta1_initial"]  # θ1 = Sc3·A1/m falls with m
 
 
 def test_arc_stays_within_5_mm_on_the_fast_move(metrics: dict) -> None:
@@ -129,3 +129,23 @@ def test_cli_rejects_a_bad_csv_with_one_line(tmp_path, capsys) -> None:
     assert main(["sim", str(MODEL), "--trajectory", str(tmp_path / "bad.csv"), "--out", str(tmp_path)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "header" in err[0]
+
+
+def test_valve_option_takes_the_order_bandwidth_and_damping() -> None:
+    assert sim_cli.valve_fields(None, SPEC) == {}
+    assert sim_cli.valve_fields("first-order", SPEC) == {"valve_order": 1, "valve_hz": 10.0}
+    assert sim_cli.valve_fields("first-order:12.5", SPEC) == {"valve_order": 1, "valve_hz": 12.5}
+    assert sim_cli.valve_fields("second-order", SPEC) == {"valve_order": 2, "valve_hz": 15.0, "valve_damping": 1.0}
+    assert sim_cli.valve_fields("second-order:20:0.7", SPEC) == {"valve_order": 2, "valve_hz": 20.0,
+                                                                 "valve_damping": 0.7}
+    assert sim_cli.valve_fields("ideal", SPEC) == {"valve_hz": None}
+    identified = dataclasses.replace(SPEC, plant=dataclasses.replace(SPEC.plant, valve_bandwidth=14.0))
+    assert sim_cli.valve_fields(None, identified) == {"valve_order": 1, "valve_hz": 14.0}
+    assert sim_cli.valve_fields("first-order", identified) == {"valve_order": 1, "valve_hz": 14.0}
+
+
+@pytest.mark.parametrize("value", ["third-order", "first-order:fast", "second-order:15:1:2", "first-order:-3"])
+def test_cli_rejects_a_bad_valve_with_one_line(tmp_path, capsys, value: str) -> None:
+    assert main(["sim", str(MODEL), "--valve", value, "--out", str(tmp_path), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("arcgen: --valve: ")

@@ -15,7 +15,7 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-from arcgen.model import load_model
+from arcgen.model import ModelSpec, load_model
 from arcgen.sim import report
 from arcgen.sim.controllers import AdaptiveController, drc_variant, generated_step
 from arcgen.sim.experiments import (
@@ -28,11 +28,15 @@ from arcgen.sim.experiments import (
     sine_experiments,
     slow_move,
 )
-from arcgen.sim.pid import PIVF
+from arcgen.sim import vendor_tuning
+from arcgen.sim.pid import PIVF, PIVFGains
 from arcgen.sim.plant import PlantConfig
 from arcgen.sim.sensors import CUTOFFS, SensorConfig, velocity_errors
 from arcgen.sim.trajectory import from_csv
 from arcgen.sim.tuning import TuningSettings, cached_or_tuned
+from arcgen.sim.vendor_tuning import VendorSettings
+
+DEFAULT_FIRST_ORDER_HZ = 10.0
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -52,9 +56,15 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     parser.add_argument("--out", type=Path, default=Path("sim_results"),
                         help="output folder (default: sim_results)")
     parser.add_argument("--seed", type=int, default=1, help="seed of the sensor noise (default: 1)")
-    parser.add_argument("--valve", choices=("first-order", "second-order"), default="first-order",
-                        help="servovalve model of the true plant: a 10 Hz lag of order 1 (default) or 2 (ζ = 0.7)")
+    parser.add_argument("--valve", default=None, metavar="MODEL",
+                        help="servovalve of the simulated rig: first-order[:HZ] (default: 10 Hz, or the model "
+                             "file's plant.valve_bandwidth), second-order[:HZ[:ZETA]] (default 15 Hz, ζ = 1) "
+                             "or ideal")
     parser.add_argument("--retune", action="store_true", help="tune the PID gains again even if they are cached")
+    parser.add_argument("--sensitivity", action="store_true",
+                        help="also rerun the paper experiment with one assumption changed at a time (Ps 1200 and "
+                             "2000 psi, a second-order valve, the βe ≥ 2e8 bound, the filtered-difference velocity) "
+                             "and add the claims' verdicts under each to the report (minutes)")
     parser.add_argument("--quiet", action="store_true", help="no progress messages")
     parser.set_defaults(func=run)
     return parser
@@ -75,6 +85,40 @@ def _progress(say: Callable[[str], None], quiet: bool) -> Callable[[float], None
     return show
 
 
+def _gains_text(gains: PIVFGains) -> str:
+    return ", ".join(f"{k} = {v:.4g}" for k, v in dataclasses.asdict(gains).items())
+
+
+def valve_fields(text: str | None, spec: ModelSpec) -> dict[str, object]:
+    """PlantConfig fields of a --valve value (see its help); ValueError with a one-line message."""
+    if text is None:
+        if spec.plant.valve_bandwidth is not None:
+            return {"valve_order": 1, "valve_hz": spec.plant.valve_bandwidth}
+        return {}
+    kind, *numbers = text.split(":")
+    defaults = {"first-order": (1, [DEFAULT_FIRST_ORDER_HZ]), "second-order": (2, [15.0, 1.0]), "ideal": (1, [])}
+    if kind not in defaults:
+        raise ValueError(f"{text!r}: expected first-order[:HZ], second-order[:HZ[:ZETA]] or ideal")
+    order, values = defaults[kind]
+    if kind == "first-order" and spec.plant.valve_bandwidth is not None:
+        values = [spec.plant.valve_bandwidth]
+    if len(numbers) > len(values):
+        raise ValueError(f"{text!r}: {kind} takes at most {len(values)} number(s)")
+    try:
+        given = [float(v) for v in numbers]
+    except ValueError:
+        raise ValueError(f"{text!r}: not a number") from None
+    if any(not (v > 0 and v < float("inf")) for v in given):
+        raise ValueError(f"{text!r}: bandwidth and damping must be positive")
+    values = given + values[len(given):]
+    if kind == "ideal":
+        return {"valve_hz": None}
+    out: dict[str, object] = {"valve_order": order, "valve_hz": values[0]}
+    if order == 2:
+        out["valve_damping"] = values[1]
+    return out
+
+
 def run(args: argparse.Namespace) -> int:
     """Run the simulation study the arguments ask for; returns the exit code."""
     def say(message: str) -> None:
@@ -85,6 +129,11 @@ def run(args: argparse.Namespace) -> int:
     seconds: dict[str, float] = {}
     spec = load_model(args.model)
     ts, xv_max = spec.controller.Ts, spec.controller.xv_max
+    try:
+        plant = dataclasses.replace(PlantConfig.realistic(spec, spec.plant.m), **valve_fields(args.valve, spec))
+    except ValueError as exc:
+        print(f"arcgen: --valve: {exc}", file=sys.stderr)
+        return 2
     if args.trajectory is not None:
         try:
             trajectory = from_csv(args.trajectory, ts)
@@ -106,20 +155,21 @@ def run(args: argparse.Namespace) -> int:
     drc_step = generated_step(drc_variant(spec), cache / "build", args.backend)
     seconds["build"] = time.perf_counter() - started
 
-    plant = PlantConfig.realistic(spec, spec.plant.m)
-    if args.valve == "second-order":
-        plant = dataclasses.replace(plant, valve_order=2)
     sensors = SensorConfig()
     mark = time.perf_counter()
+    vendor, vendor_source = vendor_tuning.cached_or_tuned(cache, spec.plant, plant, sensors, ts, xv_max,
+                                                          VendorSettings(), retune=args.retune, progress=say)
+    say(f"PID gains, vendor procedure ({vendor_source}): " + _gains_text(vendor.gains))
     tuning, source = cached_or_tuned(cache, spec.plant, plant, sensors, slow_move(), ts, xv_max,
                                      TuningSettings(), noise_seed=args.seed, retune=args.retune, progress=say)
-    say(f"PID gains ({source}): " + ", ".join(f"{k} = {v:.4g}" for k, v in dataclasses.asdict(tuning.gains).items()))
+    say(f"PID_best gains, least-RMS search ({source}): " + _gains_text(tuning.gains))
     seconds["PID gains"] = time.perf_counter() - mark
 
     factories = {
         "ARC": lambda n: AdaptiveController(arc_step),
         "DRC": lambda n: AdaptiveController(drc_step),
-        "PID": lambda n: PIVF([tuning.gains] * n, ts, xv_max),
+        "PID": lambda n: PIVF([vendor.gains] * n, ts, xv_max),
+        "PID_best": lambda n: PIVF([tuning.gains] * n, ts, xv_max),
     }
     longest = max(e.trajectory.duration for e in experiments)
     say(f"simulating {len(experiments) * len(CONTROLLERS)} runs ({', '.join(e.name for e in experiments)} "
@@ -137,8 +187,17 @@ def run(args: argparse.Namespace) -> int:
     written = figures.write_all(logs, spec, theta1, sensors.position_noise * 1e3, out)
     table = velocity_errors(fast_move(), sensors, ts, args.seed, CUTOFFS)
     seconds["figures and report"] = time.perf_counter() - mark
+    results = []
+    if args.sensitivity and name == "paper":
+        from arcgen.sim import sensitivity
+
+        mark = time.perf_counter()
+        default, *changed = sensitivity.cases(spec, plant, sensors)
+        results = [report.SensitivityResult(default.label, default.change, metrics)]
+        results += [sensitivity.run_case(case, args.backend, cache, args.seed, say) for case in changed]
+        seconds["sensitivity"] = time.perf_counter() - mark
     report.write(out / "report.md", spec, args.model, name, experiments, metrics, tuning, source, plant,
-                 sensors, table, args.backend, seconds, written)
+                 sensors, table, args.backend, seconds, written, vendor, vendor_source, results)
     for experiment, row in metrics.items():
         say(f"{experiment}: " + "; ".join(
             f"{c} RMS {v['rms_error_mm']:.3f} mm, max {v['max_abs_error_mm']:.2f} mm" for c, v in row.items()))

@@ -70,7 +70,7 @@ def simulate(
     t = np.arange(n_steps) * dt
     ref = np.stack([r.trajectory.evaluate(t) for r in runs])  # (R, N, 4)
     plant = Plant(geometry, [r.plant for r in runs])
-    sense = Sensors(sensors, dt, n_steps, [r.seed for r in runs])
+    sense = Sensors(sensors, dt, n_steps, [r.seed for r in runs], geometry)
     rows_of: dict[str, list[int]] = {}
     for i, r in enumerate(runs):
         rows_of.setdefault(r.controller, []).append(i)

@@ -2,10 +2,13 @@
 
 Paper experiment (Figs. 3–6): point-to-point moves of the swing cylinder, jerk-limited with
 jmax = 10·amax, between x = −0.15 m and +0.15 m and back (inside the stroke [−0.2, 0.2] m):
-  - `slow`: vmax = 0.1 m/s, amax = 0.2 m/s², 0.5 s at rest first, 2 s after each move (11.7 s);
+  - `slow`: vmax = 0.1 m/s, amax = 0.2 m/s², 0.5 s at rest first, 2 s after the first move and
+    SETTLE_DWELL = 6 s after the last (15.7 s), so that the final error is measured once the
+    controllers have settled (θ̂2 of the ARC needs several seconds to unlearn the sliding friction);
   - `slow_loaded`: the same with the 4000 kg equivalent mass of the 45 kg payload;
   - `fast`: vmax = 0.3 m/s, amax = 3 m/s², 0.5 s first, 1.5 s after each move (5.9 s).
-Each experiment runs ARC, DRC and PID on the same plant with the same sensor noise.
+Each experiment runs ARC, DRC and the motion controller with two tunings (PID: the vendor's
+procedure, PID_best: the least-RMS search) on the same plant with the same sensor noise.
 """
 
 from __future__ import annotations
@@ -23,10 +26,11 @@ from arcgen.sim.plant import PlantConfig
 from arcgen.sim.sensors import SensorConfig
 from arcgen.sim.trajectory import JerkProfile, Sinusoid, Trajectory, point_to_point
 
-CONTROLLERS = ("ARC", "DRC", "PID")
+CONTROLLERS = ("ARC", "DRC", "PID", "PID_best")
 POSITIONS = (-0.15, 0.15, -0.15)
 LOADED_MASS = 4000.0  # kg, with the 45 kg payload (paper §4)
 FINAL_WINDOW = 0.5  # s: the final error is the mean error over the last FINAL_WINDOW of a run
+SETTLE_DWELL = 6.0  # s at rest after the slow move's last move
 SINE_FREQUENCIES = (0.1, 0.2, 0.4)  # Hz
 SINE_AMPLITUDE = 0.1  # m
 
@@ -43,7 +47,8 @@ class Experiment:
 
 def slow_move() -> JerkProfile:
     """The slow point-to-point move: vmax = 0.1 m/s, amax = 0.2 m/s², jmax = 2 m/s³."""
-    return point_to_point("slow", POSITIONS, vmax=0.1, amax=0.2, jmax=2.0, dwell=2.0, dwell_start=0.5)
+    return point_to_point("slow", POSITIONS, vmax=0.1, amax=0.2, jmax=2.0, dwell=2.0, dwell_start=0.5,
+                          dwell_end=SETTLE_DWELL)
 
 
 def fast_move() -> JerkProfile:
@@ -134,14 +139,18 @@ def run_metrics(log: RunLog, xv_max: float = 10.0) -> dict[str, float | None]:
     """Errors of the true position in mm, the share of samples with the valve command at ±xv_max,
     and θ̂1 at the start and end (None for the PID).
 
-    max |e| and RMS e over the whole run; the final error is |mean e| over the last 0.5 s
-    (the offset that remains at rest).
+    max |e| and RMS e over the whole run; max |e| while the reference cruises at its peak speed
+    (None when it never does); the final error is |mean e| over the last 0.5 s (the offset that
+    remains at rest).
     """
     e = log.error
     window = max(1, round(FINAL_WINDOW / (log.t[1] - log.t[0])))
     theta = log.theta
+    speed = np.abs(log.ref[:, 1])
+    cruise = (speed >= 0.99 * speed.max()) & (log.ref[:, 2] == 0.0) & (speed > 0.0)
     return {
         "max_abs_error_mm": float(np.max(np.abs(e)) * 1e3),
+        "cruise_max_error_mm": float(np.max(np.abs(e[cruise])) * 1e3) if cruise.any() else None,
         "final_error_mm": float(abs(np.mean(e[-window:])) * 1e3),
         "rms_error_mm": float(np.sqrt(np.mean(e**2)) * 1e3),
         "saturated_fraction": float(np.mean(np.abs(log.xv) >= xv_max * (1.0 - 1e-9))),

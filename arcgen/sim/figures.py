@@ -21,7 +21,7 @@ import numpy as np  # noqa: E402
 from arcgen.model import ModelSpec  # noqa: E402
 from arcgen.sim.closed_loop import RunLog  # noqa: E402
 
-COLOURS = {"ARC": "tab:blue", "DRC": "tab:orange", "PID": "tab:green"}
+COLOURS = {"ARC": "tab:blue", "DRC": "tab:orange", "PID": "tab:green", "PID_best": "tab:olive"}
 DPI = 110
 
 
@@ -61,7 +61,7 @@ def trajectories(logs: Sequence[RunLog], path: Path) -> Path:
 def errors(experiment: str, logs: Sequence[RunLog], noise_mm: float, path: Path) -> Path:
     """Tracking errors x1 − x1d of the true position: all controllers, then ARC and DRC zoomed."""
     fig, axes = plt.subplots(2, 1, figsize=(9, 6.5), sharex=True)
-    model_based = [log for log in logs if log.run.controller != "PID"]
+    model_based = [log for log in logs if not log.run.controller.startswith("PID")]
     for ax, group in zip(axes, (logs, model_based)):
         for log in group:
             c = log.run.controller

@@ -96,22 +96,25 @@ class PlantConfig:
     def realistic(cls, spec: ModelSpec, mass: float) -> PlantConfig:
         """The simulated swing arm: every value here is an assumption stated in the report.
 
-        Friction (LuGre): Fc = 200 N, Fs = 300 N, vs = 10 mm/s, b = 1000 N·s/m, bristle
-        stiffness σ0 = 2e6 N/m (150 µm of pre-sliding at breakaway), σ1 = 2000 N·s/m. The paper's
-        fast move retracts at 0.3 m/s, which at Ps = 1000 psi leaves about 760 N of piston force
-        for friction with the valve fully open; the paper reports that move as near but within
-        the limits, so the friction at 0.3 m/s (500 N here) must be below that.
+        Supply and return as in the model file (ARC_SPEC §4: 1500 psi, 0). Friction (LuGre):
+        viscous b = 2000 N·s/m, Coulomb Fc = 300 N, breakaway Fs = 400 N (stiction 1.33·Fc,
+        within the 1.2–1.5 usual for cylinder seals), Stribeck velocity 10 mm/s, bristle
+        stiffness σ0 = 2e6 N/m (200 µm of pre-sliding at breakaway), σ1 = 2000 N·s/m.
         Leakage: internal Ctm = 2e-13 m³/(s·Pa) (0.06 l/min at 5 MPa), external 1e-14.
         Bulk modulus: oil and hoses 2.4e8 Pa (11 % below the nominal βe) with 1 % entrained air
-        at atmospheric pressure. Orifices: laminar below 10 kPa. Servovalve: a first-order lag
-        with a 10 Hz bandwidth (the paper's dynamic test), spool travel limited to the ±10 V
-        command range; flow gains as identified (the nominal kq1, kq2).
+        at atmospheric pressure. Orifices: laminar below 10 kPa. Servovalve: the paper's
+        "bandwidth around 10 Hz" (one number from a dynamic test) as the one model it determines,
+        a first-order lag with its −3 dB frequency at 10 Hz (τ = 15.9 ms; −45° at 10 Hz, −72° at
+        30 Hz), the form of `plant.valve_bandwidth`; `second_order_valve` gives the alternative.
+        Spool travel limited to the ±10 V command range; flow gains as identified (the nominal
+        kq1, kq2). No external load force (the swing joint moves in a horizontal plane).
         """
         return cls(
-            mass=mass, friction="lugre", b=1000.0, Fc=200.0, Fs=300.0, v_stribeck=0.01,
+            mass=mass, friction="lugre", b=2000.0, Fc=300.0, Fs=400.0, v_stribeck=0.01,
             sigma0=2.0e6, sigma1=2.0e3, Ctm=2.0e-13, Cem1=1.0e-14, Cem2=1.0e-14, beta_e=2.4e8,
             air_fraction=0.01, kq1=spec.plant.kq1, kq2=spec.plant.kq2, p_laminar=1.0e4,
-            valve_hz=10.0, valve_order=1, xv_limit=spec.controller.xv_max, end_stops=True, substeps=3,
+            valve_hz=10.0, valve_damping=1.0, valve_order=1, xv_limit=spec.controller.xv_max,
+            end_stops=True, substeps=3,
         )
 
     @classmethod

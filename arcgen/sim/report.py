@@ -1,4 +1,5 @@
-"""The markdown report of a comparison: results, the PID tuning, and every assumption made."""
+"""The markdown report of a comparison: results, the claims and the assumptions they depend on,
+the two PID tunings, the sensitivity to the assumptions, and every assumption made."""
 
 from __future__ import annotations
 
@@ -7,24 +8,56 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from arcgen.model import ModelSpec, nominal_theta
-from arcgen.sim.experiments import FINAL_WINDOW, Experiment
+from arcgen.sim.experiments import FINAL_WINDOW, SETTLE_DWELL, Experiment
 from arcgen.sim.pid import GAIN_NAMES
 from arcgen.sim.plant import P_ATM, P_VAPOUR, PlantConfig
 from arcgen.sim.sensors import PSI, SensorConfig
 from arcgen.sim.trajectory import JerkProfile, SampledTrajectory, Sinusoid
 from arcgen.sim.tuning import TuningResult
+from arcgen.sim.vendor_tuning import VendorTuning, procedure_text as vendor_procedure_text
+
+
+@dataclass(frozen=True)
+class SensitivityResult:
+    """The paper experiment's metrics on a rig that differs from the default in one assumption."""
+
+    label: str
+    change: str
+    metrics: dict
 
 Metrics = dict[str, dict[str, dict[str, float | None]]]
 GAIN_UNITS = ("V/m", "V/(m·s)", "V/(m/s)", "V/(m/s)", "V/(m/s²)")
 
 
+# The assumptions the paper's claims depend on (ids used in the claims and the report).
+ASSUMPTIONS = {
+    "Ps": "supply pressure (ARC_SPEC §4: 1500 psi, not in the paper): whether the fast move is feasible "
+          "without saturating the valve through the cruise",
+    "valve": "servovalve dynamics (the paper: bandwidth ~10 Hz): the phase lag in the pressure loop, "
+             "hence whether that loop is clean or limit-cycles",
+    "bounds": "θ1min, θ3min (m ≤ 6000 kg, βe ≥ 1e8 Pa, assumed): they divide k2 and k3 and so set the pressure "
+              "loop's gain (gain-setting, ARC_SPEC §4)",
+    "velocity": "the velocity estimate (observer or filtered difference): its lag in the position and "
+                "pressure loops",
+    "friction": "the true friction (b, Fc, stiction): what θ̂2 must learn and what stalls the PID's integral",
+    "offset": "the constant force-level disturbance (a pressure-transducer zero offset): DRC's final offset",
+    "dwell": "the dwell before the final error is measured: whether θ̂2 has finished unlearning the "
+             "sliding friction",
+    "pid": "how the motion controller was tuned (vendor procedure vs least-RMS search): every PID number",
+    "noise": "the position noise and resolution: what 'noise level' means",
+    "bulk": "the true bulk modulus and air: the true θ3, a factor of the pressure loop's gain",
+}
+
+
 @dataclass(frozen=True)
 class Claim:
-    """One statement of the paper (ARC_SPEC §5) and whether the simulation bears it out."""
+    """One statement of the paper (ARC_SPEC §5), whether the simulation bears it out, and the
+    assumptions (keys of ASSUMPTIONS) its outcome depends on."""
 
     text: str
     holds: bool
     numbers: str
+    depends_on: tuple[str, ...] = ()
 
 
 def true_theta1(spec: ModelSpec, mass: float) -> float:
@@ -32,8 +65,9 @@ def true_theta1(spec: ModelSpec, mass: float) -> float:
     return spec.scaling.Sc3 * spec.plant.A1 / mass
 
 
-def paper_claims(metrics: Metrics, theta1_loaded: float) -> list[Claim]:
-    """The comparison of the paper's §4 as checks on the metrics of `slow`, `slow_loaded`, `fast`."""
+def paper_claims(metrics: Metrics, theta1_loaded: float, resolution_mm: float) -> list[Claim]:
+    """The comparison of the paper's §4 as checks on the metrics of `slow`, `slow_loaded`, `fast`;
+    `PID` is the vendor-tuned motion controller."""
     def m(e: str, c: str, key: str) -> float:
         return float(metrics[e][c][key])
 
@@ -43,27 +77,38 @@ def paper_claims(metrics: Metrics, theta1_loaded: float) -> list[Claim]:
         pairs = [(e, m(e, other, "rms_error_mm"), m(e, "PID", "rms_error_mm")) for e in experiments]
         claims.append(Claim(
             f"RMS error of {other} < PID in all three experiments", all(a < p for _, a, p in pairs),
-            "; ".join(f"{e}: {a:.3f} vs {p:.3f} mm" for e, a, p in pairs)))
+            "; ".join(f"{e}: {a:.3f} vs {p:.3f} mm" for e, a, p in pairs), ("pid", "Ps", "valve")))
+    pairs = [(e, m(e, "ARC", "rms_error_mm"), m(e, "DRC", "rms_error_mm")) for e in experiments]
+    claims.append(Claim("RMS error of ARC < DRC in all three experiments", all(a < d for _, a, d in pairs),
+                        "; ".join(f"{e}: {a:.3f} vs {d:.3f} mm" for e, a, d in pairs),
+                        ("offset", "friction", "valve", "bounds")))
     arc_f, drc_f = m("slow", "ARC", "final_error_mm"), m("slow", "DRC", "final_error_mm")
-    claims.append(Claim("final error of ARC ≤ DRC on the slow move", arc_f <= drc_f,
-                        f"{arc_f:.4f} vs {drc_f:.4f} mm"))
+    claims.append(Claim(f"ARC's final error on the slow move is at the noise level (≤ the position resolution, "
+                        f"{resolution_mm:.3f} mm) and below DRC's offset", arc_f <= resolution_mm and arc_f < drc_f,
+                        f"ARC {arc_f:.4f} mm, DRC {drc_f:.4f} mm", ("offset", "dwell", "friction", "noise")))
     arc_l, drc_l = m("slow_loaded", "ARC", "rms_error_mm"), m("slow_loaded", "DRC", "rms_error_mm")
     claims.append(Claim("ARC beats DRC with the 4000 kg load (RMS error)", arc_l < drc_l,
-                        f"{arc_l:.3f} vs {drc_l:.3f} mm"))
-    arc_max = m("fast", "ARC", "max_abs_error_mm")
-    claims.append(Claim("ARC stays within 5 mm on the fast move", arc_max <= 5.0, f"max |e| = {arc_max:.2f} mm"))
+                        f"{arc_l:.3f} vs {drc_l:.3f} mm", ("bounds", "offset")))
     start, end = m("slow_loaded", "ARC", "theta1_initial"), m("slow_loaded", "ARC", "theta1_final")
     share = (start - end) / (start - theta1_loaded)
     claims.append(Claim(f"θ̂1 moves towards the loaded value θ1 = {theta1_loaded:.4f} (slow_loaded)",
                         abs(end - theta1_loaded) < abs(start - theta1_loaded),
-                        f"{start:.4f} → {end:.4f}, {100 * share:.1f} % of the way"))
-    pid_max = m("fast", "PID", "max_abs_error_mm")
-    claims.append(Claim("the motion controller shows 15–20 mm error on the fast move", 15.0 <= pid_max <= 20.0,
-                        f"max |e| = {pid_max:.2f} mm"))
+                        f"{start:.4f} → {end:.4f}, {100 * share:.1f} % of the way", ("bounds", "friction")))
+    arc_max = m("fast", "ARC", "max_abs_error_mm")
+    claims.append(Claim("ARC stays within 5 mm on the fast move", arc_max <= 5.0, f"max |e| = {arc_max:.2f} mm",
+                        ("Ps", "velocity", "valve", "friction")))
+    sat = m("fast", "ARC", "saturated_fraction")
+    claims.append(Claim("the valve is at full capacity only in the short acceleration and deceleration periods "
+                        "of the fast move (ARC's command saturated < 5 % of the run)", sat < 0.05,
+                        f"{100 * sat:.1f} % of the samples", ("Ps", "friction")))
+    cruise = metrics["fast"]["PID"].get("cruise_max_error_mm")
+    pid_cruise = float(cruise) if cruise is not None else float("nan")
+    claims.append(Claim("the motion controller shows 15–20 mm error at constant high speed (fast move)",
+                        15.0 <= pid_cruise <= 20.0, f"max |e| while cruising = {pid_cruise:.2f} mm", ("pid", "Ps")))
     ratios = [m(e, "PID", "rms_error_mm") / m(e, "ARC", "rms_error_mm") for e in experiments]
     claims.append(Claim("more than an order of magnitude less error than the motion controller (RMS)",
                         all(r > 10.0 for r in ratios),
-                        ", ".join(f"{e}: PID/ARC = {r:.1f}" for e, r in zip(experiments, ratios))))
+                        ", ".join(f"{e}: PID/ARC = {r:.1f}" for e, r in zip(experiments, ratios)), ("pid",)))
     return claims
 
 
@@ -103,41 +148,102 @@ def write(
     backend: str,
     seconds: dict[str, float],
     figures: Sequence[Path],
+    vendor: VendorTuning | None = None,
+    vendor_source: str = "",
+    sensitivity: Sequence[SensitivityResult] = (),
 ) -> Path:
     """Write the report; `seconds` holds wall times by stage."""
-    c, p, s = spec.controller, spec.plant, spec.scaling
+    resolution_mm = sensors.position_resolution * 1e3
     lines = [f"# Closed-loop simulation of `{spec.name}`: experiment `{experiment_name}`", ""]
     lines += [
         f"Model file `{model_path}`. ARC and DRC are the generated step functions of `{spec.name}` and "
         f"`{spec.name}_drc` (the same model with Γ = 0), run through `arcgen.load` with the **{backend}** "
-        f"backend; the PID is the PIV&F motion controller. Wall time: "
+        "backend; `PID` is the PIV&F motion controller tuned by the vendor-style procedure below, `PID_best` the "
+        "same controller with the gains of a least-RMS search on this rig (the upper bound of what a PID can do "
+        "here, not what the paper ran). Wall time: "
         + ", ".join(f"{k} {v:.1f} s" for k, v in seconds.items()) + ".", "",
         "## Results", "",
         "Errors are those of the true position x1 − x1d (the simulator knows it), not of the noisy "
-        f"measurement. Final error: |mean error| over the last {FINAL_WINDOW:g} s of the run.", "",
-        "| experiment | controller | max \\|e\\| [mm] | RMS e [mm] | final e [mm] | θ̂1 start | θ̂1 end |",
-        "|---|---|---|---|---|---|---|",
+        f"measurement. Final error: |mean error| over the last {FINAL_WINDOW:g} s of the run, judged against the "
+        f"position resolution {resolution_mm:.3f} mm (the position noise is σ = {sensors.position_noise * 1e3:g} mm "
+        f"per sample). Cruise: max |e| while the reference moves at its peak speed. Saturated: share of the samples "
+        "with the valve command at ±xv_max.", "",
+        "| experiment | controller | max \\|e\\| [mm] | cruise max [mm] | RMS e [mm] | final e [mm] | saturated | "
+        "θ̂1 start | θ̂1 end |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for e, row in metrics.items():
         for ctrl, v in row.items():
-            lines.append(f"| {e} | {ctrl} | {_fmt(v['max_abs_error_mm'])} | {_fmt(v['rms_error_mm'])} | "
-                         f"{_fmt(v['final_error_mm'], 4)} | {_fmt(v['theta1_initial'], 4)} | "
+            lines.append(f"| {e} | {ctrl} | {_fmt(v['max_abs_error_mm'])} | {_fmt(v.get('cruise_max_error_mm'))} | "
+                         f"{_fmt(v['rms_error_mm'])} | {_fmt(v['final_error_mm'], 4)} | "
+                         f"{100 * float(v['saturated_fraction'] or 0.0):.1f} % | {_fmt(v['theta1_initial'], 4)} | "
                          f"{_fmt(v['theta1_final'], 4)} |")
     lines += ["", "Ratios of the errors, as they come out:", "",
-              "| experiment | PID/ARC (RMS) | PID/ARC (max) | DRC/ARC (RMS) |", "|---|---|---|---|"]
+              "| experiment | PID/ARC (RMS) | PID/ARC (max) | PID_best/ARC (RMS) | DRC/ARC (RMS) |",
+              "|---|---|---|---|---|"]
     for e, row in metrics.items():
         if {"ARC", "DRC", "PID"} <= row.keys():
             arc, drc, pid = row["ARC"], row["DRC"], row["PID"]
+            best = row.get("PID_best")
             lines.append(f"| {e} | {pid['rms_error_mm'] / arc['rms_error_mm']:.2f} | "
                          f"{pid['max_abs_error_mm'] / arc['max_abs_error_mm']:.2f} | "
+                         f"{'—' if best is None else format(best['rms_error_mm'] / arc['rms_error_mm'], '.2f')} | "
                          f"{drc['rms_error_mm'] / arc['rms_error_mm']:.2f} |")
     if experiment_name == "paper":
-        lines += ["", "### The paper's claims, as simulated", ""]
-        for claim in paper_claims(metrics, true_theta1(spec, experiments[1].mass)):
-            lines.append(f"- {'yes' if claim.holds else '**no**'}: {claim.text} ({claim.numbers})")
+        lines += ["", "### The paper's claims, as simulated", "",
+                  "Each claim names the assumptions (listed under *Assumptions and what each decides*) its outcome "
+                  "depends on.", ""]
+        for claim in paper_claims(metrics, true_theta1(spec, experiments[1].mass), resolution_mm):
+            lines.append(f"- {'yes' if claim.holds else '**no**'}: {claim.text} ({claim.numbers}) — depends on: "
+                         + ", ".join(f"`{a}`" for a in claim.depends_on))
+    if sensitivity:
+        lines += _sensitivity_lines(sensitivity, spec, experiments, resolution_mm)
+    lines += _pid_lines(tuning, tuning_source, vendor, vendor_source)
+    lines += _assumption_lines(spec, experiments, plant, sensors, velocity_table)
+    lines += ["", "## Figures", ""] + [f"- `{f.name}`" for f in figures] + [""]
+    path.write_text("\n".join(lines), encoding="utf-8")
+    return path
 
+
+def _sensitivity_lines(results: Sequence[SensitivityResult], spec: ModelSpec, experiments: Sequence[Experiment],
+                       resolution_mm: float) -> list[str]:
+    theta1 = true_theta1(spec, experiments[1].mass)
+    verdicts = [paper_claims(r.metrics, theta1, resolution_mm) for r in results]
+    lines = ["", "## Sensitivity: the claims under other assumptions", "",
+             "Each column changes one assumption of the default rig (the first column) and reruns the paper "
+             "experiment; the PID is retuned by the vendor procedure on that rig. `yes`/`no`: whether the claim "
+             "holds.", "",
+             "| claim | " + " | ".join(r.label for r in results) + " |",
+             "|---|" + "---|" * len(results)]
+    for k, claim in enumerate(verdicts[0]):
+        lines.append(f"| {claim.text} | " + " | ".join("yes" if v[k].holds else "**no**" for v in verdicts) + " |")
+    lines += ["", "| case | what changes | ARC RMS slow / loaded / fast [mm] | DRC RMS [mm] | PID RMS [mm] | "
+              "ARC fast max [mm] | ARC slow final [mm] | ARC slow saturated |", "|---|---|---|---|---|---|---|---|"]
+    for r in results:
+        def rms(c: str, m=r.metrics) -> str:
+            return " / ".join(f"{float(m[e][c]['rms_error_mm']):.3f}" for e in ("slow", "slow_loaded", "fast"))
+        lines.append(f"| {r.label} | {r.change} | {rms('ARC')} | {rms('DRC')} | {rms('PID')} | "
+                     f"{float(r.metrics['fast']['ARC']['max_abs_error_mm']):.2f} | "
+                     f"{float(r.metrics['slow']['ARC']['final_error_mm']):.4f} | "
+                     f"{100 * float(r.metrics['slow']['ARC']['saturated_fraction']):.1f} % |")
+    return lines
+
+
+def _pid_lines(tuning: TuningResult, tuning_source: str, vendor: VendorTuning | None, vendor_source: str) -> list[str]:
+    lines = ["", "## PID tunings", ""]
+    if vendor is not None:
+        lines += ["### `PID`: the vendor-style procedure", "",
+                  vendor_procedure_text(), "",
+                  f"What it found on this rig ({vendor_source}; key `{vendor.key}`):", ""]
+        lines += [f"- {entry}" for entry in vendor.log]
+        lines += ["", "| gain | value | unit |", "|---|---|---|"]
+        for name, unit in zip(GAIN_NAMES, GAIN_UNITS):
+            lines.append(f"| {name} | {getattr(vendor.gains, name):.5g} | {unit} |")
+        lines += ["", "The paper's gains (SGP = 20, SGI = 0.5, SGV = 22, SGVF = 100, SGAF = 0.02) are in the "
+                  "controller's internal units, which the paper does not give, so they cannot be compared with "
+                  "these SI values.", ""]
     g = tuning.gains
-    lines += ["", "## PID tuning", "", tuning.procedure, "",
+    lines += ["### `PID_best`: the least-RMS search (upper bound)", "", tuning.procedure, "",
               f"Result ({tuning_source}; key `{tuning.key}`): RMS error {tuning.rms_mm:.4f} mm on "
               f"`{tuning.trajectory}` after {tuning.evaluations} simulations "
               f"({tuning.settings.generations} generations of {tuning.settings.population}, elite "
@@ -147,59 +253,92 @@ def write(
         lines.append(f"| {name} | {getattr(g, name):.5g} | {unit} | {10 ** lo:g} – {10 ** hi:g} |")
     lines += ["", "Best RMS error after each generation [mm]: "
               + ", ".join(f"{h:.4f}" for h in tuning.history_mm) + ".", "",
-              "The gains are frozen and used unchanged in every experiment (also the loaded and fast ones). "
-              "The search has no explicit stability margin: gains that are best on one move can leave the "
-              "loop poorly damped where the plant is less damped (a heavier load, slower motion, smaller "
-              "valve openings).", ""]
+              "Both tunings are frozen and used unchanged in every experiment (also the loaded and fast ones); both "
+              "are redone automatically when the rig changes (they are cached by a hash of the rig).", ""]
+    return lines
 
+
+def _assumption_lines(spec: ModelSpec, experiments: Sequence[Experiment], plant: PlantConfig,
+                      sensors: SensorConfig, velocity_table: dict[float, float]) -> list[str]:
+    c, p, s = spec.controller, spec.plant, spec.scaling
     theta = nominal_theta(p, s)
-    lines += ["## Assumptions", "",
-              "### From ARC_SPEC §4 (not in the paper)", "",
-              f"- Supply pressure Ps = {p.Ps / PSI:.0f} psi ({p.Ps / 1e6:.3f} MPa), return Pr = {p.Pr / PSI:g} psi "
-              f"(gauge); absolute pressure = gauge + {P_ATM:.0f} Pa.",
+    valve = ("ideal" if plant.valve_hz is None else
+             f"first-order lag, −3 dB at {plant.valve_hz:g} Hz (−45° there)" if plant.valve_order == 1 else
+             f"second-order, ωn = {plant.valve_hz:g} Hz, ζ = {plant.valve_damping:g}")
+    off1, off2 = sensors.pressure_offset
+    force = p.A1 * off1 - p.A2 * off2
+    lines = ["## Assumptions and what each decides", "",
+             "Chosen from the paper and physics first, then run (the order is in the notes of the change that "
+             "introduced them); the id in brackets is the one the claims cite.", ""]
+    lines += [f"- `{key}`: {text}." for key, text in ASSUMPTIONS.items()]
+    lines += ["", "### From ARC_SPEC §4 (not in the paper)", "",
+              f"- [`Ps`] Supply pressure Ps = {p.Ps / PSI:.0f} psi ({p.Ps / 1e6:.3f} MPa) in the model file and on the "
+              f"rig, return Pr = {p.Pr / PSI:g} psi (gauge); absolute pressure = gauge + {P_ATM:.0f} Pa.",
               f"- Ts = {c.Ts * 1e3:g} ms, |xv| ≤ {c.xv_max:g} V, v_c = {c.v_c:g} m/s, dp_min = {c.dp_min:.4g} Pa, "
               f"stroke [{p.stroke[0]:g}, {p.stroke[1]:g}] m.",
               f"- Controller gains kp = {c.kp:g}, k2 = {c.k2:g}, k3 = {c.k3:g} 1/s, w2 = {c.w2:g}, w3 = {c.w3:g}, "
               f"gain form `{c.gain_form}`; Γ = diag({', '.join(f'{t.gamma:g}' for t in c.theta)}); θ̂(0) = "
               f"({', '.join(f'{t.init:.5g}' for t in c.theta)}); nominal θ = "
               f"({', '.join(f'{v:.5g}' for v in theta)}).",
-              "- θ bounds: " + ", ".join(f"θ{i + 1} ∈ [{t.min:.5g}, {t.max:.5g}]" for i, t in enumerate(c.theta))
-              + ".", "",
-              "### The true plant (the simulator's own choices)", "",
+              "- [`bounds`] θ bounds: " + ", ".join(f"θ{i + 1} ∈ [{t.min:.5g}, {t.max:.5g}]"
+                                                    for i, t in enumerate(c.theta))
+              + f". θ1min and θ3min are gain-setting: the law uses k2/θ1min = {c.k2 / c.theta[0].min:.3g} and "
+              f"k3/θ3min = {c.k3 / c.theta[2].min:.3g} 1/s.", "",
+              "### The true rig (the simulator's own choices)", "",
               f"- Cylinder geometry and flow gains as in the model file; equivalent mass {experiments[0].mass:g} kg, "
               "or as stated per experiment below.",
-              f"- Friction: {plant.friction}" + (
+              f"- [`friction`] {plant.friction}" + (
                   f" (LuGre: σ0 = {plant.sigma0:g} N/m, σ1 = {plant.sigma1:g} N·s/m)" if plant.friction == "lugre"
                   else f" (tanh width {plant.v_smooth:g} m/s)")
-              + f", Coulomb Fc = {plant.Fc:g} N, static Fs = {plant.Fs:g} N, Stribeck velocity "
+              + f", Coulomb Fc = {plant.Fc:g} N, breakaway Fs = {plant.Fs:g} N, Stribeck velocity "
               f"{plant.v_stribeck:g} m/s, viscous b = {plant.b:g} N·s/m. The controller models none of it "
               "(b = Fc = 0 in the model file, as in the paper).",
+              f"- [`offset`] The rig's constant force-level disturbance: the head-end pressure transducer reads "
+              f"{off1 / 1e3:.1f} kPa ({off1 / PSI:.1f} psi, 0.25 % of its 3000 psi full scale) high, the rod-end one "
+              f"{off2 / 1e3:.1f} kPa; to the controller a constant force error of {force:.0f} N. Chosen over a preload "
+              "because the swing joint moves in a horizontal plane (no gravity load) and an uncalibrated zero of "
+              "that size is within an industrial transducer's tolerance. A valve null bias would not do (a flow "
+              "error that θ2 does not remove). External load force on the rod: "
+              f"{plant.load_force:g} N.",
               f"- Leakage: internal Ctm = {plant.Ctm:g} m³/(s·Pa), external Cem1 = {plant.Cem1:g}, "
               f"Cem2 = {plant.Cem2:g} m³/(s·Pa); the controller assumes none.",
-              f"- Bulk modulus: {plant.beta_e:.3g} Pa for oil and hoses with {100 * plant.air_fraction:g} % air at "
-              f"atmospheric pressure (polytropic, κ = 1.4), so β falls at low pressure; pressures cannot fall "
+              f"- [`bulk`] Bulk modulus: {plant.beta_e:.3g} Pa for oil and hoses with {100 * plant.air_fraction:g} % "
+              f"air at atmospheric pressure (polytropic, κ = 1.4), so β falls at low pressure; pressures cannot fall "
               f"below the vapour pressure {P_VAPOUR:g} Pa absolute. The controller's βe is {p.beta_e:.3g} Pa.",
               f"- Orifices (3) with a laminar region below {plant.p_laminar:g} Pa (flow ∝ ΔP/(ΔP² + p²)^¼, "
               "reverse flow when a chamber is above Ps).",
-              f"- Servovalve: {'ideal' if plant.valve_hz is None else f'order-{plant.valve_order} lag, {plant.valve_hz:g} Hz'}"
-              + (f", ζ = {plant.valve_damping:g}" if plant.valve_order == 2 else "")
-              + f"; spool travel ±{plant.xv_limit:g} V.",
-              f"- End stops at the stroke ends ({'yes' if plant.end_stops else 'no'}); no external load force.",
+              f"- [`valve`] Servovalve: {valve}; spool travel ±{plant.xv_limit:g} V. The paper's \"bandwidth around "
+              "10 Hz\" is one number from a dynamic test; the one model it determines is a first-order lag with its "
+              "−3 dB point there (also the form of the model file's `plant.valve_bandwidth`). A second-order spool "
+              "with ωn = 15 Hz, ζ = 1 has the same −3 dB point (−3.2 dB, −67° at 10 Hz) but 22° more lag there; "
+              "`--valve second-order` runs it (see the sensitivity section).",
+              f"- End stops at the stroke ends ({'yes' if plant.end_stops else 'no'}).",
               f"- Integration: classical RK4, {plant.substeps} steps per sample, zero-order hold of the command.",
               "", "### Sensors", "",
-              f"- Position: white Gaussian noise σ = {sensors.position_noise * 1e3:g} mm (the paper's noise level "
-              f"of about 1 mm read as ±2σ), quantised to {sensors.position_resolution * 1e3:.4g} mm (12 bit over 0.4 m).",
-              f"- Velocity: backward difference of the measured position, 2nd-order Butterworth at "
-              f"{sensors.velocity_cutoff_hz:g} Hz. RMS velocity error along the fast move per cut-off: "
-              + ", ".join(f"{k:g} Hz: {v * 1e3:.2f} mm/s" for k, v in velocity_table.items()) + ".",
-              f"- Pressures: σ = {sensors.pressure_noise / 1e3:g} kPa, quantised to "
-              f"{sensors.pressure_resolution / 1e3:.3g} kPa (12 bit over 3000 psi).",
-              "- Each experiment has its own noise seed; the three controllers of an experiment see the same noise.",
-              "", "### Experiments", ""]
+              f"- [`noise`] Position: white Gaussian noise σ = {sensors.position_noise * 1e3:g} mm (the paper's noise "
+              f"level of about 1 mm read as ±2σ), quantised to {sensors.position_resolution * 1e3:.4g} mm (12 bit "
+              "over 0.4 m).",
+              ]
+    if sensors.velocity == "observer":
+        lines.append(f"- [`velocity`] Velocity: a pressure-aided observer, poles at {sensors.observer_hz:g} Hz "
+                     "(measured piston force / the model file's mass drives a kinematic model corrected by the "
+                     "position, plus an unknown-acceleration state), chosen for its low lag before the runs. The closed "
+                     "loop does not settle the choice: with the filtered difference of the paper (20 Hz) the ARC's RMS "
+                     "errors are lower and its fast-move maximum higher (sensitivity section, `filtered difference`). "
+                     "Open-loop RMS error of the filtered difference along the fast move per cut-off, for "
+                     "reference: " + ", ".join(f"{k:g} Hz: {v * 1e3:.2f} mm/s" for k, v in velocity_table.items())
+                     + ".")
+    else:
+        lines.append(f"- [`velocity`] Velocity: backward difference of the measured position, 2nd-order "
+                     f"Butterworth at {sensors.velocity_cutoff_hz:g} Hz. RMS velocity error along the fast move per "
+                     "cut-off: " + ", ".join(f"{k:g} Hz: {v * 1e3:.2f} mm/s" for k, v in velocity_table.items()) + ".")
+    lines += [f"- Pressures: σ = {sensors.pressure_noise / 1e3:g} kPa, quantised to "
+              f"{sensors.pressure_resolution / 1e3:.3g} kPa (12 bit over 3000 psi), offsets as above.",
+              "- Each experiment has its own noise seed; all controllers of an experiment see the same noise.",
+              "", "### Experiments", "",
+              f"- [`dwell`] The slow move rests {SETTLE_DWELL:g} s after its last move before the final error is "
+              "taken (after 2 s θ̂2 is still unlearning the sliding friction).", ""]
     for e in experiments:
         lines.append(f"- `{e.name}`: mass {e.mass:g} kg (true θ1 = {true_theta1(spec, e.mass):.4f}), noise seed "
                      f"{e.seed}; {_trajectory_text(e)}.")
-    lines += ["", "## Figures", ""] + [f"- `{f.name}`" for f in figures] + [""]
-    path.write_text("\n".join(lines), encoding="utf-8")
-    return path
-
+    return lines

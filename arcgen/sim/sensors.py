@@ -3,10 +3,24 @@
 - Position: the cylinder's LVDT with white Gaussian noise and the quantisation of a 12-bit
   A/D over the stroke. The paper states a noise level "equivalent to 1 mm"; it is read here as a
   band of about ±0.5 mm, i.e. σ = 0.25 mm.
-- Velocity: as in the paper, the backward difference of the measured position, filtered by a
-  second-order Butterworth low-pass (bilinear transform, cut-off prewarped). The cut-off, 20 Hz,
-  is the one of `CUTOFFS` with the least velocity error on the fast move (`velocity_errors`).
-- Pressures: Gaussian noise and 12-bit quantisation over a 0–3000 psi (20.7 MPa) range.
+- Velocity, two estimators (`velocity`):
+  - "observer" (default): a pressure-aided observer. The measured piston force A1·P1 − A2·P2
+    divided by the model file's mass drives a kinematic model, corrected by the measured
+    position, with a third state for the acceleration it cannot explain (friction, load, a
+    transducer offset, the wrong mass):
+      x̂' = v̂ + l1·ε,  v̂' = F/m + â + l2·ε,  â' = l3·ε,  ε = x_meas − x̂,
+    all three poles at −2π·observer_hz (l1 = 3ω, l2 = 3ω², l3 = ω³), one Euler step per sample
+    with that sample's position and force (so v̂ leads the true velocity by about ẍ·Ts). The force
+    term carries the acceleration without lag, so the estimate is not delayed by the filtering
+    the position noise needs.
+  - "difference": the backward difference of the measured position filtered by a second-order
+    Butterworth low-pass (bilinear, prewarped), as the paper describes for high speeds. Its
+    cut-off, 20 Hz, is the one of `CUTOFFS` with the least open-loop velocity error on the fast
+    move (`velocity_errors`).
+- Pressures: Gaussian noise and 12-bit quantisation over a 0–3000 psi (20.7 MPa) range, plus
+  a constant zero offset per transducer (`pressure_offset`): by default the head-end transducer
+  reads 0.25 % of its full scale (7.5 psi) high, the rod-end one is exact. To the controller this
+  is a constant force error of A1·7.5 psi ≈ 105 N (the rig's constant force-level disturbance).
 
 Noise is drawn per run from its own seed before the run starts, so a run sees the same noise
 whatever batch it is simulated in; runs that share a seed see identical noise.
@@ -21,23 +35,33 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from arcgen.model import PlantParams
 from arcgen.sim.plant import STATE_SIZE
 from arcgen.sim.trajectory import Trajectory
 
 PSI = 6894.757293168
 CUTOFFS = (10.0, 15.0, 20.0, 30.0, 40.0, 50.0, 70.0)  # Hz, candidates for the velocity filter
+PRESSURE_FULL_SCALE = 3000.0 * PSI
+VELOCITY_ESTIMATORS = ("observer", "difference")
 
 
 @dataclass(frozen=True)
 class SensorConfig:
-    """Noise (1σ) and resolution in SI units; `exact` passes the true states through."""
+    """Noise (1σ), resolution and offsets in SI units; `exact` passes the true states through."""
 
     position_noise: float = 0.25e-3
     position_resolution: float = 0.4 / 4096
     pressure_noise: float = 20.0e3
-    pressure_resolution: float = 3000.0 * PSI / 4096
+    pressure_resolution: float = PRESSURE_FULL_SCALE / 4096
     velocity_cutoff_hz: float = 20.0
     exact: bool = False
+    velocity: str = "observer"
+    observer_hz: float = 10.0
+    pressure_offset: tuple[float, float] = (0.0025 * PRESSURE_FULL_SCALE, 0.0)
+
+    def __post_init__(self) -> None:
+        if self.velocity not in VELOCITY_ESTIMATORS:
+            raise ValueError(f"velocity must be one of {', '.join(VELOCITY_ESTIMATORS)}, got {self.velocity!r}")
 
     @classmethod
     def ideal(cls) -> SensorConfig:
@@ -58,15 +82,29 @@ def butterworth2(cutoff_hz: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
 
 
 class Sensors:
-    """Measurements of R runs for `n_steps` samples of period dt; one seed per run."""
+    """Measurements of R runs for `n_steps` samples of period dt; one seed per run.
 
-    def __init__(self, config: SensorConfig, dt: float, n_steps: int, seeds: Sequence[int]) -> None:
+    `model` (the model file's cylinder: A1, A2, m) is needed by the observer.
+    """
+
+    def __init__(self, config: SensorConfig, dt: float, n_steps: int, seeds: Sequence[int],
+                 model: PlantParams | None = None) -> None:
         self.config = config
         self.dt = dt
         self.n = len(seeds)
         self.b, self.a = butterworth2(config.velocity_cutoff_hz, dt)
         if config.exact:
             return
+        self.observer = config.velocity == "observer"
+        if self.observer:
+            if model is None:
+                raise ValueError("the velocity observer needs the model's A1, A2 and m")
+            w = 2.0 * math.pi * config.observer_hz
+            self.gains = (3.0 * w, 3.0 * w * w, w**3)
+            self.area = (model.A1, model.A2)
+            self.inv_mass = 1.0 / model.m
+            self.estimate = np.zeros((3, self.n))
+        self.offset = np.array(config.pressure_offset, dtype=float)[:, None]
         noise = np.empty((3, self.n, n_steps))
         for i, seed in enumerate(seeds):
             rng = np.random.default_rng(seed)
@@ -87,7 +125,12 @@ class Sensors:
             return state[:4].T.copy()
         c = self.config
         x = self._quantise(state[0] + self.position_noise[:, k], c.position_resolution)
-        pressures = self._quantise(state[2:4] + self.pressure_noise[:, :, k], c.pressure_resolution)
+        pressures = self._quantise(state[2:4] + self.offset + self.pressure_noise[:, :, k], c.pressure_resolution)
+        v = self._observe(k, x, pressures) if self.observer else self._difference(k, x)
+        return np.stack((x, v, pressures[0], pressures[1]), axis=-1)
+
+    def _difference(self, k: int, x: np.ndarray) -> np.ndarray:
+        """Backward difference through the Butterworth low-pass (direct form II transposed)."""
         if k == 0:
             self.previous = x
         diff = (x - self.previous) / self.dt
@@ -96,12 +139,27 @@ class Sensors:
         v = b[0] * diff + self.z1
         self.z1 = b[1] * diff - a[1] * v + self.z2
         self.z2 = b[2] * diff - a[2] * v
-        return np.stack((x, v, pressures[0], pressures[1]), axis=-1)
+        return v
+
+    def _observe(self, k: int, x: np.ndarray, pressures: np.ndarray) -> np.ndarray:
+        """One Euler step of the pressure-aided observer (module docstring) with this sample's
+        position and force; returns the updated v̂ (the estimate for the coming interval)."""
+        est = self.estimate
+        if k == 0:
+            est[0] = x
+        l1, l2, l3 = self.gains
+        error = x - est[0]
+        force = self.area[0] * pressures[0] - self.area[1] * pressures[1]
+        dt = self.dt
+        est[0] = est[0] + dt * (est[1] + l1 * error)
+        est[1] = est[1] + dt * (force * self.inv_mass + est[2] + l2 * error)
+        est[2] = est[2] + dt * (l3 * error)
+        return est[1].copy()
 
 
 def velocity_errors(trajectory: Trajectory, config: SensorConfig, dt: float, seed: int,
                     cutoffs: Sequence[float]) -> dict[float, float]:
-    """RMS error [m/s] of the velocity estimate for each filter cut-off [Hz].
+    """RMS error [m/s] of the filtered-difference velocity estimate for each cut-off [Hz].
 
     The cylinder is taken to follow the reference exactly, so the error is the estimator's own:
     noise let through plus the lag of the filter. Used to choose the cut-off without reference
@@ -112,7 +170,8 @@ def velocity_errors(trajectory: Trajectory, config: SensorConfig, dt: float, see
     state = np.zeros((STATE_SIZE, 1))
     out = {}
     for cutoff in cutoffs:
-        sensors = Sensors(dataclasses.replace(config, velocity_cutoff_hz=cutoff), dt, len(t), [seed])
+        sensors = Sensors(dataclasses.replace(config, velocity="difference", velocity_cutoff_hz=cutoff), dt, len(t),
+                          [seed])
         estimate = np.empty(len(t))
         for k in range(len(t)):
             state[0, 0] = ref[k, 0]

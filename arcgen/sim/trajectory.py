@@ -138,10 +138,12 @@ def point_to_point(
     jmax: float,
     dwell: float,
     dwell_start: float | None = None,
+    dwell_end: float | None = None,
 ) -> JerkProfile:
     """Rest-to-rest moves through `positions`, with `dwell` seconds at rest after each move.
 
-    `dwell_start` (default `dwell`) is the time at rest at `positions[0]` before the first move.
+    `dwell_start` (default `dwell`) is the time at rest at `positions[0]` before the first move,
+    `dwell_end` (default `dwell`) the time at rest after the last one.
     """
     durations = [dwell if dwell_start is None else dwell_start]
     jerks = [0.0]
@@ -149,7 +151,26 @@ def point_to_point(
         seg_d, seg_j = move_segments(b - a, vmax, amax, jmax)
         durations += seg_d + [dwell]
         jerks += seg_j + [0.0]
+    if dwell_end is not None:
+        durations[-1] = dwell_end
     return JerkProfile(name=name, x0=positions[0], durations=tuple(durations), jerks=tuple(jerks))
+
+
+@dataclass(frozen=True)
+class Step:
+    """x1d = x0 until `at`, then x0 + height, derivatives 0: the step a servo tuner commands."""
+
+    name: str
+    x0: float
+    height: float
+    at: float
+    duration: float
+
+    def evaluate(self, t: np.ndarray) -> np.ndarray:
+        t = np.asarray(t, dtype=float)
+        out = np.zeros(t.shape + (4,))
+        out[..., 0] = self.x0 + np.where(t >= self.at, self.height, 0.0)
+        return out
 
 
 @dataclass(frozen=True)

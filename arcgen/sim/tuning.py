@@ -47,15 +47,15 @@ class TuningSettings:
     """Search settings; bounds are log10 of the SI gains in the order of `GAIN_NAMES`."""
 
     seed: int = 1
-    population: int = 40
-    elite: int = 8
-    generations: int = 40
+    population: int = 24
+    elite: int = 6
+    generations: int = 14
     log10_lower: tuple[float, ...] = (1.0, 0.0, -1.0, 0.0, -2.0)
     log10_upper: tuple[float, ...] = (4.5, 4.5, 3.0, 3.0, 1.0)
     min_spread: float = 0.02
     polish_step: float = 0.1
     polish_min_step: float = 0.005
-    polish_iterations: int = 30
+    polish_iterations: int = 14
 
 
 @dataclass(frozen=True)

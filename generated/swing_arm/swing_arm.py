@@ -103,8 +103,8 @@ def step(ref, y, theta_hat):
         phi3_2 = -dalpha2_dx2
         alpha3 = alpha3a - 79.08099558811287*z3
         _tmp4 = (alpha3 >= 0.0)
-        g3 = math.sqrt(_max(0.024549607595400976, (2.4549607595400973 - x3 if _tmp4 else x3)))
-        g4 = 1.0362637362637361*math.sqrt(_max(0.024549607595400976, (x4 if _tmp4 else 2.4549607595400973 - x4)))
+        g3 = math.sqrt(_max(0.03682441139310146, (3.682441139310146 - x3 if _tmp4 else x3)))
+        g4 = 1.0362637362637361*math.sqrt(_max(0.03682441139310146, (x4 if _tmp4 else 3.682441139310146 - x4)))
         u = alpha3/(_tmp3*g4 + g3*h1)
         xv_raw = 0.08588*u
         tau_1 = phi3_1*z3 + q*z2
@@ -187,8 +187,8 @@ def step_batch(ref, y, theta_hat):
         phi3_2 = -dalpha2_dx2
         alpha3 = alpha3a - 79.08099558811287*z3
         _tmp4 = (alpha3 >= 0.0)
-        g3 = numpy.sqrt(numpy.maximum(0.024549607595400976, numpy.where(_tmp4, 2.4549607595400973 - x3, x3)))
-        g4 = 1.0362637362637361*numpy.sqrt(numpy.maximum(0.024549607595400976, numpy.where(_tmp4, x4, 2.4549607595400973 - x4)))
+        g3 = numpy.sqrt(numpy.maximum(0.03682441139310146, numpy.where(_tmp4, 3.682441139310146 - x3, x3)))
+        g4 = 1.0362637362637361*numpy.sqrt(numpy.maximum(0.03682441139310146, numpy.where(_tmp4, x4, 3.682441139310146 - x4)))
         u = alpha3/(_tmp3*g4 + g3*h1)
         xv_raw = 0.08588*u
         tau_1 = phi3_1*z3 + q*z2

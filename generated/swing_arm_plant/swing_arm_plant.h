@@ -34,7 +34,7 @@
  *   valve_hz = 10.0 [Hz]
  *   xv_max = 10.0 [V]
  * Geometry and supply as in the model file: A1 = 0.002026834656, A2 = 0.001068836572,
- *   Vh1 = 0.0004994777107199999, Vh2 = 0.0009066962511199997, Ps = 6894757.293168363, Pr = 0.0.
+ *   Vh1 = 0.0004994777107199999, Vh2 = 0.0009066962511199997, Ps = 10342135.939752545, Pr = 0.0.
  * No end stops: keep x within the stroke [-0.2, 0.2] m.
  *
  * No allocation, no globals, no I/O; needs only libm.

@@ -527,14 +527,14 @@ def paper_model() -> dict:
 
     Only theta1 and theta2 are adapted, Gamma = diag(0.01, 0.08); kp = k2 = k3 = 19,
     w2 = w3 = 1, constant robust gains, no eps terms; b = Fc = 0 and no leakage
-    in the controller.  Assumed (not in the paper, ARC_SPEC 4): Ps = 1000 psi,
+    in the controller.  Assumed (not in the paper, ARC_SPEC 4): Ps = 1500 psi,
     Pr = 0 (gauge), Ts = 1 ms, xv_max = 10 V, v_c = 0.01 m/s,
     dp_min = 0.01*(Ps - Pr), th1(0) from m = 2200 kg, th2(0) = 0, theta1 bounds
     from m in [1000, 6000] kg, theta2 in [-5, 5] m/s^2, theta3 bounds from
     beta_e in [1e8, 5e8] Pa, stroke [-0.2, 0.2] m.  Also an assumption:
     theta4..theta6 (leakage, not adapted, initial value 0) in [0, 1].
     """
-    ps = 1000.0 * PSI
+    ps = 1500.0 * PSI
     pr = 0.0
     kq_unit = INCH**3 / math.sqrt(PSI)  # in^3/(s*V*sqrt(psi)) -> m^3/(s*V*sqrt(Pa))
     model: dict = {

@@ -143,8 +143,8 @@ int swing_arm_step(swing_arm_state *s, const swing_arm_real ref[4], const swing_
         const swing_arm_real phi3_2 = -dalpha2_dx2;
         const swing_arm_real alpha3 = alpha3a - 79.08099f*z3;
         const _Bool _tmp4 = alpha3 >= 0.0f;
-        const swing_arm_real g3 = sqrtf(swing_arm_max(0.024549607f, (_tmp4 ? 2.4549608f - x3 : x3)));
-        const swing_arm_real g4 = 1.0362637f*sqrtf(swing_arm_max(0.024549607f, (_tmp4 ? x4 : 2.4549608f - x4)));
+        const swing_arm_real g3 = sqrtf(swing_arm_max(0.036824413f, (_tmp4 ? 3.6824412f - x3 : x3)));
+        const swing_arm_real g4 = 1.0362637f*sqrtf(swing_arm_max(0.036824413f, (_tmp4 ? x4 : 3.6824412f - x4)));
         const swing_arm_real u = alpha3/(_tmp3*g4 + g3*h1);
         const swing_arm_real xv_raw = 0.08588f*u;
         const swing_arm_real tau_1 = phi3_1*z3 + q*z2;

@@ -45,7 +45,7 @@
  *   plant.kq1 = 3.5918074457121376e-08
  *   plant.kq2 = 3.7220598036335666e-08
  *   plant.beta_e = 271000000.0
- *   plant.Ps = 6894757.293168363
+ *   plant.Ps = 10342135.939752545
  *   plant.Pr = 0.0
  *   plant.m = 2200.0
  *   plant.b = 0.0
@@ -69,7 +69,7 @@
  *   controller.delta_d = 0.0
  *   controller.c_theta3 = (1.0, 1.0, 1.0, 1.0, 1.0, 1.0)
  *   controller.v_c = 0.01
- *   controller.dp_min = 68947.57293168364
+ *   controller.dp_min = 103421.35939752545
  *   controller.xv_max = 10.0
  *   controller.theta1 = init 2.58743869608, min 0.94873, max 5.6924, gamma 0.01
  *   controller.theta2 = init 0.0, min -5.0, max 5.0, gamma 0.08
