@@ -436,10 +436,10 @@ def test_flow_gain_branch_and_floor() -> None:
     up = reference_step(model, (0.001, 0.0, 0.0, 0.0), (0.0, 0.0, p1, p2), theta)
     down = reference_step(model, (-0.001, 0.0, 0.0, 0.0), (0.0, 0.0, p1, p2), theta)
     assert up["alpha3"] > 0 > down["alpha3"]
-    assert up["g3"] == math.sqrt((ps - p1) / sc3)
-    assert up["g4"] == kqc * math.sqrt(p2 / sc3)
-    assert down["g3"] == math.sqrt(p1 / sc3)
-    assert down["g4"] == kqc * math.sqrt((ps - p2) / sc3)
+    assert up["g3"] == pytest.approx(math.sqrt((ps - p1) / sc3), rel=1e-15)  # P̄s − x4 rounds differently
+    assert up["g4"] == pytest.approx(kqc * math.sqrt(p2 / sc3), rel=1e-15)  # P̄s − x4 rounds differently
+    assert down["g3"] == pytest.approx(math.sqrt(p1 / sc3), rel=1e-15)  # P̄s − x4 rounds differently
+    assert down["g4"] == pytest.approx(kqc * math.sqrt((ps - p2) / sc3), rel=1e-15)  # P̄s − x4 rounds differently
     # pressures outside [Pr, Ps] are legal: the dp_min floor applies
     # (a large tracking error sets the branch against the out-of-range load)
     over = reference_step(model, (0.1, 0.0, 0.0, 0.0), (0.0, 0.0, 1.2 * ps, -1e5), theta)

@@ -65,7 +65,7 @@ SMALL = TuningSettings(seed=3, population=5, elite=2, generations=2, polish_iter
 
 def test_tuning_is_reproducible_cached_and_keeps_its_best_candidate(tmp_path) -> None:
     plant = PlantConfig.realistic(SPEC, SPEC.plant.m)
-    args = (SPEC.plant, plant, SensorConfig(), SHORT, DT, SPEC.controller.xv_max, SMALL, 5)
+    args = (SPEC.plant, plant, SensorConfig.rig(), SHORT, DT, SPEC.controller.xv_max, SMALL, 5)
     cached, source = cached_or_tuned(tmp_path, *args)
     assert source == "tuned"
     again, source = cached_or_tuned(tmp_path, *args)
@@ -74,7 +74,7 @@ def test_tuning_is_reproducible_cached_and_keeps_its_best_candidate(tmp_path) ->
     assert fresh == cached  # the same inputs give the same search and the same gains
     assert fresh.evaluations == 2 * 5 + 10 and len(fresh.history_mm) == 3
     assert list(fresh.history_mm) == sorted(fresh.history_mm, reverse=True)
-    rms = rms_errors(SPEC.plant, plant, SensorConfig(), SHORT, DT, SPEC.controller.xv_max, [fresh.gains], 5)
+    rms = rms_errors(SPEC.plant, plant, SensorConfig.rig(), SHORT, DT, SPEC.controller.xv_max, [fresh.gains], 5)
     assert rms[0] * 1e3 == pytest.approx(fresh.rms_mm, rel=1e-12)
     assert tuning_key(*args[:6], dataclasses.replace(SMALL, seed=4), 5) != fresh.key
 
@@ -83,13 +83,13 @@ def test_shipped_gains_are_for_the_shipped_plant_and_reproduce_their_error() -> 
     """pid_tuned.json holds the tuning of the paper study's exact inputs (key), and its gains
     give the stored RMS error on the slow move when simulated again."""
     plant = PlantConfig.realistic(SPEC, SPEC.plant.m)
-    key = tuning_key(SPEC.plant, plant, SensorConfig(), slow_move(), DT, SPEC.controller.xv_max,
+    key = tuning_key(SPEC.plant, plant, SensorConfig.rig(), slow_move(), DT, SPEC.controller.xv_max,
                      TuningSettings(), 1)
     shipped = committed_results()
     assert key in shipped, "retune: arcgen sim examples/swing_arm.yaml --retune, then ship the cache file"
     record = shipped[key]
     gains = PIVFGains(**record["gains"])
-    rms = rms_errors(SPEC.plant, plant, SensorConfig(), slow_move(), DT, SPEC.controller.xv_max, [gains], 1)
+    rms = rms_errors(SPEC.plant, plant, SensorConfig.rig(), slow_move(), DT, SPEC.controller.xv_max, [gains], 1)
     assert rms[0] * 1e3 == pytest.approx(record["rms_mm"], rel=1e-9)
 
 
@@ -101,7 +101,7 @@ def test_vendor_procedure_gives_a_clean_step_and_stops_where_the_next_rung_is_no
     """Steps 3 and 4 of the procedure: the final SGP, SGV, SGI settle a step with ≤ 10 % overshoot
     and no ringing; one more ×1.25 of SGP (with SGI = 0) overshoots more than 5 % or rings."""
     plant = PlantConfig.realistic(SPEC, SPEC.plant.m)
-    args = (SPEC.plant, plant, SensorConfig(), DT, SPEC.controller.xv_max, QUICK)
+    args = (SPEC.plant, plant, SensorConfig.rig(), DT, SPEC.controller.xv_max, QUICK)
     tuned, source = vendor_tuning.cached_or_tuned(tmp_path, *args)
     assert source == "tuned" and len(tuned.log) == 7
     again, source = vendor_tuning.cached_or_tuned(tmp_path, *args)
@@ -115,6 +115,6 @@ def test_vendor_procedure_gives_a_clean_step_and_stops_where_the_next_rung_is_no
 
 
 def test_shipped_vendor_gains_are_for_the_shipped_rig() -> None:
-    key = vendor_tuning.vendor_key(SPEC.plant, PlantConfig.realistic(SPEC, SPEC.plant.m), SensorConfig(), DT,
+    key = vendor_tuning.vendor_key(SPEC.plant, PlantConfig.realistic(SPEC, SPEC.plant.m), SensorConfig.rig(), DT,
                                    SPEC.controller.xv_max, VendorSettings())
     assert key in vendor_tuning.committed_results(), "retune: arcgen sim examples/swing_arm.yaml --retune"

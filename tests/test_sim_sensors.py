@@ -16,7 +16,7 @@ from arcgen.sim.sensors import CUTOFFS, SensorConfig, Sensors, butterworth2, vel
 DT = 1e-3
 MODEL = Path(__file__).resolve().parents[1] / "examples" / "swing_arm.yaml"
 GEOMETRY = load_model(MODEL).plant
-DIFFERENCE = SensorConfig(velocity="difference")
+DIFFERENCE = dataclasses.replace(SensorConfig.rig(), velocity="difference")
 
 
 def _measure(sensors: Sensors, positions: np.ndarray, pressure: float = 3e6) -> np.ndarray:
@@ -32,8 +32,8 @@ def _measure(sensors: Sensors, positions: np.ndarray, pressure: float = 3e6) -> 
 
 def test_same_seed_same_noise_other_seed_other_noise() -> None:
     positions = np.zeros((200, 3))
-    y = _measure(Sensors(SensorConfig(), DT, 200, [7, 7, 8], GEOMETRY), positions)
-    again = _measure(Sensors(SensorConfig(), DT, 200, [7], GEOMETRY), positions[:, :1])
+    y = _measure(Sensors(SensorConfig.rig(), DT, 200, [7, 7, 8], GEOMETRY), positions)
+    again = _measure(Sensors(SensorConfig.rig(), DT, 200, [7], GEOMETRY), positions[:, :1])
     np.testing.assert_array_equal(y[:, 0], y[:, 1])
     np.testing.assert_array_equal(y[:, 0], again[:, 0])
     assert np.abs(y[:, 0] - y[:, 2]).max() > 0
@@ -76,9 +76,9 @@ def test_butterworth_has_unit_dc_gain_and_minus_3_db_at_the_cutoff() -> None:
 
 
 def test_default_cutoff_has_the_least_velocity_error_on_the_fast_move() -> None:
-    errors = velocity_errors(fast_move(), SensorConfig(), DT, 1, CUTOFFS)
-    assert min(errors, key=errors.get) == SensorConfig().velocity_cutoff_hz
-    other = velocity_errors(fast_move(), dataclasses.replace(SensorConfig(), position_noise=1e-3), DT, 1, (20.0,))
+    errors = velocity_errors(fast_move(), SensorConfig.rig(), DT, 1, CUTOFFS)
+    assert min(errors, key=errors.get) == SensorConfig.rig().velocity_cutoff_hz
+    other = velocity_errors(fast_move(), dataclasses.replace(SensorConfig.rig(), position_noise=1e-3), DT, 1, (20.0,))
     assert other[20.0] > errors[20.0]  # the table does depend on the noise
 
 
@@ -109,4 +109,4 @@ def test_observer_follows_a_move_without_the_filters_lag() -> None:
 
 def test_observer_needs_the_model() -> None:
     with pytest.raises(ValueError, match="observer"):
-        Sensors(SensorConfig(), DT, 10, [0])
+        Sensors(SensorConfig.rig(), DT, 10, [0])

@@ -32,9 +32,9 @@ CONTROLLERS = ("ARC", "DRC", "PID", "PID_best")
 @pytest.fixture(scope="module")
 def study(tmp_path_factory) -> Path:
     rig = PlantConfig.realistic(SPEC, SPEC.plant.m)
-    key = tuning_key(SPEC.plant, rig, SensorConfig(), slow_move(), SPEC.controller.Ts, SPEC.controller.xv_max,
+    key = tuning_key(SPEC.plant, rig, SensorConfig.rig(), slow_move(), SPEC.controller.Ts, SPEC.controller.xv_max,
                      TuningSettings(), 1)
-    vendor = vendor_key(SPEC.plant, rig, SensorConfig(), SPEC.controller.Ts, SPEC.controller.xv_max, VendorSettings())
+    vendor = vendor_key(SPEC.plant, rig, SensorConfig.rig(), SPEC.controller.Ts, SPEC.controller.xv_max, VendorSettings())
     if key not in committed_results() or vendor not in vendor_results():
         pytest.fail("no shipped PID gains for this rig: the study would have to tune them first")
     out = tmp_path_factory.mktemp("study")
@@ -84,7 +84,7 @@ def test_arc_beats_drc_beats_the_vendor_tuned_pid(metrics: dict, experiment: str
 def test_arc_settles_to_below_the_position_resolution_and_below_drcs_offset(metrics: dict) -> None:
     """The slow move's final error after the 6 s dwell (paper: ARC at the noise level, DRC an offset)."""
     arc, drc = metrics["slow"]["ARC"]["final_error_mm"], metrics["slow"]["DRC"]["final_error_mm"]
-    assert arc <= SensorConfig().position_resolution * 1e3 < drc
+    assert arc <= SensorConfig.rig().position_resolution * 1e3 < drc
 
 
 def test_arc_beats_drc_with_the_load(metrics: dict) -> None:
@@ -106,7 +106,7 @@ def test_c_and_python_backends_give_the_same_closed_loop(tmp_path) -> None:
                      "PID": lambda n: PIVF([gains] * n, SPEC.controller.Ts)}
         move = point_to_point("m", (0.0, 0.01), 0.1, 0.2, 2.0, dwell=0.05)
         logs[backend] = run_experiments(SPEC, [Experiment("m", move, 2200.0, 1)], factories,
-                                        PlantConfig.realistic(SPEC, 2200.0), SensorConfig())
+                                        PlantConfig.realistic(SPEC, 2200.0), SensorConfig.rig())
     for a, b in zip(logs["python"], logs["c"]):
         np.testing.assert_allclose(a.xv, b.xv, rtol=1e-9, atol=1e-9)
         np.testing.assert_allclose(a.error, b.error, rtol=1e-9, atol=1e-12)

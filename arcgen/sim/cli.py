@@ -155,7 +155,7 @@ def run(args: argparse.Namespace) -> int:
     drc_step = generated_step(drc_variant(spec), cache / "build", args.backend)
     seconds["build"] = time.perf_counter() - started
 
-    sensors = SensorConfig()
+    sensors = SensorConfig.rig()
     mark = time.perf_counter()
     vendor, vendor_source = vendor_tuning.cached_or_tuned(cache, spec.plant, plant, sensors, ts, xv_max,
                                                           VendorSettings(), retune=args.retune, progress=say)

@@ -4,7 +4,7 @@
   A/D over the stroke. The paper states a noise level "equivalent to 1 mm"; it is read here as a
   band of about ±0.5 mm, i.e. σ = 0.25 mm.
 - Velocity, two estimators (`velocity`):
-  - "observer" (default): a pressure-aided observer. The measured piston force A1·P1 − A2·P2
+  - "observer" (the rig's, `SensorConfig.rig()`): a pressure-aided observer. The measured piston force A1·P1 − A2·P2
     divided by the model file's mass drives a kinematic model, corrected by the measured
     position, with a third state for the acceleration it cannot explain (friction, load, a
     transducer offset, the wrong mass):
@@ -13,12 +13,12 @@
     with that sample's position and force (so v̂ leads the true velocity by about ẍ·Ts). The force
     term carries the acceleration without lag, so the estimate is not delayed by the filtering
     the position noise needs.
-  - "difference": the backward difference of the measured position filtered by a second-order
+  - "difference" (`SensorConfig()`): the backward difference of the measured position filtered by a second-order
     Butterworth low-pass (bilinear, prewarped), as the paper describes for high speeds. Its
     cut-off, 20 Hz, is the one of `CUTOFFS` with the least open-loop velocity error on the fast
     move (`velocity_errors`).
 - Pressures: Gaussian noise and 12-bit quantisation over a 0–3000 psi (20.7 MPa) range, plus
-  a constant zero offset per transducer (`pressure_offset`): by default the head-end transducer
+  a constant zero offset per transducer (`pressure_offset`): on the rig the head-end transducer
   reads 0.25 % of its full scale (7.5 psi) high, the rod-end one is exact. To the controller this
   is a constant force error of A1·7.5 psi ≈ 105 N (the rig's constant force-level disturbance).
 
@@ -55,13 +55,19 @@ class SensorConfig:
     pressure_resolution: float = PRESSURE_FULL_SCALE / 4096
     velocity_cutoff_hz: float = 20.0
     exact: bool = False
-    velocity: str = "observer"
+    velocity: str = "difference"
     observer_hz: float = 10.0
-    pressure_offset: tuple[float, float] = (0.0025 * PRESSURE_FULL_SCALE, 0.0)
+    pressure_offset: tuple[float, float] = (0.0, 0.0)
 
     def __post_init__(self) -> None:
         if self.velocity not in VELOCITY_ESTIMATORS:
             raise ValueError(f"velocity must be one of {', '.join(VELOCITY_ESTIMATORS)}, got {self.velocity!r}")
+
+    @classmethod
+    def rig(cls) -> SensorConfig:
+        """The simulated rig's sensors: the observer's velocity, the head-end transducer 0.25 % FS
+        high (module docstring). `SensorConfig()` keeps the filtered difference and no offset."""
+        return cls(velocity="observer", pressure_offset=(0.0025 * PRESSURE_FULL_SCALE, 0.0))
 
     @classmethod
     def ideal(cls) -> SensorConfig:
