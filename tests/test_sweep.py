@@ -181,7 +181,7 @@ REFUSALS = [
     (["--draws", "0"], "--draws 0"),
     (["--scheduler", "mpi://x"], "--scheduler"),
     (["--controllers", "ARC,LQR"], "unknown controller 'LQR'"),
-    (["--vary", "Pr=uniform(8e6,9e6)"], "is not above the return pressure"),
+    (["--vary", "Pr=uniform(11e6,12e6)"], "is not above the return pressure"),  # Ps 1500 psi = 10.3 MPa
     (["--valve", "third-order"], "--valve"),
 ]
 
