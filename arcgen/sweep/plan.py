@@ -10,17 +10,16 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from arcgen.model import ModelSpec
-from arcgen.sim.experiments import Experiment, paper_experiments, sine_experiments, slow_move
+from arcgen.sim.experiments import Experiment, paper_experiments, sine_experiments
 from arcgen.sim.pid import PIVFGains
 from arcgen.sim.plant import PlantConfig
 from arcgen.sim.sensors import SensorConfig
 from arcgen.sim.trajectory import from_csv
-from arcgen.sim.tuning import TuningSettings, cached_or_tuned
+from arcgen.sim.vendor_tuning import VendorSettings, cached_or_tuned
 from arcgen.sweep.batch import CONTROLLERS
 from arcgen.sweep.draws import Vary, draws
 from arcgen.sweep.sweep import SweepSpec
 
-PID_NOISE_SEED = 1  # the PID's gains are tuned once, on the nominal rig with this noise (arcgen sim's default)
 
 
 class SetupError(ValueError):
@@ -73,9 +72,10 @@ def base_plant(spec: ModelSpec, valve: str | None) -> PlantConfig:
 
 def pid_gains(spec: ModelSpec, plant: PlantConfig, sensors: SensorConfig, cache: Path,
               say: Callable[[str], None]) -> PIVFGains:
-    """The PIV&F gains `arcgen sim` uses on this rig: shipped, cached, or tuned now."""
-    result, _ = cached_or_tuned(cache, spec.plant, plant, sensors, slow_move(), spec.controller.Ts,
-                                spec.controller.xv_max, TuningSettings(), noise_seed=PID_NOISE_SEED, progress=say)
+    """The gains of `arcgen sim`'s `PID` on this rig (the vendor-style procedure): shipped, cached,
+    or tuned now."""
+    result, _ = cached_or_tuned(cache, spec.plant, plant, sensors, spec.controller.Ts, spec.controller.xv_max,
+                                VendorSettings(), progress=say)
     return result.gains
 
 
@@ -99,4 +99,4 @@ def sweep_spec(spec: ModelSpec, experiment: str, trajectory: Path | None, varies
     name, experiments = experiments_of(spec, experiment, trajectory)
     return SweepSpec(spec=spec, experiment_set=name, experiments=experiments, varies=tuple(varies),
                      n_draws=n_draws, seed=seed, controllers=controllers, backend=backend,
-                     base_plant=base_plant(spec, valve), sensors=SensorConfig(), pid_gains=gains, batch_size=batch)
+                     base_plant=base_plant(spec, valve), sensors=SensorConfig.rig(), pid_gains=gains, batch_size=batch)
