@@ -20,11 +20,13 @@ from arcgen.sim import report
 from arcgen.sim.controllers import AdaptiveController, drc_variant, generated_step
 from arcgen.sim.experiments import (
     CONTROLLERS,
+    Case,
     Experiment,
     fast_move,
     metrics_table,
     paper_experiments,
     run_experiments,
+    simulate_cases,
     sine_experiments,
     slow_move,
 )
@@ -37,6 +39,7 @@ from arcgen.sim.tuning import TuningSettings, cached_or_tuned
 from arcgen.sim.vendor_tuning import VendorSettings
 
 DEFAULT_FIRST_ORDER_HZ = 10.0
+TUNING_NOISE_SEED = 1  # the PID gains are tuned once per rig, on this noise, and frozen for every --seed
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -60,6 +63,11 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
                         help="servovalve of the simulated rig: first-order[:HZ] (default: 10 Hz, or the model "
                              "file's plant.valve_bandwidth), second-order[:HZ[:ZETA]] (default 15 Hz, ζ = 1) "
                              "or ideal")
+    parser.add_argument("--rig", dest="rig", metavar="NAME=VALUE", action="append", default=[],
+                        help="a true-rig value of this run, SI, as `arcgen sweep --vary` names them (m, beta_e, "
+                             "valve_hz, valve_damping, b, Fc, Ps, Pr, kq_scale, load_force); repeatable; the "
+                             "replay commands of a sweep's report use it. The PID gains stay those of the "
+                             "nominal rig, as in the sweep")
     parser.add_argument("--retune", action="store_true", help="tune the PID gains again even if they are cached")
     parser.add_argument("--sensitivity", action="store_true",
                         help="also rerun the paper experiment with one assumption changed at a time (Ps 1200 and "
@@ -119,6 +127,28 @@ def valve_fields(text: str | None, spec: ModelSpec) -> dict[str, object]:
     return out
 
 
+def rig_values(settings: list[str]) -> dict[str, float]:
+    """NAME=VALUE texts of --rig as {NAME: value}; ValueError with a one-line message."""
+    from arcgen.sweep.rig import PARAMETERS  # the sweep's table of true-rig parameters
+
+    values: dict[str, float] = {}
+    for text in settings:
+        name, sep, number = text.partition("=")
+        name = name.strip()
+        if not sep or name not in PARAMETERS:
+            raise ValueError(f"{text!r}: expected NAME=VALUE with NAME one of {', '.join(PARAMETERS)}")
+        if name in values:
+            raise ValueError(f"{name} given more than once")
+        try:
+            value = float(number)
+        except ValueError:
+            raise ValueError(f"{name}: {number.strip()!r} is not a number") from None
+        if not PARAMETERS[name].valid(value):
+            raise ValueError(f"{name} = {value:g} is outside its range ({PARAMETERS[name].range_text()})")
+        values[name] = value
+    return values
+
+
 def run(args: argparse.Namespace) -> int:
     """Run the simulation study the arguments ask for; returns the exit code."""
     def say(message: str) -> None:
@@ -133,6 +163,16 @@ def run(args: argparse.Namespace) -> int:
         plant = dataclasses.replace(PlantConfig.realistic(spec, spec.plant.m), **valve_fields(args.valve, spec))
     except ValueError as exc:
         print(f"arcgen: --valve: {exc}", file=sys.stderr)
+        return 2
+    try:
+        rig = rig_values(args.rig)
+    except ValueError as exc:
+        print(f"arcgen: --rig: {exc}", file=sys.stderr)
+        return 2
+    ps, pr = rig.get("Ps", spec.plant.Ps), rig.get("Pr", spec.plant.Pr)
+    if not ps > pr:
+        print(f"arcgen: --rig: supply pressure Ps = {ps:g} Pa is not above the return pressure Pr = {pr:g} Pa",
+              file=sys.stderr)
         return 2
     if args.trajectory is not None:
         try:
@@ -161,7 +201,7 @@ def run(args: argparse.Namespace) -> int:
                                                           VendorSettings(), retune=args.retune, progress=say)
     say(f"PID gains, vendor procedure ({vendor_source}): " + _gains_text(vendor.gains))
     tuning, source = cached_or_tuned(cache, spec.plant, plant, sensors, slow_move(), ts, xv_max,
-                                     TuningSettings(), noise_seed=args.seed, retune=args.retune, progress=say)
+                                     TuningSettings(), noise_seed=TUNING_NOISE_SEED, retune=args.retune, progress=say)
     say(f"PID_best gains, least-RMS search ({source}): " + _gains_text(tuning.gains))
     seconds["PID gains"] = time.perf_counter() - mark
 
@@ -175,7 +215,13 @@ def run(args: argparse.Namespace) -> int:
     say(f"simulating {len(experiments) * len(CONTROLLERS)} runs ({', '.join(e.name for e in experiments)} "
         f"× {', '.join(CONTROLLERS)}; {longest:.1f} s of plant time):")
     mark = time.perf_counter()
-    logs = run_experiments(spec, experiments, factories, plant, sensors, _progress(say, args.quiet))
+    if rig:
+        from arcgen.sweep.rig import true_rig
+
+        cases = [Case(e, name, true_rig(plant, spec.plant, rig, e.mass)) for e in experiments for name in factories]
+        logs = simulate_cases(spec, cases, factories, sensors, _progress(say, args.quiet))
+    else:
+        logs = run_experiments(spec, experiments, factories, plant, sensors, _progress(say, args.quiet))
     seconds["simulation"] = time.perf_counter() - mark
 
     mark = time.perf_counter()
