@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -145,3 +146,16 @@ def test_csv_errors_name_the_problem(tmp_path, text: str, problem: str) -> None:
     (tmp_path / "bad.csv").write_text(text)
     with pytest.raises(ValueError, match=problem):
         from_csv(tmp_path / "bad.csv", 1e-3)
+
+
+def test_a_test_plan_of_arcgen_identify_is_a_trajectory_arcgen_sim_reads(tmp_path) -> None:
+    from arcgen.cli import main
+
+    model = Path(__file__).resolve().parents[1] / "examples" / "swing_arm.yaml"
+    assert main(["identify", "--plan", str(model), "--out", str(tmp_path / "plan")]) == 0
+    plans = sorted((tmp_path / "plan").glob("*.csv"))
+    assert plans
+    for plan in plans:
+        data = np.loadtxt(plan, delimiter=",", skiprows=1)
+        trajectory = from_csv(plan, 1e-3)
+        np.testing.assert_array_equal(trajectory.evaluate(data[:, 0]), data[:, 1:])

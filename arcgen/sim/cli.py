@@ -53,7 +53,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
                        help="paper: slow, slow with 4000 kg, fast point-to-point moves (default); "
                             "sine: sinusoids of 0.1, 0.2 and 0.4 Hz")
     which.add_argument("--trajectory", type=Path, metavar="FILE.csv",
-                       help="a reference from a CSV file with columns t,x or t,x,dx,ddx,dddx (SI)")
+                       help="a reference from a CSV file with columns t,x or t,x,dx,ddx,dddx (SI), or "
+                            "t,x1d,dx1d,ddx1d,dddx1d as `arcgen identify --plan` writes them")
     parser.add_argument("--backend", choices=("python", "c"), default="python",
                         help="backend of the generated controllers (default: python)")
     parser.add_argument("--out", type=Path, default=Path("sim_results"),

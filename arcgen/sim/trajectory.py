@@ -234,8 +234,13 @@ def gaussian_derivatives(x: np.ndarray, dt: float, sigma: float) -> np.ndarray:
     return np.stack(out, axis=-1)
 
 
+PLAN_COLUMNS = ["t", "x1d", "dx1d", "ddx1d", "dddx1d"]
+
+
 def from_csv(path: str | Path, dt: float, sigma: float | None = None) -> SampledTrajectory:
-    """Read a trajectory from a CSV with a header row: columns t,x or t,x,dx,ddx,dddx (SI).
+    """Read a trajectory from a CSV with a header row: columns t,x or t,x,dx,ddx,dddx (SI), or the
+    same named as the step's reference (t,x1d or t,x1d,dx1d,ddx1d,dddx1d, as `arcgen identify --plan`
+    writes them).
 
     With all five columns the values are used as given. With t,x only, x is resampled linearly
     onto a uniform grid of step `dt` and all four values are taken from Gaussian-kernel
@@ -248,8 +253,9 @@ def from_csv(path: str | Path, dt: float, sigma: float | None = None) -> Sampled
     if not rows:
         raise ValueError(f"{path}: empty trajectory file")
     header = [h.strip().lower() for h in rows[0]]
-    if header not in (["t", "x"], ["t", "x", "dx", "ddx", "dddx"]):
-        raise ValueError(f"{path}: header must be 't,x' or 't,x,dx,ddx,dddx', got {','.join(rows[0])!r}")
+    if header not in (["t", "x"], ["t", "x", "dx", "ddx", "dddx"], ["t", "x1d"], PLAN_COLUMNS):
+        raise ValueError(f"{path}: header must be 't,x' or 't,x,dx,ddx,dddx' (or the reference names "
+                         f"'t,x1d,dx1d,ddx1d,dddx1d' of `arcgen identify --plan`), got {','.join(rows[0])!r}")
     try:
         data = np.array([[float(v) for v in row] for row in rows[1:] if row], dtype=float)
     except ValueError as exc:
