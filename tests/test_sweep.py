@@ -29,7 +29,7 @@ from arcgen.sweep.execute import Executor
 from arcgen.sweep.loop import run_loop
 from arcgen.sweep.outputs import runs_csv
 from arcgen.sweep.plan import sweep_spec
-from arcgen.sweep.rig import PARAMETERS, true_rig
+from arcgen.sim.rig import PARAMETERS, true_rig
 from arcgen.sweep.sweep import run_sweep
 
 MODEL = Path(__file__).resolve().parents[1] / "examples" / "swing_arm.yaml"

@@ -33,6 +33,7 @@ from arcgen.sim.experiments import (
 from arcgen.sim import vendor_tuning
 from arcgen.sim.pid import PIVF, PIVFGains
 from arcgen.sim.plant import PlantConfig
+from arcgen.sim.rig import PARAMETERS, true_rig
 from arcgen.sim.sensors import CUTOFFS, SensorConfig, velocity_errors
 from arcgen.sim.trajectory import from_csv
 from arcgen.sim.tuning import TuningSettings, cached_or_tuned
@@ -130,8 +131,6 @@ def valve_fields(text: str | None, spec: ModelSpec) -> dict[str, object]:
 
 def rig_values(settings: list[str]) -> dict[str, float]:
     """NAME=VALUE texts of --rig as {NAME: value}; ValueError with a one-line message."""
-    from arcgen.sweep.rig import PARAMETERS  # the sweep's table of true-rig parameters
-
     values: dict[str, float] = {}
     for text in settings:
         name, sep, number = text.partition("=")
@@ -217,8 +216,6 @@ def run(args: argparse.Namespace) -> int:
         f"× {', '.join(CONTROLLERS)}; {longest:.1f} s of plant time):")
     mark = time.perf_counter()
     if rig:
-        from arcgen.sweep.rig import true_rig
-
         cases = [Case(e, name, true_rig(plant, spec.plant, rig, e.mass)) for e in experiments for name in factories]
         logs = simulate_cases(spec, cases, factories, sensors, _progress(say, args.quiet))
     else:

@@ -1,8 +1,7 @@
 """Monte-Carlo robustness sweeps of the simulated rig on Dask, and gain tuning over them.
 
-Modules: `distributions` (the `--vary NAME=DIST` texts), `rig` (the true-rig parameters a sweep
-may vary, with units), `draws` (draw k's parameters and noise seed from (seed, k) alone),
-`loop` (the closed loop of one batch, keeping only what the metrics need), `batch` (one batch
+Modules: `distributions` (the `--vary NAME=DIST` texts; the NAMEs are `arcgen.sim.rig`'s),
+`draws` (draw k's parameters and noise seed from (seed, k) alone), `loop` (the closed loop of one batch, keeping only what the metrics need), `batch` (one batch
 of draws as one vectorised simulation: the unit of work of a Dask task), `execute` (schedulers:
 synchronous, threads, processes, a `distributed.LocalCluster`, or a running `dask scheduler`),
 `sweep` (a whole sweep), `outputs` (runs.csv, summary.json), `figures`, `report`, `tune`

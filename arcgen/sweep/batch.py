@@ -30,7 +30,7 @@ from arcgen.sim.plant import PlantConfig
 from arcgen.sim.sensors import SensorConfig
 from arcgen.sweep.draws import Draw
 from arcgen.sweep.loop import RunOutcome, run_loop
-from arcgen.sweep.rig import true_rig
+from arcgen.sim.rig import true_rig
 
 CONTROLLERS = ("ARC", "DRC", "PID")
 METRICS = ("rms_error_mm", "max_abs_error_mm", "final_error_mm", "saturated_fraction", "diverged", "status_bits")

@@ -16,7 +16,7 @@ from arcgen.sweep.distributions import KINDS
 from arcgen.sweep.draws import VaryError, draw, parse_varies
 from arcgen.sweep.execute import SCHEDULERS, Executor, SchedulerError, check_scheduler
 from arcgen.sweep.plan import SetupError, parse_controllers, pid_gains, sweep_spec
-from arcgen.sweep.rig import help_table
+from arcgen.sim.rig import help_table
 from arcgen.sweep.robustness import ranges_of
 from arcgen.sweep.sweep import SweepResult, SweepSpec, run_sweep
 

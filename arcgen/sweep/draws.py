@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from arcgen.sweep.distributions import Distribution, DistributionError, parse
-from arcgen.sweep.rig import PARAMETERS
+from arcgen.sim.rig import PARAMETERS
 
 MAX_REDRAWS = 1000
 

@@ -15,7 +15,7 @@ import matplotlib.pyplot as plt  # noqa: E402 (after the backend is chosen)
 import numpy as np  # noqa: E402
 
 from arcgen.sweep.batch import RunRecord, Trace  # noqa: E402
-from arcgen.sweep.rig import PARAMETERS  # noqa: E402
+from arcgen.sim.rig import PARAMETERS  # noqa: E402
 from arcgen.sweep.robustness import MAP_CELLS, Ranges, map_cells  # noqa: E402
 
 DPI = 90

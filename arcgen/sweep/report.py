@@ -10,7 +10,7 @@ import numpy as np
 
 from arcgen.sweep.batch import RunRecord
 from arcgen.sweep.outputs import summary
-from arcgen.sweep.rig import PARAMETERS
+from arcgen.sim.rig import PARAMETERS
 from arcgen.sweep.robustness import Ranges, map_cells, ranges_of, survival, worst_per_draw
 from arcgen.sweep.sweep import SweepResult, SweepSpec
 

@@ -1,4 +1,5 @@
-"""The parameters of the simulated true rig that a sweep may vary (`--vary NAME=DIST`).
+"""The parameters of the simulated true rig that a sweep varies (`arcgen sweep --vary NAME=DIST`)
+and `arcgen sim --rig NAME=VALUE` sets.
 
 Each has a unit (SI), a range of valid values, and how it sets the true plant of a run
 (`arcgen.sim.plant.PlantConfig`; every numeric field of it may differ within one batch). The
