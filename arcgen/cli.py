@@ -4,28 +4,51 @@ from __future__ import annotations
 
 import argparse
 import csv
+import dataclasses
 import math
 import os
 import re
 import sys
 import tempfile
 from collections.abc import Iterator
+from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from arcgen.identify.cli import add_parser as add_identify_parser
+from arcgen.interface import REF_NAMES, THETA_NAMES, Y_NAMES
 from arcgen.model import ModelError, load_model, printable
-from arcgen.plantgen import add_parser as add_plant_parser
 from arcgen.sim.cli import add_parser as add_sim_parser
 from arcgen.sweep.cli import add_parser as add_sweep_parser
 from arcgen.sweep.cli import add_tune_parser
 
-REF_COLUMNS = ("x1d", "dx1d", "ddx1d", "dddx1d")
-Y_COLUMNS = ("x1", "x2", "P1", "P2")
-THETA_COLUMNS = tuple(f"theta{i}" for i in range(1, 7))
-OUTPUT_COLUMNS = ("xv", "xv_raw", "e1", "z2", "z3", "alpha2", "alpha3",
-                  *(f"theta{i}_next" for i in range(1, 7)), "status")
+if TYPE_CHECKING:
+    from arcgen.runtime import StepFunction
+
+
+
+@dataclass(frozen=True)
+class EvalColumns:
+    """The CSV columns of `arcgen eval`, all read from the build's manifest: the input columns of ref,
+    y and theta_hat in argument order, and the written ones (the outputs, the next state, status)."""
+
+    ref: tuple[str, ...]
+    y: tuple[str, ...]
+    theta: tuple[str, ...]
+    outputs: tuple[str, ...]  # the step's outputs in the manifest's order
+    next_state: tuple[str, ...]
+
+    @classmethod
+    def of(cls, step: StepFunction) -> EvalColumns:
+        from arcgen.runtime import INPUT_ORDER
+
+        return cls(*(step.entries[g] for g in INPUT_ORDER), tuple(step.outputs), step.next_names)
+
+    @property
+    def written(self) -> tuple[str, ...]:
+        return (*self.outputs, *self.next_state, "status")
 
 
 class UsageError(Exception):
@@ -68,7 +91,7 @@ def _parser() -> argparse.ArgumentParser:
     ev.add_argument("build_dir", type=Path)
     ev.add_argument("--backend", choices=("python", "c"), default="python")
     ev.add_argument("--input", type=Path, required=True, help="CSV with columns " + ",".join(
-        REF_COLUMNS + Y_COLUMNS + THETA_COLUMNS))
+        REF_NAMES + Y_NAMES + THETA_NAMES))
     ev.add_argument("--output", type=Path, required=True)
     ev.add_argument("--carry-theta", action="store_true",
                     help="start theta_hat at theta0 and carry it from row to row (replay a logged run)")
@@ -77,7 +100,20 @@ def _parser() -> argparse.ArgumentParser:
     add_sim_parser(sub)
     add_sweep_parser(sub)
     add_tune_parser(sub)
-    add_plant_parser(sub)
+    plant = sub.add_parser(
+        "plant", help="generate the C simulation plant (1)-(3) of a model file",
+        description="Generate <name>_plant.h/.c: the nonlinear cylinder (1)-(3) with a first-order "
+                    "servovalve, with true parameters that may differ from the model file's.")
+    plant.add_argument("model", type=Path, help="the model file (YAML)")
+    plant.add_argument("--out", type=Path, default=Path("generated"), help="output folder (default: generated)")
+    plant.add_argument("--nominal", action="store_true",
+                       help="true parameters = the model file's (default: the stated differences)")
+    plant.add_argument("--set", dest="settings", metavar="NAME=VALUE", action="append", default=[],
+                       help="change one true parameter, SI units (the names are listed in the header of "
+                            "the generated <name>_plant.h)")
+    plant.add_argument("--fmu", type=int, choices=(2, 3),
+                       help="also write <name>_plant.fmu, a Co-Simulation FMU of this FMI version")
+    plant.set_defaults(func=_plant)
     add_identify_parser(sub)
     return parser
 
@@ -114,29 +150,57 @@ def _eval(args: argparse.Namespace) -> int:
     from arcgen.runtime import load
 
     step = load(args.build_dir, backend=args.backend)
-    with _CsvInput(args.input, carry_theta=args.carry_theta) as source, _AtomicOutput(args.output) as out:
+    columns = EvalColumns.of(step)
+    with _CsvInput(args.input, columns, carry_theta=args.carry_theta) as source, _AtomicOutput(args.output) as out:
         writer = csv.writer(out.handle, lineterminator="\n")
-        writer.writerow(source.header + list(OUTPUT_COLUMNS))
+        writer.writerow(source.header + list(columns.written))
         out.handle.flush()
         theta = step.theta0
+        n_ref = len(columns.ref)
         for rows, lines in source.chunks():
-            values = source.values(rows, lines, REF_COLUMNS + Y_COLUMNS)
-            ref, y = values[:, :4], values[:, 4:]
+            values = source.values(rows, lines, columns.ref + columns.y)
+            ref, y = values[:, :n_ref], values[:, n_ref:]
             if args.carry_theta:
                 reals, status = [], []
                 for i in range(len(rows)):
                     result = step.step(ref[i], y[i], theta)
-                    reals.append([*result[:7], *result.theta_next])
+                    reals.append([*(getattr(result, o) for o in columns.outputs), *result.theta_next])
                     status.append(result.status)
                     theta = result.theta_next
             else:
-                batch = step.step_batch(ref, y, source.values(rows, lines, THETA_COLUMNS))
-                reals = np.column_stack([*(np.asarray(v, dtype=float) for v in batch[:7]),
+                batch = step.step_batch(ref, y, source.values(rows, lines, columns.theta))
+                reals = np.column_stack([*(np.asarray(getattr(batch, o), dtype=float) for o in columns.outputs),
                                          np.asarray(batch.theta_next, dtype=float)]).tolist()
                 status = np.asarray(batch.status).tolist()
             for row, values, bits in zip(rows, reals, status):
                 writer.writerow([*row, *map(_number, values), str(int(bits))])
             out.handle.flush()
+    return 0
+
+
+def _plant(args: argparse.Namespace) -> int:
+    """`arcgen plant`: the plant of the model file with its true parameters, into `args.out`."""
+    from arcgen.plantgen import build_plant
+    from arcgen.symbolic.plant import STATE_NAMES, PlantTruth
+
+    spec = load_model(args.model)
+    truth = PlantTruth.nominal(spec) if args.nominal else PlantTruth.default(spec)
+    known = sorted(f.name for f in dataclasses.fields(truth))
+    changes: dict[str, float] = {}
+    for text in args.settings:
+        name, sep, value = (part.strip() for part in text.partition("="))
+        if not sep or name not in known:
+            raise UsageError(f"--set {printable(text, 40)}: expected NAME=VALUE with NAME one of {', '.join(known)}")
+        if not DECIMAL_PATTERN.match(value) or not math.isfinite(float(value)):
+            raise UsageError(f"--set {name}: '{printable(value, 40)}' is not a finite number")
+        changes[name] = float(value)
+    try:
+        truth = truth.replace(**changes)
+        truth.check()
+    except ValueError as exc:
+        raise UsageError(f"--set: {exc}") from None
+    path = build_plant(spec, args.out, truth, fmu=args.fmu)
+    print(f"{path}: plant of {spec.source}, RK4 over the {len(STATE_NAMES)} states")
     return 0
 
 
@@ -157,8 +221,9 @@ ROW_PATTERN = re.compile(rf"(?:{_DECIMAL}|{_NON_FINITE})(?:{_SEP}(?:{_DECIMAL}|{
 class _CsvInput:
     """The input CSV: header checked on entry, then the non-blank rows in chunks, each row checked."""
 
-    def __init__(self, path: Path, carry_theta: bool) -> None:
+    def __init__(self, path: Path, columns: EvalColumns, carry_theta: bool) -> None:
         self.path = path
+        self.columns = columns
         self.carry_theta = carry_theta
 
     def __enter__(self) -> _CsvInput:
@@ -212,11 +277,12 @@ class _CsvInput:
             if name in seen:
                 raise UsageError(f"{self.path}:1: column '{_shown(name)}' appears twice (columns {seen[name]} "
                                  f"and {i})")
-            if name in OUTPUT_COLUMNS:
+            if name in self.columns.written:
                 raise UsageError(f"{self.path}:1: column '{_shown(name)}' is an output column of eval; "
                                  "rename or drop it")
             seen[name] = i
-        needed = REF_COLUMNS + Y_COLUMNS + (() if self.carry_theta else THETA_COLUMNS)
+        c = self.columns
+        needed = c.ref + c.y + (() if self.carry_theta else c.theta)
         missing = [c for c in needed if c not in seen]
         if missing:
             raise UsageError(f"{self.path}:{self._reader.line_num}: missing column(s) {', '.join(missing)}")

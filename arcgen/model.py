@@ -17,6 +17,7 @@ from typing import Any
 import yaml
 
 from arcgen.cnames import reserved_reason
+from arcgen.interface import THETA, THETA_NAMES
 from arcgen.units import SI_UNITS, UnitError, clip, to_si
 
 NAME_PATTERN = re.compile(r"[a-z_][a-z0-9_]*\Z")
@@ -32,9 +33,9 @@ PLAIN_INT = re.compile(r"[-+]?(?:0|[1-9][0-9]*)")
 PLAIN_DECIMAL = re.compile(r"[-+]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][-+]?[0-9]+)?|[-+]?\.(?:inf|Inf|INF)"
                            r"|\.(?:nan|NaN|NAN)")
 GAIN_FORMS = ("constant", "theorem")
-THETA_KEYS = tuple(f"theta{i}" for i in range(1, 7))
-# θ1, θ2 enter ẋ2 (accelerations); θ3..θ6 enter the scaled pressure rates.
-THETA_KINDS = ("acceleration", "acceleration", "rate", "rate", "rate", "rate")
+THETA_KEYS = THETA_NAMES
+# The kind of each θ entry, from its SI unit: θ1, θ2 accelerations, θ3..θ6 rates.
+THETA_KINDS = tuple(next(k for k, u in SI_UNITS.items() if u == unit) for _, unit in THETA)
 
 PLANT_KINDS = {
     "A1": "area", "A2": "area", "Vh1": "volume", "Vh2": "volume",
@@ -406,11 +407,11 @@ class _Document:
         if "delta_d" in section:
             values["delta_d"] = self._number(section["delta_d"], "controller.delta_d", "acceleration")
             self._check(values["delta_d"] >= 0, "controller.delta_d", f"must not be negative, got {values['delta_d']:g}")
-        values["c_theta3"] = (1.0,) * 6
+        values["c_theta3"] = (1.0,) * len(THETA_KEYS)
         if "c_theta3" in section:
             items = section["c_theta3"]
-            self._check(isinstance(items, list) and len(items) == 6, "controller.c_theta3",
-                        "must be a list of 6 positive numbers")
+            self._check(isinstance(items, list) and len(items) == len(THETA_KEYS), "controller.c_theta3",
+                        f"must be a list of {len(THETA_KEYS)} positive numbers")
             values["c_theta3"] = tuple(self._positive(v, f"controller.c_theta3[{i}]", "number")
                                        for i, v in enumerate(items))
         values["v_c"] = self._optional_positive(section, "v_c", "velocity", DEFAULT_V_C)

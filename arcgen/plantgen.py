@@ -5,16 +5,14 @@ description, goes through the same `arcgen.ir.lower` as the controller (CSE, sch
 reciprocal reuse, finite-constant checks) and is printed with the controller's C printer;
 the template adds a classical RK4 step with the command held and the rest state. Output:
 `<out>/<name>_plant/` with `<name>_plant.h`, `<name>_plant.c` and `manifest.json`, written
-atomically like `arcgen build`.
+atomically like `arcgen build`. The command line is `arcgen plant` (arcgen.cli).
 """
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import hashlib
 import json
-import sys
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -22,7 +20,7 @@ from arcgen.backends.c.printer import CPrinter, c_literal, helpers_used, typed_a
 from arcgen.backends.c.misra import PLANT_RULES, deviation_record
 from arcgen.build import BUILD_FORMAT, BUILD_MARKER, write_folder
 from arcgen.ir import INITIAL_STATE, RATE, InputArray, LoweringError, OutputSpec, StepDescription, lower
-from arcgen.model import ModelError, ModelSpec, load_model
+from arcgen.model import ModelError, ModelSpec
 from arcgen.render import render, template_path
 from arcgen.symbolic.plant import INPUT_NAME, STATE_NAMES, STATE_UNITS, PlantModel, PlantTruth, plant_model
 
@@ -167,65 +165,3 @@ def build_plant(spec: ModelSpec, out_dir: str | Path, truth: PlantTruth | None =
 
         files[f"{spec.name}_plant.fmu"] = plant_fmu(spec, files, fmu)
     return write_folder(Path(out_dir) / f"{spec.name}_plant", files)
-
-
-# -- command line ------------------------------------------------------------------------------
-
-TRUTH_FIELDS = tuple(f.name for f in dataclasses.fields(PlantTruth))
-
-
-def _setting(text: str) -> tuple[str, float]:
-    """NAME=VALUE of a --set option (SI)."""
-    name, sep, value = text.partition("=")
-    name = name.strip()
-    if not sep or name not in TRUTH_FIELDS:
-        raise argparse.ArgumentTypeError(f"expected NAME=VALUE with NAME one of {', '.join(TRUTH_FIELDS)}")
-    try:
-        return name, float(value)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{name}: {value!r} is not a number") from None
-
-
-def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
-    """Add the `plant` sub-command to an `arcgen` command line."""
-    parser = subparsers.add_parser(
-        "plant", help="generate the C simulation plant (1)-(3) of a model file",
-        description="Generate <name>_plant.h/.c: the nonlinear cylinder (1)-(3) with a first-order "
-                    "servovalve, with true parameters that may differ from the model file's.")
-    parser.add_argument("model", type=Path, help="the model file (YAML)")
-    parser.add_argument("--out", type=Path, default=Path("generated"), help="output folder (default: generated)")
-    parser.add_argument("--nominal", action="store_true",
-                        help="true parameters = the model file's (default: the stated differences)")
-    parser.add_argument("--set", dest="settings", metavar="NAME=VALUE", type=_setting, action="append",
-                        default=[], help=f"change one true parameter, SI units ({', '.join(TRUTH_FIELDS)})")
-    parser.add_argument("--fmu", type=int, choices=(2, 3),
-                        help="also write <name>_plant.fmu, a Co-Simulation FMU of this FMI version")
-    parser.set_defaults(func=run)
-    return parser
-
-
-def run(args: argparse.Namespace) -> int:
-    """Build the plant of `args.model` into `args.out`; 0 on success, 2 on a bad model or setting."""
-    try:
-        spec = load_model(args.model)
-        truth = PlantTruth.nominal(spec) if args.nominal else PlantTruth.default(spec)
-        truth = truth.replace(**dict(args.settings))
-        truth.check()
-    except (ModelError, ValueError) as exc:
-        print(f"arcgen: {exc}", file=sys.stderr)
-        return 2
-    path = build_plant(spec, args.out, truth, fmu=args.fmu)
-    print(f"{path}: plant of {spec.source}, RK4 over the 5 states")
-    return 0
-
-
-def main(argv: list[str] | None = None) -> int:
-    """`python -m arcgen.plantgen MODEL --out DIR`: the `plant` sub-command on its own."""
-    parser = argparse.ArgumentParser(prog="arcgen")
-    add_parser(parser.add_subparsers(required=True, metavar="COMMAND"))
-    args = parser.parse_args(["plant", *(sys.argv[1:] if argv is None else argv)])
-    return args.func(args)
-
-
-if __name__ == "__main__":
-    sys.exit(main())

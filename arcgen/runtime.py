@@ -119,6 +119,10 @@ class _Manifest:
                     or not all(_is_real(v) and math.isfinite(v) for v in values)):
                 self._fail(f"state.{key}", f"missing or not {n_theta} finite numbers")
             self.state[key] = np.array(values, dtype=float)
+        names = state.get("next")
+        if not isinstance(names, list) or len(names) != n_theta or not all(isinstance(n, str) for n in names):
+            self._fail("state.next", f"missing or not {n_theta} output names")
+        self.next_names: tuple[str, ...] = tuple(names)
         constants = self._get("constants", dict)
         self.constants: dict[str, float] = {}
         for key in ("Ts", "xv_max", "stroke_min", "stroke_max"):
@@ -264,7 +268,9 @@ class StepFunction:
         self.name: str = manifest.name
         self.precision = manifest.precision
         self.sizes = manifest.sizes
+        self.entries = manifest.entries  # the entry names of ref, y and theta_hat
         self.outputs = manifest.outputs
+        self.next_names = manifest.next_names  # the names of theta_next's entries
         self.theta0 = manifest.state["init"]
         self.theta_min = manifest.state["min"]
         self.theta_max = manifest.state["max"]

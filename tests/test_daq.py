@@ -10,7 +10,6 @@ ulp of its terms).
 
 from __future__ import annotations
 
-import argparse
 import ctypes
 import json
 import math
@@ -23,7 +22,8 @@ import numpy as np
 import pytest
 
 from arcgen.model import load_model
-from arcgen.plantgen import add_parser, generate_plant
+from arcgen.cli import main
+from arcgen.plantgen import generate_plant
 from arcgen.symbolic.plant import PlantTruth
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -198,18 +198,19 @@ def test_plant_step_is_rk4(plant_lib: tuple[ctypes.CDLL, dict]) -> None:
     assert s[4] > 0 and s[1] > 0  # the valve opened and the rod moves out
 
 
-def test_plant_command_line(tmp_path: Path) -> None:
-    parser = argparse.ArgumentParser(prog="arcgen")
-    add_parser(parser.add_subparsers(required=True))
-    args = parser.parse_args(["plant", str(MODEL), "--out", str(tmp_path), "--set", "mass=4000"])
-    assert args.func(args) == 0
+def test_plant_command_line_builds_with_a_changed_parameter_and_refuses_bad_ones_in_one_line(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["plant", str(MODEL), "--out", str(tmp_path), "--set", "mass=4000"]) == 0
     manifest = json.loads((tmp_path / "swing_arm_plant" / "manifest.json").read_text())
     assert manifest["truth"]["mass"] == 4000.0
     assert sorted(p.name for p in tmp_path.iterdir()) == ["swing_arm_plant"]  # no staging left
-    with pytest.raises(SystemExit):
-        parser.parse_args(["plant", str(MODEL), "--set", "colour=red"])
-    bad = parser.parse_args(["plant", str(MODEL), "--out", str(tmp_path), "--set", "mass=-1"])
-    assert bad.func(bad) == 2
+    capsys.readouterr()
+    for setting, problem in (("colour=red", "expected NAME=VALUE with NAME one of"), ("mass", "expected NAME=VALUE"),
+                             ("mass=heavy", "'heavy' is not a finite number"), ("mass=-1", "mass must be positive")):
+        assert main(["plant", str(MODEL), "--out", str(tmp_path / "bad"), "--set", setting]) == 2
+        err = capsys.readouterr().err
+        assert err.startswith("arcgen: --set") and problem in err and err.count("\n") == 1, err
+    assert not (tmp_path / "bad").exists()
 
 
 def test_plant_nominal_has_the_model_values() -> None:

@@ -21,12 +21,13 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import optimize
 
+from arcgen.interface import THETA_NAMES
 from arcgen.model import ModelSpec
 from arcgen.sweep.batch import RunRecord, run_batch
 from arcgen.sweep.execute import Executor
 from arcgen.sweep.sweep import SweepSpec, batch_size, tasks_of
 
-TUNABLE = ("kp", "k2", "k3", *(f"gamma{i}" for i in range(1, 7)))
+TUNABLE = ("kp", "k2", "k3", *(f"gamma{i}" for i, _ in enumerate(THETA_NAMES, 1)))
 DEFAULT_TUNE = ("kp", "k2", "k3", "gamma1", "gamma2")
 METHODS = ("nelder-mead", "differential-evolution")
 SPAN = math.log(100.0)  # each log-gain within two decades of the model's

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 
 import sympy as sp
 
+from arcgen.interface import REF, REF_NAMES, THETA, THETA_NAMES, Y, Y_NAMES
 from arcgen.ir import (COMMAND, DIAGNOSTIC, INPUT_CONDITION, NEXT_STATE, NONFINITE_INPUT, NUMERIC_FAULT,
                        RESULT_CONDITION, Constant, Fallback, InputArray, OutputSpec, State, StatusBit,
                        StepDescription)
@@ -23,13 +24,7 @@ from arcgen.model import ModelSpec
 from arcgen.symbolic.cylinder import ScaledCylinder, number
 from arcgen.symbolic.derivation import Derivation
 
-# The step's interface: every size of it follows from these three tables (4, 4 and 6 entries).
-REF = (("x1d", "m"), ("dx1d", "m/s"), ("ddx1d", "m/s^2"), ("dddx1d", "m/s^3"))
-Y = (("x1", "m"), ("x2", "m/s"), ("P1", "Pa"), ("P2", "Pa"))
-THETA = tuple((f"theta{i}", unit) for i, unit in enumerate(("m/s^2", "m/s^2", "1/s", "1/s", "1/s", "1/s"), 1))
-REF_NAMES = tuple(n for n, _ in REF)
-Y_NAMES = tuple(n for n, _ in Y)
-THETA_NAMES = tuple(n for n, _ in THETA)
+# The step's input arrays (names, units, order, hence its sizes) are arcgen.interface's.
 OUTPUT_NAMES = ("xv", "xv_raw", "e1", "z2", "z3", "alpha2", "alpha3")
 NEXT_NAMES = tuple(f"{n}_next" for n in THETA_NAMES)
 

@@ -11,13 +11,14 @@ from __future__ import annotations
 
 import numpy as np
 
+from arcgen.interface import REF_NAMES, Y_NAMES
 from arcgen.model import ModelSpec
 
-COLUMNS = ("x1d", "dx1d", "ddx1d", "dddx1d", "x1", "x2", "P1", "P2")
+COLUMNS = REF_NAMES + Y_NAMES
 
 
 def input_rows(spec: ModelSpec, n_regular: int = 48, seed: int = 20240607) -> np.ndarray:
-    """(N, 8) rows of ref (x1d, dx1d, ddx1d, dddx1d) and y (x1, x2, P1, P2), SI: `n_regular`
+    """(N, len(COLUMNS)) rows of ref (x1d, dx1d, ddx1d, dddx1d) and y (x1, x2, P1, P2), SI: `n_regular`
     operating points near a slow sine reference, each followed in turn by one of the fault rows."""
     rng = np.random.default_rng(seed)
     smin, smax = spec.plant.stroke
@@ -35,7 +36,7 @@ def input_rows(spec: ModelSpec, n_regular: int = 48, seed: int = 20240607) -> np
         regular.append(ref + y)
     faults = []
     base = regular[0]
-    for column in range(8):
+    for column in range(len(COLUMNS)):
         for bad in (np.nan, np.inf, -np.inf):
             row = list(base)
             row[column] = bad
