@@ -49,7 +49,7 @@ CONTROLLER_REQUIRED = {
 }
 CONTROLLER_OPTIONAL = {
     "eps2": "number", "eps3": "number", "delta_d": "acceleration", "c_theta3": "number",
-    "v_c": "velocity", "dp_min": "pressure", "xv_max": "voltage",
+    "v_c": "velocity", "dp_min": "pressure", "xv_max": "voltage", "pressure_margin": "pressure",
 }
 PLANT_OPTIONAL = {"valve_bandwidth": "frequency"}
 # Plausible SI values, [low, high] inclusive, generous by orders of magnitude on either side of any
@@ -66,6 +66,7 @@ RANGES: dict[str, tuple[float, float]] = {
     "controller.k3": (1e-6, 1e9), "controller.w2": (1e-9, 1e9), "controller.w3": (1e-9, 1e9),
     "controller.eps2": (1e-12, 1e12), "controller.eps3": (1e-12, 1e12), "controller.delta_d": (0.0, 1e9),
     "controller.c_theta3": (1e-6, 1e6), "controller.v_c": (1e-9, 1e3), "controller.dp_min": (1e-6, 1e9),
+    "controller.pressure_margin": (1e-6, 1e9),
     "controller.xv_max": (1e-6, 1e4), "controller.theta.min": (-1e12, 1e12),
     "controller.theta.max": (-1e12, 1e12), "controller.theta.init": (-1e12, 1e12),
     "controller.theta.gamma": (0.0, 1e12),
@@ -73,6 +74,9 @@ RANGES: dict[str, tuple[float, float]] = {
 DEFAULT_V_C = 0.01  # m/s, ARC_SPEC §4
 DEFAULT_XV_MAX = 10.0  # V, ARC_SPEC §4
 DEFAULT_DP_MIN_FRACTION = 0.01  # of Ps - Pr, ARC_SPEC §4
+# of Ps - Pr: a measured pressure below Pr - margin or above Ps + margin is implausible (the
+# PRESSURE_RANGE status bit, arcgen.symbolic.arc.status_bits gives the reasons)
+DEFAULT_PRESSURE_MARGIN_FRACTION = 0.05
 # Plant values `arcgen identify` can estimate from rig logs; in a model file they may be the word
 # IDENTIFY, which only `load_model(..., allow_identify=True)` accepts (each becomes NaN).
 IDENTIFIABLE = ("kq1", "kq2", "beta_e", "m", "b", "Fc")
@@ -149,6 +153,7 @@ class ControllerSpec:
     v_c: float
     dp_min: float
     xv_max: float
+    pressure_margin: float  # a measured pressure outside [Pr - margin, Ps + margin] raises PRESSURE_RANGE
     theta: tuple[ThetaSpec, ...]
 
 
@@ -420,6 +425,8 @@ class _Document:
                                                    DEFAULT_DP_MIN_FRACTION * (plant.Ps - plant.Pr))
         self._check(values["dp_min"] < plant.Ps - plant.Pr, "controller.dp_min",
                     f"must be less than Ps - Pr = {plant.Ps - plant.Pr:g} Pa, got {values['dp_min']:g} Pa")
+        values["pressure_margin"] = self._optional_positive(
+            section, "pressure_margin", "pressure", DEFAULT_PRESSURE_MARGIN_FRACTION * (plant.Ps - plant.Pr))
         nominal = nominal_theta(plant, scaling)
         for i, value in enumerate(nominal):
             self._check(math.isfinite(value) or (self.allow_identify and math.isnan(value)), "controller.theta", f"the nominal theta{i + 1} of these plant and "

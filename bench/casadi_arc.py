@@ -6,7 +6,8 @@ algorithmic differentiation (`ca.jacobian`), and the C code from CasADi's own co
 
 Step function (`step_function`): inputs ref[4] = (x1d, dx1d, ddx1d, dddx1d), y[4] = (x1, x2, P1, P2),
 theta_hat[6]; outputs xv, xv_raw, e1, z2, z3, alpha2, alpha3, theta_next[6] and status (a real).
-Status bits: 1 NONFINITE_INPUT, 2 STROKE_CLAMP, 4 XV_SATURATED, 8 THETA_CLAMPED, 16 NUMERIC_FAULT.
+Status bits: 1 NONFINITE_INPUT, 2 STROKE_CLAMP, 4 XV_SATURATED, 8 THETA_CLAMPED, 16 NUMERIC_FAULT,
+32 PRESSURE_RANGE (P1 or P2 outside [Pr - margin, Ps + margin]: θ̂ held, the command computed).
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ STROKE_CLAMP = 2
 XV_SATURATED = 4
 THETA_CLAMPED = 8
 NUMERIC_FAULT = 16
+PRESSURE_RANGE = 32
 
 STEP_INPUTS = ("ref", "y", "theta_hat")
 STEP_OUTPUTS = ("xv", "xv_raw", "e1", "z2", "z3", "alpha2", "alpha3", "theta_next", "status")
@@ -65,6 +67,7 @@ class Constants:
     c_theta3: tuple[float, ...]
     v_c: float
     xv_max: float
+    pressure_range: tuple[float, float]  # [Pr - margin, Ps + margin], SI
     theta_init: tuple[float, ...]
     theta_min: tuple[float, ...]
     theta_max: tuple[float, ...]
@@ -111,6 +114,7 @@ def constants(spec: ModelSpec) -> Constants:
         c_theta3=tuple(c.c_theta3),
         v_c=c.v_c,
         xv_max=c.xv_max,
+        pressure_range=(p.Pr - c.pressure_margin, p.Ps + c.pressure_margin),
         theta_init=tuple(t.init for t in c.theta),
         theta_min=tuple(t.min for t in c.theta),
         theta_max=tuple(t.max for t in c.theta),
@@ -262,7 +266,10 @@ def step_function(spec: ModelSpec, name: str | None = None) -> ca.Function:
     # adaptation (8): Euler step and discontinuous projection; gamma = 0 is not adapted
     tau = k.w2 * s1.phi2 * z2 + k.w3 * phi3 * z3
     updates = {i: th[i] + k.ts * k.gamma[i] * tau[i] for i in range(6) if k.gamma[i] != 0.0}
-    theta_law = ca.vertcat(*(_clamp(updates[i], lo[i], hi[i]) if i in updates else th[i] for i in range(6)))
+    p_low, p_high = k.pressure_range
+    pressure_out = _any([ca.logic_or(p < p_low, p > p_high) for p in (p1, p2)])
+    theta_law = ca.vertcat(*(ca.if_else(pressure_out, th[i], _clamp(updates[i], lo[i], hi[i])) if i in updates
+                             else th[i] for i in range(6)))
 
     # safety (ARC_SPEC §3 as pinned): non-finite input, numeric fault, flags
     finite_in = _all([_finite(v) for v in ca.vertsplit(ca.vertcat(ref, y, theta_hat))])
@@ -271,7 +278,8 @@ def step_function(spec: ModelSpec, name: str | None = None) -> ca.Function:
     ok = ca.logic_and(finite_in, finite_out)
     theta_out = _any([ca.logic_or(theta_hat[i] < lo[i], theta_hat[i] > hi[i]) for i in range(6)])
     stroke_out = ca.logic_or(x1 < k.stroke[0], x1 > k.stroke[1])
-    input_flags = ca.if_else(stroke_out, STROKE_CLAMP, 0) + ca.if_else(theta_out, THETA_CLAMPED, 0)
+    input_flags = (ca.if_else(stroke_out, STROKE_CLAMP, 0) + ca.if_else(theta_out, THETA_CLAMPED, 0)
+                   + ca.if_else(pressure_out, PRESSURE_RANGE, 0))
     status = ca.if_else(
         finite_in,
         ca.if_else(finite_out, input_flags + ca.if_else(ca.fabs(xv_raw) > k.xv_max, XV_SATURATED, 0),

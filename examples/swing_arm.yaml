@@ -35,6 +35,7 @@ controller:
   v_c: "0.01 m/s"           # assumed
   xv_max: "10 V"            # assumed
   # dp_min defaults to 1 % of Ps - Pr (assumed)
+  # pressure_margin defaults to 5 % of Ps - Pr (beyond the paper: status bit 32 outside [Pr, Ps] +- it)
   theta:
     theta1: {min: "0.94873 m/s^2", max: "5.6924 m/s^2", gamma: 0.01}   # m in [6000, 1000] kg
     theta2: {min: "-5 m/s^2", max: "5 m/s^2", gamma: 0.08}

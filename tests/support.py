@@ -71,7 +71,7 @@ def friction_leak_model() -> dict[str, Any]:
         Pr=2.0e5,
     )
     c = m["controller"]
-    c.update(gain_form="constant", eps3=1.0e6, v_c=0.02, dp_min=5.0e4, xv_max=8.0)
+    c.update(gain_form="constant", eps3=1.0e6, v_c=0.02, dp_min=5.0e4, xv_max=8.0, pressure_margin=3.0e5)
     vh = (p["Vh1"] * p["A2"] + p["Vh2"] * p["A1"]) / (p["A1"] + p["A2"])
     th = c["theta"]
     th["theta3"]["gamma"] = 0.002
@@ -120,7 +120,8 @@ def random_points(model: dict[str, Any], n: int, seed: int) -> list[tuple[list[f
 
 
 def edge_points(model: dict[str, Any]) -> list[tuple[list[float], ...]]:
-    """x1 beyond either stroke end, pressures beyond [Pr, Ps], theta_hat beyond its bounds."""
+    """x1 beyond either stroke end, pressures beyond [Pr, Ps] (by less than the pressure margin, and
+    by far more: PRESSURE_RANGE), theta_hat beyond its bounds."""
     p = model["plant"]
     smin, smax = p["stroke"]
     lo, hi = theta_bounds(model)
@@ -131,6 +132,9 @@ def edge_points(model: dict[str, Any]) -> list[tuple[list[float], ...]]:
             ref[0] = y[0] - 0.003
         if i % 7 == 0:
             y[2:] = (p["Ps"] + 2.0e5, p["Pr"] - 2.0e5) if i % 14 == 0 else (p["Pr"] - 1.0e5, p["Ps"] + 1.0e5)
+        if i % 11 == 0:
+            far = 0.3 * (p["Ps"] - p["Pr"])
+            y[2 + (i // 11) % 2] = p["Ps"] + far if (i // 22) % 2 == 0 else p["Pr"] - far
         if i % 3 != 2:
             k = i % 6
             th[k] = hi[k] + 0.5 * (hi[k] - lo[k]) if i % 5 < 2 else lo[k] - 0.5 * (hi[k] - lo[k])
@@ -235,7 +239,7 @@ UNIT_STYLE = {
     "Cem1": ("L/(min*bar)", 1e-3 / 60 / 1e5), "Cem2": ("m^3/(s*Pa)", 1.0),
     "stroke": ("mm", 1e-3), "Sc3": ("bar", 1e5), "Sc4": ("mV", 1e-3), "Ts": ("ms", 1e-3), "kp": ("Hz", 1.0),
     "k2": ("1/s", 1.0), "k3": ("1/min", 1 / 60), "delta_d": ("mm/s^2", 1e-3), "v_c": ("mm/s", 1e-3),
-    "dp_min": ("kPa", 1e3), "xv_max": ("mV", 1e-3),
+    "dp_min": ("kPa", 1e3), "xv_max": ("mV", 1e-3), "pressure_margin": ("bar", 1e5),
 }
 THETA_UNITS = ("m/s^2", "cm/s^2", "1/s", "1/ms", "1/s", "1/s")
 

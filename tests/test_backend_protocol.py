@@ -94,5 +94,5 @@ def test_every_output_has_a_role_and_the_state_is_the_next_state_outputs(spec) -
     assert [o.name for o in ir.role(COMMAND)] == ["xv"]
     assert [o.name for o in ir.role(NEXT_STATE)] == list(ir.state.next_outputs) == [f"theta{i}_next" for i in range(1, 7)]
     assert len(ir.role(DIAGNOSTIC)) + 7 == len(ir.outputs)
-    assert [b.bit for b in ir.status] == [1, 2, 4, 8, 16]
+    assert [b.bit for b in ir.status] == [1, 2, 4, 8, 16, 32]
     assert [n for n, _ in ir.fallback.outputs] == [o.name for o in ir.values]

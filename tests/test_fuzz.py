@@ -18,7 +18,7 @@ ANY_FLOAT = st.one_of(
     st.sampled_from([0.0, -0.0, 1e-300, -1e-300, 1e300, -1e300, 5e-324]),
 )
 ROW = st.lists(ANY_FLOAT, min_size=14, max_size=14)
-STATUS_BITS = 1 | 2 | 4 | 8 | 16
+STATUS_BITS = 1 | 2 | 4 | 8 | 16 | 32
 FUZZ = settings(max_examples=400, deadline=None, derandomize=True,
                 suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
 
@@ -34,6 +34,8 @@ def check_invariants(step, row: list[float], xv: float, outputs: list[float], th
     assert bool(status & 1) == nonfinite
     if status & (1 | 16):
         assert xv == 0.0 and all(v == 0.0 for v in outputs)
+    elif status & 32:  # an implausible pressure reading holds theta_hat (projected)
+        assert np.array_equal(theta_next, np.clip(row[8:], step.theta_min, step.theta_max)), (row, theta_next)
 
 
 @pytest.mark.parametrize("backend", ["python", "c"])

@@ -105,6 +105,7 @@ class HandArcModel(ctypes.Structure):
         ("v_c", ctypes.c_double),
         ("dp_min", ctypes.c_double),
         ("xv_max", ctypes.c_double),
+        ("pressure_margin", ctypes.c_double),
         ("theta_init", D6),
         ("theta_min", D6),
         ("theta_max", D6),
@@ -161,6 +162,7 @@ def to_c_model(model: dict[str, Any]) -> HandArcModel:
     m.v_c = _opt(c, "v_c", 0.01)
     m.dp_min = _opt(c, "dp_min", 0.01 * (p["Ps"] - p["Pr"]))
     m.xv_max = _opt(c, "xv_max", 10.0)
+    m.pressure_margin = _opt(c, "pressure_margin", 0.05 * (p["Ps"] - p["Pr"]))
     th = [c["theta"][k] for k in THETA_KEYS]
     m.theta_init = D6(*(_opt(t, "init", n) for t, n in zip(th, nominal_theta(model))))
     m.theta_min = D6(*(float(t["min"]) for t in th))
@@ -276,6 +278,11 @@ def test_status_bits_follow_the_pinned_rules(lib: ctypes.CDLL) -> None:
     assert edge["status"] & 2 == 0  # the stroke ends themselves are inside
     above = list(hi)
     assert law.step([0.0, 0.0, 0.0, 0.0], y, above)["status"] & 8 == 0  # bounds themselves are inside
+    ps = model["plant"]["Ps"]
+    for bad in ([0.0, 0.0, -1.0e6, 4.0e6], [0.0, 0.0, 3.0e6, 10.0 * ps]):  # implausible: bit 32, theta held
+        held = law.step([0.01, 0.0, 0.0, 0.0], bad, mid)
+        assert held["status"] & 32 and held["theta_next"] == mid and held["xv"] != 0.0
+    assert law.step([0.01, 0.0, 0.0, 0.0], y, mid)["theta_next"] != mid  # in range it adapts
 
 
 @pytest.mark.parametrize("name", list(CONFIGS))

@@ -19,6 +19,7 @@ from reference.arc_reference import (
     PSI,
     STATUS_NONFINITE_INPUT,
     STATUS_NUMERIC_FAULT,
+    STATUS_PRESSURE_RANGE,
     STATUS_STROKE_CLAMP,
     STATUS_THETA_CLAMPED,
     STATUS_XV_SATURATED,
@@ -34,6 +35,7 @@ ALL_STATUS_BITS = (
     | STATUS_XV_SATURATED
     | STATUS_THETA_CLAMPED
     | STATUS_NUMERIC_FAULT
+    | STATUS_PRESSURE_RANGE
 )
 OUTPUTS = ("xv", "xv_raw", "e1", "z2", "z3", "alpha2", "alpha3")
 

@@ -197,26 +197,57 @@ def flow_inverse(d: Derivation, cyl: ScaledCylinder, spec: ModelSpec, x3, x4, s2
     return {"g3": g3, "g4": g4, "u": u, "xv_raw": xv_raw, "xv": clamp(xv_raw, -xv_max, xv_max)}
 
 
-def adaptation(d: Derivation, g: Settings, ts: sp.Expr, th, s1: Step1, s2: Step2) -> tuple[list, list]:
+def adaptation(d: Derivation, g: Settings, ts: sp.Expr, th, s1: Step1, s2: Step2,
+               hold: sp.Basic = sp.false) -> tuple[list, list]:
     """(8): τ = τ3 = w2·φ2·z2 + w3·φ3·z3, θ̂next = Proj(θ̂ + Ts·Γ·τ) by explicit Euler.
-    Returns (τ, θ̂next)."""
+
+    Where `hold` is true (beyond the paper: a measured pressure outside its plausible range,
+    `pressure_range`), θ̂next = θ̂ (projected) for that step. Returns (τ, θ̂next)."""
     tau = [d.define(f"tau_{i + 1}", g.w2 * s1.phi2[i] * s1.z2 + g.w3 * s2.phi3[i] * s2.z3) for i in range(len(th))]
-    theta_next = [projected_update(th[i] + ts * g.gamma[i] * tau[i], g.lo[i], g.hi[i]) if g.gamma[i] != 0
-                  else th[i] for i in range(len(th))]
+    theta_next = [projected_update(th[i] + ts * g.gamma[i] * tau[i], g.lo[i], g.hi[i], hold, th[i])
+                  if g.gamma[i] != 0 else th[i] for i in range(len(th))]
     return tau, theta_next
 
 
 DBL_MAX = sp.Float(sys.float_info.max, 17)
 
 
-def projected_update(update: sp.Expr, lo: sp.Expr, hi: sp.Expr) -> sp.Expr:
+def projected_update(update: sp.Expr, lo: sp.Expr, hi: sp.Expr, hold: sp.Basic = sp.false,
+                     held: sp.Expr | None = None) -> sp.Expr:
     """Proj(θ̂ + Ts·Γ·τ) of (8), but the update itself where it is not finite: a clamp would turn an
     infinite τ into a bound and hide it, while a non-finite next estimate is a numeric fault (θ̂
-    kept, ARC_SPEC §3). |u| <= DBL_MAX is false exactly for ±Inf and NaN."""
-    return sp.Piecewise((clamp(update, lo, hi), sp.Abs(update) <= DBL_MAX), (update, True))
+    kept, ARC_SPEC §3). |u| <= DBL_MAX is false exactly for ±Inf and NaN. Where `hold` is true the
+    finite update is not taken: the next estimate is `held` (the projected θ̂); a non-finite update
+    stays a numeric fault even then, since it says the law's arithmetic overflowed at this point."""
+    projected = clamp(update, lo, hi)
+    if hold is not sp.false:
+        projected = sp.Piecewise((held, hold), (projected, True))
+    return sp.Piecewise((projected, sp.Abs(update) <= DBL_MAX), (update, True))
 
 
-def status_bits(x1, theta_hat, xv_raw, g: Settings, stroke, xv_max) -> tuple[StatusBit, ...]:
+def pressure_range(y, lo: sp.Expr, hi: sp.Expr) -> sp.Basic:
+    """A measured chamber pressure P1 or P2 outside [lo, hi] = [Pr − margin, Ps + margin]
+    (`controller.pressure_margin`, default 5 % of Ps − Pr; beyond the paper, not in ARC_SPEC §3).
+
+    Why this margin: noise, a transducer's zero offset and the one-sample pressure ripple are a
+    fraction of a percent of Ps − Pr and stay far inside it (ARC_SPEC §3 keeps them legal; the
+    dp_min floor, 1 %, covers them in the flow inverse). Below Pr by 5 % is below vacuum for any
+    gauge Pr ≥ 0 with Ps − Pr ≥ 2 bar: no chamber can read that. Above Ps by 5 % a chamber can only
+    be on a pressure spike of an overrunning load, where (5) has no valid branch (ΔP̄1 = P̄s − x3 < 0)
+    and the law's model is wrong anyway. So the reading is a broken wire, a scaling or unit slip, a
+    saturated transducer or a spike (10·Ps, −1e6 Pa gauge are the probe's examples).
+
+    What the law does then: the bit is raised; θ̂next = θ̂ (projected), because the regressors φ2, φ3
+    and the errors z3 that adapt θ̂ by (8) are built from the implausible reading and would move θ̂
+    by a wrong amount in one step; the command is computed as usual (the flow inverse (19) floors
+    ΔP̄ at dp_min and |xv| ≤ xv_max holds), because a sudden xv = 0 is itself a step input to a
+    moving axis; whether to stop is the caller's decision, which the bit lets it make."""
+    P1, P2 = y[2], y[3]
+    return sp.Or(*(sp.Or(sp.StrictLessThan(p, lo), sp.StrictGreaterThan(p, hi)) for p in (P1, P2)))
+
+
+def status_bits(x1, theta_hat, xv_raw, g: Settings, stroke, xv_max, pressure_out: sp.Basic
+                ) -> tuple[StatusBit, ...]:
     """Every status bit of the step and what it means (ARC_SPEC §3), the same in every backend."""
     lo, hi = stroke
     return (
@@ -229,6 +260,8 @@ def status_bits(x1, theta_hat, xv_raw, g: Settings, stroke, xv_max) -> tuple[Sta
                   sp.Or(*[sp.Or(sp.StrictLessThan(theta_hat[i], g.lo[i]), sp.StrictGreaterThan(theta_hat[i], g.hi[i]))
                           for i in range(len(theta_hat))])),
         StatusBit(16, "NUMERIC_FAULT", "the law gave a non-finite value; xv = 0, state kept", NUMERIC_FAULT),
+        StatusBit(32, "PRESSURE_RANGE", "P1 or P2 outside [Pr - margin, Ps + margin]; theta_hat held, xv computed",
+                  INPUT_CONDITION, pressure_out),
     )
 
 
@@ -256,7 +289,9 @@ def arc_law(spec: ModelSpec) -> ArcLaw:
     s1 = step1(d, cyl, g, ref, y, th)
     s2 = step2(d, cyl, g, ref, y, th, x1c, x3, x4, s1)
     flow = flow_inverse(d, cyl, spec, x3, x4, s2)
-    tau, theta_next = adaptation(d, g, number(c.Ts), th, s1, s2)
+    pressure_out = pressure_range(y, number(spec.plant.Pr - c.pressure_margin),
+                                  number(spec.plant.Ps + c.pressure_margin))
+    tau, theta_next = adaptation(d, g, number(c.Ts), th, s1, s2, hold=pressure_out)
 
     values = (flow["xv"], flow["xv_raw"], s1.e1, s1.z2, s2.z3, s1.alpha2, s2.alpha3)
     outputs = dict(zip(OUTPUT_NAMES, values))
@@ -268,7 +303,7 @@ def arc_law(spec: ModelSpec) -> ArcLaw:
         **{f"phi3_{i + 1}": p for i, p in enumerate(s2.phi3)},
         **{f"tau_{i + 1}": p for i, p in enumerate(tau)},
     }
-    status = status_bits(x1, theta_hat, flow["xv_raw"], g, stroke, number(c.xv_max))
+    status = status_bits(x1, theta_hat, flow["xv_raw"], g, stroke, number(c.xv_max), pressure_out)
     step = describe_step(spec, ref, y, theta_hat, guards, d, outputs, status)
     return ArcLaw(ref=ref, y=y, theta_hat=theta_hat, derivation=d, guards=guards, outputs=outputs,
                   quantities=quantities, step=step)
@@ -305,7 +340,11 @@ def describe_step(spec: ModelSpec, ref, y, theta_hat, guards, d: Derivation, out
         constants=(Constant("Ts", c.Ts, "s", "sample period"),
                    Constant("xv_max", c.xv_max, "V", "valve command limit"),
                    Constant("stroke_min", spec.plant.stroke[0], "m", "stroke, lower end"),
-                   Constant("stroke_max", spec.plant.stroke[1], "m", "stroke, upper end")),
+                   Constant("stroke_max", spec.plant.stroke[1], "m", "stroke, upper end"),
+                   Constant("pressure_min", spec.plant.Pr - c.pressure_margin, "Pa",
+                            "plausible measured pressure, lower end (PRESSURE_RANGE)"),
+                   Constant("pressure_max", spec.plant.Ps + c.pressure_margin, "Pa",
+                            "plausible measured pressure, upper end (PRESSURE_RANGE)")),
     )
 
 

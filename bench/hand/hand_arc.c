@@ -55,6 +55,8 @@ void hand_arc_setup(hand_arc_params *p, const hand_arc_model *m)
   p->Psb = m->Ps / m->Sc3;
   p->Prb = m->Pr / m->Sc3;
   p->dpb = m->dp_min / m->Sc3;
+  p->p_low = m->Pr - m->pressure_margin;
+  p->p_high = m->Ps + m->pressure_margin;
 
   /* h1 = Vh/(Vh1 + A1*x1), h2 = Vh/(Vh2 - A2*x1) */
   p->h1a = m->Vh1 / vh;
@@ -146,6 +148,8 @@ int hand_arc_step(const hand_arc_params *p, const double ref[4], const double y[
     const double x1 = y[0], x2 = y[1], x3 = y[2] * p->inv_Sc3, x4 = y[3] * p->inv_Sc3;
     const double kp = p->kp;
     const int stroke = x1 < p->stroke_min || x1 > p->stroke_max;
+    /* an implausible pressure reading: the command is computed, theta_hat is held */
+    const int prange = y[2] < p->p_low || y[2] > p->p_high || y[3] < p->p_low || y[3] > p->p_high;
     const double x1h = stroke ? (x1 < p->stroke_min ? p->stroke_min : p->stroke_max) : x1;
     const double r1 = 1.0 / th[0], r3 = 1.0 / th[2];
     double ffc = 0.0, dffc = 0.0;
@@ -263,13 +267,17 @@ int hand_arc_step(const hand_arc_params *p, const double ref[4], const double y[
             tau += w2z2 * q;
           else if (l == 1)
             tau += w2z2;
-          tn[l] = clamp_hit(th[l] + p->tsg[l] * tau, p->theta_min[l], p->theta_max[l], &hit);
-          fin = fin && isfinite(tn[l]);
+          {
+            const double upd = th[l] + p->tsg[l] * tau;
+            fin = fin && isfinite(upd);
+            tn[l] = prange ? th[l] : clamp_hit(upd, p->theta_min[l], p->theta_max[l], &hit);
+          }
         } else {
           tn[l] = th[l];
         }
       }
-      status = (stroke ? HAND_ARC_STROKE_CLAMP : 0) | (tclamp ? HAND_ARC_THETA_CLAMPED : 0);
+      status = (stroke ? HAND_ARC_STROKE_CLAMP : 0) | (tclamp ? HAND_ARC_THETA_CLAMPED : 0) |
+               (prange ? HAND_ARC_PRESSURE_RANGE : 0);
       if (!fin) {
         for (l = 0; l < 6; ++l)
           theta_hat[l] = th[l];

@@ -18,6 +18,7 @@ extern "C" {
 #define HAND_ARC_XV_SATURATED    4  /* |xv_raw| > xv_max (strict)                    */
 #define HAND_ARC_THETA_CLAMPED   8  /* some theta_hat_i outside its bounds (strict)  */
 #define HAND_ARC_NUMERIC_FAULT  16  /* finite inputs but a non-finite result         */
+#define HAND_ARC_PRESSURE_RANGE 32  /* P1 or P2 outside [Pr - margin, Ps + margin]: theta held */
 
 /* The model, SI units (m, m^2, m^3, Pa, kg, s, V; kq in m^3/(s*V*sqrt(Pa))). */
 typedef struct {
@@ -27,6 +28,7 @@ typedef struct {
   int theorem;              /* 0: gain_form constant, 1: gain_form theorem */
   double eps2, eps3;        /* <= 0 means "absent": that robust term is 0 */
   double delta_d, c_theta3[6], v_c, dp_min, xv_max;
+  double pressure_margin;   /* a measured pressure outside [Pr - margin, Ps + margin] is implausible */
   double theta_init[6], theta_min[6], theta_max[6], gamma[6];
 } hand_arc_model;
 
@@ -36,6 +38,7 @@ typedef struct {
   double stroke_min, stroke_max;
   double inv_Sc3, Sc4;
   double Ac, kqc, A1b, AcA2b, bbar, Psb, Prb, dpb; /* Ac, kqc, A1bar, Ac*A2bar, bbar, Ps/Sc3, Pr/Sc3, dp_min/Sc3 */
+  double p_low, p_high;                            /* Pr - pressure_margin, Ps + pressure_margin [Pa] */
   double h1a, h1b, h2a, h2b;                       /* h1 = 1/(h1a + h1b*x1), h2 = 1/(h2a - h2b*x1) */
   int has_fc;
   double fc, inv_vc, fc_vc;                        /* Fc/(Sc3*A1), 1/v_c, Fc/(Sc3*A1*v_c) */

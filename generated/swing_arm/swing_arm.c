@@ -105,8 +105,11 @@ int swing_arm_step(swing_arm_state *s, const swing_arm_real ref[4], const swing_
         if (theta1 > 5.6924 || theta2 > 5.0 || theta3 > 1.2013 || theta4 > 1.0 || theta5 > 1.0 || theta6 > 1.0 || theta1 < 0.94873 || theta2 < -5.0 || theta3 < 0.24026 || theta4 < 0.0 || theta5 < 0.0 || theta6 < 0.0) {
             status |= SWING_ARM_THETA_CLAMPED;
         }
+        if (P1 > 10859242.736740172 || P2 > 10859242.736740172 || P1 < -517106.7969876273 || P2 < -517106.7969876273) {
+            status |= SWING_ARM_PRESSURE_RANGE;
+        }
 
-        /* Total ops: 115 (1306 before CSE) */
+        /* Total ops: 122 (1318 before CSE) */
         const swing_arm_real x1_c = swing_arm_clamp(x1, -0.2, 0.2);
         const swing_arm_real theta1_c = swing_arm_clamp(theta1, 0.94873, 5.6924);
         const swing_arm_real theta2_c = swing_arm_clamp(theta2, -5.0, 5.0);
@@ -149,8 +152,9 @@ int swing_arm_step(swing_arm_state *s, const swing_arm_real ref[4], const swing_
         const swing_arm_real xv_raw = 0.08588*u;
         const swing_arm_real tau_1 = phi3_1*z3 + q*z2;
         const swing_arm_real tau_2 = phi3_2*z3 + z2;
-        const swing_arm_real _tmp5 = 1e-05*tau_1 + theta1_c;
-        const swing_arm_real _tmp6 = 8e-05*tau_2 + theta2_c;
+        const _Bool _tmp5 = P1 > 10859242.736740172 || P2 > 10859242.736740172 || P1 < -517106.7969876273 || P2 < -517106.7969876273;
+        const swing_arm_real _tmp6 = 1e-05*tau_1 + theta1_c;
+        const swing_arm_real _tmp7 = 8e-05*tau_2 + theta2_c;
         const swing_arm_real out_xv = swing_arm_clamp(xv_raw, -10.0, 10.0);
         const swing_arm_real out_xv_raw = xv_raw;
         const swing_arm_real out_e1 = e1;
@@ -158,8 +162,8 @@ int swing_arm_step(swing_arm_state *s, const swing_arm_real ref[4], const swing_
         const swing_arm_real out_z3 = z3;
         const swing_arm_real out_alpha2 = alpha2;
         const swing_arm_real out_alpha3 = alpha3;
-        const swing_arm_real out_theta1_next = (fabs(_tmp5) <= 1.7976931348623157e+308 ? swing_arm_clamp(_tmp5, 0.94873, 5.6924) : _tmp5);
-        const swing_arm_real out_theta2_next = (fabs(_tmp6) <= 1.7976931348623157e+308 ? swing_arm_clamp(_tmp6, -5.0, 5.0) : _tmp6);
+        const swing_arm_real out_theta1_next = (fabs(_tmp6) <= 1.7976931348623157e+308 ? (_tmp5 ? theta1_c : swing_arm_clamp(_tmp6, 0.94873, 5.6924)) : _tmp6);
+        const swing_arm_real out_theta2_next = (fabs(_tmp7) <= 1.7976931348623157e+308 ? (_tmp5 ? theta2_c : swing_arm_clamp(_tmp7, -5.0, 5.0)) : _tmp7);
         const swing_arm_real out_theta3_next = theta3_c;
         const swing_arm_real out_theta4_next = theta4_c;
         const swing_arm_real out_theta5_next = theta5_c;
@@ -180,7 +184,7 @@ int swing_arm_step(swing_arm_state *s, const swing_arm_real ref[4], const swing_
         ) {
             swing_arm_keep_state(s->theta_hat);
             swing_arm_fault_outputs(xv, diag);
-            return SWING_ARM_NUMERIC_FAULT | (status & 10);
+            return SWING_ARM_NUMERIC_FAULT | (status & 42);
         }
         *xv = out_xv;
         s->theta_hat[0] = out_theta1_next;

@@ -28,6 +28,11 @@ Safety behaviour (ARC_SPEC section 3, as pinned by the project):
 * status bit 16 NUMERIC_FAULT: inputs finite but one of xv_raw, e1, z2, z3,
   alpha2, alpha3 or a theta_next entry is not finite; outputs are zero and
   theta_next is the clamped estimate.
+* status bit 32 PRESSURE_RANGE (beyond the paper and ARC_SPEC): P1 or P2
+  strictly outside [Pr - margin, Ps + margin], margin = controller
+  pressure_margin (default 5 % of Ps - Pr).  The command is computed as usual;
+  theta_next is the clamped estimate (adaptation held for this step), unless
+  the unheld update is not finite, which stays a NUMERIC_FAULT.
 
 Adaptation (8) is evaluated in IEEE arithmetic as
 ``clamp(theta_c + Ts*gamma*tau, theta_min, theta_max)`` with a clamp that lets
@@ -54,6 +59,7 @@ STATUS_STROKE_CLAMP = 2
 STATUS_XV_SATURATED = 4
 STATUS_THETA_CLAMPED = 8
 STATUS_NUMERIC_FAULT = 16
+STATUS_PRESSURE_RANGE = 32
 
 THETA_NAMES = ("theta1", "theta2", "theta3", "theta4", "theta5", "theta6")
 N_THETA = len(THETA_NAMES)
@@ -163,6 +169,8 @@ class _Law:
     v_c: float
     dp_min_bar: float  # dp_min/Sc3
     xv_max: float
+    p_low: float  # Pr - pressure_margin: a measured pressure below is implausible
+    p_high: float  # Ps + pressure_margin: a measured pressure above is implausible
     theta_min: tuple[float, ...]
     theta_max: tuple[float, ...]
     theta_init: tuple[float, ...]
@@ -232,6 +240,8 @@ def _law(model: dict) -> _Law:
         v_c=_opt(ctrl, "v_c", 0.01),
         dp_min_bar=_opt(ctrl, "dp_min", 0.01 * (ps - pr)) / sc3,
         xv_max=_opt(ctrl, "xv_max", 10.0),
+        p_low=pr - _opt(ctrl, "pressure_margin", 0.05 * (ps - pr)),
+        p_high=ps + _opt(ctrl, "pressure_margin", 0.05 * (ps - pr)),
         theta_min=tuple(tmin),
         theta_max=tuple(tmax),
         theta_init=tuple(tinit),
@@ -506,6 +516,8 @@ def reference_step(model: dict, ref: Sequence[float], y: Sequence[float], theta_
         status |= STATUS_THETA_CLAMPED
     if y[0] < law.stroke_min or y[0] > law.stroke_max:
         status |= STATUS_STROKE_CLAMP
+    if not all(law.p_low <= p <= law.p_high for p in (y[2], y[3])):
+        status |= STATUS_PRESSURE_RANGE
 
     result = _law_outputs(law, ref, y, theta_c)
     checked = (*(result[name] for name in _SCALAR_OUTPUTS[1:]), *result["theta_next"], *result["theta_update"])
@@ -515,6 +527,8 @@ def reference_step(model: dict, ref: Sequence[float], y: Sequence[float], theta_
         result["status"] = STATUS_NUMERIC_FAULT | status
         return result
 
+    if status & STATUS_PRESSURE_RANGE:  # the regressors come from an implausible reading: hold theta
+        result["theta_next"] = list(theta_c)
     if abs(result["xv_raw"]) > law.xv_max:
         status |= STATUS_XV_SATURATED
     result["xv"] = _clamp(result["xv_raw"], -law.xv_max, law.xv_max)

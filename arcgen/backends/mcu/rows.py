@@ -3,8 +3,8 @@
 The same rows drive the FMU tests and the Cortex-M run, with θ̂ carried from row to row (starting at
 θ0), so the adaptation (6) and its projection are exercised as well as the law (10)-(19). Fault rows
 cover every status bit the inputs can cause: NaN and ±Inf in each input (bit 1), x1 beyond either
-stroke end (bit 2), a large tracking error that saturates the valve command (bit 4) and pressures
-beyond [Pr, Ps].
+stroke end (bit 2), a large tracking error that saturates the valve command (bit 4), pressures
+beyond [Pr, Ps] by less than the margin (legal: the dp_min floor) and far beyond it (bit 32, θ̂ held).
 """
 
 from __future__ import annotations
@@ -47,6 +47,9 @@ def input_rows(spec: ModelSpec, n_regular: int = 48, seed: int = 20240607) -> np
         faults.append([mid + e1, 0.0, 0.0, 0.0, mid, 0.0, 0.5 * (ps + pr), 0.5 * (ps + pr)])
     faults.append([mid, 0.0, 0.0, 0.0, mid, 0.0, ps + 2.0e5, pr - 2.0e5])
     faults.append([mid, 0.0, 0.0, 0.0, mid, 0.0, pr - 1.0e5, ps + 1.0e5])
+    far = 0.25 * (ps - pr)  # beyond any margin: PRESSURE_RANGE
+    faults.append([mid, 0.0, 0.0, 0.0, mid, 0.0, ps + far, 0.5 * (ps + pr)])
+    faults.append([mid, 0.0, 0.0, 0.0, mid, 0.0, 0.5 * (ps + pr), pr - far])
     rows = []
     for k, row in enumerate(regular):
         rows.append(row)

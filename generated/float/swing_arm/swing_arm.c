@@ -105,8 +105,11 @@ int swing_arm_step(swing_arm_state *s, const swing_arm_real ref[4], const swing_
         if (theta1 > 5.6924f || theta2 > 5.0f || theta3 > 1.2012999f || theta4 > 1.0f || theta5 > 1.0f || theta6 > 1.0f || theta1 < 0.94873005f || theta2 < -5.0f || theta3 < 0.24026f || theta4 < 0.0f || theta5 < 0.0f || theta6 < 0.0f) {
             status |= SWING_ARM_THETA_CLAMPED;
         }
+        if (P1 > 10859242.0f || P2 > 10859242.0f || P1 < -517106.78f || P2 < -517106.78f) {
+            status |= SWING_ARM_PRESSURE_RANGE;
+        }
 
-        /* Total ops: 115 (1306 before CSE) */
+        /* Total ops: 122 (1318 before CSE) */
         const swing_arm_real x1_c = swing_arm_clamp(x1, -0.19999999f, 0.19999999f);
         const swing_arm_real theta1_c = swing_arm_clamp(theta1, 0.94873005f, 5.6924f);
         const swing_arm_real theta2_c = swing_arm_clamp(theta2, -5.0f, 5.0f);
@@ -149,8 +152,9 @@ int swing_arm_step(swing_arm_state *s, const swing_arm_real ref[4], const swing_
         const swing_arm_real xv_raw = 0.08588f*u;
         const swing_arm_real tau_1 = phi3_1*z3 + q*z2;
         const swing_arm_real tau_2 = phi3_2*z3 + z2;
-        const swing_arm_real _tmp5 = 0.00001f*tau_1 + theta1_c;
-        const swing_arm_real _tmp6 = 0.00008f*tau_2 + theta2_c;
+        const _Bool _tmp5 = P1 > 10859242.0f || P2 > 10859242.0f || P1 < -517106.78f || P2 < -517106.78f;
+        const swing_arm_real _tmp6 = 0.00001f*tau_1 + theta1_c;
+        const swing_arm_real _tmp7 = 0.00008f*tau_2 + theta2_c;
         const swing_arm_real out_xv = swing_arm_clamp(xv_raw, -10.0f, 10.0f);
         const swing_arm_real out_xv_raw = xv_raw;
         const swing_arm_real out_e1 = e1;
@@ -158,8 +162,8 @@ int swing_arm_step(swing_arm_state *s, const swing_arm_real ref[4], const swing_
         const swing_arm_real out_z3 = z3;
         const swing_arm_real out_alpha2 = alpha2;
         const swing_arm_real out_alpha3 = alpha3;
-        const swing_arm_real out_theta1_next = (fabsf(_tmp5) <= 3.4028235e+38f ? swing_arm_clamp(_tmp5, 0.94873005f, 5.6924f) : _tmp5);
-        const swing_arm_real out_theta2_next = (fabsf(_tmp6) <= 3.4028235e+38f ? swing_arm_clamp(_tmp6, -5.0f, 5.0f) : _tmp6);
+        const swing_arm_real out_theta1_next = (fabsf(_tmp6) <= 3.4028235e+38f ? (_tmp5 ? theta1_c : swing_arm_clamp(_tmp6, 0.94873005f, 5.6924f)) : _tmp6);
+        const swing_arm_real out_theta2_next = (fabsf(_tmp7) <= 3.4028235e+38f ? (_tmp5 ? theta2_c : swing_arm_clamp(_tmp7, -5.0f, 5.0f)) : _tmp7);
         const swing_arm_real out_theta3_next = theta3_c;
         const swing_arm_real out_theta4_next = theta4_c;
         const swing_arm_real out_theta5_next = theta5_c;
@@ -180,7 +184,7 @@ int swing_arm_step(swing_arm_state *s, const swing_arm_real ref[4], const swing_
         ) {
             swing_arm_keep_state(s->theta_hat);
             swing_arm_fault_outputs(xv, diag);
-            return SWING_ARM_NUMERIC_FAULT | (status & 10);
+            return SWING_ARM_NUMERIC_FAULT | (status & 42);
         }
         *xv = out_xv;
         s->theta_hat[0] = out_theta1_next;

@@ -36,6 +36,7 @@
  *   SWING_ARM_XV_SATURATED (4): |xv_raw| > xv_max; xv clamped
  *   SWING_ARM_THETA_CLAMPED (8): theta_hat outside its bounds; projected before use
  *   SWING_ARM_NUMERIC_FAULT (16): the law gave a non-finite value; xv = 0, state kept
+ *   SWING_ARM_PRESSURE_RANGE (32): P1 or P2 outside [Pr - margin, Ps + margin]; theta_hat held, xv computed
  *
  * Model the constants were folded from (swing_arm.yaml, SI):
  *   plant.A1 = 0.002026834656
@@ -71,6 +72,7 @@
  *   controller.v_c = 0.01
  *   controller.dp_min = 103421.35939752545
  *   controller.xv_max = 10.0
+ *   controller.pressure_margin = 517106.7969876273
  *   controller.theta1 = init 2.58743869608, min 0.94873, max 5.6924, gamma 0.01
  *   controller.theta2 = init 0.0, min -5.0, max 5.0, gamma 0.08
  *   controller.theta3 = init 0.6511088263939443, min 0.24026, max 1.2013, gamma 0.0
@@ -93,6 +95,7 @@ typedef float swing_arm_real;
 #define SWING_ARM_XV_SATURATED 4
 #define SWING_ARM_THETA_CLAMPED 8
 #define SWING_ARM_NUMERIC_FAULT 16
+#define SWING_ARM_PRESSURE_RANGE 32
 
 typedef struct {
     swing_arm_real theta_hat[SWING_ARM_N_THETA];

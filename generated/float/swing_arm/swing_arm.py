@@ -19,6 +19,8 @@ TS = 0.001
 XV_MAX = 10.0
 STROKE_MIN = -0.2
 STROKE_MAX = 0.2
+PRESSURE_MIN = -517106.7969876273
+PRESSURE_MAX = 10859242.736740172
 THETA0 = (2.58743869608, 0.0, 0.6511088263939443, 0.0, 0.0, 0.0)
 THETA_MIN = (0.94873, -5.0, 0.24026, 0.0, 0.0, 0.0)
 THETA_MAX = (5.6924, 5.0, 1.2013, 1.0, 1.0, 1.0)
@@ -30,7 +32,8 @@ STATUS_STROKE_CLAMP = 2  # x1 outside the stroke; h1, h2 taken at the stroke end
 STATUS_XV_SATURATED = 4  # |xv_raw| > xv_max; xv clamped
 STATUS_THETA_CLAMPED = 8  # theta_hat outside its bounds; projected before use
 STATUS_NUMERIC_FAULT = 16  # the law gave a non-finite value; xv = 0, state kept
-_INPUT_FLAGS = 10
+STATUS_PRESSURE_RANGE = 32  # P1 or P2 outside [Pr - margin, Ps + margin]; theta_hat held, xv computed
+_INPUT_FLAGS = 42
 
 
 def _min(a, b):
@@ -65,8 +68,10 @@ def step(ref, y, theta_hat):
         status |= STATUS_STROKE_CLAMP
     if (theta1 > 5.6924) or (theta2 > 5.0) or (theta3 > 1.2013) or (theta4 > 1.0) or (theta5 > 1.0) or (theta6 > 1.0) or (theta1 < 0.94873) or (theta2 < -5.0) or (theta3 < 0.24026) or (theta4 < 0.0) or (theta5 < 0.0) or (theta6 < 0.0):
         status |= STATUS_THETA_CLAMPED
+    if (P1 > 10859242.736740172) or (P2 > 10859242.736740172) or (P1 < -517106.7969876273) or (P2 < -517106.7969876273):
+        status |= STATUS_PRESSURE_RANGE
     try:
-        # Total ops: 115 (1306 before CSE)
+        # Total ops: 122 (1318 before CSE)
         x1_c = _clamp(x1, -0.2, 0.2)
         theta1_c = _clamp(theta1, 0.94873, 5.6924)
         theta2_c = _clamp(theta2, -5.0, 5.0)
@@ -109,8 +114,9 @@ def step(ref, y, theta_hat):
         xv_raw = 0.08588*u
         tau_1 = phi3_1*z3 + q*z2
         tau_2 = phi3_2*z3 + z2
-        _tmp5 = 1e-05*tau_1 + theta1_c
-        _tmp6 = 8e-05*tau_2 + theta2_c
+        _tmp5 = (P1 > 10859242.736740172) or (P2 > 10859242.736740172) or (P1 < -517106.7969876273) or (P2 < -517106.7969876273)
+        _tmp6 = 1e-05*tau_1 + theta1_c
+        _tmp7 = 8e-05*tau_2 + theta2_c
         out_xv = _clamp(xv_raw, -10.0, 10.0)
         out_xv_raw = xv_raw
         out_e1 = e1
@@ -118,8 +124,8 @@ def step(ref, y, theta_hat):
         out_z3 = z3
         out_alpha2 = alpha2
         out_alpha3 = alpha3
-        out_theta1_next = (_clamp(_tmp5, 0.94873, 5.6924) if (abs(_tmp5) <= 1.7976931348623157e+308) else _tmp5)
-        out_theta2_next = (_clamp(_tmp6, -5.0, 5.0) if (abs(_tmp6) <= 1.7976931348623157e+308) else _tmp6)
+        out_theta1_next = ((theta1_c if _tmp5 else _clamp(_tmp6, 0.94873, 5.6924)) if (abs(_tmp6) <= 1.7976931348623157e+308) else _tmp6)
+        out_theta2_next = ((theta2_c if _tmp5 else _clamp(_tmp7, -5.0, 5.0)) if (abs(_tmp7) <= 1.7976931348623157e+308) else _tmp7)
         out_theta3_next = theta3_c
         out_theta4_next = theta4_c
         out_theta5_next = theta5_c
@@ -193,8 +199,9 @@ def step_batch(ref, y, theta_hat):
         xv_raw = 0.08588*u
         tau_1 = phi3_1*z3 + q*z2
         tau_2 = phi3_2*z3 + z2
-        _tmp5 = 1e-05*tau_1 + theta1_c
-        _tmp6 = 8e-05*tau_2 + theta2_c
+        _tmp5 = ((P1 > 10859242.736740172) | (P2 > 10859242.736740172) | (P1 < -517106.7969876273) | (P2 < -517106.7969876273))
+        _tmp6 = 1e-05*tau_1 + theta1_c
+        _tmp7 = 8e-05*tau_2 + theta2_c
         out_xv = numpy.broadcast_to(numpy.clip(xv_raw, -10.0, 10.0), (n,))
         out_xv_raw = numpy.broadcast_to(xv_raw, (n,))
         out_e1 = numpy.broadcast_to(e1, (n,))
@@ -202,8 +209,8 @@ def step_batch(ref, y, theta_hat):
         out_z3 = numpy.broadcast_to(z3, (n,))
         out_alpha2 = numpy.broadcast_to(alpha2, (n,))
         out_alpha3 = numpy.broadcast_to(alpha3, (n,))
-        out_theta1_next = numpy.broadcast_to(numpy.where((abs(_tmp5) <= 1.7976931348623157e+308), numpy.clip(_tmp5, 0.94873, 5.6924), _tmp5), (n,))
-        out_theta2_next = numpy.broadcast_to(numpy.where((abs(_tmp6) <= 1.7976931348623157e+308), numpy.clip(_tmp6, -5.0, 5.0), _tmp6), (n,))
+        out_theta1_next = numpy.broadcast_to(numpy.where((abs(_tmp6) <= 1.7976931348623157e+308), numpy.where(_tmp5, theta1_c, numpy.clip(_tmp6, 0.94873, 5.6924)), _tmp6), (n,))
+        out_theta2_next = numpy.broadcast_to(numpy.where((abs(_tmp7) <= 1.7976931348623157e+308), numpy.where(_tmp5, theta2_c, numpy.clip(_tmp7, -5.0, 5.0)), _tmp7), (n,))
         out_theta3_next = numpy.broadcast_to(theta3_c, (n,))
         out_theta4_next = numpy.broadcast_to(theta4_c, (n,))
         out_theta5_next = numpy.broadcast_to(theta5_c, (n,))
@@ -211,6 +218,7 @@ def step_batch(ref, y, theta_hat):
     status = numpy.zeros(n, dtype=numpy.int64)
     status |= numpy.where(((x1 > 0.2) | (x1 < -0.2)), STATUS_STROKE_CLAMP, 0)
     status |= numpy.where(((theta1 > 5.6924) | (theta2 > 5.0) | (theta3 > 1.2013) | (theta1 < 0.94873) | (theta2 < -5.0) | (theta3 < 0.24026) | (theta4 > 1.0) | (theta5 > 1.0) | (theta6 > 1.0) | (theta4 < 0.0) | (theta5 < 0.0) | (theta6 < 0.0)), STATUS_THETA_CLAMPED, 0)
+    status |= numpy.where(((P1 > 10859242.736740172) | (P2 > 10859242.736740172) | (P1 < -517106.7969876273) | (P2 < -517106.7969876273)), STATUS_PRESSURE_RANGE, 0)
     status |= numpy.where((abs(xv_raw) > 10.0), STATUS_XV_SATURATED, 0)
     outputs = numpy.stack([out_xv, out_xv_raw, out_e1, out_z2, out_z3, out_alpha2, out_alpha3])
     theta_hat_next = numpy.stack([out_theta1_next, out_theta2_next, out_theta3_next, out_theta4_next, out_theta5_next, out_theta6_next], axis=1)
