@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import csv
 import dataclasses
+import json
 import math
 import os
 import re
@@ -102,12 +103,13 @@ def _parser() -> argparse.ArgumentParser:
     add_tune_parser(sub)
     plant = sub.add_parser(
         "plant", help="generate the C simulation plant (1)-(3) of a model file",
-        description="Generate <name>_plant.h/.c: the nonlinear cylinder (1)-(3) with a first-order "
-                    "servovalve, with true parameters that may differ from the model file's.")
+        description="Generate <name>_plant.h/.c: the nonlinear cylinder (1)-(3) with the friction and "
+                    "servovalve of the simulator's realistic rig (arcgen.sim.plant.PlantConfig), whose true "
+                    "parameters differ from the model file's.")
     plant.add_argument("model", type=Path, help="the model file (YAML)")
     plant.add_argument("--out", type=Path, default=Path("generated"), help="output folder (default: generated)")
     plant.add_argument("--nominal", action="store_true",
-                       help="true parameters = the model file's (default: the stated differences)")
+                       help="true parameters = the model file's, with a 10 Hz valve (default: the realistic rig)")
     plant.add_argument("--set", dest="settings", metavar="NAME=VALUE", action="append", default=[],
                        help="change one true parameter, SI units (the names are listed in the header of "
                             "the generated <name>_plant.h)")
@@ -181,11 +183,12 @@ def _eval(args: argparse.Namespace) -> int:
 def _plant(args: argparse.Namespace) -> int:
     """`arcgen plant`: the plant of the model file with its true parameters, into `args.out`."""
     from arcgen.plantgen import build_plant
-    from arcgen.symbolic.plant import STATE_NAMES, PlantTruth
+    from arcgen.symbolic.plant import default_config, nominal_config
 
     spec = load_model(args.model)
-    truth = PlantTruth.nominal(spec) if args.nominal else PlantTruth.default(spec)
-    known = sorted(f.name for f in dataclasses.fields(truth))
+    config = nominal_config(spec) if args.nominal else default_config(spec)
+    # the numeric parameters of the rig (arcgen.sim.plant.PlantConfig); the structure stays the default's
+    known = sorted(f.name for f in dataclasses.fields(config) if f.type in ("float", "float | None"))
     changes: dict[str, float] = {}
     for text in args.settings:
         name, sep, value = (part.strip() for part in text.partition("="))
@@ -195,12 +198,13 @@ def _plant(args: argparse.Namespace) -> int:
             raise UsageError(f"--set {name}: '{printable(value, 40)}' is not a finite number")
         changes[name] = float(value)
     try:
-        truth = truth.replace(**changes)
-        truth.check()
+        config = config.replace(**changes)
+        config.check()
     except ValueError as exc:
         raise UsageError(f"--set: {exc}") from None
-    path = build_plant(spec, args.out, truth, fmu=args.fmu)
-    print(f"{path}: plant of {spec.source}, RK4 over the {len(STATE_NAMES)} states")
+    path = build_plant(spec, args.out, config, fmu=args.fmu)
+    n_state = len(json.loads((path / "manifest.json").read_text())["state"])
+    print(f"{path}: plant of {spec.source}, RK4 over the {n_state} states")
     return 0
 
 

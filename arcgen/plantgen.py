@@ -13,6 +13,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -22,22 +23,10 @@ from arcgen.build import BUILD_FORMAT, BUILD_MARKER, write_folder
 from arcgen.ir import INITIAL_STATE, RATE, InputArray, LoweringError, OutputSpec, StepDescription, lower
 from arcgen.model import ModelError, ModelSpec
 from arcgen.render import render, template_path
-from arcgen.symbolic.plant import INPUT_NAME, STATE_NAMES, STATE_UNITS, PlantModel, PlantTruth, plant_model
+from arcgen.sim.plant import P_ATM, P_VAPOUR, STOP_DAMPING_RATIO, STOP_STIFFNESS, UNITS, PlantConfig
+from arcgen.symbolic.plant import INPUT_NAME, PlantModel, plant_model
 
 MANIFEST = "manifest.json"
-STATE_DOCS = (
-    "rod position (head-end chamber grows with x)",
-    "rod velocity",
-    "head-end chamber pressure",
-    "rod-end chamber pressure",
-    "valve spool position, in the volts of the command it follows",
-)
-
-TRUTH_UNITS = {
-    "mass": "kg", "b": "N*s/m", "Fc": "N", "v_friction": "m/s", "d": "N", "Ctm": "m^3/(s*Pa)",
-    "Cem1": "m^3/(s*Pa)", "Cem2": "m^3/(s*Pa)", "beta_e": "Pa", "kq1": "m^3/(s*V*Pa^0.5)",
-    "kq2": "m^3/(s*V*Pa^0.5)", "valve_hz": "Hz", "xv_max": "V",
-}
 
 
 @dataclass(frozen=True)
@@ -59,6 +48,7 @@ class LoweredPlant:
     assignments: tuple[Assignment, ...]
     derivatives: tuple[str, ...]  # code of ṡ[i]
     rest: tuple[str, ...]  # code of the rest state over x0
+    floor: tuple[tuple[int, str], ...]  # (index, C literal): s[index] kept at or above it after a step
     uses: dict[str, bool]  # static helpers the code calls
     ops: int
 
@@ -67,10 +57,10 @@ def plant_steps(spec: ModelSpec, model: PlantModel) -> tuple[StepDescription, St
     """The plant as two neutral descriptions for `lower()`: ṡ = f(s, xv_cmd), and the rest state over x0."""
     prefix = f"{spec.name}_plant"
     rates = tuple(OutputSpec(f"d{n}", e, f"({u})/s", f"time derivative of {n}", RATE)
-                  for n, u, e in zip(STATE_NAMES, STATE_UNITS, model.rhs))
+                  for n, u, e in zip(model.names, model.units, model.rhs))
     derivative = StepDescription(
         name=prefix, title="simulated single-rod cylinder", source=spec.source, description=(),
-        inputs=(InputArray("s", model.state, STATE_UNITS, "the plant's state"),
+        inputs=(InputArray("s", model.state, model.units, "the plant's state"),
                 InputArray(INPUT_NAME, (model.command,), ("V",), "the valve command")),
         state=None, definitions=(), finite_when_inputs_are=frozenset(), outputs=rates, status=(),
         fallback=None, constants=())
@@ -79,7 +69,7 @@ def plant_steps(spec: ModelSpec, model: PlantModel) -> tuple[StepDescription, St
         inputs=(InputArray("x0", (model.x0,), ("m",), "position at rest"),),
         state=None, definitions=(), finite_when_inputs_are=frozenset(),
         outputs=tuple(OutputSpec(n, e, u, f"{n} at rest", INITIAL_STATE)
-                      for n, u, e in zip(STATE_NAMES, STATE_UNITS, model.rest)),
+                      for n, u, e in zip(model.names, model.units, model.rest)),
         status=(), fallback=None, constants=())
     return derivative, rest
 
@@ -103,6 +93,8 @@ def lower_plant(model: PlantModel, spec: ModelSpec) -> LoweredPlant:
         raise ValueError("the rest state must be a list of closed-form values")
     rest_code = tuple(printer.doprint(o.expr) for o in rest.outputs)
     code = " ".join([a.code for a in assignments] + list(derivatives) + list(rest_code))
+    floor = () if model.pressure_floor is None else tuple(
+        (model.names.index(p), c_literal(model.pressure_floor, "double")) for p in ("P1", "P2"))
     return LoweredPlant(
         name=prefix,
         state_loads=tuple((n, i) for i, n in enumerate(derivative.input("s").entries) if n in used_names),
@@ -110,28 +102,37 @@ def lower_plant(model: PlantModel, spec: ModelSpec) -> LoweredPlant:
         assignments=tuple(assignments),
         derivatives=derivatives,
         rest=rest_code,
+        floor=floor,
         uses=helpers_used(prefix, code),
         ops=derivative.ops_after_cse,
     )
 
 
-def generate_plant(spec: ModelSpec, truth: PlantTruth | None = None) -> dict[str, str]:
-    """All files of a plant build, in memory: {file name: text}."""
-    model = plant_model(spec, truth)
+def generate_plant(spec: ModelSpec, config: PlantConfig | None = None) -> dict[str, str]:
+    """All files of a plant build, in memory: {file name: text}. `config`: the rig's true parameters
+    (default: `arcgen.symbolic.plant.default_config`, the simulator's realistic rig)."""
+    try:
+        model = plant_model(spec, config)
+    except ValueError as exc:
+        raise ModelError(str(exc)) from None
     prefix = f"{spec.name}_plant"
     lowered = lower_plant(model, spec)
     context = {
         "spec": spec,
         "plant": lowered,
         "NAME": prefix.upper(),
-        "states": list(zip(STATE_NAMES, STATE_UNITS, STATE_DOCS)),
+        "states": list(zip(model.names, model.units, model.docs)),
         "command": INPUT_NAME,
-        "truth": [(k, repr(v), TRUTH_UNITS[k]) for k, v in dataclasses.asdict(model.truth).items()],
+        "config": model.config,
+        "truth": [(k, repr(v), UNITS[k]) for k, v in dataclasses.asdict(model.config).items()],
+        "supply": (repr(model.Ps), repr(model.Pr)),
+        "stops": (repr(STOP_STIFFNESS), repr(2.0 * STOP_DAMPING_RATIO * math.sqrt(STOP_STIFFNESS * model.config.mass))),
+        "air": (repr(P_ATM), repr(P_VAPOUR - P_ATM)),
         "constants": {
             "TS": c_literal(spec.controller.Ts, "double"),
             "STROKE_MIN": c_literal(spec.plant.stroke[0], "double"),
             "STROKE_MAX": c_literal(spec.plant.stroke[1], "double"),
-            "XV_MAX": c_literal(model.truth.xv_max, "double"),
+            "XV_MAX": c_literal(model.config.xv_limit, "double"),
         },
     }
     files = {
@@ -144,10 +145,10 @@ def generate_plant(spec: ModelSpec, truth: PlantTruth | None = None) -> dict[str
         "name": prefix,
         "model": spec.name,
         "source": spec.source,
-        "state": list(STATE_NAMES),
-        "state_units": list(STATE_UNITS),
+        "state": list(model.names),
+        "state_units": list(model.units),
         "input": INPUT_NAME,
-        "truth": dataclasses.asdict(model.truth),
+        "truth": dataclasses.asdict(model.config),
         "Ts": spec.controller.Ts,
         "ops": lowered.ops,
         "files": {n: hashlib.sha256(t.encode()).hexdigest() for n, t in sorted(files.items())},
@@ -155,11 +156,11 @@ def generate_plant(spec: ModelSpec, truth: PlantTruth | None = None) -> dict[str
     return files
 
 
-def build_plant(spec: ModelSpec, out_dir: str | Path, truth: PlantTruth | None = None,
+def build_plant(spec: ModelSpec, out_dir: str | Path, config: PlantConfig | None = None,
                 fmu: int | None = None) -> Path:
     """Write `out_dir/<name>_plant/` (with `<name>_plant.fmu` of FMI `fmu` if given): all files
     appear at once or not at all."""
-    files: dict[str, str | bytes] = dict(generate_plant(spec, truth))
+    files: dict[str, str | bytes] = dict(generate_plant(spec, config))
     if fmu is not None:
         from arcgen.backends.fmu.backend import plant_fmu
 

@@ -1,18 +1,17 @@
-"""The DAQ example (examples/daq) builds and runs, and its generated plant is equations (1)-(3).
+"""The DAQ example (examples/daq) builds and runs, and its generated plant is the simulator's plant.
 
 The example is built with its own Makefile into a temporary copy and run for a short time; the
 checks are on the JSON summary it prints last (timing is not asserted: test machines are noisy).
-The generated plant C is loaded with ctypes and compared with an independent numpy evaluation of
-(1)-(3) at random states: |c - r| <= RTOL * scale, where `scale` is the sum of the magnitudes of the
-terms each derivative is summed from (so a derivative whose terms cancel is still checked to a few
-ulp of its terms).
+The generated plant C is loaded with ctypes and compared with the numpy plant of the simulator
+(arcgen.sim.plant.Plant) at the same PlantConfig: the derivatives at random states (RTOL_PLANT, see
+there), for the realistic rig of the example and two other structures, and a short RK4 trajectory.
 """
 
 from __future__ import annotations
 
 import ctypes
+import dataclasses
 import json
-import math
 import shutil
 import subprocess
 import sys
@@ -23,14 +22,14 @@ import pytest
 
 from arcgen.model import load_model
 from arcgen.cli import main
-from arcgen.plantgen import generate_plant
-from arcgen.symbolic.plant import PlantTruth
+from arcgen.plantgen import build_plant, generate_plant
+from arcgen.sim.plant import P_ATM, P_VAPOUR, STATE_SIZE, Plant, PlantConfig
+from arcgen.symbolic.plant import STATE_ROWS, default_config, nominal_config
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLE = ROOT / "examples" / "daq"
 MODEL = ROOT / "examples" / "swing_arm.yaml"
 SECONDS = 1.5
-RTOL = 1e-12
 CFLAGS = ["-std=c99", "-pedantic", "-Wall", "-Wextra", "-Wshadow", "-Wdouble-promotion", "-Wfloat-conversion",
           "-Wmissing-prototypes", "-Wstrict-prototypes", "-Werror", "-O2"]
 JSON_KEYS = {"steps", "step_ns_mean", "step_ns_p99", "step_ns_max", "overruns", "max_abs_error_m"}
@@ -100,102 +99,147 @@ def test_trajectory_matches_the_python_profile(example: Path) -> None:
     assert np.allclose(out[:], python.evaluate(np.array([3.7]))[0], atol=1e-12)
 
 
-# -- the generated plant against (1)-(3) -------------------------------------------------------
+# -- the generated plant against the numpy plant ------------------------------------------------
+
+# |C - numpy| <= RTOL_PLANT * (|numpy| + typical), per state: `typical` is the mean magnitude of that
+# derivative over the sampled states (a derivative whose terms cancel is checked against the size
+# of its terms, not against its own near-zero value). Both evaluate the same expressions in double
+# in a different order; what is left is rounding.
+RTOL_PLANT = 1e-13  # measured: 5.2e-16 at worst (P1 of the realistic rig); 1 ppm of beta_e shows as 9e-7
+N_POINTS = 2000
 
 
-def plant_rhs(s: np.ndarray, u: float, g, t: dict) -> tuple[np.ndarray, np.ndarray]:
-    """ds/dt of (1)-(3) with the first-order valve, and the scale of each entry's terms."""
-    x, v, p1, p2, xv = s
-    if xv >= 0:
-        dp1, dp2 = g.Ps - p1, p2 - g.Pr
-    else:
-        dp1, dp2 = p1 - g.Pr, g.Ps - p2
-    q1 = t["kq1"] * xv * math.sqrt(max(dp1, 0.0))
-    q2 = t["kq2"] * xv * math.sqrt(max(dp2, 0.0))
-    forces = (g.A1 * p1, -g.A2 * p2, -t["b"] * v, -t["Fc"] * math.tanh(v / t["v_friction"]), t["d"])
-    v1, v2 = g.Vh1 + g.A1 * x, g.Vh2 - g.A2 * x
-    cross = t["Ctm"] * (p1 - p2)
-    flows1 = (q1, -g.A1 * v, -cross, -t["Cem1"] * (p1 - g.Pr))
-    flows2 = (-q2, g.A2 * v, cross, -t["Cem2"] * (p2 - g.Pr))
-    rate = 2.0 * math.pi * t["valve_hz"]
-    command = min(max(u, -t["xv_max"]), t["xv_max"])
-    rhs = np.array((v, sum(forces) / t["mass"], t["beta_e"] / v1 * sum(flows1), t["beta_e"] / v2 * sum(flows2),
-                    rate * (command - xv)))
-    scale = np.array((abs(v), sum(map(abs, forces)) / t["mass"], t["beta_e"] / v1 * sum(map(abs, flows1)),
-                      t["beta_e"] / v2 * sum(map(abs, flows2)), rate * (abs(command) + abs(xv))))
-    return rhs, scale
+def _compile_plant(folder: Path) -> tuple[ctypes.CDLL, dict]:
+    """A plant build compiled as a shared library, with its manifest."""
+    name = folder.name
+    lib_path = folder / f"lib{name}.so"
+    subprocess.run(["cc", *CFLAGS, "-fPIC", "-shared", "-o", str(lib_path), str(folder / f"{name}.c"), "-lm"],
+                   check=True, capture_output=True, text=True, timeout=60)
+    lib = ctypes.CDLL(str(lib_path))
+    manifest = json.loads((folder / "manifest.json").read_text())
+    n = len(manifest["state"])
+    vector = ctypes.c_double * n
+    getattr(lib, f"{name}_derivative").argtypes = [vector, ctypes.c_double, vector]
+    getattr(lib, f"{name}_step").argtypes = [vector, ctypes.c_double, ctypes.c_double]
+    getattr(lib, f"{name}_rest").argtypes = [vector, ctypes.c_double]
+    return lib, manifest
 
 
 @pytest.fixture(scope="module")
 def plant_lib(example: Path) -> tuple[ctypes.CDLL, dict]:
-    """The example's generated plant compiled as a shared library, with its manifest."""
-    folder = example / "build" / "swing_arm_plant"
-    lib_path = folder / "libplant.so"
-    subprocess.run(["cc", *CFLAGS, "-fPIC", "-shared", "-o", str(lib_path), str(folder / "swing_arm_plant.c"),
-                    "-lm"], check=True, capture_output=True, text=True, timeout=60)
-    lib = ctypes.CDLL(str(lib_path))
-    d5 = ctypes.c_double * 5
-    lib.swing_arm_plant_derivative.argtypes = [d5, ctypes.c_double, d5]
-    lib.swing_arm_plant_step.argtypes = [d5, ctypes.c_double, ctypes.c_double]
-    lib.swing_arm_plant_rest.argtypes = [d5, ctypes.c_double]
-    return lib, json.loads((folder / "manifest.json").read_text())
+    """The example's generated plant (the default, realistic rig) compiled as a shared library."""
+    return _compile_plant(example / "build" / "swing_arm_plant")
 
 
-def test_plant_truth_is_the_stated_default(plant_lib: tuple[ctypes.CDLL, dict]) -> None:
+def test_plant_truth_is_the_realistic_rig_of_the_simulator(plant_lib: tuple[ctypes.CDLL, dict]) -> None:
     _, manifest = plant_lib
     spec = load_model(MODEL)
-    assert manifest["truth"] == vars(PlantTruth.default(spec))
-    assert manifest["state"] == ["x", "v", "P1", "P2", "xv_valve"]
+    assert spec.plant.valve_bandwidth is None and default_config(spec) == PlantConfig.realistic(spec, spec.plant.m)
+    assert manifest["truth"] == dataclasses.asdict(default_config(spec))
+    assert manifest["state"] == ["x", "v", "P1", "P2", "xv_valve", "zf"]
 
 
-def test_plant_derivative_matches_equations(plant_lib: tuple[ctypes.CDLL, dict]) -> None:
-    lib, manifest = plant_lib
-    g, t = load_model(MODEL).plant, manifest["truth"]
+def _configs() -> dict[str, PlantConfig]:
+    """Structures beside the realistic rig: smooth Stribeck friction with a second-order valve, load and
+    supply of its own; the controller's structure with an ideal valve."""
+    spec = load_model(MODEL)
+    realistic = PlantConfig.realistic(spec, spec.plant.m)
+    smooth = realistic.replace(friction="smooth", v_smooth=2.0e-3, air_fraction=0.0, p_laminar=0.0, valve_order=2,
+                               valve_damping=0.8, valve_hz=25.0, end_stops=False, load_force=-800.0, dn=0.3,
+                               Ps=0.9 * spec.plant.Ps, Pr=2.0e5)
+    ideal = PlantConfig.ideal(spec, mass=1.3 * spec.plant.m, dn=-0.2).replace(b=500.0, Fc=150.0, Fs=150.0)
+    return {"smooth_second_order": smooth, "ideal_valve": ideal}
+
+
+def _states(names: list[str], config: PlantConfig, n: int, rng: np.random.Generator) -> np.ndarray:
+    """n random states (n, len(names)) over the stroke (and 1 mm beyond), both flow directions, both
+    signs of velocity, with closed-valve and standstill points."""
+    g = load_model(MODEL).plant
+    ps = g.Ps if config.Ps is None else config.Ps
+    low = max(-0.05 * ps, P_VAPOUR - P_ATM) if config.air_fraction > 0 else -0.05 * ps
+    ranges = {"x": (g.stroke[0] - 1e-3, g.stroke[1] + 1e-3), "v": (-0.5, 0.5), "P1": (low, 1.05 * ps),
+              "P2": (low, 1.05 * ps), "xv_valve": (-1.2 * config.xv_limit, 1.2 * config.xv_limit),
+              "dxv_valve": (-500.0, 500.0), "zf": (-3e-4, 3e-4)}
+    s = np.column_stack([rng.uniform(*ranges[name], n) for name in names])
+    s[::10, names.index("v")] = 0.0
+    if "xv_valve" in names:
+        s[1::10, names.index("xv_valve")] = 0.0
+    return s
+
+
+def _numpy_derivatives(config: PlantConfig, names: list[str], s: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """ds/dt of arcgen.sim.plant.Plant at the same states: (n, len(names))."""
+    rows = [STATE_ROWS[name] for name in names]
+    full = np.zeros((STATE_SIZE, len(s)))
+    full[rows] = s.T
+    plant = Plant(load_model(MODEL).plant, [config] * len(s))
+    return plant.derivative(0.0, full, u)[rows].T
+
+
+def _c_derivatives(lib: ctypes.CDLL, manifest: dict, s: np.ndarray, u: np.ndarray) -> np.ndarray:
+    vector = ctypes.c_double * s.shape[1]
+    derivative = getattr(lib, f"{manifest['name']}_derivative")
+    out = np.empty_like(s)
+    ds = vector()
+    for i in range(len(s)):
+        derivative(vector(*s[i]), float(u[i]), ds)
+        out[i] = ds[:]
+    return out
+
+
+def _agree(lib: ctypes.CDLL, manifest: dict, config: PlantConfig) -> None:
     rng = np.random.default_rng(20240611)
-    d5 = ctypes.c_double * 5
-    worst = 0.0
-    for i in range(3000):
-        s = np.array((rng.uniform(*g.stroke), rng.uniform(-0.5, 0.5), rng.uniform(-0.05, 1.05) * g.Ps,
-                      rng.uniform(-0.05, 1.05) * g.Ps, rng.uniform(-1.2, 1.2) * t["xv_max"]))
-        if i % 10 == 0:
-            s[4] = 0.0  # closed valve: the branch of (5) at xv = 0
-        if i % 10 == 1:
-            s[1] = 0.0
-        u = float(rng.uniform(-1.5, 1.5) * t["xv_max"])
-        out = d5()
-        lib.swing_arm_plant_derivative(d5(*s), u, out)
-        ref, scale = plant_rhs(s, u, g, t)
-        err = np.abs(np.array(out[:]) - ref)
-        assert np.all(err <= RTOL * scale), (s, u, list(out), ref)
-        worst = max(worst, float(np.max(err / np.maximum(scale, 1e-300))))
-    assert worst < RTOL
+    names = manifest["state"]
+    s = _states(names, config, N_POINTS, rng)
+    u = rng.uniform(-config.xv_limit, config.xv_limit, N_POINTS)  # the numpy plant is driven within range
+    expected = _numpy_derivatives(config, names, s, u)
+    got = _c_derivatives(lib, manifest, s, u)
+    assert np.all(np.isfinite(expected)) and np.all(np.isfinite(got))
+    typical = np.mean(np.abs(expected), axis=0)
+    bad = np.abs(got - expected) > RTOL_PLANT * (np.abs(expected) + typical)
+    assert not bad.any(), [(names[j], s[i], u[i], got[i, j], expected[i, j]) for i, j in zip(*np.nonzero(bad))][:3]
 
 
-def test_plant_step_is_rk4(plant_lib: tuple[ctypes.CDLL, dict]) -> None:
+def test_generated_plant_of_the_realistic_rig_has_the_numpy_plants_derivatives(
+        plant_lib: tuple[ctypes.CDLL, dict]) -> None:
+    spec = load_model(MODEL)
+    _agree(*plant_lib, PlantConfig.realistic(spec, spec.plant.m))
+
+
+@pytest.mark.parametrize("structure", sorted(_configs()))
+def test_generated_plant_of_other_structures_has_the_numpy_plants_derivatives(structure: str,
+                                                                              tmp_path: Path) -> None:
+    config = _configs()[structure]
+    folder = build_plant(load_model(MODEL), tmp_path, config)
+    lib, manifest = _compile_plant(folder)
+    assert manifest["truth"] == dataclasses.asdict(config)
+    _agree(lib, manifest, config)
+
+
+def test_generated_plant_step_follows_the_numpy_plants_trajectory(plant_lib: tuple[ctypes.CDLL, dict]) -> None:
+    """From rest, 40 RK4 steps of 0.25 ms with the valve opening: the C step and `Plant.advance`
+    (one substep each) stay within 1e-9 relative (+ 1e-9 of the state's scale) of each other."""
     lib, manifest = plant_lib
-    g, t = load_model(MODEL).plant, manifest["truth"]
-    d5 = ctypes.c_double * 5
-    state = d5()
+    spec = load_model(MODEL)
+    config = PlantConfig.realistic(spec, spec.plant.m).replace(substeps=1)
+    names = manifest["state"]
+    rows = [STATE_ROWS[name] for name in names]
+    vector = ctypes.c_double * len(names)
+    state = vector()
     lib.swing_arm_plant_rest(state, -0.1)
-    s = np.array(state[:])
-    assert s[0] == -0.1 and s[1] == 0.0 and s[4] == 0.0
-    assert abs(g.A1 * s[2] - g.A2 * s[3] + t["d"]) < 1e-9 * g.A1 * g.Ps  # force balance at rest
-    assert s[2] + s[3] == pytest.approx(g.Ps + g.Pr, rel=1e-14)
+    plant = Plant(spec.plant, [config])
+    s = plant.initial_state(np.array([-0.1]))
+    assert np.array_equal(np.array(state[:]), s[rows, 0])
     h, u = 2.5e-4, 3.0
-
-    def f(z: np.ndarray) -> np.ndarray:
-        return plant_rhs(z, u, g, t)[0]
-
-    for _ in range(40):
-        k1 = f(s)
-        k2 = f(s + 0.5 * h * k1)
-        k3 = f(s + 0.5 * h * k2)
-        k4 = f(s + h * k3)
-        expected = s + h / 6.0 * (k1 + 2.0 * (k2 + k3) + k4)
+    typical = {"x": 0.1, "v": 0.1, "P1": spec.plant.Ps, "P2": spec.plant.Ps, "xv_valve": config.xv_limit,
+               "dxv_valve": 100.0, "zf": 1e-4}
+    scale = np.array([typical[name] for name in names])
+    for k in range(40):
         lib.swing_arm_plant_step(state, u, h)
-        s = np.array(state[:])
-        assert np.allclose(s, expected, rtol=1e-11, atol=1e-12)
-    assert s[4] > 0 and s[1] > 0  # the valve opened and the rod moves out
+        s = plant.advance(k * h, s, np.array([u]), h)
+        got, expected = np.array(state[:]), s[rows, 0]
+        assert np.all(np.abs(got - expected) <= 1e-9 * (np.abs(expected) + scale)), (k, got, expected)
+    assert state[names.index("xv_valve")] > 0 and state[names.index("v")] > 0  # the valve opened, the rod moves
 
 
 def test_plant_command_line_builds_with_a_changed_parameter_and_refuses_bad_ones_in_one_line(
@@ -210,10 +254,14 @@ def test_plant_command_line_builds_with_a_changed_parameter_and_refuses_bad_ones
         assert main(["plant", str(MODEL), "--out", str(tmp_path / "bad"), "--set", setting]) == 2
         err = capsys.readouterr().err
         assert err.startswith("arcgen: --set") and problem in err and err.count("\n") == 1, err
+    # a time-varying disturbance is the one PlantConfig field the generated plant cannot have (no time input)
+    assert main(["plant", str(MODEL), "--out", str(tmp_path / "bad"), "--set", "disturbance=0.5"]) == 2
+    err = capsys.readouterr().err
+    assert "disturbance must be 0" in err and err.count("\n") == 1, err
     assert not (tmp_path / "bad").exists()
 
 
 def test_plant_nominal_has_the_model_values() -> None:
     spec = load_model(MODEL)
-    text = generate_plant(spec, PlantTruth.nominal(spec))["swing_arm_plant.c"]
+    text = generate_plant(spec, nominal_config(spec))["swing_arm_plant.c"]
     assert "tanh" not in text  # no Coulomb friction in the swing arm's model

@@ -12,6 +12,7 @@ ctypes (SUBSTEPS RK4 steps of Ts/SUBSTEPS each, as the plant FMU's default). Eve
 from __future__ import annotations
 
 import ctypes
+import json
 import shutil
 import subprocess
 from pathlib import Path
@@ -38,10 +39,14 @@ SUBSTEPS = 4
 X0 = 0.0
 REF = ("x1d", "dx1d", "ddx1d", "dddx1d")
 Y = ("x1", "x2", "P1", "P2")
-PLANT_OUT = ("x", "v", "P1", "P2", "xv_valve")
 THETA = tuple(f"theta{i}" for i in range(1, 7))
 
 pytestmark = pytest.mark.skipif(shutil.which("cc") is None, reason="needs a C compiler (cc)")
+
+
+def plant_states(folder: Path) -> list[str]:
+    """The states of a plant build (x, v, P1, P2 first), from its manifest."""
+    return json.loads((folder / "manifest.json").read_text())["state"]
 
 
 def reference(t: float) -> tuple[float, float, float, float]:
@@ -77,7 +82,7 @@ class Plant:
         flags = [f for f in C_FLAGS if f != "-fvisibility=hidden"]
         subprocess.run(["cc", *flags, "-o", str(library), str(folder / f"{name}.c"), "-lm"], check=True)
         self.lib = ctypes.CDLL(str(library))
-        self.state = (ctypes.c_double * 5)()
+        self.state = (ctypes.c_double * len(plant_states(folder)))()
         getattr(self.lib, f"{name}_rest")(self.state, ctypes.c_double(X0))
         self._step = getattr(self.lib, f"{name}_step")
         self._step.argtypes = [ctypes.POINTER(ctypes.c_double), ctypes.c_double, ctypes.c_double]
@@ -127,8 +132,8 @@ def cosimulation(controller: Path, plant_folder: Path, version: int) -> list[tup
     set_real = (lambda f, v, x: f.setReal(v, x)) if version == 2 else (lambda f, v, x: f.setFloat64(v, x))
     get_int = (lambda f, v: f.getInteger(v)) if version == 2 else (lambda f, v: f.getInt32(v))
     ctl_in = [cv[n] for n in REF + Y]
-    plant_y = [pv[n] for n in PLANT_OUT[:4]]
-    plant_all = [pv[n] for n in PLANT_OUT]
+    plant_y = [pv[n] for n in plant_states(plant_folder)[:4]]
+    plant_all = [pv[n] for n in plant_states(plant_folder)]
     ctl_out = [cv["xv"], *(cv[n] for n in THETA)]
     log = []
     for k in range(STEPS):

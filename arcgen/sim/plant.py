@@ -25,6 +25,7 @@ parameter values and a disturbance of one's choosing (Theorem 1).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, fields
@@ -44,7 +45,9 @@ STATE_SIZE = 7
 
 @dataclass(frozen=True)
 class PlantConfig:
-    """True parameters of one run; SI units (N·s/m, N, N/m, m³/(s·Pa), Pa, m³/(s·V·√Pa), Hz, V).
+    """True parameters of one run, SI units (each field's in `UNITS` and beside it). The one
+    parameter class of the simulated plant: the numpy `Plant` here and the sympy plant of
+    `arcgen plant` (arcgen.symbolic.plant, whose C runs the DAQ example) both take it.
 
     Numerical fields may differ between the runs of one batch; the structural choices
     (`friction`, `valve_order`, `substeps`, and whether `valve_hz`, `air_fraction`,
@@ -54,35 +57,35 @@ class PlantConfig:
     acceleration-level ones.
     """
 
-    mass: float
-    friction: str = "smooth"
-    b: float = 0.0
-    Fc: float = 0.0
-    Fs: float = 0.0
-    v_stribeck: float = 0.01
-    v_smooth: float = 1.0e-3
-    sigma0: float = 0.0
-    sigma1: float = 0.0
-    Ctm: float = 0.0
-    Cem1: float = 0.0
-    Cem2: float = 0.0
-    beta_e: float = 2.71e8
-    air_fraction: float = 0.0
-    kq1: float = 0.0
-    kq2: float = 0.0
-    p_laminar: float = 0.0
-    valve_hz: float | None = None
-    valve_damping: float = 0.7
-    valve_order: int = 1
-    xv_limit: float = 10.0
-    end_stops: bool = False
-    dn: float = 0.0
-    load_force: float = 0.0
-    disturbance: float = 0.0
-    disturbance_hz: float = 0.0
-    substeps: int = 4
-    Ps: float | None = None
-    Pr: float | None = None
+    mass: float  # kg: the moving mass
+    friction: str = "smooth"  # FRICTION_MODELS
+    b: float = 0.0  # N·s/m: viscous friction
+    Fc: float = 0.0  # N: Coulomb friction
+    Fs: float = 0.0  # N: static (breakaway) friction of the Stribeck curve g(v)
+    v_stribeck: float = 0.01  # m/s: Stribeck velocity vs
+    v_smooth: float = 1.0e-3  # m/s: velocity scale of tanh in the "smooth" friction
+    sigma0: float = 0.0  # N/m: LuGre bristle stiffness
+    sigma1: float = 0.0  # N·s/m: LuGre bristle damping
+    Ctm: float = 0.0  # m³/(s·Pa): internal leakage
+    Cem1: float = 0.0  # m³/(s·Pa): external leakage of the head-end chamber
+    Cem2: float = 0.0  # m³/(s·Pa): external leakage of the rod-end chamber
+    beta_e: float = 2.71e8  # Pa: bulk modulus of oil and hoses
+    air_fraction: float = 0.0  # 1: entrained air at atmospheric pressure, by volume
+    kq1: float = 0.0  # m³/(s·V·√Pa): flow gain into the head end
+    kq2: float = 0.0  # m³/(s·V·√Pa): flow gain out of the rod end
+    p_laminar: float = 0.0  # Pa: pressure drop below which the orifice flow is laminar (0: never)
+    valve_hz: float | None = None  # Hz: servovalve bandwidth (None: ideal valve, xv = u)
+    valve_damping: float = 0.7  # 1: damping ratio of the second-order valve
+    valve_order: int = 1  # 1 or 2
+    xv_limit: float = 10.0  # V: spool travel, in the volts of the command
+    end_stops: bool = False  # stiff end stops at the ends of the stroke
+    dn: float = 0.0  # m/s²: constant acceleration-level disturbance (θ2 of (6))
+    load_force: float = 0.0  # N: constant external force on the rod, + towards +x1
+    disturbance: float = 0.0  # m/s²: amplitude of d̃(t) = disturbance·sin(2π·disturbance_hz·t)
+    disturbance_hz: float = 0.0  # Hz
+    substeps: int = 4  # RK4 steps per sample (integration, not physics)
+    Ps: float | None = None  # Pa: true supply pressure (None: the model file's)
+    Pr: float | None = None  # Pa: true return pressure (None: the model file's)
 
     def __post_init__(self) -> None:
         if self.friction not in FRICTION_MODELS:
@@ -144,6 +147,31 @@ class PlantConfig:
             disturbance_hz=disturbance_hz, substeps=substeps,
         )
 
+    def replace(self, **changes: object) -> PlantConfig:
+        """A copy with some fields changed; unknown names raise ValueError."""
+        known = {f.name for f in fields(self)}
+        unknown = sorted(set(changes) - known)
+        if unknown:
+            raise ValueError(f"unknown plant parameter(s) {', '.join(unknown)}; known: {', '.join(sorted(known))}")
+        return dataclasses.replace(self, **changes)
+
+    def check(self) -> None:
+        """Raise ValueError (one line, naming the field) unless the values describe a physical rig."""
+        for name in ("mass", "beta_e", "kq1", "kq2", "xv_limit", "v_stribeck"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"plant parameter {name} must be positive, got {getattr(self, name):g}")
+        if self.valve_hz is not None and not self.valve_hz > 0:
+            raise ValueError(f"plant parameter valve_hz must be positive, got {self.valve_hz:g}")
+        for name in ("b", "Fc", "Fs", "v_smooth", "sigma0", "sigma1", "Ctm", "Cem1", "Cem2", "air_fraction",
+                     "p_laminar", "valve_damping"):
+            if not getattr(self, name) >= 0:
+                raise ValueError(f"plant parameter {name} must not be negative, got {getattr(self, name):g}")
+        for name in ("dn", "load_force", "disturbance", "disturbance_hz"):
+            if not math.isfinite(getattr(self, name)):
+                raise ValueError(f"plant parameter {name} must be finite")
+        if self.Ps is not None and self.Pr is not None and not self.Ps > self.Pr:
+            raise ValueError("plant parameter Ps must be above Pr")
+
     def describe(self) -> dict[str, object]:
         """All fields, for reports and cache keys; `Ps`, `Pr` and `load_force` only when set, so
         that the keys of results computed before they existed stay valid."""
@@ -154,6 +182,14 @@ class PlantConfig:
         return out
 
 
+# The unit of each field of PlantConfig ("" for a choice or a count).
+UNITS: dict[str, str] = {
+    "mass": "kg", "friction": "", "b": "N*s/m", "Fc": "N", "Fs": "N", "v_stribeck": "m/s", "v_smooth": "m/s",
+    "sigma0": "N/m", "sigma1": "N*s/m", "Ctm": "m^3/(s*Pa)", "Cem1": "m^3/(s*Pa)", "Cem2": "m^3/(s*Pa)",
+    "beta_e": "Pa", "air_fraction": "1", "kq1": "m^3/(s*V*Pa^0.5)", "kq2": "m^3/(s*V*Pa^0.5)", "p_laminar": "Pa",
+    "valve_hz": "Hz", "valve_damping": "1", "valve_order": "", "xv_limit": "V", "end_stops": "", "dn": "m/s^2",
+    "load_force": "N", "disturbance": "m/s^2", "disturbance_hz": "Hz", "substeps": "", "Ps": "Pa", "Pr": "Pa",
+}
 OPTIONAL_FIELDS = ("Ps", "Pr", "load_force")
 STRUCTURAL = ("friction", "valve_order", "substeps")
 SWITCHES = ("valve_hz", "air_fraction", "p_laminar", "end_stops")

@@ -1,170 +1,203 @@
-"""The physical single-rod cylinder of the paper, equations (1)-(3), with valve dynamics.
+"""The physical single-rod cylinder of the paper, equations (1)-(3), as sympy: the generated plant.
 
-This is the plant the controller is meant for, not the controller's model (6): physical units
-(SI, pressures in Pa), its own true parameters (`PlantTruth`, which may differ from the model
-file's nominal values), friction and leakage the controller does not know, and a servovalve
-with first-order dynamics that the controller neglects.
+This is the plant the controller is meant for, not the controller's model (6). Its true
+parameters are the rig's `arcgen.sim.plant.PlantConfig`, the one parameter class that the numpy
+plant `arcgen.sim.plant.Plant` takes too, and its physics is that plant's, term for term:
 
-States s = (x, v, P1, P2, xv_valve): rod position [m], velocity [m/s], head- and rod-end
-chamber pressures [Pa], valve spool position expressed as the volts it corresponds to [V].
-Input: the valve command xv_cmd [V].
+  m·v̇ = A1·P1 − A2·P2 − F_f + F_stop + F_load + m·dn                                    (1)
+      F_f "smooth": b·v + g(v)·tanh(v/v_smooth);  "lugre": σ0·zf + σ1·żf + b·v,
+      żf = v − σ0·|v|·zf/g(v),  g(v) = Fc + (Fs − Fc)·exp(−(v/vs)²) (Stribeck)
+      F_stop = −(K·δ + c·v) beyond an end of the stroke by δ (when `end_stops`)
+  Ṗ1 = β(P1)/V1·( Q1 − A1·v − Ctm·(P1 − P2) − Cem1·(P1 − Pr)),  V1 = Vh1 + A1·x        (2)
+  Ṗ2 = β(P2)/V2·(−Q2 + A2·v + Ctm·(P1 − P2) − Cem2·(P2 − Pr)),  V2 = Vh2 − A2·x
+      β(P) = βe with no entrained air, else `Plant.bulk_modulus`'s mixture law
+  Q1 = kq1·xv·r(ΔP1),  Q2 = kq2·xv·r(ΔP2)                                                (3), (5)
+      xv ≥ 0: ΔP1 = Ps − P1, ΔP2 = P2 − Pr;  xv < 0: ΔP1 = P1 − Pr, ΔP2 = Ps − P2
+      r(ΔP) = √max(ΔP, 0), or ΔP/(ΔP² + p_lam²)^¼ with a laminar region
+  valve: xv = clamp(u) (ideal), or ẋv = ωv·(clamp(u) − xv) (first order), or
+      ẍs = ωv²·(clamp(u) − xs) − 2ζv·ωv·ẋs, xv = clamp(xs) (second order); clamp to ±xv_limit
 
-  m·v̇ = A1·P1 − A2·P2 − b·v − Fc·tanh(v/v_f) + d                                       (1)
-  V1 = Vh1 + A1·x,  V2 = Vh2 − A2·x
-  Ṗ1 = βe/V1·( Q1 − A1·v − Ctm·(P1 − P2) − Cem1·(P1 − Pr))                               (2)
-  Ṗ2 = βe/V2·(−Q2 + A2·v + Ctm·(P1 − P2) − Cem2·(P2 − Pr))
-  Q1 = kq1·xv·√ΔP1,  Q2 = kq2·xv·√ΔP2,  xv = xv_valve                                    (3), (5)
-      xv ≥ 0: ΔP1 = Ps − P1, ΔP2 = P2 − Pr;   xv < 0: ΔP1 = P1 − Pr, ΔP2 = Ps − P2
-      (each ΔP taken as max(ΔP, 0): no flow against the pressure drop)
-  ẋv_valve = (clamp(xv_cmd, ±xv_max) − xv_valve)/τv,  τv = 1/(2π·valve_hz)
+The states are those of the numpy plant that the structure uses (`STATE_ROWS`: each one's row in
+the numpy plant's (7, R) state): x, v, P1, P2, then xv_valve (a valve with dynamics), dxv_valve
+(second order), zf (LuGre). Where the two differ, on purpose:
+- the time-varying disturbance d̃(t) of `PlantConfig.ideal` needs the time, which the generated
+  plant does not take: a config with `disturbance` ≠ 0 is refused;
+- the generated plant clamps the command u to ±xv_limit (a C caller may pass anything); the numpy
+  plant's callers pass commands within it;
+- `substeps` is the caller's (hal_sim.c's HAL_SIM_SUBSTEPS, the FMU's `substeps` parameter).
+The pressure floor of the entrained-air model (the oil cavitates at P_VAPOUR) is applied after
+every RK4 step by the C step, as the numpy plant does after every substep.
 
 The expressions are sympy over the state and input symbols; they know nothing of any language.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from dataclasses import dataclass
 
 import sympy as sp
 
 from arcgen.model import ModelSpec
+from arcgen.sim.plant import P_ATM, P_VAPOUR, POLYTROPIC, STOP_DAMPING_RATIO, STOP_STIFFNESS, PlantConfig
 from arcgen.symbolic.cylinder import ScaledCylinder, number
 
-STATE_NAMES = ("x", "v", "P1", "P2", "xv_valve")
-STATE_UNITS = ("m", "m/s", "Pa", "Pa", "V")
 INPUT_NAME = "xv_cmd"
+# Every state the generated plant may have: unit, meaning, and its row in the numpy plant's state.
+STATES: dict[str, tuple[str, str, int]] = {
+    "x": ("m", "rod position (head-end chamber grows with x)", 0),
+    "v": ("m/s", "rod velocity", 1),
+    "P1": ("Pa", "head-end chamber pressure", 2),
+    "P2": ("Pa", "rod-end chamber pressure", 3),
+    "xv_valve": ("V", "valve spool position, in the volts of the command it follows", 4),
+    "dxv_valve": ("V/s", "valve spool velocity (second-order valve)", 5),
+    "zf": ("m", "bristle deflection of the LuGre friction", 6),
+}
+STATE_ROWS = {name: row for name, (_, _, row) in STATES.items()}
 
 
-@dataclass(frozen=True)
-class PlantTruth:
-    """The plant's true parameters, SI: kg, N·s/m, N, m/s, m³/(s·Pa), Pa, m³/(s·V·√Pa), Hz, V.
+def state_names(config: PlantConfig) -> tuple[str, ...]:
+    """The states of the generated plant of `config`, in order."""
+    names = ["x", "v", "P1", "P2"]
+    if config.valve_hz is not None:
+        names.append("xv_valve")
+        if config.valve_order == 2:
+            names.append("dxv_valve")
+    if config.friction == "lugre":
+        names.append("zf")
+    return tuple(names)
 
-    `default(spec)` takes the model file's values and changes a few, modestly, to things the
-    controller of ARC_SPEC §4 does not know (stated in its docstring).
-    """
 
-    mass: float
-    b: float
-    Fc: float
-    v_friction: float  # velocity scale of the tanh Coulomb friction
-    d: float  # constant external force on the rod
-    Ctm: float
-    Cem1: float
-    Cem2: float
-    beta_e: float
-    kq1: float
-    kq2: float
-    valve_hz: float
-    xv_max: float
+def default_config(spec: ModelSpec) -> PlantConfig:
+    """The rig of `arcgen plant` without --nominal: `arcgen sim`'s realistic rig at the model's mass,
+    its first-order valve at the model file's `plant.valve_bandwidth` when it gives one."""
+    config = PlantConfig.realistic(spec, spec.plant.m)
+    if spec.plant.valve_bandwidth is not None:
+        config = config.replace(valve_hz=spec.plant.valve_bandwidth)
+    return config
 
-    @classmethod
-    def default(cls, spec: ModelSpec) -> PlantTruth:
-        """The model file's plant with these differences (the swing arm's values in brackets):
 
-        - viscous friction b = 1000 N·s/m (model: as in the file, the swing arm's 0), i.e. 100 N
-          at 0.1 m/s;
-        - Coulomb friction Fc = 200 N (the file's value + 200 N; swing arm: 0), about 1.4 % of
-          the 14 kN full-pressure force, smoothed with tanh(v/2 mm/s);
-        - internal leakage Ctm = 1e-13 m³/(s·Pa) added (0.02 l/min at 3 MPa);
-        - βe 8 % below the file's value (2.49e8 Pa vs 2.71e8 Pa);
-        - the servovalve as a 10 Hz first-order lag (the paper's identified bandwidth); the
-          controller takes the valve as ideal.
-
-        Mass, flow gains, external leakage and the valve's ±xv_max range are the file's.
-        """
-        p = spec.plant
-        return cls(
-            mass=p.m, b=p.b + 1000.0, Fc=p.Fc + 200.0, v_friction=2.0e-3, d=0.0,
-            Ctm=p.Ctm + 1.0e-13, Cem1=p.Cem1, Cem2=p.Cem2, beta_e=0.92 * p.beta_e,
-            kq1=p.kq1, kq2=p.kq2, valve_hz=10.0, xv_max=spec.controller.xv_max,
-        )
-
-    @classmethod
-    def nominal(cls, spec: ModelSpec) -> PlantTruth:
-        """Exactly the model file's values (friction as tanh(v/v_c)), with the 10 Hz valve."""
-        p = spec.plant
-        return cls(
-            mass=p.m, b=p.b, Fc=p.Fc, v_friction=spec.controller.v_c, d=0.0, Ctm=p.Ctm,
-            Cem1=p.Cem1, Cem2=p.Cem2, beta_e=p.beta_e, kq1=p.kq1, kq2=p.kq2, valve_hz=10.0,
-            xv_max=spec.controller.xv_max,
-        )
-
-    def replace(self, **changes: float) -> PlantTruth:
-        """A copy with some fields changed; unknown names raise ValueError."""
-        known = {f.name for f in dataclasses.fields(self)}
-        unknown = sorted(set(changes) - known)
-        if unknown:
-            raise ValueError(f"unknown plant parameter(s) {', '.join(unknown)}; known: {', '.join(sorted(known))}")
-        return dataclasses.replace(self, **{k: float(v) for k, v in changes.items()})
-
-    def check(self) -> None:
-        """Raise ValueError unless the values describe a physical plant."""
-        for name in ("mass", "v_friction", "beta_e", "kq1", "kq2", "valve_hz", "xv_max"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"plant parameter {name} must be positive, got {getattr(self, name):g}")
-        for name in ("b", "Fc", "Ctm", "Cem1", "Cem2"):
-            if not getattr(self, name) >= 0:
-                raise ValueError(f"plant parameter {name} must not be negative, got {getattr(self, name):g}")
-        if not math.isfinite(self.d):
-            raise ValueError("plant parameter d must be finite")
+def nominal_config(spec: ModelSpec) -> PlantConfig:
+    """Exactly the model file's values (the structure of (6)), with the paper's 10 Hz first-order valve."""
+    return PlantConfig.ideal(spec).replace(valve_hz=10.0)
 
 
 @dataclass(frozen=True)
 class PlantModel:
     """The plant's ODE ṡ = f(s, xv_cmd) and its rest state, symbolic."""
 
+    names: tuple[str, ...]  # the states, see STATES
     state: tuple[sp.Symbol, ...]
     command: sp.Symbol
     rhs: tuple[sp.Expr, ...]  # ṡ, in the order of `state`
     x0: sp.Symbol  # position of the rest state
     rest: tuple[sp.Expr, ...]  # the state at rest at x0, over x0
-    truth: PlantTruth
+    config: PlantConfig
+    Ps: float  # the true supply and return pressures [Pa]
+    Pr: float
+    pressure_floor: float | None  # [Pa]: P1, P2 kept at or above it after each step (entrained air)
     quantities: dict[str, sp.Expr]  # named intermediate terms, for checks and documentation
 
+    @property
+    def units(self) -> tuple[str, ...]:
+        return tuple(STATES[n][0] for n in self.names)
 
-def plant_model(spec: ModelSpec, truth: PlantTruth | None = None) -> PlantModel:
-    """Equations (1)-(3) with first-order valve dynamics, for the geometry of `spec`."""
-    truth = PlantTruth.default(spec) if truth is None else truth
-    truth.check()
+    @property
+    def docs(self) -> tuple[str, ...]:
+        return tuple(STATES[n][1] for n in self.names)
+
+
+def plant_model(spec: ModelSpec, config: PlantConfig | None = None) -> PlantModel:
+    """Equations (1)-(3) with the valve and friction of `config`, for the geometry of `spec`."""
+    c = default_config(spec) if config is None else config
+    c.check()
+    if c.disturbance != 0.0:
+        raise ValueError("plant parameter disturbance must be 0: the generated plant has no time input "
+                         "for d(t) (use the constant dn or load_force)")
     cyl = ScaledCylinder.from_spec(spec)
     real = {"real": True}
-    state = sp.symbols(STATE_NAMES, **real)
-    x, v, P1, P2, xv = state
-    xv_cmd = sp.Symbol(INPUT_NAME, **real)
+    names = state_names(c)
+    state = sp.symbols(names, **real)
+    s = dict(zip(names, state))
+    x, v, P1, P2 = s["x"], s["v"], s["P1"], s["P2"]
+    u = sp.Symbol(INPUT_NAME, **real)
     A1, A2 = cyl.A1, cyl.A2
-    Ps, Pr = number(spec.plant.Ps), number(spec.plant.Pr)
-    t = {f.name: number(getattr(truth, f.name)) for f in dataclasses.fields(truth)}
+    ps = spec.plant.Ps if c.Ps is None else c.Ps
+    pr = spec.plant.Pr if c.Pr is None else c.Pr
+    Ps, Pr = number(ps), number(pr)
+    n = number
+    rates: dict[str, sp.Expr] = {"x": v}
 
-    # (1): forces on the rod.
-    friction = t["b"] * v + t["Fc"] * sp.tanh(v / t["v_friction"])
-    force = A1 * P1 - A2 * P2 - friction + t["d"]
+    # The valve: the opening xv the flows see, and the spool's own rates.
+    limit = n(c.xv_limit)
+    command = sp.Min(sp.Max(u, -limit), limit)
+    if c.valve_hz is None:
+        xv = command
+    else:
+        wv = n(2.0 * math.pi * c.valve_hz)
+        if c.valve_order == 1:
+            xv = s["xv_valve"]
+            rates["xv_valve"] = wv * (command - xv)
+        else:
+            xs, dxs = s["xv_valve"], s["dxv_valve"]
+            xv = sp.Min(sp.Max(xs, -limit), limit)
+            rates["xv_valve"] = dxs
+            rates["dxv_valve"] = n((2.0 * math.pi * c.valve_hz) ** 2) * (command - xs) \
+                - n(2.0 * c.valve_damping * 2.0 * math.pi * c.valve_hz) * dxs
+
+    # (1): friction, end stops and the load.
+    r = v * n(1.0 / c.v_stribeck)
+    stribeck = n(c.Fc) + n(c.Fs - c.Fc) * sp.exp(-r * r)
+    if c.friction == "lugre":
+        zf = s["zf"]
+        dz = v - n(c.sigma0) * sp.Abs(v) * zf / stribeck
+        rates["zf"] = dz
+        friction = n(c.sigma0) * zf + n(c.sigma1) * dz + n(c.b) * v
+    else:
+        friction = n(c.b) * v + stribeck * sp.tanh(v * n(1.0 / c.v_smooth if c.v_smooth > 0 else 1.0))
+    force = A1 * P1 - A2 * P2 - friction + n(c.load_force)
+    if c.end_stops:
+        lo, hi = (n(e) for e in spec.plant.stroke)
+        depth = sp.Min(x - lo, 0) + sp.Max(x - hi, 0)
+        stop_c = n(2.0 * STOP_DAMPING_RATIO * math.sqrt(STOP_STIFFNESS * c.mass))
+        force -= sp.Piecewise((0, sp.Eq(depth, 0)), (n(STOP_STIFFNESS) * depth + stop_c * v, True))
+    rates["v"] = force / n(c.mass) + n(c.dn)
+
     # (3), (5): orifice flows through the spool opening, branch by its sign.
     opening = sp.GreaterThan(xv, 0)
     dp1 = sp.Piecewise((Ps - P1, opening), (P1 - Pr, True))
     dp2 = sp.Piecewise((P2 - Pr, opening), (Ps - P2, True))
-    q1 = t["kq1"] * xv * sp.sqrt(sp.Max(dp1, 0))
-    q2 = t["kq2"] * xv * sp.sqrt(sp.Max(dp2, 0))
-    # (2): chamber pressures.
+
+    def root(dp: sp.Expr) -> sp.Expr:
+        if c.p_laminar == 0.0:
+            return sp.sqrt(sp.Max(dp, 0))
+        return dp / sp.sqrt(sp.sqrt(dp * dp + n(c.p_laminar**2)))
+
+    q1 = n(c.kq1) * xv * root(dp1)
+    q2 = n(c.kq2) * xv * root(dp2)
+
+    # (2): chamber pressures, with the bulk modulus of the oil and its entrained air.
+    def beta(p: sp.Expr) -> sp.Expr:
+        if c.air_fraction == 0.0:
+            return n(c.beta_e)
+        pa = p + n(P_ATM)
+        eps = n(c.air_fraction) * (n(P_ATM) / pa) ** n(1.0 / POLYTROPIC)
+        return n(c.beta_e) * (1 + eps) / (1 + eps * n(c.beta_e / POLYTROPIC) / pa)
+
     v1 = cyl.Vh1 + A1 * x
     v2 = cyl.Vh2 - A2 * x
-    cross = t["Ctm"] * (P1 - P2)
-    p1_dot = t["beta_e"] / v1 * (q1 - A1 * v - cross - t["Cem1"] * (P1 - Pr))
-    p2_dot = t["beta_e"] / v2 * (-q2 + A2 * v + cross - t["Cem2"] * (P2 - Pr))
-    # Servovalve: saturated command through a first-order lag.
-    xv_max = t["xv_max"]
-    command = sp.Min(sp.Max(xv_cmd, -xv_max), xv_max)
-    xv_dot = number(2.0 * math.pi * truth.valve_hz) * (command - xv)  # 1/τv = 2π·valve_hz
-    rhs = (v, force / t["mass"], p1_dot, p2_dot, xv_dot)
+    cross = n(c.Ctm) * (P1 - P2)
+    rates["P1"] = beta(P1) / v1 * (q1 - A1 * v - cross - n(c.Cem1) * (P1 - Pr))
+    rates["P2"] = beta(P2) / v2 * (-q2 + A2 * v + cross - n(c.Cem2) * (P2 - Pr))
+    rhs = tuple(rates[name] for name in names)
 
-    # At rest at x0, valve centred: force balance A1·P1 − A2·P2 + d = 0 with P1 + P2 = Ps + Pr,
-    # the pressures a critically lapped valve settles to at null.
+    # At rest at x0, valve centred: force balance A1·P1 − A2·P2 + F_load = 0 with P1 + P2 = Ps + Pr,
+    # the pressures a critically lapped valve settles to at null (the numpy plant's initial_state).
     x0 = sp.Symbol("x0", **real)
-    p1_rest = (A2 * (Ps + Pr) - t["d"]) / (A1 + A2)
-    p2_rest = (A1 * (Ps + Pr) + t["d"]) / (A1 + A2)
-    rest = (x0, sp.S.Zero, p1_rest, p2_rest, sp.S.Zero)
+    load = n(c.load_force)
+    rest_values = {"x": x0, "P1": (A2 * (Ps + Pr) - load) / (A1 + A2), "P2": (A1 * (Ps + Pr) + load) / (A1 + A2)}
+    rest = tuple(rest_values.get(name, sp.S.Zero) for name in names)
     quantities = {"force": force, "friction": friction, "Q1": q1, "Q2": q2, "V1": v1, "V2": v2,
-                  "dP1": dp1, "dP2": dp2, "xv_cmd_sat": command}
-    return PlantModel(state=state, command=xv_cmd, rhs=rhs, x0=x0, rest=rest, truth=truth,
-                      quantities=quantities)
+                  "dP1": dp1, "dP2": dp2, "xv_cmd_sat": command, "xv": xv}
+    return PlantModel(names=names, state=state, command=u, rhs=rhs, x0=x0, rest=rest, config=c, Ps=ps, Pr=pr,
+                      pressure_floor=None if c.air_fraction == 0.0 else P_VAPOUR - P_ATM, quantities=quantities)

@@ -7,6 +7,12 @@
 
 #include <math.h>
 
+/* min(a, b); NaN if either is NaN, so that a NaN reaches the finiteness check. */
+static inline double swing_arm_plant_min(double a, double b)
+{
+    return (b < a || b != b) ? b : a;
+}
+
 /* max(a, b); NaN if either is NaN. */
 static inline double swing_arm_plant_max(double a, double b)
 {
@@ -26,6 +32,7 @@ void swing_arm_plant_rest(double s[SWING_ARM_PLANT_N_STATE], double x0)
     s[2] = 3570809.789172841;
     s[3] = 6771326.150579704;
     s[4] = 0.0;
+    s[5] = 0.0;
 }
 
 void swing_arm_plant_derivative(const double s[SWING_ARM_PLANT_N_STATE], double xv_cmd,
@@ -36,16 +43,27 @@ void swing_arm_plant_derivative(const double s[SWING_ARM_PLANT_N_STATE], double 
     const double P1 = s[2];
     const double P2 = s[3];
     const double xv_valve = s[4];
+    const double zf = s[5];
 
-    /* Total ops: 46 */
-    const _Bool _tmp0 = xv_valve >= 0.0;
-    const double _tmp1 = 1e-13*P1 - 1e-13*P2;
+    /* Total ops: 101 */
+    const double _tmp0 = fabs(v);
+    const double _tmp1 = (1.0/(300.0 + 100.0*exp(-10000.0*(v*v))));
+    const double _tmp2 = swing_arm_plant_max(0.0, x - 0.2);
+    const double _tmp3 = swing_arm_plant_min(0.0, x + 0.2);
+    const double _tmp4 = (1.0/(P1 + 101325.0));
+    const double _tmp5 = pow(_tmp4, 0.7142857142857143);
+    const double _tmp6 = 10342135.939752545 - P1;
+    const _Bool _tmp7 = xv_valve >= 0.0;
+    const double _tmp10 = 10342135.939752545 - P2;
+    const double _tmp8 = (1.0/(P2 + 101325.0));
+    const double _tmp9 = pow(_tmp8, 0.7142857142857143);
 
     ds[0] = v;
-    ds[1] = 9.2128848e-07*P1 - 4.858348054545454e-07*P2 - 0.45454545454545453*v - 0.09090909090909091*tanh(500.0*v);
-    ds[2] = 249320000.0*(-_tmp1 - 0.002026834656*v + 3.5918074457121376e-08*xv_valve*sqrt(swing_arm_plant_max(0.0, (_tmp0 ? 10342135.939752545 - P1 : P1))))/(0.002026834656*x + 0.0004994777107199999);
-    ds[3] = 249320000.0*(_tmp1 + 0.001068836572*v - 3.7220598036335666e-08*xv_valve*sqrt(swing_arm_plant_max(0.0, (_tmp0 ? P2 : 10342135.939752545 - P2))))/(0.0009066962511199997 - 0.001068836572*x);
+    ds[1] = 9.2128848e-07*P1 - 4.858348054545454e-07*P2 + 1818181.8181818181*_tmp0*_tmp1*zf - 1.8181818181818181*v - 909.0909090909091*zf - 0.00045454545454545455*(_tmp2 + _tmp3 == 0.0 ? 0.0 : 100000000.0*_tmp2 + 100000000.0*_tmp3 + 656658.20637528*v);
+    ds[2] = (9030735193.293493*_tmp5 + 240000000.0)*(-2.1000000000000001e-13*P1 + 2e-13*P2 - 0.002026834656*v + 3.5918074457121376e-08*xv_valve*(_tmp7 ? _tmp6 : P1)/pow((_tmp7 ? (_tmp6*_tmp6) : (P1*P1)) + 100000000.0, 0.25))/((0.002026834656*x + 0.0004994777107199999)*(6450525138.066781*_tmp4*_tmp5 + 1.0));
+    ds[3] = (9030735193.293493*_tmp9 + 240000000.0)*(2e-13*P1 - 2.1000000000000001e-13*P2 + 0.001068836572*v - 3.7220598036335666e-08*xv_valve*(_tmp7 ? P2 : _tmp10)/pow((_tmp7 ? (P2*P2) : (_tmp10*_tmp10)) + 100000000.0, 0.25))/((0.0009066962511199997 - 0.001068836572*x)*(6450525138.066781*_tmp8*_tmp9 + 1.0));
     ds[4] = -62.83185307179586*xv_valve + 62.83185307179586*swing_arm_plant_clamp(xv_cmd, -10.0, 10.0);
+    ds[5] = -2000000.0*_tmp0*_tmp1*zf + v;
 }
 
 void swing_arm_plant_step(double s[SWING_ARM_PLANT_N_STATE], double xv_cmd, double h)
@@ -72,5 +90,11 @@ void swing_arm_plant_step(double s[SWING_ARM_PLANT_N_STATE], double xv_cmd, doub
     swing_arm_plant_derivative(tmp, xv_cmd, k4);
     for (i = 0; i < SWING_ARM_PLANT_N_STATE; ++i) {
         s[i] += h / 6.0 * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i]);
+    }
+    if (s[2] < -99325.0) {
+        s[2] = -99325.0;  /* the oil cavitates: no lower pressure */
+    }
+    if (s[3] < -99325.0) {
+        s[3] = -99325.0;  /* the oil cavitates: no lower pressure */
     }
 }

@@ -22,6 +22,7 @@ from __future__ import annotations
 import hashlib
 import importlib.util
 import io
+import json
 import os
 import platform
 import re
@@ -175,7 +176,7 @@ def controller_model(ir: StepIR, c_files: dict[str, str], precision: str) -> Fmu
 
 def plant_model(name: str, source: str, c_files: dict[str, str], states: tuple[tuple[str, str, str], ...],
                 command: str, Ts: float, stroke: tuple[float, float]) -> FmuModel:
-    """The plant FMU of `arcgen plant`: input the valve command, outputs the five states, parameters
+    """The plant FMU of `arcgen plant`: input the valve command, outputs the states, parameters
     the rest position x0 and the RK4 steps per communication step (any step size > 0)."""
     prefix = f"{name}_plant"
     variables: list[Variable] = [Variable(command, 1, "real", "input", "continuous", None, "0.0", "V",
@@ -376,12 +377,12 @@ class FmuBackend:
 def plant_fmu(spec: ModelSpec, plant_files: dict[str, str], version: int) -> bytes:
     """The plant of `arcgen plant` (its files as `generate_plant` returns them) as an FMU of FMI
     `version` (2 or 3)."""
-    from arcgen.plantgen import STATE_DOCS
-    from arcgen.symbolic.plant import INPUT_NAME, STATE_NAMES, STATE_UNITS
+    from arcgen.symbolic.plant import INPUT_NAME, STATES
 
     prefix = f"{spec.name}_plant"
     c_files = {n: plant_files[n] for n in (f"{prefix}.h", f"{prefix}.c")}
-    states = tuple(zip(STATE_NAMES, STATE_UNITS, STATE_DOCS))
+    names = json.loads(plant_files["manifest.json"])["state"]  # the states this plant's structure has
+    states = tuple((n, STATES[n][0], STATES[n][1]) for n in names)
     model = plant_model(spec.name, spec.source, c_files, states, INPUT_NAME, spec.controller.Ts, spec.plant.stroke)
     return build_fmu(model, version, spec.source)
 
