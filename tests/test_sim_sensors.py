@@ -75,10 +75,10 @@ def test_butterworth_has_unit_dc_gain_and_minus_3_db_at_the_cutoff() -> None:
     assert gain == pytest.approx(2**-0.5, rel=1e-9)
 
 
-def test_default_cutoff_has_the_least_velocity_error_on_the_fast_move() -> None:
-    errors = velocity_errors(fast_move(), SensorConfig.rig(), DT, 1, CUTOFFS)
-    assert min(errors, key=errors.get) == SensorConfig.rig().velocity_cutoff_hz
-    other = velocity_errors(fast_move(), dataclasses.replace(SensorConfig.rig(), position_noise=1e-3), DT, 1, (20.0,))
+def test_default_cutoff_has_the_least_open_loop_velocity_error_on_the_fast_move() -> None:
+    errors = velocity_errors(fast_move(), SensorConfig(), DT, 1, CUTOFFS)
+    assert min(errors, key=errors.get) == SensorConfig().velocity_cutoff_hz
+    other = velocity_errors(fast_move(), dataclasses.replace(SensorConfig(), position_noise=1e-3), DT, 1, (20.0,))
     assert other[20.0] > errors[20.0]  # the table does depend on the noise
 
 
@@ -109,4 +109,4 @@ def test_observer_follows_a_move_without_the_filters_lag() -> None:
 
 def test_observer_needs_the_model() -> None:
     with pytest.raises(ValueError, match="observer"):
-        Sensors(SensorConfig.rig(), DT, 10, [0])
+        Sensors(SensorConfig(velocity="observer"), DT, 10, [0])

@@ -70,9 +70,20 @@ def test_figures_and_report_are_written(study: Path) -> None:
     text = (study / "report.md").read_text()
     for needle in ("| slow | ARC |", "| fast | PID_best |", "## PID tunings", "vendor-style procedure",
                    "least-RMS search", "## Assumptions and what each decides", "Supply pressure", "Servovalve",
-                   "transducer", "observer", "Position: white Gaussian noise", "peak jerk", "PID/ARC",
-                   "— depends on: `"):
+                   "transducer", "Butterworth", "Position: white Gaussian noise", "peak jerk", "PID/ARC",
+                   "— depends on: `", "### The loop linearised", "| at rest, x1 = 0 |",
+                   "### The velocity estimate, chosen in closed loop", "(chosen)", " — the choice."):
         assert needle in text
+
+
+def test_report_gives_the_loop_margins_of_the_default_rig(study: Path) -> None:
+    """The first-order 10 Hz valve: a positive phase margin at every operating point of the table."""
+    text = (study / "report.md").read_text()
+    rows = [line for line in text.splitlines() if line.startswith(("| at rest", "| cruising"))]
+    assert len(rows) == len(sim_cli.MARGIN_SPEEDS)
+    for row in rows:
+        phase = row.split("|")[3].strip()
+        assert phase.endswith("°") and float(phase[:-1]) > 0.0
 
 
 @pytest.mark.parametrize("experiment", EXPERIMENTS)

@@ -30,7 +30,8 @@ from arcgen.sim.experiments import (
     sine_experiments,
     slow_move,
 )
-from arcgen.sim import vendor_tuning
+from arcgen.sim import velocity_choice, vendor_tuning
+from arcgen.sim.linear import loop_margins
 from arcgen.sim.pid import PIVF, PIVFGains
 from arcgen.sim.plant import PlantConfig
 from arcgen.sim.rig import PARAMETERS, true_rig
@@ -40,6 +41,7 @@ from arcgen.sim.tuning import TuningSettings, cached_or_tuned
 from arcgen.sim.vendor_tuning import VendorSettings
 
 DEFAULT_FIRST_ORDER_HZ = 10.0
+MARGIN_SPEEDS = (0.0, 0.1, -0.1)  # m/s: the operating points of the report's linearised loop
 TUNING_NOISE_SEED = 1  # the PID gains are tuned once per rig, on this noise, and frozen for every --seed
 
 
@@ -75,6 +77,10 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
                         help="also rerun the paper experiment with one assumption changed at a time (Ps 1200 and "
                              "2000 psi, a second-order valve, the βe ≥ 2e8 bound, the filtered-difference velocity) "
                              "and add the claims' verdicts under each to the report (minutes)")
+    parser.add_argument("--velocity-study", action="store_true",
+                        help="recompute the closed-loop comparison of the velocity estimates that chose the rig's "
+                             "(ARC with 11 candidates, both valve models, slow, slow_loaded, fast; minutes) into "
+                             "the cache folder; the report shows the table (the shipped one when not recomputed)")
     parser.add_argument("--quiet", action="store_true", help="no progress messages")
     parser.set_defaults(func=run)
     return parser
@@ -230,18 +236,27 @@ def run(args: argparse.Namespace) -> int:
 
     written = figures.write_all(logs, spec, theta1, sensors.position_noise * 1e3, out)
     table = velocity_errors(fast_move(), sensors, ts, args.seed, CUTOFFS)
+    margins = [(speed, loop_margins(arc_step, spec.plant, plant, sensors, ts, speed)) for speed in MARGIN_SPEEDS]
     seconds["figures and report"] = time.perf_counter() - mark
+    if args.velocity_study:
+        mark = time.perf_counter()
+        study = velocity_choice.compare(spec, plant, sensors, cache, args.backend, say)
+        velocity_choice.write_cache(study, cache)
+        say(f"velocity study: the rule chooses {study.choice()}")
+        seconds["velocity study"] = time.perf_counter() - mark
+    else:
+        study = velocity_choice.committed_or_cached(spec, plant, sensors, cache)
     results = []
     if args.sensitivity and name == "paper":
         from arcgen.sim import sensitivity
 
         mark = time.perf_counter()
         default, *changed = sensitivity.cases(spec, plant, sensors)
-        results = [report.SensitivityResult(default.label, default.change, metrics)]
+        results = [report.SensitivityResult(default.label, default.change, metrics, margins[0][1])]
         results += [sensitivity.run_case(case, args.backend, cache, args.seed, say) for case in changed]
         seconds["sensitivity"] = time.perf_counter() - mark
     report.write(out / "report.md", spec, args.model, name, experiments, metrics, tuning, source, plant,
-                 sensors, table, args.backend, seconds, written, vendor, vendor_source, results)
+                 sensors, table, args.backend, seconds, written, vendor, vendor_source, results, margins, study)
     for experiment, row in metrics.items():
         say(f"{experiment}: " + "; ".join(
             f"{c} RMS {v['rms_error_mm']:.3f} mm, max {v['max_abs_error_mm']:.2f} mm" for c, v in row.items()))

@@ -9,12 +9,15 @@ from pathlib import Path
 
 from arcgen.model import ModelSpec, nominal_theta
 from arcgen.sim.experiments import FINAL_WINDOW, SETTLE_DWELL, Experiment
+from arcgen.sim.linear import LoopMargins
 from arcgen.sim.pid import GAIN_NAMES
 from arcgen.sim.plant import P_ATM, P_VAPOUR, PlantConfig
 from arcgen.sim.sensors import PSI, SensorConfig
 from arcgen.sim.trajectory import JerkProfile, SampledTrajectory, Sinusoid
 from arcgen.sim.tuning import TuningResult
 from arcgen.sim.vendor_tuning import VendorTuning, procedure_text as vendor_procedure_text
+from arcgen.sim.velocity_choice import VelocityStudy, candidate_name
+from arcgen.sim import velocity_choice
 
 
 @dataclass(frozen=True)
@@ -24,6 +27,7 @@ class SensitivityResult:
     label: str
     change: str
     metrics: dict
+    margins: LoopMargins | None = None  # the loop linearised at rest (arcgen.sim.linear)
 
 Metrics = dict[str, dict[str, dict[str, float | None]]]
 GAIN_UNITS = ("V/m", "V/(m·s)", "V/(m/s)", "V/(m/s)", "V/(m/s²)")
@@ -151,6 +155,8 @@ def write(
     vendor: VendorTuning | None = None,
     vendor_source: str = "",
     sensitivity: Sequence[SensitivityResult] = (),
+    margins: Sequence[tuple[float, LoopMargins]] = (),
+    velocity_study: VelocityStudy | None = None,
 ) -> Path:
     """Write the report; `seconds` holds wall times by stage."""
     resolution_mm = sensors.position_resolution * 1e3
@@ -196,6 +202,9 @@ def write(
         for claim in paper_claims(metrics, true_theta1(spec, experiments[1].mass), resolution_mm):
             lines.append(f"- {'yes' if claim.holds else '**no**'}: {claim.text} ({claim.numbers}) — depends on: "
                          + ", ".join(f"`{a}`" for a in claim.depends_on))
+    if margins:
+        lines += _margin_lines(margins)
+    lines += _velocity_lines(velocity_study, sensors)
     if sensitivity:
         lines += _sensitivity_lines(sensitivity, spec, experiments, resolution_mm)
     lines += _pid_lines(tuning, tuning_source, vendor, vendor_source)
@@ -203,6 +212,52 @@ def write(
     lines += ["", "## Figures", ""] + [f"- `{f.name}`" for f in figures] + [""]
     path.write_text("\n".join(lines), encoding="utf-8")
     return path
+
+
+def _margin_text(m: LoopMargins) -> str:
+    cross = "—" if m.crossover_hz is None else f"{m.crossover_hz:.1f} Hz"
+    phase = "—" if m.phase_margin_deg is None else f"{m.phase_margin_deg:+.1f}°"
+    gain = "none above the crossover" if m.gain_margin_db is None else f"{m.gain_margin_db:+.1f} dB"
+    return f"{cross} | {phase} | {gain} | {m.mode_hz:.1f} Hz | {m.mode_damping:+.3f}"
+
+
+def _margin_lines(margins: Sequence[tuple[float, LoopMargins]]) -> list[str]:
+    lines = ["", "### The loop linearised (`arcgen.sim.linear`)", "",
+             "The sampled loop of this rig — the sensors' velocity estimate, the generated ARC step with θ̂ = θ0, the "
+             "zero-order hold, the valve and the cylinder — without noise, linearised by central differences and "
+             "broken at the valve command. Phase margin at the last gain crossover; gain margin at the first phase "
+             "crossover above it; the closed-loop mode of largest modulus above 3 Hz (negative damping: it grows "
+             "until the command saturates, a limit cycle).", "",
+             "| operating point | crossover | phase margin | gain margin | loop mode | its damping ratio |",
+             "|---|---|---|---|---|---|"]
+    for speed, m in margins:
+        point = "at rest, x1 = 0" if speed == 0.0 else f"cruising at {speed:+g} m/s through x1 = 0"
+        lines.append(f"| {point} | {_margin_text(m)} |")
+    return lines
+
+
+def _velocity_lines(study: VelocityStudy | None, sensors: SensorConfig) -> list[str]:
+    lines = ["", "### The velocity estimate, chosen in closed loop", "",
+             (velocity_choice.__doc__ or "").split("\n\n")[1].replace("\n", " "), ""]
+    if study is None:
+        return lines + ["(No study for this rig was shipped or computed: run `arcgen sim MODEL --velocity-study`.)"]
+    valves = [v for v in velocity_choice.VALVES if v in next(iter(study.rms_mm.values()))]
+    order = velocity_choice.EXPERIMENTS  # the JSON keeps its keys sorted
+    lines += ["| candidate | " + " | ".join(f"{v}: ARC RMS slow / loaded / fast [mm] | fast max [mm] | slow saturated"
+                                              for v in valves) + " | worst ratio to the best |",
+              "|---|" + "---|---|---|" * len(valves) + "---|"]
+    chosen = study.choice()
+    for name in sorted(study.rms_mm, key=study.worst_ratio):
+        cells = []
+        for v in valves:
+            cells.append(" / ".join(f"{study.rms_mm[name][v][e]:.3f}" for e in order) + f" | {study.max_mm[name][v]:.2f}"
+                         f" | {100 * study.saturated[name][v]:.1f} %")
+        label = f"**{name}** (chosen)" if name == chosen else name
+        lines.append(f"| {label} | " + " | ".join(cells) + f" | {study.worst_ratio(name):.2f} |")
+    used = candidate_name(sensors)
+    lines += ["", f"This run's estimate: {used}"
+              + (" — the choice." if used == chosen else f" — **not** the study's choice ({chosen}).")]
+    return lines
 
 
 def _sensitivity_lines(results: Sequence[SensitivityResult], spec: ModelSpec, experiments: Sequence[Experiment],
@@ -218,14 +273,20 @@ def _sensitivity_lines(results: Sequence[SensitivityResult], spec: ModelSpec, ex
     for k, claim in enumerate(verdicts[0]):
         lines.append(f"| {claim.text} | " + " | ".join("yes" if v[k].holds else "**no**" for v in verdicts) + " |")
     lines += ["", "| case | what changes | ARC RMS slow / loaded / fast [mm] | DRC RMS [mm] | PID RMS [mm] | "
-              "ARC fast max [mm] | ARC slow final [mm] | ARC slow saturated |", "|---|---|---|---|---|---|---|---|"]
+              "ARC fast max [mm] | ARC slow final [mm] | ARC slow saturated | linearised at rest: phase margin, "
+              "loop mode, damping |", "|---|---|---|---|---|---|---|---|---|"]
     for r in results:
         def rms(c: str, m=r.metrics) -> str:
             return " / ".join(f"{float(m[e][c]['rms_error_mm']):.3f}" for e in ("slow", "slow_loaded", "fast"))
+        loop = "—"
+        if r.margins is not None:
+            pm = r.margins.phase_margin_deg
+            loop = (f"{'—' if pm is None else format(pm, '+.1f') + '°'}, {r.margins.mode_hz:.1f} Hz, "
+                    f"{r.margins.mode_damping:+.3f}")
         lines.append(f"| {r.label} | {r.change} | {rms('ARC')} | {rms('DRC')} | {rms('PID')} | "
                      f"{float(r.metrics['fast']['ARC']['max_abs_error_mm']):.2f} | "
                      f"{float(r.metrics['slow']['ARC']['final_error_mm']):.4f} | "
-                     f"{100 * float(r.metrics['slow']['ARC']['saturated_fraction']):.1f} % |")
+                     f"{100 * float(r.metrics['slow']['ARC']['saturated_fraction']):.1f} % | {loop} |")
     return lines
 
 
@@ -322,16 +383,14 @@ def _assumption_lines(spec: ModelSpec, experiments: Sequence[Experiment], plant:
     if sensors.velocity == "observer":
         lines.append(f"- [`velocity`] Velocity: a pressure-aided observer, poles at {sensors.observer_hz:g} Hz "
                      "(measured piston force / the model file's mass drives a kinematic model corrected by the "
-                     "position, plus an unknown-acceleration state), chosen for its low lag before the runs. The closed "
-                     "loop does not settle the choice: with the filtered difference of the paper (20 Hz) the ARC's RMS "
-                     "errors are lower and its fast-move maximum higher (sensitivity section, `filtered difference`). "
-                     "Open-loop RMS error of the filtered difference along the fast move per cut-off, for "
-                     "reference: " + ", ".join(f"{k:g} Hz: {v * 1e3:.2f} mm/s" for k, v in velocity_table.items())
-                     + ".")
+                     "position, plus an unknown-acceleration state).")
     else:
         lines.append(f"- [`velocity`] Velocity: backward difference of the measured position, 2nd-order "
-                     f"Butterworth at {sensors.velocity_cutoff_hz:g} Hz. RMS velocity error along the fast move per "
-                     "cut-off: " + ", ".join(f"{k:g} Hz: {v * 1e3:.2f} mm/s" for k, v in velocity_table.items()) + ".")
+                     f"Butterworth at {sensors.velocity_cutoff_hz:g} Hz.")
+    lines[-1] += (" How it was chosen: *The velocity estimate, chosen in closed loop* above. Open-loop RMS error of "
+                  "the filtered difference along the fast move per cut-off (the cylinder following the reference "
+                  "exactly; 20 Hz is the least, the lag of a higher cut-off costs less in the loop than its noise): "
+                  + ", ".join(f"{k:g} Hz: {v * 1e3:.2f} mm/s" for k, v in velocity_table.items()) + ".")
     lines += [f"- Pressures: σ = {sensors.pressure_noise / 1e3:g} kPa, quantised to "
               f"{sensors.pressure_resolution / 1e3:.3g} kPa (12 bit over 3000 psi), offsets as above.",
               "- Each experiment has its own noise seed; all controllers of an experiment see the same noise.",

@@ -16,6 +16,7 @@ from arcgen.model import ModelSpec
 from arcgen.sim import vendor_tuning
 from arcgen.sim.controllers import AdaptiveController, drc_variant, generated_step
 from arcgen.sim.experiments import metrics_table, paper_experiments, run_experiments
+from arcgen.sim.linear import loop_margins
 from arcgen.sim.pid import PIVF
 from arcgen.sim.plant import PlantConfig
 from arcgen.sim.report import SensitivityResult
@@ -60,8 +61,12 @@ def cases(spec: ModelSpec, rig: PlantConfig, sensors: SensorConfig) -> list[Case
     bounded = with_beta_bound(spec, 2.0e8)
     out.append(Case("βe ≥ 2e8", "θ3min for βe ≥ 2e8 Pa (was 1e8)", bounded, rig, sensors))
     out.append(Case("2nd-order valve, βe ≥ 2e8", "both of the above", bounded, second, sensors))
-    out.append(Case("filtered difference", "velocity: backward difference + 20 Hz Butterworth (was the observer)",
-                    spec, rig, dataclasses.replace(sensors, velocity="difference")))
+    out.append(Case("observer 10 Hz", "velocity: the pressure-aided observer, poles at 10 Hz (was the "
+                    f"{sensors.velocity_cutoff_hz:g} Hz filtered difference)", spec, rig,
+                    dataclasses.replace(sensors, velocity="observer", observer_hz=10.0)))
+    out.append(Case("difference 20 Hz", "velocity: the filtered difference at 20 Hz, the least open-loop error "
+                    f"(was {sensors.velocity_cutoff_hz:g} Hz)", spec, rig,
+                    dataclasses.replace(sensors, velocity="difference", velocity_cutoff_hz=20.0)))
     return out
 
 
@@ -84,4 +89,5 @@ def run_case(case: Case, backend: str, cache: Path, seed: int,
     say(f"sensitivity, {case.label}: " + "; ".join(
         f"{e} ARC/DRC/PID RMS " + "/".join(f"{float(row[c]['rms_error_mm']):.3f}" for c in ("ARC", "DRC", "PID"))
         for e, row in metrics.items()))
-    return SensitivityResult(case.label, case.change, metrics)
+    margins = loop_margins(arc, spec.plant, case.rig, case.sensors, ts)
+    return SensitivityResult(case.label, case.change, metrics, margins)

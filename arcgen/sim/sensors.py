@@ -4,7 +4,7 @@
   A/D over the stroke. The paper states a noise level "equivalent to 1 mm"; it is read here as a
   band of about ±0.5 mm, i.e. σ = 0.25 mm.
 - Velocity, two estimators (`velocity`):
-  - "observer" (the rig's, `SensorConfig.rig()`): a pressure-aided observer. The measured piston force A1·P1 − A2·P2
+  - "observer": a pressure-aided observer. The measured piston force A1·P1 − A2·P2
     divided by the model file's mass drives a kinematic model, corrected by the measured
     position, with a third state for the acceleration it cannot explain (friction, load, a
     transducer offset, the wrong mass):
@@ -13,10 +13,19 @@
     with that sample's position and force (so v̂ leads the true velocity by about ẍ·Ts). The force
     term carries the acceleration without lag, so the estimate is not delayed by the filtering
     the position noise needs.
-  - "difference" (`SensorConfig()`): the backward difference of the measured position filtered by a second-order
-    Butterworth low-pass (bilinear, prewarped), as the paper describes for high speeds. Its
-    cut-off, 20 Hz, is the one of `CUTOFFS` with the least open-loop velocity error on the fast
-    move (`velocity_errors`).
+  - "difference": the backward difference of the measured position filtered by a second-order
+    Butterworth low-pass (bilinear, prewarped), as the paper describes for high speeds. The
+    default cut-off of `SensorConfig()`, 20 Hz, is the one of `CUTOFFS` with the least open-loop
+    velocity error on the fast move (`velocity_errors`); the rig's, RIG_CUTOFF_HZ = 40 Hz, is
+    the closed-loop choice below.
+  The rig's estimate (`SensorConfig.rig()`) was chosen by closed-loop behaviour: ARC on slow,
+  slow_loaded and fast, with the first-order 10 Hz and the second-order 15 Hz, ζ = 1 valve
+  (noise seed 1), for the observer at 5, 10, 20, 40 Hz and the filtered difference at each cut-off
+  of `CUTOFFS`. The choice is the candidate whose largest ratio of ARC's RMS error to the best
+  candidate's, over those six runs, is least (the valve model is not known, so no run may be far
+  off): the 40 Hz filtered difference, within 1.55 of the best everywhere (50 Hz: 1.65; the
+  20 Hz one, best with the first-order valve, is 11.7 times worse with the second-order valve;
+  the 10 Hz observer 2.39). Less lag than 20 Hz matters more in the loop than the extra noise.
 - Pressures: Gaussian noise and 12-bit quantisation over a 0–3000 psi (20.7 MPa) range, plus
   a constant zero offset per transducer (`pressure_offset`): on the rig the head-end transducer
   reads 0.25 % of its full scale (7.5 psi) high, the rod-end one is exact. To the controller this
@@ -42,6 +51,7 @@ from arcgen.sim.trajectory import Trajectory
 PSI = 6894.757293168
 CUTOFFS = (10.0, 15.0, 20.0, 30.0, 40.0, 50.0, 70.0)  # Hz, candidates for the velocity filter
 PRESSURE_FULL_SCALE = 3000.0 * PSI
+RIG_CUTOFF_HZ = 40.0  # Hz: the rig's filtered difference, chosen in closed loop (module docstring)
 VELOCITY_ESTIMATORS = ("observer", "difference")
 
 
@@ -65,9 +75,10 @@ class SensorConfig:
 
     @classmethod
     def rig(cls) -> SensorConfig:
-        """The simulated rig's sensors: the observer's velocity, the head-end transducer 0.25 % FS
-        high (module docstring). `SensorConfig()` keeps the filtered difference and no offset."""
-        return cls(velocity="observer", pressure_offset=(0.0025 * PRESSURE_FULL_SCALE, 0.0))
+        """The simulated rig's sensors: the filtered difference at RIG_CUTOFF_HZ, the head-end
+        transducer 0.25 % FS high (module docstring). `SensorConfig()`: 20 Hz and no offset."""
+        return cls(velocity="difference", velocity_cutoff_hz=RIG_CUTOFF_HZ,
+                   pressure_offset=(0.0025 * PRESSURE_FULL_SCALE, 0.0))
 
     @classmethod
     def ideal(cls) -> SensorConfig:
@@ -120,6 +131,26 @@ class Sensors:
         self.previous = np.zeros(self.n)
         self.z1 = np.zeros(self.n)
         self.z2 = np.zeros(self.n)
+
+    @property
+    def memory(self) -> np.ndarray:
+        """The velocity estimator's state between samples, (3, R): the observer's (x̂, v̂, â), or
+        the filtered difference's (previous position, z1, z2); (0, R) for exact sensors."""
+        if self.config.exact:
+            return np.zeros((0, self.n))
+        if self.observer:
+            return self.estimate.copy()
+        return np.stack((self.previous, self.z1, self.z2))
+
+    @memory.setter
+    def memory(self, value: np.ndarray) -> None:
+        if self.config.exact:
+            return
+        value = np.array(value, dtype=float).reshape(3, self.n)
+        if self.observer:
+            self.estimate[:] = value
+        else:
+            self.previous, self.z1, self.z2 = value[0], value[1], value[2]
 
     @staticmethod
     def _quantise(value: np.ndarray, step: float) -> np.ndarray:

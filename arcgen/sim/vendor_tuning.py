@@ -14,11 +14,15 @@ hydraulic axis, with the scope trace of a small position step or of a trapezoida
    the step is not clean yet, lowered step by step until it is.
 4. Integral gain. SGI raised step by step (×2) while the step keeps at most 10 % overshoot
    and no ringing; the last such value is halved (the guide's margin against load changes).
-5. Velocity feed-forward. On a trapezoidal move (−0.15 → +0.15 m at 0.1 m/s, 0.2 m/s²),
-   SGVF chosen on a grid so that the following error during the constant-velocity part is
-   closest to zero.
+5. Velocity feed-forward. On a trapezoidal move out and back (−0.15 → +0.15 → −0.15 m at
+   0.1 m/s, 0.2 m/s², the axis's own stroke), SGVF chosen on a grid so that the following error
+   during the constant-velocity parts is closest to zero in both directions (the larger of the
+   two mean following errors is the least): a single-rod cylinder needs more volts per m/s
+   retracting than extending (A2/(kq2·√(Ps − P2)) against A1/(kq1·√(Ps − P1)): on the swing arm
+   at 0.1 m/s, 26.5 against 18.9 V/(m/s) by the orifice law), so one SGVF can null only one
+   direction, and the technician balances the two on the trace.
 6. Acceleration feed-forward. On the same move, SGAF chosen on a grid for the least peak
-   error during the acceleration and deceleration parts.
+   error during the acceleration and deceleration parts of both directions.
 
 The technician judges the trace, not a figure of merit over the experiments; the gains are
 then frozen. Here each step is one batch of simulations of the candidate gains on the
@@ -69,7 +73,7 @@ class VendorSettings:
     sgi_steps: int = 16
     feedforward_grid: int = 25
     sgaf_max: float = 2.0  # V/(m/s²)
-    move: tuple[float, float] = (-0.15, 0.15)  # m, the trapezoidal move of steps 5 and 6
+    move: tuple[float, ...] = (-0.15, 0.15, -0.15)  # m, the trapezoidal moves of steps 5 and 6
     seed: int = 1
 
 
@@ -106,7 +110,7 @@ def vendor_key(geometry: PlantParams, plant: PlantConfig, sensors: SensorConfig,
                settings: VendorSettings) -> str:
     """A hash of every input of `tune_vendor`."""
     blob = {"geometry": asdict(geometry), "plant": plant.describe(), "sensors": sensors.describe(), "dt": dt,
-            "u_max": u_max, "settings": asdict(settings), "procedure": "vendor-1"}
+            "u_max": u_max, "settings": asdict(settings), "procedure": "vendor-2"}
     return hashlib.sha256(json.dumps(blob, sort_keys=True).encode()).hexdigest()[:16]
 
 
@@ -203,15 +207,19 @@ def tune_vendor(geometry: PlantParams, plant: PlantConfig, sensors: SensorConfig
          f"{ladder[clean] if clean >= 0 else 0.0:.4g}, set to half, {sgi:.4g} V/(m·s)")
     # 5. velocity feed-forward: no following error at constant velocity
     move = tuning_move(s)
-    t_cruise = _segment_mask(move, dt, 3)
-    t_accel = _segment_mask(move, dt, 1) | _segment_mask(move, dt, 5)
+    moves = range(len(s.move) - 1)
+    t_cruise = [_segment_mask(move, dt, 3, k) for k in moves]
+    t_accel = np.logical_or.reduce([_segment_mask(move, dt, seg, k) for k in moves for seg in (1, 5)])
     grid = np.linspace(0.0, 3.0 * _sgvf_estimate(geometry, plant, sgv), s.feedforward_grid)
     logs = rig.run(move, [PIVFGains(sgp, sgi, sgv, float(k), 0.0) for k in grid])
-    following = [abs(float(np.mean(log.error[t_cruise]))) if not log.diverged else np.inf for log in logs]
-    sgvf = float(grid[int(np.argmin(following))])
-    note(f"5. SGVF on a {len(grid)}-point grid 0–{grid[-1]:.4g} V/(m/s) on the trapezoidal move: "
+    following = [[float(np.mean(log.error[mask])) for mask in t_cruise] if not log.diverged else [np.inf]
+                 for log in logs]
+    worst = [max(abs(e) for e in errors) for errors in following]
+    best = int(np.argmin(worst))
+    sgvf = float(grid[best])
+    note(f"5. SGVF on a {len(grid)}-point grid 0–{grid[-1]:.4g} V/(m/s) on the trapezoidal move out and back: "
          f"SGVF = {sgvf:.4g} V/(m/s), mean following error at constant velocity "
-         f"{1e3 * min(following):.3f} mm")
+         + ", ".join(f"{1e3 * e:+.3f}" for e in following[best]) + " mm (one per direction)")
     # 6. acceleration feed-forward: least peak error while accelerating
     grid = np.linspace(0.0, s.sgaf_max, s.feedforward_grid)
     logs = rig.run(move, [PIVFGains(sgp, sgi, sgv, sgvf, float(k)) for k in grid])
@@ -224,14 +232,16 @@ def tune_vendor(geometry: PlantParams, plant: PlantConfig, sensors: SensorConfig
     return VendorTuning(key=key, gains=PIVFGains(sgp, sgi, sgv, sgvf, sgaf), log=tuple(log))
 
 
-def _segment_mask(move: JerkProfile, dt: float, segment: int) -> np.ndarray:
-    """Samples inside segment `segment` of the move's first 7-segment motion (1: speed-up,
-    3: cruise, 5: slow-down), trimmed by 20 % of it at both ends."""
+def _segment_mask(move: JerkProfile, dt: float, segment: int, motion: int = 0) -> np.ndarray:
+    """Samples inside segment `segment` of the move's 7-segment motion number `motion` (1:
+    speed-up, 3: cruise, 5: slow-down; each motion is 7 segments and a dwell), trimmed by 20 %
+    of it at both ends."""
     n = round(move.duration / dt) + 1
     t = np.arange(n) * dt
-    start, end = move.starts[1 + segment], move.starts[2 + segment]
+    first = 8 * motion
+    start, end = move.starts[first + 1 + segment], move.starts[first + 2 + segment]
     if segment in (1, 5):  # the speed-up and slow-down with their jerk phases
-        start, end = move.starts[segment], move.starts[segment + 3]
+        start, end = move.starts[first + segment], move.starts[first + segment + 3]
     margin = 0.2 * (end - start)
     return (t >= start + margin) & (t <= end - margin)
 
