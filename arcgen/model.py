@@ -52,6 +52,8 @@ CONTROLLER_OPTIONAL = {
     "v_c": "velocity", "dp_min": "pressure", "xv_max": "voltage", "pressure_margin": "pressure",
 }
 PLANT_OPTIONAL = {"valve_bandwidth": "frequency"}
+# Boolean options of the controller section (beyond the paper), all false by default.
+CONTROLLER_FLAGS = ("freeze_adaptation_on_saturation",)
 # Plausible SI values, [low, high] inclusive, generous by orders of magnitude on either side of any
 # hydraulic axis (README's key table): a value outside is a typo or a unit slip, and far outside it
 # overflows the law's arithmetic (Pr = -1e300 psi, gamma = 1e308, xv_max = 1e-300 V).
@@ -154,6 +156,7 @@ class ControllerSpec:
     dp_min: float
     xv_max: float
     pressure_margin: float  # a measured pressure outside [Pr - margin, Ps + margin] raises PRESSURE_RANGE
+    freeze_adaptation_on_saturation: bool  # beyond the paper: θ̂next = θ̂ while |xv_raw| > xv_max
     theta: tuple[ThetaSpec, ...]
 
 
@@ -264,6 +267,8 @@ class _Document:
                 self._open.discard(id(node))
         if node.tag == "tag:yaml.org,2002:str" and node.style is None and PLAIN_FLOAT.fullmatch(node.value):
             return float(node.value)
+        if node.tag == "tag:yaml.org,2002:bool" and node.value.lower() not in ("true", "false"):
+            self._fail(path, f"{clip(node.value)!r} is a YAML 1.1 boolean form; write true or false")
         if node.tag in ("tag:yaml.org,2002:int", "tag:yaml.org,2002:float") and node.style is None:
             plain = PLAIN_INT if node.tag.endswith("int") else PLAIN_DECIMAL
             if not plain.fullmatch(node.value):
@@ -395,7 +400,7 @@ class _Document:
 
     def _controller(self, raw: Any, plant: PlantParams, scaling: Scaling) -> ControllerSpec:
         section = self._mapping(raw, "controller", (*CONTROLLER_REQUIRED, "gain_form", "theta"),
-                                tuple(CONTROLLER_OPTIONAL))
+                                (*CONTROLLER_OPTIONAL, *CONTROLLER_FLAGS))
         values: dict[str, Any] = {}
         for key, kind in CONTROLLER_REQUIRED.items():
             values[key] = self._number(section[key], f"controller.{key}", kind)
@@ -425,6 +430,10 @@ class _Document:
                                                    DEFAULT_DP_MIN_FRACTION * (plant.Ps - plant.Pr))
         self._check(values["dp_min"] < plant.Ps - plant.Pr, "controller.dp_min",
                     f"must be less than Ps - Pr = {plant.Ps - plant.Pr:g} Pa, got {values['dp_min']:g} Pa")
+        for key in CONTROLLER_FLAGS:
+            flag = section.get(key, False)
+            self._check(isinstance(flag, bool), f"controller.{key}", f"must be true or false, got {clip(repr(flag))}")
+            values[key] = flag
         values["pressure_margin"] = self._optional_positive(
             section, "pressure_margin", "pressure", DEFAULT_PRESSURE_MARGIN_FRACTION * (plant.Ps - plant.Pr))
         nominal = nominal_theta(plant, scaling)

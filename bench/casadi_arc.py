@@ -68,6 +68,7 @@ class Constants:
     v_c: float
     xv_max: float
     pressure_range: tuple[float, float]  # [Pr - margin, Ps + margin], SI
+    freeze: bool  # freeze_adaptation_on_saturation: theta held while |xv_raw| > xv_max
     theta_init: tuple[float, ...]
     theta_min: tuple[float, ...]
     theta_max: tuple[float, ...]
@@ -115,6 +116,7 @@ def constants(spec: ModelSpec) -> Constants:
         v_c=c.v_c,
         xv_max=c.xv_max,
         pressure_range=(p.Pr - c.pressure_margin, p.Ps + c.pressure_margin),
+        freeze=c.freeze_adaptation_on_saturation,
         theta_init=tuple(t.init for t in c.theta),
         theta_min=tuple(t.min for t in c.theta),
         theta_max=tuple(t.max for t in c.theta),
@@ -268,7 +270,8 @@ def step_function(spec: ModelSpec, name: str | None = None) -> ca.Function:
     updates = {i: th[i] + k.ts * k.gamma[i] * tau[i] for i in range(6) if k.gamma[i] != 0.0}
     p_low, p_high = k.pressure_range
     pressure_out = _any([ca.logic_or(p < p_low, p > p_high) for p in (p1, p2)])
-    theta_law = ca.vertcat(*(ca.if_else(pressure_out, th[i], _clamp(updates[i], lo[i], hi[i])) if i in updates
+    hold = ca.logic_or(pressure_out, ca.fabs(xv_raw) > k.xv_max) if k.freeze else pressure_out
+    theta_law = ca.vertcat(*(ca.if_else(hold, th[i], _clamp(updates[i], lo[i], hi[i])) if i in updates
                              else th[i] for i in range(6)))
 
     # safety (ARC_SPEC §3 as pinned): non-finite input, numeric fault, flags

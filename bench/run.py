@@ -139,7 +139,8 @@ def hand_model_fields(spec: ModelSpec) -> str:
     fields = [repr(float(v)) for v in values]
     fields.append("1" if c.gain_form == "theorem" else "0")
     fields += [repr(float(c.eps2 or 0.0)), repr(float(c.eps3 or 0.0)), repr(float(c.delta_d)), arr(c.c_theta3),
-               repr(float(c.v_c)), repr(float(c.dp_min)), repr(float(c.xv_max)), repr(float(c.pressure_margin))]
+               repr(float(c.v_c)), repr(float(c.dp_min)), repr(float(c.xv_max)), repr(float(c.pressure_margin)),
+               "1" if c.freeze_adaptation_on_saturation else "0"]
     fields += [arr([getattr(t, key) for t in c.theta]) for key in ("init", "min", "max", "gamma")]
     return ",\n".join(f"    {f}" for f in fields)
 

@@ -33,7 +33,8 @@ def _opt(table: dict[str, Any], key: str, default: float) -> float:
 
 
 def theorem_model() -> dict[str, Any]:
-    """Theorem 1 gains, both epsilon terms, delta_d > 0, all six parameters adapted."""
+    """Theorem 1 gains, both epsilon terms, delta_d > 0, all six parameters adapted, adaptation
+    frozen while the command saturates."""
     m = copy.deepcopy(paper_model())
     m["name"] = "theorem_all_adapted"
     c = m["controller"]
@@ -45,6 +46,7 @@ def theorem_model() -> dict[str, Any]:
         w2=2.0,
         w3=0.5,
         c_theta3=[1.0, 0.5, 2.0, 1.5, 0.8, 1.2],
+        freeze_adaptation_on_saturation=True,
     )
     th = c["theta"]
     for k, g in zip(THETA_KEYS, (0.02, 0.1, 0.005, 0.03, 0.04, 0.05)):
@@ -263,7 +265,7 @@ def to_yaml(model: dict[str, Any], units: bool = False) -> str:
     for key, value in c.items():
         if key == "theta":
             continue
-        if key == "gain_form":
+        if key == "gain_form" or isinstance(value, bool):
             controller[key] = value
         elif key == "c_theta3":
             controller[key] = [float(v) for v in value]

@@ -40,7 +40,8 @@ def model_dict(spec: ModelSpec) -> dict[str, Any]:
                                          "Fc", "Ctm", "Cem1", "Cem2")}
     plant["stroke"] = list(p.stroke)
     controller = {k: getattr(c, k) for k in ("Ts", "kp", "k2", "k3", "w2", "w3", "gain_form", "eps2", "eps3",
-                                              "delta_d", "v_c", "dp_min", "xv_max")}
+                                              "delta_d", "v_c", "dp_min", "xv_max", "pressure_margin",
+                                              "freeze_adaptation_on_saturation")}
     controller["c_theta3"] = list(c.c_theta3)
     controller["theta"] = {f"theta{i + 1}": {"init": t.init, "min": t.min, "max": t.max, "gamma": t.gamma}
                            for i, t in enumerate(c.theta)}

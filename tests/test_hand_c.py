@@ -106,6 +106,7 @@ class HandArcModel(ctypes.Structure):
         ("dp_min", ctypes.c_double),
         ("xv_max", ctypes.c_double),
         ("pressure_margin", ctypes.c_double),
+        ("freeze_on_saturation", ctypes.c_int),
         ("theta_init", D6),
         ("theta_min", D6),
         ("theta_max", D6),
@@ -163,6 +164,7 @@ def to_c_model(model: dict[str, Any]) -> HandArcModel:
     m.dp_min = _opt(c, "dp_min", 0.01 * (p["Ps"] - p["Pr"]))
     m.xv_max = _opt(c, "xv_max", 10.0)
     m.pressure_margin = _opt(c, "pressure_margin", 0.05 * (p["Ps"] - p["Pr"]))
+    m.freeze_on_saturation = int(bool(c.get("freeze_adaptation_on_saturation", False)))
     th = [c["theta"][k] for k in THETA_KEYS]
     m.theta_init = D6(*(_opt(t, "init", n) for t, n in zip(th, nominal_theta(model))))
     m.theta_min = D6(*(float(t["min"]) for t in th))

@@ -202,7 +202,8 @@ def adaptation(d: Derivation, g: Settings, ts: sp.Expr, th, s1: Step1, s2: Step2
     """(8): τ = τ3 = w2·φ2·z2 + w3·φ3·z3, θ̂next = Proj(θ̂ + Ts·Γ·τ) by explicit Euler.
 
     Where `hold` is true (beyond the paper: a measured pressure outside its plausible range,
-    `pressure_range`), θ̂next = θ̂ (projected) for that step. Returns (τ, θ̂next)."""
+    `pressure_range`, or, when the model file asks for it, a saturated command, `saturated`),
+    θ̂next = θ̂ (projected) for that step. Returns (τ, θ̂next)."""
     tau = [d.define(f"tau_{i + 1}", g.w2 * s1.phi2[i] * s1.z2 + g.w3 * s2.phi3[i] * s2.z3) for i in range(len(th))]
     theta_next = [projected_update(th[i] + ts * g.gamma[i] * tau[i], g.lo[i], g.hi[i], hold, th[i])
                   if g.gamma[i] != 0 else th[i] for i in range(len(th))]
@@ -246,6 +247,20 @@ def pressure_range(y, lo: sp.Expr, hi: sp.Expr) -> sp.Basic:
     return sp.Or(*(sp.Or(sp.StrictLessThan(p, lo), sp.StrictGreaterThan(p, hi)) for p in (P1, P2)))
 
 
+def saturated(xv_raw: sp.Expr, xv_max: sp.Expr) -> sp.Basic:
+    """|xv_raw| > xv_max: the valve command is clamped (status bit 4).
+
+    With `controller.freeze_adaptation_on_saturation: true` (beyond the paper, default false) the
+    adaptation (8) also holds θ̂ then (θ̂next = θ̂, projected). Why: while the valve is at its limit
+    the law's command is not what the plant receives, so z3 and with it τ = w2·φ2·z2 + w3·φ3·z3 grow
+    with an error the command cannot remove, and (8) integrates it into θ̂ as if a parameter were
+    wrong: the windup of θ̂2 (the disturbance estimate) that the rig shows on the fast move with a
+    1000 psi supply (peak 3.8 m/s², 0.34 with the key; README). Holding θ̂ for those samples is the usual anti-windup of
+    adaptive control; the projection keeps θ̂ bounded either way, so this trades speed of learning
+    for not learning from saturated samples."""
+    return sp.StrictGreaterThan(sp.Abs(xv_raw), xv_max)
+
+
 def status_bits(x1, theta_hat, xv_raw, g: Settings, stroke, xv_max, pressure_out: sp.Basic
                 ) -> tuple[StatusBit, ...]:
     """Every status bit of the step and what it means (ARC_SPEC §3), the same in every backend."""
@@ -254,8 +269,7 @@ def status_bits(x1, theta_hat, xv_raw, g: Settings, stroke, xv_max, pressure_out
         StatusBit(1, "NONFINITE_INPUT", "an input was NaN or infinite; xv = 0, state kept", NONFINITE_INPUT),
         StatusBit(2, "STROKE_CLAMP", "x1 outside the stroke; h1, h2 taken at the stroke end", INPUT_CONDITION,
                   sp.Or(sp.StrictLessThan(x1, lo), sp.StrictGreaterThan(x1, hi))),
-        StatusBit(4, "XV_SATURATED", "|xv_raw| > xv_max; xv clamped", RESULT_CONDITION,
-                  sp.StrictGreaterThan(sp.Abs(xv_raw), xv_max)),
+        StatusBit(4, "XV_SATURATED", "|xv_raw| > xv_max; xv clamped", RESULT_CONDITION, saturated(xv_raw, xv_max)),
         StatusBit(8, "THETA_CLAMPED", "theta_hat outside its bounds; projected before use", INPUT_CONDITION,
                   sp.Or(*[sp.Or(sp.StrictLessThan(theta_hat[i], g.lo[i]), sp.StrictGreaterThan(theta_hat[i], g.hi[i]))
                           for i in range(len(theta_hat))])),
@@ -291,7 +305,10 @@ def arc_law(spec: ModelSpec) -> ArcLaw:
     flow = flow_inverse(d, cyl, spec, x3, x4, s2)
     pressure_out = pressure_range(y, number(spec.plant.Pr - c.pressure_margin),
                                   number(spec.plant.Ps + c.pressure_margin))
-    tau, theta_next = adaptation(d, g, number(c.Ts), th, s1, s2, hold=pressure_out)
+    hold = pressure_out
+    if c.freeze_adaptation_on_saturation:
+        hold = sp.Or(pressure_out, saturated(flow["xv_raw"], number(c.xv_max)))
+    tau, theta_next = adaptation(d, g, number(c.Ts), th, s1, s2, hold=hold)
 
     values = (flow["xv"], flow["xv_raw"], s1.e1, s1.z2, s2.z3, s1.alpha2, s2.alpha3)
     outputs = dict(zip(OUTPUT_NAMES, values))
@@ -349,10 +366,13 @@ def describe_step(spec: ModelSpec, ref, y, theta_hat, guards, d: Derivation, out
 
 
 def describe(spec: ModelSpec) -> tuple[tuple[str, str], ...]:
-    """Every value of the model file, SI, as `section.key` = text."""
+    """Every value of the model file, SI, as `section.key` = text; a boolean option that is off is
+    left out (a build without the option is byte for byte the build from before it existed)."""
     rows: list[tuple[str, str]] = []
     for section in ("plant", "scaling", "controller"):
         for key, value in vars(getattr(spec, section)).items():
+            if value is False:
+                continue
             if key == "theta":
                 for i, t in enumerate(value):
                     rows.append((f"controller.theta{i + 1}", ", ".join(f"{k} {v!r}" for k, v in vars(t).items())))

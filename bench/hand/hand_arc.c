@@ -113,6 +113,7 @@ void hand_arc_setup(hand_arc_params *p, const hand_arc_model *m)
   p->alpha2_q = p->eps2_on || p->g2q != 0.0;
 
   p->xv_max = m->xv_max;
+  p->freeze = m->freeze_on_saturation != 0;
 }
 
 int hand_arc_step(const hand_arc_params *p, const double ref[4], const double y[4], double theta_hat[6],
@@ -257,6 +258,7 @@ int hand_arc_step(const hand_arc_params *p, const double ref[4], const double y[
     /* Adaptation (8): tau = w2*phi2*z2 + w3*phi3*z3, Euler step, discontinuous projection */
     {
       const double w2z2 = p->w2 * z2, w3z3 = p->w3 * z3;
+      const int hold = prange || (p->freeze && fabs(xv_raw) > p->xv_max);
       int fin = isfinite(xv_raw) && isfinite(e1) && isfinite(z2) && isfinite(z3) && isfinite(alpha2) &&
                 isfinite(alpha3);
       for (l = 0; l < 6; ++l) {
@@ -270,7 +272,7 @@ int hand_arc_step(const hand_arc_params *p, const double ref[4], const double y[
           {
             const double upd = th[l] + p->tsg[l] * tau;
             fin = fin && isfinite(upd);
-            tn[l] = prange ? th[l] : clamp_hit(upd, p->theta_min[l], p->theta_max[l], &hit);
+            tn[l] = hold ? th[l] : clamp_hit(upd, p->theta_min[l], p->theta_max[l], &hit);
           }
         } else {
           tn[l] = th[l];

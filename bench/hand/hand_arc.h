@@ -29,6 +29,7 @@ typedef struct {
   double eps2, eps3;        /* <= 0 means "absent": that robust term is 0 */
   double delta_d, c_theta3[6], v_c, dp_min, xv_max;
   double pressure_margin;   /* a measured pressure outside [Pr - margin, Ps + margin] is implausible */
+  int freeze_on_saturation; /* 1: theta held while |xv_raw| > xv_max (beyond the paper) */
   double theta_init[6], theta_min[6], theta_max[6], gamma[6];
 } hand_arc_model;
 
@@ -56,6 +57,7 @@ typedef struct {
   /* valve and adaptation (eqs. 8, 19) */
   double xv_max;
   double tsg[6];                                   /* Ts * gamma_l */
+  int freeze;                                      /* hold theta while the command saturates */
   int adapt[6];                                    /* gamma_l > 0 */
   double theta_init[6], theta_min[6], theta_max[6];
 } hand_arc_params;

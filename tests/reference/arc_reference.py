@@ -34,6 +34,10 @@ Safety behaviour (ARC_SPEC section 3, as pinned by the project):
   theta_next is the clamped estimate (adaptation held for this step), unless
   the unheld update is not finite, which stays a NUMERIC_FAULT.
 
+Option (beyond the paper): with controller freeze_adaptation_on_saturation
+true, theta_next is also the clamped estimate in a step whose command
+saturates (|xv_raw| > xv_max), the same way.
+
 Adaptation (8) is evaluated in IEEE arithmetic as
 ``clamp(theta_c + Ts*gamma*tau, theta_min, theta_max)`` with a clamp that lets
 NaN through (a NaN update is a NUMERIC_FAULT, an infinite one stops at the
@@ -171,6 +175,7 @@ class _Law:
     xv_max: float
     p_low: float  # Pr - pressure_margin: a measured pressure below is implausible
     p_high: float  # Ps + pressure_margin: a measured pressure above is implausible
+    freeze: bool  # freeze_adaptation_on_saturation: hold theta while |xv_raw| > xv_max
     theta_min: tuple[float, ...]
     theta_max: tuple[float, ...]
     theta_init: tuple[float, ...]
@@ -242,6 +247,7 @@ def _law(model: dict) -> _Law:
         xv_max=_opt(ctrl, "xv_max", 10.0),
         p_low=pr - _opt(ctrl, "pressure_margin", 0.05 * (ps - pr)),
         p_high=ps + _opt(ctrl, "pressure_margin", 0.05 * (ps - pr)),
+        freeze=bool(ctrl.get("freeze_adaptation_on_saturation", False)),
         theta_min=tuple(tmin),
         theta_max=tuple(tmax),
         theta_init=tuple(tinit),
@@ -527,9 +533,11 @@ def reference_step(model: dict, ref: Sequence[float], y: Sequence[float], theta_
         result["status"] = STATUS_NUMERIC_FAULT | status
         return result
 
-    if status & STATUS_PRESSURE_RANGE:  # the regressors come from an implausible reading: hold theta
+    saturated = abs(result["xv_raw"]) > law.xv_max
+    if status & STATUS_PRESSURE_RANGE or (law.freeze and saturated):
+        # regressors from an implausible reading, or a command the valve cannot follow: hold theta
         result["theta_next"] = list(theta_c)
-    if abs(result["xv_raw"]) > law.xv_max:
+    if saturated:
         status |= STATUS_XV_SATURATED
     result["xv"] = _clamp(result["xv_raw"], -law.xv_max, law.xv_max)
     result["status"] = status
