@@ -71,7 +71,8 @@ def test_eval_takes_its_input_and_output_columns_from_the_manifest_of_the_build(
 
 
 # The size literals this issue removed, in the forms they had: none may come back in arcgen/.
-SIZE_LITERALS = re.compile(r"range\(1, 7\)|range\(1, 5\)|range\(8\)|\[:7\]|len\(\w+\) == 6\b|\(1\.0,\) \* 6")
+SIZE_LITERALS = re.compile(r"range\(1, 7\)|range\(1, 5\)|range\(8\)|\[:7\]|len\(\w+\) == 6\b|\(1\.0,\) \* 6"
+                           r"|\(0, 6\)|n_steps, [46]\)|\[:4\], \w+\[4:\]")
 
 
 def test_no_module_of_arcgen_writes_the_step_sizes_as_literals_in_the_removed_forms():

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from arcgen.interface import THETA_NAMES, Y_NAMES
 from arcgen.model import PlantParams
 from arcgen.sim.controllers import Controller
 from arcgen.sim.plant import STATE_SIZE, Plant, PlantConfig
@@ -81,9 +82,9 @@ def simulate(
 
     n = len(runs)
     states = np.empty((n, n_steps, STATE_SIZE))
-    measured = np.empty((n, n_steps, 4))
+    measured = np.empty((n, n_steps, len(Y_NAMES)))
     commands = np.empty((n, n_steps))
-    thetas = np.full((n, n_steps, 6), np.nan)
+    thetas = np.full((n, n_steps, len(THETA_NAMES)), np.nan)
     zs = np.full((n, n_steps, 2), np.nan)
     u = np.zeros(n)
     frozen = np.zeros(n, dtype=bool)

@@ -34,7 +34,7 @@ class AdaptiveController:
     def __init__(self, step_function: Any) -> None:
         self.step_function = step_function
         self.theta: np.ndarray | None = None
-        self.next_theta = np.zeros((0, 6))
+        self.next_theta = np.zeros((0, step_function.sizes["theta_hat"]))
         self.status = np.zeros(0, dtype=int)
         self.last: Any = None
 

@@ -108,8 +108,9 @@ def host_results(build_dir: Path, rows: np.ndarray) -> list[str]:
         raise McuError(f"{build_dir}: the Cortex-M target runs the float build (arcgen build --precision float)")
     theta = step.theta0
     lines = []
+    n_ref = step.sizes["ref"]
     for row in rows:
-        r = step.step(row[:4], row[4:], theta)
+        r = step.step(row[:n_ref], row[n_ref:], theta)
         theta = r.theta_next
         lines.append(" ".join([float_bits([r.xv])[0][2:], str(r.status), *(b[2:] for b in float_bits(theta))]))
     return lines
