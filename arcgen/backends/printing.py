@@ -65,7 +65,7 @@ class StepPrinterMixin:
         return result
 
     def _print_Min(self, expr: sp.Min) -> str:
-        clamp = _as_clamp(expr)
+        clamp = as_clamp(expr)
         if clamp:
             return self._print_clamp(*clamp)
         return self._fold(expr.args, "min")
@@ -83,7 +83,7 @@ class StepPrinterMixin:
         return result
 
 
-def _as_clamp(expr: sp.Min) -> tuple[sp.Basic, sp.Number, sp.Number] | None:
+def as_clamp(expr: sp.Min) -> tuple[sp.Basic, sp.Number, sp.Number] | None:
     """(value, lo, hi) when `expr` is Min(hi, Max(lo, value)) with constant bounds lo < hi."""
     if len(expr.args) != 2:
         return None

@@ -162,8 +162,8 @@ int swing_arm_step(swing_arm_state *s, const swing_arm_real ref[4], const swing_
         const swing_arm_real out_z3 = z3;
         const swing_arm_real out_alpha2 = alpha2;
         const swing_arm_real out_alpha3 = alpha3;
-        const swing_arm_real out_theta1_next = (fabs(_tmp6) <= 1.7976931348623157e+308 ? (_tmp5 ? theta1_c : swing_arm_clamp(_tmp6, 0.94873, 5.6924)) : _tmp6);
-        const swing_arm_real out_theta2_next = (fabs(_tmp7) <= 1.7976931348623157e+308 ? (_tmp5 ? theta2_c : swing_arm_clamp(_tmp7, -5.0, 5.0)) : _tmp7);
+        const swing_arm_real out_theta1_next = (_tmp5 ? theta1_c : swing_arm_clamp(_tmp6, 0.94873, 5.6924));
+        const swing_arm_real out_theta2_next = (_tmp5 ? theta2_c : swing_arm_clamp(_tmp7, -5.0, 5.0));
         const swing_arm_real out_theta3_next = theta3_c;
         const swing_arm_real out_theta4_next = theta4_c;
         const swing_arm_real out_theta5_next = theta5_c;
@@ -172,16 +172,19 @@ int swing_arm_step(swing_arm_state *s, const swing_arm_real ref[4], const swing_
         if (fabs(xv_raw) > 10.0) {
             status |= SWING_ARM_XV_SATURATED;
         }
-        if (
-            !isfinite(out_xv_raw)
-            || !isfinite(out_e1)
-            || !isfinite(out_z2)
-            || !isfinite(out_z3)
-            || !isfinite(out_alpha2)
-            || !isfinite(out_alpha3)
-            || !isfinite(out_theta1_next)
-            || !isfinite(out_theta2_next)
-        ) {
+        /* A NaN or an infinity in any term makes the sum non-finite; only then are the terms tested
+         * one by one (a sum of finite terms that overflowed is no fault). */
+        if (!isfinite((((out_xv_raw + out_e1) + (out_z2 + out_z3)) + ((out_alpha2 + out_alpha3) + (_tmp6 + _tmp7))))
+            && !(
+                isfinite(out_xv_raw)
+                && isfinite(out_e1)
+                && isfinite(out_z2)
+                && isfinite(out_z3)
+                && isfinite(out_alpha2)
+                && isfinite(out_alpha3)
+                && isfinite(_tmp6)
+                && isfinite(_tmp7)
+            )) {
             swing_arm_keep_state(s->theta_hat);
             swing_arm_fault_outputs(xv, diag);
             return SWING_ARM_NUMERIC_FAULT | (status & 42);

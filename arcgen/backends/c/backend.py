@@ -6,7 +6,8 @@ from __future__ import annotations
 from collections.abc import Mapping
 
 from arcgen.backends.c.misra import STEP_RULES, deviation_record
-from arcgen.backends.c.printer import CPrinter, c_bound_literal, c_literal, float_inward, helpers_used, typed_assignments
+from arcgen.backends.c.printer import CPrinter, c_bound_literal, c_literal, float_inward, helpers_used
+from arcgen.backends.c.stepcode import step_code
 from arcgen.ir import DIAGNOSTIC, NONFINITE_INPUT, NUMERIC_FAULT, PROJECT, StepIR
 from arcgen.render import render, template_path
 
@@ -36,9 +37,7 @@ def render_c(ir: StepIR, precision: str = "double") -> dict[str, str]:
         raise ValueError("the C step needs a state and the fallback policy 'project'")
     printer = CPrinter(ir.name, precision)
     real_type = f"{ir.name}_real"
-    assignments = typed_assignments(printer, ir.assignments, real_type)
-    outputs = [(o, printer.doprint(o.expr)) for o in ir.outputs]
-    code = " ".join([c for _, _, c in assignments] + [c for _, c in outputs])
+    step = step_code(printer, ir, real_type)
     arrays = [g for g in ir.inputs if g.name != ir.state.name]
     finite = [f"!{ir.name}_all_finite({g.name}, {g.size})" for g in arrays]
     finite.append(f"!{ir.name}_all_finite(s->{ir.state.name}, {ir.name.upper()}_N_THETA)")
@@ -50,9 +49,11 @@ def render_c(ir: StepIR, precision: str = "double") -> dict[str, str]:
         "theta0": float_inward(ir.state.init, ir.state.min, ir.state.max, precision),
         "theta_min": [c_bound_literal(v, precision, 1) for v in ir.state.min],
         "theta_max": [c_bound_literal(v, precision, -1) for v in ir.state.max],
-        "assignments": assignments,
-        "outputs": outputs,
-        "flags": [(f, printer.doprint(f.expr)) for f in ir.flags],
+        "assignments": step.assignments,
+        "outputs": step.outputs,
+        "flags": step.flags,
+        "checks": step.checks,
+        "check_sum": step.check_sum if step.checks else "",
         "command": ir.command,
         "diag_outputs": ir.role(DIAGNOSTIC),
         "values": [o.name for o in ir.values],
@@ -64,7 +65,7 @@ def render_c(ir: StepIR, precision: str = "double") -> dict[str, str]:
         "arguments": ", ".join(g.name for g in arrays),
         "batch_inputs": ", ".join(f"const {real_type} *{g.name}" for g in arrays),
         "finite_inputs": " || ".join(finite[:2]) + "".join(f"\n        || {f}" for f in finite[2:]),
-        "uses": helpers_used(ir.name, code),
+        "uses": helpers_used(ir.name, step.text),
     }
     templates = {f"{ir.name}.h": "c/step.h.j2", f"{ir.name}.c": "c/step.c.j2", f"{ir.name}_batch.c": "c/batch.c.j2"}
     files = {path: render(t, context | {"template": template_path(t)}) for path, t in templates.items()}
