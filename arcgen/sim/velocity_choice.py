@@ -50,11 +50,26 @@ def candidate_name(sensors: SensorConfig) -> str:
     return f"difference {sensors.velocity_cutoff_hz:g} Hz"
 
 
+# The controller settings the key holds: the law's gains, bounds and options by name (not the whole
+# ControllerSpec, so that a new option at its default leaves the key as it was).
+LAW_SETTINGS = ("Ts", "kp", "k2", "k3", "w2", "w3", "gain_form", "eps2", "eps3", "delta_d", "c_theta3", "v_c",
+                "dp_min", "xv_max", "pressure_margin", "freeze_adaptation_on_saturation")
+
+
 def study_key(spec: ModelSpec, rig: PlantConfig, base: SensorConfig) -> str:
-    """A hash of every input of `compare` (the fields that each candidate and valve set left out)."""
+    """A hash of the inputs of `compare`: the model's plant, scaling, the law's settings and θ
+    specs, the rig and sensors (without the fields each candidate and valve sets), the candidates.
+
+    The generated code itself is not in it: a change of the law that changes ARC's errors at the
+    same settings needs `arcgen sim --velocity-study` again.
+    """
     rig = dataclasses.replace(rig, **VALVES[next(iter(VALVES))])
     base = dataclasses.replace(base, velocity="difference", velocity_cutoff_hz=20.0, observer_hz=10.0)
-    blob = {"spec": asdict(spec), "rig": rig.describe(), "sensors": base.describe(), "valves": VALVES,
+    c = spec.controller
+    law = {name: getattr(c, name) for name in LAW_SETTINGS if hasattr(c, name)}
+    law["theta"] = [asdict(t) for t in c.theta]
+    blob = {"plant": asdict(spec.plant), "scaling": asdict(spec.scaling), "law": law,
+            "rig": rig.describe(), "sensors": base.describe(), "valves": VALVES,
             "observer_hz": OBSERVER_HZ, "cutoffs": CUTOFFS, "seed": SEED, "rule": "minimax-ratio-1"}
     return hashlib.sha256(json.dumps(blob, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
