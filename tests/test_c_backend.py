@@ -20,7 +20,7 @@ from arcgen.plantgen import build_plant
 
 STRICT = ["-std=c99", "-pedantic", "-Wall", "-Wextra", "-Wshadow", "-Wdouble-promotion", "-Wfloat-conversion",
           "-Wmissing-prototypes", "-Wstrict-prototypes", "-Wconversion", "-Wcast-qual", "-Wundef", "-Werror", "-O2"]
-LIBM = {"sqrt", "sqrtf", "tanh", "tanhf", "fabs", "fabsf", "exp", "expf", "log", "logf", "pow", "powf"}
+LIBM = {"sqrt", "sqrtf", "tanh", "tanhf", "expm1", "expm1f", "fabs", "fabsf", "exp", "expf", "log", "logf", "pow", "powf"}
 CC = shutil.which("cc") or shutil.which("gcc")
 
 

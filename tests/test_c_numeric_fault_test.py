@@ -82,6 +82,27 @@ def toy(request, tmp_path_factory: pytest.TempPathFactory):
     return precision, run, (folder / "toy.c").read_text()
 
 
+@pytest.mark.parametrize("which", range(6))
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
+def test_one_nonfinite_input_alone_is_a_nonfinite_input(toy, which: int, bad: float) -> None:
+    """The inputs are tested as the results are (one sum, then each value): any one of the four
+    drives or the two θ entries non-finite gives status 1 exactly, the fallback outputs, θ kept
+    (θ0 for a non-finite entry)."""
+    _, run, _ = toy
+    drives, theta = [1e-36, 1e-36, 1e-31, 1e-31], [0.5, -0.5]
+    (drives if which < 4 else theta)[which % 4 if which < 4 else which - 4] = bad
+    out, theta_next, status = run(tuple(drives), tuple(theta))
+    assert status == 1 and out == [0.0, 0.0, 0.0]
+    assert theta_next == [0.0 if which == 4 else 0.5, 0.0 if which == 5 else -0.5]
+
+
+def test_finite_inputs_whose_sum_overflows_are_no_nonfinite_input(toy) -> None:
+    precision, run, _ = toy
+    big = 3e38 if precision == "float" else 1.7e308
+    out, theta, status = run((big, big, 1e-31, 1e-31))
+    assert status == FAULT  # p = big*K is infinite: a numeric fault, but the inputs were finite
+
+
 def test_the_toy_outputs_use_the_proxy_form() -> None:
     """The projected updates are recognised: tested before the clamp, printed as the clamp alone."""
     ir = lower(toy_description())
@@ -137,8 +158,9 @@ def test_finite_values_whose_sum_overflows_are_no_fault(toy) -> None:
 
 
 def test_the_step_tests_one_sum_and_no_update_twice(toy) -> None:
-    """The generated C has one isfinite() of a sum on its hot path, and no |u| <= largest-finite select."""
+    """The generated C has two isfinite() on its hot path, of the inputs' sum and of the results' sum,
+    and no |u| <= largest-finite select."""
     _, _, text = toy
     body = text[text.index("_step(toy_state"):]
-    assert body.count("if (!isfinite((") == 1
+    assert body.count("if (!isfinite((") == 2 and body.count("isfinite(") == 2 + 4  # + the 4 values one by one
     assert "fabs" not in body  # the toy's only |.| was the |u| <= largest-finite test of the updates

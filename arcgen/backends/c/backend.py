@@ -7,7 +7,7 @@ from collections.abc import Mapping
 
 from arcgen.backends.c.misra import STEP_RULES, deviation_record
 from arcgen.backends.c.printer import CPrinter, c_bound_literal, c_literal, float_inward, helpers_used
-from arcgen.backends.c.stepcode import step_code
+from arcgen.backends.c.stepcode import balanced_sum, step_code
 from arcgen.ir import DIAGNOSTIC, NONFINITE_INPUT, NUMERIC_FAULT, PROJECT, StepIR
 from arcgen.render import render, template_path
 
@@ -35,12 +35,13 @@ def render_c(ir: StepIR, precision: str = "double") -> dict[str, str]:
         raise ValueError(f"quantity names clash with C parameter names: {sorted(clash)}")
     if ir.state is None or ir.fallback is None or ir.fallback.state != PROJECT:
         raise ValueError("the C step needs a state and the fallback policy 'project'")
-    printer = CPrinter(ir.name, precision)
+    printer = CPrinter(ir.name, precision, tanh_helper=True, explicit=True)
     real_type = f"{ir.name}_real"
     step = step_code(printer, ir, real_type)
     arrays = [g for g in ir.inputs if g.name != ir.state.name]
-    finite = [f"!{ir.name}_all_finite({g.name}, {g.size})" for g in arrays]
-    finite.append(f"!{ir.name}_all_finite(s->{ir.state.name}, {ir.name.upper()}_N_THETA)")
+    finite = [f"(!{ir.name}_all_finite({g.name}, {g.size}))" for g in arrays]
+    finite.append(f"(!{ir.name}_all_finite(s->{ir.state.name}, {ir.name.upper()}_N_THETA))")
+    entries = [f"{'s->' if g.name == ir.state.name else ''}{g.name}[{i}]" for g in ir.inputs for i in range(g.size)]
     context = {
         "ir": ir,
         "NAME": ir.name.upper(),
@@ -64,7 +65,8 @@ def render_c(ir: StepIR, precision: str = "double") -> dict[str, str]:
         "parameters": ", ".join(f"const {real_type} {g.name}[{g.size}]" for g in arrays),
         "arguments": ", ".join(g.name for g in arrays),
         "batch_inputs": ", ".join(f"const {real_type} *{g.name}" for g in arrays),
-        "finite_inputs": " || ".join(finite[:2]) + "".join(f"\n        || {f}" for f in finite[2:]),
+        "input_sum": balanced_sum(entries),
+        "finite_inputs": " || ".join(finite[:2]) + "".join(f"\n            || {f}" for f in finite[2:]),
         "uses": helpers_used(ir.name, step.text),
     }
     templates = {f"{ir.name}.h": "c/step.h.j2", f"{ir.name}.c": "c/step.c.j2", f"{ir.name}_batch.c": "c/batch.c.j2"}

@@ -7,6 +7,12 @@ numeric-fault test.
   condition) is finite exactly when `u` is. The numeric-fault test looks at `u`, and the output,
   read only once that test passed, is `value`: one comparison and select less per adapted θ, and
   the same value bit for bit.
+- *Reciprocals up front.* A division by a value computed from the inputs alone (θ̂3 clamped, in
+  the α3a of (16)) sits at the end of a long chain of dependent operations; multiplying by that
+  value's reciprocal, computed at the start where it is off every chain, takes a division's latency
+  off the chain. This changes the result by at most an ulp of that product (the C step's results
+  are no longer bit-identical with the Python backend's, which is unchanged; both are within the
+  1e-12 of the reference tests).
 - *One test for all checked values.* The fault test is `isfinite` of the sum of the checked values,
   added pairwise (a balanced tree, so the chain is log2(n) additions): a NaN or an infinity in any
   term makes the sum NaN or infinite. Only when the sum is not finite are the values tested one by
@@ -21,6 +27,7 @@ from dataclasses import dataclass
 
 import sympy as sp
 
+from arcgen.backends.c.latency import ReadyTimes
 from arcgen.backends.c.printer import CPrinter, typed_assignments
 from arcgen.backends.printing import as_clamp
 from arcgen.ir import Output, StatusFlag, StepIR
@@ -94,15 +101,55 @@ def step_code(printer: CPrinter, ir: StepIR, real: str) -> StepCode:
     finite = finite_values(ir)
     for o in ir.outputs:
         proxy = finite_proxy(o.expr, finite) if o.checked else None
-        outputs.append((o, printer.doprint(proxy[1] if proxy else o.expr)))
+        outputs.append((o, proxy[1] if proxy else o.expr))
         if o.checked:
             checks.append(printer.doprint(proxy[0]) if proxy else f"out_{o.name}")
+    inputs = {sp.Symbol(e, real=True) for g in ir.inputs for e in g.entries}
+    assignments, replace = reciprocals_up_front(ir.assignments, inputs)
+    printer.ready = ReadyTimes()
+    for name, expr in assignments:
+        printer.ready.define(sp.Symbol(str(name), real=True), expr)
     return StepCode(
-        assignments=tuple(typed_assignments(printer, ir.assignments, real)),
-        outputs=tuple(outputs),
-        flags=tuple((f, printer.doprint(f.expr)) for f in ir.flags),
+        assignments=tuple(typed_assignments(printer, assignments, real)),
+        outputs=tuple((o, printer.doprint(e.xreplace(replace))) for o, e in outputs),
+        flags=tuple((f, printer.doprint(f.expr if f.from_inputs else f.expr.xreplace(replace))) for f in ir.flags),
         checks=tuple(checks),
     )
+
+
+def reciprocals_up_front(assignments, inputs: set[sp.Symbol]):
+    """The assignments with each division by an early value v (an input, or a value computed from
+    the inputs alone) written as a product with `1/v`, computed once right after v.
+
+    Returns the new assignments and the replacement {1/v: symbol} for the outputs and flags.
+    """
+    early = set(inputs)
+    named = {sp.Symbol(str(n), real=True) for n, _ in assignments}
+    for name, expr in assignments:
+        if expr.free_symbols <= inputs:
+            early.add(sp.Symbol(str(name), real=True))
+    existing = {e.base: sp.Symbol(str(n), real=True) for n, e in assignments
+                if isinstance(e, sp.Pow) and e.exp == -1 and e.base in early}
+    divisors = {p.base for _, e in assignments for p in e.atoms(sp.Pow)
+                if p.exp == -1 and p.base in early and p.base not in existing}
+    taken = named | inputs
+    replace: dict[sp.Basic, sp.Symbol] = {sp.Pow(b, -1): s for b, s in existing.items()}
+    new: dict[sp.Symbol, tuple[str, sp.Basic]] = {}
+    for base in sorted(divisors, key=sp.default_sort_key):
+        symbol = sp.Symbol(f"_inv_{base}", real=True)
+        while symbol in taken:
+            symbol = sp.Symbol(f"{symbol}_", real=True)
+        taken.add(symbol)
+        replace[sp.Pow(base, -1)] = symbol
+        new[base] = (str(symbol), sp.Pow(base, -1))
+    out = [new[b] for b in sorted(set(new) & inputs, key=sp.default_sort_key)]
+    for name, expr in assignments:
+        own = isinstance(expr, sp.Pow) and expr.exp == -1 and expr.base in early
+        out.append((name, expr if own else expr.xreplace(replace)))
+        symbol = sp.Symbol(str(name), real=True)
+        if symbol in new:
+            out.append(new[symbol])
+    return tuple(out), replace
 
 
 def balanced_sum(terms: list[str]) -> str:

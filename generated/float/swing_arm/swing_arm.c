@@ -19,24 +19,25 @@
 /* max(a, b); NaN if either is NaN. */
 static inline swing_arm_real swing_arm_max(swing_arm_real a, swing_arm_real b)
 {
-    return (b > a || b != b) ? b : a;
+    return ((b > a) || (b != b)) ? b : a;
 }
 
 /* value clamped to [lo, hi]; NaN stays NaN. */
 static inline swing_arm_real swing_arm_clamp(swing_arm_real value, swing_arm_real lo, swing_arm_real hi)
 {
-    return value < lo ? lo : value > hi ? hi : value;
+    return (value < lo) ? lo : ((value > hi) ? hi : value);
 }
 
 static int swing_arm_all_finite(const swing_arm_real *v, int n)
 {
     int i;
+    int finite = 1;
     for (i = 0; i < n; ++i) {
         if (!isfinite(v[i])) {
-            return 0;
+            finite = 0;
         }
     }
-    return 1;
+    return finite;
 }
 
 /* The state after a fault: projected into its bounds, theta0 where an entry is not finite. */
@@ -47,7 +48,7 @@ static void swing_arm_keep_state(swing_arm_real theta[SWING_ARM_N_THETA])
     static const swing_arm_real hi[SWING_ARM_N_THETA] = { 5.6924f, 5.0f, 1.2012999f, 1.0f, 1.0f, 1.0f };
     int i;
     for (i = 0; i < SWING_ARM_N_THETA; ++i) {
-        theta[i] = !isfinite(theta[i]) ? theta0[i] : theta[i] < lo[i] ? lo[i] : theta[i] > hi[i] ? hi[i] : theta[i];
+        theta[i] = !isfinite(theta[i]) ? theta0[i] : ((theta[i] < lo[i]) ? lo[i] : ((theta[i] > hi[i]) ? hi[i] : theta[i]));
     }
 }
 
@@ -77,13 +78,14 @@ int swing_arm_step(swing_arm_state *s, const swing_arm_real ref[4], const swing_
                    swing_arm_real *xv, swing_arm_diag *diag)
 {
     int status = 0;
-    if (!swing_arm_all_finite(ref, 4) || !swing_arm_all_finite(y, 4)
-        || !swing_arm_all_finite(s->theta_hat, SWING_ARM_N_THETA)) {
+    /* As for the results below: one test of the inputs' sum, each input only when it is not finite. */
+    if (!isfinite(((((ref[0] + ref[1]) + (ref[2] + ref[3])) + ((y[0] + y[1]) + y[2])) + (((y[3] + s->theta_hat[0]) + (s->theta_hat[1] + s->theta_hat[2])) + ((s->theta_hat[3] + s->theta_hat[4]) + s->theta_hat[5]))))
+        && ((!swing_arm_all_finite(ref, 4)) || (!swing_arm_all_finite(y, 4))
+            || (!swing_arm_all_finite(s->theta_hat, SWING_ARM_N_THETA)))) {
         swing_arm_keep_state(s->theta_hat);
         swing_arm_fault_outputs(xv, diag);
-        return SWING_ARM_NONFINITE_INPUT;
-    }
-    {
+        status = SWING_ARM_NONFINITE_INPUT;
+    } else {
         const swing_arm_real x1d = ref[0];
         const swing_arm_real dx1d = ref[1];
         const swing_arm_real ddx1d = ref[2];
@@ -99,13 +101,13 @@ int swing_arm_step(swing_arm_state *s, const swing_arm_real ref[4], const swing_
         const swing_arm_real theta5 = s->theta_hat[4];
         const swing_arm_real theta6 = s->theta_hat[5];
 
-        if (x1 > 0.19999999f || x1 < -0.19999999f) {
+        if ((x1 > 0.19999999f) || (x1 < -0.19999999f)) {
             status |= SWING_ARM_STROKE_CLAMP;
         }
-        if (theta1 > 5.6924f || theta2 > 5.0f || theta3 > 1.2012999f || theta4 > 1.0f || theta5 > 1.0f || theta6 > 1.0f || theta1 < 0.94873005f || theta2 < -5.0f || theta3 < 0.24026f || theta4 < 0.0f || theta5 < 0.0f || theta6 < 0.0f) {
+        if ((theta1 > 5.6924f) || (theta2 > 5.0f) || (theta3 > 1.2012999f) || (theta4 > 1.0f) || (theta5 > 1.0f) || (theta6 > 1.0f) || (theta1 < 0.94873005f) || (theta2 < -5.0f) || (theta3 < 0.24026f) || (theta4 < 0.0f) || (theta5 < 0.0f) || (theta6 < 0.0f)) {
             status |= SWING_ARM_THETA_CLAMPED;
         }
-        if (P1 > 10859242.0f || P2 > 10859242.0f || P1 < -517106.78f || P2 < -517106.78f) {
+        if ((P1 > 10859242.0f) || (P2 > 10859242.0f) || (P1 < -517106.78f) || (P2 < -517106.78f)) {
             status |= SWING_ARM_PRESSURE_RANGE;
         }
 
@@ -114,47 +116,48 @@ int swing_arm_step(swing_arm_state *s, const swing_arm_real ref[4], const swing_
         const swing_arm_real theta1_c = swing_arm_clamp(theta1, 0.94873005f, 5.6924f);
         const swing_arm_real theta2_c = swing_arm_clamp(theta2, -5.0f, 5.0f);
         const swing_arm_real theta3_c = swing_arm_clamp(theta3, 0.24026f, 1.2012999f);
+        const swing_arm_real _inv_theta3_c = (1.0f/theta3_c);
         const swing_arm_real theta4_c = swing_arm_clamp(theta4, 0.0f, 1.0f);
         const swing_arm_real theta5_c = swing_arm_clamp(theta5, 0.0f, 1.0f);
         const swing_arm_real theta6_c = swing_arm_clamp(theta6, 0.0f, 1.0f);
         const swing_arm_real x3 = 3.5606195e-07f*P1;
         const swing_arm_real x4 = 3.5606195e-07f*P2;
         const swing_arm_real e1 = x1 - x1d;
-        const swing_arm_real z2 = -dx1d + 19.0f*e1 + x2;
-        const swing_arm_real x2eq_dot = ddx1d + 19.0f*dx1d - 19.0f*x2;
+        const swing_arm_real z2 = x2 - dx1d + (19.0f*e1);
+        const swing_arm_real x2eq_dot = ddx1d + (19.0f*dx1d) - (19.0f*x2);
         const swing_arm_real _tmp0 = (1.0f/theta1_c);
         const swing_arm_real q = _tmp0*(-theta2_c + x2eq_dot);
-        const swing_arm_real alpha2 = q - 20.026773f*z2;
+        const swing_arm_real alpha2 = -(20.026773f*z2) + q;
         const swing_arm_real _tmp1 = 0.52734274f*x4;
-        const swing_arm_real net_force = -_tmp1 + x3;
-        const swing_arm_real x2dot_hat = net_force*theta1_c + theta2_c;
+        const swing_arm_real net_force = x3 - _tmp1;
+        const swing_arm_real x2dot_hat = theta2_c + (net_force*theta1_c);
         const swing_arm_real d_alpha2_d_x2eq_dot = _tmp0;
-        const swing_arm_real _tmp2 = 19.0f*d_alpha2_d_x2eq_dot + 20.026773f;
+        const swing_arm_real _tmp2 = 20.026773f + (19.0f*d_alpha2_d_x2eq_dot);
         const swing_arm_real dalpha2_dx2 = -_tmp2;
-        const swing_arm_real dalpha2_dt = _tmp2*ddx1d + d_alpha2_d_x2eq_dot*dddx1d + 380.50867f*dx1d;
-        const swing_arm_real alpha2dot_c = dalpha2_dt + dalpha2_dx2*x2dot_hat - 380.50867f*x2;
-        const swing_arm_real z3 = -_tmp1 - alpha2 + x3;
-        const swing_arm_real h1 = (1.0f/(2.6456645f*x1_c + 0.6519774f));
-        const swing_arm_real h2 = (1.0f/(1.1835272f - 1.3951719f*x1_c));
-        const swing_arm_real flow_x2 = x2*(392.0812f*h1 + 109.03401f*h2);
+        const swing_arm_real dalpha2_dt = (380.50867f*dx1d) + (d_alpha2_d_x2eq_dot*dddx1d) + (_tmp2*ddx1d);
+        const swing_arm_real alpha2dot_c = -(380.50867f*x2) + dalpha2_dt + (dalpha2_dx2*x2dot_hat);
+        const swing_arm_real z3 = x3 - _tmp1 - alpha2;
+        const swing_arm_real h1 = (1.0f/(0.6519774f + (2.6456645f*x1_c)));
+        const swing_arm_real h2 = (1.0f/(1.1835272f - (1.3951719f*x1_c)));
+        const swing_arm_real flow_x2 = x2*((392.0812f*h1) + (109.03401f*h2));
         const swing_arm_real _tmp3 = 0.52734274f*h2;
-        const swing_arm_real leak_tm = (_tmp3 + h1)*(x3 - x4);
+        const swing_arm_real leak_tm = (h1 + _tmp3)*(x3 - x4);
         const swing_arm_real leak_1 = h1*x3;
         const swing_arm_real leak_2 = _tmp1*h2;
-        const swing_arm_real alpha3a = (alpha2dot_c + flow_x2*theta3_c + leak_1*theta5_c - leak_2*theta6_c + leak_tm*theta4_c - theta1_c*z2)/theta3_c;
-        const swing_arm_real phi3_1 = -dalpha2_dx2*net_force + z2;
+        const swing_arm_real alpha3a = _inv_theta3_c*(-(theta1_c*z2) - (leak_2*theta6_c) + (leak_1*theta5_c) + alpha2dot_c + (flow_x2*theta3_c) + (leak_tm*theta4_c));
+        const swing_arm_real phi3_1 = z2 - (dalpha2_dx2*net_force);
         const swing_arm_real phi3_2 = -dalpha2_dx2;
-        const swing_arm_real alpha3 = alpha3a - 79.08099f*z3;
+        const swing_arm_real alpha3 = -(79.08099f*z3) + alpha3a;
         const _Bool _tmp4 = alpha3 >= 0.0f;
-        const swing_arm_real g3 = sqrtf(swing_arm_max(0.036824413f, (_tmp4 ? 3.6824412f - x3 : x3)));
-        const swing_arm_real g4 = 1.0362637f*sqrtf(swing_arm_max(0.036824413f, (_tmp4 ? x4 : 3.6824412f - x4)));
-        const swing_arm_real u = alpha3/(_tmp3*g4 + g3*h1);
+        const swing_arm_real g3 = sqrtf(swing_arm_max(0.036824413f, (!_tmp4 ? x3 : (3.6824412f - x3))));
+        const swing_arm_real g4 = 1.0362637f*sqrtf(swing_arm_max(0.036824413f, (_tmp4 ? x4 : (3.6824412f - x4))));
+        const swing_arm_real u = alpha3/((_tmp3*g4) + (g3*h1));
         const swing_arm_real xv_raw = 0.08588f*u;
-        const swing_arm_real tau_1 = phi3_1*z3 + q*z2;
-        const swing_arm_real tau_2 = phi3_2*z3 + z2;
-        const _Bool _tmp5 = P1 > 10859242.0f || P2 > 10859242.0f || P1 < -517106.78f || P2 < -517106.78f;
-        const swing_arm_real _tmp6 = 0.00001f*tau_1 + theta1_c;
-        const swing_arm_real _tmp7 = 0.00008f*tau_2 + theta2_c;
+        const swing_arm_real tau_1 = (q*z2) + (phi3_1*z3);
+        const swing_arm_real tau_2 = z2 + (phi3_2*z3);
+        const _Bool _tmp5 = (P1 > 10859242.0f) || (P2 > 10859242.0f) || (P1 < -517106.78f) || (P2 < -517106.78f);
+        const swing_arm_real _tmp6 = theta1_c + (0.00001f*tau_1);
+        const swing_arm_real _tmp7 = theta2_c + (0.00008f*tau_2);
         const swing_arm_real out_xv = swing_arm_clamp(xv_raw, -10.0f, 10.0f);
         const swing_arm_real out_xv_raw = xv_raw;
         const swing_arm_real out_e1 = e1;
@@ -187,22 +190,23 @@ int swing_arm_step(swing_arm_state *s, const swing_arm_real ref[4], const swing_
             )) {
             swing_arm_keep_state(s->theta_hat);
             swing_arm_fault_outputs(xv, diag);
-            return SWING_ARM_NUMERIC_FAULT | (status & 42);
-        }
-        *xv = out_xv;
-        s->theta_hat[0] = out_theta1_next;
-        s->theta_hat[1] = out_theta2_next;
-        s->theta_hat[2] = out_theta3_next;
-        s->theta_hat[3] = out_theta4_next;
-        s->theta_hat[4] = out_theta5_next;
-        s->theta_hat[5] = out_theta6_next;
-        if (diag != NULL) {
-            diag->xv_raw = out_xv_raw;
-            diag->e1 = out_e1;
-            diag->z2 = out_z2;
-            diag->z3 = out_z3;
-            diag->alpha2 = out_alpha2;
-            diag->alpha3 = out_alpha3;
+            status = SWING_ARM_NUMERIC_FAULT | (status & 42);
+        } else {
+            *xv = out_xv;
+            s->theta_hat[0] = out_theta1_next;
+            s->theta_hat[1] = out_theta2_next;
+            s->theta_hat[2] = out_theta3_next;
+            s->theta_hat[3] = out_theta4_next;
+            s->theta_hat[4] = out_theta5_next;
+            s->theta_hat[5] = out_theta6_next;
+            if (diag != NULL) {
+                diag->xv_raw = out_xv_raw;
+                diag->e1 = out_e1;
+                diag->z2 = out_z2;
+                diag->z3 = out_z3;
+                diag->alpha2 = out_alpha2;
+                diag->alpha3 = out_alpha3;
+            }
         }
     }
     return status;

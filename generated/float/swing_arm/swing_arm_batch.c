@@ -19,17 +19,17 @@ int swing_arm_batch(int n, const swing_arm_real *ref, const swing_arm_real *y,
         swing_arm_state s;
         swing_arm_diag d;
         for (j = 0; j < SWING_ARM_N_THETA; ++j) {
-            s.theta_hat[j] = theta_hat[SWING_ARM_N_THETA * i + j];
+            s.theta_hat[j] = theta_hat[(SWING_ARM_N_THETA * i) + j];
         }
-        status[i] = swing_arm_step(&s, ref + 4 * i, y + 4 * i, out + 7 * i, &d);
-        out[7 * i + 1] = d.xv_raw;
-        out[7 * i + 2] = d.e1;
-        out[7 * i + 3] = d.z2;
-        out[7 * i + 4] = d.z3;
-        out[7 * i + 5] = d.alpha2;
-        out[7 * i + 6] = d.alpha3;
+        status[i] = swing_arm_step(&s, &ref[4 * i], &y[4 * i], &out[7 * i], &d);
+        out[(7 * i) + 1] = d.xv_raw;
+        out[(7 * i) + 2] = d.e1;
+        out[(7 * i) + 3] = d.z2;
+        out[(7 * i) + 4] = d.z3;
+        out[(7 * i) + 5] = d.alpha2;
+        out[(7 * i) + 6] = d.alpha3;
         for (j = 0; j < SWING_ARM_N_THETA; ++j) {
-            theta_hat[SWING_ARM_N_THETA * i + j] = s.theta_hat[j];
+            theta_hat[(SWING_ARM_N_THETA * i) + j] = s.theta_hat[j];
         }
     }
     return n;
