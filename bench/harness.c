@@ -1,7 +1,9 @@
 /*
  * Timing harness for one controller model: the arcgen step (double and float), CasADi's generated
  * C of the same law and the hand-written C, each in its own translation unit behind an adaptor
- * (bench/run.py writes the adaptors), timed in one process, interleaved, median of the rounds.
+ * (bench/run.py writes the adaptors), timed in one process, interleaved, many short rounds. The clock
+ * is the thread's CPU time (CLOCK_THREAD_CPUTIME_ID): on a shared machine, time the scheduler gives
+ * to other processes is not counted, and the fastest round is the one least disturbed.
  *
  * Usage: harness POINTS_FILE ROUNDS STEPS
  *   POINTS_FILE: n operating points, 14 doubles each (ref[4], y[4], theta_hat[6]), n a power of two.
@@ -18,7 +20,7 @@
 
 #define N_VALUES 14
 #define N_OUT 13 /* xv, xv_raw, e1, z2, z3, alpha2, alpha3, theta_next[6] */
-#define MAX_ROUNDS 64
+#define MAX_ROUNDS 1024
 
 /* One controller evaluation: ref[4], y[4], theta_hat[6] in, out[13] and the status bits out. */
 typedef int (*step_fn)(const void *ref, const void *y, const void *theta, void *out);
@@ -49,7 +51,7 @@ volatile double bench_sink;
 static double now_ns(void)
 {
   struct timespec t;
-  clock_gettime(CLOCK_MONOTONIC, &t);
+  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &t);
   return (double)t.tv_sec * 1e9 + (double)t.tv_nsec;
 }
 

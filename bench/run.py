@@ -2,8 +2,8 @@
 of the same law (bench/casadi_arc.py) and the hand-written C (bench/hand).
 
 All C implementations are compiled with the same compiler and flags, each as its own translation unit,
-linked into one harness (bench/harness.c) and timed in the same process, interleaved, median of the
-rounds, over a fixed array of random operating points.  Everything built goes to bench/.build/.
+linked into one harness (bench/harness.c) and timed in the same process (thread CPU time), interleaved,
+the fastest of many short rounds, over a fixed array of random operating points.  Everything built goes to bench/.build/.
 Prints a table; asserts nothing.
 """
 
@@ -34,8 +34,8 @@ BUILD = BENCH / ".build"
 MODELS = [ROOT / "examples" / "swing_arm.yaml", *sorted((BENCH / "models").glob("*.yaml"))]
 
 N_POINTS = 4096  # a power of two (the harness cycles through them with a mask)
-ROUNDS = 15
-STEPS = 100_000
+ROUNDS = 201  # short rounds, the fastest counts: robust on a shared machine
+STEPS = 8192
 PY_POINTS = 2000
 PY_ROUNDS = 3
 BATCH_ROWS = 10_000
@@ -287,13 +287,14 @@ class ModelBench:
             for line in res.stdout.splitlines():
                 kind, impl, *values = line.split()
                 if kind == "time":
-                    median, lo, hi = map(float, values)
-                    self.row[f"{impl} ns {label}"] = median
-                    self.row[f"{impl} spread {label}"] = (hi - lo) / median
+                    median, lo, _ = map(float, values)
+                    self.row[f"{impl} ns {label}"] = lo
+                    self.row[f"{impl} spread {label}"] = (median - lo) / lo
                 elif kind == "check" and label == "-O2":
                     self.row[f"{impl} max|dxv| V"] = float(values[0])
                     self.row[f"{impl} status diffs"] = int(values[1])
             gen, cas, hand = (self.row[f"{i} ns {label}"] for i in ("generated", "casadi", "hand"))
+            self.row[f"generated/hand {label}"] = gen / hand
             self.row[f"generated/casadi {label}"] = gen / cas
             self.row[f"float/casadi {label}"] = self.row[f"generated_float ns {label}"] / cas
             self.row[f"hand/casadi {label}"] = hand / cas
@@ -352,8 +353,9 @@ SECTIONS: list[tuple[str, list[str]]] = [
      ["derive s", "cse s", "render s", "compile s", "ops before CSE", "ops after CSE",
       "casadi SX+codegen s", "casadi instructions"]),
     *(
-        (f"C ns/step, {label} (median of {ROUNDS} x {STEPS} steps, {N_POINTS} points)",
-         [*(f"{i} ns {label}" for i in IMPLS), f"generated/casadi {label}", f"float/casadi {label}",
+        (f"C ns/step, {label} (fastest of {ROUNDS} x {STEPS} steps, {N_POINTS} points)",
+         [*(f"{i} ns {label}" for i in IMPLS), f"generated/hand {label}", f"generated/casadi {label}",
+          f"float/casadi {label}",
           f"hand/casadi {label}", *(f"{i} spread {label}" for i in IMPLS)])
         for label in FLAG_SETS
     ),
@@ -395,8 +397,9 @@ def main() -> None:
     version = subprocess.run([*cc, "--version"], capture_output=True, text=True, check=False).stdout
     print(f"compiler: {' '.join(cc)} ({version.splitlines()[0] if version else '?'}); base flags "
           f"{' '.join(BASE_FLAGS)}; models: {', '.join(str(m.relative_to(ROOT)) for m in MODELS)}")
-    print(f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs; spread = (max - min)/median of the "
-          "rounds: a large spread means other work shared the machine, rerun for stable numbers")
+    print(f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs; C times are thread CPU time, the "
+          "fastest round; spread = (median - fastest)/fastest of the rounds: a large spread means other work "
+          "shared the machine, rerun for stable numbers")
     benches = []
     for path in MODELS:
         bench = ModelBench(path, cc)
