@@ -111,8 +111,8 @@ def _parser() -> argparse.ArgumentParser:
     plant.add_argument("--nominal", action="store_true",
                        help="true parameters = the model file's, with a 10 Hz valve (default: the realistic rig)")
     plant.add_argument("--set", dest="settings", metavar="NAME=VALUE", action="append", default=[],
-                       help="change one true parameter, SI units (the names are listed in the header of "
-                            "the generated <name>_plant.h)")
+                       help="change one numeric true parameter, SI units (the names are listed in the header "
+                            "of the generated <name>_plant.h; Fc alone keeps the ratio Fs/Fc)")
     plant.add_argument("--fmu", type=int, choices=(2, 3),
                        help="also write <name>_plant.fmu, a Co-Simulation FMU of this FMI version")
     plant.set_defaults(func=_plant)
@@ -197,6 +197,8 @@ def _plant(args: argparse.Namespace) -> int:
         if not DECIMAL_PATTERN.match(value) or not math.isfinite(float(value)):
             raise UsageError(f"--set {name}: '{printable(value, 40)}' is not a finite number")
         changes[name] = float(value)
+    if "Fc" in changes and "Fs" not in changes:  # the breakaway force keeps its ratio, as arcgen sim --rig Fc=
+        changes["Fs"] = config.Fs * changes["Fc"] / config.Fc if config.Fc > 0 else changes["Fc"]
     try:
         config = config.replace(**changes)
         config.check()

@@ -257,7 +257,8 @@ class StepFunction:
     """A generated controller step; `step` for one sample, `step_batch` for many rows at once.
 
     Both take `(ref, y, theta_hat)`: ref = (x1d, dx1d, ddx1d, dddx1d), y = (x1, x2, P1, P2),
-    theta_hat = θ̂ of this sample (6 values); step_batch takes one row of each per evaluation.
+    theta_hat = θ̂ of this sample (theta1..theta6); the sizes are the manifest's `inputs`
+    (arcgen.interface's tables at build time); step_batch takes one row of each per evaluation.
     """
 
     backend = ""

@@ -247,6 +247,9 @@ def test_plant_command_line_builds_with_a_changed_parameter_and_refuses_bad_ones
     assert main(["plant", str(MODEL), "--out", str(tmp_path), "--set", "mass=4000"]) == 0
     manifest = json.loads((tmp_path / "swing_arm_plant" / "manifest.json").read_text())
     assert manifest["truth"]["mass"] == 4000.0
+    assert main(["plant", str(MODEL), "--out", str(tmp_path), "--set", "Fc=600"]) == 0
+    truth = json.loads((tmp_path / "swing_arm_plant" / "manifest.json").read_text())["truth"]
+    assert (truth["Fc"], truth["Fs"]) == (600.0, 800.0)  # the realistic rig's 400/300 stiction ratio kept
     assert sorted(p.name for p in tmp_path.iterdir()) == ["swing_arm_plant"]  # no staging left
     capsys.readouterr()
     for setting, problem in (("colour=red", "expected NAME=VALUE with NAME one of"), ("mass", "expected NAME=VALUE"),

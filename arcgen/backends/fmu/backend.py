@@ -193,7 +193,7 @@ def plant_model(name: str, source: str, c_files: dict[str, str], states: tuple[t
                               "classical RK4 steps per communication step (at least 1)", "m->substeps"))
     return FmuModel(
         identifier=prefix,
-        description=f"simulated single-rod cylinder (1)-(3) with a first-order servovalve, of {source}",
+        description=f"simulated single-rod cylinder (1)-(3) with the true rig's friction and servovalve, of {source}",
         variables=tuple(variables),
         c_files=dict(c_files),
         model_template="plant_model.c.j2",
