@@ -83,3 +83,15 @@ def test_freeze_false_builds_the_same_files_as_no_key(tmp_path: Path) -> None:
     committed = ROOT / "generated" / "swing_arm"
     for name in ("swing_arm.c", "swing_arm.h", "swing_arm.py", "swing_arm.ir.json"):
         assert (path / name).read_bytes() == (committed / name).read_bytes(), name
+
+
+def test_the_float_build_keeps_theta_exactly_on_a_saturating_step_with_freeze_on(tmp_path: Path) -> None:
+    (tmp_path / "paper_frozen.yaml").write_text(to_yaml(frozen_model(), units=True))
+    step = arcgen.load(build(load_model(tmp_path / "paper_frozen.yaml"), tmp_path, precision="float").path,
+                       backend="c")
+    theta = np.float32(step.theta0).astype(float)  # exactly representable: held means equal
+    held = step.step(SATURATING, Y, theta)
+    assert held.status == STATUS_XV_SATURATED and abs(held.xv) == 10.0
+    assert np.array_equal(held.theta_next, theta)
+    moved = step.step(LINEAR, Y, theta)
+    assert moved.status == 0 and not np.array_equal(moved.theta_next, theta)
