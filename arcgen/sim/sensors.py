@@ -24,7 +24,7 @@
   of `CUTOFFS`. The choice is the candidate whose largest ratio of ARC's RMS error to the best
   candidate's, over those six runs, is least (the valve model is not known, so no run may be far
   off): the 40 Hz filtered difference, within 1.55 of the best everywhere (50 Hz: 1.65; the
-  20 Hz one, best with the first-order valve, is 11.7 times worse with the second-order valve;
+  20 Hz one, best with the first-order valve, is 12.8 times worse with the second-order valve;
   the 10 Hz observer 2.39). Less lag than 20 Hz matters more in the loop than the extra noise.
 - Pressures: Gaussian noise and 12-bit quantisation over a 0–3000 psi (20.7 MPa) range, plus
   a constant zero offset per transducer (`pressure_offset`): on the rig the head-end transducer
