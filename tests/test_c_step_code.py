@@ -14,6 +14,7 @@ import ctypes
 import math
 import shutil
 import subprocess
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -25,6 +26,7 @@ from arcgen.ir import (COMMAND, DIAGNOSTIC, NEXT_STATE, NONFINITE_INPUT, NUMERIC
                        InputArray, OutputSpec, State, StatusBit, StepDescription, lower)
 
 CC = shutil.which("cc") or shutil.which("gcc")
+ROOT = Path(__file__).resolve().parents[1]
 ULP = {"double": 2.0**-52, "float": 2.0**-23}
 
 
@@ -131,3 +133,13 @@ def test_every_operand_that_is_an_operation_is_in_parentheses() -> None:
     assert printer.doprint(sp.Piecewise((x - 1, c > 0), (y - 1, True))) == "toy_select((c > 0.0), x - 1.0, y - 1.0)"
     assert printer.doprint(sp.Piecewise((x, c > 0), (y - 1, True))) == "((c > 0.0) ? x : (y - 1.0))"
     assert primary("f(a)") and primary("(a + b)") and not primary("(a) + (b)") and not primary("-x")
+
+
+def test_a_bound_flag_compares_each_clamp_with_its_input() -> None:
+    """x1 outside the stroke, θ̂ outside its bounds: `x1_c != x1` (one comparison per entry, the clamp
+    is computed anyway) instead of `x1 < lo || x1 > hi`; the truth is the same for every finite
+    input (the reference tests compare the bits)."""
+    text = (ROOT / "generated" / "swing_arm" / "swing_arm.c").read_text()
+    assert "if (x1_c != x1) {" in text
+    assert "if ((theta1_c != theta1) || (theta2_c != theta2) || (theta3_c != theta3)" in text
+    assert "theta1 > " not in text and "x1 > " not in text

@@ -101,16 +101,6 @@ int swing_arm_step(swing_arm_state *s, const swing_arm_real ref[4], const swing_
         const swing_arm_real theta5 = s->theta_hat[4];
         const swing_arm_real theta6 = s->theta_hat[5];
 
-        if ((x1 > 0.2) || (x1 < -0.2)) {
-            status |= SWING_ARM_STROKE_CLAMP;
-        }
-        if ((theta1 > 5.6924) || (theta2 > 5.0) || (theta3 > 1.2013) || (theta4 > 1.0) || (theta5 > 1.0) || (theta6 > 1.0) || (theta1 < 0.94873) || (theta2 < -5.0) || (theta3 < 0.24026) || (theta4 < 0.0) || (theta5 < 0.0) || (theta6 < 0.0)) {
-            status |= SWING_ARM_THETA_CLAMPED;
-        }
-        if ((P1 > 10859242.736740172) || (P2 > 10859242.736740172) || (P1 < -517106.7969876273) || (P2 < -517106.7969876273)) {
-            status |= SWING_ARM_PRESSURE_RANGE;
-        }
-
         /* Total ops: 122 (1318 before CSE) */
         const swing_arm_real x1_c = swing_arm_clamp(x1, -0.2, 0.2);
         const swing_arm_real theta1_c = swing_arm_clamp(theta1, 0.94873, 5.6924);
@@ -158,6 +148,16 @@ int swing_arm_step(swing_arm_state *s, const swing_arm_real ref[4], const swing_
         const _Bool _tmp5 = (P1 > 10859242.736740172) || (P2 > 10859242.736740172) || (P1 < -517106.7969876273) || (P2 < -517106.7969876273);
         const swing_arm_real _tmp6 = theta1_c + (1e-05*tau_1);
         const swing_arm_real _tmp7 = theta2_c + (8e-05*tau_2);
+
+        if (x1_c != x1) {
+            status |= SWING_ARM_STROKE_CLAMP;
+        }
+        if ((theta1_c != theta1) || (theta2_c != theta2) || (theta3_c != theta3) || (theta4_c != theta4) || (theta5_c != theta5) || (theta6_c != theta6)) {
+            status |= SWING_ARM_THETA_CLAMPED;
+        }
+        if ((P1 > 10859242.736740172) || (P2 > 10859242.736740172) || (P1 < -517106.7969876273) || (P2 < -517106.7969876273)) {
+            status |= SWING_ARM_PRESSURE_RANGE;
+        }
         const swing_arm_real out_xv = swing_arm_clamp(xv_raw, -10.0, 10.0);
         const swing_arm_real out_xv_raw = xv_raw;
         const swing_arm_real out_e1 = e1;

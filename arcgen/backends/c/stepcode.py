@@ -112,9 +112,34 @@ def step_code(printer: CPrinter, ir: StepIR, real: str) -> StepCode:
     return StepCode(
         assignments=tuple(typed_assignments(printer, assignments, real)),
         outputs=tuple((o, printer.doprint(e.xreplace(replace))) for o, e in outputs),
-        flags=tuple((f, printer.doprint(f.expr if f.from_inputs else f.expr.xreplace(replace))) for f in ir.flags),
+        flags=tuple((f, printer.doprint(clamp_tests(f.expr, ir.assignments) if f.from_inputs
+                                        else f.expr.xreplace(replace))) for f in ir.flags),
         checks=tuple(checks),
     )
+
+
+def clamp_tests(condition: sp.Basic, assignments) -> sp.Basic:
+    """An input condition with each `v < lo || v > hi` whose clamp `c = clamp(v, lo, hi)` the step
+    computes anyway written `c != v`: one comparison instead of two, the same truth for every finite
+    v (the condition is tested once the inputs are known finite), in float too (the clamp's bounds
+    and the comparisons' constants are both rounded to the nearest float inside [lo, hi])."""
+    if not isinstance(condition, sp.Or):
+        return condition
+    clamps = {}
+    for name, expr in assignments:
+        clamp = as_clamp(expr) if isinstance(expr, sp.Min) else None
+        if clamp is not None:
+            clamps[clamp] = sp.Symbol(str(name), real=True)
+    below = {(a.lhs, a.rhs) for a in condition.args if isinstance(a, sp.StrictLessThan) and a.rhs.is_Number}
+    above = {(a.lhs, a.rhs) for a in condition.args if isinstance(a, sp.StrictGreaterThan) and a.rhs.is_Number}
+    tests, used = [], set()
+    for (value, lo, hi), symbol in clamps.items():
+        if (value, lo) in below and (value, hi) in above:
+            tests.append(sp.Ne(symbol, value))
+            used |= {sp.StrictLessThan(value, lo), sp.StrictGreaterThan(value, hi)}
+    if not tests:
+        return condition
+    return sp.Or(*tests, *(a for a in condition.args if a not in used))
 
 
 def reciprocals_up_front(assignments, inputs: set[sp.Symbol]):
