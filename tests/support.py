@@ -11,16 +11,39 @@ floor ATOL_UNIT = 1e-14 (about 45 ulp of the operands) only matters under cancel
 from __future__ import annotations
 
 import copy
+import ctypes
 import math
+import shutil
+import subprocess
+from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pytest
+from arcgen.backends.c.backend import render_c
 from reference.arc_reference import paper_model
 
 RTOL = 1e-12
 ATOL_UNIT = 1e-14
 OUT_KEYS = ("xv", "xv_raw", "e1", "z2", "z3", "alpha2", "alpha3")
 THETA_KEYS = tuple(f"theta{i}" for i in range(1, 7))
+
+
+
+CC = shutil.which("cc") or shutil.which("gcc")
+
+
+def compile_toy_c(ir: Any, precision: str, folder: Path) -> tuple[ctypes.CDLL, str]:
+    """Render a lowered toy step's C (step and batch shim) into folder, compile it with strict flags as a
+    shared library and load it; returns the library and the step's C text. Skips without a C compiler."""
+    if CC is None:
+        pytest.skip("no C compiler: apt-get install gcc")
+    for path, text in render_c(ir, precision).items():
+        (folder / path).write_text(text)
+    lib = folder / f"{ir.name}.so"
+    subprocess.run([CC, "-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-shared", "-fPIC", "-o", str(lib),
+                    str(folder / f"{ir.name}.c"), str(folder / f"{ir.name}_batch.c"), "-lm"], check=True)
+    return ctypes.CDLL(str(lib)), (folder / f"{ir.name}.c").read_text()
 
 
 def _opt(table: dict[str, Any], key: str, default: float) -> float:

@@ -12,20 +12,17 @@ from __future__ import annotations
 
 import ctypes
 import math
-import shutil
-import subprocess
 import sys
 
 import pytest
 import sympy as sp
+from support import compile_toy_c
 
-from arcgen.backends.c.backend import render_c
 from arcgen.backends.c.stepcode import finite_proxy, finite_values
 from arcgen.ir import (COMMAND, DIAGNOSTIC, NEXT_STATE, NONFINITE_INPUT, NUMERIC_FAULT, Constant, Fallback,
                        InputArray, OutputSpec, State, StatusBit, StepDescription, lower)
 from arcgen.symbolic.arc import clamp, projected_update
 
-CC = shutil.which("cc") or shutil.which("gcc")
 K = 1e38
 K2 = 1e30
 FAULT = 16
@@ -61,17 +58,8 @@ def toy_description() -> StepDescription:
 @pytest.fixture(scope="module", params=["double", "float"])
 def toy(request, tmp_path_factory: pytest.TempPathFactory):
     """The toy's batch entry point, compiled from its rendered C; a call runs one row."""
-    if CC is None:
-        pytest.skip("no C compiler: apt-get install gcc")
     precision = request.param
-    folder = tmp_path_factory.mktemp(precision)
-    files = render_c(lower(toy_description()), precision)
-    for path, text in files.items():
-        (folder / path).write_text(text)
-    lib = folder / "toy.so"
-    subprocess.run([CC, "-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-shared", "-fPIC", "-o", str(lib),
-                    str(folder / "toy.c"), str(folder / "toy_batch.c"), "-lm"], check=True)
-    dll = ctypes.CDLL(str(lib))
+    dll, text = compile_toy_c(lower(toy_description()), precision, tmp_path_factory.mktemp(precision))
     real = ctypes.c_double if precision == "double" else ctypes.c_float
 
     def run(drives: tuple[float, float, float, float], theta=(0.5, -0.5)):
@@ -79,7 +67,7 @@ def toy(request, tmp_path_factory: pytest.TempPathFactory):
         dll.toy_batch(1, ref, th, out, status)
         return list(out), list(th), status[0]
 
-    return precision, run, (folder / "toy.c").read_text()
+    return precision, run, text
 
 
 @pytest.mark.parametrize("which", range(6))

@@ -12,20 +12,17 @@ from __future__ import annotations
 
 import ctypes
 import math
-import shutil
-import subprocess
 from pathlib import Path
 
 import numpy as np
 import pytest
 import sympy as sp
+from support import compile_toy_c
 
-from arcgen.backends.c.backend import render_c
 from arcgen.backends.c.printer import CPrinter, primary
 from arcgen.ir import (COMMAND, DIAGNOSTIC, NEXT_STATE, NONFINITE_INPUT, NUMERIC_FAULT, Constant, Fallback,
                        InputArray, OutputSpec, State, StatusBit, StepDescription, lower)
 
-CC = shutil.which("cc") or shutil.which("gcc")
 ROOT = Path(__file__).resolve().parents[1]
 ULP = {"double": 2.0**-52, "float": 2.0**-23}
 
@@ -54,16 +51,8 @@ def toy_description() -> StepDescription:
 
 @pytest.fixture(scope="module", params=["double", "float"])
 def toy(request, tmp_path_factory: pytest.TempPathFactory):
-    if CC is None:
-        pytest.skip("no C compiler: apt-get install gcc")
     precision = request.param
-    folder = tmp_path_factory.mktemp(precision)
-    for path, text in render_c(lower(toy_description()), precision).items():
-        (folder / path).write_text(text)
-    lib = folder / "toy.so"
-    subprocess.run([CC, "-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-shared", "-fPIC", "-o", str(lib),
-                    str(folder / "toy.c"), str(folder / "toy_batch.c"), "-lm"], check=True)
-    dll = ctypes.CDLL(str(lib))
+    dll, text = compile_toy_c(lower(toy_description()), precision, tmp_path_factory.mktemp(precision))
     real = ctypes.c_double if precision == "double" else ctypes.c_float
     dtype = np.float64 if precision == "double" else np.float32
 
@@ -76,7 +65,7 @@ def toy(request, tmp_path_factory: pytest.TempPathFactory):
                       status.ctypes.data_as(ctypes.POINTER(ctypes.c_int)))
         return out, status
 
-    return precision, run, (folder / "toy.c").read_text()
+    return precision, run, text
 
 
 def body(text: str) -> str:
