@@ -3,6 +3,11 @@
 # no diverged draw and p95 saturated fraction <= 0.1.
 # Before: p95 RMS 2.833 mm, 0 diverged, survived 41% (<= 1 mm); after: p95 RMS 1.634 mm, 0 diverged, survived 66%.
 # Was: kp = 19, k2 = 19, k3 = 19, gamma1 = 0.01, gamma2 = 0.08.
+# The numbers above are of the rig of `arcgen sim` when this was tuned (velocity from the 10 Hz pressure-aided observer);
+# not retuned since. On the rig as it is now (40 Hz filtered difference, PRESSURE_RANGE in the law), the same 32 draws:
+# p95 RMS 2.305 -> 1.165 mm, survived 56% -> 91%, but p95 saturated fraction 0.066 -> 0.161 (over the 0.1 above).
+# All 256 draws of the README's sweep: survived 60.5% -> 80.1%, fast-move p95 RMS 2.25 -> 1.37 mm, p95 saturated
+# 0.07 -> 0.23, and 12 light-arm draws (m < 1700 kg at 8-16 Hz, 2200-2500 kg at 8-9 Hz) limit-cycle (README, Robustness).
 # The swing arm of Yao, Bu, Reedy and Chiu (ARC_SPEC §4), in the paper's own units.
 # Values marked "assumed" are not in the paper; see ARC_SPEC §4.
 name: swing_arm
@@ -40,6 +45,7 @@ controller:
   v_c: "0.01 m/s"           # assumed
   xv_max: "10 V"            # assumed
   # dp_min defaults to 1 % of Ps - Pr (assumed)
+  # pressure_margin defaults to 5 % of Ps - Pr (beyond the paper: status bit 32 outside [Pr, Ps] +- it)
   theta:
     theta1: {min: "0.94873 m/s^2", max: "5.6924 m/s^2", gamma: 0.03465877354606846}   # m in [6000, 1000] kg
     theta2: {min: "-5 m/s^2", max: "5 m/s^2", gamma: 0.005199922876027811}
