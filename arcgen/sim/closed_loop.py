@@ -57,6 +57,61 @@ class RunLog:
         return self.state[:, 0] - self.ref[:, 0]
 
 
+class ClosedLoop:
+    """The batch of runs set up for one pass of the loop: references, plant, sensors, controllers reset.
+
+    `run(record)` steps every sample k and calls `record(k, state, y, u)` with the true state
+    (STATE_SIZE, R), the measurements (R, 4) and the held commands (R,) before integrating, so that a
+    caller keeps what it needs: `simulate` every signal, a sweep only the error and the saturation.
+    """
+
+    def __init__(self, runs: Sequence[Run], controllers: Mapping[str, Controller], geometry: PlantParams,
+                 sensors: SensorConfig, dt: float) -> None:
+        self.runs, self.controllers, self.dt = runs, controllers, dt
+        self.lengths = [round(r.trajectory.duration / dt) + 1 for r in runs]
+        self.n_steps = max(self.lengths)
+        self.t = np.arange(self.n_steps) * dt
+        self.ref = np.stack([r.trajectory.evaluate(self.t) for r in runs])  # (R, N, 4)
+        self._plant = Plant(geometry, [r.plant for r in runs])
+        self._sense = Sensors(sensors, dt, self.n_steps, [r.seed for r in runs], geometry)
+        self.rows_of: dict[str, list[int]] = {}
+        for i, r in enumerate(runs):
+            self.rows_of.setdefault(r.controller, []).append(i)
+        self.groups = {name: np.array(rows) for name, rows in self.rows_of.items()}
+        for name, rows in self.groups.items():
+            controllers[name].reset(len(rows))
+        self.frozen = np.zeros(len(runs), dtype=bool)
+
+    def run(self, record: Callable[[int, np.ndarray, np.ndarray, np.ndarray], None],
+            progress: Callable[[float], None] | None = None) -> None:
+        """Measure, command, record, integrate over [t, t + Ts] with the commands held; a run whose
+        state stops being finite is frozen at its last finite state and marked in `frozen`."""
+        ref, dt, frozen = self.ref, self.dt, self.frozen
+        u = np.zeros(len(self.runs))
+        state = self._plant.initial_state(
+            np.array([ref[i, 0, 0] if r.x0 is None else r.x0 for i, r in enumerate(self.runs)]))
+        report_every = max(1, self.n_steps // 20)
+        for k in range(self.n_steps):
+            y = self._sense.measure(k, state)
+            for name, rows in self.groups.items():
+                u[rows] = self.controllers[name].command(ref[rows, k], y[rows])
+            record(k, state, y, u)
+            advanced = self._plant.advance(k * dt, state, u, dt)
+            bad = ~np.all(np.isfinite(advanced), axis=0)
+            if bad.any() or frozen.any():
+                frozen |= bad
+                advanced[:, frozen] = state[:, frozen]
+            state = advanced
+            if progress is not None and (k % report_every == 0 or k == self.n_steps - 1):
+                progress((k + 1) / self.n_steps)
+
+    def status(self, i: int) -> int:
+        """Run i's controller status bits after the pass (0 for a controller without them, a PID)."""
+        name = self.runs[i].controller
+        status = getattr(self.controllers[name], "status", None)
+        return 0 if status is None else int(status[self.rows_of[name].index(i)])
+
+
 def simulate(
     runs: Sequence[Run],
     controllers: Mapping[str, Controller],
@@ -66,62 +121,33 @@ def simulate(
     progress: Callable[[float], None] | None = None,
 ) -> list[RunLog]:
     """Simulate all runs together and return their logs in the order given."""
-    lengths = [round(r.trajectory.duration / dt) + 1 for r in runs]
-    n_steps = max(lengths)
-    t = np.arange(n_steps) * dt
-    ref = np.stack([r.trajectory.evaluate(t) for r in runs])  # (R, N, 4)
-    plant = Plant(geometry, [r.plant for r in runs])
-    sense = Sensors(sensors, dt, n_steps, [r.seed for r in runs], geometry)
-    rows_of: dict[str, list[int]] = {}
-    for i, r in enumerate(runs):
-        rows_of.setdefault(r.controller, []).append(i)
-    groups = {name: np.array(rows) for name, rows in rows_of.items()}
-    for name, rows in groups.items():
-        controllers[name].reset(len(rows))
-    adaptive = {name for name in groups if getattr(controllers[name], "theta", None) is not None}
-
-    n = len(runs)
+    loop = ClosedLoop(runs, controllers, geometry, sensors, dt)
+    adaptive = {name for name in loop.groups if getattr(controllers[name], "theta", None) is not None}
+    n, n_steps = len(runs), loop.n_steps
     states = np.empty((n, n_steps, STATE_SIZE))
     measured = np.empty((n, n_steps, len(Y_NAMES)))
     commands = np.empty((n, n_steps))
     thetas = np.full((n, n_steps, len(THETA_NAMES)), np.nan)
     zs = np.full((n, n_steps, 2), np.nan)
-    u = np.zeros(n)
-    frozen = np.zeros(n, dtype=bool)
-    state = plant.initial_state(np.array([ref[i, 0, 0] if r.x0 is None else r.x0 for i, r in enumerate(runs)]))
-    report_every = max(1, n_steps // 20)
-    for k in range(n_steps):
-        y = sense.measure(k, state)
-        for name, rows in groups.items():
-            controller = controllers[name]
-            u[rows] = controller.command(ref[rows, k], y[rows])
-            if name in adaptive:
-                thetas[rows, k] = controller.theta
-                zs[rows, k, 0] = controller.last.z2
-                zs[rows, k, 1] = controller.last.z3
+
+    def record(k: int, state: np.ndarray, y: np.ndarray, u: np.ndarray) -> None:
+        for name in adaptive:
+            rows, controller = loop.groups[name], controllers[name]
+            thetas[rows, k] = controller.theta
+            zs[rows, k, 0] = controller.last.z2
+            zs[rows, k, 1] = controller.last.z3
         states[:, k] = state.T
         measured[:, k] = y
         commands[:, k] = u
-        advanced = plant.advance(k * dt, state, u, dt)
-        bad = ~np.all(np.isfinite(advanced), axis=0)
-        if bad.any() or frozen.any():
-            frozen |= bad
-            advanced[:, frozen] = state[:, frozen]
-        state = advanced
-        if progress is not None and (k % report_every == 0 or k == n_steps - 1):
-            progress((k + 1) / n_steps)
 
+    loop.run(record, progress)
     logs = []
     for i, r in enumerate(runs):
-        m = lengths[i]
+        m = loop.lengths[i]
         is_adaptive = r.controller in adaptive
-        status = getattr(controllers[r.controller], "status", None)
-        row_status = 0
-        if status is not None:
-            row_status = int(status[rows_of[r.controller].index(i)])
         logs.append(RunLog(
-            run=r, t=t[:m], ref=ref[i, :m], state=states[i, :m], y=measured[i, :m], xv=commands[i, :m],
+            run=r, t=loop.t[:m], ref=loop.ref[i, :m], state=states[i, :m], y=measured[i, :m], xv=commands[i, :m],
             theta=thetas[i, :m] if is_adaptive else None, z=zs[i, :m] if is_adaptive else None,
-            status=row_status, diverged=bool(frozen[i]),
+            status=loop.status(i), diverged=bool(loop.frozen[i]),
         ))
     return logs
