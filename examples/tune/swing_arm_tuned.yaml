@@ -1,13 +1,12 @@
 # Gains kp, k2, k3, gamma1, gamma2 chosen by `arcgen tune` (nelder-mead over log-gains, 29 candidate sweeps):
 # least p95 RMS tracking error of ARC over 32 draws (seed 1) of the paper experiments with --vary m=uniform(1500,5000) --vary valve_hz=uniform(8,25) --vary kq_scale=uniform(0.95,1.05) (valve as arcgen sim by default),
 # no diverged draw and p95 saturated fraction <= 0.1.
-# Before: p95 RMS 2.833 mm, 0 diverged, survived 41% (<= 1 mm); after: p95 RMS 1.634 mm, 0 diverged, survived 66%.
+# Before: p95 RMS 2.305 mm, 0 diverged, survived 56% (<= 1 mm); after: p95 RMS 1.691 mm, 0 diverged, survived 75%.
 # Was: kp = 19, k2 = 19, k3 = 19, gamma1 = 0.01, gamma2 = 0.08.
-# The numbers above are of the rig of `arcgen sim` when this was tuned (velocity from the 10 Hz pressure-aided observer);
-# not retuned since. On the rig as it is now (40 Hz filtered difference, PRESSURE_RANGE in the law), the same 32 draws:
-# p95 RMS 2.305 -> 1.165 mm, survived 56% -> 91%, but p95 saturated fraction 0.066 -> 0.161 (over the 0.1 above).
-# All 256 draws of the README's sweep: survived 60.5% -> 80.1%, fast-move p95 RMS 2.25 -> 1.37 mm, p95 saturated
-# 0.07 -> 0.23, and 12 light-arm draws (m < 1700 kg at 8-16 Hz, 2200-2500 kg at 8-9 Hz) limit-cycle (README, Robustness).
+# Tuned on the rig of `arcgen sim` as it is now (40 Hz filtered difference, PRESSURE_RANGE in the law): 29 sweeps, 283 s.
+# Its 32 draws: fast-move p95 saturated fraction 0.066 -> 0.096. All 256 draws of the README's sweep: survived 60.5% -> 71.1%,
+# fast-move p95 RMS 2.25 -> 1.66 mm, p95 saturated 0.070 -> 0.112 (over the 0.1 once the 224 draws not tuned on count), and
+# 7 of the 128 draws below 3250 kg are lost (6 below 1700 kg at 8.4-13.9 Hz cycle, 1 at 2236 kg, 8 Hz; README, Robustness).
 # The swing arm of Yao, Bu, Reedy and Chiu (ARC_SPEC §4), in the paper's own units.
 # Values marked "assumed" are not in the paper; see ARC_SPEC §4.
 name: swing_arm
@@ -36,9 +35,9 @@ scaling:
 
 controller:
   Ts: "1 ms"                # assumed
-  kp: 40.35909160965038
-  k2: 16.056746477799994
-  k3: 28.807580483775986
+  kp: 32.8016036342556
+  k2: 14.570865880721753
+  k3: 28.51853439306651
   w2: 1
   w3: 1
   gain_form: constant
@@ -47,8 +46,8 @@ controller:
   # dp_min defaults to 1 % of Ps - Pr (assumed)
   # pressure_margin defaults to 5 % of Ps - Pr (beyond the paper: status bit 32 outside [Pr, Ps] +- it)
   theta:
-    theta1: {min: "0.94873 m/s^2", max: "5.6924 m/s^2", gamma: 0.03465877354606846}   # m in [6000, 1000] kg
-    theta2: {min: "-5 m/s^2", max: "5 m/s^2", gamma: 0.005199922876027811}
+    theta1: {min: "0.94873 m/s^2", max: "5.6924 m/s^2", gamma: 0.017218793614419924}   # m in [6000, 1000] kg
+    theta2: {min: "-5 m/s^2", max: "5 m/s^2", gamma: 0.03649794801783568}
     theta3: {min: "0.24026 1/s", max: "1.2013 1/s"}                    # beta_e in [1e8, 5e8] Pa
     theta4: {min: "0 1/s", max: "1 1/s"}                               # leakage: not adapted
     theta5: {min: "0 1/s", max: "1 1/s"}
