@@ -20,7 +20,6 @@ import json
 import math
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
-from importlib import resources
 from pathlib import Path
 
 import numpy as np
@@ -30,6 +29,7 @@ from arcgen.sim.closed_loop import Run, simulate
 from arcgen.sim.pid import GAIN_NAMES, PIVF, PIVFGains
 from arcgen.sim.plant import PlantConfig
 from arcgen.sim.sensors import SensorConfig
+from arcgen.sim.shipped import lookup, shipped, store
 from arcgen.sim.trajectory import JerkProfile
 
 COMMITTED = "pid_tuned.json"
@@ -164,10 +164,7 @@ def tune_pid(geometry: PlantParams, plant: PlantConfig, sensors: SensorConfig, t
 
 def committed_results() -> dict[str, dict]:
     """The results shipped with the package, by key."""
-    path = resources.files("arcgen.sim").joinpath(COMMITTED)
-    if not path.is_file():
-        return {}
-    return json.loads(path.read_text(encoding="utf-8"))
+    return shipped(COMMITTED)
 
 
 def cached_or_tuned(cache_dir: Path, geometry: PlantParams, plant: PlantConfig, sensors: SensorConfig,
@@ -180,13 +177,9 @@ def cached_or_tuned(cache_dir: Path, geometry: PlantParams, plant: PlantConfig, 
     """
     key = tuning_key(geometry, plant, sensors, trajectory, dt, u_max, settings, noise_seed)
     path = cache_dir / f"pid_{key}.json"
-    if not retune:
-        committed = committed_results()
-        if key in committed:
-            return TuningResult.from_json(committed[key]), "committed"
-        if path.is_file():
-            return TuningResult.from_json(json.loads(path.read_text(encoding="utf-8"))), "cache"
+    found = None if retune else lookup(key, COMMITTED, path)
+    if found is not None:
+        return TuningResult.from_json(found[0]), found[1]
     result = tune_pid(geometry, plant, sensors, trajectory, dt, u_max, settings, noise_seed, progress)
-    cache_dir.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(result.to_json(), indent=2, sort_keys=True) + "\n", encoding="utf-8")
+    store(result.to_json(), path)
     return result, "tuned"

@@ -17,7 +17,6 @@ import hashlib
 import json
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
-from importlib import resources
 from pathlib import Path
 
 from arcgen.model import ModelSpec
@@ -25,6 +24,7 @@ from arcgen.sim.controllers import AdaptiveController, generated_step
 from arcgen.sim.experiments import metrics_table, paper_experiments, run_experiments
 from arcgen.sim.plant import PlantConfig
 from arcgen.sim.sensors import CUTOFFS, SensorConfig
+from arcgen.sim.shipped import lookup, shipped, store
 
 COMMITTED = "velocity_choice.json"
 OBSERVER_HZ = (5.0, 10.0, 20.0, 40.0)
@@ -128,26 +128,15 @@ def compare(spec: ModelSpec, rig: PlantConfig, base: SensorConfig, cache: Path, 
 
 def committed_results() -> dict[str, dict]:
     """The studies shipped with the package, by key."""
-    path = resources.files("arcgen.sim").joinpath(COMMITTED)
-    if not path.is_file():
-        return {}
-    return json.loads(path.read_text(encoding="utf-8"))
+    return shipped(COMMITTED)
 
 
 def committed_or_cached(spec: ModelSpec, rig: PlantConfig, base: SensorConfig, cache: Path) -> VelocityStudy | None:
     """The study of these inputs if it was shipped or computed before, else None (it takes minutes)."""
     key = study_key(spec, rig, base)
-    committed = committed_results()
-    if key in committed:
-        return VelocityStudy.from_json(committed[key])
-    path = cache / f"velocity_choice_{key}.json"
-    if path.is_file():
-        return VelocityStudy.from_json(json.loads(path.read_text(encoding="utf-8")))
-    return None
+    found = lookup(key, COMMITTED, cache / f"velocity_choice_{key}.json")
+    return None if found is None else VelocityStudy.from_json(found[0])
 
 
 def write_cache(study: VelocityStudy, cache: Path) -> Path:
-    cache.mkdir(parents=True, exist_ok=True)
-    path = cache / f"velocity_choice_{study.key}.json"
-    path.write_text(json.dumps(study.to_json(), indent=2, sort_keys=True) + "\n", encoding="utf-8")
-    return path
+    return store(study.to_json(), cache / f"velocity_choice_{study.key}.json")

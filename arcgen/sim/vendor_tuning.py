@@ -37,7 +37,6 @@ import hashlib
 import json
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, replace
-from importlib import resources
 from pathlib import Path
 
 import numpy as np
@@ -47,6 +46,7 @@ from arcgen.sim.closed_loop import Run, RunLog, simulate
 from arcgen.sim.pid import PIVF, PIVFGains
 from arcgen.sim.plant import PlantConfig
 from arcgen.sim.sensors import SensorConfig
+from arcgen.sim.shipped import lookup, shipped, store
 from arcgen.sim.trajectory import JerkProfile, Step, point_to_point
 
 COMMITTED = "pid_vendor.json"
@@ -255,10 +255,7 @@ def _sgvf_estimate(geometry: PlantParams, plant: PlantConfig, sgv: float) -> flo
 
 def committed_results() -> dict[str, dict]:
     """The results shipped with the package, by key."""
-    path = resources.files("arcgen.sim").joinpath(COMMITTED)
-    if not path.is_file():
-        return {}
-    return json.loads(path.read_text(encoding="utf-8"))
+    return shipped(COMMITTED)
 
 
 def cached_or_tuned(cache_dir: Path, geometry: PlantParams, plant: PlantConfig, sensors: SensorConfig, dt: float,
@@ -267,13 +264,9 @@ def cached_or_tuned(cache_dir: Path, geometry: PlantParams, plant: PlantConfig, 
     """The vendor-style tuning for this rig and where it came from ("committed", "cache", "tuned")."""
     key = vendor_key(geometry, plant, sensors, dt, u_max, settings)
     path = cache_dir / f"pid_vendor_{key}.json"
-    if not retune:
-        committed = committed_results()
-        if key in committed:
-            return VendorTuning.from_json(committed[key]), "committed"
-        if path.is_file():
-            return VendorTuning.from_json(json.loads(path.read_text(encoding="utf-8"))), "cache"
+    found = None if retune else lookup(key, COMMITTED, path)
+    if found is not None:
+        return VendorTuning.from_json(found[0]), found[1]
     result = tune_vendor(geometry, plant, sensors, dt, u_max, settings, progress)
-    cache_dir.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(result.to_json(), indent=2, sort_keys=True) + "\n", encoding="utf-8")
+    store(result.to_json(), path)
     return result, "tuned"
