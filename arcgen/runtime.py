@@ -38,12 +38,14 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from arcgen.build import MANIFEST
+from arcgen.interface import REF_NAMES, THETA_NAMES, Y_NAMES
 from arcgen.model import NAME_PATTERN
 
 BACKENDS = ("python", "c")
 C_FLAGS = ("-std=c99", "-O2", "-fPIC", "-shared")
 RESULT_OUTPUTS = ("xv", "xv_raw", "e1", "z2", "z3", "alpha2", "alpha3")
 INPUT_ORDER = ("ref", "y", "theta_hat")
+INTERFACE = {"ref": REF_NAMES, "y": Y_NAMES, "theta_hat": THETA_NAMES}  # the entries of each input
 SHA256 = re.compile(r"[0-9a-f]{64}\Z")
 
 
@@ -98,14 +100,18 @@ class _Manifest:
                 self._fail(f"backends.{backend}.files", f"{bad[:60]!r} is not a plain file name")
             self.backend_files[backend] = listed
         inputs = self._get("inputs", dict)
-        self.sizes: dict[str, int] = {}
-        self.entries: dict[str, tuple[str, ...]] = {}
+        # The sizes are arcgen.interface's, never the manifest's: a manifest that lists other entries
+        # is refused (the C code's arrays have the interface's sizes, checked in its header).
         for group in INPUT_ORDER:
             names = inputs.get(group)
             if not isinstance(names, list) or not names or not all(isinstance(n, str) for n in names):
                 self._fail(f"inputs.{group}", "missing or not a list of entry names")
-            self.sizes[group] = len(names)
-            self.entries[group] = tuple(names)
+            if tuple(names) != INTERFACE[group]:
+                expected = INTERFACE[group]
+                self._fail(f"inputs.{group}", f"expected the {len(expected)} entries {', '.join(expected)} of "
+                                              f"arcgen.interface, got {len(names)} other")
+        self.sizes: dict[str, int] = {group: len(INTERFACE[group]) for group in INPUT_ORDER}
+        self.entries: dict[str, tuple[str, ...]] = dict(INTERFACE)
         outputs = self._get("outputs", list)
         if sorted(outputs) != sorted(RESULT_OUTPUTS) or outputs[0] != "xv":
             self._fail("outputs", f"expected xv first and the outputs {', '.join(RESULT_OUTPUTS)}")
@@ -134,6 +140,38 @@ class _Manifest:
         if not all(isinstance(b, int) and not isinstance(b, bool) and b > 0 for b in bits.values()):
             self._fail("status_bits", "not a table of positive integers")
         self.status_bits: dict[str, int] = bits
+
+    def check_ir(self, build_dir: Path) -> None:
+        """Refuse a manifest whose interface differs from its build's IR (`<name>.ir.json`, verified
+        against its sha256): the inputs, outputs, state, constants and status bits the runtime uses
+        are then those of the hashed IR, whatever else the manifest holds (informational keys are
+        left alone and never used)."""
+        file = f"{self.name}.ir.json"
+        if file not in self.files:
+            self._fail("files", f"{file} is not listed (the IR the interface is checked against)")
+        digest = self.data.get("ir_sha256", self.files[file])
+        if digest != self.files[file]:
+            self._fail("ir_sha256", f"not the sha256 of {file}")
+        text = self.verified(build_dir, file)
+        try:
+            ir = json.loads(text)
+            found = {
+                "name": ir["name"],
+                "inputs": {g["name"]: list(g["entries"]) for g in ir["inputs"]},
+                "outputs": [o["name"] for o in ir["outputs"] if o["role"] in ("command", "diagnostic")],
+                "state": {"name": ir["state"]["name"], "init": ir["state"]["init"], "min": ir["state"]["min"],
+                          "max": ir["state"]["max"], "next": ir["state"]["next_outputs"]},
+                "constants": {c["name"]: c["value"] for c in ir["constants"]},
+                "status_bits": {b["name"]: b["bit"] for b in ir["status"]},
+            }
+        except (ValueError, TypeError, KeyError, AttributeError):
+            raise RuntimeBackendError(f"{build_dir / file}: not the IR of an arcgen build") from None
+        for key, value in found.items():
+            claimed = self.data[key]
+            if key == "state":
+                claimed = {k: claimed.get(k) for k in value}
+            if claimed != value:
+                self._fail(key, f"does not match {file} (edited after the build?)")
 
     def _get(self, key: str, kind: type) -> Any:
         if key not in self.data:
@@ -177,7 +215,9 @@ def read_manifest(build_dir: Path) -> _Manifest:
         data = json.loads(path.read_bytes())
     except (OSError, ValueError):
         raise RuntimeBackendError(f"{build_dir}: not an arcgen build (no readable {MANIFEST})") from None
-    return _Manifest(data, str(path))
+    manifest = _Manifest(data, str(path))
+    manifest.check_ir(build_dir)
+    return manifest
 
 
 # -- argument checks, the same for every backend --------------------------------------------------
@@ -312,6 +352,9 @@ class PythonStep(StepFunction):
             exec(compile(source, module.__file__, "exec"), module.__dict__)  # the verified bytes
         except Exception as exc:  # noqa: BLE001 - any failure of a generated module is one line
             raise RuntimeBackendError(f"{build_dir / file}: cannot be loaded ({type(exc).__name__}: {exc})") from None
+        if (getattr(module, "OUTPUTS", None) != tuple(manifest.outputs)
+                or len(getattr(module, "THETA0", ())) != self.sizes["theta_hat"]):
+            raise RuntimeBackendError(f"{build_dir / file}: its OUTPUTS and THETA0 are not those of {MANIFEST}")
         self.module = module
         self._index = [manifest.outputs.index(o) for o in RESULT_OUTPUTS]
 
@@ -347,6 +390,7 @@ class CStep(StepFunction):
         if sorted(fields) != sorted(manifest.outputs[1:]):
             raise RuntimeBackendError(f"{build_dir / (name + '.h')}: {name}_diag does not hold the outputs "
                                       f"{', '.join(manifest.outputs[1:])}")
+        self._check_sizes(build_dir, sources, len(fields))
         self.dtype = np.float32 if manifest.precision == "float" else np.float64
         ctype = ctypes.c_float if manifest.precision == "float" else ctypes.c_double
         library, self.library_path = load_library(name, sources)
@@ -369,6 +413,29 @@ class CStep(StepFunction):
         self._batch.restype = ctypes.c_int
         self._batch.argtypes = [ctypes.c_int] + [ctypes.c_void_p] * 5
         self._out_index = [manifest.outputs.index(o) for o in RESULT_OUTPUTS]
+
+    def _check_sizes(self, build_dir: Path, sources: dict[str, str], n_diag: int) -> None:
+        """The array sizes the verified C code was written for must be the interface's, which size the
+        buffers handed to it: the step's `ref[4]`, `y[4]` and `N_THETA`, the batch shim's row strides."""
+        name, upper, sizes = self.name, self.name.upper(), self.sizes
+        header, batch = sources[f"{name}.h"], sources[f"{name}_batch.c"]
+        step = re.search(rf"\bint {name}_step\({name}_state \*s,\s*const {name}_real ref\[(\d+)\],"
+                         rf"\s*const {name}_real y\[(\d+)\],", header)
+        theta = re.search(rf"^#define {upper}_N_THETA (\d+)$", header, re.M)
+        found = (int(step.group(1)) if step else None, int(step.group(2)) if step else None,
+                 int(theta.group(1)) if theta else None)
+        expected = (sizes["ref"], sizes["y"], sizes["theta_hat"])
+        if found != expected or f"{name}_real theta_hat[{upper}_N_THETA];" not in header:
+            raise RuntimeBackendError(
+                f"{build_dir / (name + '.h')}: does not declare the step on ref[{expected[0]}], y[{expected[1]}] "
+                f"and theta_hat[{expected[2]}] of arcgen.interface")
+        strides = (f"&ref[{sizes['ref']} * i], &y[{sizes['y']} * i], &out[{1 + n_diag} * i]",
+                   f"s.theta_hat[j] = theta_hat[({upper}_N_THETA * i) + j];",
+                   f"theta_hat[({upper}_N_THETA * i) + j] = s.theta_hat[j];")
+        if 1 + n_diag != len(self.outputs) or not all(text in batch for text in strides):
+            raise RuntimeBackendError(f"{build_dir / (name + '_batch.c')}: its rows are not ref[{sizes['ref']}], "
+                                      f"y[{sizes['y']}], theta_hat[{sizes['theta_hat']}] and "
+                                      f"{len(self.outputs)} outputs")
 
     def step(self, ref, y, theta_hat) -> StepResult:
         sizes, buffer = self.sizes, self._buffer

@@ -1,0 +1,197 @@
+"""The runtime against an attacker: edited manifests, planted FIFOs, huge integers, odd CSV cells.
+
+- The manifest is the one build file without a hash: every size and every value the runtime takes
+  from a build comes from what was verified (the hashed IR and code, and arcgen.interface), and a
+  manifest that disagrees with them is refused in one line. Its informational keys are left alone.
+- The two backends of a float build agree on the status bits, on non-finite inputs and on overflow.
+- A FIFO planted at a path the runtime opens (a cache entry, a build file) is refused, not waited on.
+- An integer beyond the range of a double is the one-line ValueError naming the argument.
+- `arcgen eval --carry-theta` checks the theta columns it does not use as it checks the others.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import arcgen
+from arcgen.cli import main
+from arcgen.interface import Y_NAMES
+from arcgen.runtime import RuntimeBackendError
+
+ROOT = Path(__file__).resolve().parents[1]
+BUILD = ROOT / "generated" / "swing_arm"
+FLOAT_BUILD = ROOT / "generated" / "float" / "swing_arm"
+REF, Y = (0.05, 0.0, 0.0, 0.0), (0.0, 0.0, 3.0e6, 4.0e6)
+THETA = (2.0, 0.0, 0.6, 0.0, 0.0, 0.0)
+BACKENDS = ("python", "c")
+
+
+@pytest.fixture()
+def build_copy(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
+    """A copy of the committed build, and a fresh cache folder for this test only."""
+    monkeypatch.setenv("ARCGEN_CACHE_DIR", str(tmp_path / "cache" / "arcgen"))
+    return Path(shutil.copytree(BUILD, tmp_path / "swing_arm"))
+
+
+def refused(build: Path, backend: str, match: str) -> str:
+    with pytest.raises(RuntimeBackendError, match=match) as info:
+        arcgen.load(build, backend=backend)
+    message = str(info.value)
+    assert "\n" not in message
+    return message
+
+
+def edit_manifest(build: Path, edit) -> None:
+    path = build / "manifest.json"
+    data = json.loads(path.read_text())
+    edit(data)
+    path.write_text(json.dumps(data, indent=1))
+
+
+def rehash(build: Path, file: str) -> None:
+    """Record the sha256 of an edited build file in the manifest, as an attacker would."""
+    digest = hashlib.sha256((build / file).read_bytes()).hexdigest()
+
+    def edit(data: dict) -> None:
+        data["files"][file] = digest
+        if file.endswith(".ir.json"):
+            data["ir_sha256"] = digest
+
+    edit_manifest(build, edit)
+
+
+def run_cli(*args: object) -> subprocess.CompletedProcess:
+    """`arcgen ...` in a child process: a crash there is a return code, not a lost test run."""
+    return subprocess.run([sys.executable, "-m", "arcgen.cli", *map(str, args)], capture_output=True, text=True,
+                          timeout=300, env={**os.environ, "PYTHONPATH": str(ROOT)})
+
+
+# --- 1. an edited manifest ------------------------------------------------------------------------
+
+SHORTENED = {"y": ["x1"], "theta_hat": ["theta1"]}
+
+
+def shorten_inputs(data: dict) -> None:
+    data["inputs"].update(SHORTENED)
+    for key in ("init", "min", "max", "next"):  # consistent with the shortened theta_hat, as an attacker makes it
+        data["state"][key] = data["state"][key][:1]
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("rows", [4, 200_000])
+def test_a_manifest_with_shortened_inputs_is_refused_before_any_step_runs(build_copy: Path, tmp_path: Path,
+                                                                          backend: str, rows: int) -> None:
+    edit_manifest(build_copy, shorten_inputs)
+    table = tmp_path / "in.csv"
+    # the columns the edited manifest asks for: ref, x1 and theta1
+    line = "0.05,0,0,0,0,2.0\n"
+    table.write_text("x1d,dx1d,ddx1d,dddx1d,x1,theta1\n" + line * rows)
+    done = run_cli("eval", build_copy, "--backend", backend, "--input", table, "--output", tmp_path / "out.csv")
+    assert done.returncode == 1, (done.returncode, done.stderr[-300:])
+    assert done.stderr.count("\n") == 1 and done.stderr.startswith("arcgen: "), done.stderr[-300:]
+    assert "manifest.json: inputs.y: expected the 4 entries x1, x2, P1, P2 of arcgen.interface" in done.stderr
+    assert not (tmp_path / "out.csv").exists()
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize(("group", "names"), [("y", ["x1"]), ("theta_hat", ["theta1"]),
+                                              ("ref", ["x1d", "dx1d", "ddx1d", "dddx1d", "extra"]),
+                                              ("y", ["x1", "x2", "P2", "P1"])])
+def test_a_manifest_whose_inputs_are_not_the_interface_is_refused(build_copy: Path, backend: str, group: str,
+                                                                  names: list[str]) -> None:
+    edit_manifest(build_copy, lambda data: data["inputs"].update({group: names}))
+    refused(build_copy, backend, f"manifest.json: inputs.{group}: expected the .* entries")
+
+
+def swap_outputs(data: dict) -> None:
+    outputs = data["outputs"]
+    i, j = outputs.index("e1"), outputs.index("z2")
+    outputs[i], outputs[j] = outputs[j], outputs[i]
+
+
+def set_state(key: str, index: int, value: float):
+    def edit(data: dict) -> None:
+        data["state"][key][index] = value
+    return edit
+
+
+MANIFEST_EDITS = {
+    "outputs relabelled": ("outputs", swap_outputs),
+    "theta0 moved": ("state", set_state("init", 0, 3.0)),
+    "theta bound widened": ("state", set_state("max", 1, 50.0)),
+    "next-state names": ("state", lambda d: d["state"]["next"].reverse()),
+    "sample period": ("constants", lambda d: d["constants"].update(Ts=0.01)),
+    "stroke": ("constants", lambda d: d["constants"].update(stroke_max=2.0)),
+    "status bits": ("status_bits", lambda d: d["status_bits"].update(XV_SATURATED=64)),
+}
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("case", MANIFEST_EDITS)
+def test_a_manifest_that_disagrees_with_the_hashed_ir_is_refused(build_copy: Path, backend: str, case: str) -> None:
+    key, edit = MANIFEST_EDITS[case]
+    edit_manifest(build_copy, edit)
+    refused(build_copy, backend, f"manifest.json: {key}: does not match swing_arm.ir.json")
+
+
+def test_an_ir_edited_to_other_sizes_is_refused_even_with_its_hash_updated(build_copy: Path) -> None:
+    ir_file = build_copy / "swing_arm.ir.json"
+    ir = json.loads(ir_file.read_text())
+    ir["inputs"][1]["entries"] = ["x1"]
+    ir_file.write_text(json.dumps(ir))
+    rehash(build_copy, "swing_arm.ir.json")
+    edit_manifest(build_copy, lambda data: data["inputs"].update(y=["x1"]))
+    for backend in BACKENDS:
+        refused(build_copy, backend, "inputs.y: expected the 4 entries")
+    edit_manifest(build_copy, lambda data: data["inputs"].update(y=list(Y_NAMES)))
+    for backend in BACKENDS:
+        refused(build_copy, backend, "inputs: does not match swing_arm.ir.json")
+
+
+@pytest.mark.parametrize(("file", "old", "new", "says"), [
+    ("swing_arm.h", "#define SWING_ARM_N_THETA 6", "#define SWING_ARM_N_THETA 1", "does not declare the step"),
+    ("swing_arm.h", "const swing_arm_real y[4],", "const swing_arm_real y[1],", "does not declare the step"),
+    ("swing_arm_batch.c", "&y[4 * i]", "&y[1 * i]", "its rows are not"),
+])
+def test_c_code_rehashed_for_other_sizes_is_refused(build_copy: Path, file: str, old: str, new: str,
+                                                    says: str) -> None:
+    path = build_copy / file
+    text = path.read_text()
+    assert old in text
+    path.write_text(text.replace(old, new))
+    rehash(build_copy, file)
+    assert file in refused(build_copy, "c", says)
+
+
+def test_a_manifest_without_its_ir_is_refused(build_copy: Path) -> None:
+    edit_manifest(build_copy, lambda data: data["files"].pop("swing_arm.ir.json"))
+    for backend in BACKENDS:
+        refused(build_copy, backend, "files: swing_arm.ir.json is not listed")
+    shutil.copytree(BUILD, build_copy, dirs_exist_ok=True)
+    edit_manifest(build_copy, lambda data: data.update(ir_sha256="0" * 64))
+    for backend in BACKENDS:
+        refused(build_copy, backend, "ir_sha256: not the sha256 of swing_arm.ir.json")
+
+
+def test_informational_manifest_keys_are_tolerated_and_never_used(build_copy: Path) -> None:
+    expected = {b: arcgen.load(build_copy, backend=b).step_batch([REF], [Y], [THETA]) for b in BACKENDS}
+
+    def add(data: dict) -> None:
+        data["loop_check"] = {"margins": {"phase_deg": -1e9}, "inputs": {"y": ["x1"]}, "sizes": [1, 1, 1]}
+        data["note"] = "edited by hand"
+
+    edit_manifest(build_copy, add)
+    for backend in BACKENDS:
+        step = arcgen.load(build_copy, backend=backend)
+        assert step.sizes == {"ref": 4, "y": 4, "theta_hat": 6}
+        got = step.step_batch([REF], [Y], [THETA])
+        assert all(np.array_equal(a, b) for a, b in zip(got, expected[backend]))
