@@ -112,7 +112,7 @@ def test_theta0_is_a_parameter_that_sets_the_initial_estimate(spec, fmus) -> Non
 
 
 @pytest.mark.parametrize("version", VERSIONS)
-def test_a_communication_step_other_than_Ts_is_an_error_with_a_logged_message(fmus, version: int) -> None:
+def test_a_communication_step_other_than_a_multiple_of_Ts_is_an_error_with_a_logged_message(fmus, version: int) -> None:
     folder = fmus[version, "double"]
     messages: list[str] = []
 
@@ -120,9 +120,9 @@ def test_a_communication_step_other_than_Ts_is_an_error_with_a_logged_message(fm
         messages.append(args[-1].decode())
 
     with pytest.raises(Exception):
-        simulate_fmu(str((folder / "swing_arm.fmu").resolve()), stop_time=0.01, output_interval=0.002,
+        simulate_fmu(str((folder / "swing_arm.fmu").resolve()), stop_time=0.015, output_interval=0.0015,
                      logger=logger)
-    assert any("communication step size 0.002" in m and "Ts = 0.001" in m for m in messages), messages
+    assert any("communication step size 0.0015" in m and "Ts = 0.001" in m for m in messages), messages
 
 
 def test_an_out_of_bounds_theta0_is_refused_at_initialization_with_a_logged_message(fmus) -> None:

@@ -5,7 +5,7 @@ The plant FMU (`arcgen plant --fmu 2|3`) must validate with FMPy. The master is 
 t_k = k*Ts it reads the plant's x, v, P1, P2, sets them and the reference into the controller,
 steps it, passes xv to the plant and steps the plant over [t_k, t_k + Ts]. The direct loop does the
 same with the same C: `arcgen.load(build, "c")` for the controller and the plant's own C through
-ctypes (SUBSTEPS RK4 steps of Ts/SUBSTEPS each, as the plant FMU's default). Every recorded value
+ctypes (the rig's `substeps` RK4 steps of Ts/substeps each, the plant FMU's default). Every recorded value
 (xv, status, θ̂, the plant state) must be equal bit for bit at every step.
 """
 
@@ -35,7 +35,6 @@ from fmpy.validation import validate_fmu  # noqa: E402
 ROOT = Path(__file__).resolve().parents[1]
 MODEL = ROOT / "examples" / "swing_arm.yaml"
 STEPS = 1500  # 1.5 s at 1 kHz: a move of 5 cm and back, with the adaptation running
-SUBSTEPS = 4
 X0 = 0.0
 REF = ("x1d", "dx1d", "ddx1d", "dddx1d")
 Y = ("x1", "x2", "P1", "P2")
@@ -86,10 +85,11 @@ class Plant:
         getattr(self.lib, f"{name}_rest")(self.state, ctypes.c_double(X0))
         self._step = getattr(self.lib, f"{name}_step")
         self._step.argtypes = [ctypes.POINTER(ctypes.c_double), ctypes.c_double, ctypes.c_double]
+        self.substeps = json.loads((folder / "manifest.json").read_text())["truth"]["substeps"]
 
     def step(self, xv: float, h: float) -> None:
-        dt = h / SUBSTEPS
-        for _ in range(SUBSTEPS):
+        dt = h / self.substeps
+        for _ in range(self.substeps):
             self._step(self.state, xv, dt)
 
 

@@ -13,8 +13,17 @@ timestamps and sorted entries, so the same model gives the same `.fmu` bytes.
 
 Timing of the controller FMU (see README.md): inputs set before `doStep(t, Ts)` are the samples
 at t; the step runs the controller once (the law (10)-(19) and the adaptation (6)); after it, `xv`
-is the command computed from those samples and `theta1..6` the estimate for the next sample.
-A communication step other than Ts (relative tolerance FMU_TS_TOLERANCE) is an error.
+is the command computed from those samples and `theta1..6` the estimate for the next sample. A
+communication step of n*Ts (n a whole number, relative tolerance TS_TOLERANCE) runs the controller
+n times on the held inputs; any other step size is refused with a logged message.
+
+Every external symbol of the FMU's sources carries the model identifier (`<id>_fmu_step`, ...; the
+FMI functions `<id>_fmi2DoStep`, ... when FMI2_FUNCTION_PREFIX / FMI3_FUNCTION_PREFIX is defined), so
+the sources of several FMUs link into one program. A saved FMU state carries the instantiation token
+and a checksum and is checked (token, checksum, values within their bounds) before it is restored.
+
+The binary asks glibc for the base symbol versions of the math functions (see GLIBC_BASE), so it
+loads on systems older than the one that built it (exp and pow got new versions in glibc 2.29).
 """
 
 from __future__ import annotations
@@ -40,18 +49,25 @@ from pathlib import Path
 import jinja2
 
 from arcgen.backends.c.backend import PRECISIONS, render_c
-from arcgen.backends.c.printer import c_literal
+from arcgen.backends.c.printer import c_bound_literal, c_literal
 from arcgen.ir import DIAGNOSTIC, StepIR
 from arcgen.model import ModelSpec
 
 VERSIONS = (2, 3)
 FMPY_HINT = "pip install fmpy==0.3.32"
-TS_TOLERANCE = 1e-6  # relative; a master's t_{k+1} - t_k differs from Ts by rounding only
+TS_TOLERANCE = 1e-6  # relative; a master's t_{k+1} - t_k differs from n*Ts by rounding only
+MAX_STEPS = 1_000_000_000  # controller steps in one doStep, at most
+MAX_SUBSTEPS = 10_000  # the plant FMU's RK4 steps per communication step, at most
 # The project's strict flags; -fvisibility=hidden leaves only the FMI functions exported.
 C_FLAGS = ("-std=c99", "-pedantic", "-Wall", "-Wextra", "-Wshadow", "-Wdouble-promotion", "-Wfloat-conversion",
            "-Wmissing-prototypes", "-Wstrict-prototypes", "-Wconversion", "-Wundef", "-Werror", "-O2",
            "-ffp-contract=off", "-fPIC", "-shared", "-fvisibility=hidden")
 ZIP_TIME = (1980, 1, 1, 0, 0, 0)
+# glibc's first version of each machine's symbols, and the libm functions later versions of glibc
+# re-versioned (2.27: the float ones, 2.29: the double ones, same results): the binary binds them to
+# the base version so that it loads on a glibc older than the build machine's.
+GLIBC_BASE = {"x86_64": "GLIBC_2.2.5", "amd64": "GLIBC_2.2.5", "aarch64": "GLIBC_2.17"}
+GLIBC_REVERSIONED = ("exp", "exp2", "log", "log2", "pow", "expf", "exp2f", "logf", "log2f", "powf")
 TOKEN_PLACEHOLDER = "{00000000-0000-0000-0000-000000000000}"
 
 # FMI unit definitions: name -> SI base-unit exponents.
@@ -81,6 +97,8 @@ class Variable:
     description: str
     field: str  # C expression of its value, relative to the struct pointer m
     depends_on: tuple[str, ...] = ()  # initial unknowns: the parameters it is calculated from
+    min: str | None = None  # as written in the XML: the bounds the FMU keeps it in (or refuses it outside)
+    max: str | None = None
 
 
 @dataclass(frozen=True)
@@ -96,9 +114,10 @@ class FmuModel:
     fixed_step: float | None  # the only communication step (the controller's Ts), or None
     step_size: float  # DefaultExperiment stepSize
     log_categories: tuple[tuple[str, str], ...] = (
-        ("logStatusError", "errors: a wrong communication step, a bad parameter, a wrong call"),
+        ("logStatusError",
+         "errors: a wrong communication step, a bad parameter, a refused FMU state, a wrong call"),
         ("logStatusWarning", "warnings"),
-        ("logEvents", "the start of a run"),
+        ("logEvents", "the start of a run, a restored FMU state"),
     )
 
 
@@ -127,18 +146,22 @@ def controller_model(ir: StepIR, c_files: dict[str, str], precision: str) -> Fmu
                                   f"{docs.get(name, name)}, the sample at the start of the step", f"m->u[{i}]"))
         vr += 1
     command = ir.command
+    xv_max = ir.constant("xv_max")
     variables.append(Variable(command.name, vr, "real", "output", "discrete", "exact", "0.0", _unit(command.unit),
                               f"{command.doc}, computed from the inputs of the last step (0 before the first)",
-                              "m->xv"))
+                              "m->xv", min=_xml_number(-xv_max), max=_xml_number(xv_max)))
     vr += 1
     bits = ", ".join(f"{b.bit} {b.name.lower()}" for b in sorted(ir.status, key=lambda b: b.bit))
+    all_bits = sum(b.bit for b in ir.status)
     variables.append(Variable("status", vr, "int", "output", "discrete", "exact", "0", None,
-                              f"status bits of the last step: {bits}", "m->status"))
+                              f"status bits of the last doStep (of its controller steps, OR-ed): {bits}",
+                              "m->status", min="0", max=str(all_bits)))
     vr += 1
     for i, entry in enumerate(ir.state.entries):
         variables.append(Variable(entry, vr, "real", "output", "discrete", "calculated", None,
                                   _unit(theta_units[i]), f"estimate {entry} after the last step (theta0 before)",
-                                  f"m->ctl.theta_hat[{i}]", depends_on=(f"{entry}_0",)))
+                                  f"m->ctl.theta_hat[{i}]", depends_on=(f"{entry}_0",),
+                                  min=_xml_number(ir.state.min[i]), max=_xml_number(ir.state.max[i])))
         vr += 1
     for o in ir.role(DIAGNOSTIC):
         variables.append(Variable(o.name, vr, "real", "output", "discrete", "exact", "0.0", _unit(o.unit),
@@ -148,11 +171,16 @@ def controller_model(ir: StepIR, c_files: dict[str, str], precision: str) -> Fmu
         lo, hi = ir.state.min[i], ir.state.max[i]
         variables.append(Variable(f"{entry}_0", vr, "real", "parameter", "fixed", "exact",
                                   _xml_number(ir.state.init[i]), _unit(theta_units[i]),
-                                  f"initial estimate of {entry}, within [{lo!r}, {hi!r}]", f"m->theta0[{i}]"))
+                                  f"initial estimate of {entry}, within [{lo!r}, {hi!r}]", f"m->theta0[{i}]",
+                                  min=_xml_number(lo), max=_xml_number(hi)))
         vr += 1
+    Ts = ir.constant("Ts")
     return FmuModel(
         identifier=ir.name,
-        description=f"adaptive robust controller of {ir.source} (Yao, Bu, Reedy, Chiu), one step per Ts",
+        description=(f"adaptive robust controller of {ir.source} (Yao, Bu, Reedy, Chiu) at Ts = {Ts!r} s: "
+                     f"a communication step must be a whole multiple n*Ts (n >= 1, relative tolerance "
+                     f"{TS_TOLERANCE!r}); it runs the controller n times on the inputs held, any other step "
+                     "size is refused with a logged message"),
         variables=tuple(variables),
         c_files=dict(c_files),
         model_template="controller_model.c.j2",
@@ -165,19 +193,29 @@ def controller_model(ir: StepIR, c_files: dict[str, str], precision: str) -> Fmu
             "n_theta": len(ir.state.entries),
             "theta_min": [c_literal(v, "double") for v in ir.state.min],
             "theta_max": [c_literal(v, "double") for v in ir.state.max],
+            # the bounds the C step clamps theta_hat to: rounded inward in a float build
+            "theta_lo": [c_bound_literal(v, precision, 1) for v in ir.state.min],
+            "theta_hi": [c_bound_literal(v, precision, -1) for v in ir.state.max],
             "theta0": [c_literal(v, "double") for v in ir.state.init],
-            "Ts": c_literal(ir.constant("Ts"), "double"),
+            "xv_max": c_literal(xv_max, "double"),
+            "status_bits": all_bits,
+            "diag": [o.name for o in ir.role(DIAGNOSTIC)],
+            "Ts": c_literal(Ts, "double"),
             "tolerance": repr(TS_TOLERANCE),
+            "max_steps": c_literal(float(MAX_STEPS), "double"),
         },
-        fixed_step=ir.constant("Ts"),
-        step_size=ir.constant("Ts"),
+        fixed_step=Ts,
+        step_size=Ts,
     )
 
 
 def plant_model(name: str, source: str, c_files: dict[str, str], states: tuple[tuple[str, str, str], ...],
-                command: str, Ts: float, stroke: tuple[float, float]) -> FmuModel:
+                command: str, Ts: float, stroke: tuple[float, float], substeps: int) -> FmuModel:
     """The plant FMU of `arcgen plant`: input the valve command, outputs the states, parameters
-    the rest position x0 and the RK4 steps per communication step (any step size > 0)."""
+    the rest position x0 and the RK4 steps per communication step (any step size > 0; `substeps`
+    the default, the rig's as its header states it)."""
+    if not 1 <= substeps <= MAX_SUBSTEPS:
+        raise ValueError(f"substeps = {substeps}: the plant FMU takes 1 to {MAX_SUBSTEPS} RK4 steps per step")
     prefix = f"{name}_plant"
     variables: list[Variable] = [Variable(command, 1, "real", "input", "continuous", None, "0.0", "V",
                                           "valve command, held over the communication step", "m->command")]
@@ -188,16 +226,19 @@ def plant_model(name: str, source: str, c_files: dict[str, str], states: tuple[t
         vr += 1
     variables.append(Variable("x0", vr, "real", "parameter", "fixed", "exact", "0.0", "m",
                               f"rest position at the start, within the stroke [{stroke[0]!r}, {stroke[1]!r}]",
-                              "m->x0"))
-    variables.append(Variable("substeps", vr + 1, "int", "parameter", "fixed", "exact", "4", None,
-                              "classical RK4 steps per communication step (at least 1)", "m->substeps"))
+                              "m->x0", min=_xml_number(stroke[0]), max=_xml_number(stroke[1])))
+    variables.append(Variable("substeps", vr + 1, "int", "parameter", "fixed", "exact", str(substeps), None,
+                              f"classical RK4 steps per communication step, 1 to {MAX_SUBSTEPS} (default: the "
+                              "rig's, as arcgen sim integrates it)", "m->substeps",
+                              min="1", max=str(MAX_SUBSTEPS)))
     return FmuModel(
         identifier=prefix,
         description=f"simulated single-rod cylinder (1)-(3) with the true rig's friction and servovalve, of {source}",
         variables=tuple(variables),
         c_files=dict(c_files),
         model_template="plant_model.c.j2",
-        context={"name": prefix, "NAME": prefix.upper(), "n_state": len(states)},
+        context={"name": prefix, "NAME": prefix.upper(), "n_state": len(states), "substeps": substeps,
+                 "max_substeps": MAX_SUBSTEPS},
         fixed_step=None,
         step_size=Ts,
     )
@@ -250,7 +291,7 @@ def render_fmu(model: FmuModel, version: int, source: str) -> dict[str, bytes]:
     glue = f"fmi{version}Functions.c"
     sources = dict(model.c_files)
     context = {"model": model, "source": source, "units": [(u, BASE_UNITS[u]) for u in units],
-               "index": index, "glue": glue, "version": version,
+               "index": index, "glue": glue, "version": version, "fn": f"{model.identifier}_fmu",
                "deps": {v.name: " ".join(str(index[d]) for d in v.depends_on) for v in model.variables}}
     sources["fmu_model.c"] = _render(model.model_template, **context, **model.context)
     sources[glue] = _render(glue + ".j2", **context)
@@ -321,12 +362,28 @@ def compile_binary(files: dict[str, bytes], version: int, identifier: str) -> by
                 if path.endswith(".c"):
                     sources.append(path[len("sources/"):])
         output = f"{identifier}.so"
-        command = [*cc, *C_FLAGS, "-isystem", str(headers), "-I.", "-o", output, *sorted(sources), "-lm"]
+        compat = []
+        base = _glibc_base_version()
+        if base:  # a header for the binary only; the sources stay plain C99
+            Path(tmp, "arcgen_glibc_base.h").write_text(
+                "/* Bind the math functions glibc re-versioned to their first version. */\n"
+                + "".join(f'__asm__(".symver {f},{f}@{base}");\n' for f in GLIBC_REVERSIONED))
+            compat = ["-include", "arcgen_glibc_base.h"]
+        command = [*cc, *C_FLAGS, *compat, "-isystem", str(headers), "-I.", "-o", output, *sorted(sources),
+                   "-lm"]
         result = subprocess.run(command, cwd=tmp, capture_output=True, text=True)
         if result.returncode != 0:
             first = (result.stderr.strip().splitlines() or ["(no message)"])[0]
             raise FmuError(f"compiling the FMU {identifier} (FMI {version}) failed: {first}")
         return Path(tmp, output).read_bytes()
+
+
+def _glibc_base_version() -> str | None:
+    """glibc's base symbol version on this machine (GLIBC_2.2.5 on x86_64), or None off glibc."""
+    libc, _ = platform.libc_ver()
+    if libc != "glibc":
+        return None
+    return GLIBC_BASE.get(platform.machine().lower())
 
 
 def pack(files: dict[str, bytes]) -> bytes:
@@ -381,9 +438,11 @@ def plant_fmu(spec: ModelSpec, plant_files: dict[str, str], version: int) -> byt
 
     prefix = f"{spec.name}_plant"
     c_files = {n: plant_files[n] for n in (f"{prefix}.h", f"{prefix}.c")}
-    names = json.loads(plant_files["manifest.json"])["state"]  # the states this plant's structure has
+    manifest = json.loads(plant_files["manifest.json"])
+    names = manifest["state"]  # the states this plant's structure has
     states = tuple((n, STATES[n][0], STATES[n][1]) for n in names)
-    model = plant_model(spec.name, spec.source, c_files, states, INPUT_NAME, spec.controller.Ts, spec.plant.stroke)
+    model = plant_model(spec.name, spec.source, c_files, states, INPUT_NAME, spec.controller.Ts, spec.plant.stroke,
+                        int(manifest["truth"]["substeps"]))
     return build_fmu(model, version, spec.source)
 
 
