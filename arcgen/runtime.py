@@ -8,7 +8,9 @@ The C backend is compiled with the system compiler into a shared library, cached
 hash of its sources and flags in a private folder (0700, owned by the user). Each library has the
 sha256 of its bytes stored beside it; the bytes are verified before `dlopen` (through the verified
 file descriptor), and a missing, empty or corrupt entry is compiled again. Symbolic links at the
-cache folder or an entry are refused.
+cache folder or an entry are refused. Every file the runtime reads (manifest, build files, cache
+entries) is opened with O_NONBLOCK and must be a regular file: a FIFO planted at its path is refused
+in one line, not waited on.
 
 Both backends take `(ref, y, theta_hat)` in that order, like the generated module, and validate
 them the same way (`check_vector`, `check_table`): one line naming the argument and its shape.
@@ -122,7 +124,7 @@ class _Manifest:
         for key in ("init", "min", "max"):
             values = state.get(key)
             if (not isinstance(values, list) or len(values) != n_theta
-                    or not all(_is_real(v) and math.isfinite(v) for v in values)):
+                    or not all(map(_is_finite_real, values))):
                 self._fail(f"state.{key}", f"missing or not {n_theta} finite numbers")
             self.state[key] = np.array(values, dtype=float)
         names = state.get("next")
@@ -133,7 +135,7 @@ class _Manifest:
         self.constants: dict[str, float] = {}
         for key in ("Ts", "xv_max", "stroke_min", "stroke_max"):
             value = constants.get(key)
-            if not _is_real(value) or not math.isfinite(value):
+            if not _is_finite_real(value):
                 self._fail(f"constants.{key}", "missing or not a finite number")
             self.constants[key] = float(value)
         bits = self._get("status_bits", dict)
@@ -200,7 +202,7 @@ class _Manifest:
             raise RuntimeBackendError(f"{self.where}: files: {file} is not listed")
         path = build_dir / file
         try:
-            data = path.read_bytes()
+            data = read_regular(path)
         except OSError as exc:
             raise RuntimeBackendError(f"{path}: cannot read ({exc.strerror})") from None
         if hashlib.sha256(data).hexdigest() != self.files[file]:
@@ -208,11 +210,35 @@ class _Manifest:
         return data
 
 
+# Every file the runtime reads is opened with O_NONBLOCK: an open of a FIFO (or a read of a device)
+# planted at its path would otherwise wait forever, before the regular-file check could refuse it.
+_READ_FLAGS = os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_CLOEXEC", 0)
+
+
+def _read_fd(fd: int, path: Path) -> bytes:
+    """The bytes of the regular file open at `fd`; OSError for anything else (a FIFO, a device, a folder)."""
+    if not stat.S_ISREG(os.fstat(fd).st_mode):
+        raise OSError(errno.EINVAL, "not a regular file", str(path))
+    chunks = []
+    while chunk := os.read(fd, 1 << 20):
+        chunks.append(chunk)
+    return b"".join(chunks)
+
+
+def read_regular(path: Path) -> bytes:
+    """The bytes of the regular file at `path`, never blocking on a FIFO; OSError otherwise."""
+    fd = os.open(path, _READ_FLAGS)
+    try:
+        return _read_fd(fd, path)
+    finally:
+        os.close(fd)
+
+
 def read_manifest(build_dir: Path) -> _Manifest:
     """The checked manifest of a build folder, or a one-line RuntimeBackendError."""
     path = build_dir / MANIFEST
     try:
-        data = json.loads(path.read_bytes())
+        data = json.loads(read_regular(path))
     except (OSError, ValueError):
         raise RuntimeBackendError(f"{build_dir}: not an arcgen build (no readable {MANIFEST})") from None
     manifest = _Manifest(data, str(path))
@@ -223,6 +249,7 @@ def read_manifest(build_dir: Path) -> _Manifest:
 # -- argument checks, the same for every backend --------------------------------------------------
 
 _FAST_REALS = frozenset({float, int, np.float64, np.float32, np.int64, np.int32})
+_FLOATS = frozenset({float, np.float64, np.float32})  # already doubles (or exactly convertible)
 
 
 def _is_real(value: object) -> bool:
@@ -231,6 +258,11 @@ def _is_real(value: object) -> bool:
         return True
     return (isinstance(value, (Real, np.floating, np.integer))
             and not isinstance(value, (bool, np.bool_)))
+
+
+def _is_finite_real(value: object) -> bool:
+    """A real number a double holds finitely (an int such as 10**400 is not one)."""
+    return _is_real(value) and _fits_a_double(value) and math.isfinite(value)  # type: ignore[arg-type]
 
 
 def _shape_text(value: object) -> str:
@@ -261,9 +293,33 @@ def check_vector(value: object, name: str, size: int) -> tuple[float, ...]:
             values = tuple(value)  # type: ignore[arg-type]
         except TypeError:
             values = ()
-    if len(values) == size and (_FAST_REALS.issuperset(map(type, values)) or all(map(_is_real, values))):
-        return values  # type: ignore[return-value]
+    if len(values) == size:
+        kinds = set(map(type, values))
+        if kinds <= _FLOATS:
+            return values  # type: ignore[return-value]
+        if kinds <= _FAST_REALS or all(map(_is_real, values)):
+            try:
+                return tuple(map(float, values))
+            except (OverflowError, ValueError, TypeError):  # 10**400, Fraction(10**400): no double holds it
+                i, bad = next((i, v) for i, v in enumerate(values) if not _fits_a_double(v))
+                raise ValueError(f"step: {name} must be {size} real numbers, got {_shape_text(value)} whose "
+                                 f"entry {i} ({_number_text(bad)}) is beyond the range of a double") from None
     raise ValueError(f"step: {name} must be {size} real numbers, got {_shape_text(value)}")
+
+
+def _fits_a_double(value: object) -> bool:
+    try:
+        float(value)  # type: ignore[arg-type]
+    except (OverflowError, ValueError, TypeError):
+        return False
+    return True
+
+
+def _number_text(value: object) -> str:
+    """A short description of a number no double holds (an int's digits may be too many to print)."""
+    if isinstance(value, int):
+        return f"an integer of about {int(value.bit_length() * 0.30103) + 1} digits"
+    return f"a {type(value).__name__}"
 
 
 def check_table(value: object, name: str, size: int) -> np.ndarray:
@@ -283,7 +339,10 @@ def check_table(value: object, name: str, size: int) -> np.ndarray:
                     raise ValueError(f"{expected}, got rows of different lengths")
                 if not _is_real(v):
                     raise ValueError(f"{expected}, got a value of type {type(v).__name__}")
-        value = objects.astype(float) if objects.size else np.zeros(objects.shape)
+        try:
+            value = objects.astype(float) if objects.size else np.zeros(objects.shape)
+        except (OverflowError, ValueError, TypeError):  # 10**400: an integer no double holds
+            raise ValueError(f"{expected}, got a value beyond the range of a double") from None
     elif value.dtype.kind not in "fiu":
         raise ValueError(f"{expected}, got {_shape_text(value)}")
     if value.ndim == 1 and value.shape[0] == size:
@@ -514,7 +573,7 @@ def private_cache_dir() -> Path:
 def _read_entry(path: Path) -> tuple[int, bytes] | None:
     """(an open descriptor, its bytes) of a cache entry, None if absent; links and foreign files refused."""
     try:
-        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_CLOEXEC", 0))
+        fd = os.open(path, _READ_FLAGS | getattr(os, "O_NOFOLLOW", 0))  # O_NONBLOCK: a FIFO does not block
     except FileNotFoundError:
         return None
     except OSError as exc:
@@ -526,10 +585,7 @@ def _read_entry(path: Path) -> tuple[int, bytes] | None:
         if not stat.S_ISREG(st.st_mode):
             raise RuntimeBackendError(f"{path}: a cache entry is not a regular file; refusing to use it")
         _check_owned(st, path, "a cache entry")
-        chunks = []
-        while chunk := os.read(fd, 1 << 20):
-            chunks.append(chunk)
-        return fd, b"".join(chunks)
+        return fd, _read_fd(fd, path)
     except BaseException:
         os.close(fd)
         raise

@@ -195,3 +195,107 @@ def test_informational_manifest_keys_are_tolerated_and_never_used(build_copy: Pa
         assert step.sizes == {"ref": 4, "y": 4, "theta_hat": 6}
         got = step.step_batch([REF], [Y], [THETA])
         assert all(np.array_equal(a, b) for a, b in zip(got, expected[backend]))
+
+
+# --- 7. a FIFO planted where the runtime opens a file ---------------------------------------------
+
+LOAD_IN_CHILD = """
+import sys, arcgen
+try:
+    arcgen.load(sys.argv[1], backend=sys.argv[2])
+except RuntimeError as exc:
+    print(exc, file=sys.stderr)
+    sys.exit(1)
+"""
+
+
+def load_in_child(build: Path, backend: str) -> subprocess.CompletedProcess:
+    """arcgen.load in a child process, so that an open blocking on a FIFO fails this test, not the run."""
+    try:
+        return subprocess.run([sys.executable, "-c", LOAD_IN_CHILD, str(build), backend], capture_output=True,
+                              text=True, timeout=60, env={**os.environ, "PYTHONPATH": str(ROOT)})
+    except subprocess.TimeoutExpired:
+        pytest.fail(f"arcgen.load({backend}) still waits after 60 s")
+
+
+@pytest.mark.parametrize("entry", ["library", "digest"])
+def test_a_fifo_planted_at_a_cache_entry_is_refused_not_waited_on(build_copy: Path, entry: str) -> None:
+    library = arcgen.load(build_copy, backend="c").library_path
+    path = library if entry == "library" else library.with_suffix(".sha256")
+    path.unlink()
+    os.mkfifo(path, 0o600)
+    done = load_in_child(build_copy, "c")
+    assert done.returncode == 1, done.stderr[-300:]
+    assert done.stderr.strip() == f"{path}: a cache entry is not a regular file; refusing to use it"
+
+
+@pytest.mark.parametrize(("file", "backend"), [("manifest.json", "python"), ("manifest.json", "c"),
+                                               ("swing_arm.ir.json", "python"), ("swing_arm.py", "python"),
+                                               ("swing_arm.h", "c"), ("swing_arm_batch.c", "c")])
+def test_a_fifo_planted_at_a_build_file_is_refused_not_waited_on(build_copy: Path, file: str, backend: str) -> None:
+    (build_copy / file).unlink()
+    os.mkfifo(build_copy / file, 0o600)
+    done = load_in_child(build_copy, backend)
+    assert done.returncode == 1 and done.stderr.count("\n") == 1, done.stderr[-300:]
+    if file == "manifest.json":
+        assert "not an arcgen build (no readable manifest.json)" in done.stderr
+    else:
+        assert done.stderr.strip() == f"{build_copy / file}: cannot read (not a regular file)"
+
+
+# --- 12. integers no double holds -----------------------------------------------------------------
+
+HUGE = 10**400
+
+
+@pytest.fixture(scope="module")
+def committed() -> dict[str, arcgen.StepFunction]:
+    return {b: arcgen.load(BUILD, backend=b) for b in BACKENDS}
+
+
+@pytest.mark.parametrize(("args", "name", "entry"), [
+    (((HUGE, 0, 0, 0), Y, THETA), "ref", 0),
+    ((REF, [0.0, -HUGE, 3e6, 4e6], THETA), "y", 1),
+    ((REF, Y, (2, 0, 1, 0, 0, 2**1024)), "theta_hat", 5),
+])
+def test_an_integer_beyond_a_double_in_step_is_one_value_error_naming_the_argument(committed, args, name: str,
+                                                                                   entry: int) -> None:
+    messages = {}
+    for backend, step in committed.items():
+        with pytest.raises(ValueError) as info:
+            step.step(*args)
+        assert type(info.value) is ValueError
+        messages[backend] = str(info.value)
+    assert messages["python"] == messages["c"]
+    message = messages["c"]
+    assert "\n" not in message and len(message) < 200
+    assert message.startswith(f"step: {name} must be ") and f"entry {entry} (an integer of about" in message
+    assert "beyond the range of a double" in message
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_an_integer_beyond_a_double_in_step_batch_is_one_value_error(committed, backend: str) -> None:
+    with pytest.raises(ValueError) as info:
+        committed[backend].step_batch([REF, REF], [Y, (0, HUGE, 3e6, 4e6)], [THETA, THETA])
+    assert type(info.value) is ValueError
+    assert str(info.value) == ("step_batch: y must be real numbers of shape (N, 4), got a value beyond the range "
+                               "of a double")
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_integers_a_double_holds_still_step_like_floats(committed, backend: str) -> None:
+    step = committed[backend]
+    as_ints = step.step((0, 0, 0, 0), (0, 0, 3_000_000, 4_000_000), (2, 0, 1, 0, 0, 0))
+    as_floats = step.step((0.0, 0.0, 0.0, 0.0), (0.0, 0.0, 3e6, 4e6), (2.0, 0.0, 1.0, 0.0, 0.0, 0.0))
+    assert as_ints.status == as_floats.status and as_ints.xv == as_floats.xv
+
+
+@pytest.mark.parametrize("where", [("constants", "Ts"), ("state", "init")])
+def test_a_manifest_number_beyond_a_double_is_one_line(build_copy: Path, where: tuple[str, str]) -> None:
+    key, field = where
+    text = (build_copy / "manifest.json").read_text()
+    data = json.loads(text)
+    data[key][field] = "HUGE" if key == "constants" else ["HUGE"] * 6
+    (build_copy / "manifest.json").write_text(json.dumps(data).replace('"HUGE"', str(HUGE)))
+    for backend in BACKENDS:
+        refused(build_copy, backend, f"{key}.{field}: missing or not")
