@@ -163,6 +163,8 @@ def _eval(args: argparse.Namespace) -> int:
             values = source.values(rows, lines, columns.ref + columns.y)
             ref, y = values[:, :n_ref], values[:, n_ref:]
             if args.carry_theta:
+                if source.unused:
+                    source.values(rows, lines, source.unused)  # checked like the others, then not used
                 reals, status = [], []
                 for i in range(len(rows)):
                     result = step.step(ref[i], y[i], theta)
@@ -289,6 +291,9 @@ class _CsvInput:
             seen[name] = i
         c = self.columns
         needed = c.ref + c.y + (() if self.carry_theta else c.theta)
+        # --carry-theta: theta columns that are present are not used, but copied to the output as they
+        # are, so their cells must be numbers like every other input cell
+        self.unused = tuple(name for name in c.theta if self.carry_theta and name in seen)
         missing = [c for c in needed if c not in seen]
         if missing:
             raise UsageError(f"{self.path}:{self._reader.line_num}: missing column(s) {', '.join(missing)}")

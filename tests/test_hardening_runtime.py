@@ -299,3 +299,32 @@ def test_a_manifest_number_beyond_a_double_is_one_line(build_copy: Path, where: 
     (build_copy / "manifest.json").write_text(json.dumps(data).replace('"HUGE"', str(HUGE)))
     for backend in BACKENDS:
         refused(build_copy, backend, f"{key}.{field}: missing or not")
+
+
+# --- 13. eval --carry-theta and the theta columns it does not use ---------------------------------
+
+HEADER = "x1d,dx1d,ddx1d,dddx1d,x1,x2,P1,P2,theta1,theta2,theta3,theta4,theta5,theta6\n"
+
+
+@pytest.mark.parametrize("carry", [True, False])
+@pytest.mark.parametrize(("cell", "says"), [("np.float64(5.5)", "is not a number"), ("5.5; rm -rf", "is not a number"),
+                                            ("1e999", "is beyond the range of a double"), ("", "is not a number")])
+def test_eval_refuses_a_theta_cell_that_is_not_a_number_with_or_without_carry_theta(
+        tmp_path: Path, capsys, carry: bool, cell: str, says: str) -> None:
+    table = tmp_path / "in.csv"
+    table.write_text(HEADER + "0.05,0,0,0,0,0,3e6,4e6,2,0,0.6,0,0,0\n" + f"0.05,0,0,0,0,0,3e6,4e6,2,0,{cell},0,0,0\n")
+    out = tmp_path / "out.csv"
+    code = main(["eval", str(BUILD), "--input", str(table), "--output", str(out), *(["--carry-theta"] if carry else [])])
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1, err
+    assert err.startswith(f"arcgen: {table}:3: column theta3: ") and says in err
+    assert not out.exists()
+
+
+def test_eval_carry_theta_still_copies_numeric_theta_columns_it_does_not_use(tmp_path: Path) -> None:
+    table, out = tmp_path / "in.csv", tmp_path / "out.csv"
+    table.write_text(HEADER + "0.05,0,0,0,0,0,3e6,4e6,2,0,5.5,0,0,nan\n")
+    assert main(["eval", str(BUILD), "--input", str(table), "--output", str(out), "--carry-theta"]) == 0
+    header, row = (line.split(",") for line in out.read_text().splitlines())
+    assert row[:14] == "0.05,0,0,0,0,0,3e6,4e6,2,0,5.5,0,0,nan".split(",")
+    assert int(row[header.index("status")]) & 8 == 0  # theta0 was used, not the 5.5 of the row
