@@ -397,6 +397,17 @@ class StepFunction:
 
 
 class PythonStep(StepFunction):
+    """The Python backend: the build's verified module, executed.
+
+    A float build's module computes in float (numpy.float32, see arcgen.backends.python.backend)
+    with the literals, inward-rounded bounds and exact constant comparisons of the C float step, so
+    the two backends of one build agree on the status bits and on non-finite and overflowing values:
+    an input no float holds (x2 = 1e39, P1 = 1e300) is NONFINITE_INPUT in both, a value that
+    overflows the float range inside the law (x2 = 1e19) NUMERIC_FAULT in both. Rounding the inputs
+    to float here and computing in double would only cover the first. The module's PRECISION must
+    be the manifest's (one without it, of an older arcgen, computes in double).
+    """
+
     backend = "python"
 
     def __init__(self, build_dir: Path, manifest: _Manifest) -> None:
@@ -414,6 +425,12 @@ class PythonStep(StepFunction):
         if (getattr(module, "OUTPUTS", None) != tuple(manifest.outputs)
                 or len(getattr(module, "THETA0", ())) != self.sizes["theta_hat"]):
             raise RuntimeBackendError(f"{build_dir / file}: its OUTPUTS and THETA0 are not those of {MANIFEST}")
+        # The module computes in its PRECISION (a module without one, of an older arcgen, in double):
+        # a float build's Python step must compute in float, as its C step does.
+        precision = getattr(module, "PRECISION", "double")
+        if precision != manifest.precision:
+            raise RuntimeBackendError(f"{build_dir / MANIFEST}: precision: {manifest.precision!r} but {file} computes "
+                                      f"in {str(precision)[:20]!r} (rebuild it with this arcgen)")
         self.module = module
         self._index = [manifest.outputs.index(o) for o in RESULT_OUTPUTS]
 
@@ -425,7 +442,8 @@ class PythonStep(StepFunction):
 
     def step_batch(self, ref, y, theta_hat) -> StepResult:
         *outputs, theta_next, status = self.module.step_batch(*self._tables(ref, y, theta_hat))
-        return StepResult(*(outputs[i] for i in self._index), theta_next, status)
+        return StepResult(*(np.asarray(outputs[i], dtype=np.float64) for i in self._index),
+                          np.asarray(theta_next, dtype=np.float64), status)
 
 
 class CStep(StepFunction):

@@ -328,3 +328,79 @@ def test_eval_carry_theta_still_copies_numeric_theta_columns_it_does_not_use(tmp
     header, row = (line.split(",") for line in out.read_text().splitlines())
     assert row[:14] == "0.05,0,0,0,0,0,3e6,4e6,2,0,5.5,0,0,nan".split(",")
     assert int(row[header.index("status")]) & 8 == 0  # theta0 was used, not the 5.5 of the row
+
+
+# --- 5. the two backends of a float build agree ---------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def float_steps(tmp_path_factory: pytest.TempPathFactory) -> dict[str, dict[str, arcgen.StepFunction]]:
+    """Float builds of the paper's model and of the one with friction (its tanh), both backends each."""
+    from support import CONFIGS, to_yaml
+
+    from arcgen.build import build
+    from arcgen.model import parse_model
+
+    out = tmp_path_factory.mktemp("float")
+    steps = {}
+    for name in ("paper_model", "friction_leak_model"):
+        path = build(parse_model(to_yaml(CONFIGS[name]()), f"{name}.yaml"), out, precision="float").path
+        steps[name] = {b: arcgen.load(path, backend=b) for b in BACKENDS}
+    return steps
+
+
+@pytest.mark.parametrize(("y", "status", "xv"), [
+    ((0.0, 1e39, 3e6, 4e6), 1, 0.0),     # no float holds x2: a non-finite input, as in C
+    ((0.0, 0.0, 1e300, 4e6), 1, 0.0),    # nor P1
+    ((0.0, -3e38, 3e6, 4e6), 16, 0.0),   # a float, but 19*x2 overflows inside the law: a numeric fault
+    ((0.0, 1e19, 3e6, 4e6), 16, 0.0),    # the estimate's update overflows
+    ((0.0, 0.0, 1e30, 4e6), 48, 0.0),    # PRESSURE_RANGE kept through the fault
+])
+def test_a_float_build_s_backends_agree_where_double_and_float_differ(float_steps, y, status: int, xv: float) -> None:
+    steps = float_steps["paper_model"]
+    theta = steps["c"].theta0
+    results = [steps[b].step(REF, y, theta) for b in BACKENDS]
+    results += [steps[b].step_batch([REF], [y], [theta]) for b in BACKENDS]
+    assert [int(np.ravel(r.status)[0]) for r in results] == [status] * 4
+    assert [float(np.ravel(r.xv)[0]) for r in results] == [xv] * 4
+    for r in results:
+        assert np.array_equal(np.reshape(r.theta_next, (6,)), np.float32(theta).astype(float))
+
+
+def hostile_rows(step: arcgen.StepFunction, n: int, seed: int) -> tuple[np.ndarray, ...]:
+    """Operating points near the paper's, with a third of the entries replaced by ±10^(-40..40)."""
+    rng = np.random.default_rng(seed)
+
+    def extreme(shape: tuple[int, int]) -> np.ndarray:
+        return 10.0 ** rng.uniform(-40, 40, shape) * rng.choice([-1.0, 1.0], shape)
+
+    ref = np.tile([0.05, 0.0, 0.0, 0.0], (n, 1)) + rng.normal(0.0, 0.05, (n, 4))
+    y = np.tile([0.0, 0.0, 3e6, 4e6], (n, 1)) * (1 + rng.normal(0.0, 0.3, (n, 4)))
+    theta = np.tile(step.theta0, (n, 1)) + rng.normal(0.0, 0.5, (n, 6))
+    return tuple(np.where(rng.random(a.shape) < 0.3, extreme(a.shape), a) for a in (ref, y, theta))
+
+
+@pytest.mark.parametrize("name", ["paper_model", "friction_leak_model"])
+def test_a_float_build_s_backends_agree_on_every_status_bit_of_hostile_rows(float_steps, name: str) -> None:
+    steps = float_steps[name]
+    ref, y, theta = hostile_rows(steps["c"], 50_000, seed=11)
+    c, py = (steps[b].step_batch(ref, y, theta) for b in BACKENDS)
+    differ = np.nonzero(c.status != py.status)[0]
+    assert differ.size == 0, [(ref[i], y[i], theta[i], c.status[i], py.status[i]) for i in differ[:3]]
+    assert len(set(c.status.tolist())) >= 10 and {1, 16} <= {s & 17 for s in c.status.tolist()}
+    ok = (c.status & 17) == 0
+    scale = np.maximum(1.0, np.abs(c.xv_raw))
+    assert np.all(np.abs(c.xv_raw - py.xv_raw)[ok] <= 1e-4 * scale[ok])
+    assert np.all(np.abs(c.theta_next - py.theta_next) <= 1e-5 * np.maximum(1.0, np.abs(c.theta_next)))
+    for i in range(300):  # the scalar calls give the rows of the batch calls
+        one = [steps[b].step(ref[i], y[i], theta[i]) for b in BACKENDS]
+        assert [r.status for r in one] == [c.status[i], py.status[i]]
+
+
+def test_a_python_module_of_the_other_precision_is_refused(build_copy: Path, float_steps) -> None:
+    edit_manifest(build_copy, lambda data: data.update(precision="float"))  # a double module under "float"
+    refused(build_copy, "python", "precision: 'float' but swing_arm.py computes in 'double'")
+    float_dir = float_steps["paper_model"]["python"].build_dir
+    other = Path(shutil.copytree(float_dir, build_copy.parent / "float_copy"))
+    edit_manifest(other, lambda data: data.update(precision="double"))
+    refused(other, "python", "precision: 'double' but paper.py computes in 'float'")

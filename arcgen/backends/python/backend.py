@@ -1,22 +1,34 @@
-"""The Python backend: `<name>.py` with `step` on Python floats and `step_batch` on numpy arrays."""
+"""The Python backend: `<name>.py` with `step` on Python floats and `step_batch` on numpy arrays.
+
+Option `precision` (`double` | `float`, `arcgen build --precision`): the real type the module
+computes in. A float build's module computes in float (numpy.float32 scalars and arrays) with the
+literals, clamp bounds and constant comparisons of the C backend's float build, so that the two
+backends of one build agree: an input no float holds (1e39) is a non-finite input, a value that
+overflows the float range on the way (x2 = 1e19) is a numeric fault, and the status bits are those
+of the C step (up to the last bits of rounding, the C step ordering its sums differently).
+"""
 
 from __future__ import annotations
 
 from collections.abc import Mapping
 
-from arcgen.backends.python.printer import ScalarPrinter, VectorPrinter
+from arcgen.backends.python.printer import ScalarPrinter, VectorPrinter, float32_of, python_literal
 from arcgen.ir import NONFINITE_INPUT, NUMERIC_FAULT, PROJECT, StepIR
 from arcgen.render import render, template_path
 
 
+PRECISIONS = ("double", "float")
+
+
 class PythonBackend:
-    """`render(ir, {})`: one module, `math` and numpy only."""
+    """`render(ir, {"precision": ...})`: one module, `math` and numpy only."""
 
     name = "python"
-    options: dict[str, tuple[str, ...]] = {}
+    options: dict[str, tuple[str, ...]] = {"precision": PRECISIONS}
 
     def render(self, ir: StepIR, options: Mapping[str, str]) -> dict[str, bytes]:
-        return {path: text.encode() for path, text in render_python(ir).items()}
+        precision = options.get("precision", PRECISIONS[0])
+        return {path: text.encode() for path, text in render_python(ir, precision).items()}
 
 
 def python_tuple(items: list[str]) -> str:
@@ -24,13 +36,31 @@ def python_tuple(items: list[str]) -> str:
     return f"({items[0]},)" if len(items) == 1 else f"({', '.join(items)})"
 
 
-def render_python(ir: StepIR) -> dict[str, str]:
+def state_constants(ir: StepIR, precision: str) -> dict[str, str]:
+    """THETA0, THETA_MIN, THETA_MAX as the step uses them: in float the bounds rounded inward and
+    theta0 the nearest float kept inside them (as the C float build's), in double the model's."""
+    state = ir.state
+    if precision == "double":
+        return {"init": ", ".join(map(str, state.init)), "min": ", ".join(map(str, state.min)),
+                "max": ", ".join(map(str, state.max))}
+    lo = [float32_of(v, 1) for v in state.min]
+    hi = [float32_of(v, -1) for v in state.max]
+    init = [min(max(float32_of(v), a), b) for v, a, b in zip(state.init, lo, hi)]
+    return {key: ", ".join(python_literal(v, precision) for v in values)
+            for key, values in (("init", init), ("min", lo), ("max", hi))}
+
+
+def render_python(ir: StepIR, precision: str = "double") -> dict[str, str]:
     """The files of the Python backend: `<name>.py`."""
+    if precision not in PRECISIONS:
+        raise ValueError(f"precision must be one of {', '.join(PRECISIONS)}")
     if ir.state is None or ir.fallback is None or ir.fallback.state != PROJECT:
         raise ValueError("the Python step needs a state and the fallback policy 'project'")
-    scalar, vector = ScalarPrinter(), VectorPrinter()
+    scalar, vector = ScalarPrinter(precision), VectorPrinter(precision)
     context = {
         "ir": ir,
+        "precision": precision,
+        "state_constants": state_constants(ir, precision),
         "values": [o.name for o in ir.values],
         "next": f"{ir.state.name}_next",
         "checked": [o.name for o in ir.outputs if o.checked],
