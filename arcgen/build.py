@@ -35,7 +35,8 @@ BUILD_FORMAT = 1
 class BuildResult:
     path: Path
     ir: StepIR
-    seconds: dict[str, float]  # derive, cse, render, write
+    seconds: dict[str, float]  # derive, cse, render, write (and loop check)
+    loop: object | None = None  # arcgen.loopcheck.LoopCheck, when asked for
 
 
 def generate(spec: ModelSpec, precision: str = "double",
@@ -95,14 +96,29 @@ def manifest(ir: StepIR, precision: str, files: dict[str, bytes], backends: dict
 
 
 def build(spec: ModelSpec, out_dir: str | Path = "generated", precision: str = "double",
-          fmu: int | None = None) -> BuildResult:
+          fmu: int | None = None, loop_check: bool = False) -> BuildResult:
     """Write `out_dir/<name>/` (with `<name>.fmu` of FMI `fmu` if given). All files appear at once or
-    not at all: an earlier build of the same name is replaced only after the new one is complete."""
+    not at all: an earlier build of the same name is replaced only after the new one is complete.
+
+    With `loop_check`, the built step's margins at every corner (arcgen.loopcheck) are computed from
+    the written build and recorded in its manifest as `loop_check` (informational: not hashed, read
+    by no loader)."""
     ir, files, seconds = generate(spec, precision, fmu)
     t0 = time.perf_counter()
     target = write_folder(Path(out_dir) / ir.name, files)
     seconds["write"] = time.perf_counter() - t0
-    return BuildResult(path=target, ir=ir, seconds=seconds)
+    loop = None
+    if loop_check:
+        from arcgen.loopcheck import check_build
+
+        t0 = time.perf_counter()
+        loop = check_build(spec, target)
+        data = json.loads(files[MANIFEST])
+        data["loop_check"] = loop.as_json()
+        files[MANIFEST] = (json.dumps(data, indent=1, sort_keys=True) + "\n").encode()
+        write_folder(target, files)
+        seconds["loop check"] = time.perf_counter() - t0
+    return BuildResult(path=target, ir=ir, seconds=seconds, loop=loop)
 
 
 def write_folder(target: Path, files: dict[str, str | bytes]) -> Path:

@@ -86,6 +86,9 @@ def _parser() -> argparse.ArgumentParser:
                        help="real type of the generated C (default: double)")
     build.add_argument("--fmu", type=int, choices=(2, 3),
                        help="also write <name>.fmu, a Co-Simulation FMU of this FMI version (needs FMPy's headers)")
+    build.add_argument("--margins", action="store_true",
+                       help="print the loop's margins at every corner (θ1, θ3 bounds × speed × valve), not only "
+                            "the worst")
     build.set_defaults(func=_build)
 
     ev = sub.add_parser("eval", help="evaluate a build on every row of a CSV file")
@@ -98,6 +101,9 @@ def _parser() -> argparse.ArgumentParser:
                     help="start theta_hat at theta0 and carry it from row to row (replay a logged run)")
     ev.set_defaults(func=_eval)
 
+    from arcgen.design import add_parser as add_design_parser
+
+    add_design_parser(sub)
     add_sim_parser(sub)
     add_sweep_parser(sub)
     add_tune_parser(sub)
@@ -134,15 +140,16 @@ def _build(args: argparse.Namespace) -> int:
     from arcgen.build import build
 
     spec = load_model(args.model)
-    result = build(spec, args.out, precision=args.precision, fmu=args.fmu)
+    result = build(spec, args.out, precision=args.precision, fmu=args.fmu, loop_check=True)
     total = sum(result.seconds.values())
     print(f"{result.path}: {result.ir.ops_after_cse} ops ({result.ir.ops_before_cse} before CSE), "
           f"{args.precision}{f', FMI {args.fmu}.0 FMU' if args.fmu else ''}, {total:.2f} s")
-    from arcgen.loopcheck import warning
-
-    message = warning(spec, result.path, args.model.name)
+    print(f"{result.path}: {result.loop.summary()}")
+    if args.margins:
+        print(result.loop.table())
+    message = result.loop.warning()
     if message is not None:
-        print(message, file=sys.stderr)
+        print(f"arcgen: {args.model.name}: {message}", file=sys.stderr)
     return 0
 
 

@@ -39,10 +39,17 @@ THETA_KINDS = tuple(next(k for k, u in SI_UNITS.items() if u == unit) for _, uni
 
 PLANT_KINDS = {
     "A1": "area", "A2": "area", "Vh1": "volume", "Vh2": "volume",
-    "kq1": "flow_gain", "kq2": "flow_gain", "beta_e": "pressure", "Ps": "pressure", "Pr": "pressure",
+    "beta_e": "pressure", "Ps": "pressure", "Pr": "pressure",
     "m": "mass", "b": "damping", "Fc": "force", "Ctm": "leakage", "Cem1": "leakage", "Cem2": "leakage",
     "stroke": "length",
 }
+# The valve's flow gains: either kq1, kq2 of (3), or the datasheet's rated flow (RATED_KEYS).
+FLOW_GAIN_KEYS = ("kq1", "kq2")
+# Rated flow at a rated pressure drop across the valve (both metering lands, P->A plus B->T: the
+# datasheet's Δp_N, e.g. 70 bar = 35 bar per land) at the rated signal; flow_ratio = kq2/kq1.
+RATED_KINDS = {"rated_flow": "flow", "rated_drop": "pressure", "rated_signal": "voltage", "flow_ratio": "number"}
+RATED_REQUIRED = ("rated_flow", "rated_drop", "rated_signal")
+VALVE_ORDERS = (1, 2)
 SCALING_KINDS = {"Sc3": "pressure", "Sc4": "voltage"}
 CONTROLLER_REQUIRED = {
     "Ts": "time", "kp": "rate", "k2": "rate", "k3": "rate", "w2": "number", "w3": "number",
@@ -51,7 +58,8 @@ CONTROLLER_OPTIONAL = {
     "eps2": "number", "eps3": "number", "delta_d": "acceleration", "c_theta3": "number",
     "v_c": "velocity", "dp_min": "pressure", "xv_max": "voltage", "pressure_margin": "pressure",
 }
-PLANT_OPTIONAL = {"valve_bandwidth": "frequency"}
+PLANT_OPTIONAL = {"valve_bandwidth": "frequency"}  # order 1 (the older form of plant.valve)
+VALVE_KINDS = {"order": "number", "bandwidth": "frequency", "damping": "number"}
 # Boolean options of the controller section (beyond the paper), all false by default.
 CONTROLLER_FLAGS = ("freeze_adaptation_on_saturation",)
 # Plausible SI values, [low, high] inclusive, generous by orders of magnitude on either side of any
@@ -63,6 +71,9 @@ RANGES: dict[str, tuple[float, float]] = {
     "plant.Ps": (-1e5, 1e9), "plant.Pr": (-1e5, 1e9), "plant.m": (1e-6, 1e9), "plant.b": (0.0, 1e12),
     "plant.Fc": (0.0, 1e10), "plant.Ctm": (0.0, 1e-3), "plant.Cem1": (0.0, 1e-3), "plant.Cem2": (0.0, 1e-3),
     "plant.stroke": (-1e3, 1e3), "plant.valve_bandwidth": (1e-3, 1e6),
+    "plant.valve.bandwidth": (1e-3, 1e6), "plant.valve.damping": (1e-3, 100.0),
+    "plant.rated_flow": (1e-9, 10.0), "plant.rated_drop": (1e2, 1e9), "plant.rated_signal": (1e-6, 1e4),
+    "plant.flow_ratio": (1e-3, 1e3),
     "scaling.Sc3": (1.0, 1e10), "scaling.Sc4": (1e-9, 1e6),
     "controller.Ts": (1e-9, 10.0), "controller.kp": (1e-6, 1e9), "controller.k2": (1e-6, 1e9),
     "controller.k3": (1e-6, 1e9), "controller.w2": (1e-9, 1e9), "controller.w3": (1e-9, 1e9),
@@ -90,6 +101,22 @@ class ModelError(ValueError):
 
 
 @dataclass(frozen=True)
+class ValveSpec:
+    """The servovalve from command to spool, `plant.valve`: order 1, τ·ẋv = −xv + u with
+    τ = 1/(2π·bandwidth); order 2, ẍv = ωn²·(u − xv) − 2·ζ·ωn·ẋv with ωn = 2π·bandwidth and
+    ζ = damping. Bandwidth in Hz."""
+
+    order: int
+    bandwidth: float
+    damping: float | None = None  # order 2 only
+
+    def describe(self) -> str:
+        if self.order == 1:
+            return f"first-order {self.bandwidth:g} Hz"
+        return f"second-order {self.bandwidth:g} Hz, ζ {self.damping:g}"
+
+
+@dataclass(frozen=True)
 class PlantParams:
     """Cylinder and valve, SI: areas m², volumes m³, kq m³/(s·V·√Pa), pressures Pa, m kg."""
 
@@ -109,9 +136,15 @@ class PlantParams:
     Cem1: float
     Cem2: float
     stroke: tuple[float, float]
-    # the servovalve's first-order bandwidth in Hz (time constant 1/(2π·f)); None: not given. Used by
-    # the simulator's valve and the build-time loop check, not by the law.
-    valve_bandwidth: float | None = None
+    # the servovalve's dynamics; None: not given. Used by the simulator's valve, the build-time loop
+    # check and `arcgen design`, not by the law (the paper's law neglects the valve).
+    valve: ValveSpec | None = None
+
+    @property
+    def valve_bandwidth(self) -> float | None:
+        """The valve's bandwidth in Hz (a first-order valve's −3 dB point, a second-order one's
+        natural frequency), None when the model file gives no valve."""
+        return None if self.valve is None else self.valve.bandwidth
 
     @property
     def Vh(self) -> float:
@@ -355,10 +388,12 @@ class _Document:
                          source=safe_source(self.source))
 
     def _plant(self, raw: Any) -> PlantParams:
-        section = self._mapping(raw, "plant", tuple(PLANT_KINDS), tuple(PLANT_OPTIONAL))
+        section = self._mapping(raw, "plant", tuple(PLANT_KINDS),
+                                (*FLOW_GAIN_KEYS, *RATED_KINDS, "valve", *PLANT_OPTIONAL))
         values: dict[str, Any] = {}
         identified = set()
-        for key, kind in PLANT_KINDS.items():
+        kinds = {**PLANT_KINDS, **self._flow_gain_kinds(section)}
+        for key, kind in kinds.items():
             if key in IDENTIFIABLE and section[key] == IDENTIFY:
                 self._check(self.allow_identify, f"plant.{key}", "is 'identify': run `arcgen identify "
                             "MODEL.yaml LOG.csv ... --out IDENTIFIED.yaml` and build the file it writes")
@@ -366,9 +401,11 @@ class _Document:
                 identified.add(key)
             elif key != "stroke":
                 values[key] = self._number(section[key], f"plant.{key}", kind)
-        for key in ("A1", "A2", "Vh1", "Vh2", "kq1", "kq2", "beta_e", "m"):
-            if key not in identified:
+        for key in ("A1", "A2", "Vh1", "Vh2", "kq1", "kq2", "beta_e", "m", *RATED_KINDS):
+            if key in values and key not in identified:
                 self._check_positive(values[key], f"plant.{key}")
+        if "rated_flow" in values:
+            values.update(self._rated_flow_gains(values))
         for key in ("b", "Fc", "Ctm", "Cem1", "Cem2"):
             if key not in identified:
                 self._check(values[key] >= 0, f"plant.{key}", f"must not be negative, got {values[key]:g}")
@@ -384,11 +421,61 @@ class _Document:
         self._check(v1 > 0, "plant.stroke", f"chamber 1 volume Vh1 + A1*x1 is not positive at x1 = {lo:g} m")
         self._check(v2 > 0, "plant.stroke", f"chamber 2 volume Vh2 - A2*x1 is not positive at x1 = {hi:g} m")
         values["stroke"] = (lo, hi)
-        for key, kind in PLANT_OPTIONAL.items():
-            if key in section and section[key] is not None:
-                values[key] = self._positive(section[key], f"plant.{key}", kind)
+        values["valve"] = self._valve(section)
         self._check_ranges()
         return PlantParams(**values)
+
+    def _flow_gain_kinds(self, section: dict) -> dict[str, str]:
+        """The kinds of the flow-gain keys the file uses: kq1, kq2 or the rated values, not both."""
+        gains = [k for k in FLOW_GAIN_KEYS if k in section]
+        rated = [k for k in RATED_KINDS if k in section]
+        if gains and rated:
+            self._fail(f"plant.{rated[0]}", f"give the flow gains either as kq1, kq2 or as "
+                                            f"{', '.join(RATED_REQUIRED)}, not both (plant.{gains[0]} is given)")
+        if rated:
+            for key in RATED_REQUIRED:
+                if key not in section:
+                    self._fail(f"plant.{key}", f"missing key (the rated form of the flow gains needs "
+                                               f"{', '.join(RATED_REQUIRED)})", self.lines.get("plant"))
+            return {k: RATED_KINDS[k] for k in rated}
+        for key in FLOW_GAIN_KEYS:
+            if key not in section:
+                self._fail(f"plant.{key}", f"missing key (or give the valve's {', '.join(RATED_REQUIRED)} "
+                                           f"instead of kq1, kq2)", self.lines.get("plant"))
+        return {"kq1": "flow_gain", "kq2": "flow_gain"}
+
+    @staticmethod
+    def _rated_flow_gains(values: dict[str, Any]) -> dict[str, float]:
+        """kq1, kq2 of (3) from the datasheet: Q_N = kq·u_N·√(Δp_N/2), the rated drop Δp_N across
+        the valve split equally between its two metering lands; kq2 = flow_ratio·kq1."""
+        flow, drop, signal = (values.pop(k) for k in RATED_REQUIRED)
+        ratio = values.pop("flow_ratio", 1.0)
+        kq1 = flow / (signal * math.sqrt(drop / 2.0))
+        return {"kq1": kq1, "kq2": ratio * kq1}
+
+    def _valve(self, section: dict) -> ValveSpec | None:
+        """`plant.valve` ({order, bandwidth, damping}) or the older `plant.valve_bandwidth` (order 1)."""
+        if "valve_bandwidth" in section and "valve" in section:
+            self._fail("plant.valve_bandwidth", "give plant.valve or plant.valve_bandwidth, not both")
+        if "valve_bandwidth" in section:
+            if section["valve_bandwidth"] is None:
+                return None
+            return ValveSpec(1, self._positive(section["valve_bandwidth"], "plant.valve_bandwidth", "frequency"))
+        if "valve" not in section or section["valve"] is None:
+            return None
+        entry = self._mapping(section["valve"], "plant.valve", ("order", "bandwidth"), ("damping",))
+        order = entry["order"]
+        self._check(type(order) is int and order in VALVE_ORDERS, "plant.valve.order",
+                    f"must be 1 (a first-order lag) or 2 (a second-order spool), got {clip(repr(order))}")
+        bandwidth = self._positive(entry["bandwidth"], "plant.valve.bandwidth", "frequency")
+        if order == 1:
+            self._check("damping" not in entry, "plant.valve.damping",
+                        "a first-order valve has no damping; give order: 2 or remove the key")
+            return ValveSpec(1, bandwidth)
+        if "damping" not in entry:
+            self._fail("plant.valve.damping", "missing key (a second-order valve needs its damping ratio, "
+                                              "e.g. 0.7)", self.lines.get("plant.valve"))
+        return ValveSpec(2, bandwidth, self._positive(entry["damping"], "plant.valve.damping", "number"))
 
     def _scaling(self, raw: Any) -> Scaling:
         section = self._mapping(raw, "scaling", tuple(SCALING_KINDS))

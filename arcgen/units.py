@@ -29,6 +29,7 @@ DIMENSIONS: dict[str, str] = {
     "flow_gain": "[length] ** 3 / [time] / ([mass] * [length] ** 2 / [time] ** 3 / [current])"
     " / ([mass] / [length] / [time] ** 2) ** 0.5",
     "leakage": "[length] ** 3 / [time] / ([mass] / [length] / [time] ** 2)",
+    "flow": "[length] ** 3 / [time]",
     "number": "",
 }
 
@@ -37,7 +38,7 @@ DIMENSIONS: dict[str, str] = {
 SI_UNITS: dict[str, str] = {
     "length": "m", "area": "m^2", "volume": "m^3", "pressure": "Pa", "mass": "kg", "force": "N",
     "damping": "N*s/m", "time": "s", "rate": "1/s", "frequency": "Hz", "velocity": "m/s",
-    "acceleration": "m/s^2", "voltage": "V", "flow_gain": "m^3/(s*V*Pa^0.5)", "leakage": "m^3/(s*Pa)",
+    "acceleration": "m/s^2", "voltage": "V", "flow_gain": "m^3/(s*V*Pa^0.5)", "leakage": "m^3/(s*Pa)", "flow": "m^3/s",
     "number": "",
 }
 # The longest quantity string read: "4850.169768067307 lb" or "0.1820 in^3/(s*V*psi^0.5)" are 20-30.

@@ -19,6 +19,7 @@ plant:                      # the controller's model of the cylinder and valve
   Cem1: 0
   Cem2: 0
   stroke: ["-0.2 m", "0.2 m"]   # assumed
+  valve: {order: 1, bandwidth: "10 Hz"}   # the paper: "a bandwidth around 10Hz" (neglected by the law)
 
 scaling:
   Sc3: "2.8085e6 Pa"
@@ -39,7 +40,7 @@ controller:
   theta:
     theta1: {min: "0.94873 m/s^2", max: "5.6924 m/s^2", gamma: 0.01}   # m in [6000, 1000] kg
     theta2: {min: "-5 m/s^2", max: "5 m/s^2", gamma: 0.08}
-    theta3: {min: "0.24026 1/s", max: "1.2013 1/s"}                    # beta_e in [1e8, 5e8] Pa
+    theta3: {min: "0.48052 1/s", max: "1.2013 1/s"}                    # beta_e in [2e8, 5e8] Pa
     theta4: {min: "0 1/s", max: "1 1/s"}                               # leakage: not adapted
     theta5: {min: "0 1/s", max: "1 1/s"}
     theta6: {min: "0 1/s", max: "1 1/s"}

@@ -133,6 +133,15 @@ def both(first: Edit, second: Edit, report: str) -> Edit:
     return edit
 
 
+def chain(*edits: Edit, report: str) -> Edit:
+    """Edits one after the other; arcgen reports at the key `report`."""
+    def edit(text: str) -> tuple[str, int]:
+        for step in edits:
+            text = step(text)[0]
+        return text, line_of(text, report)
+    return edit
+
+
 def whole(content: str | bytes, line: int | None = None) -> Edit:
     return lambda text: (content, line)
 
@@ -346,6 +355,30 @@ CASES = [
          says="outside the plausible range [0, 1e+10] N"),
     Case("bandwidth_far_too_high", insert("plant", "valve_bandwidth: 1 GHz"), "plant.valve_bandwidth",
          says="outside the plausible range [0.001, 1e+06] Hz"),
+    # plant.valve and the datasheet form of the flow gains
+    Case("valve_order_three", insert("plant", 'valve: {order: 3, bandwidth: "10 Hz"}'), "plant.valve.order",
+         says="must be 1 (a first-order lag) or 2"),
+    Case("valve_damping_on_a_first_order_valve", insert("plant", 'valve: {order: 1, bandwidth: "10 Hz", damping: 0.7}'),
+         "plant.valve.damping", says="a first-order valve has no damping"),
+    Case("valve_negative_bandwidth", insert("plant", 'valve: {order: 2, bandwidth: "-15 Hz", damping: 1}'),
+         "plant.valve.bandwidth", says="must be positive"),
+    Case("valve_bandwidth_as_a_time", insert("plant", 'valve: {order: 1, bandwidth: "10 ms"}'),
+         "plant.valve.bandwidth", says="expected a frequency"),
+    Case("second_order_valve_without_damping", insert("plant", 'valve: {order: 2, bandwidth: "15 Hz"}'),
+         "plant.valve.damping", says="missing key"),
+    Case("valve_and_valve_bandwidth", both(insert("plant", 'valve: {order: 1, bandwidth: "10 Hz"}'),
+                                          insert("plant", 'valve_bandwidth: "10 Hz"'), "plant.valve_bandwidth"),
+         "plant.valve_bandwidth", says="not both"),
+    Case("kq1_and_rated_flow", insert("plant", 'rated_flow: "40 l/min"'), "plant.rated_flow", says="not both"),
+    Case("rated_flow_of_the_wrong_dimension",
+         both(both(rename("plant.kq1", "rated_flow"), rename("plant.kq2", "rated_drop"), "plant.rated_flow"),
+              insert("plant", 'rated_signal: "10 V"'), "plant.rated_flow"),
+         "plant.rated_flow", says="expected a flow"),
+    Case("rated_drop_in_litres_per_minute",
+         chain(rename("plant.kq1", "rated_flow"), set_value("plant.rated_flow", q("40 l/min")),
+               rename("plant.kq2", "rated_drop"), set_value("plant.rated_drop", q("70 l/min")),
+               insert("plant", 'rated_signal: "10 V"'), report="plant.rated_drop"),
+         "plant.rated_drop", says="expected a pressure"),
     Case("theta_bound_far_away", set_value("controller.theta.theta2.min", q("-1e20 m/s^2")),
          "controller.theta.theta2.min", says="outside the plausible range"),
     # names that are C identifiers but would break or shadow the C around them
@@ -373,7 +406,8 @@ CASE_BY_ID = {case.id: case for case in CASES}
 assert len(CASE_BY_ID) == len(CASES)
 BY_SUBPROCESS = ("yaml_tab_indent", "not_utf8", "missing_theta_min", "pressure_as_force", "theta_min_above_max",
                  "python_call", "yaml_alias_bomb", "yaml_python_apply", "yaml11_sexagesimal", "very_long_quantity",
-                 "name_clashing_with_the_math_h_guard", "key_with_a_newline", "adaptation_rate_far_too_large")
+                 "name_clashing_with_the_math_h_guard", "key_with_a_newline", "adaptation_rate_far_too_large",
+                 "valve_order_three", "kq1_and_rated_flow")
 
 
 # --- fixtures and checks ------------------------------------------------------------------------

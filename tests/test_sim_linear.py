@@ -61,7 +61,7 @@ def test_with_an_ideal_valve_the_loop_crosses_over_at_the_loop_checks_gain() -> 
     """The plant of the model's own structure, exact states, no valve: L ≈ K/s near the crossover,
     with K = θ3·|∂α3/∂PL| of `arcgen.loopcheck` (an independent derivative of α3, in P1 alone:
     within 15 %, since the command moves both chambers and the load with them)."""
-    gain = pressure_loop(SPEC, BUILD).gain
+    gain = pressure_loop(SPEC, STEP).gain
     margins = loop_margins(STEP, SPEC.plant, PlantConfig.ideal(SPEC), SensorConfig.ideal(), DT)
     assert margins.crossover_hz == pytest.approx(gain / (2.0 * math.pi), rel=0.15)
 
@@ -69,11 +69,12 @@ def test_with_an_ideal_valve_the_loop_crosses_over_at_the_loop_checks_gain() -> 
 @pytest.mark.parametrize("sensors", [SensorConfig.rig(), SensorConfig(), SensorConfig.ideal()],
                          ids=["observer", "difference", "exact"])
 def test_the_second_order_valve_leaves_no_phase_margin_the_first_order_one_does(sensors: SensorConfig) -> None:
-    """At rest with the paper's gains and the spec's bounds, whatever the velocity estimate: the
-    first-order 10 Hz valve keeps a positive phase margin and a damped loop mode; the 15 Hz, ζ = 1
-    second-order valve has a negative margin and a growing mode at 9–14 Hz (the limit cycle)."""
+    """At rest with the paper's gains and the spec's revised bounds (βe ≥ 2e8 Pa), whatever the
+    velocity estimate: the first-order 10 Hz valve keeps more than 15° and a damped loop mode; the
+    15 Hz, ζ = 1 second-order valve sits at the limit, within 6° of none, its loop mode at 9–14 Hz
+    with |ζ| < 0.05 (ARC_SPEC §4: "the paper's gains sit at the valve's limit")."""
     first = loop_margins(STEP, SPEC.plant, RIG, sensors, DT)
     second = loop_margins(STEP, SPEC.plant, SECOND_ORDER, sensors, DT)
-    assert first.phase_margin_deg > 0.0 and first.stable
-    assert second.phase_margin_deg < 0.0 and not second.stable
+    assert first.phase_margin_deg > 15.0 and first.stable
+    assert abs(second.phase_margin_deg) < 6.0 and abs(second.mode_damping) < 0.05
     assert 9.0 < second.mode_hz < 14.0

@@ -18,7 +18,7 @@ from support import CONFIGS, random_points, to_yaml
 import arcgen
 from arcgen.build import MANIFEST, build, generate
 from arcgen.ir import expr_to_tree
-from arcgen.model import ModelError, ModelSpec, load_model, parse_model
+from arcgen.model import ValveSpec, ModelError, ModelSpec, load_model, parse_model
 from arcgen.units import UnitError, to_si
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -293,6 +293,36 @@ def test_the_valve_bandwidth_is_optional_and_read_as_a_positive_frequency() -> N
     for bad, says in (("'-5 Hz'", "positive"), ("'5 m'", "dimension"), ("0", "positive")):
         with pytest.raises(ModelError, match=rf"model\.yaml:\d+: plant\.valve_bandwidth: .*{says}"):
             parse_model(text.replace("\nplant:\n", f"\nplant:\n  valve_bandwidth: {bad}\n", 1), "model.yaml")
+
+
+def test_plant_valve_gives_the_order_bandwidth_and_damping_and_valve_bandwidth_is_order_one() -> None:
+    text = to_yaml(CONFIGS["paper_model"](), units=True)
+    first = parse_model(text.replace("\nplant:\n", "\nplant:\n  valve_bandwidth: '40 Hz'\n", 1), "model.yaml")
+    assert first.plant.valve == ValveSpec(1, 40.0)
+    second = parse_model(text.replace("\nplant:\n", "\nplant:\n  valve: {order: 2, bandwidth: '0.1 kHz', "
+                                                   "damping: 0.7}\n", 1), "model.yaml")
+    assert second.plant.valve == ValveSpec(2, 100.0, 0.7) and second.plant.valve_bandwidth == 100.0
+
+
+# The paper's flow gains as a datasheet gives them (README's worked example): Q_N = kq·u_N·√(Δp_N/2).
+PAPER_KQ1 = 0.1820 * 0.0254**3 / 6894.757293168361**0.5
+PAPER_KQ2 = 0.1886 * 0.0254**3 / 6894.757293168361**0.5
+
+
+def test_rated_flow_at_a_rated_drop_across_the_valve_gives_kq_per_land() -> None:
+    """40.3 l/min at 70 bar (35 bar per land) and 10 V, flow ratio 1.0363: the paper's kq1, kq2 within 0.1 %;
+    and the formula exactly, in other units (gal/min, psi, mV)."""
+    text = to_yaml(CONFIGS["paper_model"](), units=True)
+    lines = [x for x in text.splitlines() if not x.strip().startswith(("kq1:", "kq2:"))]
+    rated = "\n".join(lines).replace("\nplant:\n", "\nplant:\n  rated_flow: '40.3 l/min'\n  rated_drop: '70 bar'\n"
+                                      "  rated_signal: '10 V'\n  flow_ratio: 1.0363\n", 1)
+    plant = parse_model(rated, "model.yaml").plant
+    assert plant.kq1 == pytest.approx(PAPER_KQ1, rel=1e-3) and plant.kq2 == pytest.approx(PAPER_KQ2, rel=1e-3)
+    other = rated.replace("'40.3 l/min'", "'10 gallon/minute'").replace("'70 bar'", "'1000 psi'").replace(
+        "'10 V'", "'7500 mV'").replace("  flow_ratio: 1.0363\n", "")
+    plant = parse_model(other, "model.yaml").plant
+    expected = 10 * 3.785411784e-3 / 60 / (7.5 * (1000 * 6894.757293168361 / 2) ** 0.5)
+    assert plant.kq1 == pytest.approx(expected, rel=1e-12) and plant.kq2 == plant.kq1
 
 
 # --- bounded work on any text -----------------------------------------------------------------

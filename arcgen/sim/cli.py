@@ -34,6 +34,7 @@ from arcgen.sim import velocity_choice, vendor_tuning
 from arcgen.sim.linear import loop_margins
 from arcgen.sim.pid import PIVF, PIVFGains
 from arcgen.sim.plant import PlantConfig
+from arcgen.sim.plant import valve_fields as plant_valve_fields
 from arcgen.sim.rig import PARAMETERS, true_rig
 from arcgen.sim.sensors import CUTOFFS, SensorConfig, velocity_errors
 from arcgen.sim.trajectory import from_csv
@@ -64,9 +65,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
                         help="output folder (default: sim_results)")
     parser.add_argument("--seed", type=int, default=1, help="seed of the sensor noise (default: 1)")
     parser.add_argument("--valve", default=None, metavar="MODEL",
-                        help="servovalve of the simulated rig: first-order[:HZ] (default: 10 Hz, or the model "
-                             "file's plant.valve_bandwidth), second-order[:HZ[:ZETA]] (default 15 Hz, ζ = 1) "
-                             "or ideal")
+                        help="servovalve of the simulated rig (default: the model file's plant.valve, else "
+                             "first-order 10 Hz): first-order[:HZ], second-order[:HZ[:ZETA]] (default: the model's "
+                             "valve of that order, else 10 Hz and 15 Hz, ζ = 1) or ideal")
     parser.add_argument("--rig", dest="rig", metavar="NAME=VALUE", action="append", default=[],
                         help="a true-rig value of this run, SI, as `arcgen sweep --vary` names them (m, beta_e, "
                              "valve_hz, valve_damping, b, Fc, Ps, Pr, kq_scale, load_force); repeatable; the "
@@ -106,18 +107,18 @@ def _gains_text(gains: PIVFGains) -> str:
 
 
 def valve_fields(text: str | None, spec: ModelSpec) -> dict[str, object]:
-    """PlantConfig fields of a --valve value (see its help); ValueError with a one-line message."""
+    """PlantConfig fields of a --valve value (see its help) over the model file's `plant.valve`;
+    ValueError with a one-line message."""
+    declared = spec.plant.valve
     if text is None:
-        if spec.plant.valve_bandwidth is not None:
-            return {"valve_order": 1, "valve_hz": spec.plant.valve_bandwidth}
-        return {}
+        return plant_valve_fields(declared)
     kind, *numbers = text.split(":")
     defaults = {"first-order": (1, [DEFAULT_FIRST_ORDER_HZ]), "second-order": (2, [15.0, 1.0]), "ideal": (1, [])}
     if kind not in defaults:
         raise ValueError(f"{text!r}: expected first-order[:HZ], second-order[:HZ[:ZETA]] or ideal")
     order, values = defaults[kind]
-    if kind == "first-order" and spec.plant.valve_bandwidth is not None:
-        values = [spec.plant.valve_bandwidth]
+    if declared is not None and declared.order == order and kind != "ideal":  # the model's valve of that order
+        values = [declared.bandwidth] + ([declared.damping] if order == 2 else [])
     if len(numbers) > len(values):
         raise ValueError(f"{text!r}: {kind} takes at most {len(values)} number(s)")
     try:

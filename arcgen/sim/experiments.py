@@ -51,9 +51,12 @@ def slow_move() -> JerkProfile:
                           dwell_end=SETTLE_DWELL)
 
 
+FAST_VMAX = 0.3  # m/s: the fast move's cruise speed (ARC_SPEC §4)
+
+
 def fast_move() -> JerkProfile:
     """The fast point-to-point move: vmax = 0.3 m/s, amax = 3 m/s², jmax = 30 m/s³."""
-    return point_to_point("fast", POSITIONS, vmax=0.3, amax=3.0, jmax=30.0, dwell=1.5, dwell_start=0.5)
+    return point_to_point("fast", POSITIONS, vmax=FAST_VMAX, amax=3.0, jmax=30.0, dwell=1.5, dwell_start=0.5)
 
 
 def paper_experiments(spec: ModelSpec, seed: int) -> list[Experiment]:

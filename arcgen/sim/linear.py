@@ -15,13 +15,15 @@ is broken at the valve command, so L(z) = −C(zI − A)⁻¹B is the return rat
 valve receives to the one the law computes (negative-feedback convention: the loop is stable
 when L's Nyquist plot does not encircle −1). `LoopMargins` reports its last gain crossover with
 the phase margin there, the gain margin at the first phase crossover above it, and the
-closed-loop mode (eigenvalue of A + BC) of largest modulus above 3 Hz, as a frequency and a
-damping ratio (negative: the mode grows, a limit cycle in the saturating loop).
+closed-loop mode (eigenvalue of A + BC): a growing one if there is one, at any frequency, else
+the one of largest modulus above 3 Hz, as a frequency and a damping ratio (negative: the mode
+grows, a limit cycle in the saturating loop).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -38,6 +40,10 @@ PLANT_STEPS = (1.0e-6, 1.0e-5, 1.0e3, 1.0e3, 1.0e-3, 1.0e-1, 1.0e-7)
 MEMORY_STEPS = {"observer": (1.0e-6, 1.0e-5, 1.0e-3), "difference": (1.0e-6, 1.0e-5, 1.0e-5)}
 COMMAND_STEP = 1.0e-3  # V
 MODE_FLOOR_HZ = 3.0
+Y_STEPS = (1.0e-6, 1.0e-5, 1.0e3, 1.0e3)  # perturbation of the measurement x1, x2, P1, P2
+FREQUENCY_POINTS = 300  # of L's frequency response, log-spaced from FREQUENCY_LOW_HZ to 0.49/Ts
+FREQUENCY_LOW_HZ = 0.5
+MARGINAL = 1.0e-9  # |z − 1| below this: a marginal mode (see margins)
 SETTLE_SAMPLES = 3000  # samples of the estimator on the operating point's motion before linearising
 
 
@@ -86,11 +92,23 @@ def operating_point(geometry: PlantParams, rig: PlantConfig, speed: float) -> np
                 1.0e-3 * (geometry.A1 * p1 - geometry.A2 * p2 - force)]
 
     guess = [state[2] / 1.0e6, state[3] / 1.0e6, math.copysign(1.0, speed)]
-    p1, p2, xv = fsolve(equations, guess, xtol=1.0e-12)
+    p1, p2, xv = _solve(equations, guess)
     state[1], state[2], state[3], state[4] = speed, p1 * 1.0e6, p2 * 1.0e6, xv
     if rig.friction == "lugre":
         state[6] = sliding / rig.sigma0
     return state
+
+
+def _solve(equations, guess: list[float]) -> np.ndarray:
+    """fsolve without its RuntimeWarning on stderr: a point it cannot reach is an error."""
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        root, _, found, message = fsolve(equations, guess, xtol=1.0e-12, full_output=True)
+    if found != 1 and max(abs(v) for v in equations(root)) > 1.0e-6:
+        raise ValueError(f"no steady operating point at this speed ({message.strip()})")
+    return root
 
 
 class _Loop:
@@ -99,75 +117,170 @@ class _Loop:
     def __init__(self, step: Any, geometry: PlantParams, rig: PlantConfig, sensors: SensorConfig, dt: float) -> None:
         self.step, self.geometry, self.rig, self.dt = step, geometry, rig, dt
         self.sensors = noiseless(sensors)
-        self.theta0 = np.asarray(step.theta0, dtype=float)
+        self.theta0 = None if step is None else np.asarray(step.theta0, dtype=float)
         self.memory_size = 0 if self.sensors.exact else 3
 
-    def sample(self, states: np.ndarray, ref: np.ndarray, command: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(next loop states with `command` held, the command the law computes) for states (n, R)."""
+    def plant_sample(self, states: np.ndarray, command: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(next loop states with `command` held, the measurements (n, 4)) for states (R, n)."""
         n = states.shape[1]
         sensors = Sensors(self.sensors, self.dt, 2, [0] * n, self.geometry)
         sensors.memory = states[STATE_SIZE:]
         plant_state = states[:STATE_SIZE]
         y = sensors.measure(1, plant_state)
-        law = self.step.step_batch(np.tile(ref, (n, 1)), y, np.tile(self.theta0, (n, 1)))
         advanced = Plant(self.geometry, [self.rig] * n).advance(0.0, plant_state, command, self.dt)
-        return np.vstack((advanced, sensors.memory)), np.asarray(law.xv_raw, dtype=float)
+        return np.vstack((advanced, sensors.memory)), np.asarray(y, dtype=float)
+
+    def sample(self, states: np.ndarray, ref: np.ndarray, command: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(next loop states with `command` held, the command the law computes) for states (n, R)."""
+        advanced, y = self.plant_sample(states, command)
+        n = states.shape[1]
+        law = self.step.step_batch(np.tile(ref, (n, 1)), y, np.tile(self.theta0, (n, 1)))
+        return advanced, np.asarray(law.xv_raw, dtype=float)
 
     def settled_memory(self, state: np.ndarray) -> np.ndarray:
         """The estimator's memory after SETTLE_SAMPLES of the operating point's motion."""
         if self.memory_size == 0:
             return np.zeros(0)
-        sensors = Sensors(self.sensors, self.dt, SETTLE_SAMPLES, [0], self.geometry)
-        moving = state[:, None].copy()
-        for k in range(SETTLE_SAMPLES):
-            moving[0, 0] = state[0] + state[1] * (k - SETTLE_SAMPLES + 1) * self.dt
-            sensors.measure(k, moving)
-        return sensors.memory[:, 0]
+        return _settled_memory(self.sensors, self.dt, self.geometry, tuple(float(v) for v in state)).copy()
 
 
-def linearise(step: Any, geometry: PlantParams, rig: PlantConfig, sensors: SensorConfig, dt: float,
-              speed: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(A, B, C) of the sampled loop broken at the valve command (module docstring)."""
-    loop = _Loop(step, geometry, rig, sensors, dt)
+@functools.lru_cache(maxsize=64)
+def _settled_memory(sensors: SensorConfig, dt: float, geometry: PlantParams, state: tuple[float, ...]) -> np.ndarray:
+    """`_Loop.settled_memory`, kept: the corners of a loop check share their operating points."""
+    estimator = Sensors(sensors, dt, SETTLE_SAMPLES, [0], geometry)
+    moving = np.array(state)[:, None]
+    for k in range(SETTLE_SAMPLES):
+        moving[0, 0] = state[0] + state[1] * (k - SETTLE_SAMPLES + 1) * dt
+        estimator.measure(k, moving)
+    return estimator.memory[:, 0]
+
+
+@dataclass(frozen=True)
+class LoopPlant:
+    """The loop without the law about an operating point: x⁺ = A·x + B·u and y = y0 + M·x for
+    the deviations x of the plant's and the estimator's states (module docstring)."""
+
+    a: np.ndarray
+    b: np.ndarray
+    m: np.ndarray  # (4, n): ∂y/∂x
+    y0: np.ndarray  # (4,): the measurement at the operating point
+    ref: np.ndarray  # (4,): the reference there (x1d = x1, ẋ1d = the speed)
+    dt: float
+
+
+def loop_plant(geometry: PlantParams, rig: PlantConfig, sensors: SensorConfig, dt: float,
+               speed: float = 0.0) -> LoopPlant:
+    """`LoopPlant` of the sampled loop at rest (speed 0) or cruising at `speed` [m/s]."""
+    loop = _Loop(None, geometry, rig, sensors, dt)
     state = operating_point(geometry, rig, speed)
     x0 = np.concatenate((state, loop.settled_memory(state)))
     steps = np.array(PLANT_STEPS + (() if loop.memory_size == 0 else MEMORY_STEPS[loop.sensors.velocity]))
     n = len(x0)
-    columns = np.tile(x0[:, None], (1, 2 * n + 2))
+    columns = np.tile(x0[:, None], (1, 2 * n + 3))
     for i in range(n):
         columns[i, 2 * i] += steps[i]
         columns[i, 2 * i + 1] -= steps[i]
-    command = np.full(2 * n + 2, state[4])
+    command = np.full(2 * n + 3, state[4])
     command[2 * n] += COMMAND_STEP
     command[2 * n + 1] -= COMMAND_STEP
-    ref = np.array([state[0], speed, 0.0, 0.0])
-    advanced, law = loop.sample(columns, ref, command)
+    advanced, y = loop.plant_sample(columns, command)
     a = (advanced[:, 0:2 * n:2] - advanced[:, 1:2 * n:2]) / (2.0 * steps)
-    c = (law[0:2 * n:2] - law[1:2 * n:2]) / (2.0 * steps)
+    m = ((y[0:2 * n:2] - y[1:2 * n:2]) / (2.0 * steps)[:, None]).T
     b = (advanced[:, 2 * n] - advanced[:, 2 * n + 1]) / (2.0 * COMMAND_STEP)
+    return LoopPlant(a=a, b=b, m=m, y0=y[2 * n], ref=np.array([state[0], speed, 0.0, 0.0]), dt=dt)
+
+
+def law_row(step: Any, plant: LoopPlant, theta: np.ndarray | None = None) -> np.ndarray:
+    """∂xv_raw/∂y (4,) of `step` (anything with step_batch, or a function (ref, y, θ) → xv_raw of
+    rows) at the operating point's measurement, θ̂ = `theta` (default: the step's θ0)."""
+    theta = np.asarray(step.theta0 if theta is None else theta, dtype=float)
+    steps = np.array(Y_STEPS)
+    y = np.tile(plant.y0, (8, 1))
+    for i in range(4):
+        y[2 * i, i] += steps[i]
+        y[2 * i + 1, i] -= steps[i]
+    ref, th = np.tile(plant.ref, (8, 1)), np.tile(theta, (8, 1))
+    xv = np.asarray(step.step_batch(ref, y, th).xv_raw if hasattr(step, "step_batch") else step(ref, y, th),
+                    dtype=float)
+    return (xv[0::2] - xv[1::2]) / (2.0 * steps)
+
+
+def with_delay(a: np.ndarray, b: np.ndarray, c: np.ndarray, delay: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(A, B, C) with `delay` samples between the law's command and the valve (a shift register)."""
+    for _ in range(delay):
+        n = len(a)
+        a = np.block([[a, b[:, None]], [np.zeros((1, n + 1))]])
+        b = np.concatenate((np.zeros(n), [1.0]))
+        c = np.concatenate((c, [0.0]))
     return a, b, c
+
+
+def linearise(step: Any, geometry: PlantParams, rig: PlantConfig, sensors: SensorConfig, dt: float,
+              speed: float = 0.0, delay: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(A, B, C) of the sampled loop broken at the valve command (module docstring)."""
+    plant = loop_plant(geometry, rig, sensors, dt, speed)
+    return with_delay(plant.a, plant.b, law_row(step, plant) @ plant.m, delay)
+
+
+def frequency_grid(dt: float) -> np.ndarray:
+    """The angular frequencies [rad/s] of L's frequency response: FREQUENCY_LOW_HZ to 0.49/Ts."""
+    return 2.0 * math.pi * np.geomspace(FREQUENCY_LOW_HZ, 0.49 / dt, FREQUENCY_POINTS)
+
+
+def return_ratio(a: np.ndarray, b: np.ndarray, c: np.ndarray, dt: float):
+    """L(z) = −C(zI − A)⁻¹B as a python-control discrete-time state-space system."""
+    import control
+
+    return control.ss(a, b[:, None], -c[None, :], 0.0, dt)
+
+
+def frequency_response(a: np.ndarray, b: np.ndarray, c: np.ndarray, dt: float, name: str | None = None):
+    """L(e^{jωTs}) on `frequency_grid` as a python-control FRD. Evaluated through A's eigenvectors,
+    L = −Σ (C·v_i)(w_i·B)/(z − λ_i), when they are well conditioned (20× faster than python-control's
+    per-frequency solve, the same to 1e-9 of |L|); by python-control otherwise."""
+    import control
+
+    omega = frequency_grid(dt)
+    values, vectors = np.linalg.eig(a)
+    if np.linalg.cond(vectors) < 1.0e8:
+        z = np.exp(1j * omega * dt)
+        weights = -(c @ vectors) * np.linalg.solve(vectors, b)
+        return control.frd(weights @ (1.0 / (z[None, :] - values[:, None])), omega, dt=dt, name=name)
+    return control.frd(return_ratio(a, b, c, dt), omega, name=name)
 
 
 def margins(a: np.ndarray, b: np.ndarray, c: np.ndarray, dt: float) -> LoopMargins:
     """Margins of L(z) = −C(zI − A)⁻¹B and the dominant closed-loop mode above MODE_FLOOR_HZ."""
-    n = len(a)
-    freqs = np.linspace(0.2, min(0.45 / dt, 100.0), 8000)
-    eye = np.eye(n)
-    loop = np.array([-(c @ np.linalg.solve(np.exp(2j * math.pi * f * dt) * eye - a, b)) for f in freqs])
-    magnitude = np.abs(loop)
-    down = np.nonzero((magnitude[:-1] >= 1.0) & (magnitude[1:] < 1.0))[0]
-    crossover = phase_margin = gain_margin = None
-    if len(down):
-        j = down[-1]
-        crossover = float(freqs[j])
-        phase_margin = float(np.degrees(np.angle(-loop[j])))  # the angle from −1 to L, in (−180, 180]
-        above = [k for k in range(j, len(freqs) - 1)
-                 if loop[k].imag * loop[k + 1].imag <= 0.0 and loop[k].real < 0.0]
-        if above:
-            gain_margin = float(-20.0 * math.log10(magnitude[above[0]]))
+    import control
+
+    response = frequency_response(a, b, c, dt)
+    gm, pm, _, wpc, wgc, _ = control.stability_margins(response, returnall=True)
+    floor = 2.0 * math.pi * MODE_FLOOR_HZ
     poles = np.linalg.eigvals(a + np.outer(b, c))
+    # a mode at z = 1 to rounding is a conserved quantity no input reaches (a state this rig does not
+    # have, such as a first-order valve's spool rate; without leakage, the chambers' common pressure
+    # level at rest): marginal, neither growing nor a mode of the loop
+    poles = poles[np.abs(poles - 1.0) > MARGINAL]
+    growing = poles[np.abs(poles) > 1.0 + MARGINAL]
+    stable = len(growing) == 0
+    # python-control's margin at a crossover is 180° + ∠L wrapped to (−180°, 180°]. Of a stable loop
+    # the margin that matters is the phase lag that would bring L to −1 there, (180° + ∠L) mod 360°:
+    # a crossover at ∠L = +70° (the model-based terms' lead at a light arm) is 250° from instability,
+    # not −110°. An unstable loop keeps the signed value (the lead it lacks).
+    crossings = [(float(p) % 360.0 if stable else float(p), float(w)) for p, w in
+                 zip(np.atleast_1d(pm), np.atleast_1d(wgc)) if math.isfinite(w) and w >= floor]
+    crossover = phase_margin = gain_margin = None
+    if crossings:
+        phase_margin, w = min(crossings)
+        crossover = w / (2.0 * math.pi)
+        above = [(float(wp), float(g)) for g, wp in zip(np.atleast_1d(gm), np.atleast_1d(wpc))
+                 if math.isfinite(wp) and wp > w and g > 0]
+        if above:
+            gain_margin = float(20.0 * math.log10(min(above)[1]))
     oscillating = poles[np.angle(poles) > 2.0 * math.pi * MODE_FLOOR_HZ * dt]
-    if len(oscillating):
+    if len(growing):
+        poles = growing
+    elif len(oscillating):
         poles = oscillating
     z = poles[int(np.argmax(np.abs(poles)))]
     s = np.log(z) / dt
@@ -177,6 +290,25 @@ def margins(a: np.ndarray, b: np.ndarray, c: np.ndarray, dt: float) -> LoopMargi
 
 
 def loop_margins(step: Any, geometry: PlantParams, rig: PlantConfig, sensors: SensorConfig, dt: float,
-                 speed: float = 0.0) -> LoopMargins:
+                 speed: float = 0.0, delay: int = 0) -> LoopMargins:
     """`margins` of the loop linearised at rest (speed 0) or cruising at `speed` [m/s]."""
-    return margins(*linearise(step, geometry, rig, sensors, dt, speed), dt)
+    return margins(*linearise(step, geometry, rig, sensors, dt, speed, delay), dt)
+
+
+def bode_figure(systems: list[tuple[str, tuple[np.ndarray, np.ndarray, np.ndarray]]], dt: float, path,
+                title: str) -> None:
+    """A Bode plot of the return ratios `systems` [(label, (A, B, C))] with the margins of each
+    marked (python-control's bode_plot), written as a PNG."""
+    import control
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    responses = [frequency_response(*abc, dt, name=label) for label, abc in systems]
+    plot = control.bode_plot(responses, display_margins=True, Hz=True, title=title, initial_phase=0.0)
+    figure = plot.figure
+    figure.set_size_inches(8.0, 6.5)
+    figure.tight_layout()
+    figure.savefig(path, dpi=110)
+    plt.close(figure)

@@ -32,7 +32,7 @@ from dataclasses import asdict, dataclass, fields
 
 import numpy as np
 
-from arcgen.model import ModelSpec, PlantParams
+from arcgen.model import ModelSpec, PlantParams, ValveSpec
 
 P_ATM = 101325.0  # Pa: absolute pressure = gauge + P_ATM
 P_VAPOUR = 2.0e3  # Pa absolute: the oil cavitates below this; chamber pressures stop there
@@ -108,7 +108,7 @@ class PlantConfig:
         at atmospheric pressure. Orifices: laminar below 10 kPa. Servovalve: the paper's
         "bandwidth around 10 Hz" (one number from a dynamic test) as the one model it determines,
         a first-order lag with its −3 dB frequency at 10 Hz (τ = 15.9 ms; −45° at 10 Hz, −72° at
-        30 Hz), the form of `plant.valve_bandwidth`; `second_order_valve` gives the alternative.
+        30 Hz); a model file's `plant.valve` replaces it (the rig has the valve its model declares).
         Spool travel limited to the ±10 V command range; flow gains as identified (the nominal
         kq1, kq2). No external load force (the swing joint moves in a horizontal plane).
         """
@@ -118,7 +118,7 @@ class PlantConfig:
             air_fraction=0.01, kq1=spec.plant.kq1, kq2=spec.plant.kq2, p_laminar=1.0e4,
             valve_hz=10.0, valve_damping=1.0, valve_order=1, xv_limit=spec.controller.xv_max,
             end_stops=True, substeps=3,
-        )
+        ).replace(**valve_fields(spec.plant.valve))
 
     @classmethod
     def ideal(
@@ -180,6 +180,16 @@ class PlantConfig:
             if out[name] in (None, 0.0):
                 del out[name]
         return out
+
+
+def valve_fields(valve: ValveSpec | None) -> dict[str, object]:
+    """The PlantConfig fields of a model file's `plant.valve` ({} when it gives none)."""
+    if valve is None:
+        return {}
+    fields_ = {"valve_order": valve.order, "valve_hz": valve.bandwidth}
+    if valve.order == 2:
+        fields_["valve_damping"] = valve.damping
+    return fields_
 
 
 # The unit of each field of PlantConfig ("" for a choice or a count).

@@ -27,12 +27,17 @@ class RigParameter:
     lower: float = 0.0
     lower_open: bool = True
     upper: float = math.inf
+    choices: tuple[float, ...] = ()  # a structural choice: only these values
 
     def valid(self, value: float) -> bool:
+        if self.choices:
+            return value in self.choices
         above = value > self.lower if self.lower_open else value >= self.lower
         return math.isfinite(value) and above and value <= self.upper
 
     def range_text(self) -> str:
+        if self.choices:
+            return "one of " + ", ".join(f"{c:g}" for c in self.choices)
         low = f"{'>' if self.lower_open else '>='} {self.lower:g}" if math.isfinite(self.lower) else "any"
         return low if not math.isfinite(self.upper) else f"{low}, <= {self.upper:g}"
 
@@ -42,7 +47,10 @@ PARAMETERS: dict[str, RigParameter] = {p.name: p for p in (
                  "(slow_loaded) adds the payload's equivalent mass on top"),
     RigParameter("beta_e", "Pa", "bulk modulus of the oil and hoses (entrained air as in the realistic rig)"),
     RigParameter("valve_hz", "Hz", "servovalve bandwidth"),
-    RigParameter("valve_damping", "1", "damping ratio of the second-order valve (--valve second-order)"),
+    RigParameter("valve_damping", "1", "damping ratio of the second-order valve (--valve second-order, "
+                 "or valve_order 2)"),
+    RigParameter("valve_order", "1", "servovalve order: 1, a first-order lag at valve_hz; 2, a second-order "
+                 "spool at valve_hz with valve_damping (e.g. choice(1,2))", choices=(1.0, 2.0)),
     RigParameter("b", "N*s/m", "viscous friction coefficient", lower_open=False),
     RigParameter("Fc", "N", "Coulomb friction; the static friction Fs keeps its ratio to Fc"),
     RigParameter("Ps", "Pa", "supply pressure (gauge; above Pr)"),
@@ -80,6 +88,10 @@ def true_rig(base: PlantConfig, geometry: PlantParams, values: Mapping[str, floa
     if "Fc" in values:
         changes["Fc"] = values["Fc"]
         changes["Fs"] = base.Fs * values["Fc"] / base.Fc if base.Fc > 0 else values["Fc"]
+    if "valve_order" in values:
+        changes["valve_order"] = int(values["valve_order"])
+        if base.valve_hz is None:
+            changes.setdefault("valve_hz", 10.0)
     if "kq_scale" in values:
         changes["kq1"] = base.kq1 * values["kq_scale"]
         changes["kq2"] = base.kq2 * values["kq_scale"]

@@ -146,9 +146,16 @@ def run_batch(task: BatchTask) -> BatchResult:
             for name in task.controllers:
                 records.append(RunRecord(d.index, e.name, name, d.values, ()))
                 runs.append(Run(e.name, name, e.trajectory, plant, d.noise_seed + e.seed))
-    counts = {name: sum(r.controller == name for r in runs) for name in task.controllers}
-    controllers = {name: make_controller(task, name, n) for name, n in counts.items()}
-    outcomes = run_loop(runs, controllers, task.spec.plant, task.sensors, ts, task.spec.controller.xv_max)
+    outcomes: list = [None] * len(runs)
+    # runs of one plant structure (the valve's order: a drawn valve_order) step together
+    for structure in sorted({r.plant.valve_order for r in runs}):
+        group = [i for i, r in enumerate(runs) if r.plant.valve_order == structure]
+        counts = {name: sum(runs[i].controller == name for i in group) for name in task.controllers}
+        controllers = {name: make_controller(task, name, n) for name, n in counts.items() if n}
+        done = run_loop([runs[i] for i in group], controllers, task.spec.plant, task.sensors, ts,
+                        task.spec.controller.xv_max)
+        for i, outcome in zip(group, done):
+            outcomes[i] = outcome
     records = [dataclasses.replace(r, metrics=tuple(outcome_metrics(o, ts).items()))
                for r, o in zip(records, outcomes)]
     return BatchResult(tuple(records), worst_traces(records, outcomes, task, ts))

@@ -41,3 +41,22 @@ def replace_values(text: str, values: Mapping[tuple[str, ...], float], header: s
         out = out[:start] + new + out[end:]
     comment = "".join(f"# {line}".rstrip() + "\n" for line in header.splitlines())
     return comment + out
+
+
+def replace_scalars(text: str, values: Mapping[tuple[str, ...], tuple[str, str]], header: str, source: str) -> str:
+    """`text` with each key path's value replaced by the given YAML text and a comment put at the
+    end of its line (replacing a comment already there), and the `header` lines first."""
+    root = yaml.compose(text)
+    spans = []
+    for path, (new, comment) in values.items():
+        node = _value_node(root, path, source)
+        line_end = text.find("\n", node.end_mark.index)
+        line_end = len(text) if line_end < 0 else line_end
+        rest = text[node.end_mark.index:line_end]
+        keep = rest if "#" not in rest else rest[: rest.index("#")].rstrip()  # a flow mapping's "}" stays
+        spans.append((node.start_mark.index, line_end, f"{new}{keep}  # {comment}" if comment else new + keep))
+    out = text
+    for start, end, new in sorted(spans, reverse=True):
+        out = out[:start] + new + out[end:]
+    comment = "".join(f"# {line}".rstrip() + "\n" for line in header.splitlines())
+    return comment + out

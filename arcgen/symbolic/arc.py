@@ -10,6 +10,7 @@ by role, status bits and fault fallback; `arcgen.ir.lower` takes it from there.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import sys
 from dataclasses import dataclass
@@ -279,11 +280,16 @@ def status_bits(x1, theta_hat, xv_raw, g: Settings, stroke, xv_max, pressure_out
     )
 
 
-def arc_law(spec: ModelSpec) -> ArcLaw:
-    """Build the law of ARC_SPEC §2 for `spec`, with the safety guards of §3."""
+def arc_law(spec: ModelSpec, gains: dict[str, sp.Expr] | None = None) -> ArcLaw:
+    """Build the law of ARC_SPEC §2 for `spec`, with the safety guards of §3.
+
+    `gains` replaces some of kp, k2, k3 by other expressions (symbols: the law as a function of
+    its gains, which `arcgen design` evaluates; a build never passes it)."""
     c = spec.controller
     cyl = ScaledCylinder.from_spec(spec)
     g = Settings.from_spec(spec)
+    if gains:
+        g = dataclasses.replace(g, **gains)
     real = {"real": True}
     ref = sp.symbols(REF_NAMES, **real)
     y = sp.symbols(Y_NAMES, **real)
@@ -297,7 +303,7 @@ def arc_law(spec: ModelSpec) -> ArcLaw:
     guards = {x1c: clamp(x1, *stroke)}
     guards.update({th[i]: clamp(theta_hat[i], g.lo[i], g.hi[i]) for i in range(len(th))})
 
-    d = Derivation([*ref, *y, *th, x1c])
+    d = Derivation([*ref, *y, *th, x1c, *(v for v in (gains or {}).values() if isinstance(v, sp.Symbol))])
     x3 = d.define("x3", P1 / cyl.Sc3)  # the scaled states of (4)
     x4 = d.define("x4", P2 / cyl.Sc3)
     s1 = step1(d, cyl, g, ref, y, th)

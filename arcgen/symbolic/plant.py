@@ -39,7 +39,8 @@ from dataclasses import dataclass
 import sympy as sp
 
 from arcgen.model import ModelSpec
-from arcgen.sim.plant import P_ATM, P_VAPOUR, POLYTROPIC, STOP_DAMPING_RATIO, STOP_STIFFNESS, PlantConfig
+from arcgen.sim.plant import (P_ATM, P_VAPOUR, POLYTROPIC, STOP_DAMPING_RATIO, STOP_STIFFNESS, PlantConfig,
+                              valve_fields)
 from arcgen.symbolic.cylinder import ScaledCylinder, number
 
 INPUT_NAME = "xv_cmd"
@@ -70,16 +71,14 @@ def state_names(config: PlantConfig) -> tuple[str, ...]:
 
 def default_config(spec: ModelSpec) -> PlantConfig:
     """The rig of `arcgen plant` without --nominal: `arcgen sim`'s realistic rig at the model's mass,
-    its first-order valve at the model file's `plant.valve_bandwidth` when it gives one."""
-    config = PlantConfig.realistic(spec, spec.plant.m)
-    if spec.plant.valve_bandwidth is not None:
-        config = config.replace(valve_hz=spec.plant.valve_bandwidth)
-    return config
+    with the model file's `plant.valve` when it gives one."""
+    return PlantConfig.realistic(spec, spec.plant.m)
 
 
 def nominal_config(spec: ModelSpec) -> PlantConfig:
-    """Exactly the model file's values (the structure of (6)), with the paper's 10 Hz first-order valve."""
-    return PlantConfig.ideal(spec).replace(valve_hz=10.0)
+    """Exactly the model file's values (the structure of (6)), with its `plant.valve` (the paper's
+    10 Hz first-order valve when it gives none)."""
+    return PlantConfig.ideal(spec).replace(valve_hz=10.0, **valve_fields(spec.plant.valve))
 
 
 @dataclass(frozen=True)

@@ -44,7 +44,7 @@ static int swing_arm_all_finite(const swing_arm_real *v, int n)
 static void swing_arm_keep_state(swing_arm_real theta[SWING_ARM_N_THETA])
 {
     static const swing_arm_real theta0[SWING_ARM_N_THETA] = { 2.58743869608, 0.0, 0.6511088263939443, 0.0, 0.0, 0.0 };
-    static const swing_arm_real lo[SWING_ARM_N_THETA] = { 0.94873, -5.0, 0.24026, 0.0, 0.0, 0.0 };
+    static const swing_arm_real lo[SWING_ARM_N_THETA] = { 0.94873, -5.0, 0.48052, 0.0, 0.0, 0.0 };
     static const swing_arm_real hi[SWING_ARM_N_THETA] = { 5.6924, 5.0, 1.2013, 1.0, 1.0, 1.0 };
     int i;
     for (i = 0; i < SWING_ARM_N_THETA; ++i) {
@@ -105,7 +105,7 @@ int swing_arm_step(swing_arm_state *s, const swing_arm_real ref[4], const swing_
         const swing_arm_real x1_c = swing_arm_clamp(x1, -0.2, 0.2);
         const swing_arm_real theta1_c = swing_arm_clamp(theta1, 0.94873, 5.6924);
         const swing_arm_real theta2_c = swing_arm_clamp(theta2, -5.0, 5.0);
-        const swing_arm_real theta3_c = swing_arm_clamp(theta3, 0.24026, 1.2013);
+        const swing_arm_real theta3_c = swing_arm_clamp(theta3, 0.48052, 1.2013);
         const swing_arm_real _inv_theta3_c = (1.0/theta3_c);
         const swing_arm_real theta4_c = swing_arm_clamp(theta4, 0.0, 1.0);
         const swing_arm_real theta5_c = swing_arm_clamp(theta5, 0.0, 1.0);
@@ -137,7 +137,7 @@ int swing_arm_step(swing_arm_state *s, const swing_arm_real ref[4], const swing_
         const swing_arm_real alpha3a = _inv_theta3_c*(-(theta1_c*z2) - (leak_2*theta6_c) + (leak_1*theta5_c) + alpha2dot_c + (flow_x2*theta3_c) + (leak_tm*theta4_c));
         const swing_arm_real phi3_1 = z2 - (dalpha2_dx2*net_force);
         const swing_arm_real phi3_2 = -dalpha2_dx2;
-        const swing_arm_real alpha3 = -(79.08099558811287*z3) + alpha3a;
+        const swing_arm_real alpha3 = -(39.540497794056435*z3) + alpha3a;
         const _Bool _tmp4 = alpha3 >= 0.0;
         const swing_arm_real g3 = sqrt(swing_arm_max(0.03682441139310146, (!_tmp4 ? x3 : (3.682441139310146 - x3))));
         const swing_arm_real g4 = 1.0362637362637361*sqrt(swing_arm_max(0.03682441139310146, (_tmp4 ? x4 : (3.682441139310146 - x4))));

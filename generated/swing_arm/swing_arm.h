@@ -53,7 +53,7 @@
  *   plant.Cem1 = 0.0
  *   plant.Cem2 = 0.0
  *   plant.stroke = (-0.2, 0.2)
- *   plant.valve_bandwidth = None
+ *   plant.valve = ValveSpec(order=1, bandwidth=10.0, damping=None)
  *   scaling.Sc3 = 2808500.0
  *   scaling.Sc4 = 0.08588
  *   controller.Ts = 0.001
@@ -73,7 +73,7 @@
  *   controller.pressure_margin = 517106.7969876273
  *   controller.theta1 = init 2.58743869608, min 0.94873, max 5.6924, gamma 0.01
  *   controller.theta2 = init 0.0, min -5.0, max 5.0, gamma 0.08
- *   controller.theta3 = init 0.6511088263939443, min 0.24026, max 1.2013, gamma 0.0
+ *   controller.theta3 = init 0.6511088263939443, min 0.48052, max 1.2013, gamma 0.0
  *   controller.theta4 = init 0.0, min 0.0, max 1.0, gamma 0.0
  *   controller.theta5 = init 0.0, min 0.0, max 1.0, gamma 0.0
  *   controller.theta6 = init 0.0, min 0.0, max 1.0, gamma 0.0

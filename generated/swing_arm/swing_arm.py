@@ -15,6 +15,7 @@ import math
 import numpy
 
 NAME = "swing_arm"
+PRECISION = "double"  # the real type the step computes in
 TS = 0.001
 XV_MAX = 10.0
 STROKE_MIN = -0.2
@@ -22,7 +23,7 @@ STROKE_MAX = 0.2
 PRESSURE_MIN = -517106.7969876273
 PRESSURE_MAX = 10859242.736740172
 THETA0 = (2.58743869608, 0.0, 0.6511088263939443, 0.0, 0.0, 0.0)
-THETA_MIN = (0.94873, -5.0, 0.24026, 0.0, 0.0, 0.0)
+THETA_MIN = (0.94873, -5.0, 0.48052, 0.0, 0.0, 0.0)
 THETA_MAX = (5.6924, 5.0, 1.2013, 1.0, 1.0, 1.0)
 OUTPUTS = ("xv", "xv_raw", "e1", "z2", "z3", "alpha2", "alpha3")
 FALLBACK = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)  # the outputs after a fault
@@ -66,7 +67,7 @@ def step(ref, y, theta_hat):
     status = 0
     if (x1 > 0.2) or (x1 < -0.2):
         status |= STATUS_STROKE_CLAMP
-    if (theta1 > 5.6924) or (theta2 > 5.0) or (theta3 > 1.2013) or (theta4 > 1.0) or (theta5 > 1.0) or (theta6 > 1.0) or (theta1 < 0.94873) or (theta2 < -5.0) or (theta3 < 0.24026) or (theta4 < 0.0) or (theta5 < 0.0) or (theta6 < 0.0):
+    if (theta1 > 5.6924) or (theta2 > 5.0) or (theta3 > 1.2013) or (theta4 > 1.0) or (theta5 > 1.0) or (theta6 > 1.0) or (theta1 < 0.94873) or (theta2 < -5.0) or (theta3 < 0.48052) or (theta4 < 0.0) or (theta5 < 0.0) or (theta6 < 0.0):
         status |= STATUS_THETA_CLAMPED
     if (P1 > 10859242.736740172) or (P2 > 10859242.736740172) or (P1 < -517106.7969876273) or (P2 < -517106.7969876273):
         status |= STATUS_PRESSURE_RANGE
@@ -75,7 +76,7 @@ def step(ref, y, theta_hat):
         x1_c = _clamp(x1, -0.2, 0.2)
         theta1_c = _clamp(theta1, 0.94873, 5.6924)
         theta2_c = _clamp(theta2, -5.0, 5.0)
-        theta3_c = _clamp(theta3, 0.24026, 1.2013)
+        theta3_c = _clamp(theta3, 0.48052, 1.2013)
         theta4_c = _clamp(theta4, 0.0, 1.0)
         theta5_c = _clamp(theta5, 0.0, 1.0)
         theta6_c = _clamp(theta6, 0.0, 1.0)
@@ -106,7 +107,7 @@ def step(ref, y, theta_hat):
         alpha3a = (alpha2dot_c + flow_x2*theta3_c + leak_1*theta5_c - leak_2*theta6_c + leak_tm*theta4_c - theta1_c*z2)/theta3_c
         phi3_1 = -dalpha2_dx2*net_force + z2
         phi3_2 = -dalpha2_dx2
-        alpha3 = alpha3a - 79.08099558811287*z3
+        alpha3 = alpha3a - 39.540497794056435*z3
         _tmp4 = (alpha3 >= 0.0)
         g3 = math.sqrt(_max(0.03682441139310146, (3.682441139310146 - x3 if _tmp4 else x3)))
         g4 = 1.0362637362637361*math.sqrt(_max(0.03682441139310146, (x4 if _tmp4 else 3.682441139310146 - x4)))
@@ -160,7 +161,7 @@ def step_batch(ref, y, theta_hat):
         x1_c = numpy.clip(x1, -0.2, 0.2)
         theta1_c = numpy.clip(theta1, 0.94873, 5.6924)
         theta2_c = numpy.clip(theta2, -5.0, 5.0)
-        theta3_c = numpy.clip(theta3, 0.24026, 1.2013)
+        theta3_c = numpy.clip(theta3, 0.48052, 1.2013)
         theta4_c = numpy.clip(theta4, 0.0, 1.0)
         theta5_c = numpy.clip(theta5, 0.0, 1.0)
         theta6_c = numpy.clip(theta6, 0.0, 1.0)
@@ -191,7 +192,7 @@ def step_batch(ref, y, theta_hat):
         alpha3a = (alpha2dot_c + flow_x2*theta3_c + leak_1*theta5_c - leak_2*theta6_c + leak_tm*theta4_c - theta1_c*z2)/theta3_c
         phi3_1 = -dalpha2_dx2*net_force + z2
         phi3_2 = -dalpha2_dx2
-        alpha3 = alpha3a - 79.08099558811287*z3
+        alpha3 = alpha3a - 39.540497794056435*z3
         _tmp4 = (alpha3 >= 0.0)
         g3 = numpy.sqrt(numpy.maximum(0.03682441139310146, numpy.where(_tmp4, 3.682441139310146 - x3, x3)))
         g4 = 1.0362637362637361*numpy.sqrt(numpy.maximum(0.03682441139310146, numpy.where(_tmp4, x4, 3.682441139310146 - x4)))
@@ -217,7 +218,7 @@ def step_batch(ref, y, theta_hat):
         out_theta6_next = numpy.broadcast_to(theta6_c, (n,))
     status = numpy.zeros(n, dtype=numpy.int64)
     status |= numpy.where(((x1 > 0.2) | (x1 < -0.2)), STATUS_STROKE_CLAMP, 0)
-    status |= numpy.where(((theta1 > 5.6924) | (theta2 > 5.0) | (theta3 > 1.2013) | (theta1 < 0.94873) | (theta2 < -5.0) | (theta3 < 0.24026) | (theta4 > 1.0) | (theta5 > 1.0) | (theta6 > 1.0) | (theta4 < 0.0) | (theta5 < 0.0) | (theta6 < 0.0)), STATUS_THETA_CLAMPED, 0)
+    status |= numpy.where(((theta1 > 5.6924) | (theta2 > 5.0) | (theta3 > 1.2013) | (theta1 < 0.94873) | (theta2 < -5.0) | (theta3 < 0.48052) | (theta4 > 1.0) | (theta5 > 1.0) | (theta6 > 1.0) | (theta4 < 0.0) | (theta5 < 0.0) | (theta6 < 0.0)), STATUS_THETA_CLAMPED, 0)
     status |= numpy.where(((P1 > 10859242.736740172) | (P2 > 10859242.736740172) | (P1 < -517106.7969876273) | (P2 < -517106.7969876273)), STATUS_PRESSURE_RANGE, 0)
     status |= numpy.where((abs(xv_raw) > 10.0), STATUS_XV_SATURATED, 0)
     outputs = numpy.stack([out_xv, out_xv_raw, out_e1, out_z2, out_z3, out_alpha2, out_alpha3])

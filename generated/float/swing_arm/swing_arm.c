@@ -44,7 +44,7 @@ static int swing_arm_all_finite(const swing_arm_real *v, int n)
 static void swing_arm_keep_state(swing_arm_real theta[SWING_ARM_N_THETA])
 {
     static const swing_arm_real theta0[SWING_ARM_N_THETA] = { 2.5874386f, 0.0f, 0.6511088f, 0.0f, 0.0f, 0.0f };
-    static const swing_arm_real lo[SWING_ARM_N_THETA] = { 0.94873005f, -5.0f, 0.24026f, 0.0f, 0.0f, 0.0f };
+    static const swing_arm_real lo[SWING_ARM_N_THETA] = { 0.94873005f, -5.0f, 0.48052f, 0.0f, 0.0f, 0.0f };
     static const swing_arm_real hi[SWING_ARM_N_THETA] = { 5.6924f, 5.0f, 1.2012999f, 1.0f, 1.0f, 1.0f };
     int i;
     for (i = 0; i < SWING_ARM_N_THETA; ++i) {
@@ -105,7 +105,7 @@ int swing_arm_step(swing_arm_state *s, const swing_arm_real ref[4], const swing_
         const swing_arm_real x1_c = swing_arm_clamp(x1, -0.19999999f, 0.19999999f);
         const swing_arm_real theta1_c = swing_arm_clamp(theta1, 0.94873005f, 5.6924f);
         const swing_arm_real theta2_c = swing_arm_clamp(theta2, -5.0f, 5.0f);
-        const swing_arm_real theta3_c = swing_arm_clamp(theta3, 0.24026f, 1.2012999f);
+        const swing_arm_real theta3_c = swing_arm_clamp(theta3, 0.48052f, 1.2012999f);
         const swing_arm_real _inv_theta3_c = (1.0f/theta3_c);
         const swing_arm_real theta4_c = swing_arm_clamp(theta4, 0.0f, 1.0f);
         const swing_arm_real theta5_c = swing_arm_clamp(theta5, 0.0f, 1.0f);
@@ -137,7 +137,7 @@ int swing_arm_step(swing_arm_state *s, const swing_arm_real ref[4], const swing_
         const swing_arm_real alpha3a = _inv_theta3_c*(-(theta1_c*z2) - (leak_2*theta6_c) + (leak_1*theta5_c) + alpha2dot_c + (flow_x2*theta3_c) + (leak_tm*theta4_c));
         const swing_arm_real phi3_1 = z2 - (dalpha2_dx2*net_force);
         const swing_arm_real phi3_2 = -dalpha2_dx2;
-        const swing_arm_real alpha3 = -(79.08099f*z3) + alpha3a;
+        const swing_arm_real alpha3 = -(39.540497f*z3) + alpha3a;
         const _Bool _tmp4 = alpha3 >= 0.0f;
         const swing_arm_real g3 = sqrtf(swing_arm_max(0.036824413f, (!_tmp4 ? x3 : (3.6824412f - x3))));
         const swing_arm_real g4 = 1.0362637f*sqrtf(swing_arm_max(0.036824413f, (_tmp4 ? x4 : (3.6824412f - x4))));

@@ -1,0 +1,371 @@
+"""`arcgen design MODEL.yaml --out DESIGNED.yaml`: kp, k2, k3 chosen from the loop's margins.
+
+The gains are chosen to make the tracking as fast as the valve allows at every corner of what the
+model leaves unknown (arcgen.loopcheck: θ1 and θ3 at their bounds and θ1 nominal, at rest and
+cruising both ways, over the valves asked for), with the phase margin `--phase-margin` (40° by
+default) and no growing mode at each.
+
+What "as fast" means. The backstepping design makes each error decay at its own rate: e1 at kp
+once z2 = 0, z2 at k2·θ1/θ1min ≥ k2, z3 at k3·θ3/θ3min ≥ k3 (ARC_SPEC §4: the bounds multiply
+k2 and k3). The slowest of kp, k2, k3 is the rate the tracking error is guaranteed at every
+corner, so the design maximises ω = min(kp, k2, k3): on the ray kp = k2 = k3 = ω, bisected in
+log ω until the margin at the worst corner is the target (the margins fall as each gain rises,
+which the final check confirms). Then the margin left at the corners is used once more, gain by
+gain (kp, then k2, then k3), each raised as far as the margins allow: the stiffer loop against
+disturbances, at the same guaranteed rate.
+
+How it is fast. The loop of each corner without the law (A, B and M = ∂y/∂x of
+arcgen.sim.linear.loop_plant) does not depend on the gains and is computed once; the law is
+derived once with kp, k2, k3 as symbols (the same derivation as a build, `arc_law(spec, gains)`)
+and evaluated numerically for its ∂xv/∂y at the operating points of each candidate. A candidate
+is checked first at the corners that failed before (most fail there), then at all of them.
+
+When no ω of the grid from OMEGA_LOW to OMEGA_HIGH passes, the command refuses in one line naming
+the corner. When the corner
+that limits is at a θ bound (θ1max or θ3max: there the bounds amplify k2 or k3 by θmax/θmin), the
+report says that the bounds, not the gains, are what limits. The designed file is then built and
+its generated step checked at every corner: the margins printed are the generated code's.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from arcgen.loopcheck import CornerMargins, CornerPlants, LoopCheck, corners, valves_of
+from arcgen.model import ModelError, ModelSpec, ValveSpec
+
+DEFAULT_PHASE_MARGIN = 40.0  # degrees
+OMEGA_LOW = 1.0  # 1/s: below this the design refuses
+OMEGA_HIGH = 2000.0  # 1/s: the bracket's top
+TOLERANCE = 0.01  # relative, of the bisection in ω
+GRID_POINTS = 24  # log-spaced ω from OMEGA_LOW to OMEGA_HIGH (each step ×1.39)
+RAISE_TOLERANCE = 0.03  # relative, of raising one gain
+RAISE_LIMIT = 4.0  # a single gain is raised to at most this multiple of ω
+GAINS = ("kp", "k2", "k3")
+DEFAULT_DAMPINGS = (0.7, 1.0)  # of a second-order valve the model file does not describe
+
+
+class DesignError(ModelError):
+    """No gains reach the target; one line naming the limiting corner."""
+
+
+@dataclass(frozen=True)
+class Design:
+    """The chosen gains, the margins at every corner with them, and what limits them."""
+
+    gains: dict[str, float]
+    omega: float
+    check: LoopCheck
+    phase_margin: float
+    limiting: CornerMargins
+    bounds_limit: str | None  # a sentence when a θ bound's corner limits, else None
+    evaluations: int
+
+
+class ParametricLaw:
+    """The law's valve command as a function of (ref, y, θ̂, kp, k2, k3), derived once."""
+
+    def __init__(self, spec: ModelSpec) -> None:
+        import sympy as sp
+        from sympy.printing.pycode import PythonCodePrinter
+
+        from arcgen.symbolic.arc import arc_law
+
+        symbols = sp.symbols(GAINS, real=True, positive=True)
+        law = arc_law(spec, dict(zip(GAINS, symbols)))
+        # the law's named quantities in order, each one Python statement (math functions only): the
+        # chain of definitions a build lowers, evaluated as it stands rather than expanded
+        printer = PythonCodePrinter({"fully_qualified_modules": True, "standard": "python3"})
+        names = {v: f"_v{i}" for i, v in enumerate([*law.ref, *law.y, *law.theta_hat, *symbols])}
+        lines, known = [], dict(names)
+        for i, (symbol, expr) in enumerate([*law.guards.items(), *law.derivation.definitions.items()]):
+            known[symbol] = f"_q{i}"
+            lines.append(f"    _q{i} = {printer.doprint(expr.xreplace({k: sp.Symbol(v) for k, v in known.items()}))}")
+        result = law.outputs["xv_raw"].xreplace({k: sp.Symbol(v) for k, v in known.items()})
+        source = (f"def xv_raw({', '.join(names.values())}):\n" + "\n".join(lines)
+                  + f"\n    return {printer.doprint(result)}\n")
+        namespace: dict = {"math": math}
+        exec(compile(source, f"<{spec.name} xv_raw(gains)>", "exec"), namespace)  # noqa: S102 - printed by sympy from the law
+        self._function = namespace["xv_raw"]
+        self.theta0 = np.array(spec.theta0, dtype=float)
+
+    def at(self, gains: dict[str, float]) -> Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]:
+        """xv_raw of rows (ref, y, θ̂) at these gains."""
+        k = tuple(gains[g] for g in GAINS)
+
+        def xv(ref: np.ndarray, y: np.ndarray, theta: np.ndarray) -> np.ndarray:
+            return np.array([self._function(*r, *m, *t, *k) for r, m, t in zip(ref, y, theta)])
+
+        xv.theta0 = self.theta0  # type: ignore[attr-defined]
+        return xv
+
+
+def design_valves(spec: ModelSpec, bandwidth: tuple[float, float] | None, orders: Sequence[int] | None,
+                  damping: tuple[float, float] | None) -> tuple[tuple[ValveSpec, ...], bool]:
+    """The valves at whose corners the design holds: every combination of the bandwidth range's
+    ends, the orders and (order 2) the damping range's ends; by default the model file's valve."""
+    declared, given = valves_of(spec)
+    base = declared[0]
+    bands = sorted(set(bandwidth)) if bandwidth else [base.bandwidth]
+    orders = sorted(set(orders)) if orders else [base.order]
+    if damping:
+        dampings = sorted(set(damping))
+    elif base.order == 2:
+        dampings = [base.damping]
+    else:
+        dampings = list(DEFAULT_DAMPINGS)
+    valves = []
+    for order in orders:
+        for hz in bands:
+            valves += [ValveSpec(1, hz)] if order == 1 else [ValveSpec(2, hz, z) for z in dampings]
+    return tuple(valves), given or bool(bandwidth or orders)
+
+
+class _Search:
+    """Margins of candidate gains at the corners, the failing corners first."""
+
+    def __init__(self, spec: ModelSpec, valves: Sequence[ValveSpec], target: float,
+                 progress: Callable[[str], None]) -> None:
+        self.spec, self.target, self.say = spec, target, progress
+        self.plants = CornerPlants(spec, corners(spec, valves))
+        self.law = ParametricLaw(spec)
+        self.active: list[int] = []
+        self.evaluations = 0
+
+    def rows(self, gains: dict[str, float]) -> list[np.ndarray]:
+        return self.plants.law_rows(self.law.at(gains))
+
+    def passes(self, gains: dict[str, float]) -> tuple[bool, int]:
+        """(every corner holds the target, the first corner that does not or the worst one)."""
+        self.evaluations += 1
+        rows = self.rows(gains)
+        order = self.active + [i for i in range(len(self.plants.corners)) if i not in self.active]
+        for i in order:  # a growing mode fails at once, before any margin is computed
+            if not self.plants.stable(i, rows[i]):
+                if i not in self.active:
+                    self.active.insert(0, i)
+                return False, i
+        worst, worst_key = order[0], None
+        for i in order:
+            result = CornerMargins(self.plants.corners[i], self.plants.margins(i, rows[i]))
+            if not result.margins.stable or result.phase_margin < self.target:
+                if i not in self.active:
+                    self.active.insert(0, i)
+                return False, i
+            if worst_key is None or result.badness() > worst_key:
+                worst, worst_key = i, result.badness()
+        return True, worst
+
+    def table(self, gains: dict[str, float]) -> LoopCheck:
+        rows = self.rows(gains)
+        return LoopCheck(tuple(CornerMargins(c, self.plants.margins(i, rows[i]))
+                               for i, c in enumerate(self.plants.corners)), valve_declared=True)
+
+
+def _largest(test: Callable[[float], bool], low: float, high: float, tolerance: float = TOLERANCE) -> float:
+    """The largest x in [low, high] with test(x) (test(low) holds), to `tolerance`, by bisection in log x."""
+    if test(high):
+        return high
+    while high / low > 1.0 + tolerance:
+        middle = math.sqrt(low * high)
+        if test(middle):
+            low = middle
+        else:
+            high = middle
+    return low
+
+
+def round_down(value: float) -> float:
+    """`value` to 3 significant digits, rounded towards zero (a gain rounded down keeps its margin)."""
+    scale = 10.0 ** (math.floor(math.log10(value)) - 2)
+    return math.floor(value / scale + 1e-9) * scale
+
+
+def design(spec: ModelSpec, valves: Sequence[ValveSpec], phase_margin: float = DEFAULT_PHASE_MARGIN,
+           progress: Callable[[str], None] = lambda _: None) -> Design:
+    """kp, k2, k3 for `spec` at every corner of `valves` (module docstring); DesignError when even
+    ω = OMEGA_LOW does not reach `phase_margin`."""
+    search = _Search(spec, valves, phase_margin, progress)
+    progress(f"design: {len(search.plants.corners)} corners ({len(valves)} valve(s) × 3 θ1 × 2 θ3 × 3 speeds), "
+             f"target phase margin {phase_margin:g}°")
+
+    def equal(omega: float) -> bool:
+        return search.passes(dict.fromkeys(GAINS, omega))[0]
+
+    # the loop can fail at low gains too (the model-based terms with θ̂ far from a corner's θ need
+    # feedback to hold them), so the largest feasible ω is found on a grid, then bisected above it
+    grid = [float(w) for w in np.geomspace(OMEGA_LOW, OMEGA_HIGH, GRID_POINTS)]
+    top = next((k for k in range(GRID_POINTS - 1, -1, -1) if equal(grid[k])), None)  # failures are cheap
+    if top is None:
+        worst = max((search.table(dict.fromkeys(GAINS, w)).worst for w in grid[:: GRID_POINTS // 4]),
+                    key=CornerMargins.badness)
+        raise DesignError(no_design(spec, phase_margin, worst))
+    omega = _largest(equal, grid[top], grid[min(top + 1, GRID_POINTS - 1)])
+    gains = dict.fromkeys(GAINS, round_down(omega))
+    progress(f"design: kp = k2 = k3 = {gains['kp']:.3g} 1/s on the equal ray ({search.evaluations} evaluations)")
+    for name in GAINS:  # the margin left, gain by gain
+        def raised(value: float, name: str = name) -> bool:
+            return search.passes({**gains, name: value})[0]
+
+        gains[name] = round_down(_largest(raised, gains[name], RAISE_LIMIT * gains[name], RAISE_TOLERANCE))
+    progress("design: " + ", ".join(f"{n} = {v:.3g}" for n, v in gains.items())
+             + f" 1/s after raising each ({search.evaluations} evaluations)")
+    check = search.table(gains)
+    limiting = check.worst
+    return Design(gains=gains, omega=min(gains.values()), check=check, phase_margin=phase_margin,
+                  limiting=limiting, bounds_limit=bounds_sentence(spec, limiting), evaluations=search.evaluations)
+
+
+def no_design(spec: ModelSpec, phase_margin: float, worst: CornerMargins) -> str:
+    """The refusal: no equal gains on the grid reach the target; the corner that fails most."""
+    m = worst.margins
+    reached = "a growing mode" if not m.stable else f"{worst.phase_margin:.1f}°"
+    return (f"{spec.name}: no gains kp = k2 = k3 from {OMEGA_LOW:g} to {OMEGA_HIGH:g} 1/s reach a {phase_margin:g}° "
+            f"phase margin at every corner; the limiting corner is {worst.corner.label()} ({reached}); a faster "
+            f"valve or narrower θ bounds would help")
+
+
+def bounds_sentence(spec: ModelSpec, limiting: CornerMargins) -> str | None:
+    """What the θ bounds do at the limiting corner, when it is at θ1max or θ3max."""
+    t1, t3 = spec.controller.theta[0], spec.controller.theta[2]
+    parts = []
+    if limiting.corner.theta1 == "max":
+        parts.append(f"θ1max/θ1min = {t1.max / t1.min:.2f} (k2 acts {t1.max / t1.min:.2f}× faster there)")
+    if limiting.corner.theta3 == "max":
+        parts.append(f"θ3max/θ3min = {t3.max / t3.min:.2f} (k3 acts {t3.max / t3.min:.2f}× faster there)")
+    if not parts:
+        return None
+    return ("the θ bounds, not the gains, limit the design: its worst corner is at "
+            + " and ".join(parts) + "; a narrower range would allow faster gains")
+
+
+def designed_model(text: str, source: str, result: Design, valves: Sequence[ValveSpec]) -> str:
+    """The model file's text with kp, k2, k3 replaced (each with a comment of the margin reached)."""
+    from arcgen.sweep.yamledit import replace_scalars
+
+    worst = result.check.worst
+    margin = worst.margins.phase_margin_deg
+    reached = "no crossover above 3 Hz" if margin is None else f"worst phase margin {margin:.1f}°"
+    comment = f"arcgen design: {reached} at {worst.corner.label()}"
+    values = {("controller", name): (f'"{value:.3g} 1/s"', comment) for name, value in result.gains.items()}
+    header = (f"Gains kp, k2, k3 chosen by `arcgen design` for a phase margin of at least {result.phase_margin:g}° "
+              f"and no growing mode at {len(result.check.rows)} corners:\n"
+              f"θ1 min/nominal/max × θ3 min/max × at rest and ±0.3 m/s × valves "
+              f"{'; '.join(v.describe() for v in valves)}.")
+    if result.bounds_limit:
+        header += "\n" + result.bounds_limit[0].upper() + result.bounds_limit[1:] + "."
+    return replace_scalars(text, values, header, source)
+
+
+def parse_range(text: str, kind: str, what: str) -> tuple[float, float]:
+    """LO..HI (or one value) with optional units of `kind`; ValueError with one line."""
+    from arcgen.units import UnitError, to_si
+
+    parts = text.split("..")
+    if len(parts) > 2 or not all(p.strip() for p in parts):
+        raise ValueError(f"{what} {text!r}: expected LO..HI or one value")
+    try:
+        values = [to_si(_plain(p), kind) for p in parts]
+    except UnitError as exc:
+        raise ValueError(f"{what} {text!r}: {exc}") from None
+    lo, hi = values[0], values[-1]
+    if not 0.0 < lo <= hi:
+        raise ValueError(f"{what} {text!r}: needs 0 < LO <= HI")
+    return lo, hi
+
+
+_DECIMAL = re.compile(r"\s*[+-]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?\s*\Z")
+
+
+def _plain(text: str) -> float | str:
+    """A bare decimal as a number (SI), anything else as a quantity for the unit parser."""
+    return float(text) if _DECIMAL.match(text) else text.strip()
+
+
+def replace_gains(spec: ModelSpec, gains: dict[str, float]) -> ModelSpec:
+    """`spec` with other kp, k2, k3."""
+    return replace(spec, controller=replace(spec.controller, **gains))
+
+
+def add_parser(subparsers) -> None:
+    """The `design` sub-command."""
+    import argparse
+    from pathlib import Path
+
+    parser = subparsers.add_parser(
+        "design", help="choose kp, k2, k3 from the loop's margins at every corner (seconds)",
+        description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="The valves: every combination of the --valve-bandwidth range's ends, the --valve-order values and "
+               "(order 2) the --valve-damping range's ends; by default the model file's plant.valve (or the "
+               "paper's first-order 10 Hz one).")
+    parser.add_argument("model", type=Path, help="the model file (YAML)")
+    parser.add_argument("--out", type=Path, required=True, metavar="DESIGNED.yaml",
+                        help="the model file with the designed gains (every other line kept)")
+    parser.add_argument("--phase-margin", type=float, default=DEFAULT_PHASE_MARGIN, metavar="DEG",
+                        help=f"least phase margin at every corner (default: {DEFAULT_PHASE_MARGIN:g})")
+    parser.add_argument("--valve-bandwidth", metavar="LO..HI", help="valve bandwidths [Hz, or with units]")
+    parser.add_argument("--valve-order", metavar="1,2", help="valve orders, comma-separated")
+    parser.add_argument("--valve-damping", metavar="LO..HI", help="damping ratios of a second-order valve")
+    parser.add_argument("--quiet", action="store_true", help="no progress messages")
+    parser.set_defaults(func=run)
+
+
+def run(args) -> int:
+    """`arcgen design`; returns the exit code (2 with one line for bad input or no design)."""
+    import sys
+    import tempfile
+    import time
+
+    from arcgen.files import write_file
+    from arcgen.model import load_model, parse_model
+
+    def say(message: str) -> None:
+        if not args.quiet:
+            print(message, file=sys.stderr, flush=True)
+
+    started = time.process_time()
+    spec = load_model(args.model)
+    try:
+        if not 0.0 < args.phase_margin < 90.0:
+            raise ValueError(f"--phase-margin {args.phase_margin:g}: must be between 0 and 90 degrees")
+        bandwidth = None if args.valve_bandwidth is None else parse_range(args.valve_bandwidth, "frequency",
+                                                                           "--valve-bandwidth")
+        damping = None if args.valve_damping is None else parse_range(args.valve_damping, "number", "--valve-damping")
+        orders = None
+        if args.valve_order is not None:
+            words = [w.strip() for w in args.valve_order.split(",")]
+            if not words or any(w not in ("1", "2") for w in words):
+                raise ValueError(f"--valve-order {args.valve_order!r}: expected 1, 2 or 1,2")
+            orders = [int(w) for w in words]
+    except ValueError as exc:
+        print(f"arcgen: {exc}", file=sys.stderr)
+        return 2
+    valves, _ = design_valves(spec, bandwidth, orders, damping)
+    text = args.model.read_text(encoding="utf-8")
+    result = design(spec, valves, args.phase_margin, say)
+    out_text = designed_model(text, args.model.name, result, valves)
+    designed = parse_model(out_text, source=args.out.name)
+    # the generated code of the designed file, checked at the same corners: the margins printed are its own
+    from arcgen.build import build
+    from arcgen.loopcheck import check_build
+
+    with tempfile.TemporaryDirectory(prefix=".arcgen-design-") as folder:
+        built = build(designed, folder)
+        check = check_build(designed, built.path, valves)
+    write_file(args.out, out_text)
+    worst = check.worst
+    print(", ".join(f"{n} = {v:.3g} 1/s" for n, v in result.gains.items())
+          + f" (were {', '.join(f'{getattr(spec.controller, n):.3g}' for n in GAINS)})")
+    print(f"generated code of {args.out.name}: {check.summary()}")
+    if not check.passes(args.phase_margin):
+        print(f"arcgen: warning: the built step misses the target at {worst.corner.label()} "
+              f"({worst.phase_margin:.1f}°)", file=sys.stderr)
+    if result.bounds_limit:
+        print(result.bounds_limit)
+    say(f"wrote {args.out} ({result.evaluations} candidate evaluations, {time.process_time() - started:.1f} s CPU)")
+    return 0
