@@ -166,7 +166,7 @@ class _Manifest:
                 "constants": {c["name"]: c["value"] for c in ir["constants"]},
                 "status_bits": {b["name"]: b["bit"] for b in ir["status"]},
             }
-        except (ValueError, TypeError, KeyError, AttributeError):
+        except (ValueError, TypeError, KeyError, AttributeError, RecursionError):
             raise RuntimeBackendError(f"{build_dir / file}: not the IR of an arcgen build") from None
         for key, value in found.items():
             claimed = self.data[key]
@@ -239,7 +239,7 @@ def read_manifest(build_dir: Path) -> _Manifest:
     path = build_dir / MANIFEST
     try:
         data = json.loads(read_regular(path))
-    except (OSError, ValueError):
+    except (OSError, ValueError, RecursionError):  # RecursionError: [[[...]]] nested too deep
         raise RuntimeBackendError(f"{build_dir}: not an arcgen build (no readable {MANIFEST})") from None
     manifest = _Manifest(data, str(path))
     manifest.check_ir(build_dir)

@@ -404,3 +404,12 @@ def test_a_python_module_of_the_other_precision_is_refused(build_copy: Path, flo
     other = Path(shutil.copytree(float_dir, build_copy.parent / "float_copy"))
     edit_manifest(other, lambda data: data.update(precision="double"))
     refused(other, "python", "precision: 'double' but paper.py computes in 'float'")
+
+
+@pytest.mark.parametrize("file", ["manifest.json", "swing_arm.ir.json"])
+def test_json_nested_too_deep_is_one_line(build_copy: Path, file: str) -> None:
+    (build_copy / file).write_text("[" * 100_000 + "]" * 100_000)
+    if file != "manifest.json":
+        rehash(build_copy, file)
+    for backend in BACKENDS:
+        refused(build_copy, backend, "not an arcgen build" if file == "manifest.json" else "not the IR of an arcgen")
