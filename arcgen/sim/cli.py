@@ -31,7 +31,8 @@ from arcgen.sim.experiments import (
     slow_move,
 )
 from arcgen.sim import velocity_choice, vendor_tuning
-from arcgen.sim.linear import loop_margins
+from arcgen.loopcheck import DELAY_SAMPLES, check_step, corner_rig
+from arcgen.sim.linear import bode_figure, linearise, loop_margins
 from arcgen.sim.pid import PIVF, PIVFGains
 from arcgen.sim.plant import PlantConfig
 from arcgen.sim.plant import valve_fields as plant_valve_fields
@@ -238,6 +239,15 @@ def run(args: argparse.Namespace) -> int:
     written = figures.write_all(logs, spec, theta1, sensors.position_noise * 1e3, out)
     table = velocity_errors(fast_move(), sensors, ts, args.seed, CUTOFFS)
     margins = [(speed, loop_margins(arc_step, spec.plant, plant, sensors, ts, speed)) for speed in MARGIN_SPEEDS]
+    check = check_step(spec, arc_step)  # the build's own loop check, the same as `arcgen build` prints
+    worst = check.worst.corner
+    bode = "loop_bode.png"
+    bode_figure([("this rig at rest", linearise(arc_step, spec.plant, plant, sensors, ts)),
+                 (f"worst corner: {worst.label()}",
+                  linearise(arc_step, spec.plant, corner_rig(spec, worst), SensorConfig.rig(), ts, worst.speed,
+                            DELAY_SAMPLES))],
+                ts, out / bode, f"{spec.name}: return ratio at the valve command")
+    written = [*written, out / bode]
     seconds["figures and report"] = time.perf_counter() - mark
     if args.velocity_study:
         mark = time.perf_counter()
@@ -257,7 +267,8 @@ def run(args: argparse.Namespace) -> int:
         results += [sensitivity.run_case(case, args.backend, cache, args.seed, say) for case in changed]
         seconds["sensitivity"] = time.perf_counter() - mark
     report.write(out / "report.md", spec, args.model, name, experiments, metrics, tuning, source, plant,
-                 sensors, table, args.backend, seconds, written, vendor, vendor_source, results, margins, study)
+                 sensors, table, args.backend, seconds, written, vendor, vendor_source, results, margins, study,
+                 check, bode)
     for experiment, row in metrics.items():
         say(f"{experiment}: " + "; ".join(
             f"{c} RMS {v['rms_error_mm']:.3f} mm, max {v['max_abs_error_mm']:.2f} mm" for c, v in row.items()))

@@ -157,8 +157,11 @@ def write(
     sensitivity: Sequence[SensitivityResult] = (),
     margins: Sequence[tuple[float, LoopMargins]] = (),
     velocity_study: VelocityStudy | None = None,
+    check=None,
+    bode: str | None = None,
 ) -> Path:
-    """Write the report; `seconds` holds wall times by stage."""
+    """Write the report; `seconds` holds wall times by stage; `check` is the build's
+    arcgen.loopcheck.LoopCheck and `bode` the file name of the loop's Bode plot."""
     resolution_mm = sensors.position_resolution * 1e3
     lines = [f"# Closed-loop simulation of `{spec.name}`: experiment `{experiment_name}`", ""]
     lines += [
@@ -203,7 +206,7 @@ def write(
             lines.append(f"- {'yes' if claim.holds else '**no**'}: {claim.text} ({claim.numbers}) — depends on: "
                          + ", ".join(f"`{a}`" for a in claim.depends_on))
     if margins:
-        lines += _margin_lines(margins)
+        lines += _margin_lines(margins, check, bode)
     lines += _velocity_lines(velocity_study, sensors)
     if sensitivity:
         lines += _sensitivity_lines(sensitivity, spec, experiments, resolution_mm)
@@ -221,18 +224,33 @@ def _margin_text(m: LoopMargins) -> str:
     return f"{cross} | {phase} | {gain} | {m.mode_hz:.1f} Hz | {m.mode_damping:+.3f}"
 
 
-def _margin_lines(margins: Sequence[tuple[float, LoopMargins]]) -> list[str]:
+def _margin_lines(margins: Sequence[tuple[float, LoopMargins]], check=None, bode: str | None = None) -> list[str]:
     lines = ["", "### The loop linearised (`arcgen.sim.linear`)", "",
              "The sampled loop of this rig — the sensors' velocity estimate, the generated ARC step with θ̂ = θ0, the "
              "zero-order hold, the valve and the cylinder — without noise, linearised by central differences and "
-             "broken at the valve command. Phase margin at the last gain crossover; gain margin at the first phase "
-             "crossover above it; the closed-loop mode of largest modulus above 3 Hz (negative damping: it grows "
-             "until the command saturates, a limit cycle).", "",
+             "broken at the valve command (python-control's margins). Phase margin at the gain crossover above 3 Hz "
+             "where it is least; gain margin at the first phase crossover above it; the closed-loop mode that grows, "
+             "or else the one of largest modulus above 3 Hz (negative damping: it grows until the command "
+             "saturates, a limit cycle).", "",
              "| operating point | crossover | phase margin | gain margin | loop mode | its damping ratio |",
              "|---|---|---|---|---|---|"]
     for speed, m in margins:
         point = "at rest, x1 = 0" if speed == 0.0 else f"cruising at {speed:+g} m/s through x1 = 0"
         lines.append(f"| {point} | {_margin_text(m)} |")
+    if check is not None:
+        lines += ["", "The build's own loop check (`arcgen build` prints its worst corner; `arcgen.loopcheck`) is the "
+                  "same linearisation with the controller's model (6) for the plant at every corner of its θ bounds, "
+                  "at rest and cruising at ±0.3 m/s, with the model file's valve and one sample of computation delay. "
+                  "The rig above has one plant inside those bounds; the corners bound what any rig within them can do:",
+                  "", f"- {check.summary()}"]
+        warning = check.warning()
+        if warning:
+            lines.append(f"- {warning}")
+        lines += ["", "| corner | crossover | phase margin | gain margin | loop mode | its damping ratio |",
+                  "|---|---|---|---|---|---|"]
+        lines += [f"| {r.corner.label()} | {_margin_text(r.margins)} |" for r in check.rows]
+    if bode:
+        lines += ["", f"![Bode plot of the loop at rest, the rig and the check's worst corner, margins marked]({bode})"]
     return lines
 
 

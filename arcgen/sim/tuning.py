@@ -90,7 +90,8 @@ def tuning_key(geometry: PlantParams, plant: PlantConfig, sensors: SensorConfig,
                dt: float, u_max: float, settings: TuningSettings, noise_seed: int) -> str:
     """A hash of every input of `tune_pid`."""
     blob = {
-        "geometry": {k: v for k, v in asdict(geometry).items() if v is not None},  # optional keys unset: as before
+        # the cylinder only (optional keys unset: as before); the valve tuned against is the rig's
+        "geometry": {k: v for k, v in asdict(geometry).items() if v is not None and k != "valve"},
         "plant": plant.describe(), "sensors": sensors.describe(),
         "trajectory": [trajectory.x0, list(trajectory.durations), list(trajectory.jerks)],
         "dt": dt, "u_max": u_max, "settings": asdict(settings), "noise_seed": noise_seed,

@@ -109,7 +109,10 @@ def tuning_move(settings: VendorSettings) -> JerkProfile:
 def vendor_key(geometry: PlantParams, plant: PlantConfig, sensors: SensorConfig, dt: float, u_max: float,
                settings: VendorSettings) -> str:
     """A hash of every input of `tune_vendor`."""
-    blob = {"geometry": asdict(geometry), "plant": plant.describe(), "sensors": sensors.describe(), "dt": dt,
+    # the cylinder only: the valve the tuning runs is the rig's (plant.describe()); a model file's
+    # plant.valve is the controller's assumption and keyed as before it existed
+    cylinder = {**{k: v for k, v in asdict(geometry).items() if k != "valve"}, "valve_bandwidth": None}
+    blob = {"geometry": cylinder, "plant": plant.describe(), "sensors": sensors.describe(), "dt": dt,
             "u_max": u_max, "settings": asdict(settings), "procedure": "vendor-2"}
     return hashlib.sha256(json.dumps(blob, sort_keys=True).encode()).hexdigest()[:16]
 
