@@ -2,7 +2,11 @@
 
 The loader trusts nothing it reads: the manifest is validated key by key, every file a backend uses
 is checked against the manifest's sha256 before it is used (the checked bytes are the ones
-executed or compiled), and the C build's real type must be the manifest's `precision`.
+executed or compiled), and the C build's real type must be the manifest's `precision`. The
+manifest itself has no hash, so nothing is sized or taken from it alone: its inputs must be
+arcgen.interface's entries, its outputs, state, constants and status bits those of the build's IR
+(`<name>.ir.json`, hashed), and the C code must declare the interface's array sizes; other keys
+(such as `loop_check`) are informational and never read.
 
 The C backend is compiled with the system compiler into a shared library, cached by the content
 hash of its sources and flags in a private folder (0700, owned by the user). Each library has the
@@ -110,8 +114,9 @@ class _Manifest:
                 self._fail(f"inputs.{group}", "missing or not a list of entry names")
             if tuple(names) != INTERFACE[group]:
                 expected = INTERFACE[group]
+                got = f"{len(names)} entr{'y' if len(names) == 1 else 'ies'}"
                 self._fail(f"inputs.{group}", f"expected the {len(expected)} entries {', '.join(expected)} of "
-                                              f"arcgen.interface, got {len(names)} other")
+                                              f"arcgen.interface, got {got} that are not these")
         self.sizes: dict[str, int] = {group: len(INTERFACE[group]) for group in INPUT_ORDER}
         self.entries: dict[str, tuple[str, ...]] = dict(INTERFACE)
         outputs = self._get("outputs", list)
@@ -356,8 +361,8 @@ class StepFunction:
     """A generated controller step; `step` for one sample, `step_batch` for many rows at once.
 
     Both take `(ref, y, theta_hat)`: ref = (x1d, dx1d, ddx1d, dddx1d), y = (x1, x2, P1, P2),
-    theta_hat = θ̂ of this sample (theta1..theta6); the sizes are the manifest's `inputs`
-    (arcgen.interface's tables at build time); step_batch takes one row of each per evaluation.
+    theta_hat = θ̂ of this sample (theta1..theta6); the sizes are arcgen.interface's (a manifest
+    listing other inputs is refused); step_batch takes one row of each per evaluation.
     """
 
     backend = ""
