@@ -271,7 +271,9 @@ def test_plan_writes_trajectories_inside_the_stroke_with_consistent_derivatives(
     code, err = run(["identify", "--plan", str(MODEL), "--out", str(tmp_path / "plan"), "--quiet"], capsys)
     assert code == 0, err
     files = sorted(p.name for p in (tmp_path / "plan").iterdir())
-    assert files == ["README.md", "chirp.csv", "moves_fast.csv", "moves_medium.csv", "moves_slow.csv"]
+    assert files == [".arcgen-files.json", "README.md", "chirp.csv", "moves_fast.csv", "moves_medium.csv",
+                     "moves_slow.csv"]  # the record of what arcgen wrote there (arcgen.files), then the plan
+    files = files[1:]
     lo, hi = -0.2, 0.2
     speeds = []
     for name in files[1:]:

@@ -9,6 +9,7 @@ estimates in place, and with --report a report.md and figures. `arcgen identify 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -74,12 +75,21 @@ def _run(args: argparse.Namespace) -> int:
 
 def identify_files(model: Path, log_paths: Sequence[Path], out: Path, report: Path | None,
                    say: Callable[[str], None]) -> Identification:
-    """Identify from the logs, write the identified model file (and the report); the result."""
+    """Identify from the logs, write the identified model file (and the report); the result.
+
+    Every output path is checked before anything is read or computed (arcgen.files: not a link, not a
+    folder or FIFO, in the report folder nothing arcgen did not write), and all files are written
+    together at the end: a refused command writes nothing."""
+    from arcgen.files import check, write
     from arcgen.identify.pipeline import identify, wanted_parameters
+    from arcgen.identify.report import FILES, report_files
     from arcgen.identify.rewrite import number, rewrite
 
-    if out.resolve() == model.resolve():
-        raise IdentifyError(f"{out}: --out is the model file itself; write the identified model to another file")
+    for source in (model, *log_paths):
+        if out.resolve() == source.resolve() or _same_file(out, source):
+            what = "the model file itself" if source == model else f"the log {source}"
+            raise IdentifyError(f"{out}: --out is {what}; write the identified model to another file")
+    check([out], {report: FILES} if report is not None else None)
     spec = load_model(model, allow_identify=True)
     text = model.read_text(encoding="utf-8")  # load_model has read it: it is UTF-8 text
     if not wanted_parameters(spec):
@@ -95,23 +105,19 @@ def identify_files(model: Path, log_paths: Sequence[Path], out: Path, report: Pa
     spread = 2.0 * tau.sigma / tau.value if tau.value > 0 else float("nan")
     valve_note = f"identified first-order valve lag, ±2σ {100 * spread:.0f} %, {tau.stage} on {tau.data}"
     identified = rewrite(text, values, notes, model.name, result.valve_hz, valve_note)
+    folders = None
     if report is not None:
-        from arcgen.identify.report import write_report
-
         mark = time.perf_counter()
-        write_report(report, result, spec, model, identified)
+        folders = {report: report_files(result, spec, model, identified)}
         say(f"report: {report / 'report.md'} ({time.perf_counter() - mark:.1f} s)")
-    _write_atomically(out, identified)
+    write({out: identified}, folders)
     say(f"wrote {out}: " + ", ".join(f"{n} = {number(v)}" for n, v in values.items())
         + f"; valve {result.valve_hz:.3g} Hz")
     return result
 
 
-def _write_atomically(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
+def _same_file(a: Path, b: Path) -> bool:
     try:
-        tmp.write_text(text, encoding="utf-8")
-        tmp.replace(path)
-    finally:
-        tmp.unlink(missing_ok=True)
+        return os.path.samefile(a, b)
+    except OSError:
+        return False

@@ -2,8 +2,9 @@
 
 Optional columns: x2 (read and checked, not used: velocities come from x1 through the same
 smoothing differentiator as every other derivative), Ps and Pr (measured supply and return
-pressures, used instead of the model file's). Every problem is an `IdentifyError` with one line
-naming the file, the line and the column.
+pressures, used instead of the model file's). A cell is a number as `arcgen.numbers` reads one
+(ASCII decimal, finite: not `1_0`, `0.0١`, `nan` or `1e999`), as in every file arcgen reads. Every
+problem is an `IdentifyError` with one line naming the file, the line and the column.
 """
 
 from __future__ import annotations
@@ -14,6 +15,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+
+from arcgen.numbers import CellError, table
 
 REQUIRED = ("t", "u", "x1", "P1", "P2")
 OPTIONAL = ("x2", "Ps", "Pr")
@@ -87,19 +90,13 @@ def read_log(path: str | Path) -> Log:
                             f"(a log needs {','.join(REQUIRED)}, in any order)")
     wanted = [c for c in REQUIRED + OPTIONAL if c in header]
     index = {c: header.index(c) for c in wanted}
-    data = np.empty((len(rows), len(wanted)))
-    for r, (line, row) in enumerate(zip(lines, rows)):
+    for line, row in zip(lines, rows):
         if len(row) != len(header):
             raise IdentifyError(f"{path}:{line}: {len(row)} fields, the header has {len(header)}")
-        for j, column in enumerate(wanted):
-            text = row[index[column]].strip()
-            try:
-                value = float(text)
-            except ValueError:
-                raise IdentifyError(f"{path}:{line}: column {column}: {text!r} is not a number") from None
-            if not np.isfinite(value):
-                raise IdentifyError(f"{path}:{line}: column {column}: {text!r} is not a finite number")
-            data[r, j] = value
+    try:
+        data = table([[row[index[c]] for c in wanted] for row in rows])
+    except CellError as exc:
+        raise IdentifyError(f"{path}:{lines[exc.row]}: column {wanted[exc.column]}: {exc}") from None
     if len(rows) < MIN_SAMPLES:
         raise IdentifyError(f"{path}: {len(rows)} samples, need at least {MIN_SAMPLES}")
     t = data[:, 0]

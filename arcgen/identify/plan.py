@@ -12,11 +12,13 @@ controller of the rig to follow:
 from __future__ import annotations
 
 import csv
+import io
 import math
 from pathlib import Path
 
 import numpy as np
 
+from arcgen.files import write_into
 from arcgen.model import ModelSpec
 from arcgen.sim.trajectory import point_to_point
 
@@ -52,14 +54,14 @@ A parameter the logs cannot identify is refused, naming the motion that is missi
 
 
 def write_plan(spec: ModelSpec, out: Path, model_name: str = "MODEL.yaml") -> list[Path]:
-    """Write the trajectories and README.md into `out`; returns the files written."""
+    """Write the trajectories and README.md into the output folder `out` (arcgen.files: all at once,
+    never through a link, never over a file arcgen did not write there); returns the files written."""
     lo, hi = spec.plant.stroke
     length = hi - lo
     centre = 0.5 * (lo + hi)
     half = 0.5 * TRAVEL * length
     ts = spec.controller.Ts
-    out.mkdir(parents=True, exist_ok=True)
-    written = []
+    files: dict[str, str] = {}
     for name, fraction in SPEEDS.items():
         vmax = fraction * length
         amax = vmax / RAMP
@@ -67,15 +69,13 @@ def write_plan(spec: ModelSpec, out: Path, model_name: str = "MODEL.yaml") -> li
                                         centre - half), vmax=vmax, amax=amax, jmax=10.0 * amax,
                                  dwell=DWELL, dwell_start=DWELL)
         t = np.arange(int(round(profile.duration / ts)) + 1) * ts
-        written.append(_write(out / f"moves_{name}.csv", t, profile.evaluate(t)))
+        files[f"moves_{name}.csv"] = _csv(t, profile.evaluate(t))
     f0, f1, duration, amplitude = CHIRP
     t = np.arange(int(round(duration / ts)) + 1) * ts
-    written.append(_write(out / "chirp.csv", t, chirp(t, centre, amplitude * length, f0, f1, duration)))
-    readme = out / "README.md"
-    readme.write_text(README.format(files=", ".join(p.name for p in written), lo=centre - half,
-                                    hi=centre + half, model=model_name, stem=Path(model_name).stem),
-                      encoding="utf-8")
-    return [*written, readme]
+    files["chirp.csv"] = _csv(t, chirp(t, centre, amplitude * length, f0, f1, duration))
+    files["README.md"] = README.format(files=", ".join(files), lo=centre - half, hi=centre + half,
+                                       model=model_name, stem=Path(model_name).stem)
+    return write_into(out, files)
 
 
 def chirp(t: np.ndarray, centre: float, amplitude: float, f0: float, f1: float, duration: float) -> np.ndarray:
@@ -112,10 +112,10 @@ def _fade(t: np.ndarray, duration: float, ramp: float = 1.0) -> list[np.ndarray]
     return out
 
 
-def _write(path: Path, t: np.ndarray, values: np.ndarray) -> Path:
-    with path.open("w", newline="", encoding="utf-8") as handle:
-        writer = csv.writer(handle, lineterminator="\n")
-        writer.writerow(("t", "x1d", "dx1d", "ddx1d", "dddx1d"))
-        for ti, row in zip(t, values):
-            writer.writerow([f"{ti:.6f}", *(f"{v:.9g}" for v in row)])
-    return path
+def _csv(t: np.ndarray, values: np.ndarray) -> str:
+    handle = io.StringIO()
+    writer = csv.writer(handle, lineterminator="\n")
+    writer.writerow(("t", "x1d", "dx1d", "ddx1d", "dddx1d"))
+    for ti, row in zip(t, values):
+        writer.writerow([f"{ti:.6f}", *(f"{v:.9g}" for v in row)])
+    return handle.getvalue()

@@ -1,11 +1,12 @@
 """`--report DIR`: report.md (logs, segments, every fit with its condition number, the estimates
-of both stages with ±2σ intervals) and the PNG figures of `figures`, written atomically: into a
-temporary folder first, which then replaces DIR's files."""
+of both stages with ±2σ intervals) and the PNG figures of `figures`. The figures are drawn into a
+private temporary folder; every file then goes into DIR through arcgen.files, with the identified
+model file, all checked before any is written (no link followed, no file replaced that arcgen did
+not write there)."""
 
 from __future__ import annotations
 
 import math
-import shutil
 import tempfile
 from pathlib import Path
 
@@ -17,6 +18,9 @@ from arcgen.model import ModelSpec
 
 UNITS = {"kq1": "m³/(s·V·√Pa)", "kq2": "m³/(s·V·√Pa)", "beta_e": "Pa", "m": "kg", "b": "N·s/m", "Fc": "N",
          "F0": "N", "tau": "s"}
+# The files of a report (`figures.write_all` draws the PNGs): checked before the identification runs.
+FILES = ("report.md", "segments.png", "flows.png", "pressure_rates.png", "force.png", "residuals.png",
+         "output_error.png")
 
 
 def _cell(e: Estimate | None) -> str:
@@ -27,21 +31,22 @@ def _cell(e: Estimate | None) -> str:
     return f"{e.value:.5g} ± {2 * e.sigma:.2g}"
 
 
-def write_report(out: Path, result: Identification, spec: ModelSpec, model: Path, identified: str) -> list[Path]:
-    """report.md and the figures in `out`; returns the files."""
+def report_files(result: Identification, spec: ModelSpec, model: Path, identified: str) -> dict[str, bytes]:
+    """report.md and the figures, by file name."""
     from arcgen.identify import figures  # matplotlib: loaded only when figures are drawn
 
-    out.mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryDirectory(dir=out, prefix=".report-") as tmp:
-        staging = Path(tmp)
-        pngs = figures.write_all(result, staging)
-        (staging / "report.md").write_text(_markdown(result, spec, model, identified, pngs), encoding="utf-8")
-        written = []
-        for path in [staging / "report.md", *pngs]:
-            target = out / path.name
-            shutil.move(str(path), str(target))
-            written.append(target)
-    return written
+    with tempfile.TemporaryDirectory(prefix="arcgen-report-") as tmp:  # mkdtemp: private to this process
+        pngs = figures.write_all(result, Path(tmp))
+        files = {"report.md": _markdown(result, spec, model, identified, pngs).encode("utf-8")}
+        files.update((p.name, p.read_bytes()) for p in pngs)
+    return files
+
+
+def write_report(out: Path, result: Identification, spec: ModelSpec, model: Path, identified: str) -> list[Path]:
+    """report.md and the figures into the output folder `out`; returns the files."""
+    from arcgen.files import write_into
+
+    return write_into(out, report_files(result, spec, model, identified))
 
 
 def _markdown(result: Identification, spec: ModelSpec, model: Path, identified: str, pngs: list[Path]) -> str:

@@ -12,6 +12,10 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+from arcgen.files import read_regular, write_file
+
+MAX_CACHED = 16 << 20  # bytes: a cached result is a few kB
+
 
 def shipped(filename: str) -> dict[str, Any]:
     """The results shipped in `arcgen/sim/<filename>`, by key ({} when the file is absent)."""
@@ -26,13 +30,16 @@ def lookup(key: str, filename: str, cache_file: Path) -> tuple[Any, str] | None:
     committed = shipped(filename)
     if key in committed:
         return committed[key], "committed"
-    if cache_file.is_file():
-        return json.loads(cache_file.read_text(encoding="utf-8")), "cache"
+    raw = read_regular(cache_file, MAX_CACHED)  # a link, FIFO or folder at the name is no cache entry
+    if raw is not None:
+        try:
+            return json.loads(raw.decode("utf-8")), "cache"
+        except ValueError:  # not UTF-8 JSON (cut short, edited): computed again
+            return None
     return None
 
 
 def store(data: Any, cache_file: Path) -> Path:
-    """Write a freshly computed result's JSON data to its cache file."""
-    cache_file.parent.mkdir(parents=True, exist_ok=True)
-    cache_file.write_text(json.dumps(data, indent=2, sort_keys=True) + "\n", encoding="utf-8")
-    return cache_file
+    """Write a freshly computed result's JSON data to its cache file (arcgen.files: atomically, so a
+    reader finds the whole result or none, and never through a link planted at its name)."""
+    return write_file(cache_file, json.dumps(data, indent=2, sort_keys=True) + "\n")

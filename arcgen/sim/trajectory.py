@@ -19,6 +19,8 @@ from typing import Protocol
 
 import numpy as np
 
+from arcgen.numbers import CellError, table
+
 
 class Trajectory(Protocol):
     """A reference: `evaluate(t)` returns shape (len(t), 4) = (x1d, ẋ1d, ẍ1d, x1d⁽³⁾)."""
@@ -248,19 +250,27 @@ def from_csv(path: str | Path, dt: float, sigma: float | None = None) -> Sampled
     median sample spacing of the file, which removes the corners of the linear resampling.
     """
     path = Path(path)
-    with path.open(newline="", encoding="utf-8") as handle:
-        rows = list(csv.reader(handle))
+    with path.open(newline="", encoding="utf-8-sig") as handle:  # a BOM is read as logs and eval read it
+        reader = csv.reader(handle)
+        rows, lines = [], []
+        for row in reader:
+            rows.append(row)
+            lines.append(reader.line_num)
     if not rows:
         raise ValueError(f"{path}: empty trajectory file")
     header = [h.strip().lower() for h in rows[0]]
     if header not in (["t", "x"], ["t", "x", "dx", "ddx", "dddx"], ["t", "x1d"], PLAN_COLUMNS):
         raise ValueError(f"{path}: header must be 't,x' or 't,x,dx,ddx,dddx' (or the reference names "
                          f"'t,x1d,dx1d,ddx1d,dddx1d' of `arcgen identify --plan`), got {','.join(rows[0])!r}")
-    try:
-        data = np.array([[float(v) for v in row] for row in rows[1:] if row], dtype=float)
-    except ValueError as exc:
-        raise ValueError(f"{path}: not a number ({exc})") from None
-    if data.ndim != 2 or len(data) < 2 or data.shape[1] != len(header):
+    body = [(line, row) for line, row in zip(lines[1:], rows[1:]) if row]
+    for line, row in body:
+        if len(row) != len(header):
+            raise ValueError(f"{path}:{line}: {len(row)} fields, need {len(header)} numbers")
+    try:  # the cells are numbers as every file arcgen reads has them (arcgen.numbers): finite ASCII decimals
+        data = table([row for _, row in body]) if body else np.empty((0, len(header)))
+    except CellError as exc:
+        raise ValueError(f"{path}:{body[exc.row][0]}: column {header[exc.column]}: {exc}") from None
+    if len(data) < 2:
         raise ValueError(f"{path}: need at least two rows of {len(header)} numbers")
     if not np.all(np.isfinite(data)):
         raise ValueError(f"{path}: values must be finite")

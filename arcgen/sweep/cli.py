@@ -4,13 +4,12 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import os
-import shutil
 import sys
 import tempfile
 from collections.abc import Callable
 from pathlib import Path
 
+from arcgen.files import check, write, write_into
 from arcgen.model import load_model
 from arcgen.sweep.distributions import KINDS
 from arcgen.sweep.draws import VaryError, draw, parse_varies
@@ -21,6 +20,7 @@ from arcgen.sweep.robustness import ranges_of
 from arcgen.sweep.sweep import SweepResult, SweepSpec, run_sweep
 
 SWEEP_ERRORS = (VaryError, SchedulerError, SetupError)
+OUTPUTS = ("runs.csv", "summary.json", "report.md")  # with the figures, into --out
 DEFAULT_LIMIT_MM = 1.0
 
 
@@ -94,21 +94,16 @@ def prepare(args: argparse.Namespace, controllers: tuple[str, ...], cache: Path)
 
 
 def write_outputs(out: Path, files: dict[str, str], draw_figures: Callable[[Path], list[Path]]) -> list[Path]:
-    """Write text files and figures into a staging folder beside `out`, then move them in."""
-    out.parent.mkdir(parents=True, exist_ok=True)
-    staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
-    try:
-        for name, text in files.items():
-            (staging / name).write_text(text, encoding="utf-8")
+    """Draw the figures (and the report) into a private temporary folder, then write them with the text
+    files into the output folder `out` through arcgen.files: all checked before any is written, no link
+    followed, no file replaced that arcgen did not write there."""
+    with tempfile.TemporaryDirectory(prefix="arcgen-sweep-") as tmp:  # mkdtemp: private to this process
+        staging = Path(tmp)
         draw_figures(staging)
-        out.mkdir(exist_ok=True)
-        moved = []
+        contents: dict[str, str | bytes] = dict(files)
         for item in sorted(staging.iterdir()):
-            os.replace(item, out / item.name)
-            moved.append(out / item.name)
-        return moved
-    finally:
-        shutil.rmtree(staging, ignore_errors=True)
+            contents[item.name] = item.read_bytes()
+    return write_into(out, contents)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -119,6 +114,7 @@ def run(args: argparse.Namespace) -> int:
     say = say_to_stderr(args.quiet)
     try:
         controllers = parse_controllers(args.controllers)
+        check(folders={args.out: OUTPUTS})  # before anything is computed or cached
         sweep = prepare(args, controllers, args.out / "cache")
         with Executor(args.scheduler, progress=not args.quiet, workers=args.workers) as executor:
             say(f"sweep: {args.draws} draws × {len(sweep.experiments)} experiments × {len(controllers)} "
@@ -189,6 +185,7 @@ def run_tune(args: argparse.Namespace) -> int:
             raise SetupError(f"--budget {args.budget}: need at least 2 candidates (the start and one more)")
         if not 0.0 <= args.max_saturation <= 1.0:
             raise SetupError(f"--max-saturation {args.max_saturation}: must be within [0, 1]")
+        check([args.out, tune_json(args.out)])  # before anything is computed or cached
         sweep = prepare(args, ("ARC",), args.out.parent / "cache")
         text = args.model.read_text(encoding="utf-8")
         names = parse_gains(args.tune, sweep.spec)
@@ -217,14 +214,14 @@ def run_tune(args: argparse.Namespace) -> int:
               "gains_after": chosen, "cost_history": list(result.history),
               "before": {"score": dataclasses.asdict(before), "summary": summary(result.before.records)},
               "after": {"score": dataclasses.asdict(after), "summary": summary(result.after.records)}}
-    files = {args.out: tuned, args.out.with_suffix(".tune.json"): json.dumps(report, indent=2) + "\n"}
-    for path, content in files.items():
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(f".{path.name}.tmp")
-        tmp.write_text(content, encoding="utf-8")
-        os.replace(tmp, path)
+    write({args.out: tuned, tune_json(args.out): json.dumps(report, indent=2) + "\n"})
     say(f"before: p95 RMS {before.p95_rms_mm:.4g} mm, {before.diverged} diverged, survived {before.survived:.0%}; "
         f"after: p95 RMS {after.p95_rms_mm:.4g} mm, {after.diverged} diverged, survived {after.survived:.0%}")
-    say(f"wrote {args.out} and {args.out.with_suffix('.tune.json')}")
+    say(f"wrote {args.out} and {tune_json(args.out)}")
     return 0
+
+
+def tune_json(out: Path) -> Path:
+    """TUNED.tune.json beside TUNED.yaml: the before/after summaries of `arcgen tune`."""
+    return out.with_suffix(".tune.json")
 

@@ -12,6 +12,7 @@ cluster. Progress is one bar over batches on stderr.
 
 from __future__ import annotations
 
+import ipaddress
 import logging
 import os
 import re
@@ -24,9 +25,14 @@ import dask
 from dask.callbacks import Callback
 from tqdm import tqdm
 
+from arcgen.model import printable
+
 LOCAL_SCHEDULERS = ("synchronous", "threads", "processes")
 SCHEDULERS = (*LOCAL_SCHEDULERS, "local")
-_ADDRESS = re.compile(r"^tcp://[A-Za-z0-9.\-\[\]:]+:\d{1,5}$")
+# tcp://HOST:PORT: HOST a DNS name, an IPv4 address or an IPv6 address in brackets; PORT 1-65535
+_ADDRESS = re.compile(r"tcp://(?P<host>\[(?P<ipv6>[0-9A-Fa-f:.]+)\]|[A-Za-z0-9](?:[A-Za-z0-9.\-]{0,252}[A-Za-z0-9])?)"
+                      r":(?P<port>[0-9]{1,5})\Z")
+_LABEL = re.compile(r"[A-Za-z0-9](?:[A-Za-z0-9\-]{0,61}[A-Za-z0-9])?\Z")
 
 
 class SchedulerError(ValueError):
@@ -39,9 +45,70 @@ class BatchError(RuntimeError):
 
 def check_scheduler(text: str) -> str:
     """The scheduler text if it names one (module docstring), else `SchedulerError`."""
-    if text in SCHEDULERS or _ADDRESS.match(text):
+    if text in SCHEDULERS:
         return text
-    raise SchedulerError(f"--scheduler {text!r}: use one of {', '.join(SCHEDULERS)} or tcp://HOST:PORT")
+    match = _ADDRESS.match(text)
+    problem = None
+    if match is None:
+        problem = "use one of " + ", ".join(SCHEDULERS) + " or tcp://HOST:PORT (an IPv6 HOST in brackets)"
+    elif not 1 <= int(match["port"]) <= 65535:
+        problem = f"port {int(match['port'])} is not within 1-65535"
+    elif match["ipv6"] is not None:
+        try:
+            ipaddress.IPv6Address(match["ipv6"])
+        except ValueError:
+            problem = f"[{match['ipv6']}] is not an IPv6 address"
+    elif not all(_LABEL.match(label) for label in match["host"].split(".")):
+        problem = f"{match['host']} is not a host name or an IPv4 address"
+    if problem is None:
+        return text
+    raise SchedulerError(f"--scheduler '{printable(text, 80)}': {problem}")
+
+
+def connect_timeout() -> float:
+    """Seconds a connection to a Dask scheduler may take, handshake included: Dask's
+    `distributed.comm.timeouts.connect` (30 s unless configured)."""
+    return float(dask.utils.parse_timedelta(dask.config.get("distributed.comm.timeouts.connect"), default="seconds"))
+
+
+def _connect(address: str) -> Any:
+    """A `distributed.Client` of the scheduler at `address`, or `SchedulerError` in one line within
+    `connect_timeout()` seconds, whatever answers there. Dask bounds only the TCP connect: a server
+    that accepts and stays silent holds its handshake forever, and one that answers anything but
+    Dask's protocol makes it read a garbage frame length ("Unable to allocate 3.07 EiB")."""
+    from distributed import Client
+
+    timeout = connect_timeout()
+
+    class BoundedClient(Client):
+        def start(self, **kwargs: Any) -> None:
+            try:  # the whole start, handshake included, within the timeout (distributed.utils.sync)
+                super().start(callback_timeout=timeout, **kwargs)
+            except BaseException:
+                _quietly(self.close, timeout=1)
+                raise
+
+    quiet = logging.getLogger("distributed")
+    level = quiet.level
+    quiet.setLevel(logging.CRITICAL)  # its errors about the failed handshake: the one line below says it
+    try:
+        client = BoundedClient(address, timeout=timeout, set_as_default=False)
+    except Exception as exc:  # noqa: BLE001 (a hostile server can make Dask raise anything)
+        if isinstance(exc, (OSError, TimeoutError)) and not isinstance(exc, MemoryError):
+            first = (str(exc).strip().splitlines() or [""])[0] or f"no answer within {timeout:g} s"
+        else:
+            first = f"it does not answer as a Dask scheduler ({type(exc).__name__})"
+        raise SchedulerError(f"cannot reach the Dask scheduler at {address}: {printable(first, 160)}") from None
+    finally:
+        quiet.setLevel(level)
+    return client
+
+
+def _quietly(fn: Callable[..., Any], **kwargs: Any) -> None:
+    try:
+        fn(**kwargs)
+    except Exception:  # noqa: BLE001, S110 (closing what never opened)
+        pass
 
 
 class _BatchBar(Callback):
@@ -86,11 +153,7 @@ class Executor:
             self.client = Client(cluster)
             self._owned.insert(0, self.client)
         elif isinstance(self.scheduler, str) and self.scheduler.startswith("tcp://"):
-            try:
-                self.client = Client(self.scheduler, timeout=dask.config.get("distributed.comm.timeouts.connect"))
-            except (OSError, TimeoutError) as exc:
-                first = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
-                raise SchedulerError(f"cannot reach the Dask scheduler at {self.scheduler}: {first}") from None
+            self.client = _connect(check_scheduler(self.scheduler))
             self._owned.append(self.client)
         if self.client is not None:
             self.n_workers = max(1, len(self.client.scheduler_info(n_workers=-1)["workers"]))
