@@ -392,7 +392,9 @@ class _Document:
                                 (*FLOW_GAIN_KEYS, *RATED_KINDS, "valve", *PLANT_OPTIONAL))
         values: dict[str, Any] = {}
         identified = set()
-        kinds = {**PLANT_KINDS, **self._flow_gain_kinds(section)}
+        gains = self._flow_gain_kinds(section)  # in the file's usual order: after the volumes
+        kinds = {**{k: v for k, v in PLANT_KINDS.items() if k in ("A1", "A2", "Vh1", "Vh2")}, **gains,
+                 **{k: v for k, v in PLANT_KINDS.items() if k not in ("A1", "A2", "Vh1", "Vh2")}}
         for key, kind in kinds.items():
             if key in IDENTIFIABLE and section[key] == IDENTIFY:
                 self._check(self.allow_identify, f"plant.{key}", "is 'identify': run `arcgen identify "

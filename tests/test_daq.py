@@ -134,7 +134,8 @@ def plant_lib(example: Path) -> tuple[ctypes.CDLL, dict]:
 def test_plant_truth_is_the_realistic_rig_of_the_simulator(plant_lib: tuple[ctypes.CDLL, dict]) -> None:
     _, manifest = plant_lib
     spec = load_model(MODEL)
-    assert spec.plant.valve_bandwidth is None and default_config(spec) == PlantConfig.realistic(spec, spec.plant.m)
+    assert spec.plant.valve is not None and default_config(spec) == PlantConfig.realistic(spec, spec.plant.m)
+    assert (default_config(spec).valve_order, default_config(spec).valve_hz) == (spec.plant.valve.order, spec.plant.valve.bandwidth)
     assert manifest["truth"] == dataclasses.asdict(default_config(spec))
     assert manifest["state"] == ["x", "v", "P1", "P2", "xv_valve", "zf"]
 

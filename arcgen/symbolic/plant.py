@@ -78,7 +78,7 @@ def default_config(spec: ModelSpec) -> PlantConfig:
 def nominal_config(spec: ModelSpec) -> PlantConfig:
     """Exactly the model file's values (the structure of (6)), with its `plant.valve` (the paper's
     10 Hz first-order valve when it gives none)."""
-    return PlantConfig.ideal(spec).replace(valve_hz=10.0, **valve_fields(spec.plant.valve))
+    return PlantConfig.ideal(spec).replace(**{"valve_hz": 10.0, **valve_fields(spec.plant.valve)})
 
 
 @dataclass(frozen=True)
