@@ -321,7 +321,9 @@ class _CsvInput:
         index = [self._index[c] for c in columns]
         cells = [[row[i] for i in index] for row in rows]
         for line, row in zip(lines, cells):
-            if not ROW_PATTERN.match(_SEP.join(row)):
+            joined = _SEP.join(row)
+            # a cell holding the separator itself would pass the row's one match as two cells
+            if joined.count(_SEP) != len(row) - 1 or not ROW_PATTERN.match(joined):
                 for column, cell in zip(columns, row):
                     _cell(cell, column, line, self.path)
         values = np.array(cells, dtype=float).reshape(len(rows), len(columns))

@@ -619,3 +619,20 @@ def test_a_bad_row_after_the_first_chunk_leaves_the_old_output_and_no_temp_file(
     assert "in.csv:27: column x1: '1e999' is beyond the range of a double" in _one_line_error(capsys.readouterr().err)
     assert out.read_text() == "an earlier result\n"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["in.csv", "out.csv"]
+
+
+def test_a_cell_holding_the_row_separator_is_one_line_not_a_traceback(tmp_path, capsys) -> None:
+    """The row check joins the cells with a character no valid cell holds; a cell that holds it
+    must not pass that check as two numbers."""
+    from pathlib import Path
+
+    from arcgen.cli import main
+
+    build = Path(__file__).resolve().parents[1] / "generated" / "swing_arm"
+    source = tmp_path / "in.csv"
+    source.write_text("x1d,dx1d,ddx1d,dddx1d,x1,x2,P1,P2,theta1,theta2,theta3,theta4,theta5,theta6\n"
+                      "0,0,0,0,0\x1f1,0,1e6,1e6,2.5,0,0.6,0,0,0\n")
+    assert main(["eval", str(build), "--input", str(source), "--output", str(tmp_path / "out.csv")]) == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and "column x1" in err and "is not a number" in err
+    assert not (tmp_path / "out.csv").exists()
