@@ -102,7 +102,9 @@ def _parser() -> argparse.ArgumentParser:
     ev.set_defaults(func=_eval)
 
     from arcgen.design import add_parser as add_design_parser
+    from arcgen.new import add_parser as add_new_parser
 
+    add_new_parser(sub)
     add_design_parser(sub)
     add_sim_parser(sub)
     add_sweep_parser(sub)

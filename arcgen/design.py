@@ -201,10 +201,10 @@ def design(spec: ModelSpec, valves: Sequence[ValveSpec], phase_margin: float = D
     # feedback to hold them), so the largest feasible ω is found on a grid, then bisected above it
     grid = [float(w) for w in np.geomspace(OMEGA_LOW, OMEGA_HIGH, GRID_POINTS)]
     top = next((k for k in range(GRID_POINTS - 1, -1, -1) if equal(grid[k])), None)  # failures are cheap
-    if top is None:
-        worst = max((search.table(dict.fromkeys(GAINS, w)).worst for w in grid[:: GRID_POINTS // 4]),
-                    key=CornerMargins.badness)
-        raise DesignError(no_design(spec, phase_margin, worst))
+    if top is None:  # the best the grid reaches, for the message
+        tables = [(search.table(dict.fromkeys(GAINS, w)).worst, w) for w in grid[::2]]
+        best, omega = min(tables, key=lambda item: item[0].badness())
+        raise DesignError(no_design(spec, phase_margin, best, omega))
     omega = _largest(equal, grid[top], grid[min(top + 1, GRID_POINTS - 1)])
     gains = dict.fromkeys(GAINS, round_down(omega))
     progress(f"design: kp = k2 = k3 = {gains['kp']:.3g} 1/s on the equal ray ({search.evaluations} evaluations)")
@@ -221,13 +221,18 @@ def design(spec: ModelSpec, valves: Sequence[ValveSpec], phase_margin: float = D
                   limiting=limiting, bounds_limit=bounds_sentence(spec, limiting), evaluations=search.evaluations)
 
 
-def no_design(spec: ModelSpec, phase_margin: float, worst: CornerMargins) -> str:
-    """The refusal: no equal gains on the grid reach the target; the corner that fails most."""
-    m = worst.margins
-    reached = "a growing mode" if not m.stable else f"{worst.phase_margin:.1f}°"
+def no_design(spec: ModelSpec, phase_margin: float, best: CornerMargins, omega: float) -> str:
+    """The refusal: no equal gains on the grid reach the target; the most they reach, and where."""
+    m = best.margins
+    if not m.stable:
+        reached = "every gain leaves a growing mode"
+        ask = "a faster valve or narrower θ bounds would help"
+    else:
+        reached = f"the most is {best.phase_margin:.1f}° at kp = k2 = k3 = {omega:.3g} 1/s"
+        ask = (f"ask for --phase-margin {math.floor(best.phase_margin)} or less, or narrow the θ bounds"
+               if best.phase_margin >= 1.0 else "a faster valve or narrower θ bounds would help")
     return (f"{spec.name}: no gains kp = k2 = k3 from {OMEGA_LOW:g} to {OMEGA_HIGH:g} 1/s reach a {phase_margin:g}° "
-            f"phase margin at every corner; the limiting corner is {worst.corner.label()} ({reached}); a faster "
-            f"valve or narrower θ bounds would help")
+            f"phase margin at every corner: {reached}, limited at {best.corner.label()}; {ask}")
 
 
 def bounds_sentence(spec: ModelSpec, limiting: CornerMargins) -> str | None:

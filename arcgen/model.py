@@ -83,6 +83,12 @@ RANGES: dict[str, tuple[float, float]] = {
     "controller.xv_max": (1e-6, 1e4), "controller.theta.min": (-1e12, 1e12),
     "controller.theta.max": (-1e12, 1e12), "controller.theta.init": (-1e12, 1e12),
     "controller.theta.gamma": (0.0, 1e12),
+    "controller.uncertainty.m": (1e-6, 1e9), "controller.uncertainty.beta_e": (1e5, 1e12),
+    "controller.uncertainty.dn": (-1e9, 1e9), "controller.uncertainty.Ctm": (0.0, 1e-3),
+    "controller.uncertainty.Cem1": (0.0, 1e-3), "controller.uncertainty.Cem2": (0.0, 1e-3),
+    **{f"controller.uncertainty.adapt.{k}": (0.0, 1e12) for k in ("m", "dn", "beta_e", "Ctm", "Cem1", "Cem2")},
+    **{f"controller.uncertainty.{k}": (-1e12, 1e12) for k in ("min", "max", "init")},
+    "controller.uncertainty.gamma": (0.0, 1e12),
 }
 DEFAULT_V_C = 0.01  # m/s, ARC_SPEC §4
 DEFAULT_XV_MAX = 10.0  # V, ARC_SPEC §4
@@ -93,6 +99,19 @@ DEFAULT_PRESSURE_MARGIN_FRACTION = 0.05
 # Plant values `arcgen identify` can estimate from rig logs; in a model file they may be the word
 # IDENTIFY, which only `load_model(..., allow_identify=True)` accepts (each becomes NaN).
 IDENTIFIABLE = ("kq1", "kq2", "beta_e", "m", "b", "Fc")
+# controller.uncertainty: the physical range of each quantity a θ of (6) stands for, {key: (kind,
+# default range of the plant, the θ it sets)}; θ1 = Sc3·A1/m, θ2 = dn, θ3 = βe·Sc4·kq1/(Vh·√Sc3),
+# θ4..θ6 = leakage·βe/Vh (at the βe range's top).
+UNCERTAINTY = {
+    "m": ("mass", lambda p: (p.m, p.m), "theta1"),
+    "dn": ("acceleration", lambda p: (-5.0, 5.0), "theta2"),  # ARC_SPEC §4's θ2 bounds
+    "beta_e": ("pressure", lambda p: (p.beta_e, p.beta_e), "theta3"),
+    "Ctm": ("leakage", lambda p: (0.0, p.Ctm), "theta4"),
+    "Cem1": ("leakage", lambda p: (0.0, p.Cem1), "theta5"),
+    "Cem2": ("leakage", lambda p: (0.0, p.Cem2), "theta6"),
+}
+# the adaptation rates when controller.uncertainty gives none: the paper's experiment, θ1 and θ2 adapted
+DEFAULT_ADAPT = {"m": 0.01, "dn": 0.08}
 IDENTIFY = "identify"
 
 
@@ -488,8 +507,11 @@ class _Document:
         return Scaling(**values)
 
     def _controller(self, raw: Any, plant: PlantParams, scaling: Scaling) -> ControllerSpec:
-        section = self._mapping(raw, "controller", (*CONTROLLER_REQUIRED, "gain_form", "theta"),
-                                (*CONTROLLER_OPTIONAL, *CONTROLLER_FLAGS))
+        has_ranges = isinstance(raw, dict) and "uncertainty" in raw  # then θ follows from it, theta overrides
+        section = self._mapping(raw, "controller", (*CONTROLLER_REQUIRED, "gain_form",
+                                                    *(() if has_ranges else ("theta",))),
+                                (*CONTROLLER_OPTIONAL, *CONTROLLER_FLAGS, "uncertainty",
+                                 *(("theta",) if has_ranges else ())))
         values: dict[str, Any] = {}
         for key, kind in CONTROLLER_REQUIRED.items():
             values[key] = self._number(section[key], f"controller.{key}", kind)
@@ -530,9 +552,46 @@ class _Document:
             self._check(math.isfinite(value) or (self.allow_identify and math.isnan(value)), "controller.theta", f"the nominal theta{i + 1} of these plant and "
                                                                   f"scaling values is not a finite number")
         self._check_ranges()
-        values["theta"] = self._theta(section["theta"], nominal)
+        derived = self._uncertainty(section["uncertainty"], plant, scaling, nominal) if has_ranges else None
+        values["theta"] = self._theta(section.get("theta", {}), nominal, derived)
         self._check_ranges()
         return ControllerSpec(**values)
+
+    def _uncertainty(self, raw: Any, plant: PlantParams, scaling: Scaling,
+                     nominal: tuple[float, ...]) -> dict[str, dict[str, float]]:
+        """θ entries {min, max, gamma} from `controller.uncertainty`: physical ranges (UNCERTAINTY)."""
+        section = self._mapping(raw, "controller.uncertainty", ("m", "beta_e"),
+                                (*(k for k in UNCERTAINTY if k not in ("m", "beta_e")), "adapt"))
+        ranges: dict[str, tuple[float, float]] = {}
+        for key, (kind, default, _) in UNCERTAINTY.items():
+            path = f"controller.uncertainty.{key}"
+            if key not in section:
+                ranges[key] = default(plant)
+                continue
+            pair = section[key]
+            self._check(isinstance(pair, list) and len(pair) == 2, path, "must be a list [min, max]")
+            lo, hi = (self._number(v, f"{path}[{i}]", kind) for i, v in enumerate(pair))
+            self._check(lo < hi, path, f"min must be less than max, got [{lo:g}, {hi:g}]")
+            if key in ("m", "beta_e"):
+                self._check(lo > 0, path, f"must be positive, got {lo:g}")
+            else:
+                self._check(key == "dn" or lo >= 0, path, f"must not be negative, got {lo:g}")
+            ranges[key] = (lo, hi)
+        adapt = self._mapping(section.get("adapt", {}), "controller.uncertainty.adapt", (), tuple(UNCERTAINTY))
+        rates = {key: self._number(adapt[key], f"controller.uncertainty.adapt.{key}", "number") for key in adapt}
+        if "adapt" not in section:
+            rates = dict(DEFAULT_ADAPT)
+        for key, rate in rates.items():
+            self._check(rate >= 0, f"controller.uncertainty.adapt.{key}", f"must not be negative, got {rate:g}")
+        sc3, vh = scaling.Sc3, plant.Vh
+        theta3_per_beta = scaling.Sc4 * plant.kq1 / (vh * math.sqrt(sc3))
+        (m_lo, m_hi), (b_lo, b_hi) = ranges["m"], ranges["beta_e"]
+        bounds = [(sc3 * plant.A1 / m_hi, sc3 * plant.A1 / m_lo), ranges["dn"],
+                  (b_lo * theta3_per_beta, b_hi * theta3_per_beta),
+                  *((lo * b_hi / vh, max(hi * b_hi / vh, 1.0)) for lo, hi in (ranges[k] for k in ("Ctm", "Cem1", "Cem2")))]
+        names = ("m", "dn", "beta_e", "Ctm", "Cem1", "Cem2")
+        return {key: {"min": lo, "max": hi, "gamma": rates.get(name, 0.0)}
+                for key, name, (lo, hi) in zip(THETA_KEYS, names, bounds)}
 
     def _positive(self, value: Any, path: str, kind: str) -> float:
         number = self._number(value, path, kind)
@@ -549,12 +608,17 @@ class _Document:
             return default
         return self._positive(section[key], f"controller.{key}", kind)
 
-    def _theta(self, raw: Any, nominal: tuple[float, ...]) -> tuple[ThetaSpec, ...]:
-        section = self._mapping(raw, "controller.theta", THETA_KEYS)
+    def _theta(self, raw: Any, nominal: tuple[float, ...],
+               derived: dict[str, dict[str, float]] | None = None) -> tuple[ThetaSpec, ...]:
+        """controller.theta (every entry), or the entries `derived` from controller.uncertainty with
+        those controller.theta gives in their place."""
+        section = self._mapping(raw, "controller.theta", () if derived else THETA_KEYS,
+                                THETA_KEYS if derived else ())
         out = []
         for i, (key, kind) in enumerate(zip(THETA_KEYS, THETA_KINDS)):
-            path = f"controller.theta.{key}"
-            entry = self._mapping(section[key], path, ("min", "max"), ("init", "gamma"))
+            path = f"controller.theta.{key}" if key in section else "controller.uncertainty"
+            entry = section[key] if key in section else derived[key]
+            entry = self._mapping(entry, path, ("min", "max"), ("init", "gamma"))
             lo = self._number(entry["min"], f"{path}.min", kind)
             hi = self._number(entry["max"], f"{path}.max", kind)
             self._check(lo < hi, f"{path}.min", f"must be less than max, got min {lo:g} >= max {hi:g}")

@@ -84,5 +84,5 @@ def test_no_gains_for_a_valve_far_too_slow_is_one_line_naming_the_corner(tmp_pat
     assert main(["design", str(MODEL), "--out", str(out), "--quiet", "--valve-order", "2",
                  "--valve-bandwidth", "1.5", "--valve-damping", "0.2"]) == 2
     err = capsys.readouterr().err.strip()
-    assert len(err.splitlines()) == 1 and "no gains" in err and "limiting corner is θ1" in err
+    assert len(err.splitlines()) == 1 and "no gains" in err and "limited at θ1" in err
     assert not out.exists()
