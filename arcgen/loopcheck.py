@@ -177,9 +177,10 @@ def valves_of(spec: ModelSpec) -> tuple[tuple[ValveSpec, ...], bool]:
 
 def corners(spec: ModelSpec, valves: Sequence[ValveSpec], speeds: Sequence[float] | None = None) -> list[Corner]:
     """Every corner: θ1 × θ3 × speed × valve."""
-    from arcgen.sim.experiments import FAST_VMAX
+    from arcgen.sim.experiments import moves
 
-    speeds = (0.0, FAST_VMAX, -FAST_VMAX) if speeds is None else speeds
+    cruise = moves(spec).fast[0]
+    speeds = (0.0, cruise, -cruise) if speeds is None else speeds
     return [Corner(t1, t3, v, valve) for valve in valves for v in speeds
             for t1 in THETA1_CORNERS for t3 in THETA3_CORNERS]
 

@@ -54,3 +54,21 @@ def test_a_missing_value_without_a_terminal_is_one_line(tmp_path, capsys, monkey
     args = CYLINDER[:-2]  # no valve bandwidth
     assert main(["new", "--out", str(out), *args]) == 2
     assert "--valve-bandwidth: missing" in capsys.readouterr().err and not out.exists()
+
+
+def test_the_paper_moves_stay_for_the_swing_arm_and_another_cylinder_gets_moves_of_its_own(tmp_path) -> None:
+    """The swing arm: the paper's ±0.15 m, 0.1 and 0.3 m/s, 4000 kg. A 500 mm cylinder of 800 kg whose
+    θ1 bound allows 1600 kg: ±75 % of its half-stroke, 77 % of its no-load speed, 1450 kg."""
+    from pathlib import Path
+
+    from arcgen.sim.experiments import PAPER_MOVES, moves, paper_experiments, speed_limit
+
+    example = load_model(Path(__file__).resolve().parents[1] / "examples" / "swing_arm.yaml")
+    assert moves(example) == PAPER_MOVES and speed_limit(example) == pytest.approx(0.388, abs=1e-3)
+    out = tmp_path / "my_arm.yaml"
+    assert main(["new", "--out", str(out), *CYLINDER]) == 0
+    spec = load_model(out)
+    sized = moves(spec)
+    assert sized.sized and sized.positions == pytest.approx((-0.1875, 0.1875, -0.1875))
+    assert sized.fast[0] == pytest.approx(0.77 * speed_limit(spec), rel=0.02) and sized.loaded_mass == 1450.0
+    assert [e.mass for e in paper_experiments(spec, 1)] == [800.0, 1450.0, 800.0]

@@ -208,7 +208,7 @@ def run(args: argparse.Namespace) -> int:
     vendor, vendor_source = vendor_tuning.cached_or_tuned(cache, spec.plant, plant, sensors, ts, xv_max,
                                                           VendorSettings(), retune=args.retune, progress=say)
     say(f"PID gains, vendor procedure ({vendor_source}): " + _gains_text(vendor.gains))
-    tuning, source = cached_or_tuned(cache, spec.plant, plant, sensors, slow_move(), ts, xv_max,
+    tuning, source = cached_or_tuned(cache, spec.plant, plant, sensors, slow_move(spec), ts, xv_max,
                                      TuningSettings(), noise_seed=TUNING_NOISE_SEED, retune=args.retune, progress=say)
     say(f"PID_best gains, least-RMS search ({source}): " + _gains_text(tuning.gains))
     seconds["PID gains"] = time.perf_counter() - mark
@@ -237,7 +237,7 @@ def run(args: argparse.Namespace) -> int:
     from arcgen.sim import figures  # matplotlib: loaded only when figures are drawn
 
     written = figures.write_all(logs, spec, theta1, sensors.position_noise * 1e3, out)
-    table = velocity_errors(fast_move(), sensors, ts, args.seed, CUTOFFS)
+    table = velocity_errors(fast_move(spec), sensors, ts, args.seed, CUTOFFS)
     margins = [(speed, loop_margins(arc_step, spec.plant, plant, sensors, ts, speed)) for speed in MARGIN_SPEEDS]
     check = check_step(spec, arc_step)  # the build's own loop check, the same as `arcgen build` prints
     worst = check.worst.corner

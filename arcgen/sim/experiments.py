@@ -45,28 +45,96 @@ class Experiment:
     seed: int
 
 
-def slow_move() -> JerkProfile:
-    """The slow point-to-point move: vmax = 0.1 m/s, amax = 0.2 m/s², jmax = 2 m/s³."""
-    return point_to_point("slow", POSITIONS, vmax=0.1, amax=0.2, jmax=2.0, dwell=2.0, dwell_start=0.5,
-                          dwell_end=SETTLE_DWELL)
-
-
 FAST_VMAX = 0.3  # m/s: the fast move's cruise speed (ARC_SPEC §4)
 
 
-def fast_move() -> JerkProfile:
-    """The fast point-to-point move: vmax = 0.3 m/s, amax = 3 m/s², jmax = 30 m/s³."""
-    return point_to_point("fast", POSITIONS, vmax=FAST_VMAX, amax=3.0, jmax=30.0, dwell=1.5, dwell_start=0.5)
+@dataclass(frozen=True)
+class Moves:
+    """The paper's moves, or moves sized to another cylinder: where they go, how fast, with what payload."""
+
+    positions: tuple[float, ...]
+    slow: tuple[float, float, float]  # vmax [m/s], amax [m/s²], jmax [m/s³]
+    fast: tuple[float, float, float]
+    loaded_mass: float  # kg, the slow_loaded experiment's
+    sized: bool  # False: the paper's moves, unchanged
+
+    def describe(self) -> str:
+        what = "sized to the model (the paper's do not fit it)" if self.sized else "the paper's"
+        return (f"moves {what}: {' → '.join(f'{p * 1e3:.0f}' for p in self.positions)} mm; slow {self.slow[0]:.3g} m/s, "
+                f"{self.slow[1]:.3g} m/s²; fast {self.fast[0]:.3g} m/s, {self.fast[1]:.3g} m/s²; payload "
+                f"{self.loaded_mass:.4g} kg")
+
+
+PAPER_MOVES = Moves(POSITIONS, (0.1, 0.2, 2.0), (FAST_VMAX, 3.0, 30.0), LOADED_MASS, False)
+
+
+def speed_limit(spec: ModelSpec) -> float:
+    """The no-load speed [m/s] with the valve fully open, the slower of extending and retracting:
+    the orifice law (3) through both lands with the force balance A1·P1 = A2·P2 at constant speed."""
+    p = spec.plant
+    u = spec.controller.xv_max
+    r = p.A2 / p.A1
+    g1, g2 = (p.kq1 / p.A1) ** 2, (p.kq2 / p.A2) ** 2
+    # extending: v = kq1·u·√(Ps − P1)/A1 = kq2·u·√(P2 − Pr)/A2 with P1 = r·P2 (gauge above Pr)
+    p2 = (g1 * (p.Ps - p.Pr)) / (g2 + r * g1)
+    extend = p.kq2 * u * max(p2, 0.0) ** 0.5 / p.A2
+    # retracting: v = kq1·u·√(P1 − Pr)/A1 = kq2·u·√(Ps − P2)/A2 with P2 = P1/r
+    p1 = (g2 * (p.Ps - p.Pr)) / (g1 + g2 / r)
+    retract = p.kq1 * u * max(p1, 0.0) ** 0.5 / p.A1
+    return min(extend, retract)
+
+
+def moves(spec: ModelSpec | None = None) -> Moves:
+    """The paper's moves when they fit the model (inside the stroke with 5 % to spare at each end, the
+    fast cruise within 80 % of the valve's no-load speed, the payload inside the θ1 bound's mass),
+    else moves sized to it: ±75 % of the half-stroke about its centre, the fast cruise at 77 % of the
+    no-load speed (the paper's 0.3 of 0.39 m/s), the slow one a third of it, each reached in the paper's
+    times (0.1 s, 0.5 s; jmax = 10·amax/s, ARC_SPEC §4), the payload the paper's 4000/2200 of the
+    mass, within the bound."""
+    if spec is None:
+        return PAPER_MOVES
+    lo, hi = spec.plant.stroke
+    margin = 0.05 * (hi - lo)
+    limit = speed_limit(spec)
+    heaviest = spec.scaling.Sc3 * spec.plant.A1 / spec.controller.theta[0].min
+    fits = (all(lo + margin <= x <= hi - margin for x in POSITIONS) and FAST_VMAX <= 0.8 * limit
+            and spec.plant.m < LOADED_MASS <= heaviest * (1.0 + 1e-9))
+    if fits:
+        return PAPER_MOVES
+    centre, half = (lo + hi) / 2.0, (hi - lo) / 2.0
+    positions = (centre - 0.75 * half, centre + 0.75 * half, centre - 0.75 * half)
+    fast = float(f"{0.77 * limit:.2g}")
+    slow = float(f"{fast / 3.0:.2g}")
+    loaded = min(heaviest, spec.plant.m * LOADED_MASS / 2200.0)
+    return Moves(positions, (slow, slow / 0.5, 10.0 * slow / 0.5), (fast, fast / 0.1, 10.0 * fast / 0.1),
+                 float(f"{loaded:.3g}"), True)
+
+
+def slow_move(spec: ModelSpec | None = None) -> JerkProfile:
+    """The slow point-to-point move: the paper's vmax = 0.1 m/s, amax = 0.2 m/s², jmax = 2 m/s³
+    (or `moves(spec)`'s)."""
+    m = moves(spec)
+    v, a, j = m.slow
+    return point_to_point("slow", m.positions, vmax=v, amax=a, jmax=j, dwell=2.0, dwell_start=0.5,
+                          dwell_end=SETTLE_DWELL)
+
+
+def fast_move(spec: ModelSpec | None = None) -> JerkProfile:
+    """The fast point-to-point move: the paper's vmax = 0.3 m/s, amax = 3 m/s², jmax = 30 m/s³ (or
+    `moves(spec)`'s)."""
+    m = moves(spec)
+    v, a, j = m.fast
+    return point_to_point("fast", m.positions, vmax=v, amax=a, jmax=j, dwell=1.5, dwell_start=0.5)
 
 
 def paper_experiments(spec: ModelSpec, seed: int) -> list[Experiment]:
-    """slow, slow_loaded, fast (module docstring)."""
+    """slow, slow_loaded, fast (module docstring), sized to the model when the paper's do not fit it."""
     m = spec.plant.m
-    slow = slow_move()
+    slow = slow_move(spec)
     return [
         Experiment("slow", slow, m, seed),
-        Experiment("slow_loaded", slow, LOADED_MASS, seed + 1),
-        Experiment("fast", fast_move(), m, seed + 2),
+        Experiment("slow_loaded", slow, moves(spec).loaded_mass, seed + 1),
+        Experiment("fast", fast_move(spec), m, seed + 2),
     ]
 
 

@@ -8,7 +8,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from arcgen.model import ModelSpec, nominal_theta
-from arcgen.sim.experiments import FINAL_WINDOW, SETTLE_DWELL, Experiment
+from arcgen.sim.experiments import FINAL_WINDOW, SETTLE_DWELL, Experiment, moves
 from arcgen.sim.linear import LoopMargins
 from arcgen.sim.pid import GAIN_NAMES
 from arcgen.sim.plant import P_ATM, P_VAPOUR, PlantConfig
@@ -69,7 +69,8 @@ def true_theta1(spec: ModelSpec, mass: float) -> float:
     return spec.scaling.Sc3 * spec.plant.A1 / mass
 
 
-def paper_claims(metrics: Metrics, theta1_loaded: float, resolution_mm: float) -> list[Claim]:
+def paper_claims(metrics: Metrics, theta1_loaded: float, resolution_mm: float, loaded_mass: float = 4000.0
+                 ) -> list[Claim]:
     """The comparison of the paper's §4 as checks on the metrics of `slow`, `slow_loaded`, `fast`;
     `PID` is the vendor-tuned motion controller."""
     def m(e: str, c: str, key: str) -> float:
@@ -91,7 +92,7 @@ def paper_claims(metrics: Metrics, theta1_loaded: float, resolution_mm: float) -
                         f"{resolution_mm:.3f} mm) and below DRC's offset", arc_f <= resolution_mm and arc_f < drc_f,
                         f"ARC {arc_f:.4f} mm, DRC {drc_f:.4f} mm", ("offset", "dwell", "friction", "noise")))
     arc_l, drc_l = m("slow_loaded", "ARC", "rms_error_mm"), m("slow_loaded", "DRC", "rms_error_mm")
-    claims.append(Claim("ARC beats DRC with the 4000 kg load (RMS error)", arc_l < drc_l,
+    claims.append(Claim(f"ARC beats DRC with the {loaded_mass:.4g} kg load (RMS error)", arc_l < drc_l,
                         f"{arc_l:.3f} vs {drc_l:.3f} mm", ("bounds", "offset")))
     start, end = m("slow_loaded", "ARC", "theta1_initial"), m("slow_loaded", "ARC", "theta1_final")
     share = (start - end) / (start - theta1_loaded)
@@ -202,7 +203,8 @@ def write(
         lines += ["", "### The paper's claims, as simulated", "",
                   "Each claim names the assumptions (listed under *Assumptions and what each decides*) its outcome "
                   "depends on.", ""]
-        for claim in paper_claims(metrics, true_theta1(spec, experiments[1].mass), resolution_mm):
+        loaded = experiments[1].mass
+        for claim in paper_claims(metrics, true_theta1(spec, loaded), resolution_mm, loaded):
             lines.append(f"- {'yes' if claim.holds else '**no**'}: {claim.text} ({claim.numbers}) — depends on: "
                          + ", ".join(f"`{a}`" for a in claim.depends_on))
     if margins:
@@ -351,8 +353,9 @@ def _assumption_lines(spec: ModelSpec, experiments: Sequence[Experiment], plant:
              "introduced them); the id in brackets is the one the claims cite.", ""]
     lines += [f"- `{key}`: {text}." for key, text in ASSUMPTIONS.items()]
     lines += ["", "### From ARC_SPEC §4 (not in the paper)", "",
-              f"- [`Ps`] Supply pressure Ps = {p.Ps / PSI:.0f} psi ({p.Ps / 1e6:.3f} MPa) in the model file and on the "
-              f"rig, return Pr = {p.Pr / PSI:g} psi (gauge); absolute pressure = gauge + {P_ATM:.0f} Pa.",
+              f"- [`Ps`] Supply pressure Ps = {p.Ps / 1e5:.4g} bar ({p.Ps / PSI:.0f} psi, {p.Ps / 1e6:.3f} MPa) in the "
+              f"model file and on the rig, return Pr = {p.Pr / 1e5:.3g} bar (gauge); absolute pressure = gauge + "
+              f"{P_ATM:.0f} Pa.",
               f"- Ts = {c.Ts * 1e3:g} ms, |xv| ≤ {c.xv_max:g} V, v_c = {c.v_c:g} m/s, dp_min = {c.dp_min:.4g} Pa, "
               f"stroke [{p.stroke[0]:g}, {p.stroke[1]:g}] m.",
               f"- Controller gains kp = {c.kp:g}, k2 = {c.k2:g}, k3 = {c.k3:g} 1/s, w2 = {c.w2:g}, w3 = {c.w3:g}, "
@@ -370,8 +373,11 @@ def _assumption_lines(spec: ModelSpec, experiments: Sequence[Experiment], plant:
                   f" (LuGre: σ0 = {plant.sigma0:g} N/m, σ1 = {plant.sigma1:g} N·s/m)" if plant.friction == "lugre"
                   else f" (tanh width {plant.v_smooth:g} m/s)")
               + f", Coulomb Fc = {plant.Fc:g} N, breakaway Fs = {plant.Fs:g} N, Stribeck velocity "
-              f"{plant.v_stribeck:g} m/s, viscous b = {plant.b:g} N·s/m. The controller models none of it "
-              "(b = Fc = 0 in the model file, as in the paper).",
+              f"{plant.v_stribeck:g} m/s, viscous b = {plant.b:g} N·s/m. " + (
+                  "The controller models none of it (b = Fc = 0 in the model file, as in the paper)."
+                  if p.b == 0 and p.Fc == 0 else
+                  f"The controller's model has b = {p.b:g} N·s/m and Fc = {p.Fc:g} N (smooth Coulomb, tanh at "
+                  f"v_c = {c.v_c:g} m/s)."),
               f"- [`offset`] The rig's constant force-level disturbance: the head-end pressure transducer reads "
               f"{off1 / 1e3:.1f} kPa ({off1 / PSI:.1f} psi, 0.25 % of its 3000 psi full scale) high, the rod-end one "
               f"{off2 / 1e3:.1f} kPa; to the controller a constant force error of {force:.0f} N. Chosen over a preload "
@@ -413,6 +419,7 @@ def _assumption_lines(spec: ModelSpec, experiments: Sequence[Experiment], plant:
               f"{sensors.pressure_resolution / 1e3:.3g} kPa (12 bit over 3000 psi), offsets as above.",
               "- Each experiment has its own noise seed; all controllers of an experiment see the same noise.",
               "", "### Experiments", "",
+              f"- The {moves(spec).describe()}.",
               f"- [`dwell`] The slow move rests {SETTLE_DWELL:g} s after its last move before the final error is "
               "taken (after 2 s θ̂2 is still unlearning the sliding friction).", ""]
     for e in experiments:
