@@ -37,6 +37,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     parser.add_argument("--plan", action="store_true",
                         help="write reference trajectories that excite every parameter, and how to record")
     parser.add_argument("--quiet", action="store_true", help="no progress messages")
+    parser.add_argument("--accept-poor-fit", action="store_true",
+                        help="write the values even when they do not explain the logs (the file's first line says so)")
     parser.set_defaults(func=run)
     return parser
 
@@ -68,18 +70,19 @@ def _run(args: argparse.Namespace) -> int:
         return 0
     if not args.logs:
         raise IdentifyError("no logs given: arcgen identify MODEL.yaml LOG.csv [LOG.csv ...] --out IDENTIFIED.yaml")
-    identify_files(args.model, args.logs, args.out, args.report, say)
+    identify_files(args.model, args.logs, args.out, args.report, say, accept_poor_fit=args.accept_poor_fit)
     say(f"done in {time.perf_counter() - started:.1f} s")
     return 0
 
 
 def identify_files(model: Path, log_paths: Sequence[Path], out: Path, report: Path | None,
-                   say: Callable[[str], None]) -> Identification:
+                   say: Callable[[str], None], accept_poor_fit: bool = False) -> Identification:
     """Identify from the logs, write the identified model file (and the report); the result.
 
     Every output path is checked before anything is read or computed (arcgen.files: not a link, not a
     folder or FIFO, in the report folder nothing arcgen did not write), and all files are written
-    together at the end: a refused command writes nothing."""
+    together at the end: a refused command writes nothing. Values that do not explain the logs
+    (`trust`) are refused unless `accept_poor_fit`; then the file's first line says what failed."""
     from arcgen.files import check, write
     from arcgen.identify.pipeline import identify, wanted_parameters
     from arcgen.identify.report import FILES, report_files
@@ -97,7 +100,7 @@ def identify_files(model: Path, log_paths: Sequence[Path], out: Path, report: Pa
     logs = read_logs(list(log_paths))
     samples = sum(len(log.t) for log in logs)
     say(f"read {len(logs)} log(s), {samples} samples, {sum(log.duration for log in logs):.1f} s")
-    result = identify(spec, logs, say)
+    result = identify(spec, logs, say, accept_poor_fit=accept_poor_fit)
     values = {n: e.value for n, e in result.final.items()}
     notes = {n: f"identified: ±2σ [{e.value - 2 * e.sigma:.4g}, {e.value + 2 * e.sigma:.4g}], {e.stage} on {e.data}"
              for n, e in result.final.items()}
@@ -105,6 +108,11 @@ def identify_files(model: Path, log_paths: Sequence[Path], out: Path, report: Pa
     spread = 2.0 * tau.sigma / tau.value if tau.value > 0 else float("nan")
     valve_note = f"identified first-order valve lag, ±2σ {100 * spread:.0f} %, {tau.stage} on {tau.data}"
     identified = rewrite(text, values, notes, model.name, result.valve_hz, valve_note)
+    found = result.verdict
+    if found is not None and found.problems:
+        say("accepted a poor fit: " + "; ".join(found.problems))
+        identified = (f"# POOR FIT, written with arcgen identify --accept-poor-fit: {found.summary}; "
+                      + "; ".join(found.problems) + "\n" + identified)
     folders = None
     if report is not None:
         mark = time.perf_counter()

@@ -54,6 +54,25 @@ class Fit:
     rms: float
     unit: str
     series: list[dict[str, np.ndarray]] = field(default_factory=list)  # per piece: t, measured, predicted
+    windows: list[WindowResidual] = field(default_factory=list)  # output error: the residual of each window
+    at_bound: dict[str, str] = field(default_factory=dict)  # output error: parameter -> the bound it ended at
+
+
+@dataclass(frozen=True)
+class WindowResidual:
+    """The output-error residual of one window, RMS in noise σ: of x1, P1, P2 and of all three."""
+
+    log: str
+    t0: float
+    x: float
+    P1: float
+    P2: float
+    sigma_x: float  # m: the noise σ of the window's position
+    sigma_p: float  # Pa: the noise σ of its pressures
+
+    @property
+    def rms(self) -> float:
+        return math.sqrt((self.x**2 + self.P1**2 + self.P2**2) / 3.0)
 
 
 @dataclass(frozen=True)

@@ -11,6 +11,12 @@ scipy.optimize.least_squares (trust-region reflective, soft-L1 loss: windows the
 follow, e.g. stiction at rest, weigh less) moves the parameters, starting at the equation-error
 values. Positive parameters are fitted as logarithms; b and Fc are bounded below by 0.
 
+The refinement cannot wander: each parameter is fenced in from the equation-error value
+(`FACTOR`: kq1, kq2 within ×/÷ 1.5, βe and m within ×/÷ 2.5, the friction within 4 times its
+first value or a force scale) and the valve's bandwidth within `VALVE_HZ`, with a weak prior (one
+σ is the fence's half-width) toward the first values. A parameter that ends on a fence is
+reported (`Fit.at_bound`): the data push it where the model no longer explains them.
+
 Intervals: the residual variance, inflated by the residuals' correlation time, times (JᵀJ)⁻¹ at
 the solution; the condition number is that of J with unit-norm columns.
 """
@@ -24,8 +30,9 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import least_squares
 
-from arcgen.identify.equation_error import Estimate, Fit, Known, correlation_time
+from arcgen.identify.equation_error import Estimate, Fit, Known, WindowResidual, correlation_time
 from arcgen.identify.physics import valve_lag
+from arcgen.identify.logs import IdentifyError
 from arcgen.identify.segments import FLOW_FILTER, Features
 
 WINDOW = 0.25  # s
@@ -36,6 +43,10 @@ STEP = 1.0e-4  # forward-difference step of the Jacobian (in log or scaled units
 MAX_EVALUATIONS = 30
 LOG_PARAMETERS = ("kq1", "kq2", "beta_e", "m", "tau")
 ORDER = ("kq1", "kq2", "beta_e", "m", "b", "Fc", "tau", "F0")
+FACTOR = {"kq1": 1.5, "kq2": 1.5, "beta_e": 2.5, "m": 2.5, "tau": 4.0}  # fences around the first values
+VALVE_HZ = (2.0, 150.0)  # the valve bandwidths the refinement may reach
+FRICTION_FACTOR = 4.0
+AT_BOUND = 0.01  # a parameter within 1 % of its fence's width of a fence ended there
 
 
 @dataclass
@@ -191,7 +202,8 @@ def refine(feats: Sequence[Features], known: Known, first: Mapping[str, Estimate
         sets = [to_values(x) for x in xs]
         parts: list[list[np.ndarray]] = [[], [], []]
         for g in groups:
-            sim = simulate(g, feats, known, sets)
+            with np.errstate(over="ignore", invalid="ignore", divide="ignore"):  # a diverging trial: checked below
+                sim = simulate(g, feats, known, sets)
             for j, (measured, sigma) in enumerate(((g.x, g.sigma_x), (g.P1, g.sigma_p), (g.P2, g.sigma_p))):
                 parts[j].append(((sim[:, j] - measured) / sigma)[:, :, 1:].reshape(len(xs), -1))
         r = np.concatenate([np.concatenate(p, axis=1) for p in parts], axis=1)
@@ -207,13 +219,35 @@ def refine(feats: Sequence[Features], known: Known, first: Mapping[str, Estimate
         return ((r[1:] - r[0]) / steps[:, None]).T
 
     x0 = to_x(start)
-    lower = np.array([-np.inf if n in LOG_PARAMETERS or n == "F0" else 0.0 for n in free])
-    x0 = np.maximum(x0, lower)
-    result = least_squares(residuals, x0, jac=jacobian, bounds=(lower, np.inf), method="trf",
+    lower, upper = fences(free, x0)
+    inset = 1e-6 * (upper - lower)
+    x0 = np.clip(x0, lower + inset, upper - inset)
+    prior_sd = 0.5 * (upper - lower)
+    prior_sd[~np.isfinite(prior_sd)] = 1.0
+    prior_x = x0.copy()
+
+    def with_prior(x: np.ndarray) -> np.ndarray:
+        return np.concatenate([residuals(x), (x - prior_x) / prior_sd])
+
+    def jacobian_with_prior(x: np.ndarray) -> np.ndarray:
+        return np.vstack([jacobian(x), np.diag(1.0 / prior_sd)])
+
+    result = least_squares(with_prior, x0, jac=jacobian_with_prior, bounds=(lower, upper), method="trf",
                            loss="soft_l1", f_scale=3.0, max_nfev=MAX_EVALUATIONS)
     values = to_values(result.x)
-    J = result.jac
-    r = result.fun
+    J = result.jac[: -len(free)]
+    r = result.fun[: -len(free)]
+    if not (np.all(np.isfinite(r)) and np.all(np.isfinite(J)) and np.max(np.abs(r), initial=0.0) < 1e6):
+        raise IdentifyError("the output-error refinement simulated a run that diverged (a NaN or an overflow): "
+                            "the logs contradict the model; check the columns and their units")
+    at_bound = {}
+    for i, n in enumerate(free):
+        width = upper[i] - lower[i]
+        if not np.isfinite(width) or (n in ("b", "Fc") and result.x[i] - lower[i] < AT_BOUND * width):
+            continue  # b, Fc ≥ 0 is physics, not a fence
+        for side, edge in (("lower", lower[i]), ("upper", upper[i])):
+            if abs(result.x[i] - edge) < AT_BOUND * width:
+                at_bound[n] = f"its {side} bound {_shown(n, to_values(_replaced(result.x, i, edge))[n])}"
     norms = np.linalg.norm(J, axis=0)
     norms[norms == 0.0] = 1.0
     singular = np.linalg.svd(J / norms, compute_uv=False)
@@ -236,10 +270,49 @@ def refine(feats: Sequence[Features], known: Known, first: Mapping[str, Estimate
     for n, v in fixed.items():
         if n == "tau":
             estimates[n] = Estimate(n, v, 0.0, "given", "the model file")
-    series = []
+    series, per_window = [], []
     for g in groups:
-        sx, s1, s2 = simulate(g, feats, known, [values])[0]
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+            sx, s1, s2 = simulate(g, feats, known, [values])[0]
         series.append({"t": g.t, "x": g.x, "x_sim": sx, "P1": g.P1, "P1_sim": s1, "P2": g.P2, "P2_sim": s2})
+        rx, r1, r2 = (np.sqrt(np.mean(((a - b) / s)[:, 1:] ** 2, axis=1))
+                      for a, b, s in ((sx, g.x, g.sigma_x), (s1, g.P1, g.sigma_p), (s2, g.P2, g.sigma_p)))
+        for w, (i, a) in enumerate(g.pieces):
+            piece = feats[i].piece
+            per_window.append(WindowResidual(piece.name.split("[")[0], float(piece.t[a]), float(rx[w]),
+                                             float(r1[w]), float(r2[w]), g.sigma_x, g.sigma_p))
     rms = float(np.sqrt(np.mean(r * r)))
     return Fit("output error (all parameters)", estimates, cond, len(r) // 3, seconds, rms,
-               "noise σ", series)
+               "noise σ", series, per_window, at_bound)
+
+
+def fences(free: Sequence[str], x0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The refinement's bounds (in its own units: logarithms, scaled forces) around the first values."""
+    lower, upper = [], []
+    for n, x in zip(free, x0):
+        if n == "tau":
+            fast, slow = (math.log(1.0 / (2.0 * math.pi * hz)) for hz in reversed(VALVE_HZ))
+            lo, hi = max(x - math.log(FACTOR[n]), fast), min(x + math.log(FACTOR[n]), slow)
+            if lo >= hi:  # a first value outside the plausible range: the range alone
+                lo, hi = fast, slow
+        elif n in LOG_PARAMETERS:
+            lo, hi = x - math.log(FACTOR[n]), x + math.log(FACTOR[n])
+        elif n == "F0":
+            lo, hi = x - FRICTION_FACTOR * max(abs(x), 1.0), x + FRICTION_FACTOR * max(abs(x), 1.0)
+        else:  # b, Fc (scaled): from 0 to a few times the first value or the scale
+            lo, hi = 0.0, FRICTION_FACTOR * max(x, 1.0)
+        lower.append(lo)
+        upper.append(hi)
+    return np.array(lower), np.array(upper)
+
+
+def _replaced(x: np.ndarray, i: int, value: float) -> np.ndarray:
+    out = x.copy()
+    out[i] = value
+    return out
+
+
+def _shown(name: str, value: float) -> str:
+    if name == "tau":
+        return f"{1e3 * value:.3g} ms (a {1.0 / (2.0 * math.pi * value):.3g} Hz valve)"
+    return f"{value:.4g}"

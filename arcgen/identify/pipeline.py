@@ -6,16 +6,20 @@ output-error values where that stage ran, the equation-error values otherwise.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+
+import numpy as np
 
 from arcgen.identify.equation_error import Estimate, Fit, Known, flow_fit, force_fit, pressure_fit
 from arcgen.identify.excitation import missing_motion, poorly_determined, refusal
 from arcgen.identify.logs import IdentifyError, Log
 from arcgen.identify.segments import Features, features
 from arcgen.identify.signals import pieces
+from arcgen.identify.trust import Verdict, verdict
 from arcgen.model import IDENTIFIABLE, ModelSpec
 
 Say = Callable[[str], None]
@@ -33,6 +37,7 @@ class Identification:
     final: dict[str, Estimate]
     tau: Estimate
     seconds: dict[str, float] = field(default_factory=dict)
+    verdict: Verdict | None = None  # the check that the refined values explain the logs
 
     @property
     def valve_hz(self) -> float:
@@ -42,6 +47,47 @@ class Identification:
 def wanted_parameters(spec: ModelSpec) -> tuple[str, ...]:
     """The plant values the model file leaves to identification."""
     return tuple(k for k in IDENTIFIABLE if math.isnan(getattr(spec.plant, k)))
+
+
+CONSISTENCY = 0.05  # of Ps - Pr: how far a chamber may read outside [Pr, Ps] (noise)
+OUTSIDE_SHARE = 0.5  # of the samples: a decelerating load drives a chamber above Ps for a while, not mostly
+
+
+def check_columns(log: Log, spec: ModelSpec) -> None:
+    """Refuse supply and return pressures the chambers contradict: a supply not above the return
+    (a column of 0), a chamber above the supply or below the return in most of the samples."""
+    plant = spec.plant
+    Ps = log.Ps if log.Ps is not None else np.full_like(log.t, plant.Ps)
+    Pr = log.Pr if log.Pr is not None else np.full_like(log.t, plant.Pr)
+    ps_name = "column Ps" if log.Ps is not None else "the model file's Ps"
+    pr_name = "column Pr" if log.Pr is not None else "the model file's Pr"
+    low = np.flatnonzero(~(Ps > Pr))
+    if low.size:
+        k = int(low[0])
+        what = f"{ps_name} ({Ps[k]:.4g} Pa) is not above {pr_name} ({Pr[k]:.4g} Pa)"
+        raise IdentifyError(f"{log.name}: {what} at t = {log.t[k]:.6g} s "
+                            f"({100 * low.size / len(log.t):.0f} % of the samples): the supply must exceed the return")
+    margin = CONSISTENCY * (Ps - Pr)
+    for name in ("P1", "P2"):
+        chamber = getattr(log, name)
+        for above, column, edge in ((True, ps_name, Ps), (False, pr_name, Pr)):
+            outside = chamber > edge + margin if above else chamber < edge - margin
+            if outside.mean() > OUTSIDE_SHARE:
+                k = int(np.flatnonzero(outside)[0])
+                where = "below" if above else "above"
+                raise IdentifyError(
+                    f"{log.name}: {column} is {where} the chamber pressure {name} in {100 * outside.mean():.0f} % of "
+                    f"the samples ({name} = {chamber[k]:.4g} Pa, {column.split()[-1]} = {edge[k]:.4g} Pa at "
+                    f"t = {log.t[k]:.6g} s): the chambers must lie between Pr and Ps")
+
+
+def check_finite(fit: Fit, wanted: Sequence[str]) -> None:
+    """A NaN, an infinity or an interval of zero width in a stage is an error, never a value to write."""
+    for name in wanted:
+        e = fit.estimates.get(name)
+        if e is not None and not (math.isfinite(e.value) and math.isfinite(e.sigma) and e.sigma > 0.0):
+            raise IdentifyError(f"plant.{name}: the {fit.title} stage gave {e.value:.4g} ± {e.sigma:.3g}, not a "
+                                "finite value with an interval: the logs contradict the model; check their columns")
 
 
 def check_units(log: Log, spec: ModelSpec) -> None:
@@ -82,11 +128,19 @@ def tau_of(estimates: dict[str, Estimate], known: Known) -> float:
     return known.tau if known.tau is not None else estimates["tau"].value
 
 
-def identify(spec: ModelSpec, logs: Sequence[Log], say: Say, refine: bool = True) -> Identification:
-    """Run every stage; refuses (IdentifyError) a parameter the logs cannot identify."""
+def identify(spec: ModelSpec, logs: Sequence[Log], say: Say, refine: bool = True,
+             accept_poor_fit: bool = False) -> Identification:
+    """Run every stage; refuses (IdentifyError) a parameter the logs cannot identify, and values that
+    do not explain the logs (`trust`) unless `accept_poor_fit`."""
+    with np.errstate(all="ignore"):  # every stage checks its own numbers: no numpy warning reaches the user
+        return _identify(spec, logs, say, refine, accept_poor_fit)
+
+
+def _identify(spec: ModelSpec, logs: Sequence[Log], say: Say, refine: bool, accept_poor_fit: bool) -> Identification:
     wanted = wanted_parameters(spec)
     for log in logs:
         check_units(log, spec)
+        check_columns(log, spec)
     seconds: dict[str, float] = {}
     mark = time.perf_counter()
     feats = [features(p, spec.plant) for log in logs for p in pieces(log, spec.plant.Ps, spec.plant.Pr)]
@@ -118,6 +172,8 @@ def identify(spec: ModelSpec, logs: Sequence[Log], say: Say, refine: bool = True
     signs = implausible(first, wanted)
     if signs:
         raise IdentifyError(refusal(signs))
+    for fit in ee:
+        check_finite(fit, wanted)
     final = {n: first[n] for n in wanted}
     tau = first["tau"] if known.tau is None else Estimate("tau", known.tau, 0.0, "given", "the model file")
     oe = None
@@ -131,8 +187,20 @@ def identify(spec: ModelSpec, logs: Sequence[Log], say: Say, refine: bool = True
         tau = oe.estimates["tau"]
         say("output error: " + ", ".join(f"{n} = {final[n].value:.4g}" for n in wanted)
             + f", valve {1.0 / (2.0 * math.pi * tau.value):.3g} Hz ({seconds['output error']:.1f} s)")
+        check_finite(oe, wanted)
+        span = float(np.median([np.median(f.piece.Ps - f.piece.Pr) for f in feats]))
+        found = verdict(oe, first, wanted, span)
+        say(f"check: {found.summary}")
+        if found.problems and not accept_poor_fit:
+            raise IdentifyError("the identified values do not explain the logs, nothing written "
+                                "(--accept-poor-fit writes them): " + "; ".join(found.problems))
+    else:
+        found = None
     problems = poorly_determined(final, wanted)
-    if problems:
+    if problems and found is not None and found.problems and accept_poor_fit:
+        # a fit that does not explain the logs widens every interval: accepted with it, and said
+        found = dataclasses.replace(found, problems=[*found.problems, refusal(problems)])
+    elif problems:
         raise IdentifyError(refusal(problems))
     return Identification(wanted=wanted, logs=list(logs), features=feats, equation_error=ee, output_error=oe,
-                          final=final, tau=tau, seconds=seconds)
+                          final=final, tau=tau, seconds=seconds, verdict=found)

@@ -22,8 +22,12 @@ VALVE_KEY = "valve_bandwidth"
 
 
 def model_has_valve_key() -> bool:
-    """Whether model files accept plant.valve_bandwidth (Hz)."""
-    return VALVE_KEY in {f.name for f in dataclasses.fields(PlantParams)}
+    """Whether model files accept plant.valve_bandwidth (Hz): a field of the plant, or the optional
+    key that reads as a first-order plant.valve."""
+    from arcgen import model
+
+    return VALVE_KEY in {f.name for f in dataclasses.fields(PlantParams)} or VALVE_KEY in getattr(
+        model, "PLANT_OPTIONAL", {})
 
 
 def number(value: float) -> str:
@@ -77,7 +81,7 @@ def rewrite(text: str, values: Mapping[str, float], notes: Mapping[str, str], so
     result = "".join(out)
     low, high = RANGES.get(f"plant.{VALVE_KEY}", (0.0, float("inf")))
     plausible = valve_hz is not None and low <= valve_hz <= high  # a slow ramp gives no bandwidth
-    if plausible and model_has_valve_key() and _child(plant, VALVE_KEY) is None:
+    if plausible and model_has_valve_key() and _child(plant, VALVE_KEY) is None and _child(plant, "valve") is None:
         result = _insert_after(result, plant, f"{VALVE_KEY}: {number(valve_hz)}", f"Hz, {valve_note}")
     try:
         parse_model(result, source=source)
