@@ -1,4 +1,4 @@
-"""The `arcgen` command: build, eval, sim, plant, identify."""
+"""The `arcgen` command: new, build, design, eval, sim, sweep, tune, plant, identify."""
 
 from __future__ import annotations
 
@@ -18,12 +18,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from arcgen.identify.cli import add_parser as add_identify_parser
 from arcgen.interface import REF_NAMES, THETA_NAMES, Y_NAMES
 from arcgen.model import ModelError, load_model, printable
-from arcgen.sim.cli import add_parser as add_sim_parser
-from arcgen.sweep.cli import add_parser as add_sweep_parser
-from arcgen.sweep.cli import add_tune_parser
 
 if TYPE_CHECKING:
     from arcgen.runtime import StepFunction
@@ -56,8 +52,28 @@ class UsageError(Exception):
     """A problem with the command line or its files; one line for the user."""
 
 
+# Every command: the module that adds its parser, the function there, and its one-line help. Only the
+# command given is imported (its modules load sympy, numpy, matplotlib, dask...): `arcgen --version`
+# and `arcgen --help` import none of them.
+COMMANDS: dict[str, tuple[str, str, str]] = {
+    "new": ("arcgen.new", "add_parser", "write a model file from a cylinder's and a valve's datasheet numbers"),
+    "build": ("arcgen.cli", "_add_build", "generate the Python and C step functions of a model file"),
+    "design": ("arcgen.design", "add_parser", "choose kp, k2, k3 from the loop's margins at every corner (seconds)"),
+    "eval": ("arcgen.cli", "_add_eval", "evaluate a build on every row of a CSV file"),
+    "sim": ("arcgen.sim.cli", "add_parser", "simulate ARC, DRC and PID in closed loop with a nonlinear cylinder"),
+    "sweep": ("arcgen.sweep.cli", "add_parser",
+              "Monte-Carlo robustness sweep of ARC, DRC and PID over the true rig's parameters"),
+    "tune": ("arcgen.sweep.cli", "add_tune_parser",
+             "choose ARC gains that minimise the p95 RMS error over a robustness sweep"),
+    "plant": ("arcgen.cli", "_add_plant", "generate the C simulation plant (1)-(3) of a model file"),
+    "identify": ("arcgen.identify.cli", "add_parser", "estimate kq1, kq2, beta_e, m, b, Fc of a model file from rig logs"),
+}
+
+
 def main(argv: list[str] | None = None) -> int:
-    parser = _parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    command = next((a for a in argv if not a.startswith("-")), None)
+    parser = _parser(command)
     args = parser.parse_args(argv)
     try:
         return args.func(args)
@@ -74,12 +90,23 @@ def main(argv: list[str] | None = None) -> int:
         return 130
 
 
-def _parser() -> argparse.ArgumentParser:
+def _parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The command line; only `command`'s own parser is built in full (COMMANDS)."""
+    import importlib
+
     parser = argparse.ArgumentParser(prog="arcgen", description=__doc__)
     parser.add_argument("--version", action="version", version=f"arcgen {_version()}")
     sub = parser.add_subparsers(required=True, metavar="COMMAND")
+    for name, (module, function, help_text) in COMMANDS.items():
+        if name == command:
+            getattr(importlib.import_module(module), function)(sub)
+        else:
+            sub.add_parser(name, help=help_text)
+    return parser
 
-    build = sub.add_parser("build", help="generate the Python and C step functions of a model file")
+
+def _add_build(sub: argparse._SubParsersAction) -> None:
+    build = sub.add_parser("build", help=COMMANDS["build"][2])
     build.add_argument("model", type=Path, help="the model file (YAML)")
     build.add_argument("--out", type=Path, default=Path("generated"), help="output folder (default: generated)")
     build.add_argument("--precision", choices=("double", "float"), default="double",
@@ -91,7 +118,9 @@ def _parser() -> argparse.ArgumentParser:
                             "the worst")
     build.set_defaults(func=_build)
 
-    ev = sub.add_parser("eval", help="evaluate a build on every row of a CSV file")
+
+def _add_eval(sub: argparse._SubParsersAction) -> None:
+    ev = sub.add_parser("eval", help=COMMANDS["eval"][2])
     ev.add_argument("build_dir", type=Path)
     ev.add_argument("--backend", choices=("python", "c"), default="python")
     ev.add_argument("--input", type=Path, required=True, help="CSV with columns " + ",".join(
@@ -101,14 +130,8 @@ def _parser() -> argparse.ArgumentParser:
                     help="start theta_hat at theta0 and carry it from row to row (replay a logged run)")
     ev.set_defaults(func=_eval)
 
-    from arcgen.design import add_parser as add_design_parser
-    from arcgen.new import add_parser as add_new_parser
 
-    add_new_parser(sub)
-    add_design_parser(sub)
-    add_sim_parser(sub)
-    add_sweep_parser(sub)
-    add_tune_parser(sub)
+def _add_plant(sub: argparse._SubParsersAction) -> None:
     plant = sub.add_parser(
         "plant", help="generate the C simulation plant (1)-(3) of a model file",
         description="Generate <name>_plant.h/.c: the nonlinear cylinder (1)-(3) with the friction and "
@@ -124,8 +147,7 @@ def _parser() -> argparse.ArgumentParser:
     plant.add_argument("--fmu", type=int, choices=(2, 3),
                        help="also write <name>_plant.fmu, a Co-Simulation FMU of this FMI version")
     plant.set_defaults(func=_plant)
-    add_identify_parser(sub)
-    return parser
+
 
 
 def _version() -> str:

@@ -9,8 +9,6 @@ import math
 import re
 from functools import cache, lru_cache
 
-import pint
-
 # The dimension each kind of model value must have, in pint's notation.
 DIMENSIONS: dict[str, str] = {
     "length": "[length]",
@@ -68,7 +66,10 @@ QUANTITY_PATTERN = re.compile(rf"\s*{_NUMBER}\s*(?:{_UNIT})?\s*", re.IGNORECASE)
 
 
 @lru_cache(maxsize=1)
-def _registry() -> pint.UnitRegistry:
+def _registry():
+    """pint's registry, imported on first use (a model file with SI numbers only never loads pint)."""
+    import pint
+
     return pint.UnitRegistry(autoconvert_offset_to_baseunit=False)
 
 

@@ -44,30 +44,35 @@ def _eval(build: Path, header: list[str], values: list[float], out: Path) -> lis
         return list(csv.reader(f))
 
 
-def test_eval_takes_its_input_and_output_columns_from_the_manifest_of_the_build(tmp_path):
-    """A copy of the committed build whose manifest renames every input entry and every entry of
-    the next state: eval reads and writes the renamed columns, with the same numbers."""
+def test_eval_takes_its_columns_from_the_build_and_refuses_a_manifest_that_renames_them(tmp_path, capsys):
+    """eval's columns are the build's (the manifest's names, which the loader checks against
+    arcgen.interface and the hashed IR). A copy whose manifest alone renames the input entries or the
+    next state is an edited build: refused in one line, nothing written (the hardening issue: sizes
+    and names come from what was verified, not from the one unhashed file)."""
+    from arcgen.cli import main
+
     manifest = json.loads((BUILD / "manifest.json").read_text())
     values = [0.01, 0.02, 0.0, 0.0, 0.012, 0.018, 3.0e6, 2.0e6, *manifest["state"]["init"]]
     inputs = [*manifest["inputs"]["ref"], *manifest["inputs"]["y"], *manifest["inputs"]["theta_hat"]]
     plain = _eval(BUILD, inputs, values, tmp_path / "plain.csv")
     assert plain[0] == [*inputs, *manifest["outputs"], *manifest["state"]["next"], "status"]
-    plain_row = dict(zip(plain[0], plain[1]))
 
-    renamed = tmp_path / "renamed"
-    shutil.copytree(BUILD, renamed)
-    changed = json.loads(json.dumps(manifest))
-    changed["inputs"] = {g: [f"{g}_{i}" for i in range(len(e))] for g, e in manifest["inputs"].items()}
-    changed["state"]["next"] = [f"next_{i}" for i in range(len(manifest["state"]["next"]))]
-    (renamed / "manifest.json").write_text(json.dumps(changed))
-    inputs2 = [*changed["inputs"]["ref"], *changed["inputs"]["y"], *changed["inputs"]["theta_hat"]]
-    other = _eval(renamed, inputs2, values, tmp_path / "renamed.csv")
-    assert other[0] == [*inputs2, *changed["outputs"], *changed["state"]["next"], "status"]
-    other_row = dict(zip(other[0], other[1]))
-    assert [other_row[o] for o in manifest["outputs"]] == [plain_row[o] for o in manifest["outputs"]]
-    assert ([other_row[n] for n in changed["state"]["next"]]
-            == [plain_row[n] for n in manifest["state"]["next"]])
-    assert other_row["status"] == plain_row["status"]
+    for edit in ("inputs", "next"):
+        renamed = tmp_path / f"renamed_{edit}"
+        shutil.copytree(BUILD, renamed)
+        changed = json.loads(json.dumps(manifest))
+        if edit == "inputs":
+            changed["inputs"] = {g: [f"{g}_{i}" for i in range(len(e))] for g, e in manifest["inputs"].items()}
+        else:
+            changed["state"]["next"] = [f"next_{i}" for i in range(len(manifest["state"]["next"]))]
+        (renamed / "manifest.json").write_text(json.dumps(changed))
+        source = tmp_path / "in.csv"
+        source.write_text(",".join(inputs) + "\n" + ",".join(map(repr, values)) + "\n")
+        out = tmp_path / f"out_{edit}.csv"
+        assert main(["eval", str(renamed), "--input", str(source), "--output", str(out)]) != 0
+        err = capsys.readouterr().err
+        assert len(err.strip().splitlines()) == 1 and "manifest.json" in err
+        assert not out.exists()
 
 
 # The size literals this issue removed, in the forms they had: none may come back in arcgen/.
