@@ -16,16 +16,18 @@
   - "difference": the backward difference of the measured position filtered by a second-order
     Butterworth low-pass (bilinear, prewarped), as the paper describes for high speeds. The
     default cut-off of `SensorConfig()`, 20 Hz, is the one of `CUTOFFS` with the least open-loop
-    velocity error on the fast move (`velocity_errors`); the rig's, RIG_CUTOFF_HZ = 40 Hz, is
+    velocity error on the fast move (`velocity_errors`); the rig's, RIG_CUTOFF_HZ = 15 Hz, is
     the closed-loop choice below.
   The rig's estimate (`SensorConfig.rig()`) was chosen by closed-loop behaviour: ARC on slow,
   slow_loaded and fast, with the first-order 10 Hz and the second-order 15 Hz, ζ = 1 valve
   (noise seed 1), for the observer at 5, 10, 20, 40 Hz and the filtered difference at each cut-off
   of `CUTOFFS`. The choice is the candidate whose largest ratio of ARC's RMS error to the best
   candidate's, over those six runs, is least (the valve model is not known, so no run may be far
-  off): the 40 Hz filtered difference, within 1.55 of the best everywhere (50 Hz: 1.65; the
-  20 Hz one, best with the first-order valve, is 12.8 times worse with the second-order valve;
-  the 10 Hz observer 2.39). Less lag than 20 Hz matters more in the loop than the extra noise.
+  off). On the law with θ3min for βe ≥ 2e8 Pa (ARC_SPEC §4 as revised): the 15 Hz filtered
+  difference, within 1.08 of the best everywhere (20 Hz: 1.14, 40 Hz: 1.32, the 10 Hz observer
+  1.63). With the earlier bound βe ≥ 1e8 the second-order valve made the loop cycle with a lagging
+  filter and the choice was 40 Hz (the 20 Hz filter 12.8 times worse there); with the loop's margin
+  restored, the less noisy filter wins.
 - Pressures: Gaussian noise and 12-bit quantisation over a 0–3000 psi (20.7 MPa) range, plus
   a constant zero offset per transducer (`pressure_offset`): on the rig the head-end transducer
   reads 0.25 % of its full scale (7.5 psi) high, the rod-end one is exact. To the controller this
@@ -51,7 +53,7 @@ from arcgen.sim.trajectory import Trajectory
 PSI = 6894.757293168
 CUTOFFS = (10.0, 15.0, 20.0, 30.0, 40.0, 50.0, 70.0)  # Hz, candidates for the velocity filter
 PRESSURE_FULL_SCALE = 3000.0 * PSI
-RIG_CUTOFF_HZ = 40.0  # Hz: the rig's filtered difference, chosen in closed loop (module docstring)
+RIG_CUTOFF_HZ = 15.0  # Hz: the rig's filtered difference, chosen in closed loop (module docstring)
 VELOCITY_ESTIMATORS = ("observer", "difference")
 
 
