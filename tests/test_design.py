@@ -45,18 +45,29 @@ def test_the_valves_of_a_design_are_every_combination_of_the_ranges_ends() -> No
     assert design_valves(SPEC, None, None, None)[0] == (SPEC.plant.valve,)
 
 
+NARROW = (MODEL.read_text()
+          .replace('theta1: {min: "0.94873 m/s^2", max: "5.6924 m/s^2", gamma: 0.01}   # m in [6000, 1000] kg',
+                   'theta1: {min: "1.1385 m/s^2", max: "3.7949 m/s^2", gamma: 0.01}   # m in [5000, 1500] kg')
+          .replace('theta3: {min: "0.48052 1/s", max: "1.2013 1/s"}                    # beta_e in [2e8, 5e8] Pa',
+                   'theta3: {min: "0.48052 1/s", max: "0.84091 1/s"}                   # beta_e in [2e8, 3.5e8] Pa'))
+
+
 def test_design_writes_gains_whose_generated_code_holds_the_margin_at_every_corner(tmp_path, capsys) -> None:
-    """The example's first-order 10 Hz valve and 40°: the written file changes only kp, k2, k3 (each
-    with a comment) and a header; its generated step holds 40° and no growing mode at all 18 corners;
-    the θ bounds are named as what limits (the light-arm corner)."""
+    """The swing arm with bounds m ∈ [1500, 5000] kg, βe ∈ [2e8, 3.5e8] Pa, its first-order 10 Hz valve
+    and 40°: the written file changes only kp, k2, k3 (each with a comment) and a header; its
+    generated step holds 40° and no growing mode at all 18 corners; the θ bounds are named as what
+    limits (the light-arm corner)."""
+    model = tmp_path / "narrow.yaml"
+    model.write_text(NARROW)
+    assert NARROW != MODEL.read_text()
     out = tmp_path / "designed.yaml"
-    assert main(["design", str(MODEL), "--out", str(out), "--quiet"]) == 0
+    assert main(["design", str(model), "--out", str(out), "--quiet"]) == 0
     printed = capsys.readouterr().out
     designed = load_model(out)
     check = check_build(designed, arcgen.build.build(designed, tmp_path / "build").path)
     assert check.passes(40.0), check.table()
-    assert "θ bounds, not the gains, limit" in printed and "θ1max/θ1min = 6.00" in printed
-    before = [x for x in MODEL.read_text().splitlines()]
+    assert "θ bounds, not the gains, limit" in printed and "θ1max/θ1min = 3.33" in printed
+    before = [x for x in NARROW.splitlines()]
     after = [x for x in out.read_text().splitlines() if not x.startswith("# ") or x in before]
     changed = [(a, b) for a, b in zip(before, after) if a != b]
     assert len(before) == len(after) and [a.split(":")[0].strip() for a, _ in changed] == ["kp", "k2", "k3"]
@@ -77,6 +88,16 @@ def test_bad_design_options_are_one_line_and_write_nothing(tmp_path, capsys, arg
     err = capsys.readouterr().err
     assert len(err.strip().splitlines()) == 1 and says in err
     assert not out.exists()
+
+
+def test_the_spec_bounds_refuse_40_degrees_and_say_the_most_any_gain_reaches(tmp_path, capsys) -> None:
+    """The example as shipped (m ∈ [1000, 6000] kg, βe ∈ [2e8, 5e8] Pa, first-order 10 Hz): no gains
+    hold 40° at the light-arm, stiff-oil corner; the line says the most reachable and what to ask."""
+    out = tmp_path / "designed.yaml"
+    assert main(["design", str(MODEL), "--out", str(out), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "the most is" in err and "ask for --phase-margin" in err
+    assert "limited at θ1 max, θ3 max" in err and not out.exists()
 
 
 def test_no_gains_for_a_valve_far_too_slow_is_one_line_naming_the_corner(tmp_path, capsys) -> None:

@@ -87,17 +87,21 @@ def test_margins_prints_the_whole_table(tmp_path, capsys) -> None:
     assert sum(1 for x in out.splitlines() if x.startswith("θ1 ")) == 18
 
 
-def test_lower_gains_pass_silently_and_a_model_without_a_valve_says_what_it_assumed(tmp_path, capsys) -> None:
-    """kp = k2 = k3 = 5 1/s holds 30° at every corner: no warning. Without plant.valve the check
-    assumes the paper's first-order 10 Hz valve and says so."""
+def test_lower_gains_on_a_faster_valve_pass_silently_and_a_model_without_a_valve_says_what_it_assumed(
+        tmp_path, capsys) -> None:
+    """kp = k2 = k3 = 5 1/s on a first-order 30 Hz valve hold 30° at every corner: no warning. Without
+    plant.valve the check assumes the paper's first-order 10 Hz valve and says so."""
     low = MODEL.read_text().replace('kp: "19 1/s"', 'kp: "5 1/s"').replace('k2: "19 1/s"', 'k2: "5 1/s"') \
-        .replace('k3: "19 1/s"', 'k3: "5 1/s"').replace('  valve: {order: 1, bandwidth: "10 Hz"}', "  # no valve")
-    path = tmp_path / "low.yaml"
-    path.write_text(low)
-    assert main(["build", str(path), "--out", str(tmp_path / "out")]) == 0
+        .replace('k3: "19 1/s"', 'k3: "5 1/s"')
+    fast = tmp_path / "fast.yaml"
+    fast.write_text(low.replace('valve: {order: 1, bandwidth: "10 Hz"}', 'valve: {order: 1, bandwidth: "30 Hz"}'))
+    assert main(["build", str(fast), "--out", str(tmp_path / "a")]) == 0
     out, err = capsys.readouterr()
-    assert err == ""
-    assert "assumed the paper's first-order 10 Hz" in out
+    assert err == "" and "first-order 30 Hz" in out
+    none = tmp_path / "none.yaml"
+    none.write_text(low.replace('  valve: {order: 1, bandwidth: "10 Hz"}', "  # no valve"))
+    assert main(["build", str(none), "--out", str(tmp_path / "b")]) == 0
+    assert "assumed the paper's first-order 10 Hz" in capsys.readouterr().out
 
 
 def test_a_second_order_valve_is_worse_than_a_first_order_one_at_the_same_bandwidth() -> None:

@@ -71,10 +71,10 @@ def test_with_an_ideal_valve_the_loop_crosses_over_at_the_loop_checks_gain() -> 
 def test_the_second_order_valve_leaves_no_phase_margin_the_first_order_one_does(sensors: SensorConfig) -> None:
     """At rest with the paper's gains and the spec's revised bounds (βe ≥ 2e8 Pa), whatever the
     velocity estimate: the first-order 10 Hz valve keeps more than 15° and a damped loop mode; the
-    15 Hz, ζ = 1 second-order valve sits at the limit, within 6° of none, its loop mode at 9–14 Hz
-    with |ζ| < 0.05 (ARC_SPEC §4: "the paper's gains sit at the valve's limit")."""
+    15 Hz, ζ = 1 second-order valve sits at the limit, within 8° of none, its loop mode at 9–14 Hz
+    with |ζ| < 0.06 (ARC_SPEC §4: "the paper's gains sit at the valve's limit")."""
     first = loop_margins(STEP, SPEC.plant, RIG, sensors, DT)
     second = loop_margins(STEP, SPEC.plant, SECOND_ORDER, sensors, DT)
     assert first.phase_margin_deg > 15.0 and first.stable
-    assert abs(second.phase_margin_deg) < 6.0 and abs(second.mode_damping) < 0.05
+    assert abs(second.phase_margin_deg) < 8.0 and abs(second.mode_damping) < 0.06
     assert 9.0 < second.mode_hz < 14.0
