@@ -409,6 +409,35 @@ def main() -> None:
         bench.time_runtime()
         benches.append(bench)
     print_table(benches)
+    print_commands()
+
+
+# The commands whose cost a user waits for, in CPU seconds of the whole process (user + sys, children
+# included: the number that does not move with the machine's load the way wall time does).
+COMMANDS = [
+    ("arcgen --version", ["--version"]),
+    ("arcgen build (with the loop check)", ["build", "examples/swing_arm.yaml", "--out", str(BUILD / "cmd")]),
+    ("arcgen design, 18 corners, 25°", ["design", "examples/swing_arm.yaml", "--out", str(BUILD / "designed.yaml"),
+                                        "--phase-margin", "25", "--quiet"]),
+    ("arcgen design, 18 corners, refused at 40°", ["design", "examples/swing_arm.yaml", "--out",
+                                                   str(BUILD / "refused.yaml"), "--quiet"]),
+]
+
+
+def print_commands() -> None:
+    """Each of COMMANDS once, its CPU seconds and wall seconds."""
+    import resource
+
+    arcgen = shutil.which("arcgen", path=str(Path(sys.executable).parent)) or "arcgen"
+    print("-- commands (CPU s = user + sys of the process and its children; wall s for reference)")
+    for title, args in COMMANDS:
+        before = resource.getrusage(resource.RUSAGE_CHILDREN)
+        start = time.perf_counter()
+        done = subprocess.run([arcgen, *args], cwd=ROOT, capture_output=True, text=True, check=False)
+        wall = time.perf_counter() - start
+        after = resource.getrusage(resource.RUSAGE_CHILDREN)
+        cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+        print(f"{title:<44} {cpu:7.2f} CPU s {wall:8.2f} wall s   exit {done.returncode}")
 
 
 if __name__ == "__main__":
