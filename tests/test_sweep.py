@@ -223,3 +223,22 @@ def test_sweep_writes_runs_summary_figures_report_and_replay_commands(tmp_path: 
     first = (out / "runs.csv").read_bytes()
     assert main(args) == 0
     assert (out / "runs.csv").read_bytes() == first
+
+
+def test_a_workers_build_folder_is_removed_once_its_step_is_loaded() -> None:
+    """Every sweep worker builds the law once; the folder it builds into is gone once the step is
+    loaded (it used to stay in the temp folder for good), and the step still runs."""
+    import dataclasses
+    import tempfile
+
+    from arcgen.sweep.batch import step_function
+
+    def folders() -> set[Path]:
+        return set(Path(tempfile.gettempdir()).glob("arcgen-sweep-*"))
+
+    before = folders()
+    spec = dataclasses.replace(SPEC, controller=dataclasses.replace(SPEC.controller, kp=18.25))
+    step = step_function(spec, "python")
+    assert folders() - before == set()
+    result = step.step(theta_hat=list(step.theta0), ref=(0.0, 0.0, 0.0, 0.0), y=(0.0, 0.0, 4.0e6, 5.0e6))
+    assert result.status == 0

@@ -104,7 +104,6 @@ def outcome_metrics(outcome: RunOutcome, dt: float) -> dict[str, float]:
 
 _steps: dict[tuple[str, str], arcgen.StepFunction] = {}
 _lock = threading.Lock()
-_build_root: list[Path] = []
 
 
 def spec_digest(spec: ModelSpec) -> str:
@@ -112,14 +111,15 @@ def spec_digest(spec: ModelSpec) -> str:
 
 
 def step_function(spec: ModelSpec, backend: str) -> arcgen.StepFunction:
-    """The generated step of `spec`, built once per process into a private folder."""
+    """The generated step of `spec`, built once per process into a private folder that is removed
+    once the step is loaded (the loaded step keeps what it needs: the Python module's verified
+    source, or the C library in the runtime's cache)."""
     key = (spec_digest(spec), backend)
     with _lock:
         if key not in _steps:
-            if not _build_root:
-                _build_root.append(Path(tempfile.mkdtemp(prefix="arcgen-sweep-")))
-            result = build(spec, _build_root[0] / key[0])
-            _steps[key] = arcgen.load(result.path, backend=backend)
+            with tempfile.TemporaryDirectory(prefix="arcgen-sweep-") as folder:
+                result = build(spec, Path(folder) / key[0])
+                _steps[key] = arcgen.load(result.path, backend=backend)
         return _steps[key]
 
 
