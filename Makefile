@@ -24,11 +24,12 @@ test: $(STAMP)
 bench: $(STAMP)
 	$(BIN)/python bench/run.py
 
+# MODEL=path/to/model.yaml (default: the swing arm), read from where make is run
 daq: $(STAMP)
-	@$(MAKE) --no-print-directory -C examples/daq run
+	@$(MAKE) --no-print-directory -C examples/daq run $(if $(MODEL),MODEL=$(abspath $(MODEL)))
 
 mcu: $(STAMP)
-	@$(MAKE) --no-print-directory -C examples/mcu run
+	@$(MAKE) --no-print-directory -C examples/mcu run $(if $(MODEL),MODEL=$(abspath $(MODEL)))
 
 lint: $(STAMP)
 	$(BIN)/ruff check arcgen tests bench

@@ -9,7 +9,8 @@ ROOT    := ../..
 ARCGEN  ?= $(ROOT)/.venv/bin/arcgen
 PYTHON  ?= $(ROOT)/.venv/bin/python
 MODEL   ?= ../swing_arm.yaml
-NAME    := swing_arm
+# the model's name: its file's top-level `name:` key
+NAME    ?= $(shell sed -n 's/^name:[[:space:]]*\([a-z_0-9]*\).*/\1/p' $(MODEL))
 BUILD   := build
 SECONDS ?= 10
 # --rt: lock memory and run under SCHED_FIFO when permitted (a warning otherwise); RUNFLAGS= to skip.
@@ -34,7 +35,7 @@ HAL_HDR := $(PLANT)/$(NAME)_plant.h
 SRC     := daq_main.c trajectory.c $(CONTROLLER)/$(NAME).c $(HAL_SRC)
 HDR     := hal.h trajectory.h $(BUILD)/daq_config.h $(CONTROLLER)/$(NAME).h $(HAL_HDR)
 
-.PHONY: all run clean
+.PHONY: all run clean FORCE
 
 all: $(BUILD)/daq
 
@@ -51,10 +52,18 @@ $(PLANT)/manifest.json: $(MODEL) $(GENERATOR)
 	$(ARCGEN) plant $(MODEL) --out $(BUILD)
 $(PLANT)/$(NAME)_plant.c $(PLANT)/$(NAME)_plant.h: $(PLANT)/manifest.json ;
 
-# The sample period Ts, from the controller's manifest.
-$(BUILD)/daq_config.h: $(CONTROLLER)/manifest.json
-	$(PYTHON) -c 'import json, sys; c = json.load(open(sys.argv[1]))["constants"]; \
-	print("/* From %s; written by examples/daq/Makefile. */\n#define DAQ_TS_S %r" % (sys.argv[1], c["Ts"]))' \
+# The sample period Ts, from the controller's manifest, and the model's names (MODEL= any model file).
+# build/model.name changes when MODEL does, so switching models rebuilds the loop against the new one.
+$(BUILD)/model.name: FORCE
+	@mkdir -p $(BUILD); echo '$(NAME) $(MODEL)' | cmp -s - $@ || echo '$(NAME) $(MODEL)' > $@
+
+$(BUILD)/daq_config.h: $(CONTROLLER)/manifest.json $(BUILD)/model.name
+	$(PYTHON) -c 'import json, sys; m = json.load(open(sys.argv[1])); c, n = m["constants"], m["name"]; \
+	print("/* From %s; written by examples/daq/Makefile. */\n#define DAQ_TS_S %r" % (sys.argv[1], c["Ts"])); \
+	print("#define DAQ_CONTROLLER_HEADER \"%s.h\"\n#define DAQ_PLANT_HEADER \"%s_plant.h\"" % (n, n)); \
+	print("\n".join("#define daq_%s %s_%s" % (f, n, f) for f in ("state", "init", "step", "plant_rest", "plant_step"))); \
+	print("\n".join("#define DAQ_%s %s_%s" % (f, n.upper(), f) for f in ("XV_SATURATED", "NONFINITE_INPUT", \
+	"NUMERIC_FAULT", "PLANT_N_STATE", "PLANT_P1", "PLANT_P2", "PLANT_X", "PLANT_STROKE_MIN", "PLANT_STROKE_MAX")))' \
 	$< > $@.tmp && mv $@.tmp $@
 
 $(BUILD)/daq: $(SRC) $(HDR)

@@ -27,7 +27,7 @@
 
 #include "daq_config.h"
 #include "hal.h"
-#include "swing_arm.h"
+#include DAQ_CONTROLLER_HEADER /* the model's step, from daq_config.h */
 #include "trajectory.h"
 
 #define NS_PER_S 1000000000LL
@@ -128,7 +128,7 @@ int main(int argc, char **argv)
     double max_abs_error = 0.0, second_error = 0.0;
     int status_seen = 0, failed = 0;
     trajectory move;
-    swing_arm_state controller;
+    daq_state controller;
     hal_config config;
     hal *h;
 
@@ -161,7 +161,7 @@ int main(int argc, char **argv)
         free(step_ns);
         return 1;
     }
-    swing_arm_init(&controller);
+    daq_init(&controller);
     if (rt) {
         go_real_time();
     }
@@ -184,7 +184,7 @@ int main(int argc, char **argv)
         }
         trajectory_sample(&move, (double)k * ts, ref);
         t0 = now_ns();
-        status = swing_arm_step(&controller, ref, y, &xv, NULL);
+        status = daq_step(&controller, ref, y, &xv, NULL);
         t1 = now_ns();
         if (hal_write_valve(h, xv) != 0) {
             failed = 1;
@@ -205,8 +205,8 @@ int main(int argc, char **argv)
             second_max_ns = t1 - t0;
         }
         status_seen |= status;
-        saturated += (status & SWING_ARM_XV_SATURATED) != 0;
-        if (status & (SWING_ARM_NONFINITE_INPUT | SWING_ARM_NUMERIC_FAULT)) {
+        saturated += (status & DAQ_XV_SATURATED) != 0;
+        if (status & (DAQ_NONFINITE_INPUT | DAQ_NUMERIC_FAULT)) {
             fprintf(stderr, "daq: controller fault, status %d at t = %.3f s\n", status, (double)k * ts);
             failed = 1;
             ++k;

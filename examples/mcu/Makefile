@@ -9,7 +9,8 @@ ROOT    := ../..
 ARCGEN  ?= $(ROOT)/.venv/bin/arcgen
 PYTHON  ?= $(ROOT)/.venv/bin/python
 MODEL   ?= ../swing_arm.yaml
-NAME    ?= swing_arm
+# the model's name: its file's top-level `name:` key
+NAME    ?= $(shell sed -n 's/^name:[[:space:]]*\([a-z_0-9]*\).*/\1/p' $(MODEL))
 BUILD   := build
 CROSS   ?= arm-none-eabi-
 QEMU    ?= qemu-system-arm
