@@ -1,4 +1,5 @@
-"""`arcgen tune`: on a rig where the paper's gains limit-cycle (a slow 5 Hz valve with a light arm),
+"""`arcgen tune`: on a rig where the paper's gains limit-cycle (a slow 7 Hz second-order valve, ζ 0.7,
+with a light arm),
 the gains it writes have a lower p95 RMS error over the same sweep; the model file keeps every
 other line."""
 
@@ -20,7 +21,8 @@ MODEL = Path(__file__).resolve().parents[1] / "examples" / "swing_arm.yaml"
 def test_tune_lowers_the_p95_rms_error_where_the_paper_gains_limit_cycle(tmp_path: Path) -> None:
     out = tmp_path / "tuned.yaml"
     args = ["tune", str(MODEL), "--trajectory", str(write_move_csv(tmp_path / "move.csv")), "--draws", "2",
-            "--vary", "m=uniform(1500,2500)", "--vary", "valve_hz=5", "--tune", "kp,k2,k3", "--budget", "10",
+            "--vary", "m=uniform(1500,2500)", "--vary", "valve_hz=7", "--vary", "valve_order=2",
+            "--vary", "valve_damping=0.7", "--tune", "kp,k2,k3", "--budget", "10",
             "--scheduler", "synchronous", "--out", str(out), "--quiet"]
     assert main(args) == 0
     result = json.loads(out.with_suffix(".tune.json").read_text())
@@ -29,7 +31,8 @@ def test_tune_lowers_the_p95_rms_error_where_the_paper_gains_limit_cycle(tmp_pat
     assert after["p95_rms_mm"] < 0.5 * before["p95_rms_mm"]
     assert after["diverged"] == 0 and after["p95_saturated"] <= 0.05
     tuned = load_model(out)
-    assert {n: getattr(tuned.controller, n) for n in ("kp", "k2", "k3")} == result["gains_after"]
+    # written to 4 significant digits with their unit
+    assert {n: getattr(tuned.controller, n) for n in ("kp", "k2", "k3")} == pytest.approx(result["gains_after"], rel=1e-3)
     old, new = MODEL.read_text().splitlines(), out.read_text().splitlines()
     header = [line for line in new if line not in old]
     assert all(line.startswith("#") or line.split(":")[0].strip() in ("kp", "k2", "k3") for line in header)

@@ -177,7 +177,7 @@ def run_tune(args: argparse.Namespace) -> int:
     from arcgen.model import parse_model
     from arcgen.sweep.outputs import summary
     from arcgen.sweep.tune import TuneError, gain, key_path, parse_gains, tune
-    from arcgen.sweep.yamledit import EditError, replace_values
+    from arcgen.sweep.yamledit import EditError, replace_scalars
 
     say = say_to_stderr(args.quiet)
     try:
@@ -205,7 +205,10 @@ def run_tune(args: argparse.Namespace) -> int:
             f" (<= {args.limit_mm:g} mm); after: p95 RMS {after.p95_rms_mm:.4g} mm, {after.diverged} diverged, "
             f"survived {after.survived:.0%}.\n"
             "Was: " + ", ".join(f"{n} = {gain(sweep.spec, n):.6g}" for n in names) + ".")
-        tuned = replace_values(text, {key_path(n): v for n, v in chosen.items()}, header, args.model.name)
+        # each value to 4 significant digits (what the sweeps resolve), a gain with its unit
+        written = {key_path(n): (f'"{v:.4g} 1/s"' if not n.startswith("gamma") else f"{v:.4g}", "arcgen tune")
+                   for n, v in chosen.items()}
+        tuned = replace_scalars(text, written, header, args.model.name)
         parse_model(tuned, source=args.out.name)
     except (*SWEEP_ERRORS, TuneError, EditError) as exc:
         print(f"arcgen: {exc}", file=sys.stderr)

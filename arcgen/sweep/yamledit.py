@@ -31,21 +31,13 @@ def _value_node(root: yaml.Node, path: tuple[str, ...], source: str) -> yaml.Sca
 def replace_values(text: str, values: Mapping[tuple[str, ...], float], header: str, source: str) -> str:
     """`text` with each key path's value replaced by the float (shortest repr, SI) and the
     `header` lines (each prefixed "# ") put first."""
-    root = yaml.compose(text)
-    spans = []
-    for path, value in values.items():
-        node = _value_node(root, path, source)
-        spans.append((node.start_mark.index, node.end_mark.index, repr(float(value))))
-    out = text
-    for start, end, new in sorted(spans, reverse=True):
-        out = out[:start] + new + out[end:]
-    comment = "".join(f"# {line}".rstrip() + "\n" for line in header.splitlines())
-    return comment + out
+    return replace_scalars(text, {path: (repr(float(v)), "") for path, v in values.items()}, header, source)
 
 
 def replace_scalars(text: str, values: Mapping[tuple[str, ...], tuple[str, str]], header: str, source: str) -> str:
-    """`text` with each key path's value replaced by the given YAML text and a comment put at the
-    end of its line (replacing a comment already there), and the `header` lines first."""
+    """`text` with each key path's value replaced by the given YAML text and, when the comment is not
+    empty, that comment put at the end of its line (replacing one already there); the `header`
+    lines (each prefixed "# ") first."""
     root = yaml.compose(text)
     spans = []
     for path, (new, comment) in values.items():
@@ -53,8 +45,11 @@ def replace_scalars(text: str, values: Mapping[tuple[str, ...], tuple[str, str]]
         line_end = text.find("\n", node.end_mark.index)
         line_end = len(text) if line_end < 0 else line_end
         rest = text[node.end_mark.index:line_end]
+        if not comment:
+            spans.append((node.start_mark.index, node.end_mark.index, new))
+            continue
         keep = rest if "#" not in rest else rest[: rest.index("#")].rstrip()  # a flow mapping's "}" stays
-        spans.append((node.start_mark.index, line_end, f"{new}{keep}  # {comment}" if comment else new + keep))
+        spans.append((node.start_mark.index, line_end, f"{new}{keep}  # {comment}"))
     out = text
     for start, end, new in sorted(spans, reverse=True):
         out = out[:start] + new + out[end:]
