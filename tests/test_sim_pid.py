@@ -11,6 +11,7 @@ import pytest
 from arcgen.model import load_model
 from arcgen.sim.experiments import slow_move
 from arcgen.sim.pid import PIVF, PIVFGains
+from arcgen.sim.pid_start import coarse_substeps
 from arcgen.sim.plant import PlantConfig
 from arcgen.sim.sensors import SensorConfig
 from arcgen.sim.trajectory import point_to_point
@@ -60,7 +61,7 @@ def test_each_row_has_its_own_gains() -> None:
 
 
 SHORT = point_to_point("short", (-0.01, 0.01), 0.1, 0.2, 2.0, dwell=0.1)
-SMALL = TuningSettings(seed=3, population=5, elite=2, generations=2, polish_iterations=1)
+SMALL = TuningSettings(seed=3, population=5, elite=5, generations=1, fine_generations=0)
 
 
 def test_tuning_is_reproducible_cached_and_keeps_its_best_candidate(tmp_path) -> None:
@@ -72,16 +73,18 @@ def test_tuning_is_reproducible_cached_and_keeps_its_best_candidate(tmp_path) ->
     assert source == "cache" and again == cached
     fresh = tune_pid(*args)
     assert fresh == cached  # the same inputs give the same search and the same gains
-    assert fresh.evaluations == 2 * 5 + 10 and len(fresh.history_mm) == 3
-    assert list(fresh.history_mm) == sorted(fresh.history_mm, reverse=True)
-    rms = rms_errors(SPEC.plant, plant, SensorConfig.rig(), SHORT, DT, SPEC.controller.xv_max, [fresh.gains], 5)
+    assert fresh.evaluations == 2 * 5 + 5 and len(fresh.history_mm) == 3
+    assert fresh.history_mm[1] <= fresh.history_mm[0] and fresh.history_mm[-1] == fresh.rms_mm
+    tuned_on = dataclasses.replace(plant, substeps=coarse_substeps(SPEC.plant, plant, DT, 0.1))  # its integration
+    rms = rms_errors(SPEC.plant, tuned_on, SensorConfig.rig(), SHORT, DT, SPEC.controller.xv_max, [fresh.gains], 5)
     assert rms[0] * 1e3 == pytest.approx(fresh.rms_mm, rel=1e-12)
     assert tuning_key(*args[:6], dataclasses.replace(SMALL, seed=4), 5) != fresh.key
 
 
 def test_shipped_gains_are_for_the_shipped_plant_and_reproduce_their_error() -> None:
     """pid_tuned.json holds the tuning of the paper study's exact inputs (key), and its gains
-    give the stored RMS error on the slow move when simulated again."""
+    give the stored RMS error on the slow move when simulated again (with the tuning's integration,
+    pid_start.coarse_substeps; `arcgen sim` integrates with the rig's own and agrees to 1e-4)."""
     plant = PlantConfig.realistic(SPEC, SPEC.plant.m)
     key = tuning_key(SPEC.plant, plant, SensorConfig.rig(), slow_move(), DT, SPEC.controller.xv_max,
                      TuningSettings(), 1)
@@ -89,7 +92,8 @@ def test_shipped_gains_are_for_the_shipped_plant_and_reproduce_their_error() -> 
     assert key in shipped, "retune: arcgen sim examples/swing_arm.yaml --retune, then ship the cache file"
     record = shipped[key]
     gains = PIVFGains(**record["gains"])
-    rms = rms_errors(SPEC.plant, plant, SensorConfig.rig(), slow_move(), DT, SPEC.controller.xv_max, [gains], 1)
+    tuned_on = dataclasses.replace(plant, substeps=coarse_substeps(SPEC.plant, plant, DT, 0.1))
+    rms = rms_errors(SPEC.plant, tuned_on, SensorConfig.rig(), slow_move(), DT, SPEC.controller.xv_max, [gains], 1)
     assert rms[0] * 1e3 == pytest.approx(record["rms_mm"], rel=1e-9)
 
 

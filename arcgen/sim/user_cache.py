@@ -1,0 +1,127 @@
+"""The user's cache of results computed for a rig (the PID tunings), shared by every output folder.
+
+The folder is `$ARCGEN_CACHE/tunings` when ARCGEN_CACHE is set, else `$XDG_CACHE_HOME/arcgen/tunings`
+or `~/.cache/arcgen/tunings`. Entries are named by the hash of the rig they were computed for
+(`pid_<key>.json`, `pid_vendor_<key>.json`), written and read with `arcgen.files` (atomically, never
+through a link; a link, FIFO or folder at an entry's name is no entry). The folder is made private
+(0700); one that is a symbolic link, another user's, or writable by others is not used: the result
+is then computed and not kept, with a one-line note.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import stat
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any, TypeVar
+
+from arcgen.files import OutputError, read_regular, write_file
+from arcgen.sim.shipped import MAX_CACHED, lookup, shipped, store
+
+ENV = "ARCGEN_CACHE"
+SUBFOLDER = "tunings"
+
+T = TypeVar("T")
+
+
+def root() -> Path:
+    """The user's arcgen cache folder (module docstring)."""
+    given = os.environ.get(ENV)
+    if given:
+        return Path(given)
+    xdg = os.environ.get("XDG_CACHE_HOME")
+    return (Path(xdg) if xdg else Path.home() / ".cache") / "arcgen"
+
+
+def folder(say: Callable[[str], None] | None = None) -> Path | None:
+    """The tunings' folder, made if missing; None (after a note to `say`) when it cannot be used."""
+    path = root() / SUBFOLDER
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True, mode=0o700)
+        try:
+            os.mkdir(path, 0o700)
+        except FileExistsError:
+            pass
+        info = os.lstat(path)
+    except OSError as exc:
+        return _unusable(path, exc.strerror or str(exc), say)
+    if stat.S_ISLNK(info.st_mode):
+        return _unusable(path, "it is a symbolic link", say)
+    if not stat.S_ISDIR(info.st_mode):
+        return _unusable(path, "it is not a folder", say)
+    if hasattr(os, "geteuid") and info.st_uid != os.geteuid():
+        return _unusable(path, f"it belongs to another user (uid {info.st_uid})", say)
+    if info.st_mode & 0o022:
+        return _unusable(path, "it is writable by others", say)
+    return path
+
+
+def _unusable(path: Path, reason: str, say: Callable[[str], None] | None) -> None:
+    if say is not None:
+        say(f"arcgen: note: the cache {path} is not used ({reason}); the result is computed and not kept")
+    return None
+
+
+def find(key: str, shipped_file: str, entry: str, cache_dir: Path | None, decode: Callable[[Any], T],
+         say: Callable[[str], None] | None = None) -> tuple[T, str] | None:
+    """The result of `key` shipped in `arcgen/sim/<shipped_file>` ("committed") or in the cache folder
+    as `entry` ("cache"), or None. `cache_dir` None: the user's cache. An entry that does not decode
+    is no result."""
+    where = folder(say) if cache_dir is None else cache_dir
+    if where is not None:
+        found = lookup(key, shipped_file, where / entry)
+    else:
+        committed = shipped(shipped_file)
+        found = (committed[key], "committed") if key in committed else None
+    if found is None:
+        return None
+    try:
+        return decode(found[0]), found[1]
+    except (KeyError, TypeError, ValueError, AttributeError):  # an entry of another shape
+        return None
+
+
+def cached(key: str, shipped_file: str, entry: str, cache_dir: Path | None, retune: bool,
+           decode: Callable[[Any], T], compute: Callable[[], T], encode: Callable[[T], Any],
+           say: Callable[[str], None] | None = None) -> tuple[T, str]:
+    """The result of `key` as `find` finds it, or computed now ("tuned") and stored in the cache
+    folder as `entry`; `retune`: computed whatever is found."""
+    if not retune:
+        found = find(key, shipped_file, entry, cache_dir, decode, say)
+        if found is not None:
+            return found
+    result = compute()
+    where = folder(say if retune else None) if cache_dir is None else cache_dir  # find gave the note
+    if where is not None:
+        try:
+            store(encode(result), where / entry)
+        except (OSError, OutputError) as exc:
+            if say is not None:
+                say(f"arcgen: note: {where / entry}: not cached ({exc})")
+    return result, "tuned"
+
+
+def entries() -> list[Path]:
+    """The entries in the user's tunings folder (for tests and housekeeping)."""
+    path = root() / SUBFOLDER
+    try:
+        return sorted(p for p in path.iterdir() if p.name.endswith(".json"))
+    except OSError:
+        return []
+
+
+def ship(shipped_file: str, keys: Sequence[str], prefix: str, cache_dir: Path | None = None) -> Path:
+    """Replace `arcgen/sim/<shipped_file>` with the cached results of `keys` (entries `<prefix><key>.json`
+    of the user's cache, or of `cache_dir`): how the shipped tunings of the default rig are renewed after
+    the rig or a procedure changed (run `arcgen sim examples/swing_arm.yaml --retune` first)."""
+    where = root() / SUBFOLDER if cache_dir is None else cache_dir
+    results = {}
+    for key in keys:
+        raw = read_regular(where / f"{prefix}{key}.json", MAX_CACHED)
+        if raw is None:
+            raise FileNotFoundError(f"{where / f'{prefix}{key}.json'}: no cached result to ship")
+        results[key] = json.loads(raw.decode("utf-8"))
+    target = Path(__file__).resolve().parent / shipped_file
+    return write_file(target, json.dumps(results, indent=2, sort_keys=True) + "\n")
