@@ -1,8 +1,9 @@
 """`arcgen sim MODEL.yaml`: ARC, DRC and PID in closed loop with the simulated cylinder.
 
 Writes into --out: metrics.json ({experiment: {controller: figures of merit}}), PNG figures,
-report.md, and a cache/ folder (the generated code of the model and its DRC variant, and the
-tuned PID gains when they were not shipped).
+report.md, a cache/ folder (the generated code of the model and its DRC variant) and, with
+--save-traces, every run's time series (CSV and .mat). The PID gains tuned for a rig that has no
+shipped tuning are kept in the user's cache (arcgen.sim.user_cache), for every output folder.
 """
 
 from __future__ import annotations
@@ -12,9 +13,9 @@ import dataclasses
 import json
 import sys
 import time
-from collections.abc import Callable
 from pathlib import Path
 
+from arcgen.files import OutputError
 from arcgen.model import ModelSpec, load_model
 from arcgen.sim import report
 from arcgen.sim.controllers import AdaptiveController, drc_variant, generated_step
@@ -30,11 +31,12 @@ from arcgen.sim.experiments import (
     sine_experiments,
     slow_move,
 )
-from arcgen.sim import velocity_choice, vendor_tuning
+from arcgen.sim import traces, tuning as pid_tuning, velocity_choice, vendor_tuning
 from arcgen.loopcheck import DELAY_SAMPLES, check_step, corner_rig
 from arcgen.sim.linear import bode_figure, linearise, loop_margins
 from arcgen.sim.pid import PIVF, PIVFGains
 from arcgen.sim.plant import PlantConfig
+from arcgen.sim.progress import Meter
 from arcgen.sim.plant import valve_fields as plant_valve_fields
 from arcgen.sim.rig import PARAMETERS, true_rig
 from arcgen.sim.sensors import CUTOFFS, SensorConfig, velocity_errors
@@ -74,7 +76,15 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
                              "valve_hz, valve_damping, b, Fc, Ps, Pr, kq_scale, load_force); repeatable; the "
                              "replay commands of a sweep's report use it. The PID gains stay those of the "
                              "nominal rig, as in the sweep")
-    parser.add_argument("--retune", action="store_true", help="tune the PID gains again even if they are cached")
+    parser.add_argument("--controllers", default=",".join(CONTROLLERS), metavar="NAMES",
+                        help=f"comma-separated controllers to simulate, of {', '.join(CONTROLLERS)} (default: all); "
+                             "a PID left out is not tuned (ARC,DRC: no PID tuning at all)")
+    parser.add_argument("--save-traces", action="store_true",
+                        help="also write every run's time series into --out: traces_<experiment>_<controller>.csv "
+                             "(columns with SI units: t_s, x1d_m, x1_m, x1_measured_m, P1_Pa, xv_V, status, "
+                             "theta1_m_per_s2, ...) and traces.mat (all of them, for MATLAB)")
+    parser.add_argument("--retune", action="store_true",
+                        help="tune the PID gains again even if they are shipped or cached")
     parser.add_argument("--sensitivity", action="store_true",
                         help="also rerun the paper experiment with one assumption changed at a time (Ps 1200 and "
                              "2000 psi, a second-order valve, the βe ≥ 2e8 bound, the filtered-difference velocity) "
@@ -83,24 +93,45 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
                         help="recompute the closed-loop comparison of the velocity estimates that chose the rig's "
                              "(ARC with 11 candidates, both valve models, slow, slow_loaded, fast; minutes) into "
                              "the cache folder; the report shows the table (the shipped one when not recomputed)")
-    parser.add_argument("--quiet", action="store_true", help="no progress messages")
+    parser.add_argument("--quiet", action="store_true", help="no progress messages or bars")
     parser.set_defaults(func=run)
     return parser
 
 
-def _progress(say: Callable[[str], None], quiet: bool) -> Callable[[float], None] | None:
-    """Prints 10 %, 20 %, … on one line of stderr."""
-    if quiet:
-        return None
-    shown = [0]
+def controller_names(text: str) -> tuple[str, ...]:
+    """The controllers a --controllers value names, in the order of CONTROLLERS; ValueError with a
+    one-line message for an unknown or missing name."""
+    names = [n.strip() for n in text.split(",")]
+    if not any(names):
+        raise ValueError(f"{text!r}: name at least one of {', '.join(CONTROLLERS)}")
+    for name in names:
+        if name not in CONTROLLERS:
+            raise ValueError(f"{name!r} is not a controller; choose from {', '.join(CONTROLLERS)}")
+    return tuple(c for c in CONTROLLERS if c in names)
 
-    def show(fraction: float) -> None:
-        tenth = int(fraction * 10 + 1e-9)
-        if tenth > shown[0]:
-            shown[0] = tenth
-            print(f" {10 * tenth}%", end="\n" if tenth == 10 else "", file=sys.stderr, flush=True)
 
-    return show
+def _pid_tunings(spec: ModelSpec, plant: PlantConfig, sensors: SensorConfig, selected: tuple[str, ...],
+                 retune: bool, meter: Meter):
+    """(vendor tuning or None, its source, PID_best tuning, its source) of the rig: tuned only for a
+    PID that is simulated; for one left out, what is shipped or cached (else None or a stand-in)."""
+    ts, xv_max = spec.controller.Ts, spec.controller.xv_max
+    vendor_args = (None, spec.plant, plant, sensors, ts, xv_max, VendorSettings())
+    if "PID" in selected:
+        vendor, vendor_source = vendor_tuning.cached_or_tuned(*vendor_args, retune=retune, progress=meter)
+        meter.say(f"PID gains, vendor procedure ({vendor_source}): " + _gains_text(vendor.gains))
+    else:
+        found = vendor_tuning.known(*vendor_args, say=meter.say)
+        vendor, vendor_source = (None, "") if found is None else (found[0], f"{found[1]}; not simulated in this run")
+    move = slow_move(spec)
+    best_args = (None, spec.plant, plant, sensors, move, ts, xv_max, TuningSettings(), TUNING_NOISE_SEED)
+    if "PID_best" in selected:
+        tuning, source = cached_or_tuned(*best_args, retune=retune, progress=meter)
+        meter.say(f"PID_best gains, least-RMS search ({source}): " + _gains_text(tuning.gains))
+    else:
+        found = pid_tuning.known(*best_args, say=meter.say)
+        tuning, source = ((pid_tuning.not_run(move, TUNING_NOISE_SEED), "not tuned") if found is None
+                          else (found[0], f"{found[1]}; not simulated in this run"))
+    return vendor, vendor_source, tuning, source
 
 
 def _gains_text(gains: PIVFGains) -> str:
@@ -165,6 +196,15 @@ def run(args: argparse.Namespace) -> int:
 
     started = time.perf_counter()
     seconds: dict[str, float] = {}
+    meter = Meter(enabled=not args.quiet)
+    try:
+        selected = controller_names(args.controllers)
+    except ValueError as exc:
+        print(f"arcgen: --controllers: {exc}", file=sys.stderr)
+        return 2
+    if args.sensitivity and not {"ARC", "DRC", "PID"} <= set(selected):
+        print("arcgen: --sensitivity compares ARC, DRC and PID: --controllers must name all three", file=sys.stderr)
+        return 2
     spec = load_model(args.model)
     ts, xv_max = spec.controller.Ts, spec.controller.xv_max
     try:
@@ -198,37 +238,63 @@ def run(args: argparse.Namespace) -> int:
     out: Path = args.out
     cache = out / "cache"
     out.mkdir(parents=True, exist_ok=True)
-    say(f"building the controllers of {spec.name} ({args.backend} backend)")
-    arc_step = generated_step(spec, cache / "build", args.backend)
-    drc_step = generated_step(drc_variant(spec), cache / "build", args.backend)
+    if args.save_traces:
+        try:  # refused now rather than after the tunings and the simulation
+            traces.check(out, [(e.name, c) for e in experiments for c in selected])
+        except OutputError as exc:
+            print(f"arcgen: --save-traces: {exc}", file=sys.stderr)
+            return 2
+    meter.say(f"building the controllers of {spec.name} ({args.backend} backend)")
+    with meter.bar("building ARC and DRC" if "DRC" in selected else "building ARC", 2) as bar:
+        arc_step = generated_step(spec, cache / "build", args.backend)  # the report's loop check needs it
+        bar.advance(1)
+        drc_step = generated_step(drc_variant(spec), cache / "build", args.backend) if "DRC" in selected else None
+        bar.advance(1)
     seconds["build"] = time.perf_counter() - started
 
     sensors = SensorConfig.rig()
     mark = time.perf_counter()
-    vendor, vendor_source = vendor_tuning.cached_or_tuned(cache, spec.plant, plant, sensors, ts, xv_max,
-                                                          VendorSettings(), retune=args.retune, progress=say)
-    say(f"PID gains, vendor procedure ({vendor_source}): " + _gains_text(vendor.gains))
-    tuning, source = cached_or_tuned(cache, spec.plant, plant, sensors, slow_move(spec), ts, xv_max,
-                                     TuningSettings(), noise_seed=TUNING_NOISE_SEED, retune=args.retune, progress=say)
-    say(f"PID_best gains, least-RMS search ({source}): " + _gains_text(tuning.gains))
+    vendor, vendor_source, tuning, source = _pid_tunings(spec, plant, sensors, selected, args.retune, meter)
     seconds["PID gains"] = time.perf_counter() - mark
 
+    recorders: dict[str, traces.RecordingController] = {}
+
+    def adaptive(name: str, step: object) -> AdaptiveController:
+        if not args.save_traces:
+            return AdaptiveController(step)
+        recorders[name] = traces.RecordingController(step)
+        return recorders[name]
+
     factories = {
-        "ARC": lambda n: AdaptiveController(arc_step),
-        "DRC": lambda n: AdaptiveController(drc_step),
+        "ARC": lambda n: adaptive("ARC", arc_step),
+        "DRC": lambda n: adaptive("DRC", drc_step),
         "PID": lambda n: PIVF([vendor.gains] * n, ts, xv_max),
         "PID_best": lambda n: PIVF([tuning.gains] * n, ts, xv_max),
     }
+    factories = {c: factories[c] for c in selected}
     longest = max(e.trajectory.duration for e in experiments)
-    say(f"simulating {len(experiments) * len(CONTROLLERS)} runs ({', '.join(e.name for e in experiments)} "
-        f"× {', '.join(CONTROLLERS)}; {longest:.1f} s of plant time):")
+    meter.say(f"simulating {len(experiments) * len(factories)} runs ({', '.join(e.name for e in experiments)} "
+              f"× {', '.join(factories)}; {longest:.1f} s of plant time)")
     mark = time.perf_counter()
-    if rig:
-        cases = [Case(e, name, true_rig(plant, spec.plant, rig, e.mass)) for e in experiments for name in factories]
-        logs = simulate_cases(spec, cases, factories, sensors, _progress(say, args.quiet))
-    else:
-        logs = run_experiments(spec, experiments, factories, plant, sensors, _progress(say, args.quiet))
+    with meter.bar("simulation", 1.0) as bar:
+        if rig:
+            cases = [Case(e, c, true_rig(plant, spec.plant, rig, e.mass)) for e in experiments for c in factories]
+            logs = simulate_cases(spec, cases, factories, sensors, bar.part(1.0))
+        else:
+            logs = run_experiments(spec, experiments, factories, plant, sensors, bar.part(1.0))
     seconds["simulation"] = time.perf_counter() - mark
+    if args.save_traces:
+        mark = time.perf_counter()
+        with meter.bar("writing the traces", 1.0):
+            try:
+                saved = traces.write(out, logs, traces.statuses(logs, recorders))
+            except OutputError as exc:
+                print(f"arcgen: --save-traces: {exc}", file=sys.stderr)
+                return 2
+        meter.say(f"wrote {len(saved) - 1} trace files traces_*.csv and {out / traces.MAT_FILE}")
+        seconds["traces"] = time.perf_counter() - mark
+    if not {"ARC", "DRC", "PID"} <= set(selected):  # the paper's claims compare all three: not for a subset
+        name = f"{name} ({', '.join(selected)})"
 
     mark = time.perf_counter()
     metrics = metrics_table(logs, xv_max)

@@ -63,7 +63,8 @@ PROCEDURE = (
     "evolution (fixed seed, one batched closed-loop simulation per generation) on the move's rest-to-rest motions "
     "run side by side with short dwells and shortened cruises. Fine: the evolution continued on the whole move "
     "from the best coarse candidates. Both stages integrate the rig with the fewest RK4 steps per sample that "
-    "resolve its fastest mode (one on the swing arm). The best set is frozen for all experiments."
+    "resolve its fastest mode (one on the swing arm). The best set is frozen for all experiments. The best "
+    "errors listed after each generation are the coarse stage's estimates, then the fine stage's RMS errors."
 )
 
 

@@ -103,15 +103,6 @@ def cached(key: str, shipped_file: str, entry: str, cache_dir: Path | None, retu
     return result, "tuned"
 
 
-def entries() -> list[Path]:
-    """The entries in the user's tunings folder (for tests and housekeeping)."""
-    path = root() / SUBFOLDER
-    try:
-        return sorted(p for p in path.iterdir() if p.name.endswith(".json"))
-    except OSError:
-        return []
-
-
 def ship(shipped_file: str, keys: Sequence[str], prefix: str, cache_dir: Path | None = None) -> Path:
     """Replace `arcgen/sim/<shipped_file>` with the cached results of `keys` (entries `<prefix><key>.json`
     of the user's cache, or of `cache_dir`): how the shipped tunings of the default rig are renewed after

@@ -15,9 +15,9 @@ hydraulic axis, with the scope trace of a small position step or of a trapezoida
 4. Integral gain. SGI raised step by step (×2) while the step keeps at most 10 % overshoot
    and no ringing; the last such value is halved (the guide's margin against load changes).
 5. Velocity feed-forward. On a trapezoidal move out and back over the axis's own stroke (on the
-   swing arm −0.15 → +0.15 → −0.15 m) at 0.1 m/s, 0.2 m/s², SGVF chosen on a grid so that the following error
-   during the constant-velocity parts is closest to zero in both directions (the larger of the
-   two mean following errors is the least): a single-rod cylinder needs more volts per m/s
+   swing arm −0.15 → +0.15 → −0.15 m) at 0.1 m/s and 0.2 m/s², SGVF chosen on a grid so that the
+   following error during the constant-velocity parts is closest to zero in both directions (the
+   larger of the two mean following errors is the least): a single-rod cylinder needs more volts per m/s
    retracting than extending (A2/(kq2·√(Ps − P2)) against A1/(kq1·√(Ps − P1)): on the swing arm
    at 0.1 m/s, 26.5 against 18.9 V/(m/s) by the orifice law), so one SGVF can null only one
    direction, and the technician balances the two on the trace.
@@ -32,13 +32,13 @@ start from the cylinder's own scales (`arcgen.sim.pid_start`: its volts per m/s 
 on the loop's bandwidth): SGP from c·ωb/40, SGV from c/400, SGI from c·ωb²/8000, SGAF's grid up to
 four times the model's acceleration feed-forward, each rounded down to 1, 2 or 5 times a power of
 ten (on the swing arm 10 V/m, 0.05 V/(m/s), 1 V/(m·s) and 2 V/(m/s²)), so that the ladders span the
-ultimate gain of any cylinder. The trapezoidal move is
-the paper's −0.15 → +0.15 → −0.15 m when it fits the stroke with 5 % to spare at each end (else
-±75 % of the half stroke about its middle), at the paper's 0.1 m/s (a quarter of the valve's no-load speed
-where that is more than 30 % of it). The tests are integrated with the fewest RK4 steps per sample that resolve
-the rig's fastest mode (`pid_start.coarse_substeps`: one on the swing arm, where the rig's three
-give the same gains). Results are cached by a hash of the rig, the sensors, the settings and the
-procedure; `pid_vendor.json` next to this module holds the result for the shipped example.
+ultimate gain of any cylinder. The trapezoidal move is the paper's −0.15 → +0.15 → −0.15 m when it
+fits the stroke with 5 % to spare at each end (else ±75 % of the half stroke about its middle), at
+the paper's 0.1 m/s (a quarter of the valve's no-load speed when 0.1 m/s is more than 30 % of it).
+The tests are integrated with the fewest RK4 steps per sample that resolve the rig's fastest mode
+(`pid_start.coarse_substeps`: one on the swing arm, where the rig's three give the same gains).
+Results are cached by a hash of the rig, the sensors, the settings and the procedure;
+`pid_vendor.json` next to this module holds the result for the shipped example.
 """
 
 from __future__ import annotations
