@@ -39,7 +39,7 @@ TWO_MOVES = point_to_point("two", (-0.01, 0.01, -0.01), 0.1, 0.2, 2.0, dwell=0.4
 
 @pytest.fixture
 def cache(tmp_path, monkeypatch) -> Path:
-    """A private user cache for the test (ARCGEN_CACHE)."""
+    """A private user cache for the test (ARCGEN_CACHE_DIR)."""
     root = tmp_path / "user-cache"
     monkeypatch.setenv(user_cache.ENV, str(root))
     return root / user_cache.SUBFOLDER
@@ -146,9 +146,9 @@ def test_the_shipped_tunings_are_keyed_by_the_current_procedures() -> None:
 
 
 def test_the_cache_folder_is_arcgen_cache_else_xdg_else_home(tmp_path, monkeypatch) -> None:
-    monkeypatch.setenv("ARCGEN_CACHE", str(tmp_path / "a"))
+    monkeypatch.setenv("ARCGEN_CACHE_DIR", str(tmp_path / "a"))
     assert user_cache.folder() == tmp_path / "a" / "tunings"
-    monkeypatch.delenv("ARCGEN_CACHE")
+    monkeypatch.delenv("ARCGEN_CACHE_DIR")
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
     assert user_cache.root() == tmp_path / "xdg" / "arcgen"
     monkeypatch.delenv("XDG_CACHE_HOME")

@@ -1,7 +1,7 @@
 """The user's cache of results computed for a rig (the PID tunings), shared by every output folder.
 
-The folder is `$ARCGEN_CACHE/tunings` when ARCGEN_CACHE is set, else `$XDG_CACHE_HOME/arcgen/tunings`
-or `~/.cache/arcgen/tunings`. Entries are named by the hash of the rig they were computed for
+The folder is `$ARCGEN_CACHE_DIR/tunings` when ARCGEN_CACHE_DIR is set (the variable of the runtime's
+compile cache too), else `$XDG_CACHE_HOME/arcgen/tunings` or `~/.cache/arcgen/tunings`. Entries are named by the hash of the rig they were computed for
 (`pid_<key>.json`, `pid_vendor_<key>.json`), written and read with `arcgen.files` (atomically, never
 through a link; a link, FIFO or folder at an entry's name is no entry). The folder is made private
 (0700); one that is a symbolic link, another user's, or writable by others is not used: the result
@@ -20,7 +20,7 @@ from typing import Any, TypeVar
 from arcgen.files import OutputError, read_regular, write_file
 from arcgen.sim.shipped import MAX_CACHED, lookup, shipped, store
 
-ENV = "ARCGEN_CACHE"
+ENV = "ARCGEN_CACHE_DIR"  # the runtime's compile cache is under the same root
 SUBFOLDER = "tunings"
 
 T = TypeVar("T")
