@@ -517,3 +517,32 @@ def test_eval_and_the_shared_parser_agree_on_every_cell(cell: str) -> None:
         got = None
     assert (got is None) == (expected is None)
     assert got is None or got == expected or (np.isnan(got) and np.isnan(expected))
+
+
+def test_sim_out_never_writes_through_a_planted_link(tmp_path) -> None:
+    """`arcgen sim --out DIR`: a link planted at metrics.json is refused before any simulation, one at a
+    figure's name when the outputs are written; the files the links point to are untouched, and a
+    clean folder gets every output."""
+    import subprocess
+    import sys
+
+    from short_move import write_move_csv
+
+    move = write_move_csv(tmp_path / "move.csv")
+    model = Path(__file__).resolve().parents[1] / "examples" / "swing_arm.yaml"
+    victim = tmp_path / "victim.txt"
+    victim.write_text("keep")
+    command = [sys.executable, "-m", "arcgen.cli", "sim", str(model), "--trajectory", str(move), "--controllers",
+               "ARC", "--backend", "python", "--quiet", "--out"]
+    for name in ("metrics.json", "trajectories.png"):
+        out = tmp_path / f"out_{name}"
+        out.mkdir()
+        (out / name).symlink_to(victim)
+        done = subprocess.run([*command, str(out)], capture_output=True, text=True, timeout=600)
+        assert done.returncode != 0 and len(done.stderr.strip().splitlines()) == 1, done.stderr
+        assert "symbolic link" in done.stderr and victim.read_text() == "keep"
+        assert (out / name).is_symlink() and not (out / "report.md").exists()
+    clean = tmp_path / "clean"
+    done = subprocess.run([*command, str(clean)], capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr
+    assert {"metrics.json", "report.md", "loop_bode.png", "trajectories.png"} <= {p.name for p in clean.iterdir()}

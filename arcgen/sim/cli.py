@@ -11,7 +11,9 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import shutil
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -237,6 +239,9 @@ def run(args: argparse.Namespace) -> int:
 
     out: Path = args.out
     cache = out / "cache"
+    from arcgen.files import check as check_outputs
+
+    check_outputs(folders={out: ["metrics.json", "report.md"]})  # refused before any work, nothing written
     out.mkdir(parents=True, exist_ok=True)
     if args.save_traces:
         try:  # refused now rather than after the tunings and the simulation
@@ -298,6 +303,22 @@ def run(args: argparse.Namespace) -> int:
 
     mark = time.perf_counter()
     metrics = metrics_table(logs, xv_max)
+    # metrics, figures and report are made in a private folder, then written into --out by arcgen.files
+    # (atomically, never through a link planted at a name, replacing only what arcgen wrote there)
+    stage = Path(tempfile.mkdtemp(prefix=".arcgen-sim-"))
+    try:
+        return _finish(args, spec, out, stage, cache, name, experiments, logs, metrics, tuning, source, plant,
+                       sensors, ts, arc_step, seconds, vendor, vendor_source, mark, started, say)
+    finally:
+        shutil.rmtree(stage, ignore_errors=True)
+
+
+def _finish(args, spec, out, stage, cache, name, experiments, logs, metrics, tuning, source, plant, sensors, ts,
+            arc_step, seconds, vendor, vendor_source, mark, started, say) -> int:
+    """The figures, the loop's margins and the report of a finished simulation, written into --out."""
+    from arcgen.files import write_into
+
+    final_out, out = out, stage
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n", encoding="utf-8")
     theta1 = {e.name: report.true_theta1(spec, e.mass) for e in experiments}
     from arcgen.sim import figures  # matplotlib: loaded only when figures are drawn
@@ -335,9 +356,10 @@ def run(args: argparse.Namespace) -> int:
     report.write(out / "report.md", spec, args.model, name, experiments, metrics, tuning, source, plant,
                  sensors, table, args.backend, seconds, written, vendor, vendor_source, results, margins, study,
                  check, bode)
+    write_into(final_out, {p.name: p.read_bytes() for p in sorted(stage.iterdir()) if p.is_file()})
     for experiment, row in metrics.items():
         say(f"{experiment}: " + "; ".join(
             f"{c} RMS {v['rms_error_mm']:.3f} mm, max {v['max_abs_error_mm']:.2f} mm" for c, v in row.items()))
-    say(f"wrote {out / 'metrics.json'}, {out / 'report.md'} and {len(written)} figures "
+    say(f"wrote {final_out / 'metrics.json'}, {final_out / 'report.md'} and {len(written)} figures "
         f"in {time.perf_counter() - started:.1f} s")
     return 0
