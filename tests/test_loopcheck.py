@@ -9,7 +9,6 @@ from pathlib import Path
 import pytest
 
 import arcgen
-from arcgen.build import build
 from arcgen.cli import main
 from arcgen.loopcheck import WARN_PHASE_MARGIN, check_step, pressure_loop
 from arcgen.model import ValveSpec, load_model, nominal_theta
