@@ -30,9 +30,8 @@ its generated step checked at every corner: the margins printed are the generate
 from __future__ import annotations
 
 import math
-import re
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -269,32 +268,20 @@ def designed_model(text: str, source: str, result: Design, valves: Sequence[Valv
 
 def parse_range(text: str, kind: str, what: str) -> tuple[float, float]:
     """LO..HI (or one value) with optional units of `kind`; ValueError with one line."""
+    from arcgen.numbers import number_or_quantity
     from arcgen.units import UnitError, to_si
 
     parts = text.split("..")
     if len(parts) > 2 or not all(p.strip() for p in parts):
         raise ValueError(f"{what} {text!r}: expected LO..HI or one value")
     try:
-        values = [to_si(_plain(p), kind) for p in parts]
+        values = [to_si(number_or_quantity(p), kind) for p in parts]
     except UnitError as exc:
         raise ValueError(f"{what} {text!r}: {exc}") from None
     lo, hi = values[0], values[-1]
     if not 0.0 < lo <= hi:
         raise ValueError(f"{what} {text!r}: needs 0 < LO <= HI")
     return lo, hi
-
-
-_DECIMAL = re.compile(r"\s*[+-]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?\s*\Z")
-
-
-def _plain(text: str) -> float | str:
-    """A bare decimal as a number (SI), anything else as a quantity for the unit parser."""
-    return float(text) if _DECIMAL.match(text) else text.strip()
-
-
-def replace_gains(spec: ModelSpec, gains: dict[str, float]) -> ModelSpec:
-    """`spec` with other kp, k2, k3."""
-    return replace(spec, controller=replace(spec.controller, **gains))
 
 
 def add_parser(subparsers) -> None:

@@ -26,6 +26,7 @@ import sys
 from pathlib import Path
 
 from arcgen.model import NAME_PATTERN, ModelError, parse_model
+from arcgen.numbers import number_or_quantity
 from arcgen.units import UnitError, to_si
 
 DEAD_FRACTION = 0.1
@@ -85,18 +86,10 @@ def _ask(args: argparse.Namespace, interactive: bool) -> dict[str, float]:
         if text is None:
             raise ModelError(f"{flag}: missing ({prompt})")
         try:
-            values[option] = to_si(text if not _plain(text) else float(text), kind)
+            values[option] = to_si(number_or_quantity(text), kind)
         except (UnitError, ValueError) as exc:
             raise ModelError(f"{flag}: {exc}") from None
     return values
-
-
-def _plain(text: str) -> bool:
-    try:
-        float(text)
-    except ValueError:
-        return False
-    return text.strip().lstrip("+-").replace(".", "", 1).replace("e", "", 1).replace("-", "").isdigit()
 
 
 def model_text(name: str, v: dict[str, float]) -> str:

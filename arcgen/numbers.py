@@ -50,6 +50,12 @@ def shown(text: str, limit: int = SHOWN) -> str:
     return out if len(out) <= limit else out[: limit - 1] + "…"
 
 
+def number_or_quantity(text: str) -> float | str:
+    """A command-line value: a bare decimal as a number (SI), anything else as the text of a quantity
+    with units for `arcgen.units.to_si`."""
+    return float(text) if DECIMAL_PATTERN.match(text) else text.strip()
+
+
 def number(text: str, finite: bool = True) -> float:
     """The value of one cell; `NumberError` if it is not a number (or, with `finite`, not finite)."""
     if not (DECIMAL_PATTERN if finite else CELL_PATTERN).match(text):
