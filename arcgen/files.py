@@ -79,6 +79,30 @@ def write(files: Mapping[Path, Data] | None = None,
     return plan.write()
 
 
+def private_folder_problem(path: str | Path) -> str | None:
+    """Make `path` a private folder (0700, its parents as needed) and say what makes it unfit to hold a
+    cache (None: fit): a symbolic link, not a folder, another user's, or writable by group or others."""
+    path = Path(path)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        try:
+            os.mkdir(path, 0o700)
+        except FileExistsError:
+            pass
+        info = os.lstat(path)
+    except OSError as exc:
+        return f"it cannot be created ({exc.strerror or exc})"
+    if stat.S_ISLNK(info.st_mode):
+        return "it is a symbolic link"
+    if not stat.S_ISDIR(info.st_mode):
+        return "it is not a folder"
+    if hasattr(os, "geteuid") and info.st_uid != os.geteuid():
+        return f"it is owned by another user (uid {info.st_uid})"
+    if info.st_mode & 0o022:
+        return "it is group- or world-writable"
+    return None
+
+
 def read_regular(path: str | Path, limit: int | None = None) -> bytes | None:
     """The bytes of the regular file at `path`, read without following a link at its name and without
     blocking on a FIFO; None when there is none (absent, a link, a FIFO, a folder) or it is larger than

@@ -573,22 +573,13 @@ def _check_owned(st: os.stat_result, path: Path, what: str) -> None:
 
 def private_cache_dir() -> Path:
     """The cache folder: created 0700, refused when it is a link, another user's or writable by others."""
+    from arcgen.files import private_folder_problem
+
     path = cache_dir()
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        try:
-            os.mkdir(path, 0o700)
-        except FileExistsError:
-            pass
-        st = os.lstat(path)
-    except OSError as exc:
-        raise RuntimeBackendError(f"{path}: cannot create the compile cache ({exc.strerror})") from None
-    if stat.S_ISLNK(st.st_mode):
-        raise RuntimeBackendError(f"{path}: the compile cache is a symbolic link; refusing to use it")
-    if not stat.S_ISDIR(st.st_mode):
-        raise RuntimeBackendError(f"{path}: the compile cache is not a folder")
-    _check_owned(st, path, "the compile cache")
-    if stat.S_IMODE(st.st_mode) != 0o700:
+    problem = private_folder_problem(path)
+    if problem is not None:
+        raise RuntimeBackendError(f"{path}: not used as the compile cache: {problem}")
+    if stat.S_IMODE(os.lstat(path).st_mode) != 0o700:
         os.chmod(path, 0o700)
     return path
 

@@ -211,7 +211,7 @@ def test_a_cache_folder_that_others_can_write_is_not_used(cache, fake_tuner, cap
     cache.mkdir(parents=True)
     cache.chmod(0o777)
     assert _tuned(progress=print)[1] == "tuned"
-    assert "is not used (it is writable by others)" in capsys.readouterr().out
+    assert "is not used (it is group- or world-writable)" in capsys.readouterr().out
     assert list(cache.iterdir()) == []
 
 

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import json
 import os
-import stat
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, TypeVar
@@ -37,24 +36,12 @@ def root() -> Path:
 
 def folder(say: Callable[[str], None] | None = None) -> Path | None:
     """The tunings' folder, made if missing; None (after a note to `say`) when it cannot be used."""
+    from arcgen.files import private_folder_problem
+
     path = root() / SUBFOLDER
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True, mode=0o700)
-        try:
-            os.mkdir(path, 0o700)
-        except FileExistsError:
-            pass
-        info = os.lstat(path)
-    except OSError as exc:
-        return _unusable(path, exc.strerror or str(exc), say)
-    if stat.S_ISLNK(info.st_mode):
-        return _unusable(path, "it is a symbolic link", say)
-    if not stat.S_ISDIR(info.st_mode):
-        return _unusable(path, "it is not a folder", say)
-    if hasattr(os, "geteuid") and info.st_uid != os.geteuid():
-        return _unusable(path, f"it belongs to another user (uid {info.st_uid})", say)
-    if info.st_mode & 0o022:
-        return _unusable(path, "it is writable by others", say)
+    problem = private_folder_problem(path)
+    if problem is not None:
+        return _unusable(path, problem, say)
     return path
 
 
