@@ -6,7 +6,8 @@ Every size of the step (4, 4 and 6) follows from these three tables: the law (ar
 the model file's reader (arcgen.model), the command line (arcgen.cli, where no build is at hand),
 the deployment rows (arcgen.backends.mcu.rows) and the tuner's gain names (arcgen.sweep.tune) read
 them here. A consumer that has a build reads the same names from its manifest. This module imports
-nothing, so that every one of them can.
+nothing, so that every one of them can. A law with the valve step (docs/valve_step.md) takes the
+longer tables below: REF_VALVE, Y_SPOOL (a measured spool) and the state XV_HAT (an estimated one).
 """
 
 from __future__ import annotations
@@ -20,3 +21,14 @@ THETA: tuple[tuple[str, str], ...] = tuple(
 REF_NAMES = tuple(n for n, _ in REF)
 Y_NAMES = tuple(n for n, _ in Y)
 THETA_NAMES = tuple(n for n, _ in THETA)
+
+# The valve step (controller.valve_step, beyond the paper; docs/valve_step.md), only its laws: the
+# reference gains x1d⁽⁴⁾; a measured spool is one more measurement, xv_meas; an estimated spool is
+# a second state, xv_hat (volts of the command it follows), carried from sample to sample like θ̂.
+REF_VALVE: tuple[tuple[str, str], ...] = (*REF, ("ddddx1d", "m/s^4"))
+Y_SPOOL: tuple[tuple[str, str], ...] = (*Y, ("xv_meas", "V"))
+XV_HAT: tuple[tuple[str, str], ...] = (("xv_hat", "V"),)
+
+REF_VALVE_NAMES = tuple(n for n, _ in REF_VALVE)
+Y_SPOOL_NAMES = tuple(n for n, _ in Y_SPOOL)
+XV_HAT_NAMES = tuple(n for n, _ in XV_HAT)

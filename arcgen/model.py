@@ -62,6 +62,9 @@ PLANT_OPTIONAL = {"valve_bandwidth": "frequency"}  # order 1 (the older form of 
 VALVE_KINDS = {"order": "number", "bandwidth": "frequency", "damping": "number"}
 # Boolean options of the controller section (beyond the paper), all false by default.
 CONTROLLER_FLAGS = ("freeze_adaptation_on_saturation",)
+# controller.valve_step (beyond the paper, docs/valve_step.md): false, or {k4, w4, spool}
+VALVE_STEP_KEYS = ("k4", "w4", "spool")
+SPOOL_SOURCES = ("estimated", "measured")  # the first is the default
 # Plausible SI values, [low, high] inclusive, generous by orders of magnitude on either side of any
 # hydraulic axis (README's key table): a value outside is a typo or a unit slip, and far outside it
 # overflows the law's arithmetic (Pr = -1e300 psi, gamma = 1e308, xv_max = 1e-300 V).
@@ -80,6 +83,7 @@ RANGES: dict[str, tuple[float, float]] = {
     "controller.eps2": (1e-12, 1e12), "controller.eps3": (1e-12, 1e12), "controller.delta_d": (0.0, 1e9),
     "controller.c_theta3": (1e-6, 1e6), "controller.v_c": (1e-9, 1e3), "controller.dp_min": (1e-6, 1e9),
     "controller.pressure_margin": (1e-6, 1e9),
+    "controller.valve_step.k4": (1e-6, 1e9), "controller.valve_step.w4": (1e-9, 1e9),
     "controller.xv_max": (1e-6, 1e4), "controller.theta.min": (-1e12, 1e12),
     "controller.theta.max": (-1e12, 1e12), "controller.theta.init": (-1e12, 1e12),
     "controller.theta.gamma": (0.0, 1e12),
@@ -133,6 +137,37 @@ class ValveSpec:
         if self.order == 1:
             return f"first-order {self.bandwidth:g} Hz"
         return f"second-order {self.bandwidth:g} Hz, ζ {self.damping:g}"
+
+
+@dataclass(frozen=True)
+class ValveStepSpec:
+    """`controller.valve_step` (beyond the paper; docs/valve_step.md pins it): the servovalve as a
+    third backstepping step, the paper's command its virtual control.
+
+    k4 [1/s] > 0 is the gain of the step (required: the page pins no default), w4 > 0 its weight in
+    V4 = V3 + (w4/2)·z4² (default w3), spool where the spool position comes from: `estimated` (a
+    controller state xv_hat, the default) or `measured` (an input xv_meas). tau_v [s] is the valve's
+    lag of plant.valve: 1/(2π·bandwidth) for order 1, 2ζ/ωv (ωv = 2π·bandwidth) for order 2, which
+    the step takes as the first-order lag of the same low-frequency phase (`note` says so)."""
+
+    k4: float
+    w4: float
+    spool: str
+    tau_v: float
+    note: str | None = None  # one line for a second-order valve
+
+    def describe(self) -> str:
+        return f"k4 {self.k4!r}, w4 {self.w4!r}, spool {self.spool}, tau_v {self.tau_v!r}"
+
+
+def valve_lag(valve: ValveSpec) -> tuple[float, str | None]:
+    """τv of the valve step for `plant.valve`, and a one-line note when it is an approximation."""
+    wv = 2.0 * math.pi * valve.bandwidth
+    if valve.order == 1:
+        return 1.0 / wv, None
+    tau = 2.0 * valve.damping / wv
+    return tau, (f"controller.valve_step: the second-order valve ({valve.describe()}) is stepped as the "
+                 f"first-order lag of the same low-frequency phase, tau_v = 2*zeta/omega_v = {tau * 1e3:.4g} ms")
 
 
 @dataclass(frozen=True)
@@ -210,6 +245,7 @@ class ControllerSpec:
     pressure_margin: float  # a measured pressure outside [Pr - margin, Ps + margin] raises PRESSURE_RANGE
     freeze_adaptation_on_saturation: bool  # beyond the paper: θ̂next = θ̂ while |xv_raw| > xv_max
     theta: tuple[ThetaSpec, ...]
+    valve_step: ValveStepSpec | None = None  # beyond the paper: None is off (the paper's law)
 
 
 @dataclass(frozen=True)
@@ -510,7 +546,7 @@ class _Document:
         has_ranges = isinstance(raw, dict) and "uncertainty" in raw  # then θ follows from it, theta overrides
         section = self._mapping(raw, "controller", (*CONTROLLER_REQUIRED, "gain_form",
                                                     *(() if has_ranges else ("theta",))),
-                                (*CONTROLLER_OPTIONAL, *CONTROLLER_FLAGS, "uncertainty",
+                                (*CONTROLLER_OPTIONAL, *CONTROLLER_FLAGS, "valve_step", "uncertainty",
                                  *(("theta",) if has_ranges else ())))
         values: dict[str, Any] = {}
         for key, kind in CONTROLLER_REQUIRED.items():
@@ -547,6 +583,8 @@ class _Document:
             values[key] = flag
         values["pressure_margin"] = self._optional_positive(
             section, "pressure_margin", "pressure", DEFAULT_PRESSURE_MARGIN_FRACTION * (plant.Ps - plant.Pr))
+        if section.get("valve_step", False) is not False:
+            values["valve_step"] = self._valve_step(section["valve_step"], plant, values["w3"])
         nominal = nominal_theta(plant, scaling)
         for i, value in enumerate(nominal):
             self._check(math.isfinite(value) or (self.allow_identify and math.isnan(value)), "controller.theta", f"the nominal theta{i + 1} of these plant and "
@@ -556,6 +594,25 @@ class _Document:
         values["theta"] = self._theta(section.get("theta", {}), nominal, derived)
         self._check_ranges()
         return ControllerSpec(**values)
+
+    def _valve_step(self, raw: Any, plant: PlantParams, w3: float) -> ValveStepSpec:
+        """`controller.valve_step`: true or {k4, w4, spool} (false is off and never reaches here)."""
+        path = "controller.valve_step"
+        self._check(raw is True or isinstance(raw, dict), path,
+                    f"must be false, true or a mapping {{k4, w4, spool}}, got {clip(repr(raw))}")
+        entry = {} if raw is True else self._mapping(raw, path, (), VALVE_STEP_KEYS)
+        if "k4" not in entry:
+            self._fail(f"{path}.k4", "missing key (the valve step's gain [1/s] has no default; write "
+                                     "valve_step: {k4: ...})", self.lines.get(path))
+        k4 = self._positive(entry["k4"], f"{path}.k4", "rate")
+        w4 = self._positive(entry["w4"], f"{path}.w4", "number") if "w4" in entry else w3
+        spool = entry.get("spool", SPOOL_SOURCES[0])
+        self._check(isinstance(spool, str) and spool in SPOOL_SOURCES, f"{path}.spool",
+                    f"must be one of {', '.join(SPOOL_SOURCES)}, got {clip(repr(spool))}")
+        self._check(plant.valve is not None, path, "needs plant.valve (its order and bandwidth give the "
+                                                   "step's lag tau_v), e.g. valve: {order: 1, bandwidth: \"10 Hz\"}")
+        tau_v, note = valve_lag(plant.valve)
+        return ValveStepSpec(k4=k4, w4=w4, spool=spool, tau_v=tau_v, note=note)
 
     def _uncertainty(self, raw: Any, plant: PlantParams, scaling: Scaling,
                      nominal: tuple[float, ...]) -> dict[str, dict[str, float]]:

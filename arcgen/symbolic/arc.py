@@ -122,8 +122,8 @@ def clamp(value: sp.Expr, lo: sp.Expr, hi: sp.Expr) -> sp.Expr:
 
 def step1(d: Derivation, cyl: ScaledCylinder, g: Settings, ref, y, th) -> Step1:
     """(10)-(12): z2 = x2 − x2eq with x2eq = ẋ1d − kp·e1, α2 = α2a + α2s1 + α2s2."""
-    x1d, dx1d, ddx1d, _ = ref
-    x1, x2, _, _ = y
+    x1d, dx1d, ddx1d = ref[:3]
+    x1, x2 = y[:2]
     e1 = d.define("e1", x1 - x1d)
     z2 = d.define("z2", x2 - dx1d + g.kp * e1)
     x2eq_dot = d.define("x2eq_dot", ddx1d - g.kp * (x2 - dx1d))
@@ -145,7 +145,7 @@ def step1(d: Derivation, cyl: ScaledCylinder, g: Settings, ref, y, th) -> Step1:
 def step2(d: Derivation, cyl: ScaledCylinder, g: Settings, ref, y, th, x1c, x3, x4, s1: Step1) -> Step2:
     """(14)-(18): α̇2c by the chain rule with θ̂ held constant, z3 = x3 − Ac·x4 − α2,
     α3 = α3a + α3s1 + α3s2."""
-    x1, x2, _, _ = y
+    x1, x2 = y[:2]
     load = d.define("net_force", cyl.net_force(x2, x3, x4))
     x2dot_hat = d.define("x2dot_hat", th[0] * load + th[1])
     partials = d.gradient(s1.alpha2, [x1, x2, *ref[:3], *th], "alpha2")
@@ -185,13 +185,21 @@ def step2(d: Derivation, cyl: ScaledCylinder, g: Settings, ref, y, th, x1c, x3, 
     return Step2(z3=z3, alpha3=alpha3, phi3=phi3, h1=h1, h2=h2, quantities=quantities)
 
 
+def flow_gains(d: Derivation, cyl: ScaledCylinder, spec: ModelSpec, x3, x4, opening: sp.Basic,
+               names: tuple[str, str] = ("g3", "g4")) -> tuple[sp.Expr, sp.Expr]:
+    """g3 = √ΔP̄1, g4 = kqc·√ΔP̄2 of (5) on the branch `opening` (a condition: u ≥ 0), each ΔP̄
+    floored at dp_min/Sc3 (the one numerical guard in the law itself), named `names`."""
+    dp1, dp2 = cyl.flow_pressure_drops(x3, x4, opening)
+    dp_floor = number(spec.controller.dp_min / spec.scaling.Sc3)
+    g3 = d.define(names[0], sp.sqrt(sp.Max(dp1, dp_floor)))
+    g4 = d.define(names[1], cyl.kqc * sp.sqrt(sp.Max(dp2, dp_floor)))
+    return g3, g4
+
+
 def flow_inverse(d: Derivation, cyl: ScaledCylinder, spec: ModelSpec, x3, x4, s2: Step2) -> dict[str, sp.Expr]:
     """The inverse of (19): u = α3/(h1·g3 + Ac·h2·g4), branch by sign(α3), ΔP̄ floored at
     dp_min/Sc3; xv = Sc4·u, saturated to ±xv_max."""
-    dp1, dp2 = cyl.flow_pressure_drops(x3, x4, sp.GreaterThan(s2.alpha3, 0))
-    dp_floor = number(spec.controller.dp_min / spec.scaling.Sc3)
-    g3 = d.define("g3", sp.sqrt(sp.Max(dp1, dp_floor)))
-    g4 = d.define("g4", cyl.kqc * sp.sqrt(sp.Max(dp2, dp_floor)))
+    g3, g4 = flow_gains(d, cyl, spec, x3, x4, sp.GreaterThan(s2.alpha3, 0))
     u = d.define("u", s2.alpha3 / (s2.h1 * g3 + cyl.Ac * s2.h2 * g4))
     xv_raw = d.define("xv_raw", cyl.Sc4 * u)
     xv_max = number(spec.controller.xv_max)
@@ -205,10 +213,19 @@ def adaptation(d: Derivation, g: Settings, ts: sp.Expr, th, s1: Step1, s2: Step2
     Where `hold` is true (beyond the paper: a measured pressure outside its plausible range,
     `pressure_range`, or, when the model file asks for it, a saturated command, `saturated`),
     θ̂next = θ̂ (projected) for that step. Returns (τ, θ̂next)."""
-    tau = [d.define(f"tau_{i + 1}", g.w2 * s1.phi2[i] * s1.z2 + g.w3 * s2.phi3[i] * s2.z3) for i in range(len(th))]
-    theta_next = [projected_update(th[i] + ts * g.gamma[i] * tau[i], g.lo[i], g.hi[i], hold, th[i])
-                  if g.gamma[i] != 0 else th[i] for i in range(len(th))]
-    return tau, theta_next
+    tau = adaptation_function(d, g, th, s1, s2)
+    return tau, adapted(g, ts, th, tau, hold)
+
+
+def adaptation_function(d: Derivation, g: Settings, th, s1: Step1, s2: Step2) -> list[sp.Expr]:
+    """τ = τ3 = w2·φ2·z2 + w3·φ3·z3 of (8), each entry named."""
+    return [d.define(f"tau_{i + 1}", g.w2 * s1.phi2[i] * s1.z2 + g.w3 * s2.phi3[i] * s2.z3) for i in range(len(th))]
+
+
+def adapted(g: Settings, ts: sp.Expr, th, tau, hold: sp.Basic = sp.false) -> list[sp.Expr]:
+    """θ̂next = Proj(θ̂ + Ts·Γ·τ) of (8) by explicit Euler, θ̂ where γ = 0 (see `adaptation`)."""
+    return [projected_update(th[i] + ts * g.gamma[i] * tau[i], g.lo[i], g.hi[i], hold, th[i])
+            if g.gamma[i] != 0 else th[i] for i in range(len(th))]
 
 
 DBL_MAX = sp.Float(sys.float_info.max, 17)
@@ -284,30 +301,18 @@ def arc_law(spec: ModelSpec, gains: dict[str, sp.Expr] | None = None) -> ArcLaw:
     """Build the law of ARC_SPEC §2 for `spec`, with the safety guards of §3.
 
     `gains` replaces some of kp, k2, k3 by other expressions (symbols: the law as a function of
-    its gains, which `arcgen design` evaluates; a build never passes it)."""
+    its gains, which `arcgen design` evaluates; a build never passes it).
+
+    With `controller.valve_step` on (beyond the paper), the law is the valve step's of
+    docs/valve_step.md: `arcgen.symbolic.valve_step.valve_step_law`."""
     c = spec.controller
-    cyl = ScaledCylinder.from_spec(spec)
-    g = Settings.from_spec(spec)
-    if gains:
-        g = dataclasses.replace(g, **gains)
-    real = {"real": True}
-    ref = sp.symbols(REF_NAMES, **real)
-    y = sp.symbols(Y_NAMES, **real)
-    theta_hat = sp.symbols(THETA_NAMES, **real)
-    x1, _, P1, P2 = y
-    stroke = tuple(number(v) for v in spec.plant.stroke)
+    if c.valve_step is not None:
+        from arcgen.symbolic.valve_step import valve_step_law
 
-    # Guarded inputs (§3): θ̂ projected into its bounds, x1 clamped to the stroke for h1, h2.
-    th = sp.symbols([f"{n}_c" for n in THETA_NAMES], **real)
-    x1c = sp.Symbol("x1_c", **real)
-    guards = {x1c: clamp(x1, *stroke)}
-    guards.update({th[i]: clamp(theta_hat[i], g.lo[i], g.hi[i]) for i in range(len(th))})
-
-    d = Derivation([*ref, *y, *th, x1c, *(v for v in (gains or {}).values() if isinstance(v, sp.Symbol))])
-    x3 = d.define("x3", P1 / cyl.Sc3)  # the scaled states of (4)
-    x4 = d.define("x4", P2 / cyl.Sc3)
-    s1 = step1(d, cyl, g, ref, y, th)
-    s2 = step2(d, cyl, g, ref, y, th, x1c, x3, x4, s1)
+        return valve_step_law(spec, gains)
+    f = front(spec, gains)
+    cyl, g, ref, y, theta_hat, guards, d = f.cyl, f.g, f.ref, f.y, f.theta_hat, f.guards, f.derivation
+    x1, x3, x4, th, stroke, s1, s2 = y[0], f.x3, f.x4, f.th, f.stroke, f.s1, f.s2
     flow = flow_inverse(d, cyl, spec, x3, x4, s2)
     pressure_out = pressure_range(y, number(spec.plant.Pr - c.pressure_margin),
                                   number(spec.plant.Ps + c.pressure_margin))
@@ -330,6 +335,61 @@ def arc_law(spec: ModelSpec, gains: dict[str, sp.Expr] | None = None) -> ArcLaw:
     step = describe_step(spec, ref, y, theta_hat, guards, d, outputs, status)
     return ArcLaw(ref=ref, y=y, theta_hat=theta_hat, derivation=d, guards=guards, outputs=outputs,
                   quantities=quantities, step=step)
+
+
+@dataclass(frozen=True)
+class Front:
+    """Steps 1 and 2 of a law over its guarded inputs: what every law of this package starts from."""
+
+    cyl: ScaledCylinder
+    g: Settings
+    ref: tuple[sp.Symbol, ...]
+    y: tuple[sp.Symbol, ...]
+    theta_hat: tuple[sp.Symbol, ...]
+    th: tuple[sp.Symbol, ...]  # θ̂ projected into its bounds
+    x1c: sp.Symbol  # x1 clamped to the stroke
+    stroke: tuple[sp.Expr, sp.Expr]
+    guards: dict[sp.Symbol, sp.Expr]
+    derivation: Derivation
+    x3: sp.Expr
+    x4: sp.Expr
+    s1: Step1
+    s2: Step2
+
+
+def front(spec: ModelSpec, gains: dict[str, sp.Expr] | None = None, ref_names: tuple[str, ...] = REF_NAMES,
+          y_names: tuple[str, ...] = Y_NAMES, guarded: dict[sp.Symbol, sp.Expr] | None = None,
+          variables: tuple[sp.Symbol, ...] = ()) -> Front:
+    """Inputs, guards (§3) and steps 1 and 2 (§2) of `spec`'s law. `ref_names`, `y_names`: the
+    reference and measurement entries (arcgen.interface's tables; the first four of each are §2's);
+    `guarded`: more guards after §3's, `variables`: more inputs, both independent variables of the
+    derivation (a law that takes more inputs than §2's)."""
+    cyl = ScaledCylinder.from_spec(spec)
+    g = Settings.from_spec(spec)
+    if gains:
+        g = dataclasses.replace(g, **gains)
+    real = {"real": True}
+    ref = sp.symbols(ref_names, **real)
+    y = sp.symbols(y_names, **real)
+    theta_hat = sp.symbols(THETA_NAMES, **real)
+    x1, _, P1, P2 = y[:4]
+    stroke = tuple(number(v) for v in spec.plant.stroke)
+
+    # Guarded inputs (§3): θ̂ projected into its bounds, x1 clamped to the stroke for h1, h2.
+    th = sp.symbols([f"{n}_c" for n in THETA_NAMES], **real)
+    x1c = sp.Symbol("x1_c", **real)
+    guards = {x1c: clamp(x1, *stroke)}
+    guards.update({th[i]: clamp(theta_hat[i], g.lo[i], g.hi[i]) for i in range(len(th))})
+    guards.update(guarded or {})
+
+    d = Derivation([*ref, *y, *variables, *th, x1c, *(guarded or {}),
+                    *(v for v in (gains or {}).values() if isinstance(v, sp.Symbol))])
+    x3 = d.define("x3", P1 / cyl.Sc3)  # the scaled states of (4)
+    x4 = d.define("x4", P2 / cyl.Sc3)
+    s1 = step1(d, cyl, g, ref, y, th)
+    s2 = step2(d, cyl, g, ref, y, th, x1c, x3, x4, s1)
+    return Front(cyl=cyl, g=g, ref=ref, y=y, theta_hat=theta_hat, th=th, x1c=x1c, stroke=stroke, guards=guards,
+                 derivation=d, x3=x3, x4=x4, s1=s1, s2=s2)
 
 
 def describe_step(spec: ModelSpec, ref, y, theta_hat, guards, d: Derivation, outputs: dict[str, sp.Expr],
@@ -360,26 +420,35 @@ def describe_step(spec: ModelSpec, ref, y, theta_hat, guards, d: Derivation, out
         outputs=tuple(out),
         status=status,
         fallback=Fallback(outputs=tuple((n, 0.0) for n in OUTPUT_NAMES)),
-        constants=(Constant("Ts", c.Ts, "s", "sample period"),
-                   Constant("xv_max", c.xv_max, "V", "valve command limit"),
-                   Constant("stroke_min", spec.plant.stroke[0], "m", "stroke, lower end"),
-                   Constant("stroke_max", spec.plant.stroke[1], "m", "stroke, upper end"),
-                   Constant("pressure_min", spec.plant.Pr - c.pressure_margin, "Pa",
-                            "plausible measured pressure, lower end (PRESSURE_RANGE)"),
-                   Constant("pressure_max", spec.plant.Ps + c.pressure_margin, "Pa",
-                            "plausible measured pressure, upper end (PRESSURE_RANGE)")),
+        constants=step_constants(spec),
     )
 
 
+def step_constants(spec: ModelSpec) -> tuple[Constant, ...]:
+    """The named constants of the step, for the generated files and their loaders."""
+    c = spec.controller
+    return (Constant("Ts", c.Ts, "s", "sample period"),
+            Constant("xv_max", c.xv_max, "V", "valve command limit"),
+            Constant("stroke_min", spec.plant.stroke[0], "m", "stroke, lower end"),
+            Constant("stroke_max", spec.plant.stroke[1], "m", "stroke, upper end"),
+            Constant("pressure_min", spec.plant.Pr - c.pressure_margin, "Pa",
+                     "plausible measured pressure, lower end (PRESSURE_RANGE)"),
+            Constant("pressure_max", spec.plant.Ps + c.pressure_margin, "Pa",
+                     "plausible measured pressure, upper end (PRESSURE_RANGE)"))
+
+
 def describe(spec: ModelSpec) -> tuple[tuple[str, str], ...]:
-    """Every value of the model file, SI, as `section.key` = text; a boolean option that is off is
-    left out (a build without the option is byte for byte the build from before it existed)."""
+    """Every value of the model file, SI, as `section.key` = text; an option beyond the paper that is
+    off (false, or no valve_step) is left out (a build without the option is byte for byte the build
+    from before it existed)."""
     rows: list[tuple[str, str]] = []
     for section in ("plant", "scaling", "controller"):
         for key, value in vars(getattr(spec, section)).items():
-            if value is False:
+            if value is False or (key == "valve_step" and value is None):
                 continue
-            if key == "theta":
+            if key == "valve_step":
+                rows.append((f"{section}.{key}", value.describe()))
+            elif key == "theta":
                 for i, t in enumerate(value):
                     rows.append((f"controller.theta{i + 1}", ", ".join(f"{k} {v!r}" for k, v in vars(t).items())))
             else:
