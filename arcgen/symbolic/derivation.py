@@ -48,7 +48,7 @@ class Derivation:
         pending: dict[sp.Symbol, sp.Expr] = defaultdict(lambda: sp.S.Zero)
         expr = sp.sympify(expr)
         for symbol in _ordered(expr.free_symbols):
-            pending[symbol] += sp.diff(expr, symbol)
+            pending[symbol] += piecewise_diff(expr, symbol)
         for symbol in reversed(list(self.definitions)):
             adjoint = pending.pop(symbol, sp.S.Zero)
             if adjoint == 0:
@@ -56,7 +56,7 @@ class Derivation:
             adjoint = self.define(f"d_{name}_d_{symbol}", adjoint)
             definition = self.definitions[symbol]
             for used in _ordered(definition.free_symbols):
-                pending[used] += adjoint * sp.diff(definition, used)
+                pending[used] += adjoint * piecewise_diff(definition, used)
         return {v: pending.get(v, sp.S.Zero) for v in variables}
 
     def expand(self, expr: sp.Expr) -> sp.Expr:
@@ -64,6 +64,21 @@ class Derivation:
         for symbol in list(self.definitions)[len(self._expanded):]:
             self._expanded[symbol] = self.definitions[symbol].xreplace(self._expanded)
         return sp.sympify(expr).xreplace(self._expanded)
+
+
+def piecewise_diff(expr: sp.Expr, symbol: sp.Symbol) -> sp.Expr:
+    """∂expr/∂symbol inside the piece the current values select: a Piecewise is differentiated
+    branch by branch (its conditions held), Max(a, floor) as 1 where a > floor and 0 where it is
+    floored (sympy's Heaviside), |a| as sign(a) written as a Piecewise. So the derivative stays in
+    the functions a step can be printed with."""
+    derivative = sp.diff(expr, symbol)
+    if derivative.has(sp.Heaviside):
+        derivative = derivative.replace(sp.Heaviside, lambda a, *_: sp.Piecewise((1, sp.StrictGreaterThan(a, 0)),
+                                                                                (0, True)))
+    if derivative.has(sp.sign):
+        derivative = derivative.replace(sp.sign, lambda a: sp.Piecewise((1, sp.StrictGreaterThan(a, 0)),
+                                                                        (-1, sp.StrictLessThan(a, 0)), (0, True)))
+    return derivative
 
 
 def _ordered(symbols: set[sp.Symbol]) -> list[sp.Symbol]:
