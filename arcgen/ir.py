@@ -66,7 +66,8 @@ class InputArray:
 
 @dataclass(frozen=True)
 class State:
-    """The state the step carries from sample to sample: the input array `name`."""
+    """A state the step carries from sample to sample: the input array `name`; a step may carry
+    several (one input array each), each with its own initial value, bounds and next outputs."""
 
     name: str
     entries: tuple[str, ...]
@@ -74,6 +75,12 @@ class State:
     min: tuple[float, ...]
     max: tuple[float, ...]
     next_outputs: tuple[str, ...]  # the outputs (role next_state) that are the next sample's state
+
+    @property
+    def base(self) -> str:
+        """The name its generated constants and result fields are built from: `name` without a
+        trailing `_hat` (theta_hat: THETA0, N_THETA, theta_next; xv_hat: XV0, N_XV, xv_next)."""
+        return self.name.removesuffix("_hat")
 
 
 @dataclass(frozen=True)
@@ -108,8 +115,9 @@ class StatusBit:
 class Fallback:
     """What the step returns instead of the law's results after a fault, as data.
 
-    `outputs`: the value of each command and diagnostic output; `state`: how the state entering the
-    step becomes the state leaving it (PROJECT: projected into its bounds, `init` where not finite).
+    `outputs`: the value of each command and diagnostic output; `state`: how each state entering
+    the step becomes the state leaving it (PROJECT: each projected into its own bounds, its own
+    `init` where an entry is not finite).
     A numeric fault keeps the status bits of the input conditions.
     """
 
@@ -136,13 +144,20 @@ class StepDescription:
     source: str  # where it came from, for the generated files' headers
     description: tuple[tuple[str, str], ...]  # (key, text) rows for the headers
     inputs: tuple[InputArray, ...]
-    state: State | None
     definitions: tuple[tuple[sp.Symbol, sp.Expr], ...]  # named quantities, in definition order
     finite_when_inputs_are: frozenset[sp.Symbol]  # quantities finite whenever the inputs are
     outputs: tuple[OutputSpec, ...]
     status: tuple[StatusBit, ...]
     fallback: Fallback | None
     constants: tuple[Constant, ...]
+    states: tuple[State, ...] = ()  # the input arrays the step carries, in input order
+    state: State | None = None  # a step of one state may give it here instead of in `states`
+
+    def __post_init__(self) -> None:
+        if self.state is not None:
+            if self.states not in ((), (self.state,)):
+                raise ValueError("give the states either as `states` or one as `state`, not both")
+            object.__setattr__(self, "states", (self.state,))
 
 
 # -- the lowered form every backend renders --------------------------------------------------------
@@ -189,7 +204,7 @@ class StepIR:
     source: str
     description: tuple[tuple[str, str], ...]  # the model's values, for the generated files' headers
     inputs: tuple[InputGroup, ...]
-    state: State | None
+    states: tuple[State, ...]  # the input arrays the step carries, in input order
     constants: tuple[Constant, ...]
     assignments: tuple[tuple[str, sp.Basic], ...]
     outputs: tuple[Output, ...]
@@ -198,6 +213,27 @@ class StepIR:
     fallback: Fallback | None
     ops_before_cse: int
     ops_after_cse: int
+
+    @property
+    def state(self) -> State | None:
+        """The state of a step that carries one (None without); a step with several has `states`."""
+        if len(self.states) > 1:
+            raise ValueError(f"{self.name} carries {len(self.states)} states; use `states`")
+        return self.states[0] if self.states else None
+
+    def state_of(self, group: str) -> State | None:
+        """The state carried in the input array `group`, None where it is a plain input."""
+        return next((s for s in self.states if s.name == group), None)
+
+    @property
+    def arguments(self) -> tuple[InputGroup, ...]:
+        """The input arrays that are not states, in input order (the C step's array parameters)."""
+        return tuple(g for g in self.inputs if self.state_of(g.name) is None)
+
+    @property
+    def next_outputs(self) -> tuple[str, ...]:
+        """Every state's next outputs, the states in order."""
+        return tuple(n for s in self.states for n in s.next_outputs)
 
     def bit(self, kind: str) -> StatusBit:
         """The status bit of a kind raised by the step itself (NONFINITE_INPUT, NUMERIC_FAULT)."""
@@ -278,7 +314,7 @@ def lower(step: StepDescription) -> StepIR:
         source=step.source,
         description=step.description,
         inputs=tuple(InputGroup(g.name, tuple(map(str, g.symbols)), g.units, g.doc) for g in step.inputs),
-        state=step.state,
+        states=step.states,
         constants=step.constants,
         assignments=assignments,
         outputs=outputs,
@@ -302,10 +338,19 @@ def _check_description(step: StepDescription) -> None:
     for b in step.status:
         if b.kind not in STATUS_KINDS or (b.condition is None) != (b.kind in (NONFINITE_INPUT, NUMERIC_FAULT)):
             raise ValueError(f"status bit {b.name}: kind {b.kind!r} and condition disagree")
-    if step.state is not None:
-        names = {o.name for o in step.outputs if o.role == NEXT_STATE}
-        if tuple(o.name for o in step.outputs if o.role == NEXT_STATE) != step.state.next_outputs or not names:
-            raise ValueError("the state's next_outputs must be the next_state outputs, in order")
+    sizes = {g.name: g.size for g in step.inputs}
+    for state in step.states:
+        n = sizes.get(state.name)
+        if n is None or not n or any(len(v) != n for v in (state.entries, state.init, state.min, state.max,
+                                                            state.next_outputs)):
+            raise ValueError(f"state {state.name}: not an input array whose entries, init, min, max and "
+                             "next_outputs have its size")
+    order = [g.name for g in step.inputs if any(s.name == g.name for s in step.states)]
+    if [s.name for s in step.states] != order or len({s.base for s in step.states}) != len(step.states):
+        raise ValueError("the states must be distinct input arrays (distinct without _hat), in input order")
+    next_outputs = tuple(o.name for o in step.outputs if o.role == NEXT_STATE)
+    if next_outputs != tuple(n for s in step.states for n in s.next_outputs):
+        raise ValueError("the states' next_outputs must be the next_state outputs, in order")
 
 
 def _check_finite_constants(source: str, named: list[tuple[str, sp.Basic]]) -> None:
@@ -472,8 +517,21 @@ def _dump(data: Any) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _state_to_data(state: State | None) -> dict | None:
-    return None if state is None else {k: list(v) if isinstance(v, tuple) else v for k, v in vars(state).items()}
+def _state_to_data(state: State) -> dict:
+    return {k: list(v) if isinstance(v, tuple) else v for k, v in vars(state).items()}
+
+
+def _states_to_data(states: tuple[State, ...]) -> dict:
+    """A step of one state (or none) keeps the form from before several existed, `"state"`: its
+    builds stay byte for byte what they were; a step of several writes `"states"`."""
+    if len(states) <= 1:
+        return {"state": _state_to_data(states[0]) if states else None}
+    return {"states": [_state_to_data(s) for s in states]}
+
+
+def _states_from_data(data: dict) -> tuple[State, ...]:
+    listed = data["states"] if "states" in data else [] if data["state"] is None else [data["state"]]
+    return tuple(State(**{k: tuple(v) if isinstance(v, list) else v for k, v in s.items()}) for s in listed)
 
 
 def _ir_to_data(ir: StepIR) -> dict:
@@ -481,7 +539,7 @@ def _ir_to_data(ir: StepIR) -> dict:
         "name": ir.name, "title": ir.title, "source": ir.source, "description": [_OneLine(list(d)) for d in ir.description],
         "inputs": [{"name": g.name, "doc": g.doc, "entries": _OneLine(list(g.entries)), "units": _OneLine(list(g.units))}
                    for g in ir.inputs],
-        "state": _state_to_data(ir.state),
+        **_states_to_data(ir.states),
         "constants": [_OneLine(vars(c)) for c in ir.constants],
         "assignments": [_OneLine([n, expr_to_tree(e)]) for n, e in ir.assignments],
         "outputs": [{"name": o.name, "unit": o.unit, "doc": o.doc, "checked": o.checked, "role": o.role,
@@ -496,12 +554,11 @@ def _ir_to_data(ir: StepIR) -> dict:
 
 
 def _ir_from_data(data: dict) -> StepIR:
-    state = data["state"]
     fallback = data["fallback"]
     return StepIR(
         name=data["name"], title=data["title"], source=data["source"], description=tuple(tuple(d) for d in data["description"]),
         inputs=tuple(InputGroup(g["name"], tuple(g["entries"]), tuple(g["units"]), g["doc"]) for g in data["inputs"]),
-        state=None if state is None else State(**{k: tuple(v) if isinstance(v, list) else v for k, v in state.items()}),
+        states=_states_from_data(data),
         constants=tuple(Constant(c["name"], float(c["value"]), c["unit"], c["doc"]) for c in data["constants"]),
         assignments=tuple((n, tree_to_expr(t)) for n, t in data["assignments"]),
         outputs=tuple(Output(o["name"], tree_to_expr(o["expr"]), o["unit"], o["doc"], o["checked"], o["role"])

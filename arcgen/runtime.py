@@ -1,12 +1,20 @@
 """Load a build behind one interface: `arcgen.load(build_dir, backend="python" | "c")`.
 
+The runtime is generic over the step's interface: its input arrays (names, entries, units, sizes),
+its outputs with their roles (one command, the diagnostics, the next states), its states (each an
+input array with its initial value, bounds and next outputs), its constants and status bits are
+read from the build's IR (`<name>.ir.json`, verified against its sha256), and the call signature
+and the result type are built from them. A law with another diagnostic, input array or state
+loads unchanged.
+
 The loader trusts nothing it reads: the manifest is validated key by key, every file a backend uses
 is checked against the manifest's sha256 before it is used (the checked bytes are the ones
 executed or compiled), and the C build's real type must be the manifest's `precision`. The
-manifest itself has no hash, so nothing is sized or taken from it alone: its inputs must be
-arcgen.interface's entries, its outputs, state, constants and status bits those of the build's IR
-(`<name>.ir.json`, hashed), and the C code must declare the interface's array sizes; other keys
-(such as `loop_check`) are informational and never read.
+manifest itself has no hash, so nothing is sized or taken from it alone: its inputs, outputs,
+states, constants and status bits must be those of the build's IR, and the verified code must have
+been written for the IR's sizes (the C header's array parameters, state and diagnostics, the batch
+shim's strides, the Python module's arguments); other keys (such as `loop_check`) are
+informational and never read.
 
 The C backend is compiled with the system compiler into a shared library, cached by the content
 hash of its sources and flags in a private folder (0700, owned by the user). Each library has the
@@ -16,8 +24,9 @@ cache folder or an entry are refused. Every file the runtime reads (manifest, bu
 entries) is opened with O_NONBLOCK and must be a regular file: a FIFO planted at its path is refused
 in one line, not waited on.
 
-Both backends take `(ref, y, theta_hat)` in that order, like the generated module, and validate
-them the same way (`check_vector`, `check_table`): one line naming the argument and its shape.
+Both backends take the IR's input arrays in its order, positionally or by name (`step(ref, y,
+theta_hat)` for the ARC, like the generated module), and validate them the same way
+(`check_vector`, `check_table`): one line naming the argument and its shape.
 """
 
 from __future__ import annotations
@@ -26,6 +35,7 @@ import ctypes
 import errno
 import hashlib
 import json
+import keyword
 import math
 import os
 import re
@@ -37,47 +47,121 @@ import sys
 import tempfile
 import threading
 import types
+from collections import namedtuple
+from dataclasses import dataclass
+from functools import lru_cache
 from numbers import Real
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import Any
 
 import numpy as np
 
 from arcgen.build import MANIFEST
-from arcgen.interface import REF_NAMES, THETA_NAMES, Y_NAMES
 from arcgen.model import NAME_PATTERN
 
 BACKENDS = ("python", "c")
 C_FLAGS = ("-std=c99", "-O2", "-fPIC", "-shared")
-RESULT_OUTPUTS = ("xv", "xv_raw", "e1", "z2", "z3", "alpha2", "alpha3")
-INPUT_ORDER = ("ref", "y", "theta_hat")
-INTERFACE = {"ref": REF_NAMES, "y": Y_NAMES, "theta_hat": THETA_NAMES}  # the entries of each input
+INPUT_ORDER = ("ref", "y", "theta_hat")  # the ARC's arrays, for `arcgen eval`'s column groups
 SHA256 = re.compile(r"[0-9a-f]{64}\Z")
+IDENTIFIER = re.compile(r"[A-Za-z][A-Za-z0-9_]*\Z")
+VALUE_ROLES = ("command", "diagnostic")  # the outputs a caller receives besides the next states
 
 
 class RuntimeBackendError(RuntimeError):
     """A build that cannot be loaded; the message is one line for the user."""
 
 
-class StepResult(NamedTuple):
-    """One evaluation (floats) or many (arrays, one entry per row)."""
+class StepResult(tuple):
+    """One evaluation (floats) or many (arrays, one entry per row): the base of every build's result
+    type, a named tuple of the step's command and diagnostics (by name: `r.xv`, `r.e1`), each
+    state's next value (`r.<base>_next`: `r.theta_next` for theta_hat) and `r.status`."""
 
-    xv: float | np.ndarray
-    xv_raw: float | np.ndarray
-    e1: float | np.ndarray
-    z2: float | np.ndarray
-    z3: float | np.ndarray
-    alpha2: float | np.ndarray
-    alpha3: float | np.ndarray
-    theta_next: np.ndarray
-    status: int | np.ndarray
+    __slots__ = ()
+    _fields: tuple[str, ...] = ()
+
+
+@lru_cache(maxsize=64)
+def result_type(fields: tuple[str, ...]) -> type:
+    """The `StepResult` subclass with these fields (one class per interface)."""
+    row = namedtuple("StepResultRow", fields)  # type: ignore[misc]
+    return type("StepResult", (row, StepResult), {"__slots__": (), "__doc__": StepResult.__doc__})
+
+
+@dataclass(frozen=True)
+class InputArray:
+    """An input array of the step: its name, entry names and units (SI), what it is."""
+
+    name: str
+    entries: tuple[str, ...]
+    units: tuple[str, ...]
+    doc: str
+
+    @property
+    def size(self) -> int:
+        return len(self.entries)
+
+
+@dataclass(frozen=True)
+class StateArray:
+    """A state the step carries: the input array `name`, its initial value and bounds, the outputs
+    that are its next value, and the result field that holds them (`<base>_next`)."""
+
+    name: str
+    entries: tuple[str, ...]
+    init: np.ndarray
+    min: np.ndarray
+    max: np.ndarray
+    next: tuple[str, ...]
+
+    @property
+    def base(self) -> str:
+        return self.name.removesuffix("_hat")
+
+    @property
+    def field(self) -> str:
+        return f"{self.base}_next"
+
+
+@dataclass(frozen=True)
+class Interface:
+    """The step's interface, read from the build's verified IR."""
+
+    inputs: tuple[InputArray, ...]
+    outputs: tuple[tuple[str, str], ...]  # (name, role) of the command and the diagnostics, in row order
+    states: tuple[StateArray, ...]
+    constants: dict[str, float]
+    status_bits: dict[str, int]
+
+    @property
+    def values(self) -> tuple[str, ...]:
+        return tuple(n for n, _ in self.outputs)
+
+    @property
+    def command(self) -> str:
+        return self.outputs[0][0]
+
+    @property
+    def fields(self) -> tuple[str, ...]:
+        return (*self.values, *(s.field for s in self.states), "status")
+
+    def state_of(self, name: str) -> StateArray | None:
+        return next((s for s in self.states if s.name == name), None)
 
 
 # -- the manifest --------------------------------------------------------------------------------
 
 
+def _state_claims(data: dict) -> list | None:
+    """The manifest's states: `"state"` (a step of one) or `"states"` (a step of several)."""
+    if data.get("states") is not None:
+        return data["states"] if isinstance(data["states"], list) else None
+    state = data.get("state")
+    return None if state is None else [state]
+
+
 class _Manifest:
-    """The keys of a manifest the runtime relies on, each checked; `where` names the file."""
+    """The keys of a manifest the runtime relies on, each checked; `where` names the file. The
+    interface (`interface`, `sizes`, `entries`, ...) is that of the build's IR, set by `check_ir`."""
 
     def __init__(self, data: Any, where: str) -> None:
         self.where = where
@@ -106,53 +190,39 @@ class _Manifest:
                 self._fail(f"backends.{backend}.files", f"{bad[:60]!r} is not a plain file name")
             self.backend_files[backend] = listed
         inputs = self._get("inputs", dict)
-        # The sizes are arcgen.interface's, never the manifest's: a manifest that lists other entries
-        # is refused (the C code's arrays have the interface's sizes, checked in its header).
-        for group in INPUT_ORDER:
-            names = inputs.get(group)
+        for group, names in inputs.items():
             if not isinstance(names, list) or not names or not all(isinstance(n, str) for n in names):
                 self._fail(f"inputs.{group}", "missing or not a list of entry names")
-            if tuple(names) != INTERFACE[group]:
-                expected = INTERFACE[group]
-                got = f"{len(names)} entr{'y' if len(names) == 1 else 'ies'}"
-                self._fail(f"inputs.{group}", f"expected the {len(expected)} entries {', '.join(expected)} of "
-                                              f"arcgen.interface, got {got} that are not these")
-        self.sizes: dict[str, int] = {group: len(INTERFACE[group]) for group in INPUT_ORDER}
-        self.entries: dict[str, tuple[str, ...]] = dict(INTERFACE)
         outputs = self._get("outputs", list)
-        if sorted(outputs) != sorted(RESULT_OUTPUTS) or outputs[0] != "xv":
-            self._fail("outputs", f"expected xv first and the outputs {', '.join(RESULT_OUTPUTS)}")
-        self.outputs: list[str] = outputs
-        state = self._get("state", dict)
-        n_theta = self.sizes["theta_hat"]
-        self.state: dict[str, np.ndarray] = {}
-        for key in ("init", "min", "max"):
-            values = state.get(key)
-            if (not isinstance(values, list) or len(values) != n_theta
-                    or not all(map(_is_finite_real, values))):
-                self._fail(f"state.{key}", f"missing or not {n_theta} finite numbers")
-            self.state[key] = np.array(values, dtype=float)
-        names = state.get("next")
-        if not isinstance(names, list) or len(names) != n_theta or not all(isinstance(n, str) for n in names):
-            self._fail("state.next", f"missing or not {n_theta} output names")
-        self.next_names: tuple[str, ...] = tuple(names)
+        if not outputs or not all(isinstance(o, str) for o in outputs):
+            self._fail("outputs", "not a list of output names")
+        key = "states" if data.get("states") is not None else "state"
+        states = _state_claims(data)
+        if states is None:
+            self._fail(key, "missing")
+        for state in states:
+            if not isinstance(state, dict):
+                self._fail(key, "expected a JSON object")
+            for field in ("init", "min", "max"):
+                values = state.get(field)
+                if not isinstance(values, list) or not values or not all(map(_is_finite_real, values)):
+                    self._fail(f"{key}.{field}", "missing or not a list of finite numbers")
+            names = state.get("next")
+            if not isinstance(names, list) or not all(isinstance(n, str) for n in names):
+                self._fail(f"{key}.next", "missing or not a list of output names")
         constants = self._get("constants", dict)
-        self.constants: dict[str, float] = {}
-        for key in ("Ts", "xv_max", "stroke_min", "stroke_max"):
-            value = constants.get(key)
+        for name, value in constants.items():
             if not _is_finite_real(value):
-                self._fail(f"constants.{key}", "missing or not a finite number")
-            self.constants[key] = float(value)
+                self._fail(f"constants.{name}", "missing or not a finite number")
         bits = self._get("status_bits", dict)
         if not all(isinstance(b, int) and not isinstance(b, bool) and b > 0 for b in bits.values()):
             self._fail("status_bits", "not a table of positive integers")
-        self.status_bits: dict[str, int] = bits
 
     def check_ir(self, build_dir: Path) -> None:
-        """Refuse a manifest whose interface differs from its build's IR (`<name>.ir.json`, verified
-        against its sha256): the inputs, outputs, state, constants and status bits the runtime uses
-        are then those of the hashed IR, whatever else the manifest holds (informational keys are
-        left alone and never used)."""
+        """Read the interface from the build's IR (`<name>.ir.json`, verified against its sha256) and
+        refuse a manifest whose interface differs from it: the inputs, outputs, states, constants and
+        status bits the runtime uses are the hashed IR's, whatever else the manifest holds
+        (informational keys are left alone and never used)."""
         file = f"{self.name}.ir.json"
         if file not in self.files:
             self._fail("files", f"{file} is not listed (the IR the interface is checked against)")
@@ -162,26 +232,37 @@ class _Manifest:
         text = self.verified(build_dir, file)
         try:
             ir = json.loads(text)
+            interface = _interface_of(ir)
+            states = [{"name": s.name, "init": s.init.tolist(), "min": s.min.tolist(), "max": s.max.tolist(),
+                       "next": list(s.next)} for s in interface.states]
             found = {
                 "name": ir["name"],
-                "inputs": {g["name"]: list(g["entries"]) for g in ir["inputs"]},
-                "outputs": [o["name"] for o in ir["outputs"] if o["role"] in ("command", "diagnostic")],
-                "state": {"name": ir["state"]["name"], "init": ir["state"]["init"], "min": ir["state"]["min"],
-                          "max": ir["state"]["max"], "next": ir["state"]["next_outputs"]},
-                "constants": {c["name"]: c["value"] for c in ir["constants"]},
-                "status_bits": {b["name"]: b["bit"] for b in ir["status"]},
+                "inputs": {g.name: list(g.entries) for g in interface.inputs},
+                "outputs": list(interface.values),
+                "states" if "states" in ir else "state": states if "states" in ir else states[0],
+                "constants": interface.constants,
+                "status_bits": interface.status_bits,
             }
-        except (ValueError, TypeError, KeyError, AttributeError, RecursionError):
+        except (ValueError, TypeError, KeyError, AttributeError, IndexError, RecursionError):
             raise RuntimeBackendError(f"{build_dir / file}: not the IR of an arcgen build") from None
         for key, value in found.items():
-            claimed = self.data[key]
-            if key == "state":
-                claimed = {k: claimed.get(k) for k in value}
+            claimed = self.data.get(key)
+            if key in ("state", "states"):
+                claimed = [{k: s.get(k) for k in v} if isinstance(s, dict) else s
+                           for s, v in zip(_state_claims(self.data) or [], states)]
+                claimed = claimed if len(claimed) == len(states) else None
+                value = states
             if claimed != value:
                 self._fail(key, f"does not match {file} (edited after the build?)")
+        self.interface = interface
+        self.sizes: dict[str, int] = {g.name: g.size for g in interface.inputs}
+        self.entries: dict[str, tuple[str, ...]] = {g.name: g.entries for g in interface.inputs}
+        self.outputs: list[str] = list(interface.values)
+        self.constants: dict[str, float] = interface.constants
+        self.status_bits: dict[str, int] = interface.status_bits
 
     def _get(self, key: str, kind: type) -> Any:
-        if key not in self.data:
+        if key not in self.data or self.data[key] is None:
             self._fail(key, "missing")
         value = self.data[key]
         if not isinstance(value, kind):
@@ -213,6 +294,72 @@ class _Manifest:
         if hashlib.sha256(data).hexdigest() != self.files[file]:
             raise RuntimeBackendError(f"{path}: does not match the sha256 in {MANIFEST} (edited after the build?)")
         return data
+
+
+def _names(values: Any) -> tuple[str, ...]:
+    """A non-empty list of distinct identifiers, or ValueError."""
+    if not isinstance(values, list) or not values or not all(isinstance(v, str) and IDENTIFIER.match(v)
+                                                             for v in values):
+        raise ValueError("not a list of identifiers")
+    if len(set(values)) != len(values):
+        raise ValueError("repeated names")
+    return tuple(values)
+
+
+def _numbers(values: Any, size: int) -> np.ndarray:
+    if not isinstance(values, list) or len(values) != size or not all(map(_is_finite_real, values)):
+        raise ValueError("not finite numbers of the state's size")
+    return np.array(values, dtype=float)
+
+
+def _interface_of(ir: dict) -> Interface:
+    """The interface of an IR's JSON, every part checked for consistency (ValueError otherwise):
+    distinct identifiers, one command first among the values, each state an input array with an
+    initial value and bounds of its size and as many next outputs, the next-state outputs those of
+    the states in order, result fields that are distinct identifiers."""
+    inputs = []
+    for g in ir["inputs"]:
+        entries = _names(g["entries"])
+        units = g["units"]
+        if not isinstance(units, list) or len(units) != len(entries) or not all(isinstance(u, str) for u in units):
+            raise ValueError("units")
+        inputs.append(InputArray(str(g["name"]), entries, tuple(units), str(g.get("doc", ""))))
+    _names([g.name for g in inputs])
+    _names([e for g in inputs for e in g.entries])
+    roles = [(o["name"], o["role"]) for o in ir["outputs"]]
+    _names([n for n, _ in roles])
+    values = tuple((n, r) for n, r in roles if r in VALUE_ROLES)
+    if not values or values[0][1] != "command" or sum(r == "command" for _, r in values) != 1:
+        raise ValueError("one command, first among the values")
+    sizes = {g.name: g for g in inputs}
+    listed = ir["states"] if "states" in ir else [] if ir["state"] is None else [ir["state"]]
+    states = []
+    for s in listed:
+        group = sizes[s["name"]]
+        if tuple(s["entries"]) != group.entries:
+            raise ValueError("state entries")
+        states.append(StateArray(group.name, group.entries, _numbers(s["init"], group.size),
+                                 _numbers(s["min"], group.size), _numbers(s["max"], group.size),
+                                 _names(s["next_outputs"])))
+        if len(states[-1].next) != group.size:
+            raise ValueError("next outputs")
+    if not states:
+        raise ValueError("no state")
+    if tuple(n for n, r in roles if r == "next_state") != tuple(n for s in states for n in s.next):
+        raise ValueError("next-state outputs")
+    constants = {}
+    for c in ir["constants"]:
+        if not _is_finite_real(c["value"]):
+            raise ValueError("constant")
+        constants[str(c["name"])] = float(c["value"])
+    bits = {str(b["name"]): b["bit"] for b in ir["status"]}
+    if not all(isinstance(b, int) and not isinstance(b, bool) and b > 0 for b in bits.values()):
+        raise ValueError("status bits")
+    interface = Interface(tuple(inputs), values, tuple(states), constants, bits)
+    fields = interface.fields
+    if len(set(fields)) != len(fields) or any(keyword.iskeyword(f) or not IDENTIFIER.match(f) for f in fields):
+        raise ValueError("result fields")
+    return interface
 
 
 # Every file the runtime reads is opened with O_NONBLOCK: an open of a FIFO (or a read of a device)
@@ -358,46 +505,84 @@ def check_table(value: object, name: str, size: int) -> np.ndarray:
 
 
 class StepFunction:
-    """A generated controller step; `step` for one sample, `step_batch` for many rows at once.
+    """A generated step; `step` for one sample, `step_batch` for many rows at once.
 
-    Both take `(ref, y, theta_hat)`: ref = (x1d, dx1d, ddx1d, dddx1d), y = (x1, x2, P1, P2),
-    theta_hat = θ̂ of this sample (theta1..theta6); the sizes are arcgen.interface's (a manifest
-    listing other inputs is refused); step_batch takes one row of each per evaluation.
+    Both take the step's input arrays (`input_names`, the IR's order), positionally or by name: for
+    the ARC `(ref, y, theta_hat)`, ref = (x1d, dx1d, ddx1d, dddx1d), y = (x1, x2, P1, P2),
+    theta_hat = θ̂ of this sample; step_batch takes one row of each per evaluation. Both return a
+    `StepResult` of this build's fields (`result_fields`): the command and the diagnostics, each
+    state's next value `<base>_next` (`theta_next` for theta_hat) and `status`. Every size, name and
+    bound is the build's verified IR's.
     """
 
     backend = ""
 
     def __init__(self, build_dir: Path, manifest: _Manifest) -> None:
+        interface = manifest.interface
         self.build_dir = build_dir
         self.manifest = manifest.data
         self.name: str = manifest.name
         self.precision = manifest.precision
-        self.sizes = manifest.sizes
-        self.entries = manifest.entries  # the entry names of ref, y and theta_hat
-        self.outputs = manifest.outputs
-        self.next_names = manifest.next_names  # the names of theta_next's entries
-        self.theta0 = manifest.state["init"]
-        self.theta_min = manifest.state["min"]
-        self.theta_max = manifest.state["max"]
-        self.Ts: float = manifest.constants["Ts"]
-        self.xv_max: float = manifest.constants["xv_max"]
-        self.stroke = (manifest.constants["stroke_min"], manifest.constants["stroke_max"])
+        self.interface = interface
+        self.inputs = interface.inputs
+        self.input_names: tuple[str, ...] = tuple(g.name for g in interface.inputs)
+        self.sizes = manifest.sizes  # every input array's size, by name
+        self.entries = manifest.entries  # every input array's entry names, by name
+        self.units = {g.name: g.units for g in interface.inputs}
+        self.outputs = manifest.outputs  # the command, then the diagnostics
+        self.roles = dict(interface.outputs)
+        self.command: str = interface.command
+        self.states = interface.states
+        self.next_names = tuple(n for s in interface.states for n in s.next)  # the next states' entries
+        self.result_fields = interface.fields
+        self.result_type = result_type(interface.fields)
+        first = interface.states[0]  # θ̂ of the ARC: its initial value and bounds
+        self.theta0 = first.init
+        self.theta_min = first.min
+        self.theta_max = first.max
+        self.constants = manifest.constants
+        self.Ts: float | None = self.constants.get("Ts")
+        self.xv_max: float | None = self.constants.get("xv_max")
+        ends = (self.constants.get("stroke_min"), self.constants.get("stroke_max"))
+        self.stroke = None if None in ends else ends
         self.status_bits: dict[str, int] = manifest.status_bits
 
-    def _tables(self, ref: object, y: object, theta_hat: object) -> tuple[np.ndarray, ...]:
-        sizes = self.sizes
-        tables = (check_table(ref, "ref", sizes["ref"]), check_table(y, "y", sizes["y"]),
-                  check_table(theta_hat, "theta_hat", sizes["theta_hat"]))
+    def _arrays(self, method: str, args: tuple, named: dict) -> tuple:
+        """The arrays of a call in the IR's order, from positional and keyword arguments."""
+        names = self.input_names
+        if not named and len(args) == len(names):
+            return args
+        if len(args) > len(names):
+            raise TypeError(f"{method}() takes the {len(names)} arrays {', '.join(names)}, got {len(args)}")
+        values = dict(zip(names, args))
+        for key, value in named.items():
+            if key not in names:
+                raise TypeError(f"{method}() got an unexpected array {key!r} (the step takes {', '.join(names)})")
+            if key in values:
+                raise TypeError(f"{method}() got the array {key!r} twice")
+            values[key] = value
+        missing = [n for n in names if n not in values]
+        if missing:
+            raise TypeError(f"{method}() missing the array{'s' if len(missing) > 1 else ''} {', '.join(missing)}")
+        return tuple(values[n] for n in names)
+
+    def _vectors(self, arrays: tuple) -> tuple[tuple[float, ...], ...]:
+        return tuple(check_vector(a, g.name, g.size) for a, g in zip(arrays, self.inputs))
+
+    def _tables(self, arrays: tuple) -> tuple[np.ndarray, ...]:
+        tables = tuple(check_table(a, g.name, g.size) for a, g in zip(arrays, self.inputs))
         rows = [t.shape[0] for t in tables]
         if len(set(rows)) != 1:
-            raise ValueError(f"step_batch: ref, y and theta_hat must have the same number of rows, "
-                             f"got {rows[0]}, {rows[1]} and {rows[2]}")
+            names = self.input_names
+            listed = f"{', '.join(names[:-1])} and {names[-1]}" if len(names) > 1 else names[0]
+            counts = f"{', '.join(map(str, rows[:-1]))} and {rows[-1]}" if len(rows) > 1 else str(rows[0])
+            raise ValueError(f"step_batch: {listed} must have the same number of rows, got {counts}")
         return tables
 
-    def step(self, ref, y, theta_hat) -> StepResult:
+    def step(self, *arrays, **named) -> StepResult:
         raise NotImplementedError
 
-    def step_batch(self, ref, y, theta_hat) -> StepResult:
+    def step_batch(self, *arrays, **named) -> StepResult:
         raise NotImplementedError
 
 
@@ -427,9 +612,16 @@ class PythonStep(StepFunction):
             exec(compile(source, module.__file__, "exec"), module.__dict__)  # the verified bytes
         except Exception as exc:  # noqa: BLE001 - any failure of a generated module is one line
             raise RuntimeBackendError(f"{build_dir / file}: cannot be loaded ({type(exc).__name__}: {exc})") from None
-        if (getattr(module, "OUTPUTS", None) != tuple(manifest.outputs)
-                or len(getattr(module, "THETA0", ())) != self.sizes["theta_hat"]):
-            raise RuntimeBackendError(f"{build_dir / file}: its OUTPUTS and THETA0 are not those of {MANIFEST}")
+        # The module must have been written for the IR's interface: its outputs, each state's
+        # initial value, its arguments and the entries it unpacks them into.
+        entries = ", ".join(e for g in self.inputs for e in g.entries)
+        code = getattr(module.step, "__code__", None)
+        if (getattr(module, "OUTPUTS", None) != tuple(self.outputs)
+                or any(len(getattr(module, f"{s.base.upper()}0", ())) != len(s.entries) for s in self.states)
+                or code is None or code.co_varnames[:code.co_argcount] != self.input_names
+                or f"\n    {entries} = ".encode() not in source):
+            raise RuntimeBackendError(f"{build_dir / file}: its OUTPUTS, state and arguments are not those of "
+                                      f"{self.name}.ir.json")
         # The module computes in its PRECISION (a module without one, of an older arcgen, in double):
         # a float build's Python step must compute in float, as its C step does.
         precision = getattr(module, "PRECISION", "double")
@@ -437,18 +629,22 @@ class PythonStep(StepFunction):
             raise RuntimeBackendError(f"{build_dir / MANIFEST}: precision: {manifest.precision!r} but {file} computes "
                                       f"in {str(precision)[:20]!r} (rebuild it with this arcgen)")
         self.module = module
-        self._index = [manifest.outputs.index(o) for o in RESULT_OUTPUTS]
+        self._n_values = len(self.outputs)
 
-    def step(self, ref, y, theta_hat) -> StepResult:
-        sizes = self.sizes
-        r = self.module.step(check_vector(ref, "ref", sizes["ref"]), check_vector(y, "y", sizes["y"]),
-                             check_vector(theta_hat, "theta_hat", sizes["theta_hat"]))
-        return StepResult._make((*[r[i] for i in self._index], np.array(r[-2], dtype=float), r[-1]))
+    def step(self, *arrays, **named) -> StepResult:
+        r = self.module.step(*self._vectors(self._arrays("step", arrays, named)))
+        n = self._n_values
+        return self.result_type._make((*r[:n], *(np.array(s, dtype=float) for s in r[n:-1]), r[-1]))
 
-    def step_batch(self, ref, y, theta_hat) -> StepResult:
-        *outputs, theta_next, status = self.module.step_batch(*self._tables(ref, y, theta_hat))
-        return StepResult(*(np.asarray(outputs[i], dtype=np.float64) for i in self._index),
-                          np.asarray(theta_next, dtype=np.float64), status)
+    def step_batch(self, *arrays, **named) -> StepResult:
+        r = self.module.step_batch(*self._tables(self._arrays("step_batch", arrays, named)))
+        return self.result_type._make((*(np.asarray(v, dtype=np.float64) for v in r[:-1]), r[-1]))
+
+
+def _struct_fields(header: str, name: str) -> list[str] | None:
+    """The field declarations `real a; real b[N];` of the header's `typedef struct {...} <name>;`."""
+    found = re.search(rf"typedef struct \{{([^}}]*)\}} {name};", header)
+    return None if found is None else [f.strip() for f in found.group(1).split(";") if f.strip()]
 
 
 class CStep(StepFunction):
@@ -466,86 +662,100 @@ class CStep(StepFunction):
         if real.group(1) != manifest.precision:
             raise RuntimeBackendError(f"{build_dir / MANIFEST}: precision: {manifest.precision!r} but "
                                       f"{name}.h declares {real.group(1)}")
-        diag = re.search(rf"typedef struct \{{([^}}]*)\}} {name}_diag;", header)
-        fields = [f.strip() for d in re.findall(rf"{name}_real ([a-z0-9_, ]+);", diag.group(1) if diag else "")
-                  for f in d.split(",")]
-        if sorted(fields) != sorted(manifest.outputs[1:]):
+        diag = [f"{name}_real {o}" for o in self.outputs[1:]]
+        if _struct_fields(header, f"{name}_diag") != diag:
             raise RuntimeBackendError(f"{build_dir / (name + '.h')}: {name}_diag does not hold the outputs "
-                                      f"{', '.join(manifest.outputs[1:])}")
-        self._check_sizes(build_dir, sources, len(fields))
+                                      f"{', '.join(self.outputs[1:])}")
+        self._check_sizes(build_dir, sources)
         self.dtype = np.float32 if manifest.precision == "float" else np.float64
         ctype = ctypes.c_float if manifest.precision == "float" else ctypes.c_double
         library, self.library_path = load_library(name, sources)
         # The scalar entry point, on preallocated buffers; PyDLL: a 100 ns call keeps the GIL.
         scalar = ctypes.PyDLL(library._name, handle=library._handle)
-        # One buffer: ref | y | state (theta_hat in, theta_next out) | xv | diag, filled and read
-        # with one slice each.
-        n_in = self.sizes["ref"] + self.sizes["y"]
-        n_theta = self.sizes["theta_hat"]
-        self._buffer = (ctype * (n_in + n_theta + 1 + len(fields)))()
-        self._n_in, self._n_theta = n_in, n_theta
+        # One buffer: the plain arrays | the states (in: this sample's, out: the next's, as the
+        # state struct lays them out: arrays of one type, no padding) | the command | diag, filled
+        # and read with one slice each.
+        arguments = [i for i, g in enumerate(self.inputs) if self.interface.state_of(g.name) is None]
+        carried = [i for i, g in enumerate(self.inputs) if self.interface.state_of(g.name) is not None]
+        self._order = (*arguments, *carried)  # the arrays in the buffer's order
+        n_args = sum(self.inputs[i].size for i in arguments)
+        n_state = sum(self.inputs[i].size for i in carried)
+        self._buffer = (ctype * (n_args + n_state + len(self.outputs)))()
+        self._n_args, self._n_state = n_args, n_state
+        self._state_slices = []
+        start = 0
+        for s in self.states:
+            self._state_slices.append((start, start + len(s.entries)))
+            start += len(s.entries)
         size = ctypes.sizeof(ctype)
-        offsets = (n_in, 0, self.sizes["ref"], n_in + n_theta, n_in + n_theta + 1)  # state, ref, y, xv, diag
-        self._step = getattr(scalar, f"{name}_step")  # (state*, ref*, y*, xv*, diag*) -> int
+        starts = np.cumsum([0] + [self.inputs[i].size for i in arguments])
+        offsets = (n_args, *starts[:-1], n_args + n_state, n_args + n_state + 1)  # state, arrays, command, diag
+        self._step = getattr(scalar, f"{name}_step")  # (state*, arrays*..., command*, diag*) -> int
         self._step.restype = ctypes.c_int  # no argtypes: the byref arguments below are all it gets
         self._lock = threading.Lock()
-        self._args = tuple(ctypes.byref(self._buffer, k * size) for k in offsets)
-        self._diag_index = [fields.index(o) for o in RESULT_OUTPUTS[1:]]
+        self._args = tuple(ctypes.byref(self._buffer, int(k) * size) for k in offsets)
         self._batch = getattr(library, f"{name}_batch")
         self._batch.restype = ctypes.c_int
-        self._batch.argtypes = [ctypes.c_int] + [ctypes.c_void_p] * 5
-        self._out_index = [manifest.outputs.index(o) for o in RESULT_OUTPUTS]
+        self._batch.argtypes = [ctypes.c_int] + [ctypes.c_void_p] * (len(self.inputs) + 2)
 
-    def _check_sizes(self, build_dir: Path, sources: dict[str, str], n_diag: int) -> None:
-        """The array sizes the verified C code was written for must be the interface's, which size the
-        buffers handed to it: the step's `ref[4]`, `y[4]` and `N_THETA`, the batch shim's row strides."""
-        name, upper, sizes = self.name, self.name.upper(), self.sizes
+    def _check_sizes(self, build_dir: Path, sources: dict[str, str]) -> None:
+        """The array sizes the verified C code was written for must be the IR's, which size the
+        buffers handed to it: the step's array parameters, the state struct (each state `real
+        name[<NAME>_N_<BASE>]`, the macro the state's size), the diag struct, and the batch shim's
+        parameters and row strides."""
+        name, upper, interface = self.name, self.name.upper(), self.interface
         header, batch = sources[f"{name}.h"], sources[f"{name}_batch.c"]
-        step = re.search(rf"\bint {name}_step\({name}_state \*s,\s*const {name}_real ref\[(\d+)\],"
-                         rf"\s*const {name}_real y\[(\d+)\],", header)
-        theta = re.search(rf"^#define {upper}_N_THETA (\d+)$", header, re.M)
-        found = (int(step.group(1)) if step else None, int(step.group(2)) if step else None,
-                 int(theta.group(1)) if theta else None)
-        expected = (sizes["ref"], sizes["y"], sizes["theta_hat"])
-        if found != expected or f"{name}_real theta_hat[{upper}_N_THETA];" not in header:
-            raise RuntimeBackendError(
-                f"{build_dir / (name + '.h')}: does not declare the step on ref[{expected[0]}], y[{expected[1]}] "
-                f"and theta_hat[{expected[2]}] of arcgen.interface")
-        strides = (f"&ref[{sizes['ref']} * i], &y[{sizes['y']} * i], &out[{1 + n_diag} * i]",
-                   f"s.theta_hat[j] = theta_hat[({upper}_N_THETA * i) + j];",
-                   f"theta_hat[({upper}_N_THETA * i) + j] = s.theta_hat[j];")
-        if 1 + n_diag != len(self.outputs) or not all(text in batch for text in strides):
-            raise RuntimeBackendError(f"{build_dir / (name + '_batch.c')}: its rows are not ref[{sizes['ref']}], "
-                                      f"y[{sizes['y']}], theta_hat[{sizes['theta_hat']}] and "
-                                      f"{len(self.outputs)} outputs")
+        real = f"{name}_real"
+        arrays = [g for g in self.inputs if interface.state_of(g.name) is None]
+        macros = {s.name: f"{upper}_N_{s.base.upper()}" for s in self.states}
+        parameters = r",\s*".join(rf"const {real} {g.name}\[{g.size}\]" for g in arrays)
+        step = re.search(rf"\bint {name}_step\({name}_state \*s,\s*{parameters},\s*{real} \*{self.command},"
+                         rf"\s*{name}_diag \*diag\);", header)
+        defined = {s.name: re.search(rf"^#define {macros[s.name]} (\d+)$", header, re.M) for s in self.states}
+        fields = [f"{real} {s.name}[{macros[s.name]}]" for s in self.states]
+        described = ", ".join(f"{g.name}[{g.size}]" for g in self.inputs)
+        if (step is None or _struct_fields(header, f"{name}_state") != fields
+                or any(d is None or int(d.group(1)) != len(s.entries) for s, d in zip(self.states, defined.values()))):
+            raise RuntimeBackendError(f"{build_dir / (name + '.h')}: does not declare the step on {described} "
+                                      f"of {name}.ir.json")
+        n_out = len(self.outputs)
+        signature = re.search(rf"\bint {name}_batch\(int n, " + r",\s*".join(
+            [rf"const {real} \*{g.name}" for g in arrays] + [rf"{real} \*{s.name}" for s in self.states]
+            + [rf"{real} \*out", r"int \*status"]) + r"\)\n\{", batch)
+        strides = [f"&{g.name}[{g.size} * i]" for g in arrays] + [f"&out[{n_out} * i]"]
+        strides += [f"s.{s.name}[j] = {s.name}[({macros[s.name]} * i) + j];" for s in self.states]
+        strides += [f"{s.name}[({macros[s.name]} * i) + j] = s.{s.name}[j];" for s in self.states]
+        if signature is None or not all(text in batch for text in strides):
+            raise RuntimeBackendError(f"{build_dir / (name + '_batch.c')}: its rows are not {described} and "
+                                      f"{n_out} outputs")
 
-    def step(self, ref, y, theta_hat) -> StepResult:
-        sizes, buffer = self.sizes, self._buffer
-        values = (check_vector(ref, "ref", sizes["ref"]) + check_vector(y, "y", sizes["y"])
-                  + check_vector(theta_hat, "theta_hat", sizes["theta_hat"]))
-        n_in, n_theta = self._n_in, self._n_theta
+    def step(self, *arrays, **named) -> StepResult:
+        vectors = self._vectors(self._arrays("step", arrays, named))
+        values = sum((vectors[i] for i in self._order), ())
+        buffer, n_args, n_state = self._buffer, self._n_args, self._n_state
         with self._lock:  # the buffer is this object's: one call at a time
-            buffer[:n_in + n_theta] = values
+            buffer[:n_args + n_state] = values
             status = self._step(*self._args)
-            out = buffer[n_in:]
-        diag = out[n_theta + 1:]
-        return StepResult._make((out[n_theta], *[diag[i] for i in self._diag_index],
-                                 np.array(out[:n_theta], dtype=np.float64), status))
+            out = buffer[n_args:]
+        return self.result_type._make((*out[n_state:], *(np.array(out[a:b], dtype=np.float64)
+                                                         for a, b in self._state_slices), status))
 
-    def step_batch(self, ref, y, theta_hat) -> StepResult:
-        ref, y, theta = self._tables(ref, y, theta_hat)
+    def step_batch(self, *arrays, **named) -> StepResult:
+        tables = self._tables(self._arrays("step_batch", arrays, named))
         with np.errstate(over="ignore"):  # float build: a double beyond FLT_MAX becomes inf, status 1
-            ref, y = np.ascontiguousarray(ref, dtype=self.dtype), np.ascontiguousarray(y, dtype=self.dtype)
-            theta = np.array(theta, dtype=self.dtype, order="C")  # written in place: theta_next
-        n = ref.shape[0]
+            # the plain arrays read-only, the states written in place: their next values
+            ordered = [np.ascontiguousarray(tables[i], dtype=self.dtype) if self.interface.state_of(g.name) is None
+                       else np.array(tables[i], dtype=self.dtype, order="C")
+                       for i, g in ((i, self.inputs[i]) for i in self._order)]
+        n = ordered[0].shape[0]
         out = np.empty((n, len(self.outputs)), dtype=self.dtype)
         status = np.empty(n, dtype=np.intc)
         if n:
-            self._batch(n, ref.ctypes.data, y.ctypes.data, theta.ctypes.data, out.ctypes.data,
-                        status.ctypes.data)
+            self._batch(n, *(a.ctypes.data for a in ordered), out.ctypes.data, status.ctypes.data)
         columns = out.astype(np.float64, copy=False).T
-        return StepResult(*(columns[i] for i in self._out_index), theta.astype(np.float64, copy=False),
-                          status.astype(np.int64))
+        states = ordered[len(ordered) - len(self.states):]
+        return self.result_type._make((*columns, *(s.astype(np.float64, copy=False) for s in states),
+                                       status.astype(np.int64)))
 
 
 # -- the compile cache ---------------------------------------------------------------------------

@@ -1,8 +1,9 @@
 """The runtime against an attacker: edited manifests, planted FIFOs, huge integers, odd CSV cells.
 
 - The manifest is the one build file without a hash: every size and every value the runtime takes
-  from a build comes from what was verified (the hashed IR and code, and arcgen.interface), and a
-  manifest that disagrees with them is refused in one line. Its informational keys are left alone.
+  from a build comes from what was verified (the hashed IR, and the hashed code, which must have
+  been written for the IR's sizes), and a manifest that disagrees with them is refused in one line.
+  Its informational keys are left alone.
 - The two backends of a float build agree on the status bits, on non-finite inputs and on overflow.
 - A FIFO planted at a path the runtime opens (a cache entry, a build file) is refused, not waited on.
 - An integer beyond the range of a double is the one-line ValueError naming the argument.
@@ -24,7 +25,6 @@ import pytest
 
 import arcgen
 from arcgen.cli import main
-from arcgen.interface import Y_NAMES
 from arcgen.runtime import RuntimeBackendError
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -98,7 +98,7 @@ def test_a_manifest_with_shortened_inputs_is_refused_before_any_step_runs(build_
     done = run_cli("eval", build_copy, "--backend", backend, "--input", table, "--output", tmp_path / "out.csv")
     assert done.returncode == 1, (done.returncode, done.stderr[-300:])
     assert done.stderr.count("\n") == 1 and done.stderr.startswith("arcgen: "), done.stderr[-300:]
-    assert "manifest.json: inputs.y: expected the 4 entries x1, x2, P1, P2 of arcgen.interface" in done.stderr
+    assert "manifest.json: inputs: does not match swing_arm.ir.json" in done.stderr
     assert not (tmp_path / "out.csv").exists()
 
 
@@ -106,10 +106,10 @@ def test_a_manifest_with_shortened_inputs_is_refused_before_any_step_runs(build_
 @pytest.mark.parametrize(("group", "names"), [("y", ["x1"]), ("theta_hat", ["theta1"]),
                                               ("ref", ["x1d", "dx1d", "ddx1d", "dddx1d", "extra"]),
                                               ("y", ["x1", "x2", "P2", "P1"])])
-def test_a_manifest_whose_inputs_are_not_the_interface_is_refused(build_copy: Path, backend: str, group: str,
-                                                                  names: list[str]) -> None:
+def test_a_manifest_whose_inputs_are_not_the_irs_is_refused(build_copy: Path, backend: str, group: str,
+                                                            names: list[str]) -> None:
     edit_manifest(build_copy, lambda data: data["inputs"].update({group: names}))
-    refused(build_copy, backend, f"manifest.json: inputs.{group}: expected the .* entries")
+    refused(build_copy, backend, "manifest.json: inputs: does not match swing_arm.ir.json")
 
 
 def swap_outputs(data: dict) -> None:
@@ -144,17 +144,29 @@ def test_a_manifest_that_disagrees_with_the_hashed_ir_is_refused(build_copy: Pat
 
 
 def test_an_ir_edited_to_other_sizes_is_refused_even_with_its_hash_updated(build_copy: Path) -> None:
+    """The sizes are the IR's, and the hashed code must have been written for them: an IR (and a
+    manifest) edited to a shorter y, consistently and rehashed, meets code of the old sizes."""
     ir_file = build_copy / "swing_arm.ir.json"
     ir = json.loads(ir_file.read_text())
-    ir["inputs"][1]["entries"] = ["x1"]
+    ir["inputs"][1]["entries"], ir["inputs"][1]["units"] = ["x1"], ["m"]
+    ir_file.write_text(json.dumps(ir))
+    rehash(build_copy, "swing_arm.ir.json")
+    for backend in BACKENDS:
+        refused(build_copy, backend, "inputs: does not match swing_arm.ir.json")
+    edit_manifest(build_copy, lambda data: data["inputs"].update(y=["x1"]))
+    refused(build_copy, "python", "swing_arm.py: its OUTPUTS, state and arguments are not those of swing_arm.ir.json")
+    refused(build_copy, "c", "swing_arm.h: does not declare the step on ref.4., y.1., theta_hat.6.")
+
+
+def test_an_ir_that_is_not_consistent_in_itself_is_refused(build_copy: Path) -> None:
+    ir_file = build_copy / "swing_arm.ir.json"
+    ir = json.loads(ir_file.read_text())
+    ir["inputs"][1]["entries"] = ["x1"]  # four units for one entry
     ir_file.write_text(json.dumps(ir))
     rehash(build_copy, "swing_arm.ir.json")
     edit_manifest(build_copy, lambda data: data["inputs"].update(y=["x1"]))
     for backend in BACKENDS:
-        refused(build_copy, backend, "inputs.y: expected the 4 entries")
-    edit_manifest(build_copy, lambda data: data["inputs"].update(y=list(Y_NAMES)))
-    for backend in BACKENDS:
-        refused(build_copy, backend, "inputs: does not match swing_arm.ir.json")
+        refused(build_copy, backend, "swing_arm.ir.json: not the IR of an arcgen build")
 
 
 @pytest.mark.parametrize(("file", "old", "new", "says"), [

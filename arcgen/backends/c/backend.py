@@ -12,7 +12,7 @@ from arcgen.ir import DIAGNOSTIC, NONFINITE_INPUT, NUMERIC_FAULT, PROJECT, StepI
 from arcgen.render import render, template_path
 
 PRECISIONS = ("double", "float")
-RESERVED = {"s", "ref", "y", "xv", "diag", "status", "finite"}
+RESERVED = {"s", "diag", "status", "finite"}  # the step function's own names, besides its arrays and command
 
 
 class CBackend:
@@ -26,30 +26,42 @@ class CBackend:
         return {path: text.encode() for path, text in files.items()}
 
 
+def state_names(ir: StepIR, precision: str) -> list[dict]:
+    """What the C code names after each state: its size macro `<NAME>_N_<BASE>`, its fault function
+    (`<name>_keep_state` for a step of one state, as before several existed; `<name>_keep_<base>`)
+    and its init and bounds as the step uses them (in float rounded inward)."""
+    single = len(ir.states) == 1
+    return [{"state": s, "name": s.name, "base": s.base, "size": f"{ir.name.upper()}_N_{s.base.upper()}",
+             "keep": f"{ir.name}_keep_state" if single else f"{ir.name}_keep_{s.base}",
+             "init": float_inward(s.init, s.min, s.max, precision),
+             "min": [c_bound_literal(v, precision, 1) for v in s.min],
+             "max": [c_bound_literal(v, precision, -1) for v in s.max]} for s in ir.states]
+
+
 def render_c(ir: StepIR, precision: str = "double") -> dict[str, str]:
     """The files of the C backend: `<name>.h`, `<name>.c` and `<name>_batch.c`."""
     if precision not in PRECISIONS:
         raise ValueError(f"precision must be one of {', '.join(PRECISIONS)}")
-    clash = RESERVED & {name for name, _ in ir.assignments}
+    if not ir.states or ir.fallback is None or ir.fallback.state != PROJECT:
+        raise ValueError("the C step needs a state and the fallback policy 'project'")
+    parameters = RESERVED | {g.name for g in ir.inputs} | {ir.command.name}
+    clash = parameters & {name for name, _ in ir.assignments}
     if clash:
         raise ValueError(f"quantity names clash with C parameter names: {sorted(clash)}")
-    if ir.state is None or ir.fallback is None or ir.fallback.state != PROJECT:
-        raise ValueError("the C step needs a state and the fallback policy 'project'")
     printer = CPrinter(ir.name, precision, tanh_helper=True, explicit=True)
     real_type = f"{ir.name}_real"
     step = step_code(printer, ir, real_type)
-    arrays = [g for g in ir.inputs if g.name != ir.state.name]
+    arrays = list(ir.arguments)
+    states = state_names(ir, precision)
     finite = [f"(!{ir.name}_all_finite({g.name}, {g.size}))" for g in arrays]
-    finite.append(f"(!{ir.name}_all_finite(s->{ir.state.name}, {ir.name.upper()}_N_THETA))")
-    entries = [f"{'s->' if g.name == ir.state.name else ''}{g.name}[{i}]" for g in ir.inputs for i in range(g.size)]
+    finite += [f"(!{ir.name}_all_finite(s->{st['name']}, {st['size']}))" for st in states]
+    entries = [f"{'s->' if ir.state_of(g.name) else ''}{g.name}[{i}]" for g in ir.inputs for i in range(g.size)]
     context = {
         "ir": ir,
         "NAME": ir.name.upper(),
         "precision": precision,
         "real": real_type,
-        "theta0": float_inward(ir.state.init, ir.state.min, ir.state.max, precision),
-        "theta_min": [c_bound_literal(v, precision, 1) for v in ir.state.min],
-        "theta_max": [c_bound_literal(v, precision, -1) for v in ir.state.max],
+        "states": states,
         "assignments": step.assignments,
         "outputs": step.outputs,
         "flags": step.flags,
@@ -65,6 +77,7 @@ def render_c(ir: StepIR, precision: str = "double") -> dict[str, str]:
         "parameters": ", ".join(f"const {real_type} {g.name}[{g.size}]" for g in arrays),
         "arguments": ", ".join(g.name for g in arrays),
         "batch_inputs": ", ".join(f"const {real_type} *{g.name}" for g in arrays),
+        "batch_states": ", ".join(f"{real_type} *{st['name']}" for st in states),
         "input_sum": balanced_sum(entries),
         "finite_inputs": " || ".join(finite[:2]) + "".join(f"\n            || {f}" for f in finite[2:]),
         "uses": helpers_used(ir.name, step.text),

@@ -13,7 +13,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 
 from arcgen.backends.python.printer import ScalarPrinter, VectorPrinter, float32_of, python_literal
-from arcgen.ir import NONFINITE_INPUT, NUMERIC_FAULT, PROJECT, StepIR
+from arcgen.ir import NONFINITE_INPUT, NUMERIC_FAULT, PROJECT, State, StepIR
 from arcgen.render import render, template_path
 
 
@@ -36,33 +36,44 @@ def python_tuple(items: list[str]) -> str:
     return f"({items[0]},)" if len(items) == 1 else f"({', '.join(items)})"
 
 
-def state_constants(ir: StepIR, precision: str) -> dict[str, str]:
-    """THETA0, THETA_MIN, THETA_MAX as the step uses them: in float the bounds rounded inward and
-    theta0 the nearest float kept inside them (as the C float build's), in double the model's."""
-    state = ir.state
+def state_constants(state: State, precision: str) -> dict[str, str]:
+    """A state's init, min and max as the step uses them, as Python tuples: in float the bounds
+    rounded inward and the init the nearest float kept inside them (as the C float build's), in
+    double the model's."""
     if precision == "double":
-        return {"init": ", ".join(map(str, state.init)), "min": ", ".join(map(str, state.min)),
-                "max": ", ".join(map(str, state.max))}
+        return {"init": python_tuple(list(map(str, state.init))), "min": python_tuple(list(map(str, state.min))),
+                "max": python_tuple(list(map(str, state.max)))}
     lo = [float32_of(v, 1) for v in state.min]
     hi = [float32_of(v, -1) for v in state.max]
     init = [min(max(float32_of(v), a), b) for v, a, b in zip(state.init, lo, hi)]
-    return {key: ", ".join(python_literal(v, precision) for v in values)
+    return {key: python_tuple([python_literal(v, precision) for v in values])
             for key, values in (("init", init), ("min", lo), ("max", hi))}
+
+
+def state_names(ir: StepIR, precision: str) -> list[dict]:
+    """What the module names after each state: its constants `<BASE>0`, `<BASE>_MIN`, `<BASE>_MAX`,
+    its next value `<name>_next`, the function and value of its state after a fault (`_safe_state`
+    and `safe` for a step of one state, as before several existed; `_safe_<base>`, `safe_<base>`)."""
+    single = len(ir.states) == 1
+    return [{"state": s, "name": s.name, "base": s.base, "init": f"{s.base.upper()}0",
+             "min": f"{s.base.upper()}_MIN", "max": f"{s.base.upper()}_MAX", "next": f"{s.name}_next",
+             "next_tuple": python_tuple([f"out_{n}" for n in s.next_outputs]),
+             "safe": "_safe_state" if single else f"_safe_{s.base}", "safe_value": "safe" if single else f"safe_{s.base}",
+             "constants": state_constants(s, precision)} for s in ir.states]
 
 
 def render_python(ir: StepIR, precision: str = "double") -> dict[str, str]:
     """The files of the Python backend: `<name>.py`."""
     if precision not in PRECISIONS:
         raise ValueError(f"precision must be one of {', '.join(PRECISIONS)}")
-    if ir.state is None or ir.fallback is None or ir.fallback.state != PROJECT:
+    if not ir.states or ir.fallback is None or ir.fallback.state != PROJECT:
         raise ValueError("the Python step needs a state and the fallback policy 'project'")
     scalar, vector = ScalarPrinter(precision), VectorPrinter(precision)
     context = {
         "ir": ir,
         "precision": precision,
-        "state_constants": state_constants(ir, precision),
+        "states": state_names(ir, precision),
         "values": [o.name for o in ir.values],
-        "next": f"{ir.state.name}_next",
         "checked": [o.name for o in ir.outputs if o.checked],
         "fallback": python_tuple([repr(float(v)) for _, v in ir.fallback.outputs]),
         "nonfinite": ir.bit(NONFINITE_INPUT),
