@@ -1,0 +1,409 @@
+"""The valve step's derivative (docs/valve_step.md step 3): arcgen's u̇dc, from the chain rule over the
+law's named quantities, against
+
+(a) CasADi's algorithmic differentiation of the CasADi ud (bench/casadi_arc.py's step: its xv_raw is
+    Sc4·ud, the paper's command), assembled with the rates of the page (ẋ1 = x2, ẋ̂2, ẋ̂3, ẋ̂4 of (6)
+    with θ̂ and the spool, x1d⁽ʲ⁺¹⁾, the projected γ·τ) at random operating points;
+(b) the time derivative of ud by central differences along a simulated trajectory: model (6) with a
+    first-order valve, the plant's θ equal to the estimate θ̂ (which adapts by the projected rate of
+    (8), inside the projection's interior), the loop closed by the valve step's own command, and a
+    smooth reference (a sum of sines, every derivative exact);
+
+on the swing arm (examples/swing_arm.yaml) and on two held-out models (bench/models/theorem_eps.yaml,
+heldout_boom.yaml: Theorem 1's gains with both ε terms, friction, leakage, all six θ adapted), each
+with a spool both measured and estimated. The law is evaluated directly: each named quantity in
+definition order, printed by sympy's own Python printer (none of arcgen's IR, CSE or printers). A
+last test checks that the generated Python step of a valve-step build (arcgen.ir.lower and the
+Python backend) equals that direct evaluation.
+
+Tolerances. (a): |a − c| ≤ AD_RTOL·(|a| + scale), AD_RTOL = 1e-9, scale the sum of the magnitudes of
+the chain rule's terms (what the derivative is summed from). (b): the same rule with FD_RTOL = 1e-7
+against fourth-order central differences with step FD_STEP; stencils that straddle a switch of the
+branch of (19) (the sign of α3) are skipped, the derivative being one-sided there.
+"""
+
+from __future__ import annotations
+
+import importlib
+import math
+import re
+import sys
+import types
+from dataclasses import dataclass
+from functools import cache
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+import pytest
+import sympy as sp
+from scipy.integrate import solve_ivp
+from sympy.printing.pycode import PythonCodePrinter
+
+from arcgen.backends.python.backend import render_python
+from arcgen.interface import REF_VALVE_NAMES, THETA_NAMES
+from arcgen.ir import lower
+from arcgen.model import ModelSpec, parse_model
+from arcgen.symbolic.arc import arc_law
+from arcgen.symbolic.valve_step import ValveStepLaw, valve_step_law
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "bench"))
+casadi_arc = importlib.import_module("casadi_arc")  # bench/ is not a package
+
+AD_RTOL = 1e-9
+FD_RTOL = 1e-7
+FD_STEP = 2e-4  # s
+N_POINTS = 200
+VALVES = {  # a first-order valve for each model, as the trajectory test integrates one
+    "swing_arm": None,  # its own plant.valve: first order, 10 Hz
+    "theorem_eps": '{order: 1, bandwidth: "25 Hz"}',
+    "heldout_boom": '{order: 1, bandwidth: "15 Hz"}',
+}
+GAINS = {"swing_arm": '"60 1/s"', "theorem_eps": '"120 1/s"', "heldout_boom": '"90 1/s"'}
+SOURCES = {"swing_arm": ROOT / "examples" / "swing_arm.yaml", "theorem_eps": ROOT / "bench" / "models" / "theorem_eps.yaml",
+           "heldout_boom": ROOT / "bench" / "models" / "heldout_boom.yaml"}
+SPOOLS = ("measured", "estimated")
+
+
+def valve_step_text(name: str, spool: str, valve: str | None = None) -> str:
+    """The model file `name` with a valve (unless it has one) and controller.valve_step on."""
+    text = SOURCES[name].read_text()
+    valve = valve or VALVES[name]
+    if valve is not None:
+        text = re.sub(r"^(  stroke:.*)$", rf"\1\n  valve: {valve}", text, count=1, flags=re.M)
+    w4 = ", w4: 0.7" if name == "heldout_boom" else ""
+    return text.replace("controller:\n", f"controller:\n  valve_step: {{k4: {GAINS[name]}{w4}, spool: {spool}}}\n", 1)
+
+
+@cache
+def law_of(name: str, spool: str) -> tuple[ModelSpec, ValveStepLaw]:
+    spec = parse_model(valve_step_text(name, spool), f"{name}.yaml")
+    return spec, valve_step_law(spec, describe=spool == "measured")
+
+
+# --- the law evaluated directly: each quantity in definition order ---------------------------------
+
+
+class _Printer(PythonCodePrinter):
+    """sympy's Python printer with the math module's names bare (the evaluator's namespace is math)."""
+
+    def _print_known_func(self, expr):
+        return super()._print_known_func(expr).replace("math.", "")
+
+    def _print_known_const(self, expr):
+        return super()._print_known_const(expr).replace("math.", "")
+
+
+def evaluator(law: ValveStepLaw, names: list[str]):
+    """A function of the law's inputs (ref, y, theta_hat[, xv_hat]) returning {name: value} for the
+    outputs and quantities `names`, every guard and named quantity evaluated in definition order."""
+    printer = _Printer({"fully_qualified_modules": False})
+    inputs = [*law.ref, *law.y, *law.theta_hat, *law.xv_hat]
+    lines = [f"def f({', '.join(map(str, inputs))}):"]
+    for symbol, expr in [*law.guards.items(), *law.derivation.definitions.items()]:
+        lines.append(f"    {symbol} = {printer.doprint(expr)}")
+    exprs = {n: law.outputs[n] if n in law.outputs else law.quantities[n] for n in names}
+    lines.append("    return {" + ", ".join(f"{n!r}: {printer.doprint(e)}" for n, e in exprs.items()) + "}")
+    namespace = {k: getattr(math, k) for k in dir(math) if not k.startswith("_")}
+    namespace.update(min=min, max=max)
+    exec("\n".join(lines), namespace)  # noqa: S102 - code printed from the law's own expressions
+    fn = namespace["f"]
+    return lambda ref, y, theta, xv_hat=(): {k: float(v) for k, v in fn(*ref, *y, *theta, *xv_hat).items()}
+
+
+CHAIN = ("dud_dx1", "dud_dx2", "dud_dx3", "dud_dx4", "dud_dt", *(f"dud_dtheta{i}" for i in range(1, 7)),
+         "x2dot_hat", "x3dot_hat", "x4dot_hat", *(f"theta{i}_rate" for i in range(1, 7)),
+         *(f"tau_{i}" for i in range(1, 7)), "udot_c", "ud", "us", "alpha3", "xv")
+
+
+# --- (a) CasADi's AD ------------------------------------------------------------------------------
+
+
+@dataclass
+class Rig:
+    """The law's constants the check needs, read from the model (not from the law)."""
+
+    ac: float
+    kqc: float
+    a1_bar: float
+    a2_bar: float
+    b_bar: float
+    fc_bar: float
+    v_c: float
+    ps_bar: float
+    pr_bar: float
+    dp_floor: float
+    sc3: float
+    sc4: float
+    vh: float
+    vh1: float
+    vh2: float
+    a1: float
+    a2: float
+    stroke: tuple[float, float]
+    lo: np.ndarray
+    hi: np.ndarray
+    gamma: np.ndarray
+    tau_v: float
+
+
+def rig(spec: ModelSpec) -> Rig:
+    k = casadi_arc.constants(spec)
+    return Rig(ac=k.ac, kqc=k.kqc, a1_bar=k.a1_bar, a2_bar=k.a2_bar, b_bar=k.b_bar, fc_bar=k.fc_bar, v_c=k.v_c,
+               ps_bar=k.ps_bar, pr_bar=k.pr_bar, dp_floor=k.dp_min_bar, sc3=k.sc3, sc4=k.sc4, vh=k.vh, vh1=k.vh1,
+               vh2=k.vh2, a1=k.a1, a2=k.a2, stroke=k.stroke, lo=np.array(k.theta_min), hi=np.array(k.theta_max),
+               gamma=np.array(k.gamma), tau_v=spec.controller.valve_step.tau_v)
+
+
+def model_rates(r: Rig, y, theta, us: float) -> tuple[float, float, float]:
+    """ẋ̂2, ẋ̂3, ẋ̂4 of the page: (9) and model (6) with θ̂ for θ and the spool us for the input, the
+    flow gains on the branch of us ≥ 0, floored; h1, h2 at x1 clamped to the stroke."""
+    x1, x2, p1, p2 = y[:4]
+    x3, x4 = p1 / r.sc3, p2 / r.sc3
+    th1, th2, th3, th4, th5, th6 = theta
+    x2dot = th1 * (x3 - r.ac * x4 - r.b_bar * x2 - r.fc_bar * math.tanh(x2 / r.v_c)) + th2
+    xc = min(max(x1, r.stroke[0]), r.stroke[1])
+    h1 = r.vh / (r.vh1 + r.a1 * xc)
+    h2 = r.vh / (r.vh2 - r.a2 * xc)
+    dp1, dp2 = (r.ps_bar - x3, x4 - r.pr_bar) if us >= 0 else (x3 - r.pr_bar, r.ps_bar - x4)
+    g3s = math.sqrt(max(dp1, r.dp_floor))
+    g4s = r.kqc * math.sqrt(max(dp2, r.dp_floor))
+    x3dot = h1 * (th3 * (-r.a1_bar * x2 + g3s * us) - th4 * (x3 - x4) - th5 * (x3 - r.pr_bar))
+    x4dot = h2 * (th3 * (r.a2_bar * x2 - g4s * us) + th4 * (x3 - x4) - th6 * (x4 - r.pr_bar))
+    return x2dot, x3dot, x4dot
+
+
+def theta_rates(r: Rig, theta, tau) -> np.ndarray:
+    """The projected rate of (8): γ·τ, 0 at a bound where it points outwards."""
+    rate = r.gamma * np.asarray(tau)
+    th = np.asarray(theta)
+    stopped = ((th >= r.hi) & (rate > 0)) | ((th <= r.lo) & (rate < 0))
+    return np.where(stopped, 0.0, rate)
+
+
+@cache
+def casadi_ud_jacobian(name: str, spool: str) -> ca.Function:
+    """ud = xv_raw/Sc4 of the CasADi step (the paper's command) and its Jacobian in ref[4], y[4],
+    theta_hat[6], by CasADi's AD."""
+    spec, _ = law_of(name, spool)
+    step = casadi_arc.step_function(spec)
+    ref, y, th = ca.SX.sym("ref", 4), ca.SX.sym("y", 4), ca.SX.sym("th", 6)
+    ud = step(ref, y, th)[1] / casadi_arc.constants(spec).sc4
+    x = ca.vertcat(ref, y, th)
+    return ca.Function("ud_ad", [ref, y, th], [ud, ca.jacobian(ud, x)])
+
+
+def random_points(spec: ModelSpec, n: int, seed: int, spool: str):
+    """Operating points: reference and its derivatives, states near it, θ̂ inside its bounds (10 %
+    away), the spool in ±0.8·xv_max; a few positions beyond the stroke's upper end."""
+    rng = np.random.default_rng(seed)
+    p, c = spec.plant, spec.controller
+    lo, hi = p.stroke
+    span = hi - lo
+    tlo = np.array([t.min for t in c.theta])
+    thi = np.array([t.max for t in c.theta])
+    points = []
+    for i in range(n):
+        x1d = rng.uniform(lo + 0.1 * span, hi - 0.1 * span)
+        ref = [x1d, *rng.uniform(-1, 1, 4) * np.array([0.3, 3.0, 30.0, 300.0])]
+        x1 = x1d + rng.uniform(-0.02, 0.02) * span
+        if i % 20 == 0:  # beyond the upper end (theorem_eps's chamber 1 is empty at its lower end)
+            x1 = hi + 0.01 * span
+        dp = p.Ps - p.Pr
+        y = [x1, ref[1] + rng.uniform(-0.05, 0.05), *rng.uniform(p.Pr + 0.05 * dp, p.Ps - 0.05 * dp, 2)]
+        theta = tlo + (thi - tlo) * rng.uniform(0.1, 0.9, 6)
+        xs = rng.uniform(-0.8, 0.8) * c.xv_max
+        if spool == "measured":
+            points.append((ref, [*y, xs], list(theta), ()))
+        else:
+            points.append((ref, y, list(theta), (xs,)))
+    return points
+
+
+def chain_terms(r: Rig, ref, y, theta, us: float, tau, partials) -> np.ndarray:
+    """The terms of u̇dc = Σ ∂ud/∂v·v̇c, given the partials (d_x1, d_x2, d_x3, d_x4, d_ref[4], d_theta[6])."""
+    d_x1, d_x2, d_x3, d_x4, d_ref, d_theta = partials
+    x2dot, x3dot, x4dot = model_rates(r, y, theta, us)
+    rates = theta_rates(r, theta, tau)
+    return np.array([d_x1 * y[1], d_x2 * x2dot, d_x3 * x3dot, d_x4 * x4dot,
+                     *(d_ref[j] * ref[j + 1] for j in range(4)), *(d_theta * rates)])
+
+
+def within(a: float, b: float, scale: float, rtol: float) -> bool:
+    return abs(a - b) <= rtol * (abs(a) + scale)
+
+
+@pytest.mark.parametrize("spool", SPOOLS)
+@pytest.mark.parametrize("name", list(SOURCES))
+def test_udot_c_equals_casadi_ad_of_the_paper_command_with_the_pinned_rates(name: str, spool: str) -> None:
+    spec, law = law_of(name, spool)
+    r = rig(spec)
+    f = evaluator(law, list(CHAIN))
+    jac = casadi_ud_jacobian(name, spool)
+    bad, worst = [], 0.0
+    points = random_points(spec, N_POINTS, seed=sum(map(ord, name + spool)), spool=spool)
+    for ref, y, theta, xv_hat in points:
+        v = f(ref, y, theta, xv_hat)
+        ud, J = (np.array(a, dtype=float).ravel() for a in jac(ref[:4], y[:4], theta))
+        assert within(v["ud"], ud[0], 0.0, 1e-12), (v["ud"], ud[0])
+        d_ref, (d_x1, d_x2, d_p1, d_p2), d_theta = J[:4], J[4:8], J[8:]
+        partials = (d_x1, d_x2, d_p1 * r.sc3, d_p2 * r.sc3, d_ref, d_theta)
+        tau = [v[f"tau_{i}"] for i in range(1, 7)]
+        terms = chain_terms(r, ref, y, theta, v["us"], tau, partials)
+        expected, scale = float(terms.sum()), float(np.abs(terms).sum())
+        err = abs(v["udot_c"] - expected) / (abs(v["udot_c"]) + scale)
+        worst = max(worst, err)
+        # the pieces too: each partial and each rate of the page
+        mine = (v["dud_dx1"], v["dud_dx2"], v["dud_dx3"], v["dud_dx4"], *(v[f"dud_dtheta{i}"] for i in range(1, 7)))
+        theirs = (*partials[:4], *d_theta)
+        rates = (*model_rates(r, y, theta, v["us"]), *theta_rates(r, theta, tau))
+        my_rates = (v["x2dot_hat"], v["x3dot_hat"], v["x4dot_hat"], *(v[f"theta{i}_rate"] for i in range(1, 7)))
+        pieces_ok = all(within(a, b, abs(b) * 1e-3 + 1e-12 * scale, AD_RTOL) for a, b in zip(mine, theirs)) and all(
+            within(a, b, 0.0, 1e-12) or abs(a - b) <= 1e-15 for a, b in zip(my_rates, rates))
+        if err > AD_RTOL or not pieces_ok:
+            bad.append(f"ref={ref} y={y} theta={theta} xv_hat={xv_hat}: udot_c {v['udot_c']!r} vs {expected!r}")
+    print(f"{name} {spool}: udot_c vs CasADi AD, worst relative {worst:.2e}")
+    assert not bad, f"{len(bad)} of {len(points)} differ (worst {worst:.2e}), e.g.\n" + "\n".join(bad[:3])
+
+
+# --- (b) finite differences along a trajectory ---------------------------------------------------
+
+
+def reference(spec: ModelSpec, t: float) -> list[float]:
+    """A smooth reference inside the stroke: a sum of two sines, x1d and four exact derivatives."""
+    lo, hi = spec.plant.stroke
+    a = 0.04 * (hi - lo)
+    out = [0.0] * 5
+    for amp, w in ((a, 2.0 * math.pi * 0.5), (0.3 * a, 2.0 * math.pi * 1.3)):
+        s, c = math.sin(w * t), math.cos(w * t)
+        for k, v in enumerate((s, c, -s, -c, s)):
+            out[k] += amp * w**k * v
+    out[0] += 0.5 * (lo + hi)
+    return out
+
+
+def simulate(name: str, spool: str, duration: float = 1.2):
+    """Model (6) with the first-order valve τv·ẋs = −xs + xv, the plant's θ = θ̂ adapting by the
+    projected rate of (8), the loop closed by the valve step's command xv. Returns the dense
+    solution s(t) = (x1, x2, P1, P2, xs, θ̂), the law's inputs at (t, s), the model and the law."""
+    spec, law = law_of(name, spool)
+    r = rig(spec)
+    f = evaluator(law, ["xv", *(f"theta{i}_rate" for i in range(1, 7))])
+
+    def inputs(t, s):
+        x1, x2, p1, p2, xs = s[:5]
+        theta = list(s[5:])
+        y = [x1, x2, p1, p2]
+        return reference(spec, t), (y + [xs]) if spool == "measured" else y, theta, () if spool == "measured" else (xs,)
+
+    def rhs(t, s):
+        ref, y, theta, xv_hat = inputs(t, s)
+        v = f(ref, y, theta, xv_hat)
+        xs = s[4]
+        x2dot, x3dot, x4dot = model_rates(r, y, theta, xs / r.sc4)
+        return [s[1], x2dot, x3dot * r.sc3, x4dot * r.sc3, (v["xv"] - xs) / r.tau_v,
+                *(v[f"theta{i}_rate"] for i in range(1, 7))]
+
+    p = spec.plant
+    ref0 = reference(spec, 0.0)
+    s0 = [ref0[0], ref0[1], p.A2 * (p.Ps + p.Pr) / (p.A1 + p.A2), p.A1 * (p.Ps + p.Pr) / (p.A1 + p.A2), 0.0,
+          *spec.theta0]
+    scale = np.array([1e-3, 1e-2, p.Ps, p.Ps, 1.0, *(max(abs(t.max), abs(t.min)) for t in spec.controller.theta)])
+    sol = solve_ivp(rhs, (0.0, duration), s0, method="DOP853", rtol=1e-13, atol=1e-14 * scale, dense_output=True)
+    assert sol.success, sol.message
+    return sol.sol, inputs, spec, law
+
+
+@pytest.mark.parametrize("name", list(SOURCES))
+def test_udot_c_is_the_time_derivative_of_ud_along_a_simulated_trajectory(name: str) -> None:
+    solution, inputs, spec, law = simulate(name, "measured")
+    f = evaluator(law, ["ud", "udot_c", "alpha3", *(f"dud_d{n}" for n in ("x1", "x2", "x3", "x4", "t")),
+                        *(f"dud_dtheta{i}" for i in range(1, 7))])
+    lo = np.array([t.min for t in spec.controller.theta])
+    hi = np.array([t.max for t in spec.controller.theta])
+    adapted = np.array([t.gamma > 0 for t in spec.controller.theta])
+    r = rig(spec)
+    h = FD_STEP
+    checked, bad, worst = 0, [], 0.0
+    for t in np.linspace(0.2, 1.1, 61):
+        values = [f(*inputs(tk, solution(tk))) for tk in t + h * np.arange(-2, 3)]
+        if len({v["alpha3"] >= 0 for v in values}) > 1:
+            continue  # the branch of (19) switches inside the stencil: ud has a kink there
+        s = solution(t)
+        assert np.all((s[5:] > lo) & (s[5:] < hi) | ~adapted), "theta_hat reached a bound"
+        u = [v["ud"] for v in values]
+        fd = (u[0] - 8 * u[1] + 8 * u[3] - u[4]) / (12 * h)
+        mid = values[2]
+        # the scale the derivative is summed from: the chain rule's terms at the middle point
+        ref, y, theta, _ = inputs(t, s)
+        x2dot, x3dot, x4dot = model_rates(r, y, theta, s[4] / r.sc4)
+        scale = (abs(mid["dud_dx1"] * y[1]) + abs(mid["dud_dx2"] * x2dot) + abs(mid["dud_dx3"] * x3dot)
+                 + abs(mid["dud_dx4"] * x4dot) + abs(mid["dud_dt"]))
+        err = abs(fd - mid["udot_c"]) / (abs(mid["udot_c"]) + scale)
+        worst = max(worst, err)
+        checked += 1
+        if err > FD_RTOL:
+            bad.append(f"t={t:.4f}: fd {fd!r} udot_c {mid['udot_c']!r} (rel {err:.2e})")
+    print(f"{name}: udot_c vs central differences of ud, {checked} points, worst relative {worst:.2e}")
+    assert checked >= 40, checked
+    assert not bad, f"{len(bad)} of {checked} differ (worst {worst:.2e}):\n" + "\n".join(bad[:5])
+
+
+# --- the generated Python step ------------------------------------------------------------------
+
+
+PY_RTOL = 1e-12
+
+
+def operand_scale(spec: ModelSpec, v: dict[str, float], terms: float) -> dict[str, float]:
+    """The size of what xv_raw = Sc4·(us + τv·(u̇dc − k4·z4 − (w3/w4)·θ̂3·G·z3)) is summed from
+    (`terms`: Σ|terms of u̇dc|): two orders of evaluation differ by a few ulp of it."""
+    vs = spec.controller.valve_step
+    sc4 = spec.scaling.Sc4
+    uc = abs(v["us"]) + vs.tau_v * (terms + vs.k4 * abs(v["z4"]) + abs(v["uc"] - v["us"]) / vs.tau_v)
+    return {"xv": sc4 * uc, "xv_raw": sc4 * uc}
+
+
+@pytest.mark.parametrize("name", list(SOURCES))
+def test_the_generated_python_step_of_a_valve_step_build_is_the_law_evaluated_directly(name: str) -> None:
+    spec, law = law_of(name, "measured")
+    r = rig(spec)
+    ir = lower(law.step)
+    (source,) = render_python(ir).values()
+    module = types.ModuleType(f"{name}_valve_step")
+    exec(compile(source, f"{name}.py", "exec"), module.__dict__)  # noqa: S102 - the backend's own output
+    assert module.OUTPUTS == ("xv", "xv_raw", "e1", "z2", "z3", "alpha2", "alpha3", "z4", "xv_d")
+    assert [g.name for g in ir.inputs] == ["ref", "y", "theta_hat"]
+    assert ir.input("ref").entries == REF_VALVE_NAMES and ir.input("y").entries[-1] == "xv_meas"
+    names = [*module.OUTPUTS, *(f"{n}_next" for n in THETA_NAMES)]
+    f = evaluator(law, [*names, *CHAIN, "z4", "uc"])
+    points = random_points(spec, 100, seed=7, spool="measured")
+    refs, ys, thetas = (np.array([p[k] for p in points]) for k in range(3))
+    batch = module.step_batch(refs, ys, thetas)
+    worst = 0.0
+    for j, (ref, y, theta, _) in enumerate(points):
+        *outputs, theta_next, status = module.step(ref, y, theta)
+        direct = f(ref, y, theta)
+        partials = (direct["dud_dx1"], direct["dud_dx2"], direct["dud_dx3"], direct["dud_dx4"], [0.0] * 4,
+                    np.array([direct[f"dud_dtheta{i}"] for i in range(1, 7)]))
+        terms = chain_terms(r, ref, y, theta, direct["us"], [direct[f"tau_{i}"] for i in range(1, 7)], partials)
+        scales = operand_scale(spec, direct, float(np.abs(terms).sum()) + abs(direct["dud_dt"]))
+        assert status & 17 == 0, status  # neither a non-finite input nor a numeric fault
+        scalar = [*outputs, *theta_next]
+        vector = [*(b[j] for b in batch[:len(outputs)]), *batch[len(outputs)][j]]
+        for k, a, b in zip(names, scalar, vector):
+            err = abs(a - direct[k]) / (abs(direct[k]) + scales.get(k, 0.0) + 1e-300)
+            worst = max(worst, err, abs(float(b) - direct[k]) / (abs(direct[k]) + scales.get(k, 0.0) + 1e-300))
+            assert within(a, direct[k], scales.get(k, 0.0), PY_RTOL), (k, a, direct[k])
+            assert within(float(b), direct[k], scales.get(k, 0.0), PY_RTOL), (k, b, direct[k])
+        assert batch[-1][j] == status
+    print(f"{name}: generated Python step vs the law evaluated directly, worst relative {worst:.2e}; "
+          f"ops after CSE {ir.ops_after_cse}")
+
+
+def test_a_model_without_valve_step_builds_the_papers_law_and_one_with_it_the_valve_steps() -> None:
+    spec, _ = law_of("swing_arm", "measured")
+    assert isinstance(arc_law(spec), ValveStepLaw)
+    plain = parse_model(SOURCES["swing_arm"].read_text(), "swing_arm.yaml")
+    assert not isinstance(arc_law(plain), ValveStepLaw)
