@@ -164,6 +164,8 @@ def _build(args: argparse.Namespace) -> int:
     from arcgen.build import build
 
     spec = load_model(args.model)
+    for warning in spec.warnings:
+        print(f"arcgen: {warning}", file=sys.stderr)
     result = build(spec, args.out, precision=args.precision, fmu=args.fmu, loop_check=True)
     total = sum(result.seconds.values())
     print(f"{result.path}: {result.ir.ops_after_cse} ops ({result.ir.ops_before_cse} before CSE), "

@@ -10,7 +10,7 @@ import difflib
 import math
 import re
 import sys
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -94,6 +94,32 @@ RANGES: dict[str, tuple[float, float]] = {
     **{f"controller.uncertainty.{k}": (-1e12, 1e12) for k in ("min", "max", "init")},
     "controller.uncertainty.gamma": (0.0, 1e12),
 }
+# What a real hydraulic axis can have, {key: ((low, high), (usual low, usual high), display unit)}
+# in SI, inclusive. Outside the first range is a typo or a unit slip (`Ps: 200` is read as 200 Pa):
+# an error. Outside the second is merely unusual: a warning. These replace RANGES for their keys.
+AXIS: dict[str, tuple[tuple[float, float], tuple[float, float], str]] = {
+    **{f"plant.{k}": ((1e-6, 2.0), (2e-5, 0.3), "cm^2") for k in ("A1", "A2")},
+    **{f"plant.{k}": ((1e-8, 10.0), (1e-6, 0.5), "L") for k in ("Vh1", "Vh2")},
+    **{f"plant.{k}": ((1e-13, 1e-4), (1e-11, 1e-6), "") for k in ("kq1", "kq2")},
+    **{f"{s}.beta_e": ((1e7, 5e9), (1e8, 2.5e9), "MPa") for s in ("plant", "controller.uncertainty")},
+    "plant.Ps": ((1e5, 7e7), (2e6, 4.2e7), "bar"),
+    "plant.Pr": ((-1e5, 1e7), (-1e5, 2e6), "bar"),
+    **{f"{s}.m": ((1e-3, 1e7), (0.5, 1e5), "kg") for s in ("plant", "controller.uncertainty")},
+    "plant.b": ((0.0, 1e9), (0.0, 1e7), ""),
+    "plant.Fc": ((0.0, 1e8), (0.0, 1e6), "kN"),
+    **{f"{s}.{k}": ((0.0, 1e-9), (0.0, 1e-11), "") for s in ("plant", "controller.uncertainty")
+       for k in ("Ctm", "Cem1", "Cem2")},
+    "plant.stroke": ((-20.0, 20.0), (-20.0, 20.0), "mm"),
+    **{k: ((0.1, 2000.0), (2.0, 400.0), "Hz") for k in ("plant.valve_bandwidth", "plant.valve.bandwidth")},
+    "plant.valve.damping": ((0.05, 10.0), (0.3, 2.0), ""),
+    "plant.rated_flow": ((1e-7 / 6, 20000 / 6e4), (0.5 / 6e4, 3000 / 6e4), "l/min"),
+    "plant.rated_drop": ((1e5, 7e7), (5e5, 2.1e7), "bar"),
+    "plant.rated_signal": ((1e-4, 1e3), (5e-3, 100.0), "V"),
+    "controller.Ts": ((1e-6, 0.1), (2e-5, 0.01), "ms"),
+}
+# From SI to the unit a message shows a value in.
+DISPLAY = {"cm^2": 1e-4, "L": 1e-3, "MPa": 1e6, "bar": 1e5, "kg": 1.0, "kN": 1e3, "mm": 1e-3, "Hz": 1.0,
+           "l/min": 1 / 6e4, "V": 1.0, "ms": 1e-3}
 DEFAULT_V_C = 0.01  # m/s, ARC_SPEC §4
 DEFAULT_XV_MAX = 10.0  # V, ARC_SPEC §4
 DEFAULT_DP_MIN_FRACTION = 0.01  # of Ps - Pr, ARC_SPEC §4
@@ -257,6 +283,8 @@ class ModelSpec:
     scaling: Scaling
     controller: ControllerSpec
     source: str
+    # "file:line: warning: key: ..." for each value a hydraulic axis seldom has (AXIS)
+    warnings: tuple[str, ...] = field(default=(), compare=False)
 
     @property
     def theta0(self) -> tuple[float, ...]:
@@ -319,6 +347,8 @@ class _Document:
         self.source = source
         self.allow_identify = False
         self.lines: dict[str, int] = {}
+        self.warnings: list[str] = []  # values a hydraulic axis seldom has (AXIS)
+        self._bare: set[str] = set()  # numbers given without a unit
         self._open: set[int] = set()  # the nodes being converted: an alias to one of them is a loop
         self._count = 0
         self._numbers: list[tuple[str, float, str]] = []  # (path, SI value, kind) not yet range-checked
@@ -411,17 +441,40 @@ class _Document:
         except UnitError as exc:
             self._fail(path, str(exc))
         self._numbers.append((path, number, kind))
+        if isinstance(value, (int, float)):
+            self._bare.add(path)
         return number
 
     def _check_ranges(self) -> None:
         """Every number read since the last call against RANGES, in the order of the file."""
         for path, number, kind in sorted(self._numbers, key=lambda item: self.lines.get(item[0], 0)):
             key = re.sub(r"\[\d+\]", "", re.sub(r"\.theta\d\.", ".", path))
-            lo, hi = RANGES[key]
             unit = f" {SI_UNITS[kind]}" if SI_UNITS[kind] else ""
+            if key in AXIS:
+                self._check_axis(path, number, unit, *AXIS[key])
+                continue
+            lo, hi = RANGES[key]
             self._check(lo <= number <= hi, path, f"{number:g}{unit} is outside the plausible range "
                                                   f"[{lo:g}, {hi:g}]{unit}")
         self._numbers.clear()
+
+    def _check_axis(self, path: str, number: float, unit: str, hard: tuple[float, float],
+                    usual: tuple[float, float], shown: str) -> None:
+        """An error outside what a hydraulic axis can have, a warning outside what it usually has."""
+        def text(value: float) -> str:
+            return f"{value / DISPLAY[shown]:.4g} {shown}" if shown else f"{value:.4g}{unit}"
+
+        value = f"{number:g}{unit}" + (f" ({text(number)})" if shown and shown != unit.strip() else "")
+        lo, hi = hard
+        if not lo <= number <= hi:
+            bare = f" (a number without a unit is read in{unit})" if unit and path in self._bare else ""
+            self._fail(path, f"{value} is outside what a hydraulic axis can have, {text(lo)} to {text(hi)}{bare}")
+        lo, hi = usual
+        if not lo <= number <= hi:
+            line = self.lines.get(path)
+            where = f"{self.source}:{line}" if line else self.source
+            self.warnings.append(f"{where}: warning: {printable(path)}: {value} is unusual for a hydraulic axis "
+                                 f"(usually {text(lo)} to {text(hi)}); check the value and its unit")
 
     def _check(self, ok: bool, path: str, problem: str) -> None:
         if not ok:
@@ -440,7 +493,7 @@ class _Document:
         scaling = self._scaling(top["scaling"])
         controller = self._controller(top["controller"], plant, scaling)
         return ModelSpec(name=name, plant=plant, scaling=scaling, controller=controller,
-                         source=safe_source(self.source))
+                         source=safe_source(self.source), warnings=tuple(self.warnings))
 
     def _plant(self, raw: Any) -> PlantParams:
         section = self._mapping(raw, "plant", tuple(PLANT_KINDS),
