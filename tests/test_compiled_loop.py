@@ -1,0 +1,117 @@
+"""The compiled closed loop (arcgen.sim.compiled) pinned to the numpy loop (arcgen.sim.closed_loop):
+the same controller C, the same noise bit for bit, errors equal to 1e-9 mm on the paper's
+experiments and on 32 sweep draws of both valve orders (the fast move's first move)."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from arcgen.model import load_model
+from arcgen.sim import compiled
+from arcgen.sim.closed_loop import Run, simulate
+from arcgen.sim.controllers import AdaptiveController, drc_variant, generated_step
+from arcgen.sim.experiments import paper_experiments
+from arcgen.sim.pid import PIVF, PIVFGains
+from arcgen.sim.plant import PlantConfig
+from arcgen.sim.rig import true_rig
+from arcgen.sim.sensors import SensorConfig
+from arcgen.sim.trajectory import Sinusoid, point_to_point
+from arcgen.sweep.draws import draws, parse_varies
+
+MODEL = Path(__file__).resolve().parents[1] / "examples" / "swing_arm.yaml"
+SPEC = load_model(MODEL)
+DT = SPEC.controller.Ts
+GAINS = PIVFGains(SGP=139.3, SGI=2402.3, SGV=4.71, SGVF=31.5, SGAF=0.29)
+TOLERANCE_MM = 1e-9
+
+
+@pytest.fixture(scope="module")
+def steps(tmp_path_factory):
+    out = tmp_path_factory.mktemp("compiled")
+    return generated_step(SPEC, out, "c"), generated_step(drc_variant(SPEC), out, "c")
+
+
+def both_loops(runs, make_controllers, sensors):
+    """The numpy loop's logs and the compiled loop's, for the same runs and controllers."""
+    reference = simulate(runs, make_controllers(), SPEC.plant, sensors, DT)
+    plans = compiled.plans_of(make_controllers())
+    return reference, compiled.simulate_compiled(SPEC, runs, plans, sensors, DT)
+
+
+def assert_same(reference, logs) -> None:
+    for a, b in zip(reference, logs, strict=True):
+        where = f"{a.run.experiment} {a.run.controller}"
+        assert len(a.error) == len(b.error), where
+        assert np.max(np.abs(a.error - b.error)) * 1e3 <= TOLERANCE_MM, where
+        assert np.max(np.abs(a.state - b.state) / (1.0 + np.abs(a.state))) <= 1e-9, where
+        assert (a.status, a.diverged) == (b.status, b.diverged), where
+        if a.theta is not None:
+            assert np.max(np.abs(a.theta - b.theta)) <= 1e-9, where
+
+
+@pytest.mark.parametrize("seed", [1, 7, 2**40 + 3, 123456789012345678])
+def test_the_noise_is_numpys_standard_normal_bit_for_bit(seed: int, tmp_path: Path) -> None:
+    plant = PlantConfig.realistic(SPEC, SPEC.plant.m)
+    runs = [Run("x", "PID", Sinusoid("s", 0.0, 0.01, 1.0, 0.01), plant, seed)]
+    library = compiled.loop_library_for(SPEC, runs, {"PID": compiled.ControllerPlan(pid_gains=np.zeros((1, 5)))})
+    n = 300_000  # the tail (1 in 2300 draws of layer 0) and the wedges are reached many times
+    out = np.empty(n)
+    state = np.array(compiled.rng_state(seed), dtype=np.uint64)
+    library.normals(state.ctypes.data, n, out.ctypes.data)
+    expected = np.random.default_rng(seed).standard_normal(n)
+    assert np.array_equal(out.view(np.uint64), expected.view(np.uint64))
+
+
+def test_paper_experiments_compiled_equal_the_numpy_loop_to_1e_9_mm(steps) -> None:
+    arc, drc = steps
+    plant = PlantConfig.realistic(SPEC, SPEC.plant.m)
+    experiments = paper_experiments(SPEC, 1)
+    names = ("ARC", "DRC", "PID")
+    runs = [Run(e.name, n, e.trajectory, dataclasses.replace(plant, mass=e.mass), e.seed)
+            for e in experiments for n in names]
+
+    def make():
+        return {"ARC": AdaptiveController(arc), "DRC": AdaptiveController(drc), "PID": PIVF([GAINS] * 3, DT)}
+
+    reference, logs = both_loops(runs, make, SensorConfig.rig())
+    assert_same(reference, logs)
+    for a, b in zip(reference, logs):
+        assert np.array_equal(a.y, b.y) and np.array_equal(a.xv, b.xv), "the measurements and commands are the same"
+    arc_fast = next(b for b in logs if b.run.experiment == "fast" and b.run.controller == "ARC")
+    assert arc_fast.status & 4, "the fast move saturates the valve (status bit 4)"
+
+
+def test_32_sweep_draws_of_both_valve_orders_compiled_equal_the_numpy_loop(steps) -> None:
+    arc, _ = steps
+    base = PlantConfig.realistic(SPEC, SPEC.plant.m)
+    varies = parse_varies(["m=uniform(1500,5000)", "valve_hz=uniform(8,25)", "kq_scale=uniform(0.95,1.05)",
+                           "valve_order=choice(1,2)", "valve_damping=uniform(0.7,1)", "load_force=normal(0,200)"])
+    move = point_to_point("fast_out", (-0.15, 0.15), vmax=0.3, amax=3.0, jmax=30.0, dwell=0.4, dwell_start=0.1)
+    for order in (1, 2):
+        runs = []
+        for d in draws(1, 32, varies):
+            rig = true_rig(base, SPEC.plant, d.as_dict(), SPEC.plant.m)
+            if rig.valve_order == order:
+                runs += [Run("fast", c, move, rig, d.noise_seed) for c in ("ARC", "PID")]
+        count = len(runs) // 2
+
+        def make(count=count):
+            return {"ARC": AdaptiveController(arc), "PID": PIVF([GAINS] * count, DT)}
+
+        reference, logs = both_loops(runs, make, SensorConfig.rig())
+        assert_same(reference, logs)
+
+
+def test_exact_sensors_and_the_observer_compiled_equal_the_numpy_loop(steps) -> None:
+    arc, _ = steps
+    move = Sinusoid("sine", 0.0, 0.05, 1.0, 1.0)
+    ideal = PlantConfig.ideal(SPEC, mass=2500.0)
+    rigs = [ideal, ideal.replace(Ctm=2e-13)]  # Ctm > 0 adds its terms: a plant of another structure
+    runs = [Run("sine", "ARC", move, rig, 3) for rig in rigs]
+    for sensors in (SensorConfig.ideal(), dataclasses.replace(SensorConfig.rig(), velocity="observer")):
+        reference, logs = both_loops(runs, lambda: {"ARC": AdaptiveController(arc)}, sensors)
+        assert_same(reference, logs)
