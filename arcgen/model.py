@@ -659,6 +659,7 @@ class _Document:
                                      "valve_step: {k4: ...})", self.lines.get(path))
         k4 = self._positive(entry["k4"], f"{path}.k4", "rate")
         w4 = self._positive(entry["w4"], f"{path}.w4", "number") if "w4" in entry else w3
+        self._check_ranges()
         spool = entry.get("spool", SPOOL_SOURCES[0])
         self._check(isinstance(spool, str) and spool in SPOOL_SOURCES, f"{path}.spool",
                     f"must be one of {', '.join(SPOOL_SOURCES)}, got {clip(repr(spool))}")
