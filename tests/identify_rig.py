@@ -182,4 +182,54 @@ def truth(rig: Rig) -> dict[str, float]:
     """The values the identification should find, SI; the valve's bandwidth in Hz."""
     p = rig.plant
     return {"kq1": p.kq1, "kq2": p.kq2, "beta_e": p.beta_e, "m": p.mass, "b": p.b, "Fc": p.Fc,
-            "valve_hz": float(p.valve_hz)}
+            "valve_hz": float(p.valve_hz) if p.valve_hz is not None else math.inf,
+            "valve_order": p.valve_order, "valve_damping": p.valve_damping}
+
+
+# The issue's held-out rig: the roundtrip test's rig (seed 9173) with five properties changed, each
+# of which also makes a one-property variant (`variant_rig`).
+BASE_SEED = 9173
+VARIANTS = ("valve", "noise", "leakage", "clock", "plant")
+
+
+def variant_rig(changes: Sequence[str] = VARIANTS) -> tuple[Rig, float]:
+    """The base rig with the named properties changed, and the share of samples its logs lose:
+    - valve: a faster, second-order valve (30 Hz, damping 0.55) where the draw has a first-order one;
+    - noise: twice the sensor noise;
+    - leakage: an internal leakage of 1e-12 m³/(s·Pa) (0.3 l/min at 5 MPa) the model file lacks;
+    - clock: timestamps with 35 % jitter, and 1 % of the samples lost (single ones and bursts);
+    - plant: another mass (×1.4), flow gains (kq1 ×0.8, kq2 ×0.75) and friction (b ×2, Fc ×1.5)."""
+    unknown = set(changes) - set(VARIANTS)
+    if unknown:
+        raise ValueError(f"unknown rig changes {sorted(unknown)}")
+    rig = random_rig(BASE_SEED)
+    p = rig.plant
+    lost = 0.0
+    if "valve" in changes:
+        p = replace(p, valve_order=2, valve_hz=30.0, valve_damping=0.55)
+    if "noise" in changes:
+        rig = replace(rig, sigma_x=2.0 * rig.sigma_x, sigma_p=2.0 * rig.sigma_p)
+    if "leakage" in changes:
+        p = replace(p, Ctm=1.0e-12)
+    if "clock" in changes:
+        rig = replace(rig, jitter=0.35)
+        lost = 0.01
+    if "plant" in changes:
+        p = replace(p, mass=1.4 * p.mass, kq1=0.8 * p.kq1, kq2=0.75 * p.kq2, b=2.0 * p.b, Fc=1.5 * p.Fc,
+                    Fs=1.5 * p.Fs)
+    return replace(rig, plant=p), lost
+
+
+def lose_samples(columns: dict[str, np.ndarray], share: float, seed: int) -> dict[str, np.ndarray]:
+    """The log with about `share` of its rows lost: half as single samples, half in bursts of 2-8."""
+    if share <= 0.0:
+        return columns
+    rng = np.random.default_rng(seed)
+    n = len(columns["t"])
+    keep = np.ones(n, dtype=bool)
+    keep[rng.choice(n, int(0.5 * share * n), replace=False)] = False
+    while np.count_nonzero(~keep) < share * n:
+        start = int(rng.integers(1, n - 10))
+        keep[start:start + int(rng.integers(2, 9))] = False
+    keep[0] = keep[-1] = True
+    return {k: v[keep] for k, v in columns.items()}

@@ -23,7 +23,7 @@ from arcgen.identify.physics import chamber_volumes, valve_lag
 from arcgen.identify.signals import Filter, Piece, noise_level
 from arcgen.model import PlantParams
 
-FLOW_FILTER = Filter(window=0.05, order=3)
+FLOW_FILTER = Filter(window=0.05, order=5)
 FORCE_FILTER = Filter(window=0.1, order=3)
 STROKE_MARGIN = 0.03  # fraction of the stroke kept clear of each end
 CAVITATION_MARGIN = 0.03  # fraction of Ps - Pr: chambers closer than this to Pr are not used

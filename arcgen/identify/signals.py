@@ -12,10 +12,11 @@ two sides.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.signal import savgol_filter
+from scipy.signal import savgol_coeffs
 
 from arcgen.identify.logs import Log
 
@@ -73,35 +74,67 @@ def pieces(log: Log, Ps: float, Pr: float) -> list[Piece]:
 
 @dataclass(frozen=True)
 class Filter:
-    """A Savitzky-Golay filter of `window` seconds and polynomial order `order`."""
+    """A smoothing kernel s of `window` seconds and its derivatives, all from one kernel.
+
+    s is the double integral of the Savitzky-Golay second-derivative kernel of polynomial order
+    `order` (order 3: the biweight (1 − (k/h)²)²), so that its second central difference is that
+    kernel exactly: the smoothed value of a signal, its first and its second derivative are
+    s∗y, s∗Δy and s∗Δ²y, with Δ, Δ² the central differences (exact to (ω·dt)²/6). One filter on
+    every term of an equation, its derivatives included: m·ẍ and the force that causes it see the
+    same gain and phase. (Savitzky-Golay's own smoothing and derivative filters of one window
+    differ: at 5 Hz its 0.1 s cubic passes 0.98 of a force but 0.83 of an acceleration, which
+    biases a mass fitted to them 10-20 % high.)"""
 
     window: float
     order: int = 3
 
     def length(self, dt: float) -> int:
-        """Odd number of samples covering the window (at least order + 2)."""
+        """Odd number of samples of the Savitzky-Golay kernel covering the window (at least order + 3)."""
         n = int(round(self.window / dt))
-        n = max(n, self.order + 2)
+        n = max(n, self.order + 3)
         return n + 1 - n % 2
 
+    def kernel(self, dt: float, deriv: int = 0) -> np.ndarray:
+        """The convolution kernel of the smoothed value (deriv 0) or its deriv-th derivative."""
+        return _kernels(self.length(dt), self.order, float(dt))[deriv]
+
     def smooth(self, values: np.ndarray, dt: float, deriv: int = 0) -> np.ndarray:
-        """The filtered values (deriv = 0) or their deriv-th time derivative."""
-        n = self.length(dt)
-        if len(values) < n:
+        """The filtered values (deriv = 0) or their deriv-th time derivative; the ends (`margin`)
+        from the signal continued by odd reflection."""
+        kernel = self.kernel(dt, deriv)
+        half = len(kernel) // 2
+        if len(values) <= half:
             raise ValueError("piece shorter than the filter")
-        return savgol_filter(values, n, self.order, deriv=deriv, delta=dt, mode="interp")
+        padded = np.pad(np.asarray(values, dtype=float), half, mode="reflect", reflect_type="odd")
+        return np.convolve(padded, kernel, mode="valid")
 
     def noise_gain(self, dt: float, deriv: int) -> float:
         """σ of the filter's output for unit white noise at its input (the norm of its kernel)."""
-        n = self.length(dt)
-        impulse = np.zeros(n)
-        impulse[n // 2] = 1.0
-        kernel = savgol_filter(impulse, n, self.order, deriv=deriv, delta=dt, mode="constant")
+        kernel = self.kernel(dt, deriv)
         return float(np.sqrt(np.sum(kernel * kernel)))
 
     def margin(self, dt: float) -> int:
         """Samples at each end where the filter is not centred: excluded from the fits."""
-        return self.length(dt) // 2
+        return len(self.kernel(dt)) // 2
+
+
+@functools.lru_cache(maxsize=64)
+def _kernels(n: int, order: int, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """s, s' and s'' (length n + 2, centred) from the Savitzky-Golay second-derivative kernel."""
+    h2 = savgol_coeffs(n, order, deriv=2, delta=dt, use="conv")
+    s = np.zeros(n + 2)
+    s[1:n + 1] = np.cumsum(np.cumsum(h2))[: n] * dt * dt
+    s[1:n + 1] = np.concatenate(([0.0], s[1:n]))  # centred: the double sum lags by one sample
+    s /= s.sum()
+    d1 = np.zeros_like(s)
+    d1[1:-1] = (s[2:] - s[:-2]) / (2.0 * dt)
+    d1[0], d1[-1] = s[1] / (2.0 * dt), -s[-2] / (2.0 * dt)
+    d2 = np.zeros_like(s)
+    d2[1:-1] = (s[2:] - 2.0 * s[1:-1] + s[:-2]) / (dt * dt)
+    d2[0], d2[-1] = s[1] / (dt * dt), s[-2] / (dt * dt)
+    for k in (s, d1, d2):
+        k.setflags(write=False)
+    return s, d1, d2
 
 
 def noise_level(values: np.ndarray, dt: float) -> float:
