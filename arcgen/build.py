@@ -12,7 +12,7 @@ import shutil
 import sys
 import tempfile
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -22,9 +22,8 @@ except ImportError:  # not POSIX: writers are not serialised
     fcntl = None  # type: ignore[assignment]
 
 from arcgen.backends import BACKENDS, resolve_options
-from arcgen.ir import LoweringError, StepIR, lower
+from arcgen.ir import LoweringError, StepDescription, StepIR, lower
 from arcgen.model import ModelError, ModelSpec
-from arcgen.symbolic.arc import arc_law
 
 MANIFEST = "manifest.json"
 BUILD_MARKER = "arcgen_build"  # the manifest key that makes a folder an arcgen build (a later build may replace it)
@@ -39,33 +38,50 @@ class BuildResult:
     loop: object | None = None  # arcgen.loopcheck.LoopCheck, when asked for
 
 
-def generate(spec: ModelSpec, precision: str = "double",
-             fmu: int | None = None) -> tuple[StepIR, dict[str, bytes], dict[str, float]]:
+Law = Callable[[ModelSpec], StepDescription]
+
+
+def controller_law(spec: ModelSpec) -> StepDescription:
+    """The step a model file describes: the ARC of arcgen.symbolic.arc (ARC_SPEC §2-§3)."""
+    from arcgen.symbolic.arc import arc_law
+
+    return arc_law(spec).step
+
+
+def generate(spec: ModelSpec, precision: str = "double", fmu: int | None = None, *, law: Law | None = None,
+             **options: object) -> tuple[StepIR, dict[str, bytes], dict[str, float]]:
     """All files of a build, in memory: {file name: bytes}, with the time of each stage.
 
-    Every registered backend renders the same IR; `precision` is the option of that name of the
-    backends that have one, `fmu` the `fmi` option (the FMU backend writes `<name>.fmu` of that
-    FMI version; nothing without it)."""
+    `law` turns the model into the step's description (default `controller_law`). Every registered
+    backend renders the same IR; `precision`, `fmu` (the command line's --precision, --fmu) and
+    `options` are backend options by name: a backend takes those it declares or aliases
+    (`arcgen.backends.resolve_options`); None is the default. A backend with a `compile` step (a
+    binary, such as the FMU's) gets its rendered files compiled after rendering."""
+    given = {key: str(value) for key, value in {**options, "precision": precision, "fmu": fmu}.items()
+             if value is not None}
     t0 = time.perf_counter()
-    law = arc_law(spec)
+    step = (law or controller_law)(spec)
     t1 = time.perf_counter()
     try:
-        ir = lower(law.step)
+        ir = lower(step)
     except LoweringError as exc:
         raise ModelError(str(exc)) from None
     t2 = time.perf_counter()
     files: dict[str, bytes] = {}
     rendered: dict[str, dict] = {}
     for backend in BACKENDS.values():
-        options = resolve_options(backend, {"precision": precision, "fmi": str(fmu) if fmu else "none"})
-        own = backend.render(ir, options)
+        own_options = resolve_options(backend, given)
+        own = backend.render(ir, own_options)
         if not own:  # a target not asked for, e.g. the FMU without --fmu
             continue
+        compile_files = getattr(backend, "compile", None)
+        if compile_files is not None:
+            own = compile_files(own, own_options)
         clash = sorted(set(own) & set(files))
         if clash:
             raise ValueError(f"backend {backend.name} writes {', '.join(clash)}, written already")
         files.update(own)
-        rendered[backend.name] = {"files": sorted(own), "options": options}
+        rendered[backend.name] = {"files": sorted(own), "options": own_options}
     files[f"{ir.name}.ir.json"] = ir.to_json().encode()
     files[MANIFEST] = manifest(ir, precision, files, rendered)
     t3 = time.perf_counter()
@@ -87,23 +103,30 @@ def manifest(ir: StepIR, precision: str, files: dict[str, bytes], backends: dict
         "ops_after_cse": ir.ops_after_cse,
         "inputs": {g.name: list(g.entries) for g in ir.inputs},
         "outputs": [o.name for o in ir.values],
-        "state": {"name": ir.state.name, "init": list(ir.state.init), "min": list(ir.state.min),
-                  "max": list(ir.state.max), "next": list(ir.state.next_outputs)},
+        **_states(ir),
         "constants": {c.name: c.value for c in ir.constants},
         "status_bits": {b.name: b.bit for b in ir.status},
     }
     return (json.dumps(data, indent=1, sort_keys=True) + "\n").encode()
 
 
-def build(spec: ModelSpec, out_dir: str | Path = "generated", precision: str = "double",
-          fmu: int | None = None, loop_check: bool = False) -> BuildResult:
-    """Write `out_dir/<name>/` (with `<name>.fmu` of FMI `fmu` if given). All files appear at once or
+def _states(ir: StepIR) -> dict:
+    """The manifest's states: `"state"` for a step of one (as before several existed), `"states"`."""
+    states = [{"name": s.name, "init": list(s.init), "min": list(s.min), "max": list(s.max),
+               "next": list(s.next_outputs)} for s in ir.states]
+    return {"states": states} if len(states) > 1 else {"state": states[0] if states else None}
+
+
+def build(spec: ModelSpec, out_dir: str | Path = "generated", precision: str = "double", fmu: int | None = None,
+          loop_check: bool = False, *, law: Law | None = None, **options: object) -> BuildResult:
+    """Write `out_dir/<name>/` with every backend's files (`fmu` 2 or 3 adds `<name>.fmu`; the
+    options and `law` as for `generate`). All files appear at once or
     not at all: an earlier build of the same name is replaced only after the new one is complete.
 
     With `loop_check`, the built step's margins at every corner (arcgen.loopcheck) are computed from
     the written build and recorded in its manifest as `loop_check` (informational: not hashed, read
     by no loader)."""
-    ir, files, seconds = generate(spec, precision, fmu)
+    ir, files, seconds = generate(spec, precision, fmu, law=law, **options)
     t0 = time.perf_counter()
     target = write_folder(Path(out_dir) / ir.name, files)
     seconds["write"] = time.perf_counter() - t0

@@ -19,12 +19,13 @@ from pathlib import Path
 
 from arcgen.backends.c.printer import CPrinter, c_literal, helpers_used, typed_assignments
 from arcgen.backends.c.misra import PLANT_RULES, deviation_record
+from arcgen.backends.fmu.backend import MAX_SUBSTEPS, FmuModel, Variable, build_fmu, fmi_unit, xml_number
 from arcgen.build import BUILD_FORMAT, BUILD_MARKER, write_folder
 from arcgen.ir import INITIAL_STATE, RATE, InputArray, LoweringError, OutputSpec, StepDescription, lower
 from arcgen.model import ModelError, ModelSpec
 from arcgen.render import render, template_path
 from arcgen.sim.plant import P_ATM, P_VAPOUR, STOP_DAMPING_RATIO, STOP_STIFFNESS, UNITS, PlantConfig
-from arcgen.symbolic.plant import INPUT_NAME, PlantModel, plant_model
+from arcgen.symbolic.plant import INPUT_NAME, STATES, PlantModel, plant_model
 
 MANIFEST = "manifest.json"
 
@@ -162,7 +163,58 @@ def build_plant(spec: ModelSpec, out_dir: str | Path, config: PlantConfig | None
     appear at once or not at all."""
     files: dict[str, str | bytes] = dict(generate_plant(spec, config))
     if fmu is not None:
-        from arcgen.backends.fmu.backend import plant_fmu
-
         files[f"{spec.name}_plant.fmu"] = plant_fmu(spec, files, fmu)
     return write_folder(Path(out_dir) / f"{spec.name}_plant", files)
+
+
+# -- the plant as an FMU --------------------------------------------------------------------------
+
+
+def plant_fmu_model(name: str, source: str, c_files: dict[str, str], states: tuple[tuple[str, str, str], ...],
+                command: str, Ts: float, stroke: tuple[float, float], substeps: int) -> FmuModel:
+    """The plant FMU of `arcgen plant`: input the valve command, outputs the states, parameters
+    the rest position x0 and the RK4 steps per communication step (any step size > 0; `substeps`
+    the default, the rig's as its header states it)."""
+    if not 1 <= substeps <= MAX_SUBSTEPS:
+        raise ValueError(f"substeps = {substeps}: the plant FMU takes 1 to {MAX_SUBSTEPS} RK4 steps per step")
+    prefix = f"{name}_plant"
+    variables: list[Variable] = [Variable(command, 1, "real", "input", "continuous", None, "0.0", "V",
+                                          "valve command, held over the communication step", "m->command")]
+    vr = 2
+    for i, (state, unit, doc) in enumerate(states):
+        variables.append(Variable(state, vr, "real", "output", "continuous", "calculated", None, fmi_unit(unit),
+                                  doc, f"m->s[{i}]", depends_on=("x0",)))
+        vr += 1
+    variables.append(Variable("x0", vr, "real", "parameter", "fixed", "exact", "0.0", "m",
+                              f"rest position at the start, within the stroke [{stroke[0]!r}, {stroke[1]!r}]",
+                              "m->x0", min=xml_number(stroke[0]), max=xml_number(stroke[1])))
+    variables.append(Variable("substeps", vr + 1, "int", "parameter", "fixed", "exact", str(substeps), None,
+                              f"classical RK4 steps per communication step, 1 to {MAX_SUBSTEPS} (default: the "
+                              "rig's, as arcgen sim integrates it)", "m->substeps",
+                              min="1", max=str(MAX_SUBSTEPS)))
+    return FmuModel(
+        identifier=prefix,
+        description=f"simulated single-rod cylinder (1)-(3) with the true rig's friction and servovalve, of {source}",
+        variables=tuple(variables),
+        c_files=dict(c_files),
+        model_template="plant_model.c.j2",
+        context={"name": prefix, "NAME": prefix.upper(), "n_state": len(states), "substeps": substeps,
+                 "max_substeps": MAX_SUBSTEPS},
+        fixed_step=None,
+        step_size=Ts,
+    )
+
+
+
+def plant_fmu(spec: ModelSpec, plant_files: dict[str, str], version: int) -> bytes:
+    """The plant of `arcgen plant` (its files as `generate_plant` returns them) as an FMU of FMI
+    `version` (2 or 3)."""
+    prefix = f"{spec.name}_plant"
+    c_files = {n: plant_files[n] for n in (f"{prefix}.h", f"{prefix}.c")}
+    manifest = json.loads(plant_files["manifest.json"])
+    names = manifest["state"]  # the states this plant's structure has
+    states = tuple((n, STATES[n][0], STATES[n][1]) for n in names)
+    model = plant_fmu_model(spec.name, spec.source, c_files, states, INPUT_NAME, spec.controller.Ts, spec.plant.stroke,
+                        int(manifest["truth"]["substeps"]))
+    return build_fmu(model, version, spec.source)
+

@@ -10,6 +10,7 @@ the result of the step on row k, and must equal the direct C call (`arcgen.load(
 from __future__ import annotations
 
 import hashlib
+import io
 import json
 import os
 import shutil
@@ -167,8 +168,13 @@ def test_the_fmu_is_a_registered_backend_that_writes_nothing_unless_asked(spec, 
     assert not (result.path / "swing_arm.fmu").exists()
     assert "fmu" not in json.loads((result.path / "manifest.json").read_text())["backends"]
     assert fmu.render(result.ir, {"fmi": "none", "precision": "double"}) == {}
-    files = fmu.render(result.ir, {"fmi": "3", "precision": "float"})
-    assert files == {"swing_arm.fmu": (fmus[3, "float"] / "swing_arm.fmu").read_bytes()}
+    options = {"fmi": "3", "precision": "float"}
+    files = fmu.render(result.ir, options)
+    with zipfile.ZipFile(io.BytesIO(files["swing_arm.fmu"])) as archive:  # render is pure: sources, no binary
+        assert not [n for n in archive.namelist() if n.startswith("binaries/")]
+        assert "sources/swing_arm.c" in archive.namelist()
+    assert fmu.render(result.ir, options) == files
+    assert fmu.compile(files, options) == {"swing_arm.fmu": (fmus[3, "float"] / "swing_arm.fmu").read_bytes()}
 
 
 def test_without_fmpys_headers_the_build_stops_with_one_line_naming_the_install_and_writes_nothing(

@@ -21,7 +21,10 @@ class Backend(Protocol):
     options: Mapping[str, tuple[str, ...]]  # option -> allowed values, the first is the default
 
     def render(self, ir: StepIR, options: Mapping[str, str]) -> dict[str, bytes]:
-        """The backend's files, {path inside the build folder: content}."""
+        """The backend's files, {path inside the build folder: content}: a pure function.
+
+        A backend whose target needs a binary may also have `compile(files, options) -> files`,
+        which `arcgen build` calls on what `render` returned (the compiler is not part of render)."""
         ...
 
 
@@ -44,10 +47,13 @@ def unregister(name: str) -> None:
 
 
 def resolve_options(backend: Backend, options: Mapping[str, str]) -> dict[str, str]:
-    """The backend's own options out of `options`, defaults filled in, values checked."""
+    """The backend's own options out of `options`, defaults filled in, values checked. A backend's
+    `aliases` ({option: the name a build gives it}, e.g. the FMU's {"fmi": "fmu"}) name options
+    given under another name."""
+    aliases = getattr(backend, "aliases", {})
     chosen = {}
     for key, allowed in sorted(backend.options.items()):
-        value = options.get(key, allowed[0])
+        value = options.get(key, options.get(aliases.get(key, key), allowed[0]))
         if value not in allowed:
             raise ValueError(f"{backend.name}: option {key} must be one of {', '.join(allowed)}, got {value!r}")
         chosen[key] = value

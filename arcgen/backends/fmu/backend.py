@@ -1,21 +1,26 @@
-"""FMU target: the controller step (or the plant) as an FMI 2.0 / 3.0 Co-Simulation FMU.
+"""FMU target: a step (or a continuous-time model, `arcgen.plantgen`) as an FMI 2.0 / 3.0
+Co-Simulation FMU.
 
-`FmuBackend` is the registered backend (`arcgen build --fmu 2|3` sets its `fmi` option);
-`plant_fmu` makes the FMU of `arcgen plant --fmu 2|3`.
+`FmuBackend` is the registered backend (`arcgen build --fmu 2|3` sets its `fmi` option): `render`
+writes `<name>.fmu` with its sources only (a pure function of the IR), `compile` adds this
+machine's binary (the build calls it after rendering). Its variables come from the IR: every
+entry of the input arrays that are not states an input, the command, status, each state's entries
+and the diagnostics outputs, each state entry's initial value a parameter `<entry>_0`; names,
+units and descriptions are the IR's.
 
 The FMU is built from the C backend's files, unchanged, plus three files of this folder's
 templates: `fmu_model.h/.c` (one model's variables and its doStep) and `fmi2Functions.c` or
 `fmi3Functions.c` (the FMI glue shared by every model, after the layout of the Modelica
 Reference-FMUs). The FMI headers are FMPy's (`fmpy/c-code`); the binary is compiled by the system
-compiler for this machine's platform. Everything is a pure function of its inputs: the
-instantiation token is a hash of the sources and the model description, and the zip has fixed
-timestamps and sorted entries, so the same model gives the same `.fmu` bytes.
+compiler for this machine's platform. The instantiation token is a hash of the sources and the
+model description, and the zip has fixed timestamps and sorted entries, so the same model gives
+the same `.fmu` bytes.
 
-Timing of the controller FMU (see README.md): inputs set before `doStep(t, Ts)` are the samples
-at t; the step runs the controller once (the law (10)-(19) and the adaptation (6)); after it, `xv`
-is the command computed from those samples and `theta1..6` the estimate for the next sample. A
-communication step of n*Ts (n a whole number, relative tolerance TS_TOLERANCE) runs the controller
-n times on the held inputs; any other step size is refused with a logged message.
+Timing of a step's FMU (see README.md): inputs set before `doStep(t, Ts)` are the samples at t; the
+step runs once; after it, the command is the one computed from those samples and the states their
+values for the next sample. A communication step of n*Ts (n a whole number, relative tolerance
+TS_TOLERANCE) runs the step n times on the held inputs; any other step size is refused with a
+logged message.
 
 Every external symbol of the FMU's sources carries the model identifier (`<id>_fmu_step`, ...; the
 FMI functions `<id>_fmi2DoStep`, ... when FMI2_FUNCTION_PREFIX / FMI3_FUNCTION_PREFIX is defined), so
@@ -31,7 +36,6 @@ from __future__ import annotations
 import hashlib
 import importlib.util
 import io
-import json
 import os
 import platform
 import re
@@ -47,11 +51,12 @@ from functools import lru_cache
 from pathlib import Path
 
 import jinja2
+import sympy as sp
 
 from arcgen.backends.c.backend import PRECISIONS, render_c
 from arcgen.backends.c.printer import c_bound_literal, c_literal
+from arcgen.backends.printing import as_clamp
 from arcgen.ir import DIAGNOSTIC, StepIR
-from arcgen.model import ModelSpec
 
 VERSIONS = (2, 3)
 FMPY_HINT = "pip install fmpy==0.3.32"
@@ -70,12 +75,29 @@ GLIBC_BASE = {"x86_64": "GLIBC_2.2.5", "amd64": "GLIBC_2.2.5", "aarch64": "GLIBC
 GLIBC_REVERSIONED = ("exp", "exp2", "log", "log2", "pow", "expf", "exp2f", "logf", "log2f", "powf")
 TOKEN_PLACEHOLDER = "{00000000-0000-0000-0000-000000000000}"
 
-# FMI unit definitions: name -> SI base-unit exponents.
-BASE_UNITS = {
-    "m": {"m": 1}, "m/s": {"m": 1, "s": -1}, "m/s^2": {"m": 1, "s": -2}, "m/s^3": {"m": 1, "s": -3},
-    "1/s": {"s": -1}, "Pa": {"kg": 1, "m": -1, "s": -2}, "V": {"kg": 1, "m": 2, "s": -3, "A": -1},
-    "s": {"s": 1},
+# The SI units a unit of the IR is written in (`m/s^2`, `1/s`, `Pa`, `kg*m^2`): name -> base-unit exponents.
+SI_UNITS = {
+    "m": {"m": 1}, "s": {"s": 1}, "kg": {"kg": 1}, "A": {"A": 1}, "K": {"K": 1}, "mol": {"mol": 1},
+    "cd": {"cd": 1}, "rad": {"rad": 1}, "Hz": {"s": -1}, "N": {"kg": 1, "m": 1, "s": -2},
+    "Pa": {"kg": 1, "m": -1, "s": -2}, "J": {"kg": 1, "m": 2, "s": -2}, "W": {"kg": 1, "m": 2, "s": -3},
+    "V": {"kg": 1, "m": 2, "s": -3, "A": -1},
 }
+_FACTOR = re.compile(r"([A-Za-z]+)(?:\^(-?\d+))?\Z")
+
+
+def base_units(unit: str) -> dict[str, int]:
+    """The SI base-unit exponents of a unit written `a*b^n/c^k` of SI_UNITS (ValueError otherwise)."""
+    numerator, _, denominator = unit.partition("/")
+    exponents: dict[str, int] = {}
+    for part, sign in ((numerator, 1), (denominator, -1)):
+        for factor in filter(None, part.split("*")) if part != "1" else ():
+            found = _FACTOR.match(factor.strip())
+            if found is None or found.group(1) not in SI_UNITS or "/" in denominator:
+                raise ValueError(f"unit {unit!r} has no FMI unit definition")
+            power = sign * int(found.group(2) or 1)
+            for base, e in SI_UNITS[found.group(1)].items():
+                exponents[base] = exponents.get(base, 0) + power * e
+    return {k: e for k, e in exponents.items() if e}
 
 
 class FmuError(RuntimeError):
@@ -121,66 +143,86 @@ class FmuModel:
     )
 
 
-def _xml_number(value: float) -> str:
+def xml_number(value: float) -> str:
     return repr(float(value))
 
 
+def _command_bounds(ir: StepIR) -> tuple[float, float] | None:
+    """The bounds of the command where the IR clamps it to constants (the FMU declares and checks them)."""
+    clamp = as_clamp(ir.command.expr) if isinstance(ir.command.expr, sp.Min) else None
+    if clamp is None or not (clamp[1].is_Number and clamp[2].is_Number):
+        return None
+    return float(clamp[1]), float(clamp[2])
+
+
 def controller_model(ir: StepIR, c_files: dict[str, str], precision: str) -> FmuModel:
-    """The controller FMU of a build: inputs ref and y, outputs xv, status, θ̂ after the step and the
-    diagnostics, parameters θ0 (the initial estimate of (6); everything else is folded into the C)."""
+    """The FMU of a step: every entry of its input arrays that are not states an input; the command,
+    status, each state's entries after the step and the diagnostics outputs; each state entry's
+    initial value a parameter `<entry>_0` (everything else is folded into the C). Names, units and
+    descriptions are the IR's."""
     if set(c_files) != {f"{ir.name}.h", f"{ir.name}.c"}:
         raise ValueError(f"expected the C backend's {ir.name}.h and {ir.name}.c, got {sorted(c_files)}")
-    if ir.state is None:
-        raise ValueError(f"{ir.name}: a controller FMU needs a step with a state")
-    groups = {g.name: g for g in ir.inputs}
-    entries = [e for g in ("ref", "y") for e in groups[g].entries]
-    units = [u for g in ("ref", "y") for u in groups[g].units]
-    docs = {"x1d": "reference position", "dx1d": "reference velocity", "ddx1d": "reference acceleration",
-            "dddx1d": "reference jerk", "x1": "measured position", "x2": "measured velocity",
-            "P1": "measured head-end chamber pressure", "P2": "measured rod-end chamber pressure"}
-    theta_units = groups[ir.state.name].units
+    if not ir.states:
+        raise ValueError(f"{ir.name}: an FMU of a step needs a step with a state")
+    if "Ts" not in {c.name for c in ir.constants}:
+        raise ValueError(f"{ir.name}: an FMU of a step needs its sample period, the constant Ts")
+    arrays = ir.arguments
     variables: list[Variable] = []
     vr = 1  # 0 is the independent variable `time` of FMI 3
-    for i, (name, unit) in enumerate(zip(entries, units)):
-        variables.append(Variable(name, vr, "real", "input", "discrete", None, "0.0", unit,
-                                  f"{docs.get(name, name)}, the sample at the start of the step", f"m->u[{i}]"))
-        vr += 1
+    offset = 0
+    for g in arrays:
+        for i, (name, unit) in enumerate(zip(g.entries, g.units)):
+            variables.append(Variable(name, vr, "real", "input", "discrete", None, "0.0", fmi_unit(unit),
+                                      f"{name}, entry {i + 1} of {g.name} ({g.doc}): the sample at the start of "
+                                      "the step", f"m->u[{offset}]"))
+            vr += 1
+            offset += 1
     command = ir.command
-    xv_max = ir.constant("xv_max")
-    variables.append(Variable(command.name, vr, "real", "output", "discrete", "exact", "0.0", _unit(command.unit),
+    bounds = _command_bounds(ir)
+    variables.append(Variable(command.name, vr, "real", "output", "discrete", "exact", "0.0", fmi_unit(command.unit),
                               f"{command.doc}, computed from the inputs of the last step (0 before the first)",
-                              "m->xv", min=_xml_number(-xv_max), max=_xml_number(xv_max)))
+                              "m->command", min=None if bounds is None else xml_number(bounds[0]),
+                              max=None if bounds is None else xml_number(bounds[1])))
     vr += 1
     bits = ", ".join(f"{b.bit} {b.name.lower()}" for b in sorted(ir.status, key=lambda b: b.bit))
     all_bits = sum(b.bit for b in ir.status)
     variables.append(Variable("status", vr, "int", "output", "discrete", "exact", "0", None,
-                              f"status bits of the last doStep (of its controller steps, OR-ed): {bits}",
+                              f"status bits of the last doStep (of its steps, OR-ed): {bits}",
                               "m->status", min="0", max=str(all_bits)))
     vr += 1
-    for i, entry in enumerate(ir.state.entries):
-        variables.append(Variable(entry, vr, "real", "output", "discrete", "calculated", None,
-                                  _unit(theta_units[i]), f"estimate {entry} after the last step (theta0 before)",
-                                  f"m->ctl.theta_hat[{i}]", depends_on=(f"{entry}_0",),
-                                  min=_xml_number(ir.state.min[i]), max=_xml_number(ir.state.max[i])))
+    entries = [(s, i, ir.input(s.name)) for s in ir.states for i in range(len(s.entries))]
+    for s, i, g in entries:
+        entry = s.entries[i]
+        variables.append(Variable(entry, vr, "real", "output", "discrete", "calculated", None, fmi_unit(g.units[i]),
+                                  f"{entry} of {s.name} ({g.doc}) after the last step ({entry}_0 before)",
+                                  f"m->ctl.{s.name}[{i}]", depends_on=(f"{entry}_0",),
+                                  min=xml_number(s.min[i]), max=xml_number(s.max[i])))
         vr += 1
     for o in ir.role(DIAGNOSTIC):
-        variables.append(Variable(o.name, vr, "real", "output", "discrete", "exact", "0.0", _unit(o.unit),
+        variables.append(Variable(o.name, vr, "real", "output", "discrete", "exact", "0.0", fmi_unit(o.unit),
                                   f"{o.doc} (last step)", f"m->diag.{o.name}"))
         vr += 1
-    for i, entry in enumerate(ir.state.entries):
-        lo, hi = ir.state.min[i], ir.state.max[i]
+    for k, (s, i, g) in enumerate(entries):
+        entry, lo, hi = s.entries[i], s.min[i], s.max[i]
         variables.append(Variable(f"{entry}_0", vr, "real", "parameter", "fixed", "exact",
-                                  _xml_number(ir.state.init[i]), _unit(theta_units[i]),
-                                  f"initial estimate of {entry}, within [{lo!r}, {hi!r}]", f"m->theta0[{i}]",
-                                  min=_xml_number(lo), max=_xml_number(hi)))
+                                  xml_number(s.init[i]), fmi_unit(g.units[i]),
+                                  f"initial value of {entry}, within [{lo!r}, {hi!r}]", f"m->init[{k}]",
+                                  min=xml_number(lo), max=xml_number(hi)))
         vr += 1
+    names = [v.name for v in variables]
+    if len(set(names)) != len(names) or "time" in names:
+        raise ValueError(f"{ir.name}: the FMU's variable names are not distinct: {sorted(names)}")
     Ts = ir.constant("Ts")
+    states = []
+    start = 0
+    for s in ir.states:
+        states.append({"name": s.name, "size": len(s.entries), "offset": start})
+        start += len(s.entries)
     return FmuModel(
         identifier=ir.name,
-        description=(f"adaptive robust controller of {ir.source} (Yao, Bu, Reedy, Chiu) at Ts = {Ts!r} s: "
-                     f"a communication step must be a whole multiple n*Ts (n >= 1, relative tolerance "
-                     f"{TS_TOLERANCE!r}); it runs the controller n times on the inputs held, any other step "
-                     "size is refused with a logged message"),
+        description=(f"{ir.title}, of {ir.source}, at Ts = {Ts!r} s: a communication step must be a whole "
+                     f"multiple n*Ts (n >= 1, relative tolerance {TS_TOLERANCE!r}); it runs the step n times on "
+                     "the inputs held, any other step size is refused with a logged message"),
         variables=tuple(variables),
         c_files=dict(c_files),
         model_template="controller_model.c.j2",
@@ -188,16 +230,20 @@ def controller_model(ir: StepIR, c_files: dict[str, str], precision: str) -> Fmu
             "name": ir.name,
             "real": f"{ir.name}_real",
             "precision": precision,
-            "n_ref": len(groups["ref"].entries),
-            "n_y": len(groups["y"].entries),
-            "n_theta": len(ir.state.entries),
-            "theta_min": [c_literal(v, "double") for v in ir.state.min],
-            "theta_max": [c_literal(v, "double") for v in ir.state.max],
-            # the bounds the C step clamps theta_hat to: rounded inward in a float build
-            "theta_lo": [c_bound_literal(v, precision, 1) for v in ir.state.min],
-            "theta_hi": [c_bound_literal(v, precision, -1) for v in ir.state.max],
-            "theta0": [c_literal(v, "double") for v in ir.state.init],
-            "xv_max": c_literal(xv_max, "double"),
+            "command": command.name,
+            "arrays": [{"name": g.name, "size": g.size, "offset": sum(a.size for a in arrays[:j])}
+                       for j, g in enumerate(arrays)],
+            "n_inputs": offset,
+            "states": states,
+            "n_state": start,
+            "entries": [s.entries[i] for s, i, _ in entries],
+            "init_min": [c_literal(s.min[i], "double") for s, i, _ in entries],
+            "init_max": [c_literal(s.max[i], "double") for s, i, _ in entries],
+            # the bounds the C step clamps each state to: rounded inward in a float build
+            "state_lo": [c_bound_literal(s.min[i], precision, 1) for s, i, _ in entries],
+            "state_hi": [c_bound_literal(s.max[i], precision, -1) for s, i, _ in entries],
+            "init": [c_literal(s.init[i], "double") for s, i, _ in entries],
+            "command_bounds": None if bounds is None else [c_literal(b, "double") for b in bounds],
             "status_bits": all_bits,
             "diag": [o.name for o in ir.role(DIAGNOSTIC)],
             "Ts": c_literal(Ts, "double"),
@@ -209,46 +255,11 @@ def controller_model(ir: StepIR, c_files: dict[str, str], precision: str) -> Fmu
     )
 
 
-def plant_model(name: str, source: str, c_files: dict[str, str], states: tuple[tuple[str, str, str], ...],
-                command: str, Ts: float, stroke: tuple[float, float], substeps: int) -> FmuModel:
-    """The plant FMU of `arcgen plant`: input the valve command, outputs the states, parameters
-    the rest position x0 and the RK4 steps per communication step (any step size > 0; `substeps`
-    the default, the rig's as its header states it)."""
-    if not 1 <= substeps <= MAX_SUBSTEPS:
-        raise ValueError(f"substeps = {substeps}: the plant FMU takes 1 to {MAX_SUBSTEPS} RK4 steps per step")
-    prefix = f"{name}_plant"
-    variables: list[Variable] = [Variable(command, 1, "real", "input", "continuous", None, "0.0", "V",
-                                          "valve command, held over the communication step", "m->command")]
-    vr = 2
-    for i, (state, unit, doc) in enumerate(states):
-        variables.append(Variable(state, vr, "real", "output", "continuous", "calculated", None, _unit(unit),
-                                  doc, f"m->s[{i}]", depends_on=("x0",)))
-        vr += 1
-    variables.append(Variable("x0", vr, "real", "parameter", "fixed", "exact", "0.0", "m",
-                              f"rest position at the start, within the stroke [{stroke[0]!r}, {stroke[1]!r}]",
-                              "m->x0", min=_xml_number(stroke[0]), max=_xml_number(stroke[1])))
-    variables.append(Variable("substeps", vr + 1, "int", "parameter", "fixed", "exact", str(substeps), None,
-                              f"classical RK4 steps per communication step, 1 to {MAX_SUBSTEPS} (default: the "
-                              "rig's, as arcgen sim integrates it)", "m->substeps",
-                              min="1", max=str(MAX_SUBSTEPS)))
-    return FmuModel(
-        identifier=prefix,
-        description=f"simulated single-rod cylinder (1)-(3) with the true rig's friction and servovalve, of {source}",
-        variables=tuple(variables),
-        c_files=dict(c_files),
-        model_template="plant_model.c.j2",
-        context={"name": prefix, "NAME": prefix.upper(), "n_state": len(states), "substeps": substeps,
-                 "max_substeps": MAX_SUBSTEPS},
-        fixed_step=None,
-        step_size=Ts,
-    )
-
-
-def _unit(unit: str) -> str | None:
+def fmi_unit(unit: str) -> str | None:
+    """The FMI unit of an IR's unit: None for a number without unit; ValueError for no SI unit."""
     if unit in ("", "1"):
         return None
-    if unit not in BASE_UNITS:
-        raise ValueError(f"unit {unit!r} has no FMI unit definition")
+    base_units(unit)
     return unit
 
 
@@ -290,7 +301,7 @@ def render_fmu(model: FmuModel, version: int, source: str) -> dict[str, bytes]:
     units = sorted({v.unit for v in model.variables if v.unit} | ({"s"} if version == 3 else set()))
     glue = f"fmi{version}Functions.c"
     sources = dict(model.c_files)
-    context = {"model": model, "source": source, "units": [(u, BASE_UNITS[u]) for u in units],
+    context = {"model": model, "source": source, "units": [(u, base_units(u)) for u in units],
                "index": index, "glue": glue, "version": version, "fn": f"{model.identifier}_fmu",
                "deps": {v.name: " ".join(str(index[d]) for d in v.depends_on) for v in model.variables}}
     sources["fmu_model.c"] = _render(model.model_template, **context, **model.context)
@@ -402,24 +413,31 @@ def pack(files: dict[str, bytes]) -> bytes:
 
 def build_fmu(model: FmuModel, version: int, source: str) -> bytes:
     """The `.fmu` of a model: model description, sources and this machine's binary."""
-    files = render_fmu(model, version, source)
-    files[f"binaries/{platform_folder(version)}/{model.identifier}.so"] = compile_binary(
-        files, version, model.identifier)
+    return compile_fmu(pack(render_fmu(model, version, source)), version, model.identifier)
+
+
+def compile_fmu(fmu: bytes, version: int, identifier: str) -> bytes:
+    """A source FMU (as `FmuBackend.render` writes it) with this machine's binary added."""
+    with zipfile.ZipFile(io.BytesIO(fmu)) as archive:
+        files = {name: archive.read(name) for name in archive.namelist()}
+    files[f"binaries/{platform_folder(version)}/{identifier}.so"] = compile_binary(files, version, identifier)
     return pack(files)
 
 
 def controller_fmu(ir: StepIR, c_files: dict[str, str], precision: str, version: int) -> bytes:
-    """The controller of a build as an FMU of FMI `version` (2 or 3)."""
+    """A step of a build as an FMU of FMI `version` (2 or 3), with this machine's binary."""
     return build_fmu(controller_model(ir, c_files, precision), version, ir.source)
 
 
 class FmuBackend:
-    """`render(ir, {"fmi": "none" | "2" | "3", "precision": ...})`: `<name>.fmu`, the controller as a
-    Co-Simulation FMU of that FMI version around the C backend's step of that precision; no file
-    with fmi "none" (the default: an FMU is built only when asked for, `arcgen build --fmu`)."""
+    """`render(ir, {"fmi": "none" | "2" | "3", "precision": ...})`: `<name>.fmu`, the step as a
+    Co-Simulation FMU of that FMI version around the C backend's step of that precision, with its
+    sources (a pure function of the IR); `compile` adds this machine's binary. No file with fmi
+    "none" (the default: an FMU is built only when asked for, `arcgen build --fmu`)."""
 
     name = "fmu"
     options = {"fmi": ("none", *(str(v) for v in VERSIONS)), "precision": PRECISIONS}
+    aliases = {"fmi": "fmu"}  # `arcgen build --fmu 3`, build(..., fmu=3)
 
     def render(self, ir: StepIR, options: Mapping[str, str]) -> dict[str, bytes]:
         version = options.get("fmi", "none")
@@ -428,22 +446,13 @@ class FmuBackend:
         precision = options.get("precision", PRECISIONS[0])
         c = render_c(ir, precision)
         c_files = {n: c[n] for n in (f"{ir.name}.h", f"{ir.name}.c")}
-        return {f"{ir.name}.fmu": controller_fmu(ir, c_files, precision, int(version))}
+        model = controller_model(ir, c_files, precision)
+        return {f"{ir.name}.fmu": pack(render_fmu(model, int(version), ir.source))}
 
-
-def plant_fmu(spec: ModelSpec, plant_files: dict[str, str], version: int) -> bytes:
-    """The plant of `arcgen plant` (its files as `generate_plant` returns them) as an FMU of FMI
-    `version` (2 or 3)."""
-    from arcgen.symbolic.plant import INPUT_NAME, STATES
-
-    prefix = f"{spec.name}_plant"
-    c_files = {n: plant_files[n] for n in (f"{prefix}.h", f"{prefix}.c")}
-    manifest = json.loads(plant_files["manifest.json"])
-    names = manifest["state"]  # the states this plant's structure has
-    states = tuple((n, STATES[n][0], STATES[n][1]) for n in names)
-    model = plant_model(spec.name, spec.source, c_files, states, INPUT_NAME, spec.controller.Ts, spec.plant.stroke,
-                        int(manifest["truth"]["substeps"]))
-    return build_fmu(model, version, spec.source)
+    def compile(self, files: dict[str, bytes], options: Mapping[str, str]) -> dict[str, bytes]:
+        """The rendered FMUs with this machine's binary (needs a C compiler and FMPy's headers)."""
+        version = int(options["fmi"])
+        return {path: compile_fmu(data, version, path.removesuffix(".fmu")) for path, data in files.items()}
 
 
 def fmu_file_name(identifier: str) -> str:
@@ -452,5 +461,5 @@ def fmu_file_name(identifier: str) -> str:
     return f"{identifier}.fmu"
 
 
-__all__ = ["VERSIONS", "FmuBackend", "FmuError", "FmuModel", "Variable", "build_fmu", "controller_fmu", "controller_model",
-           "plant_fmu", "plant_model", "render_fmu"]
+__all__ = ["VERSIONS", "FmuBackend", "FmuError", "FmuModel", "Variable", "base_units", "build_fmu", "compile_fmu",
+           "controller_fmu", "controller_model", "fmi_unit", "render_fmu", "xml_number"]
