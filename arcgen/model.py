@@ -427,7 +427,8 @@ class _Document:
         allowed = required + optional
         for key in value:
             if key not in allowed:
-                close = difflib.get_close_matches(key[:100], allowed, n=1)
+                close = ([a for a in allowed if a.lower() == str(key).lower()]
+                         or difflib.get_close_matches(key[:100], allowed, n=1))
                 hint = f" (did you mean {close[0]!r}?)" if close else f" (allowed: {', '.join(allowed)})"
                 self._fail(f"{path}.{key}" if path else key, f"unknown key{hint}")
         for key in required:
