@@ -1,8 +1,8 @@
 """The contract between the math and the code: a step description in, a lowered `StepIR` out.
 
 The symbolic side describes one evaluation of a step function as a `StepDescription`: named
-input arrays (entry names, units), the state it carries (initial value, bounds, which outputs are
-its next value), named quantities in definition order, outputs tagged by role, every status bit
+input arrays (entry names, units), the states it carries (each an input array with its initial
+value, bounds and the outputs that are its next value), named quantities in definition order, outputs tagged by role, every status bit
 with its meaning, the fallback after a fault as data, and named constants. `lower()` takes only
 that: it orders the quantities, runs one CSE over all outputs and conditions at once, schedules
 each temporary right before its first use, reuses computed reciprocals, refuses constants that
@@ -348,6 +348,9 @@ def _check_description(step: StepDescription) -> None:
     order = [g.name for g in step.inputs if any(s.name == g.name for s in step.states)]
     if [s.name for s in step.states] != order or len({s.base for s in step.states}) != len(step.states):
         raise ValueError("the states must be distinct input arrays (distinct without _hat), in input order")
+    values = tuple(o.name for o in step.outputs if o.role in (COMMAND, DIAGNOSTIC))
+    if step.fallback is not None and tuple(n for n, _ in step.fallback.outputs) != values:
+        raise ValueError("the fallback must give every command and diagnostic output a value, in order")
     next_outputs = tuple(o.name for o in step.outputs if o.role == NEXT_STATE)
     if next_outputs != tuple(n for s in step.states for n in s.next_outputs):
         raise ValueError("the states' next_outputs must be the next_state outputs, in order")
