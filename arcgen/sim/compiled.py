@@ -22,8 +22,10 @@ agree to the rounding of the derivative's terms (tests/test_compiled_loop.py: 1e
 from __future__ import annotations
 
 import ctypes
+import dataclasses
 import hashlib
 import json
+import math
 import threading
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -44,7 +46,9 @@ from arcgen.render import environment
 from arcgen.sim.closed_loop import Run, RunLog
 from arcgen.sim.plant import STATE_SIZE, Plant, PlantConfig
 from arcgen.sim.sensors import SensorConfig, butterworth2
-from arcgen.symbolic.plant import STATE_ROWS, plant_model
+from arcgen.symbolic import plant as symbolic_plant
+from arcgen.symbolic.cylinder import number
+from arcgen.symbolic.plant import STATE_ROWS
 
 RECORDS = ("outcome", "full")  # what a run keeps: the error and saturation, or every signal
 SENSOR_SIZE = 22
@@ -74,92 +78,136 @@ def controller_code(build_dir: str | Path) -> ControllerCode:
 
 # -- the plant as a parametric derivative ----------------------------------------------------------
 
+# The fields of PlantConfig that may differ between the runs of one compiled plant: each is an entry
+# of the plant's parameter vector. Every other field is a number of the generated code.
+PARAMETERS = ("mass", "b", "Fc", "Fs", "beta_e", "kq1", "kq2", "valve_hz", "valve_damping", "load_force", "Ps", "Pr")
+_trace_lock = threading.Lock()
 
-def _skeleton(expr: sp.Basic, values: list[float]) -> sp.Basic:
-    """`expr` with each Float replaced by c<i> in preorder; the Floats' values appended to `values`."""
-    if isinstance(expr, sp.Float):
-        values.append(float(expr))
-        return sp.Symbol(f"c{len(values) - 1}", real=True)
-    if not expr.args:
-        return expr
-    return expr.func(*(_skeleton(a, values) for a in expr.args))
+
+class _SymbolicMath:
+    """`math` for the plant's derivation with some fields symbolic: sqrt of a sympy expression is sympy's."""
+
+    pi = math.pi
+
+    @staticmethod
+    def sqrt(value: Any) -> Any:
+        return sp.sqrt(value) if isinstance(value, sp.Basic) else math.sqrt(value)
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(math, name)
+
+
+def _number(value: Any) -> sp.Expr:
+    """`arcgen.symbolic.cylinder.number`, with a sympy expression of the parameters passed through."""
+    if isinstance(value, sp.Basic) and not value.is_Number:
+        return value
+    return number(value)
+
+
+def parameters_of(config: PlantConfig) -> tuple[str, ...]:
+    """The PARAMETERS `config` uses (the valve's only with a valve, its damping only of order 2)."""
+    skip = set()
+    if config.valve_hz is None:
+        skip |= {"valve_hz", "valve_damping"}
+    elif config.valve_order != 2:
+        skip.add("valve_damping")
+    return tuple(n for n in PARAMETERS if n not in skip)
+
+
+def parameter_values(geometry: PlantParams, config: PlantConfig) -> tuple[float, ...]:
+    """The values of `parameters_of(config)`; a true supply or return pressure not set is the model file's."""
+    defaults = {"Ps": geometry.Ps, "Pr": geometry.Pr}
+    return tuple(float(defaults[n] if getattr(config, n) is None else getattr(config, n))
+                 for n in parameters_of(config))
+
+
+def structure_key(config: PlantConfig) -> tuple[tuple[str, object], ...]:
+    """The config's fields but its parameters: runs with equal keys share one compiled plant."""
+    names = set(parameters_of(config))
+    return tuple((f.name, getattr(config, f.name)) for f in dataclasses.fields(PlantConfig) if f.name not in names)
 
 
 @dataclass(frozen=True)
 class PlantShape:
-    """One plant structure: its state names, sympy skeleton of ṡ (numbers as c<i>) and Float values."""
+    """One plant structure: the state names, ṡ over the state, command and parameter symbols."""
 
     names: tuple[str, ...]
-    skeleton: tuple[sp.Basic, ...]
-    values: tuple[float, ...]
+    rhs: tuple[sp.Expr, ...]
+    parameters: tuple[sp.Symbol, ...]
     floor: float | None
 
 
-_shapes: dict[tuple[str, PlantConfig], PlantShape] = {}
-_shapes_lock = threading.Lock()
+_shapes: dict[tuple[str, tuple], PlantShape] = {}
 
 
 def plant_shape(spec: ModelSpec, config: PlantConfig) -> PlantShape:
-    """The skeleton of `config`'s sympy plant (cached per process: tuning reuses its rigs)."""
-    key = (spec.name + repr(spec.plant), config)
-    with _shapes_lock:
+    """`arcgen.symbolic.plant.plant_model` of the config with its PARAMETERS as sympy symbols (cached
+    per structure). The derivation takes them through its `number` and `math`, which are given
+    symbol-aware versions for the call: the same equations, with those values left open."""
+    key = (spec.name + repr(spec.plant), structure_key(config))
+    names = parameters_of(config)
+    symbols = tuple(sp.Symbol(f"rig_{n}", real=True) for n in names)
+    with _trace_lock:
         if key in _shapes:
             return _shapes[key]
-    model = plant_model(spec, config)
-    values: list[float] = []
-    skeleton = tuple(_skeleton(e, values) for e in model.rhs)
-    shape = PlantShape(model.names, skeleton, tuple(values), model.pressure_floor)
-    with _shapes_lock:
+        # Not through replace(): its dataclass checks are for numbers.
+        traced = object.__new__(PlantConfig)
+        for f in dataclasses.fields(PlantConfig):
+            object.__setattr__(traced, f.name, getattr(config, f.name))
+        for n, symbol in zip(names, symbols):
+            object.__setattr__(traced, n, symbol)
+        saved = symbolic_plant.number, symbolic_plant.math
+        symbolic_plant.number, symbolic_plant.math = _number, _SymbolicMath()
+        try:
+            model = symbolic_plant.plant_model(spec, traced)
+        finally:
+            symbolic_plant.number, symbolic_plant.math = saved
+        shape = PlantShape(model.names, tuple(model.rhs), symbols, model.pressure_floor)
         _shapes[key] = shape
-    return shape
+        return shape
 
 
 @dataclass(frozen=True)
 class PlantCode:
-    """The lowered derivative of a group of runs' plants and each run's parameter values."""
+    """The lowered derivative of one plant structure, printed as C."""
 
     names: tuple[str, ...]
     state_loads: tuple[tuple[str, int], ...]
     param_loads: tuple[tuple[str, int], ...]
+    n_param: int
     command_used: bool
     assignments: tuple[tuple[str, str, str], ...]
     derivatives: tuple[str, ...]
     uses: dict[str, bool]
     ops: int
     floor: float | None
-    params: np.ndarray  # (runs, parameters)
 
 
 def plant_groups(spec: ModelSpec, configs: Sequence[PlantConfig]) -> list[tuple[list[int], PlantShape, np.ndarray]]:
-    """Runs grouped by plant skeleton: (their indices, the shape, the (runs, Floats) value table)."""
-    groups: dict[tuple, tuple[list[int], PlantShape, list[tuple[float, ...]]]] = {}
+    """Runs grouped by plant structure: (their indices, the shape, the (runs, parameters) values)."""
+    groups: dict[tuple, list[int]] = {}
     for i, config in enumerate(configs):
-        shape = plant_shape(spec, config)
-        key = (shape.names, shape.skeleton, shape.floor)
-        if key not in groups:
-            groups[key] = ([], shape, [])
-        groups[key][0].append(i)
-        groups[key][2].append(shape.values)
-    return [(rows, shape, np.array(values, dtype=float).reshape(len(rows), -1))
-            for rows, shape, values in groups.values()]
+        groups.setdefault(structure_key(config), []).append(i)
+    out = []
+    for rows in groups.values():
+        shape = plant_shape(spec, configs[rows[0]])
+        table = np.array([parameter_values(spec.plant, configs[i]) for i in rows], dtype=float)
+        out.append((rows, shape, table.reshape(len(rows), len(shape.parameters))))
+    return out
 
 
-def lower_plant(prefix: str, shape: PlantShape, table: np.ndarray) -> PlantCode:
-    """The derivative of the shape with the columns of `table` that vary as parameters p[j]."""
-    varying = [i for i in range(table.shape[1]) if np.any(table[:, i] != table[0, i])]
-    params = {sp.Symbol(f"c{i}", real=True): sp.Symbol(f"par{j}", real=True) for j, i in enumerate(varying)}
-    literal = {sp.Symbol(f"c{i}", real=True): sp.Float(table[0, i]) for i in range(table.shape[1])
-               if i not in varying}
+@lru_cache(maxsize=32)
+def lower_plant(prefix: str, shape: PlantShape) -> PlantCode:
+    """The shape's derivative through `arcgen.ir.lower` and the controller's C printer."""
     state = sp.symbols(shape.names, real=True)
     command = sp.Symbol("xv_cmd", real=True)
-    rhs = [e.xreplace(literal).xreplace(params) for e in shape.skeleton]
     step = StepDescription(
         name=prefix, title="simulated cylinder in the compiled loop", source="", description=(),
         inputs=(InputArray("s", tuple(state), ("",) * len(state), "state"),
                 InputArray("xv_cmd", (command,), ("V",), "command"),
-                InputArray("p", tuple(params.values()), ("",) * len(params), "plant constants")),
+                InputArray("p", shape.parameters, ("",) * len(shape.parameters), "plant parameters")),
         state=None, definitions=(), finite_when_inputs_are=frozenset(),
-        outputs=tuple(OutputSpec(f"d{n}", e, "", n, RATE) for n, e in zip(shape.names, rhs)),
+        outputs=tuple(OutputSpec(f"d{n}", e, "", n, RATE) for n, e in zip(shape.names, shape.rhs)),
         status=(), fallback=None, constants=())
     lowered = lower(step)
     printer = CPrinter(prefix, "double")
@@ -171,14 +219,14 @@ def lower_plant(prefix: str, shape: PlantShape, table: np.ndarray) -> PlantCode:
     return PlantCode(
         names=shape.names,
         state_loads=tuple((n, i) for i, n in enumerate(shape.names) if n in used),
-        param_loads=tuple((f"par{j}", j) for j in range(len(varying)) if f"par{j}" in used),
+        param_loads=tuple((p.name, j) for j, p in enumerate(shape.parameters) if p.name in used),
+        n_param=len(shape.parameters),
         command_used="xv_cmd" in used,
         assignments=assignments,
         derivatives=derivatives,
         uses=helpers_used(prefix, code),
         ops=lowered.ops_after_cse,
         floor=shape.floor,
-        params=table[:, varying],
     )
 
 
@@ -201,7 +249,7 @@ def loop_sources(prefix: str, plant: PlantCode, controllers: Sequence[Controller
     rows = {n: i for i, n in enumerate(plant.names)}
     context = {
         "prefix": prefix, "source": source, "controllers": controllers, "n_state": len(plant.names),
-        "n_param": plant.params.shape[1], "substeps": substeps, "state_loads": plant.state_loads,
+        "n_param": plant.n_param, "substeps": substeps, "state_loads": plant.state_loads,
         "param_loads": plant.param_loads, "command_used": plant.command_used,
         "assignments": [{"ctype": t, "name": n, "code": c} for t, n, c in plant.assignments],
         "derivatives": plant.derivatives, "uses": plant.uses, "ops": plant.ops,
@@ -351,14 +399,14 @@ def run_compiled(spec: ModelSpec, runs: Sequence[Run], plans: Mapping[str, Contr
         return None if a is None else a.ctypes.data
 
     for rows, shape, table in plant_groups(spec, [r.plant for r in runs]):
-        code, library = _library(spec, shape, table, codes, substeps)
-        n_state, n_param = len(shape.names), max(1, code.params.shape[1])
+        code, library = _library(spec, shape, codes, substeps)
+        n_state, n_param = len(shape.names), max(1, code.n_param)
         ints = np.zeros((len(rows), 5), dtype=np.intc)
         reals = np.zeros((len(rows), n_state + n_param + 5))
         for j, i in enumerate(rows):
             ints[j] = (kind[runs[i].controller], lengths[i], n_steps, ref_start[ref_of[i]], offsets[i])
             reals[j, :n_state] = [state0[STATE_ROWS[n], i] for n in shape.names]
-            reals[j, n_state:n_state + code.params.shape[1]] = code.params[j]
+            reals[j, n_state:n_state + code.n_param] = table[j]
             reals[j, n_state + n_param:] = pid_gains[i]
         status = np.zeros(len(rows), dtype=np.intc)
         diverged = np.zeros(len(rows), dtype=np.intc)
@@ -372,10 +420,10 @@ def run_compiled(spec: ModelSpec, runs: Sequence[Run], plans: Mapping[str, Contr
     return out
 
 
-def _library(spec: ModelSpec, shape: PlantShape, table: np.ndarray, codes: Sequence[ControllerCode],
+def _library(spec: ModelSpec, shape: PlantShape, codes: Sequence[ControllerCode],
              substeps: int) -> tuple[PlantCode, LoopLibrary]:
     prefix = f"{spec.name}_loop"
-    code = lower_plant(prefix, shape, table)
+    code = lower_plant(prefix, shape)
     return code, loop_library(prefix, loop_sources(prefix, code, codes, substeps, spec.source))
 
 
@@ -383,7 +431,7 @@ def loop_library_for(spec: ModelSpec, runs: Sequence[Run], plans: Mapping[str, C
     """The library that runs the first plant structure of `runs` (for its noise generator, in tests)."""
     rows, shape, table = plant_groups(spec, [r.plant for r in runs])[0]
     codes = [p.code for p in plans.values() if p.code is not None]
-    return _library(spec, shape, table, codes, runs[0].plant.substeps)[1]
+    return _library(spec, shape, codes, runs[0].plant.substeps)[1]
 
 
 def plans_of(controllers: Mapping[str, Any]) -> dict[str, ControllerPlan]:

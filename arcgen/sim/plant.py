@@ -156,20 +156,25 @@ class PlantConfig:
         return dataclasses.replace(self, **changes)
 
     def check(self) -> None:
-        """Raise ValueError (one line, naming the field) unless the values describe a physical rig."""
+        """Raise ValueError (one line, naming the field) unless the values describe a physical rig.
+        A field that is not a number (a symbol of the compiled loop's parametric plant) is not checked."""
+        def value(name: str) -> float | None:
+            v = getattr(self, name)
+            return v if isinstance(v, (int, float)) else None
+
         for name in ("mass", "beta_e", "kq1", "kq2", "xv_limit", "v_stribeck"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"plant parameter {name} must be positive, got {getattr(self, name):g}")
-        if self.valve_hz is not None and not self.valve_hz > 0:
-            raise ValueError(f"plant parameter valve_hz must be positive, got {self.valve_hz:g}")
+            if value(name) is not None and not value(name) > 0:
+                raise ValueError(f"plant parameter {name} must be positive, got {value(name):g}")
+        if value("valve_hz") is not None and not value("valve_hz") > 0:
+            raise ValueError(f"plant parameter valve_hz must be positive, got {value('valve_hz'):g}")
         for name in ("b", "Fc", "Fs", "v_smooth", "sigma0", "sigma1", "Ctm", "Cem1", "Cem2", "air_fraction",
                      "p_laminar", "valve_damping"):
-            if not getattr(self, name) >= 0:
-                raise ValueError(f"plant parameter {name} must not be negative, got {getattr(self, name):g}")
+            if value(name) is not None and not value(name) >= 0:
+                raise ValueError(f"plant parameter {name} must not be negative, got {value(name):g}")
         for name in ("dn", "load_force", "disturbance", "disturbance_hz"):
-            if not math.isfinite(getattr(self, name)):
+            if value(name) is not None and not math.isfinite(value(name)):
                 raise ValueError(f"plant parameter {name} must be finite")
-        if self.Ps is not None and self.Pr is not None and not self.Ps > self.Pr:
+        if value("Ps") is not None and value("Pr") is not None and not self.Ps > self.Pr:
             raise ValueError("plant parameter Ps must be above Pr")
 
     def describe(self) -> dict[str, object]:
