@@ -24,10 +24,14 @@ THETA_NAMES = tuple(n for n, _ in THETA)
 
 # The valve step (controller.valve_step, beyond the paper; docs/valve_step.md), only its laws: the
 # reference gains x1d⁽⁴⁾; a measured spool is one more measurement, xv_meas; an estimated spool is
-# a second state, xv_hat (volts of the command it follows), carried from sample to sample like θ̂.
+# a second state, the input array xv_hat (volts of the command it follows), carried from sample to
+# sample like θ̂, and its next value the output xv_hat_next. Its one entry is the estimate of the
+# spool position xs, xs_hat (an entry named like its array would shadow the array in a generated step).
 REF_VALVE: tuple[tuple[str, str], ...] = (*REF, ("ddddx1d", "m/s^4"))
 Y_SPOOL: tuple[tuple[str, str], ...] = (*Y, ("xv_meas", "V"))
-XV_HAT: tuple[tuple[str, str], ...] = (("xv_hat", "V"),)
+XV_HAT: tuple[tuple[str, str], ...] = (("xs_hat", "V"),)
+XV_HAT_ARRAY = "xv_hat"
+XV_HAT_NEXT = ("xv_hat_next",)
 
 REF_VALVE_NAMES = tuple(n for n, _ in REF_VALVE)
 Y_SPOOL_NAMES = tuple(n for n, _ in Y_SPOOL)

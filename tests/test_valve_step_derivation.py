@@ -79,7 +79,7 @@ def valve_step_text(name: str, spool: str, valve: str | None = None) -> str:
 @cache
 def law_of(name: str, spool: str) -> tuple[ModelSpec, ValveStepLaw]:
     spec = parse_model(valve_step_text(name, spool), f"{name}.yaml")
-    return spec, valve_step_law(spec, describe=spool == "measured")
+    return spec, valve_step_law(spec)
 
 
 # --- the law evaluated directly: each quantity in definition order ---------------------------------
@@ -365,41 +365,76 @@ def operand_scale(spec: ModelSpec, v: dict[str, float], terms: float) -> dict[st
     return {"xv": sc4 * uc, "xv_raw": sc4 * uc}
 
 
-@pytest.mark.parametrize("name", list(SOURCES))
-def test_the_generated_python_step_of_a_valve_step_build_is_the_law_evaluated_directly(name: str) -> None:
-    spec, law = law_of(name, "measured")
-    r = rig(spec)
+def python_step(law: ValveStepLaw) -> tuple[types.ModuleType, object]:
+    """The valve-step law lowered (arcgen.ir.lower) and rendered by the Python backend, as a module."""
     ir = lower(law.step)
     (source,) = render_python(ir).values()
-    module = types.ModuleType(f"{name}_valve_step")
-    exec(compile(source, f"{name}.py", "exec"), module.__dict__)  # noqa: S102 - the backend's own output
+    module = types.ModuleType("valve_step")
+    exec(compile(source, "valve_step.py", "exec"), module.__dict__)  # noqa: S102 - the backend's own output
+    return module, ir
+
+
+@pytest.mark.parametrize("spool", SPOOLS)
+@pytest.mark.parametrize("name", list(SOURCES))
+def test_the_generated_python_step_of_a_valve_step_build_is_the_law_evaluated_directly(name: str, spool: str) -> None:
+    spec, law = law_of(name, spool)
+    r = rig(spec)
+    module, ir = python_step(law)
+    estimated = spool == "estimated"
     assert module.OUTPUTS == ("xv", "xv_raw", "e1", "z2", "z3", "alpha2", "alpha3", "z4", "xv_d")
-    assert [g.name for g in ir.inputs] == ["ref", "y", "theta_hat"]
-    assert ir.input("ref").entries == REF_VALVE_NAMES and ir.input("y").entries[-1] == "xv_meas"
-    names = [*module.OUTPUTS, *(f"{n}_next" for n in THETA_NAMES)]
-    f = evaluator(law, [*names, *CHAIN, "z4", "uc"])
-    points = random_points(spec, 100, seed=7, spool="measured")
-    refs, ys, thetas = (np.array([p[k] for p in points]) for k in range(3))
-    batch = module.step_batch(refs, ys, thetas)
+    assert [g.name for g in ir.inputs] == ["ref", "y", "theta_hat", *(["xv_hat"] if estimated else [])]
+    assert ir.input("ref").entries == REF_VALVE_NAMES
+    assert (ir.input("y").entries[-1] == "xv_meas") != estimated
+    assert [s.name for s in ir.states] == ["theta_hat", *(["xv_hat"] if estimated else [])]
+    next_names = [*(f"{n}_next" for n in THETA_NAMES), *(["xv_hat_next"] if estimated else [])]
+    names = [*module.OUTPUTS, *next_names]
+    f = evaluator(law, [*names, *CHAIN, "z4", "uc", "xs"])
+    points = random_points(spec, 100, seed=7, spool=spool)
+    tables = [np.array([p[k] for p in points]) for k in range(4 if estimated else 3)]
+    batch = module.step_batch(*tables)
+    n_out = len(module.OUTPUTS)
     worst = 0.0
-    for j, (ref, y, theta, _) in enumerate(points):
-        *outputs, theta_next, status = module.step(ref, y, theta)
-        direct = f(ref, y, theta)
+    for j, (ref, y, theta, xv_hat) in enumerate(points):
+        result = module.step(ref, y, theta, *([xv_hat] if estimated else []))
+        outputs, nexts, status = result[:n_out], result[n_out:-1], result[-1]
+        direct = f(ref, y, theta, xv_hat)
         partials = (direct["dud_dx1"], direct["dud_dx2"], direct["dud_dx3"], direct["dud_dx4"], [0.0] * 4,
                     np.array([direct[f"dud_dtheta{i}"] for i in range(1, 7)]))
         terms = chain_terms(r, ref, y, theta, direct["us"], [direct[f"tau_{i}"] for i in range(1, 7)], partials)
         scales = operand_scale(spec, direct, float(np.abs(terms).sum()) + abs(direct["dud_dt"]))
+        scales["xv_hat_next"] = scales["xv"] + abs(direct["xs"])
         assert status & 17 == 0, status  # neither a non-finite input nor a numeric fault
-        scalar = [*outputs, *theta_next]
-        vector = [*(b[j] for b in batch[:len(outputs)]), *batch[len(outputs)][j]]
-        for k, a, b in zip(names, scalar, vector):
-            err = abs(a - direct[k]) / (abs(direct[k]) + scales.get(k, 0.0) + 1e-300)
-            worst = max(worst, err, abs(float(b) - direct[k]) / (abs(direct[k]) + scales.get(k, 0.0) + 1e-300))
-            assert within(a, direct[k], scales.get(k, 0.0), PY_RTOL), (k, a, direct[k])
-            assert within(float(b), direct[k], scales.get(k, 0.0), PY_RTOL), (k, b, direct[k])
+        scalar = [*outputs, *(v for group in nexts for v in group)]
+        vector = [*(b[j] for b in batch[:n_out]), *(v for group in batch[n_out:-1] for v in group[j])]
+        for k, a, b in zip(names, scalar, vector, strict=True):
+            for value in (a, float(b)):
+                worst = max(worst, abs(value - direct[k]) / (abs(direct[k]) + scales.get(k, 0.0) + 1e-300))
+                assert within(value, direct[k], scales.get(k, 0.0), PY_RTOL), (k, value, direct[k])
         assert batch[-1][j] == status
-    print(f"{name}: generated Python step vs the law evaluated directly, worst relative {worst:.2e}; "
+    print(f"{name} {spool}: generated Python step vs the law evaluated directly, worst relative {worst:.2e}; "
           f"ops after CSE {ir.ops_after_cse}")
+
+
+def test_the_spool_estimate_is_kept_in_its_bounds_and_replaced_as_pinned_after_a_fault() -> None:
+    spec, law = law_of("swing_arm", "estimated")
+    module, _ = python_step(law)
+    n_out = len(module.OUTPUTS)
+    ref, y, theta, _ = random_points(spec, 1, seed=3, spool="estimated")[0]
+    xv_max, decay = spec.controller.xv_max, math.exp(-spec.controller.Ts / spec.controller.valve_step.tau_v)
+    # the law: xs = clamp(xv_hat), xv_hat_next = xv + (xs - xv)*exp(-Ts/tau_v)
+    for xv_hat in (3.0, 25.0, -40.0):
+        result = module.step(ref, y, theta, [xv_hat])
+        xv, (xv_next,) = result[0], result[-2]
+        xs = min(max(xv_hat, -xv_max), xv_max)
+        assert xv_next == pytest.approx(xv + (xs - xv) * decay, rel=1e-12, abs=1e-12)
+        assert -xv_max <= xv_next <= xv_max
+    # a non-finite input: xv = 0, theta_hat kept, xv_hat_next the given xv_hat clamped, 0 where not finite
+    for bad_y, xv_hat, expected in (([math.nan, *y[1:]], 4.0, 4.0), (y, math.inf, 0.0), (y, math.nan, 0.0),
+                                    ([math.nan, *y[1:]], 30.0, xv_max)):
+        result = module.step(ref, bad_y, theta, [xv_hat])
+        assert result[-1] == module.STATUS_NONFINITE_INPUT
+        assert result[:n_out] == (0.0,) * n_out
+        assert result[-2] == (expected,) and result[-3] == tuple(theta)
 
 
 def test_a_model_without_valve_step_builds_the_papers_law_and_one_with_it_the_valve_steps() -> None:

@@ -73,12 +73,21 @@ def piecewise_diff(expr: sp.Expr, symbol: sp.Symbol) -> sp.Expr:
     the functions a step can be printed with."""
     derivative = sp.diff(expr, symbol)
     if derivative.has(sp.Heaviside):
-        derivative = derivative.replace(sp.Heaviside, lambda a, *_: sp.Piecewise((1, sp.StrictGreaterThan(a, 0)),
-                                                                                (0, True)))
+        derivative = derivative.replace(sp.Heaviside, lambda a, *_: _by_piece(a, lambda v: sp.Piecewise(
+            (1, sp.StrictGreaterThan(v, 0)), (0, True))))
     if derivative.has(sp.sign):
-        derivative = derivative.replace(sp.sign, lambda a: sp.Piecewise((1, sp.StrictGreaterThan(a, 0)),
-                                                                        (-1, sp.StrictLessThan(a, 0)), (0, True)))
+        derivative = derivative.replace(sp.sign, lambda a: _by_piece(a, lambda v: sp.Piecewise(
+            (1, sp.StrictGreaterThan(v, 0)), (-1, sp.StrictLessThan(v, 0)), (0, True))))
     return derivative
+
+
+def _by_piece(arg: sp.Expr, step) -> sp.Expr:
+    """step(arg), taken inside each branch where `arg` is a Piecewise (a condition on a Piecewise
+    would be an if-then-else inside a comparison, which no step prints)."""
+    folded = sp.piecewise_fold(arg)
+    if isinstance(folded, sp.Piecewise):
+        return sp.Piecewise(*[(step(value), condition) for value, condition in folded.args])
+    return step(folded)
 
 
 def _ordered(symbols: set[sp.Symbol]) -> list[sp.Symbol]:

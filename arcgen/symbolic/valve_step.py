@@ -36,17 +36,17 @@ from dataclasses import dataclass
 
 import sympy as sp
 
-from arcgen.interface import REF_VALVE, REF_VALVE_NAMES, THETA, THETA_NAMES, XV_HAT, XV_HAT_NAMES, Y, Y_NAMES, Y_SPOOL, Y_SPOOL_NAMES
+from arcgen.interface import (REF_VALVE, REF_VALVE_NAMES, THETA, THETA_NAMES, XV_HAT, XV_HAT_ARRAY, XV_HAT_NAMES,
+                              XV_HAT_NEXT, Y, Y_NAMES, Y_SPOOL, Y_SPOOL_NAMES)
 from arcgen.ir import (COMMAND, DIAGNOSTIC, NEXT_STATE, Fallback, InputArray, OutputSpec, State, StatusBit,
                        StepDescription)
-from arcgen.model import ModelSpec
+from arcgen.model import ModelError, ModelSpec
 from arcgen.symbolic.arc import (DIAGNOSTIC_DOCS, NEXT_NAMES, OUTPUT_NAMES, ArcLaw, adaptation_function, adapted,
                                  clamp, describe, flow_gains, front, pressure_range, saturated, status_bits,
                                  step_constants)
 from arcgen.symbolic.cylinder import number
 
 VALVE_OUTPUT_NAMES = (*OUTPUT_NAMES, "z4", "xv_d")
-XV_HAT_NEXT = tuple(f"{n}_next" for n in XV_HAT_NAMES)
 VALVE_DIAGNOSTIC_DOCS = {
     **DIAGNOSTIC_DOCS,
     "z4": ("1", "step-3 error z4 = us - ud (scaled spool position)"),
@@ -55,7 +55,7 @@ VALVE_DIAGNOSTIC_DOCS = {
 ESTIMATED, MEASURED = "estimated", "measured"
 
 
-class ValveStepError(ValueError):
+class ValveStepError(ModelError):
     """A valve-step law that this version cannot describe as one step; one line for the user."""
 
 
@@ -75,7 +75,7 @@ class ValveStepLaw(ArcLaw):
 def spool_state(spec: ModelSpec) -> State:
     """The estimated spool as the step's second state: xv_hat [V], 0 initially, in ±xv_max."""
     xv_max = spec.controller.xv_max
-    return State(name="xv_hat", entries=XV_HAT_NAMES, init=(0.0,), min=(-xv_max,), max=(xv_max,),
+    return State(name=XV_HAT_ARRAY, entries=XV_HAT_NAMES, init=(0.0,), min=(-xv_max,), max=(xv_max,),
                  next_outputs=XV_HAT_NEXT)
 
 
@@ -201,7 +201,7 @@ def describe_valve_step(spec: ModelSpec, f, xv_hat: tuple[sp.Symbol, ...], outpu
                    "parameter estimate theta_hat of (6) for this sample"),
     ]
     if estimated:
-        inputs.append(InputArray("xv_hat", xv_hat, tuple(u for _, u in XV_HAT),
+        inputs.append(InputArray(XV_HAT_ARRAY, xv_hat, tuple(u for _, u in XV_HAT),
                                  "spool position estimate xv_hat for this sample"))
         out.append(OutputSpec(XV_HAT_NEXT[0], outputs[XV_HAT_NEXT[0]], "V",
                               "estimate of the spool position for the next sample", NEXT_STATE))
