@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import subprocess
 import sys
@@ -13,7 +14,8 @@ import sympy as sp
 from support import CONFIGS, to_yaml
 
 from arcgen.backends import BACKENDS
-from arcgen.ir import StepIR, expr_to_tree, lower, tree_to_expr
+from arcgen.ir import (COMMAND, NEXT_STATE, NONFINITE_INPUT, NUMERIC_FAULT, Fallback, InputArray, OutputSpec, State,
+                       StatusBit, StepDescription, StepIR, expr_to_tree, lower, tree_to_expr)
 from arcgen.model import parse_model
 from arcgen.symbolic.arc import arc_law
 from arcgen.symbolic.derivation import Derivation
@@ -132,3 +134,46 @@ def test_a_reciprocal_once_computed_replaces_later_divisions() -> None:
     theta1 = sp.Symbol("theta1_c", real=True)
     divisions = [p for _, e in ir.assignments for p in e.atoms(sp.Pow) if p.base == theta1 and p.exp < 0]
     assert divisions == [1 / theta1], divisions
+
+
+def _two_state_step(**changes):
+    """A toy step: input u, states a (1 entry) and b_hat (2 entries), command y = u + a + b1."""
+    u, a, b1, b2 = sp.symbols("u a b1 b2", real=True)
+    step = StepDescription(
+        name="toy", title="toy", source="toy.yaml", description=(),
+        inputs=(InputArray("u", (u,), ("m",), "input"), InputArray("a", (a,), ("m",), "first state"),
+                InputArray("b_hat", (b1, b2), ("m", "m"), "second state")),
+        definitions=(), finite_when_inputs_are=frozenset(),
+        outputs=(OutputSpec("y", u + a + b1, "m", "command", COMMAND),
+                 OutputSpec("a_next", a + u, "m", "next a", NEXT_STATE),
+                 OutputSpec("b1_next", b1 * u, "m", "next b1", NEXT_STATE),
+                 OutputSpec("b2_next", b2 - u, "m", "next b2", NEXT_STATE)),
+        status=(StatusBit(1, "NONFINITE_INPUT", "bad input", NONFINITE_INPUT),
+                StatusBit(2, "NUMERIC_FAULT", "bad result", NUMERIC_FAULT)),
+        fallback=Fallback((("y", 0.0),)), constants=(),
+        states=(State("a", ("a",), (0.0,), (-1.0,), (1.0,), ("a_next",)),
+                State("b_hat", ("b1", "b2"), (0.0, 1.0), (-2.0, -2.0), (2.0, 2.0), ("b1_next", "b2_next"))))
+    return dataclasses.replace(step, **changes)
+
+
+def test_an_ir_of_two_states_round_trips_and_one_state_keeps_its_json_form() -> None:
+    ir = lower(_two_state_step())
+    assert [s.name for s in ir.states] == ["a", "b_hat"] and [g.name for g in ir.arguments] == ["u"]
+    assert ir.next_outputs == ("a_next", "b1_next", "b2_next") and ir.state_of("b_hat").base == "b"
+    data = json.loads(ir.to_json())
+    assert "state" not in data and [s["name"] for s in data["states"]] == ["a", "b_hat"]
+    assert StepIR.from_json(ir.to_json()) == ir
+    with pytest.raises(ValueError, match="carries 2 states"):
+        _ = ir.state
+    single = json.loads((ROOT / "generated" / "swing_arm" / "swing_arm.ir.json").read_text())
+    assert single["state"]["name"] == "theta_hat" and "states" not in single
+
+
+@pytest.mark.parametrize(("changes", "says"), [
+    ({"states": ()}, "next_outputs must be the next_state outputs"),
+    ({"fallback": Fallback(())}, "fallback must give every command and diagnostic output"),
+    ({"states": (State("a", ("a",), (0.0,), (-1.0,), (1.0,), ("a_next", "b1_next")),)}, "state a: not an input"),
+])
+def test_a_description_whose_states_or_fallback_do_not_fit_its_outputs_is_refused(changes, says: str) -> None:
+    with pytest.raises(ValueError, match=says):
+        lower(_two_state_step(**changes))
