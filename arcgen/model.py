@@ -667,6 +667,9 @@ class _Document:
         self._check(plant.valve is not None, path, "needs plant.valve (its order and bandwidth give the "
                                                    "step's lag tau_v), e.g. valve: {order: 1, bandwidth: \"10 Hz\"}")
         tau_v, note = valve_lag(plant.valve)
+        if note is not None:  # `arcgen build` prints it, one line
+            line = self.lines.get(path)
+            self.warnings.append(f"{self.source}:{line}: note: {note}" if line else f"{self.source}: note: {note}")
         return ValveStepSpec(k4=k4, w4=w4, spool=spool, tau_v=tau_v, note=note)
 
     def _uncertainty(self, raw: Any, plant: PlantParams, scaling: Scaling,
