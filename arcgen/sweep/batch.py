@@ -1,10 +1,13 @@
-"""One batch of draws as one vectorised simulation: the unit of work of a Dask task.
+"""One batch of draws as one simulation: the unit of work of a Dask task.
 
 A `BatchTask` holds everything a worker needs (the model, the experiments, the draws, the
 controllers, the base rig); `run_batch` builds the generated controllers once per worker
-process, simulates every draw × experiment × controller of the batch together (one `Plant`
-batch; each controller steps all its rows at once with `step_batch`), and returns one
-`RunRecord` per run and the error traces of the batch's worst runs of each controller.
+process, simulates every draw × experiment × controller of the batch, and returns one
+`RunRecord` per run and the error traces of the batch's worst runs of each controller. With
+`loop="compiled"` (the default) the batch is one call of the compiled loop
+(`arcgen.sim.compiled`: plant, sensors and controllers in C); with `loop="numpy"` it is the
+numpy reference (one vectorised `Plant` batch, each controller stepping all its rows at once with
+`step_batch`). Both give the same errors to rounding (tests/test_compiled_loop.py).
 """
 
 from __future__ import annotations
@@ -22,6 +25,7 @@ import numpy as np
 import arcgen
 from arcgen.build import build
 from arcgen.model import ModelSpec
+from arcgen.sim import compiled
 from arcgen.sim.closed_loop import Run
 from arcgen.sim.controllers import AdaptiveController, Controller, drc_variant
 from arcgen.sim.experiments import FINAL_WINDOW, Experiment
@@ -33,6 +37,7 @@ from arcgen.sweep.loop import RunOutcome, run_loop
 from arcgen.sim.rig import true_rig
 
 CONTROLLERS = ("ARC", "DRC", "PID")
+LOOPS = ("compiled", "numpy")
 METRICS = ("rms_error_mm", "max_abs_error_mm", "final_error_mm", "saturated_fraction", "diverged", "status_bits")
 
 
@@ -50,6 +55,7 @@ class BatchTask:
     pid_gains: PIVFGains | None
     worst_per_controller: int = 3
     trace_every: int = 5
+    loop: str = "compiled"  # LOOPS
 
 
 @dataclass(frozen=True)
@@ -103,6 +109,7 @@ def outcome_metrics(outcome: RunOutcome, dt: float) -> dict[str, float]:
 
 
 _steps: dict[tuple[str, str], arcgen.StepFunction] = {}
+_codes: dict[str, compiled.ControllerCode] = {}
 _lock = threading.Lock()
 
 
@@ -121,6 +128,41 @@ def step_function(spec: ModelSpec, backend: str) -> arcgen.StepFunction:
                 result = build(spec, Path(folder) / key[0])
                 _steps[key] = arcgen.load(result.path, backend=backend)
         return _steps[key]
+
+
+def controller_code(spec: ModelSpec) -> compiled.ControllerCode:
+    """The generated C step of `spec` for the compiled loop: built once per process into a private
+    folder, its verified sources kept and the folder removed."""
+    key = spec_digest(spec)
+    with _lock:
+        if key not in _codes:
+            with tempfile.TemporaryDirectory(prefix="arcgen-sweep-") as folder:
+                _codes[key] = compiled.controller_code(build(spec, Path(folder) / key).path)
+        return _codes[key]
+
+
+def controller_plan(task: BatchTask, name: str, n: int) -> compiled.ControllerPlan:
+    """The compiled loop's controller of `n` rows: ARC, DRC (its Γ = 0 variant) or PID (frozen gains)."""
+    if name == "ARC":
+        return compiled.ControllerPlan(code=controller_code(task.spec))
+    if name == "DRC":
+        return compiled.ControllerPlan(code=controller_code(drc_variant(task.spec)))
+    if name == "PID" and task.pid_gains is not None:
+        return compiled.ControllerPlan(pid_gains=np.tile(task.pid_gains.as_array(), (n, 1)),
+                                       u_max=task.spec.controller.xv_max)
+    raise ValueError(f"unknown controller {name!r}")
+
+
+def compiled_outcomes(task: BatchTask, runs: Sequence[Run]) -> list[RunOutcome]:
+    """The runs in the compiled loop (one call per plant structure), as `run_loop` gives them."""
+    spec = task.spec
+    counts = {name: sum(r.controller == name for r in runs) for name in task.controllers}
+    plans = {name: controller_plan(task, name, n) for name, n in counts.items() if n}
+    xv_max = spec.controller.xv_max
+    out = compiled.run_compiled(spec, runs, plans, task.sensors, spec.controller.Ts, saturation=xv_max * (1.0 - 1e-9))
+    return [RunOutcome(error=out.error[at:at + m], saturated=out.saturated[at:at + m].astype(bool),
+                       status=int(out.status[i]), diverged=bool(out.diverged[i]))
+            for i, (at, m) in enumerate(zip(out.offsets, out.lengths))]
 
 
 def make_controller(task: BatchTask, name: str, n: int) -> Controller:
@@ -149,6 +191,11 @@ def run_batch(task: BatchTask) -> BatchResult:
     outcomes: list = [None] * len(runs)
     # runs of one plant structure (the valve's order: a drawn valve_order) step together
     for structure in sorted({r.plant.valve_order for r in runs}):
+        if task.loop == "compiled":
+            group = [i for i, r in enumerate(runs) if r.plant.valve_order == structure]
+            for i, outcome in zip(group, compiled_outcomes(task, [runs[i] for i in group])):
+                outcomes[i] = outcome
+            continue
         group = [i for i, r in enumerate(runs) if r.plant.valve_order == structure]
         counts = {name: sum(runs[i].controller == name for i in group) for name in task.controllers}
         controllers = {name: make_controller(task, name, n) for name, n in counts.items() if n}

@@ -38,7 +38,11 @@ def _common(parser: argparse.ArgumentParser) -> None:
                              f"{', '.join(k + '(...)' for k in KINDS)} or a number, SI")
     parser.add_argument("--seed", type=int, default=1, help="seed of the draws and their noise (default: 1)")
     parser.add_argument("--backend", choices=("python", "c"), default="c",
-                        help="backend of the generated controllers (default: c)")
+                        help="backend of the generated controllers in the numpy loop (default: c; the compiled "
+                             "loop runs the C step)")
+    parser.add_argument("--loop", choices=("compiled", "numpy"), default="compiled",
+                        help="the closed loop: compiled (plant, sensors and controllers in one C call per batch; "
+                             "default) or numpy (the reference, arcgen.sim.closed_loop)")
     parser.add_argument("--valve", default=None, metavar="MODEL",
                         help="servovalve of the true rig, as `arcgen sim --valve` takes it (default: its default)")
     parser.add_argument("--scheduler", default="local", metavar="|".join(SCHEDULERS) + "|tcp://HOST:PORT",
@@ -86,7 +90,7 @@ def prepare(args: argparse.Namespace, controllers: tuple[str, ...], cache: Path)
         raise SetupError(f"--limit-mm {args.limit_mm}: must be positive")
     spec = load_model(args.model)
     sweep = sweep_spec(spec, args.experiment, args.trajectory, varies, args.draws, args.seed, controllers,
-                       args.backend, args.valve, args.batch_size, None)
+                       args.backend, args.valve, args.batch_size, None, args.loop)
     if "PID" in controllers:
         gains = pid_gains(spec, sweep.base_plant, sweep.sensors, cache, say_to_stderr(args.quiet))
         sweep = dataclasses.replace(sweep, pid_gains=gains)

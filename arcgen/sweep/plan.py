@@ -81,7 +81,7 @@ def pid_gains(spec: ModelSpec, plant: PlantConfig, sensors: SensorConfig, cache:
 
 def sweep_spec(spec: ModelSpec, experiment: str, trajectory: Path | None, varies: Sequence[Vary], n_draws: int,
                seed: int, controllers: tuple[str, ...], backend: str, valve: str | None, batch: int | None,
-               gains: PIVFGains | None) -> SweepSpec:
+               gains: PIVFGains | None, loop: str = "compiled") -> SweepSpec:
     if n_draws < 1:
         raise SetupError(f"--draws {n_draws}: need at least 1 draw")
     if batch is not None and batch < 1:
@@ -99,4 +99,5 @@ def sweep_spec(spec: ModelSpec, experiment: str, trajectory: Path | None, varies
     name, experiments = experiments_of(spec, experiment, trajectory)
     return SweepSpec(spec=spec, experiment_set=name, experiments=experiments, varies=tuple(varies),
                      n_draws=n_draws, seed=seed, controllers=controllers, backend=backend,
-                     base_plant=base_plant(spec, valve), sensors=SensorConfig.rig(), pid_gains=gains, batch_size=batch)
+                     base_plant=base_plant(spec, valve), sensors=SensorConfig.rig(), pid_gains=gains, batch_size=batch,
+                     loop=loop)

@@ -36,6 +36,7 @@ class SweepSpec:
     sensors: SensorConfig
     pid_gains: PIVFGains | None
     batch_size: int | None = None
+    loop: str = "compiled"  # arcgen.sweep.batch.LOOPS
 
     def samples_per_draw(self) -> int:
         ts = self.spec.controller.Ts
@@ -73,7 +74,8 @@ def tasks_of(sweep: SweepSpec, size: int) -> list[BatchTask]:
     all_draws = draws(sweep.seed, sweep.n_draws, sweep.varies)
     return [BatchTask(spec=sweep.spec, experiments=sweep.experiments, draws=tuple(all_draws[i:i + size]),
                       controllers=sweep.controllers, backend=sweep.backend, base_plant=sweep.base_plant,
-                      sensors=sweep.sensors, pid_gains=sweep.pid_gains, worst_per_controller=WORST_PER_CONTROLLER)
+                      sensors=sweep.sensors, pid_gains=sweep.pid_gains, worst_per_controller=WORST_PER_CONTROLLER,
+                      loop=sweep.loop)
             for i in range(0, sweep.n_draws, size)]
 
 
