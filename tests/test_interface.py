@@ -85,3 +85,28 @@ def test_no_module_of_arcgen_writes_the_step_sizes_as_literals_in_the_removed_fo
              for p in sorted((ROOT / "arcgen").rglob("*")) if p.suffix in (".py", ".j2")
              for n, line in enumerate(p.read_text(encoding="utf-8").splitlines(), 1) if SIZE_LITERALS.search(line)]
     assert found == []
+
+
+def test_the_valve_step_law_takes_the_interface_tables_that_extend_the_papers():
+    """The valve step (docs/valve_step.md) grows the interface through arcgen.interface alone: x1d⁽⁴⁾
+    after the paper's reference, xv_meas after its measurement, the state xv_hat (entry xs_hat)."""
+    from arcgen.model import parse_model
+    from arcgen.symbolic import valve_step
+
+    assert interface.REF_VALVE[: len(interface.REF)] == interface.REF
+    assert interface.REF_VALVE[len(interface.REF):] == (("ddddx1d", "m/s^4"),)
+    assert interface.Y_SPOOL == (*interface.Y, ("xv_meas", "V"))
+    assert valve_step.REF_VALVE is interface.REF_VALVE and valve_step.Y_SPOOL is interface.Y_SPOOL
+    text = (ROOT / "examples" / "swing_arm.yaml").read_text()
+    for spool, y_names in (("measured", interface.Y_SPOOL_NAMES), ("estimated", interface.Y_NAMES)):
+        spec = parse_model(text.replace("controller:\n", f'controller:\n  valve_step: {{k4: "60 1/s", spool: {spool}}}\n'),
+                           "swing_arm.yaml")
+        step = valve_step.valve_step_law(spec).step
+        arrays = {g.name: tuple(map(str, g.symbols)) for g in step.inputs}
+        expected = {"ref": interface.REF_VALVE_NAMES, "y": y_names, "theta_hat": interface.THETA_NAMES}
+        if spool == "estimated":
+            expected[interface.XV_HAT_ARRAY] = interface.XV_HAT_NAMES
+        assert arrays == expected
+        assert [s.name for s in step.states] == [n for n in expected if n.endswith("_hat")]
+        assert step.states[-1].next_outputs == (interface.XV_HAT_NEXT if spool == "estimated"
+                                                else tuple(f"{n}_next" for n in interface.THETA_NAMES))
