@@ -36,7 +36,6 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 import pytest
-import sympy as sp
 from scipy.integrate import solve_ivp
 from sympy.printing.pycode import PythonCodePrinter
 

@@ -22,15 +22,14 @@ paper's command becomes a virtual control and the spool position a state:
 θ̂ adapts by ARC_SPEC's (8) unchanged (step 3 adds nothing to τ); status bits, guards and fallback
 are ARC_SPEC §3's, the command's saturation (bit 4) that of this xv_raw.
 
-The law with a measured spool is a step of one state (θ̂) like the paper's; with an estimated spool
-it carries two (θ̂ and xv_hat), which the step description of `arcgen.ir` must hold
-(`spool_state` is that state; until the IR takes several, `valve_step_law` refuses to describe it
-and `describe=False` still gives its symbolic law).
+The law with a measured spool is a step of one state (θ̂) like the paper's, `step(ref, y,
+theta_hat)` with ref = (x1d … x1d⁽⁴⁾) and y = (x1, x2, P1, P2, xv_meas); with an estimated spool
+it carries two, `step(ref, y, theta_hat, xv_hat)` (`spool_state`). `arc_law` builds it when the
+model file turns controller.valve_step on.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -40,9 +39,9 @@ from arcgen.interface import (REF_VALVE, REF_VALVE_NAMES, THETA, THETA_NAMES, XV
                               XV_HAT_NEXT, Y, Y_NAMES, Y_SPOOL, Y_SPOOL_NAMES)
 from arcgen.ir import (COMMAND, DIAGNOSTIC, NEXT_STATE, Fallback, InputArray, OutputSpec, State, StatusBit,
                        StepDescription)
-from arcgen.model import ModelError, ModelSpec
-from arcgen.symbolic.arc import (DIAGNOSTIC_DOCS, NEXT_NAMES, OUTPUT_NAMES, ArcLaw, adaptation_function, adapted,
-                                 clamp, describe, flow_gains, front, pressure_range, saturated, status_bits,
+from arcgen.model import ModelSpec
+from arcgen.symbolic.arc import (DIAGNOSTIC_DOCS, NEXT_NAMES, OUTPUT_NAMES, ArcLaw, Front, adaptation_function,
+                                 adapted, clamp, describe, flow_gains, front, pressure_range, saturated, status_bits,
                                  step_constants)
 from arcgen.symbolic.cylinder import number
 
@@ -55,21 +54,13 @@ VALVE_DIAGNOSTIC_DOCS = {
 ESTIMATED, MEASURED = "estimated", "measured"
 
 
-class ValveStepError(ModelError):
-    """A valve-step law that this version cannot describe as one step; one line for the user."""
-
-
 @dataclass(frozen=True)
 class ValveStepLaw(ArcLaw):
     """The valve step's law: ArcLaw's fields (ref has x1d⁽⁴⁾; y has xv_meas for a measured spool),
-    the spool estimate entering the step (`xv_hat`, empty for a measured spool) and the spool source.
-    `step` is None when built with describe=False."""
+    the spool estimate entering the step (`xv_hat`, empty for a measured spool) and the spool source."""
 
     xv_hat: tuple[sp.Symbol, ...]
     spool: str
-
-    def expand(self, expr: sp.Expr) -> sp.Expr:
-        return self.derivation.expand(expr).xreplace(self.guards)
 
 
 def spool_state(spec: ModelSpec) -> State:
@@ -87,11 +78,9 @@ def projected_rate(rate: sp.Expr, value: sp.Expr, lo: sp.Expr, hi: sp.Expr) -> s
     return sp.Piecewise((sp.S.Zero, stopped), (rate, True))
 
 
-def valve_step_law(spec: ModelSpec, gains: dict[str, sp.Expr] | None = None, describe: bool = True) -> ValveStepLaw:
-    """The law of docs/valve_step.md for `spec` (controller.valve_step on), with ARC_SPEC §3's guards.
-
-    `gains` as in `arc_law`. With `describe`, the law's `StepDescription` too (a measured spool: one
-    state; an estimated one needs an IR of several states)."""
+def valve_step_law(spec: ModelSpec, gains: dict[str, sp.Expr] | None = None) -> ValveStepLaw:
+    """The law of docs/valve_step.md for `spec` (controller.valve_step on), with ARC_SPEC §3's guards,
+    and its `StepDescription`. `gains` as in `arc_law`."""
     c, v = spec.controller, spec.controller.valve_step
     if v is None:
         raise ValueError(f"{spec.source}: controller.valve_step is off; the paper's law is arc_law's")
@@ -166,12 +155,12 @@ def valve_step_law(spec: ModelSpec, gains: dict[str, sp.Expr] | None = None, des
         **{f"tau_{i + 1}": p for i, p in enumerate(tau)},
     }
     status = status_bits(x1, theta_hat, xv_raw, g, f.stroke, xv_max, pressure_out)
-    step = describe_valve_step(spec, f, xv_hat, outputs, status) if describe else None
+    step = describe_valve_step(spec, f, xv_hat, outputs, status)
     return ValveStepLaw(ref=ref, y=y, theta_hat=theta_hat, derivation=d, guards=f.guards, outputs=outputs,
                         quantities=quantities, step=step, xv_hat=xv_hat, spool=v.spool)
 
 
-def describe_valve_step(spec: ModelSpec, f, xv_hat: tuple[sp.Symbol, ...], outputs: dict[str, sp.Expr],
+def describe_valve_step(spec: ModelSpec, f: Front, xv_hat: tuple[sp.Symbol, ...], outputs: dict[str, sp.Expr],
                         status: tuple[StatusBit, ...]) -> StepDescription:
     """The valve step's law as a neutral step description: `step(ref, y, theta_hat)` with θ̂ as its
     state for a measured spool; with an estimated one, `step(ref, y, theta_hat, xv_hat)` with the two
@@ -182,10 +171,6 @@ def describe_valve_step(spec: ModelSpec, f, xv_hat: tuple[sp.Symbol, ...], outpu
                     min=tuple(t.min for t in c.theta), max=tuple(t.max for t in c.theta), next_outputs=NEXT_NAMES)]
     if estimated:
         states.append(spool_state(spec))
-    fields = {field.name for field in dataclasses.fields(StepDescription)}
-    if len(states) > 1 and "states" not in fields:
-        raise ValveStepError(f"{spec.source}: controller.valve_step.spool: estimated carries a second state "
-                             f"(xv_hat), which this version's step description cannot hold yet; use spool: measured")
     out = [OutputSpec("xv", outputs["xv"], "V", f"the valve command for this sample, saturated to +-{c.xv_max} V",
                       COMMAND)]
     out += [OutputSpec(n, outputs[n], *VALVE_DIAGNOSTIC_DOCS[n], DIAGNOSTIC) for n in VALVE_OUTPUT_NAMES[1:]]
@@ -208,7 +193,7 @@ def describe_valve_step(spec: ModelSpec, f, xv_hat: tuple[sp.Symbol, ...], outpu
     rows = describe(spec)
     if c.valve_step.note:
         rows = (*rows, ("note", c.valve_step.note))
-    common = dict(
+    return StepDescription(
         name=spec.name,
         title="adaptive robust controller step with the valve step (Yao, Bu, Reedy, Chiu; docs/valve_step.md) "
               "for a single-rod cylinder",
@@ -221,7 +206,5 @@ def describe_valve_step(spec: ModelSpec, f, xv_hat: tuple[sp.Symbol, ...], outpu
         status=status,
         fallback=Fallback(outputs=tuple((n, 0.0) for n in VALVE_OUTPUT_NAMES)),
         constants=step_constants(spec),
+        states=tuple(states),
     )
-    if "states" in fields:
-        return StepDescription(**common, states=tuple(states))
-    return StepDescription(**common, state=states[0])
