@@ -536,6 +536,8 @@ class StepFunction:
         self.next_names = tuple(n for s in interface.states for n in s.next)  # the next states' entries
         self.result_fields = interface.fields
         self.result_type = result_type(interface.fields)
+        self._make = self.result_type._make
+        self._checks = tuple((g.name, g.size) for g in interface.inputs)
         first = interface.states[0]  # θ̂ of the ARC: its initial value and bounds
         self.theta0 = first.init
         self.theta_min = first.min
@@ -552,6 +554,8 @@ class StepFunction:
         names = self.input_names
         if not named and len(args) == len(names):
             return args
+        if not args and len(named) == len(names) and all(n in named for n in names):
+            return tuple([named[n] for n in names])
         if len(args) > len(names):
             raise TypeError(f"{method}() takes the {len(names)} arrays {', '.join(names)}, got {len(args)}")
         values = dict(zip(names, args))
@@ -566,8 +570,8 @@ class StepFunction:
             raise TypeError(f"{method}() missing the array{'s' if len(missing) > 1 else ''} {', '.join(missing)}")
         return tuple(values[n] for n in names)
 
-    def _vectors(self, arrays: tuple) -> tuple[tuple[float, ...], ...]:
-        return tuple(check_vector(a, g.name, g.size) for a, g in zip(arrays, self.inputs))
+    def _vectors(self, arrays: tuple) -> list[tuple[float, ...]]:
+        return [check_vector(a, name, size) for a, (name, size) in zip(arrays, self._checks)]
 
     def _tables(self, arrays: tuple) -> tuple[np.ndarray, ...]:
         tables = tuple(check_table(a, g.name, g.size) for a, g in zip(arrays, self.inputs))
@@ -634,7 +638,7 @@ class PythonStep(StepFunction):
     def step(self, *arrays, **named) -> StepResult:
         r = self.module.step(*self._vectors(self._arrays("step", arrays, named)))
         n = self._n_values
-        return self.result_type._make((*r[:n], *(np.array(s, dtype=float) for s in r[n:-1]), r[-1]))
+        return self._make((*r[:n], *[np.array(s, dtype=float) for s in r[n:-1]], r[-1]))
 
     def step_batch(self, *arrays, **named) -> StepResult:
         r = self.module.step_batch(*self._tables(self._arrays("step_batch", arrays, named)))
@@ -678,6 +682,7 @@ class CStep(StepFunction):
         arguments = [i for i, g in enumerate(self.inputs) if self.interface.state_of(g.name) is None]
         carried = [i for i, g in enumerate(self.inputs) if self.interface.state_of(g.name) is not None]
         self._order = (*arguments, *carried)  # the arrays in the buffer's order
+        self._in_order = self._order == tuple(range(len(self.inputs)))
         n_args = sum(self.inputs[i].size for i in arguments)
         n_state = sum(self.inputs[i].size for i in carried)
         self._buffer = (ctype * (n_args + n_state + len(self.outputs)))()
@@ -730,15 +735,23 @@ class CStep(StepFunction):
                                       f"{n_out} outputs")
 
     def step(self, *arrays, **named) -> StepResult:
-        vectors = self._vectors(self._arrays("step", arrays, named))
-        values = sum((vectors[i] for i in self._order), ())
+        if named or len(arrays) != len(self._checks):
+            arrays = self._arrays("step", arrays, named)
+        values: tuple[float, ...] = ()
+        if self._in_order:  # the states are the last arrays, as the buffer holds them
+            for value, (name, size) in zip(arrays, self._checks):
+                values += check_vector(value, name, size)
+        else:
+            vectors = self._vectors(arrays)
+            for i in self._order:
+                values += vectors[i]
         buffer, n_args, n_state = self._buffer, self._n_args, self._n_state
         with self._lock:  # the buffer is this object's: one call at a time
             buffer[:n_args + n_state] = values
             status = self._step(*self._args)
             out = buffer[n_args:]
-        return self.result_type._make((*out[n_state:], *(np.array(out[a:b], dtype=np.float64)
-                                                         for a, b in self._state_slices), status))
+        states = [np.array(out[a:b], dtype=np.float64) for a, b in self._state_slices]
+        return self._make((*out[n_state:], *states, status))
 
     def step_batch(self, *arrays, **named) -> StepResult:
         tables = self._tables(self._arrays("step_batch", arrays, named))
