@@ -12,9 +12,11 @@ law's named quantities, against
 on the swing arm (examples/swing_arm.yaml) and on two held-out models (bench/models/theorem_eps.yaml,
 heldout_boom.yaml: Theorem 1's gains with both ε terms, friction, leakage, all six θ adapted), each
 with a spool both measured and estimated. The law is evaluated directly: each named quantity in
-definition order, printed by sympy's own Python printer (none of arcgen's IR, CSE or printers). A
-last test checks that the generated Python step of a valve-step build (arcgen.ir.lower and the
-Python backend) equals that direct evaluation.
+definition order, printed by sympy's own Python printer (none of arcgen's IR, CSE or printers). The
+last tests check that the generated Python step of a valve-step build (arcgen.ir.lower and the
+Python backend, scalar and batch) equals that direct evaluation, that a build's Python and C steps
+loaded by arcgen.load give it too, and the spool estimate's bounds and fallback (docs/valve_step.md,
+Safety).
 
 Tolerances. (a): |a − c| ≤ AD_RTOL·(|a| + scale), AD_RTOL = 1e-9, scale the sum of the magnitudes of
 the chain rule's terms (what the derivative is summed from). (b): the same rule with FD_RTOL = 1e-7
@@ -412,6 +414,33 @@ def test_the_generated_python_step_of_a_valve_step_build_is_the_law_evaluated_di
         assert batch[-1][j] == status
     print(f"{name} {spool}: generated Python step vs the law evaluated directly, worst relative {worst:.2e}; "
           f"ops after CSE {ir.ops_after_cse}")
+
+
+@pytest.mark.parametrize("spool", SPOOLS)
+def test_both_backends_of_a_valve_step_build_load_and_give_the_law(spool: str, tmp_path: Path) -> None:
+    """The build's files (arcgen.build.generate: every backend from one IR), loaded by arcgen.load with
+    the Python and the C backend, give the direct evaluation's command, z4 and next states."""
+    import arcgen
+    from arcgen.build import generate
+
+    spec, law = law_of("heldout_boom", spool)
+    _, files, _ = generate(spec)
+    for file, data in files.items():
+        (tmp_path / file).write_bytes(data)
+    f = evaluator(law, ["xv", "z4", "xv_d", *(f"{n}_next" for n in THETA_NAMES),
+                        *(["xv_hat_next"] if spool == "estimated" else [])])
+    points = random_points(spec, 20, seed=11, spool=spool)
+    for backend in ("python", "c"):
+        ctrl = arcgen.load(tmp_path, backend=backend)
+        for ref, y, theta, xv_hat in points:
+            r = ctrl.step(ref, y, theta, *([xv_hat] if xv_hat else []))
+            direct = f(ref, y, theta, xv_hat)
+            assert r.status & 17 == 0
+            assert r.xv == pytest.approx(direct["xv"], rel=1e-9, abs=1e-9)
+            assert r.z4 == pytest.approx(direct["z4"], rel=1e-9, abs=1e-9)
+            assert list(r.theta_next) == pytest.approx([direct[f"{n}_next"] for n in THETA_NAMES], rel=1e-12)
+            if xv_hat:
+                assert list(r.xv_next) == pytest.approx([direct["xv_hat_next"]], rel=1e-9, abs=1e-9)
 
 
 def test_the_spool_estimate_is_kept_in_its_bounds_and_replaced_as_pinned_after_a_fault() -> None:
