@@ -167,14 +167,57 @@ def plant_shape(spec: ModelSpec, config: PlantConfig) -> PlantShape:
         return shape
 
 
+class LoopPrinter(CPrinter):
+    """The C printer of the controller; x**(1/4) as sqrt(sqrt(x)) (the orifice's laminar root, as the
+    numpy plant computes it, and several times faster than pow)."""
+
+    def _print_Pow(self, expr: sp.Pow, rational: bool = False) -> str:
+        if expr.exp == sp.Rational(1, 4):
+            return f"sqrt(sqrt({self._print(expr.base)}))"
+        return super()._print_Pow(expr, rational)
+
+
+def hoist(rhs: Sequence[sp.Expr], parameters: Sequence[sp.Symbol]) -> tuple[list[sp.Expr], list[tuple[sp.Symbol, sp.Expr]]]:
+    """The terms of ṡ that depend on the parameters alone (and the factors or terms of a product or
+    sum that do), each replaced by a symbol k<j>: computed once per run, not in every evaluation."""
+    params = set(parameters)
+    table: dict[sp.Expr, sp.Symbol] = {}
+
+    def name(e: sp.Expr) -> sp.Expr:
+        if e.is_Symbol or e.is_Number:
+            return e
+        if e not in table:
+            table[e] = sp.Symbol(f"k{len(table)}", real=True)
+        return table[e]
+
+    def walk(e: sp.Basic) -> sp.Basic:
+        if not e.args:
+            return e
+        if isinstance(e, sp.Expr) and e.free_symbols and e.free_symbols <= params:
+            return name(e)
+        if isinstance(e, (sp.Add, sp.Mul)):
+            fixed = [a for a in e.args if a.free_symbols <= params]
+            if any(a.free_symbols for a in fixed) and len(fixed) > 1:
+                rest = [walk(a) for a in e.args if not a.free_symbols <= params]
+                return e.func(name(e.func(*fixed)), *rest)
+        return e.func(*(walk(a) for a in e.args))
+
+    return [walk(e) for e in rhs], [(symbol, expr) for expr, symbol in table.items()]
+
+
 @dataclass(frozen=True)
 class PlantCode:
-    """The lowered derivative of one plant structure, printed as C."""
+    """The lowered derivative of one plant structure, printed as C; `constants`: the code of the
+    per-run constants k<j> from the parameters."""
 
     names: tuple[str, ...]
     state_loads: tuple[tuple[str, int], ...]
     param_loads: tuple[tuple[str, int], ...]
     n_param: int
+    parameter_names: tuple[str, ...]
+    n_constant: int
+    constants: tuple[tuple[str, str, str], ...]
+    constant_outputs: tuple[str, ...]
     command_used: bool
     assignments: tuple[tuple[str, str, str], ...]
     derivatives: tuple[str, ...]
@@ -201,26 +244,44 @@ def lower_plant(prefix: str, shape: PlantShape) -> PlantCode:
     """The shape's derivative through `arcgen.ir.lower` and the controller's C printer."""
     state = sp.symbols(shape.names, real=True)
     command = sp.Symbol("xv_cmd", real=True)
+    rhs, derived = hoist(shape.rhs, shape.parameters)
+    per_run = (*shape.parameters, *(k for k, _ in derived))
     step = StepDescription(
         name=prefix, title="simulated cylinder in the compiled loop", source="", description=(),
         inputs=(InputArray("s", tuple(state), ("",) * len(state), "state"),
                 InputArray("xv_cmd", (command,), ("V",), "command"),
-                InputArray("p", shape.parameters, ("",) * len(shape.parameters), "plant parameters")),
+                InputArray("p", per_run, ("",) * len(per_run), "plant parameters and constants")),
         state=None, definitions=(), finite_when_inputs_are=frozenset(),
-        outputs=tuple(OutputSpec(f"d{n}", e, "", n, RATE) for n, e in zip(shape.names, shape.rhs)),
+        outputs=tuple(OutputSpec(f"d{n}", e, "", n, RATE) for n, e in zip(shape.names, rhs)),
         status=(), fallback=None, constants=())
     lowered = lower(step)
-    printer = CPrinter(prefix, "double")
+    printer = LoopPrinter(prefix, "double")
+    constants: tuple = ()
+    constant_outputs: tuple[str, ...] = ()
+    if derived:
+        constant_step = StepDescription(
+            name=prefix, title="per-run constants", source="", description=(),
+            inputs=(InputArray("p", shape.parameters, ("",) * len(shape.parameters), "plant parameters"),),
+            state=None, definitions=(), finite_when_inputs_are=frozenset(),
+            outputs=tuple(OutputSpec(k.name, e, "", k.name, RATE) for k, e in derived),
+            status=(), fallback=None, constants=())
+        lowered_constants = lower(constant_step)
+        constants = tuple(typed_assignments(printer, lowered_constants.assignments, "double"))
+        constant_outputs = tuple(printer.doprint(o.expr) for o in lowered_constants.outputs)
     assignments = tuple(typed_assignments(printer, lowered.assignments, "double"))
     derivatives = tuple(printer.doprint(o.expr) for o in lowered.outputs)
     used = {s.name for s in set().union(*(e.free_symbols for _, e in lowered.assignments),
                                         *(o.expr.free_symbols for o in lowered.outputs))}
-    code = " ".join([a[2] for a in assignments] + list(derivatives))
+    code = " ".join([a[2] for a in assignments + constants] + list(derivatives + constant_outputs))
     return PlantCode(
         names=shape.names,
         state_loads=tuple((n, i) for i, n in enumerate(shape.names) if n in used),
-        param_loads=tuple((p.name, j) for j, p in enumerate(shape.parameters) if p.name in used),
+        param_loads=tuple((p.name, j) for j, p in enumerate(per_run) if p.name in used),
         n_param=len(shape.parameters),
+        parameter_names=tuple(p.name for p in shape.parameters),
+        n_constant=len(derived),
+        constants=constants,
+        constant_outputs=constant_outputs,
         command_used="xv_cmd" in used,
         assignments=assignments,
         derivatives=derivatives,
@@ -249,7 +310,9 @@ def loop_sources(prefix: str, plant: PlantCode, controllers: Sequence[Controller
     rows = {n: i for i, n in enumerate(plant.names)}
     context = {
         "prefix": prefix, "source": source, "controllers": controllers, "n_state": len(plant.names),
-        "n_param": plant.n_param, "substeps": substeps, "state_loads": plant.state_loads,
+        "n_param": plant.n_param, "n_constant": plant.n_constant, "parameter_names": plant.parameter_names,
+        "constants": [{"ctype": t, "name": n, "code": c} for t, n, c in plant.constants],
+        "constant_outputs": plant.constant_outputs, "substeps": substeps, "state_loads": plant.state_loads,
         "param_loads": plant.param_loads, "command_used": plant.command_used,
         "assignments": [{"ctype": t, "name": n, "code": c} for t, n, c in plant.assignments],
         "derivatives": plant.derivatives, "uses": plant.uses, "ops": plant.ops,
