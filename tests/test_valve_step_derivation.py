@@ -389,7 +389,7 @@ def test_the_generated_python_step_of_a_valve_step_build_is_the_law_evaluated_di
     assert [s.name for s in ir.states] == ["theta_hat", *(["xv_hat"] if estimated else [])]
     next_names = [*(f"{n}_next" for n in THETA_NAMES), *(["xv_hat_next"] if estimated else [])]
     names = [*module.OUTPUTS, *next_names]
-    f = evaluator(law, [*names, *CHAIN, "z4", "uc", "xs"])
+    f = evaluator(law, [*names, *CHAIN, "z4", "uc", "xs", "xv_raw"])
     points = random_points(spec, 100, seed=7, spool=spool)
     tables = [np.array([p[k] for p in points]) for k in range(4 if estimated else 3)]
     batch = module.step_batch(*tables)
@@ -405,6 +405,9 @@ def test_the_generated_python_step_of_a_valve_step_build_is_the_law_evaluated_di
         scales = operand_scale(spec, direct, float(np.abs(terms).sum()) + abs(direct["dud_dt"]))
         scales["xv_hat_next"] = scales["xv"] + abs(direct["xs"])
         assert status & 17 == 0, status  # neither a non-finite input nor a numeric fault
+        # bit 4 is the saturation of this step's command Sc4·uc, not of the paper's xv_d; bit 2 the stroke's
+        assert bool(status & 4) == (abs(direct["xv_raw"]) > spec.controller.xv_max)
+        assert bool(status & 2) == (not spec.plant.stroke[0] <= y[0] <= spec.plant.stroke[1])
         scalar = [*outputs, *(v for group in nexts for v in group)]
         vector = [*(b[j] for b in batch[:n_out]), *(v for group in batch[n_out:-1] for v in group[j])]
         for k, a, b in zip(names, scalar, vector, strict=True):
