@@ -349,6 +349,9 @@ def _check_description(step: StepDescription) -> None:
     if [s.name for s in step.states] != order or len({s.base for s in step.states}) != len(step.states):
         raise ValueError("the states must be distinct input arrays (distinct without _hat), in input order")
     values = tuple(o.name for o in step.outputs if o.role in (COMMAND, DIAGNOSTIC))
+    roles = [o.role for o in step.outputs if o.role in (COMMAND, DIAGNOSTIC)]
+    if roles and (roles[0] != COMMAND or roles.count(COMMAND) != 1):
+        raise ValueError("a step's value outputs are one command, then its diagnostics")
     if step.fallback is not None and tuple(n for n, _ in step.fallback.outputs) != values:
         raise ValueError("the fallback must give every command and diagnostic output a value, in order")
     next_outputs = tuple(o.name for o in step.outputs if o.role == NEXT_STATE)

@@ -265,10 +265,12 @@ def run_fmu(path: Path, rows: dict[str, np.ndarray], n: int, Ts: float) -> dict[
 
 
 @pytest.mark.skipif(shutil.which("cc") is None, reason="needs a C compiler (cc)")
-@pytest.mark.parametrize(("name", "version"), [("diagnostic", 3), ("input", 3), ("state", 3), ("state", 2)])
-def test_the_fmu_of_the_variant_validates_and_equals_the_c_step(spec, tmp_path: Path, name: str,
-                                                                version: int) -> None:
-    folder = build(spec, tmp_path, fmu=version, law=VARIANTS[name]).path
+@pytest.mark.parametrize(("name", "version", "precision"), [("diagnostic", 3, "double"), ("input", 3, "double"),
+                                                            ("input", 2, "float"), ("state", 3, "float"),
+                                                            ("state", 2, "double")])
+def test_the_fmu_of_the_variant_validates_and_equals_the_c_step(spec, tmp_path: Path, name: str, version: int,
+                                                                precision: str) -> None:
+    folder = build(spec, tmp_path, precision, version, law=VARIANTS[name]).path
     path = folder / "swing_arm.fmu"
     assert validate_fmu(str(path)) == []
     step = arcgen.load(folder, backend="c")
