@@ -65,7 +65,12 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
                        help="a reference from a CSV file with columns t,x or t,x,dx,ddx,dddx (SI), or "
                             "t,x1d,dx1d,ddx1d,dddx1d as `arcgen identify --plan` writes them")
     parser.add_argument("--backend", choices=("python", "c"), default="python",
-                        help="backend of the generated controllers (default: python)")
+                        help="backend of the generated controllers in the numpy loop (default: python; the "
+                             "compiled loop runs their C step)")
+    parser.add_argument("--loop", choices=("compiled", "numpy"), default="compiled",
+                        help="the closed loop: compiled (plant, sensors and controllers in one C call; default) or "
+                             "numpy (the reference, arcgen.sim.closed_loop; the same errors to 1e-9 mm with "
+                             "--backend c)")
     parser.add_argument("--out", type=Path, default=Path("sim_results"),
                         help="output folder (default: sim_results)")
     parser.add_argument("--seed", type=int, default=1, help="seed of the sensor noise (default: 1)")
@@ -284,15 +289,17 @@ def run(args: argparse.Namespace) -> int:
     with meter.bar("simulation", 1.0) as bar:
         if rig:
             cases = [Case(e, c, true_rig(plant, spec.plant, rig, e.mass)) for e in experiments for c in factories]
-            logs = simulate_cases(spec, cases, factories, sensors, bar.part(1.0))
+            logs = simulate_cases(spec, cases, factories, sensors, bar.part(1.0), loop=args.loop)
         else:
-            logs = run_experiments(spec, experiments, factories, plant, sensors, bar.part(1.0))
+            logs = run_experiments(spec, experiments, factories, plant, sensors, bar.part(1.0), loop=args.loop)
     seconds["simulation"] = time.perf_counter() - mark
     if args.save_traces:
         mark = time.perf_counter()
         with meter.bar("writing the traces", 1.0):
             try:
-                saved = traces.write(out, logs, traces.statuses(logs, recorders))
+                steps = ([log.step_status for log in logs] if args.loop == "compiled"
+                         else traces.statuses(logs, recorders))
+                saved = traces.write(out, logs, steps)
             except OutputError as exc:
                 print(f"arcgen: --save-traces: {exc}", file=sys.stderr)
                 return 2

@@ -50,6 +50,7 @@ class RunLog:
     z: np.ndarray | None
     status: int
     diverged: bool
+    step_status: np.ndarray | None = None  # each sample's status bits (the compiled loop records them)
 
     @property
     def error(self) -> np.ndarray:

@@ -335,7 +335,7 @@ class LoopLibrary:
         library, self.path = runtime.load_library(prefix, sources)
         self.run = getattr(library, f"{prefix}_run")
         self.run.restype = ctypes.c_int
-        self.run.argtypes = [ctypes.c_int] + [ctypes.c_void_p] * 15
+        self.run.argtypes = [ctypes.c_int] + [ctypes.c_void_p] * 16
         self.normals = getattr(library, f"{prefix}_normals")
         self.normals.restype = None
         self.normals.argtypes = [ctypes.c_void_p, ctypes.c_int, ctypes.c_void_p]
@@ -397,6 +397,7 @@ class LoopOutput:
     xv: np.ndarray | None
     theta: np.ndarray | None
     z: np.ndarray | None
+    step_status: np.ndarray | None
     status: np.ndarray
     diverged: np.ndarray
     offsets: np.ndarray
@@ -446,12 +447,13 @@ def run_compiled(spec: ModelSpec, runs: Sequence[Run], plans: Mapping[str, Contr
     offsets = np.concatenate(([0], np.cumsum(lengths)[:-1])).astype(int)
     total = int(np.sum(lengths))
     out = LoopOutput(lengths, n_steps, t, np.stack([refs[k] for k in ref_of]), None, None, None, None, None, None,
-                     None, np.zeros(len(runs), dtype=np.intc), np.zeros(len(runs), dtype=np.intc), offsets)
+                     None, None, np.zeros(len(runs), dtype=np.intc), np.zeros(len(runs), dtype=np.intc), offsets)
     out.error = np.empty(total)
     out.saturated = np.empty(total, dtype=np.uint8)
     if record == "full":
         out.state, out.y, out.xv = np.empty((total, STATE_SIZE)), np.empty((total, 4)), np.empty(total)
         out.theta, out.z = np.empty((total, 6)), np.empty((total, 2))
+        out.step_status = np.empty(total, dtype=np.intc)
     saturation = u_max * (1.0 - 1e-9) if saturation is None else saturation
     sensor = sensor_vector(sensors, dt, geometry, saturation, u_max)
     substeps = runs[0].plant.substeps
@@ -477,7 +479,7 @@ def run_compiled(spec: ModelSpec, runs: Sequence[Run], plans: Mapping[str, Contr
         library.run(len(rows), ints.ctypes.data, reals.ctypes.data, grng.ctypes.data, ref_table.ctypes.data,
                     sensor.ctypes.data, work.ctypes.data, pointer(out.error), pointer(out.saturated),
                     pointer(out.state), pointer(out.y), pointer(out.xv), pointer(out.theta), pointer(out.z),
-                    status.ctypes.data, diverged.ctypes.data)
+                    pointer(out.step_status), status.ctypes.data, diverged.ctypes.data)
         out.status[rows] = status
         out.diverged[rows] = diverged
     return out
@@ -527,6 +529,7 @@ def simulate_compiled(spec: ModelSpec, runs: Sequence[Run], plans: Mapping[str, 
         logs.append(RunLog(
             run=r, t=out.t[:m], ref=out.ref[i, :m], state=out.state[part], y=out.y[part], xv=out.xv[part],
             theta=out.theta[part] if adaptive else None, z=out.z[part] if adaptive else None,
-            status=int(out.status[i]), diverged=bool(out.diverged[i])))
+            status=int(out.status[i]), diverged=bool(out.diverged[i]),
+            step_status=out.step_status[part].astype(np.int64)))
     return logs
 

@@ -162,12 +162,32 @@ class Case:
     seed: int | None = None
 
 
+LOOPS = ("numpy", "compiled")
+
+
+def _simulate(spec: ModelSpec, runs: Sequence[Run], instances: Mapping[str, Controller], sensors: SensorConfig,
+              progress: Callable[[float], None] | None, loop: str) -> list[RunLog]:
+    """The runs in the numpy loop (`arcgen.sim.closed_loop.simulate`) or the compiled one
+    (`arcgen.sim.compiled`, for generated C steps and the PID; the same numbers to rounding)."""
+    if loop == "numpy":
+        return simulate(runs, instances, spec.plant, sensors, spec.controller.Ts, progress)
+    if loop != "compiled":
+        raise ValueError(f"loop must be one of {', '.join(LOOPS)}, got {loop!r}")
+    from arcgen.sim import compiled
+
+    logs = compiled.simulate_compiled(spec, runs, compiled.plans_of(instances), sensors, spec.controller.Ts)
+    if progress is not None:
+        progress(1.0)
+    return logs
+
+
 def simulate_cases(
     spec: ModelSpec,
     cases: Sequence[Case],
     controllers: Mapping[str, Callable[[int], Controller]],
     sensors: SensorConfig,
     progress: Callable[[float], None] | None = None,
+    loop: str = "numpy",
 ) -> list[RunLog]:
     """Any (experiment, controller, rig) runs in one vectorised batch; logs in the order given.
 
@@ -181,7 +201,7 @@ def simulate_cases(
     for c in cases:
         counts[c.controller] = counts.get(c.controller, 0) + 1
     instances = {name: controllers[name](n) for name, n in counts.items()}
-    return simulate(runs, instances, spec.plant, sensors, spec.controller.Ts, progress)
+    return _simulate(spec, runs, instances, sensors, progress, loop)
 
 
 def run_experiments(
@@ -191,8 +211,9 @@ def run_experiments(
     plant: PlantConfig,
     sensors: SensorConfig,
     progress: Callable[[float], None] | None = None,
+    loop: str = "numpy",
 ) -> list[RunLog]:
-    """Every controller on every experiment, all in one batch.
+    """Every controller on every experiment, all in one batch (`loop`: LOOPS).
 
     `controllers` maps a name to a factory taking the number of rows it will run; `plant` is the
     true plant, with its mass replaced by each experiment's.
@@ -203,7 +224,7 @@ def run_experiments(
         for name in controllers
     ]
     instances = {name: make(len(experiments)) for name, make in controllers.items()}
-    return simulate(runs, instances, spec.plant, sensors, spec.controller.Ts, progress)
+    return _simulate(spec, runs, instances, sensors, progress, loop)
 
 
 def run_metrics(log: RunLog, xv_max: float = 10.0) -> dict[str, float | None]:

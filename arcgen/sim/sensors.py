@@ -47,7 +47,6 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from arcgen.model import PlantParams
-from arcgen.sim.plant import STATE_SIZE
 from arcgen.sim.trajectory import Trajectory
 
 PSI = 6894.757293168
@@ -206,14 +205,22 @@ def velocity_errors(trajectory: Trajectory, config: SensorConfig, dt: float, see
     """
     t = np.arange(round(trajectory.duration / dt) + 1) * dt
     ref = trajectory.evaluate(t)
-    state = np.zeros((STATE_SIZE, 1))
     out = {}
     for cutoff in cutoffs:
-        sensors = Sensors(dataclasses.replace(config, velocity="difference", velocity_cutoff_hz=cutoff), dt, len(t),
-                          [seed])
+        c = dataclasses.replace(config, velocity="difference", velocity_cutoff_hz=cutoff)
+        sensors = Sensors(c, dt, len(t), [seed])
+        # the measured positions of every sample at once, then the filter sample by sample on floats:
+        # the operations of `measure`, in its order
+        x = sensors._quantise(ref[:, 0] + sensors.position_noise[0], c.position_resolution).tolist()
+        (b0, b1, b2), (_, a1, a2) = sensors.b.tolist(), sensors.a.tolist()
+        previous, z1, z2 = x[0], 0.0, 0.0
         estimate = np.empty(len(t))
-        for k in range(len(t)):
-            state[0, 0] = ref[k, 0]
-            estimate[k] = sensors.measure(k, state)[0, 1]
+        for k, xk in enumerate(x):
+            diff = (xk - previous) / dt
+            previous = xk
+            v = b0 * diff + z1
+            z1 = b1 * diff - a1 * v + z2
+            z2 = b2 * diff - a2 * v
+            estimate[k] = v
         out[cutoff] = float(np.sqrt(np.mean((estimate - ref[:, 1]) ** 2)))
     return out
