@@ -37,6 +37,7 @@ import hashlib
 import json
 import keyword
 import math
+import operator
 import os
 import re
 import shlex
@@ -74,17 +75,21 @@ class RuntimeBackendError(RuntimeError):
 class StepResult(tuple):
     """One evaluation (floats) or many (arrays, one entry per row): the base of every build's result
     type, a named tuple of the step's command and diagnostics (by name: `r.xv`, `r.e1`), each
-    state's next value (`r.<base>_next`: `r.theta_next` for theta_hat) and `r.status`."""
+    state's next value (`r.<base>_next`: `r.theta_next` for theta_hat, also `r.theta_hat_next`)
+    and `r.status`."""
 
     __slots__ = ()
     _fields: tuple[str, ...] = ()
 
 
 @lru_cache(maxsize=64)
-def result_type(fields: tuple[str, ...]) -> type:
-    """The `StepResult` subclass with these fields (one class per interface)."""
+def result_type(fields: tuple[str, ...], aliases: tuple[tuple[str, str], ...] = ()) -> type:
+    """The `StepResult` subclass with these fields (one class per interface) and read-only aliases
+    (alias, field)."""
     row = namedtuple("StepResultRow", fields)  # type: ignore[misc]
-    return type("StepResult", (row, StepResult), {"__slots__": (), "__doc__": StepResult.__doc__})
+    extra = {alias: property(operator.itemgetter(fields.index(field)), doc=f"Alias of {field}.")
+             for alias, field in aliases}
+    return type("StepResult", (row, StepResult), {"__slots__": (), "__doc__": StepResult.__doc__, **extra})
 
 
 @dataclass(frozen=True)
@@ -143,6 +148,13 @@ class Interface:
     @property
     def fields(self) -> tuple[str, ...]:
         return (*self.values, *(s.field for s in self.states), "status")
+
+    @property
+    def aliases(self) -> tuple[tuple[str, str], ...]:
+        """`<name>_next` for each state whose result field is `<base>_next` (theta_hat_next)."""
+        fields = set(self.fields)
+        return tuple((f"{s.name}_next", s.field) for s in self.states
+                     if f"{s.name}_next" != s.field and f"{s.name}_next" not in fields)
 
     def state_of(self, name: str) -> StateArray | None:
         return next((s for s in self.states if s.name == name), None)
@@ -512,7 +524,11 @@ class StepFunction:
     theta_hat = θ̂ of this sample; step_batch takes one row of each per evaluation. Both return a
     `StepResult` of this build's fields (`result_fields`): the command and the diagnostics, each
     state's next value `<base>_next` (`theta_next` for theta_hat) and `status`. Every size, name and
-    bound is the build's verified IR's.
+    bound is the build's verified IR's: `inputs`, `sizes`, `entries`, `units`, `outputs` (the
+    command, then the diagnostics), `roles`, `states` (each with `init`, `min`, `max`, `next`),
+    `constants`, `status_bits`. For the ARC's callers: `theta0`, `theta_min`, `theta_max` are the
+    first state's, and `Ts`, `xv_max`, `stroke` the constants of those names (None where the step
+    has none).
     """
 
     backend = ""
@@ -535,7 +551,7 @@ class StepFunction:
         self.states = interface.states
         self.next_names = tuple(n for s in interface.states for n in s.next)  # the next states' entries
         self.result_fields = interface.fields
-        self.result_type = result_type(interface.fields)
+        self.result_type = result_type(interface.fields, interface.aliases)
         self._make = self.result_type._make
         self._checks = tuple((g.name, g.size) for g in interface.inputs)
         first = interface.states[0]  # θ̂ of the ARC: its initial value and bounds

@@ -207,6 +207,7 @@ def test_both_states_are_carried_and_kept_after_a_fault(builds, backend: str) ->
         r = step.step(ref, y, theta, xv_hat)
         theta, xv_hat = r.theta_next, r.xv_next
     assert 0.0 < xv_hat[0] <= r.xv  # the spool follows the command from 0
+    assert r.xv_hat_next is r.xv_next and r.theta_hat_next is r.theta_next  # by the state's own name too
     by_name, in_order = step.step(ref, y, theta_hat=theta, xv_hat=xv_hat), step.step(ref, y, theta, xv_hat)
     assert all(np.array_equal(a, b) for a, b in zip(by_name, in_order))
     fault = step.step(ref, (0.0, math.nan, 3.0e6, 3.0e6), theta, (12.0,))
