@@ -215,6 +215,13 @@ def test_both_states_are_carried_and_kept_after_a_fault(builds, backend: str) ->
     assert list(fault.xv_next) == [XV_MAX] and np.array_equal(fault.theta_next, np.clip(theta, step.theta_min,
                                                                                          step.theta_max))
     assert list(step.step(ref, (0.0, math.nan, 3e6, 3e6), theta, (math.nan,)).xv_next) == [0.0]
+    rows = [(ref, (0.0, math.nan, 3e6, 3e6), theta, (v,)) for v in (12.0, math.nan, -3.0)]
+    rows.append((ref, (0.0, 1e300, 3e6, 3e6), theta, (-12.0,)))  # a numeric fault, if not a clean step
+    batch = step.step_batch(*(np.array([r[k] for r in rows]) for k in range(4)))
+    for i, row in enumerate(rows):
+        scalar = step.step(*row)
+        assert batch.status[i] == scalar.status and list(batch.xv_next[i]) == list(scalar.xv_next), i
+        assert list(batch.theta_next[i]) == list(scalar.theta_next), i
 
 
 def test_a_call_without_the_new_array_names_it(builds) -> None:

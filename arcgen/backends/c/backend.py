@@ -44,10 +44,11 @@ def render_c(ir: StepIR, precision: str = "double") -> dict[str, str]:
         raise ValueError(f"precision must be one of {', '.join(PRECISIONS)}")
     if not ir.states or ir.fallback is None or ir.fallback.state != PROJECT:
         raise ValueError("the C step needs a state and the fallback policy 'project'")
-    parameters = RESERVED | {g.name for g in ir.inputs} | {ir.command.name}
-    clash = parameters & {name for name, _ in ir.assignments}
+    parameters = RESERVED | {g.name for g in ir.arguments} | {ir.command.name}
+    locals_ = {name for name, _ in ir.assignments} | {e for g in ir.inputs for e in g.entries}
+    clash = parameters & locals_
     if clash:
-        raise ValueError(f"quantity names clash with C parameter names: {sorted(clash)}")
+        raise ValueError(f"quantity or entry names clash with C parameter names: {sorted(clash)}")
     printer = CPrinter(ir.name, precision, tanh_helper=True, explicit=True)
     real_type = f"{ir.name}_real"
     step = step_code(printer, ir, real_type)

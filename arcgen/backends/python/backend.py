@@ -53,9 +53,12 @@ def state_constants(state: State, precision: str) -> dict[str, str]:
 def state_names(ir: StepIR, precision: str) -> list[dict]:
     """What the module names after each state: its constants `<BASE>0`, `<BASE>_MIN`, `<BASE>_MAX`,
     its next value `<name>_next`, the function and value of its state after a fault (`_safe_state`
-    and `safe` for a step of one state, as before several existed; `_safe_<base>`, `safe_<base>`)."""
+    and `safe` for a step of one state, as before several existed; `_safe_<base>`, `safe_<base>`),
+    and the name the array is held under once its entries are unpacked (`held_<name>` where an
+    entry or a quantity takes the array's name, as xv_hat's one entry xv_hat)."""
     single = len(ir.states) == 1
-    return [{"state": s, "name": s.name, "base": s.base, "init": f"{s.base.upper()}0",
+    taken = {e for g in ir.inputs for e in g.entries} | {n for n, _ in ir.assignments}
+    return [{"state": s, "name": s.name, "held": f"held_{s.name}" if s.name in taken else s.name, "base": s.base, "init": f"{s.base.upper()}0",
              "min": f"{s.base.upper()}_MIN", "max": f"{s.base.upper()}_MAX", "next": f"{s.name}_next",
              "next_tuple": python_tuple([f"out_{n}" for n in s.next_outputs]),
              "safe": "_safe_state" if single else f"_safe_{s.base}", "safe_value": "safe" if single else f"safe_{s.base}",
