@@ -409,13 +409,80 @@ def main() -> None:
         bench.time_runtime()
         benches.append(bench)
     print_table(benches)
+    print_loops()
     print_commands()
+
+
+def cpu_seconds() -> float:
+    """User + sys CPU seconds of this process and its finished children."""
+    import resource
+
+    own, children = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
+
+
+def print_loops() -> None:
+    """Run-steps (runs × samples) per CPU second of one process (one core) of the numpy loop and of the
+    compiled loop: the 9 runs of the paper experiments (ARC, DRC, PID) and a sweep-like batch (draws
+    of mass, valve and flow gain on the fast move, ARC), the same runs for both loops."""
+    import dataclasses
+
+    from arcgen.sim import compiled
+    from arcgen.sim.closed_loop import Run, simulate
+    from arcgen.sim.controllers import AdaptiveController, drc_variant, generated_step
+    from arcgen.sim.experiments import fast_move, paper_experiments
+    from arcgen.sim.pid import PIVF, PIVFGains
+    from arcgen.sim.plant import PlantConfig
+    from arcgen.sim.rig import true_rig
+    from arcgen.sim.sensors import SensorConfig
+    from arcgen.sweep.draws import draws, parse_varies
+
+    spec = load_model(MODELS[0])
+    dt = spec.controller.Ts
+    arc = generated_step(spec, BUILD / "loop", "c")
+    drc = generated_step(drc_variant(spec), BUILD / "loop", "c")
+    gains = PIVFGains(SGP=139.3, SGI=2402.3, SGV=4.71, SGVF=31.5, SGAF=0.29)
+    rig = PlantConfig.realistic(spec, spec.plant.m)
+    sensors = SensorConfig.rig()
+    paper = [Run(e.name, c, e.trajectory, dataclasses.replace(rig, mass=e.mass), e.seed)
+             for e in paper_experiments(spec, 1) for c in ("ARC", "DRC", "PID")]
+    varies = parse_varies(["m=uniform(1500,5000)", "valve_hz=uniform(8,25)", "kq_scale=uniform(0.95,1.05)"])
+    sweep = [Run("fast", "ARC", fast_move(spec), true_rig(rig, spec.plant, d.as_dict(), spec.plant.m), d.noise_seed)
+             for d in draws(1, 64, varies)]
+    cases = {"paper, 9 runs": (paper, lambda: {"ARC": AdaptiveController(arc), "DRC": AdaptiveController(drc),
+                                                "PID": PIVF([gains] * 3, dt)}),
+             "fast move, 64 drawn rigs": (sweep, lambda: {"ARC": AdaptiveController(arc)})}
+    print("-- closed loop: run-steps (runs × samples) per CPU second of one process (one core); the compiled "
+          "loop's library compiled before timing")
+    for title, (runs, make) in cases.items():
+        steps = sum(round(r.trajectory.duration / dt) + 1 for r in runs)
+        plans = compiled.plans_of(make())
+        compiled.run_compiled(spec, runs, plans, sensors, dt)  # compile, and warm the plant's derivation
+        rates = {}
+        for loop in ("numpy", "compiled"):
+            start = cpu_seconds()
+            if loop == "numpy":
+                simulate(runs, make(), spec.plant, sensors, dt)
+            else:
+                compiled.run_compiled(spec, runs, plans, sensors, dt)
+            seconds = cpu_seconds() - start
+            rates[loop] = steps / seconds
+            print(f"{title:<28} {loop:<9} {steps:>9} run-steps {seconds:8.2f} CPU s {rates[loop]:10.3g} run-steps/s")
+        print(f"{title:<28} compiled / numpy {rates['compiled'] / rates['numpy']:.1f}x")
 
 
 # The commands whose cost a user waits for, in CPU seconds of the whole process (user + sys, children
 # included: the number that does not move with the machine's load the way wall time does).
+SWEEP_ARGS = ["sweep", "examples/swing_arm.yaml", "--experiment", "paper", "--draws", "256", "--vary",
+              "m=uniform(1500,5000)", "--vary", "valve_hz=uniform(8,25)", "--vary", "kq_scale=uniform(0.95,1.05)",
+              "--quiet", "--out", str(BUILD / "sweep")]
+SIM_ARGS = ["sim", "examples/swing_arm.yaml", "--experiment", "paper", "--backend", "c", "--controllers",
+            "ARC,DRC,PID", "--quiet", "--out", str(BUILD / "sim")]
 COMMANDS = [
     ("arcgen --version", ["--version"]),
+    ("arcgen sim, paper, ARC,DRC,PID (9 runs)", SIM_ARGS),
+    ("arcgen sim, the same, --loop numpy", [*SIM_ARGS, "--loop", "numpy"]),
+    ("arcgen sweep, 256 draws (2304 runs)", SWEEP_ARGS),
     ("arcgen build (with the loop check)", ["build", "examples/swing_arm.yaml", "--out", str(BUILD / "cmd")]),
     ("arcgen design, 18 corners, 25°", ["design", "examples/swing_arm.yaml", "--out", str(BUILD / "designed.yaml"),
                                         "--phase-margin", "25", "--quiet"]),
@@ -430,14 +497,18 @@ def print_commands() -> None:
 
     arcgen = shutil.which("arcgen", path=str(Path(sys.executable).parent)) or "arcgen"
     print("-- commands (CPU s = user + sys of the process and its children; wall s for reference)")
+    cpu = {}
     for title, args in COMMANDS:
         before = resource.getrusage(resource.RUSAGE_CHILDREN)
         start = time.perf_counter()
         done = subprocess.run([arcgen, *args], cwd=ROOT, capture_output=True, text=True, check=False)
         wall = time.perf_counter() - start
         after = resource.getrusage(resource.RUSAGE_CHILDREN)
-        cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
-        print(f"{title:<44} {cpu:7.2f} CPU s {wall:8.2f} wall s   exit {done.returncode}")
+        cpu[title] = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+        print(f"{title:<44} {cpu[title]:7.2f} CPU s {wall:8.2f} wall s   exit {done.returncode}")
+    sim, sweep = cpu[COMMANDS[1][0]], cpu[COMMANDS[3][0]]
+    print(f"the 256-draw sweep costs {sweep / sim:.1f}x the 9-run sim in CPU seconds (2304 runs against 9: "
+          f"{2304 / 9:.0f}x the runs)")
 
 
 if __name__ == "__main__":

@@ -231,7 +231,7 @@ def test_a_workers_build_folder_is_removed_once_its_step_is_loaded() -> None:
     import dataclasses
     import tempfile
 
-    from arcgen.sweep.batch import step_function
+    from arcgen.sweep.batch import controller_code, step_function
 
     def folders() -> set[Path]:
         return set(Path(tempfile.gettempdir()).glob("arcgen-sweep-*"))
@@ -242,3 +242,6 @@ def test_a_workers_build_folder_is_removed_once_its_step_is_loaded() -> None:
     assert folders() - before == set()
     result = step.step(theta_hat=list(step.theta0), ref=(0.0, 0.0, 0.0, 0.0), y=(0.0, 0.0, 4.0e6, 5.0e6))
     assert result.status == 0
+    code = controller_code(spec)  # the compiled loop's: its verified C sources kept, the folder gone
+    assert folders() - before == set()
+    assert code.name == spec.name and {f for f, _ in code.sources} == {f"{spec.name}.c", f"{spec.name}.h"}

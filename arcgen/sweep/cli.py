@@ -152,7 +152,7 @@ def summary_line(result: SweepResult) -> str:
 
 def add_tune_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     """Add the `tune` sub-command; its `func` is `run_tune`."""
-    from arcgen.sweep.tune import DEFAULT_TUNE, METHODS, TUNABLE
+    from arcgen.sweep.tune import DEFAULT_BUDGET, DEFAULT_TUNE, FTOL_MM, METHODS, TUNABLE, XTOL
 
     parser = subparsers.add_parser(
         "tune", help="choose ARC gains that minimise the p95 RMS error over a robustness sweep",
@@ -166,7 +166,10 @@ def add_tune_parser(subparsers: argparse._SubParsersAction) -> argparse.Argument
     parser.add_argument("--tune", default=",".join(DEFAULT_TUNE),
                         help=f"comma-separated gains from {', '.join(TUNABLE)} (default: {','.join(DEFAULT_TUNE)})")
     parser.add_argument("--method", choices=METHODS, default=METHODS[0], help="optimiser (default: nelder-mead)")
-    parser.add_argument("--budget", type=int, default=40, help="most candidate sweeps, the start included (default: 40)")
+    parser.add_argument("--budget", type=int, default=DEFAULT_BUDGET,
+                        help=f"most candidate sweeps, the start included (default: {DEFAULT_BUDGET}); Nelder-Mead "
+                             f"stops before it once converged (simplex within {XTOL:g} in every log-gain, costs "
+                             f"within {FTOL_MM:g} mm)")
     parser.add_argument("--max-saturation", type=float, default=0.05,
                         help="most p95 fraction of samples with the valve command at its limit (default: 0.05)")
     parser.add_argument("--out", type=Path, required=True, metavar="TUNED.yaml", help="the tuned model file")
@@ -200,7 +203,8 @@ def run_tune(args: argparse.Namespace) -> int:
         chosen, before, after = result.after.gains, result.before.score, result.after.score
         header = (
             f"Gains {', '.join(names)} chosen by `arcgen tune` ({args.method} over log-gains, "
-            f"{result.evaluations} candidate sweeps):\n"
+            f"{result.evaluations} candidate sweeps, "
+            f"{'converged' if result.converged else 'ended by the budget, not converged'}):\n"
             f"least p95 RMS tracking error of ARC over {args.draws} draws (seed {args.seed}) of the "
             f"{sweep.experiment_set} experiments with {' '.join('--vary ' + v.text for v in sweep.varies) or 'no --vary'}"
             f" (valve {args.valve or 'as arcgen sim by default'}),\n"
@@ -217,13 +221,15 @@ def run_tune(args: argparse.Namespace) -> int:
     except (*SWEEP_ERRORS, TuneError, EditError) as exc:
         print(f"arcgen: {exc}", file=sys.stderr)
         return 2
-    report = {"method": args.method, "evaluations": result.evaluations, "gains_before": result.before.gains,
+    report = {"method": args.method, "evaluations": result.evaluations, "converged": result.converged,
+              "gains_before": result.before.gains,
               "gains_after": chosen, "cost_history": list(result.history),
               "before": {"score": dataclasses.asdict(before), "summary": summary(result.before.records)},
               "after": {"score": dataclasses.asdict(after), "summary": summary(result.after.records)}}
     write({args.out: tuned, tune_json(args.out): json.dumps(report, indent=2) + "\n"})
     say(f"before: p95 RMS {before.p95_rms_mm:.4g} mm, {before.diverged} diverged, survived {before.survived:.0%}; "
         f"after: p95 RMS {after.p95_rms_mm:.4g} mm, {after.diverged} diverged, survived {after.survived:.0%}")
+    say(f"{result.evaluations} candidate sweeps, " + ("converged" if result.converged else "ended by the budget"))
     say(f"wrote {args.out} and {tune_json(args.out)}")
     return 0
 

@@ -8,7 +8,9 @@ of the RMS tracking error of the worst experiment (the largest of the experiment
 a candidate with a diverged draw or whose p95 saturated fraction exceeds the limit costs
 INFEASIBLE plus its violation. Optimisers (scipy.optimize): Nelder–Mead from the model's gains
 (deterministic), or differential evolution seeded with --seed, whose generations are evaluated
-as one map over the cluster.
+as one map over the cluster. Nelder–Mead runs until it converges — the simplex within XTOL in
+every log-gain (2 %) and its costs within FTOL_MM of each other — or until the budget of
+candidate sweeps is spent; the result says which.
 """
 
 from __future__ import annotations
@@ -32,6 +34,9 @@ DEFAULT_TUNE = ("kp", "k2", "k3", "gamma1", "gamma2")
 METHODS = ("nelder-mead", "differential-evolution")
 SPAN = math.log(100.0)  # each log-gain within two decades of the model's
 INFEASIBLE = 1.0e3  # mm: added to the cost of a candidate with a diverged draw or too much saturation
+XTOL = 0.02  # Nelder–Mead has converged when its simplex spans less than this in every log-gain ...
+FTOL_MM = 0.005  # ... and its costs differ by less than this
+DEFAULT_BUDGET = 200  # candidate sweeps at most: a cap, convergence ends the search first
 
 
 class TuneError(ValueError):
@@ -124,6 +129,7 @@ class TuneResult:
     evaluations: int
     method: str
     history: tuple[float, ...]
+    converged: bool = False  # the optimiser met its tolerance (else the budget ended the search)
 
 
 class Tuner:
@@ -178,9 +184,10 @@ def tune(sweep: SweepSpec, names: tuple[str, ...], executor: Executor, method: s
     bounds = optimize.Bounds(tuner.start - SPAN, tuner.start + SPAN)
     if method == "nelder-mead":
         simplex = np.vstack([tuner.start, tuner.start + 0.5 * np.eye(len(names))])
-        optimize.minimize(lambda x: tuner.evaluate([x])[0].cost, tuner.start, method="Nelder-Mead",
-                          bounds=bounds, options={"initial_simplex": simplex, "maxfev": max(1, budget - 1),
-                                                  "xatol": 0.01, "fatol": 1e-3})
+        found = optimize.minimize(lambda x: tuner.evaluate([x])[0].cost, tuner.start, method="Nelder-Mead",
+                                  bounds=bounds, options={"initial_simplex": simplex, "maxfev": max(1, budget - 1),
+                                                          "xatol": XTOL, "fatol": FTOL_MM})
+        converged = bool(found.success)
     else:
         population = max(5, 2 * len(names))
         generations = max(1, (budget - 1) // population - 1)
@@ -188,11 +195,12 @@ def tune(sweep: SweepSpec, names: tuple[str, ...], executor: Executor, method: s
         def costs(xt: np.ndarray) -> np.ndarray:
             return np.array([c.cost for c in tuner.evaluate(list(np.atleast_2d(xt.T)))])
 
-        optimize.differential_evolution(
+        found = optimize.differential_evolution(
             costs, bounds, seed=sweep.seed, popsize=1, init=_initial_population(tuner.start, population, sweep.seed),
-            maxiter=generations, polish=False, vectorized=True, updating="deferred", tol=0.0)
+            maxiter=generations, polish=False, vectorized=True, updating="deferred", tol=0.0, atol=FTOL_MM)
+        converged = bool(found.success)
     return TuneResult(before=before, after=tuner.best(), evaluations=len(tuner.evaluated), method=method,
-                      history=tuple(c.cost for c in tuner.evaluated))
+                      history=tuple(c.cost for c in tuner.evaluated), converged=converged)
 
 
 def _initial_population(start: np.ndarray, size: int, seed: int) -> np.ndarray:
