@@ -661,6 +661,11 @@ class PythonStep(StepFunction):
         return self.result_type._make((*(np.asarray(v, dtype=np.float64) for v in r[:-1]), r[-1]))
 
 
+def row_start(size: int) -> str:
+    """The start of row i of an array of `size` entries, as the batch shim writes it."""
+    return "i" if size == 1 else f"{size} * i"
+
+
 def _struct_fields(header: str, name: str) -> list[str] | None:
     """The field declarations `real a; real b[N];` of the header's `typedef struct {...} <name>;`."""
     found = re.search(rf"typedef struct \{{([^}}]*)\}} {name};", header)
@@ -743,9 +748,13 @@ class CStep(StepFunction):
         signature = re.search(rf"\bint {name}_batch\(int n, " + r",\s*".join(
             [rf"const {real} \*{g.name}" for g in arrays] + [rf"{real} \*{s.name}" for s in self.states]
             + [rf"{real} \*out", r"int \*status"]) + r"\)\n\{", batch)
-        strides = [f"&{g.name}[{g.size} * i]" for g in arrays] + [f"&out[{n_out} * i]"]
-        strides += [f"s.{s.name}[j] = {s.name}[({macros[s.name]} * i) + j];" for s in self.states]
-        strides += [f"{s.name}[({macros[s.name]} * i) + j] = s.{s.name}[j];" for s in self.states]
+        strides = [f"&{g.name}[{row_start(g.size)}]" for g in arrays] + [f"&out[{row_start(n_out)}]"]
+        for s in self.states:  # a state of one entry is copied without a loop (no multiplication by 1)
+            one = len(s.entries) == 1
+            strides.append(f"s.{s.name}[0] = {s.name}[i];" if one else
+                           f"s.{s.name}[j] = {s.name}[({macros[s.name]} * i) + j];")
+            strides.append(f"{s.name}[i] = s.{s.name}[0];" if one else
+                           f"{s.name}[({macros[s.name]} * i) + j] = s.{s.name}[j];")
         if signature is None or not all(text in batch for text in strides):
             raise RuntimeBackendError(f"{build_dir / (name + '_batch.c')}: its rows are not {described} and "
                                       f"{n_out} outputs")

@@ -232,6 +232,14 @@ def test_a_call_without_the_new_array_names_it(builds) -> None:
         step.step((0.0,) * 4, (0.0, 0.0, 3e6, 3e6), step.theta0, (0.0, 0.0))
 
 
+@pytest.mark.skipif(shutil.which("cppcheck") is None, reason="needs cppcheck: apt-get install -y cppcheck")
+@pytest.mark.parametrize("name", VARIANTS)
+def test_the_variants_c_has_only_the_recorded_misra_deviations(builds, name: str) -> None:
+    from test_runtime_misra import check
+
+    check(builds[name, "double"])
+
+
 # -- the FMU backend -----------------------------------------------------------------------------
 
 fmpy = pytest.importorskip("fmpy", reason="needs FMPy: pip install fmpy==0.3.32")

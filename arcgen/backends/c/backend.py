@@ -26,6 +26,12 @@ class CBackend:
         return {path: text.encode() for path, text in files.items()}
 
 
+def row_start(size: int) -> str:
+    """Where row i of an array of `size` entries starts in the batch shim (`i` for one entry: a
+    multiplication by 1 is dead code, MISRA C:2012 rule 2.2)."""
+    return "i" if size == 1 else f"{size} * i"
+
+
 def state_names(ir: StepIR, precision: str) -> list[dict]:
     """What the C code names after each state: its size macro `<NAME>_N_<BASE>`, its fault function
     (`<name>_keep_state` for a step of one state, as before several existed; `<name>_keep_<base>`)
@@ -79,6 +85,7 @@ def render_c(ir: StepIR, precision: str = "double") -> dict[str, str]:
         "arguments": ", ".join(g.name for g in arrays),
         "batch_inputs": ", ".join(f"const {real_type} *{g.name}" for g in arrays),
         "batch_states": ", ".join(f"{real_type} *{st['name']}" for st in states),
+        "row_start": row_start,
         "input_sum": balanced_sum(entries),
         "finite_inputs": " || ".join(finite[:2]) + "".join(f"\n            || {f}" for f in finite[2:]),
         "uses": helpers_used(ir.name, step.text),
