@@ -565,6 +565,17 @@ class StepFunction:
         self.stroke = None if None in ends else ends
         self.status_bits: dict[str, int] = manifest.status_bits
 
+    def initial_states(self, rows: int | None = None) -> dict[str, np.ndarray]:
+        """Each state's initial value by the state's name (`rows` rows of it, for step_batch): with
+        the plain arrays, the arguments of a first call, `step(ref, y, **step.initial_states())`."""
+        if rows is None:
+            return {s.name: s.init.copy() for s in self.states}
+        return {s.name: np.tile(s.init, (rows, 1)) for s in self.states}
+
+    def next_states(self, result: StepResult) -> dict[str, np.ndarray]:
+        """Each state's next value in a result, by the state's name: the states of the next call."""
+        return {s.name: getattr(result, s.field) for s in self.states}
+
     def _arrays(self, method: str, args: tuple, named: dict) -> tuple:
         """The arrays of a call in the IR's order, from positional and keyword arguments."""
         names = self.input_names

@@ -224,6 +224,23 @@ def test_both_states_are_carried_and_kept_after_a_fault(builds, backend: str) ->
         assert list(batch.theta_next[i]) == list(scalar.theta_next), i
 
 
+@pytest.mark.parametrize("name", VARIANTS)
+def test_a_caller_that_carries_the_states_by_name_runs_every_variant(builds, name: str) -> None:
+    """The loop a simulator runs, written once for any law: plain arrays in, every state carried."""
+    for backend in ("python", "c"):
+        step = arcgen.load(builds[name, "double"], backend=backend)
+        rows = points(step, 4)
+        plain = {g: rows[g] for g in step.input_names if step.interface.state_of(g) is None}
+        states = step.initial_states(rows=4)
+        scalar = step.initial_states()
+        for _ in range(3):
+            batch = step.step_batch(**plain, **states)
+            one = step.step(**{g: v[0] for g, v in plain.items()}, **scalar)
+            states, scalar = step.next_states(batch), step.next_states(one)
+            assert all(close(states[s][0], scalar[s]) for s in states)
+        assert set(states) == {s.name for s in step.states} and all(np.all(np.isfinite(v)) for v in states.values())
+
+
 def test_a_call_without_the_new_array_names_it(builds) -> None:
     step = arcgen.load(builds["state", "double"], backend="c")
     with pytest.raises(TypeError, match="step\\(\\) missing the array xv_hat"):
