@@ -247,24 +247,23 @@ class _Manifest:
             interface = _interface_of(ir)
             states = [{"name": s.name, "init": s.init.tolist(), "min": s.min.tolist(), "max": s.max.tolist(),
                        "next": list(s.next)} for s in interface.states]
+            state_key = "states" if "states" in ir else "state"  # as the IR and the manifest write them
             found = {
                 "name": ir["name"],
                 "inputs": {g.name: list(g.entries) for g in interface.inputs},
                 "outputs": list(interface.values),
-                "states" if "states" in ir else "state": states if "states" in ir else states[0],
+                state_key: states,
                 "constants": interface.constants,
                 "status_bits": interface.status_bits,
             }
         except (ValueError, TypeError, KeyError, AttributeError, IndexError, RecursionError):
             raise RuntimeBackendError(f"{build_dir / file}: not the IR of an arcgen build") from None
+        claims = {key: self.data.get(key) for key in found}
+        listed = _state_claims(self.data) if state_key in self.data else None
+        claims[state_key] = None if listed is None or len(listed) != len(states) else [
+            {k: s.get(k) for k in v} if isinstance(s, dict) else s for s, v in zip(listed, states)]
         for key, value in found.items():
-            claimed = self.data.get(key)
-            if key in ("state", "states"):
-                claimed = [{k: s.get(k) for k in v} if isinstance(s, dict) else s
-                           for s, v in zip(_state_claims(self.data) or [], states)]
-                claimed = claimed if len(claimed) == len(states) else None
-                value = states
-            if claimed != value:
+            if claims[key] != value:
                 self._fail(key, f"does not match {file} (edited after the build?)")
         self.interface = interface
         self.sizes: dict[str, int] = {g.name: g.size for g in interface.inputs}

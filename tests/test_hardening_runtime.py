@@ -129,6 +129,7 @@ MANIFEST_EDITS = {
     "theta0 moved": ("state", set_state("init", 0, 3.0)),
     "theta bound widened": ("state", set_state("max", 1, 50.0)),
     "next-state names": ("state", lambda d: d["state"]["next"].reverse()),
+    "a second state": ("state", lambda d: d.update(states=[d["state"], d["state"]])),
     "sample period": ("constants", lambda d: d["constants"].update(Ts=0.01)),
     "stroke": ("constants", lambda d: d["constants"].update(stroke_max=2.0)),
     "status bits": ("status_bits", lambda d: d["status_bits"].update(XV_SATURATED=64)),
