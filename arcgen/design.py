@@ -7,8 +7,9 @@ default) and no growing mode at each.
 
 What "as fast" means. The backstepping design makes each error decay at its own rate: e1 at kp
 once z2 = 0, z2 at k2·θ1/θ1min ≥ k2, z3 at k3·θ3/θ3min ≥ k3 (ARC_SPEC §4: the bounds multiply
-k2 and k3). The slowest of kp, k2, k3 is the rate the tracking error is guaranteed at every
-corner, so the design maximises ω = min(kp, k2, k3): on the ray kp = k2 = k3 = ω, bisected in
+k2 and k3; with the valve step, z4 at k4). The slowest of kp, k2, k3 (, k4) is the rate the tracking
+error is guaranteed at every corner, so the design maximises ω = the least of them: on the ray
+where all are ω, bisected in
 log ω until the margin at the worst corner is the target (the margins fall as each gain rises,
 which the final check confirms). Then the margin left at the corners is used once more, gain by
 gain (kp, then k2, then k3), each raised as far as the margins allow: the stiffer loop against
@@ -66,8 +67,37 @@ class Design:
     evaluations: int
 
 
+def current_gain(spec: ModelSpec, name: str) -> float:
+    """The model file's value of gain `name` (k4: the valve step's)."""
+    return spec.controller.valve_step.k4 if name == "k4" else getattr(spec.controller, name)
+
+
+def gain_path(name: str) -> tuple[str, ...]:
+    """Where gain `name` is in the model file."""
+    return ("controller", "valve_step", "k4") if name == "k4" else ("controller", name)
+
+
+def gain_names(spec: ModelSpec) -> tuple[str, ...]:
+    """The gains a design chooses: kp, k2, k3, and k4 of the valve step when it is on."""
+    return GAINS + (("k4",) if spec.controller.valve_step is not None else ())
+
+
+@dataclass(frozen=True)
+class _State:
+    name: str
+    init: np.ndarray
+
+
+class _Result:
+    """The outputs `arcgen.sim.linear.law_linear` reads of a law's step_batch."""
+
+    def __init__(self, values: dict[str, np.ndarray]) -> None:
+        self.__dict__.update(values)
+
+
 class ParametricLaw:
-    """The law's valve command as a function of (ref, y, θ̂, kp, k2, k3), derived once."""
+    """The law's unsaturated command and its own states' next values as functions of its input
+    arrays and the gains, derived once (the same derivation as a build, `arc_law(spec, gains)`)."""
 
     def __init__(self, spec: ModelSpec) -> None:
         import sympy as sp
@@ -75,33 +105,58 @@ class ParametricLaw:
 
         from arcgen.symbolic.arc import arc_law
 
-        symbols = sp.symbols(GAINS, real=True, positive=True)
-        law = arc_law(spec, dict(zip(GAINS, symbols)))
+        self.gains = gain_names(spec)
+        symbols = sp.symbols(self.gains, real=True, positive=True)
+        law = arc_law(spec, dict(zip(self.gains, symbols)))
+        step = law.step
+        # the arrays as the step takes them; θ̂ (the first state) is frozen in a linearisation, the
+        # others (a spool estimate) are the law's own dynamics
+        self.input_names = tuple(a.name for a in step.inputs)
+        self.entries = {a.name: tuple(str(s) for s in a.symbols) for a in step.inputs}
+        self.states = tuple(_State(st.name, np.array(st.init, dtype=float)) for st in step.states)
+        arrays = [a.symbols for a in step.inputs]
+        targets = {"xv_raw": law.outputs["xv_raw"]}
+        for st in step.states[1:]:
+            targets[f"{st.name}_next"] = [law.outputs[n] for n in st.next_outputs]
         # the law's named quantities in order, each one Python statement (math functions only): the
         # chain of definitions a build lowers, evaluated as it stands rather than expanded
         printer = PythonCodePrinter({"fully_qualified_modules": True, "standard": "python3"})
-        names = {v: f"_v{i}" for i, v in enumerate([*law.ref, *law.y, *law.theta_hat, *symbols])}
+        flat = [s for group in arrays for s in group]
+        names = {v: f"_v{i}" for i, v in enumerate([*flat, *symbols])}
         lines, known = [], dict(names)
         for i, (symbol, expr) in enumerate([*law.guards.items(), *law.derivation.definitions.items()]):
             known[symbol] = f"_q{i}"
             lines.append(f"    _q{i} = {printer.doprint(expr.xreplace({k: sp.Symbol(v) for k, v in known.items()}))}")
-        result = law.outputs["xv_raw"].xreplace({k: sp.Symbol(v) for k, v in known.items()})
-        source = (f"def xv_raw({', '.join(names.values())}):\n" + "\n".join(lines)
-                  + f"\n    return {printer.doprint(result)}\n")
+
+        def text(expr) -> str:
+            return printer.doprint(expr.xreplace({k: sp.Symbol(v) for k, v in known.items()}))
+
+        results = ", ".join(f"[{', '.join(text(e) for e in value)}]" if isinstance(value, list) else text(value)
+                            for value in targets.values())
+        source = (f"def outputs({', '.join(names.values())}):\n" + "\n".join(lines)
+                  + f"\n    return ({results},)\n")
         namespace: dict = {"math": math}
-        exec(compile(source, f"<{spec.name} xv_raw(gains)>", "exec"), namespace)  # noqa: S102 - printed by sympy from the law
-        self._function = namespace["xv_raw"]
+        exec(compile(source, f"<{spec.name} outputs(gains)>", "exec"), namespace)  # noqa: S102 - printed by sympy from the law
+        self._function = namespace["outputs"]
+        self._targets = tuple(targets)
         self.theta0 = np.array(spec.theta0, dtype=float)
 
-    def at(self, gains: dict[str, float]) -> Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]:
-        """xv_raw of rows (ref, y, θ̂) at these gains."""
-        k = tuple(gains[g] for g in GAINS)
+    def at(self, gains: dict[str, float]):
+        """The law at these gains, with `step_batch(**arrays)` of rows, as arcgen.sim.linear reads it."""
+        k = tuple(gains[g] for g in self.gains)
+        law = self
 
-        def xv(ref: np.ndarray, y: np.ndarray, theta: np.ndarray) -> np.ndarray:
-            return np.array([self._function(*r, *m, *t, *k) for r, m, t in zip(ref, y, theta)])
+        class AtGains:
+            input_names, entries, states, theta0 = law.input_names, law.entries, law.states, law.theta0
 
-        xv.theta0 = self.theta0  # type: ignore[attr-defined]
-        return xv
+            @staticmethod
+            def step_batch(**arrays: np.ndarray) -> _Result:
+                rows = zip(*(np.asarray(arrays[n], dtype=float) for n in law.input_names))
+                values = [law._function(*(v for a in row for v in a), *k) for row in rows]
+                return _Result({name: np.array([v[i] for v in values], dtype=float)
+                                for i, name in enumerate(law._targets)})
+
+        return AtGains
 
 
 def design_valves(spec: ModelSpec, bandwidth: tuple[float, float] | None, orders: Sequence[int] | None,
@@ -133,6 +188,7 @@ class _Search:
         self.spec, self.target, self.say = spec, target, progress
         self.plants = CornerPlants(spec, corners(spec, valves))
         self.law = ParametricLaw(spec)
+        self.gains = self.law.gains
         self.active: list[int] = []
         self.evaluations = 0
 
@@ -193,21 +249,23 @@ def design(spec: ModelSpec, valves: Sequence[ValveSpec], phase_margin: float = D
     progress(f"design: {len(search.plants.corners)} corners ({len(valves)} valve(s) × 3 θ1 × 2 θ3 × 3 speeds), "
              f"target phase margin {phase_margin:g}°")
 
+    names = search.gains
+
     def equal(omega: float) -> bool:
-        return search.passes(dict.fromkeys(GAINS, omega))[0]
+        return search.passes(dict.fromkeys(names, omega))[0]
 
     # the loop can fail at low gains too (the model-based terms with θ̂ far from a corner's θ need
     # feedback to hold them), so the largest feasible ω is found on a grid, then bisected above it
     grid = [float(w) for w in np.geomspace(OMEGA_LOW, OMEGA_HIGH, GRID_POINTS)]
     top = next((k for k in range(GRID_POINTS - 1, -1, -1) if equal(grid[k])), None)  # failures are cheap
     if top is None:  # the best the grid reaches, for the message
-        tables = [(search.table(dict.fromkeys(GAINS, w)).worst, w) for w in grid[::2]]
+        tables = [(search.table(dict.fromkeys(names, w)).worst, w) for w in grid[::2]]
         best, omega = min(tables, key=lambda item: item[0].badness())
         raise DesignError(no_design(spec, phase_margin, best, omega))
     omega = _largest(equal, grid[top], grid[min(top + 1, GRID_POINTS - 1)])
-    gains = dict.fromkeys(GAINS, round_down(omega))
-    progress(f"design: kp = k2 = k3 = {gains['kp']:.3g} 1/s on the equal ray ({search.evaluations} evaluations)")
-    for name in GAINS:  # the margin left, gain by gain
+    gains = dict.fromkeys(names, round_down(omega))
+    progress(f"design: {' = '.join(names)} = {gains['kp']:.3g} 1/s on the equal ray ({search.evaluations} evaluations)")
+    for name in names:  # the margin left, gain by gain
         def raised(value: float, name: str = name) -> bool:
             return search.passes({**gains, name: value})[0]
 
@@ -256,8 +314,8 @@ def designed_model(text: str, source: str, result: Design, valves: Sequence[Valv
     margin = worst.margins.phase_margin_deg
     reached = "no crossover above 3 Hz" if margin is None else f"worst phase margin {margin:.1f}°"
     comment = f"arcgen design: {reached} at {worst.corner.label()}"
-    values = {("controller", name): (f'"{value:.3g} 1/s"', comment) for name, value in result.gains.items()}
-    header = (f"Gains kp, k2, k3 chosen by `arcgen design` for a phase margin of at least {result.phase_margin:g}° "
+    values = {gain_path(name): (f'"{value:.3g} 1/s"', comment) for name, value in result.gains.items()}
+    header = (f"Gains {', '.join(result.gains)} chosen by `arcgen design` for a phase margin of at least {result.phase_margin:g}° "
               f"and no growing mode at {len(result.check.rows)} corners:\n"
               f"θ1 min/nominal/max × θ3 min/max × at rest and ±0.3 m/s × valves "
               f"{'; '.join(v.describe() for v in valves)}.")
@@ -352,7 +410,7 @@ def run(args) -> int:
     write_file(args.out, out_text)
     worst = check.worst
     print(", ".join(f"{n} = {v:.3g} 1/s" for n, v in result.gains.items())
-          + f" (were {', '.join(f'{getattr(spec.controller, n):.3g}' for n in GAINS)})")
+          + f" (were {', '.join(f'{current_gain(spec, n):.3g}' for n in result.gains)})")
     print(f"generated code of {args.out.name}: {check.summary()}")
     if not check.passes(args.phase_margin):
         print(f"arcgen: warning: the built step misses the target at {worst.corner.label()} "

@@ -152,6 +152,15 @@ class PressureLoop:
     from_alpha2_rate: float
 
 
+def at_rest(step, y: tuple[float, ...]) -> dict[str, tuple[float, ...]]:
+    """The arrays of one call of a loaded step at rest (the reference 0) with the measurement
+    `y` = (x1, x2, P1, P2) (a measured spool reads 0) and every state at its initial value."""
+    arrays = {"ref": (0.0,) * step.sizes["ref"], "y": tuple(y) + (0.0,) * (step.sizes["y"] - len(y))}
+    for state in step.states:
+        arrays[state.name] = tuple(float(v) for v in state.init)
+    return arrays
+
+
 def pressure_loop(spec: ModelSpec, step) -> PressureLoop:
     """The pressure loop's gain of the loaded build `step` at nominal conditions: rest at x1 = 0,
     the rest pressures A1·P1 = A2·P2 with P1 + P2 = Ps + Pr, θ̂ = θ0; ∂α3/∂PL by a central
@@ -160,10 +169,9 @@ def pressure_loop(spec: ModelSpec, step) -> PressureLoop:
     p, c = spec.plant, spec.controller
     total = p.Ps + p.Pr
     p1, p2 = p.A2 * total / (p.A1 + p.A2), p.A1 * total / (p.A1 + p.A2)
-    theta0 = [float(v) for v in step.theta0]
     delta = 1.0e-4 * (p.Ps - p.Pr)
-    high = step.step(theta_hat=theta0, ref=(0.0,) * 4, y=(0.0, 0.0, p1 + delta, p2)).alpha3
-    low = step.step(theta_hat=theta0, ref=(0.0,) * 4, y=(0.0, 0.0, p1 - delta, p2)).alpha3
+    high = step.step(**at_rest(step, (0.0, 0.0, p1 + delta, p2))).alpha3
+    low = step.step(**at_rest(step, (0.0, 0.0, p1 - delta, p2))).alpha3
     slope = abs(float(high) - float(low)) / (2.0 * delta / spec.scaling.Sc3)
     theta3 = nominal_theta(p, spec.scaling)[2]
     from_k3 = c.k3 / c.theta[2].min
@@ -208,33 +216,31 @@ class CornerPlants:
         sensors, dt = SensorConfig.rig(), spec.controller.Ts
         self.plants = [loop_plant(spec.plant, corner_rig(spec, c), sensors, dt, c.speed) for c in self.corners]
 
-    def margins(self, i: int, row: np.ndarray):
-        """LoopMargins of corner i for the law's ∂xv_raw/∂y `row` at that corner's measurement."""
+    def margins(self, i: int, law):
+        """LoopMargins of corner i for the law linearised there (arcgen.sim.linear.LawLinear)."""
         from arcgen.sim.linear import margins, with_delay
 
         plant = self.plants[i]
-        return margins(*with_delay(plant.a, plant.b, row @ plant.m, DELAY_SAMPLES), plant.dt)
+        return margins(*with_delay(*law.loop(plant), DELAY_SAMPLES), plant.dt)
 
-    def stable(self, i: int, row: np.ndarray) -> bool:
+    def stable(self, i: int, law) -> bool:
         """Whether corner i's closed loop has every mode inside the unit circle (no margins computed)."""
-        from arcgen.sim.linear import with_delay
+        from arcgen.sim.linear import MARGINAL, with_delay
 
-        from arcgen.sim.linear import MARGINAL
-
-        plant = self.plants[i]
-        a, b, c = with_delay(plant.a, plant.b, row @ plant.m, DELAY_SAMPLES)
+        a, b, c = with_delay(*law.loop(self.plants[i]), DELAY_SAMPLES)
         return bool(np.all(np.abs(np.linalg.eigvals(a + np.outer(b, c))) <= 1.0 + MARGINAL))
 
-    def law_rows(self, step) -> list[np.ndarray]:
-        """∂xv_raw/∂y of `step` at every corner (equal for corners of one speed and valve order)."""
-        from arcgen.sim.linear import law_row
+    def law_rows(self, step) -> list:
+        """`step` linearised at every corner's operating point (LawLinear; equal for corners of one
+        speed and valve order, so computed once for each)."""
+        from arcgen.sim.linear import law_linear
 
-        cache: dict[tuple, np.ndarray] = {}
+        cache: dict[tuple, object] = {}
         rows = []
         for plant in self.plants:
-            key = (tuple(plant.y0), tuple(plant.ref))
+            key = (tuple(plant.y0), tuple(plant.ref), plant.spool)
             if key not in cache:
-                cache[key] = law_row(step, plant)
+                cache[key] = law_linear(step, plant)
             rows.append(cache[key])
         return rows
 

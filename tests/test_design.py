@@ -30,7 +30,7 @@ def test_the_law_as_a_function_of_its_gains_is_the_generated_step() -> None:
                          rng.uniform(0.0, SPEC.plant.Ps, n), rng.uniform(0.0, SPEC.plant.Ps, n)])
     theta = np.tile(SPEC.theta0, (n, 1)) * rng.uniform(0.8, 1.2, (n, 6))
     expected = np.asarray(step.step_batch(ref, y, theta).xv_raw)
-    got = law(ref, y, theta)
+    got = law.step_batch(ref=ref, y=y, theta_hat=theta).xv_raw
     assert np.max(np.abs(got - expected) / np.maximum(1.0, np.abs(expected))) < 1e-12
 
 

@@ -41,6 +41,11 @@ MEMORY_STEPS = {"observer": (1.0e-6, 1.0e-5, 1.0e-3), "difference": (1.0e-6, 1.0
 COMMAND_STEP = 1.0e-3  # V
 MODE_FLOOR_HZ = 3.0
 Y_STEPS = (1.0e-6, 1.0e-5, 1.0e3, 1.0e3)  # perturbation of the measurement x1, x2, P1, P2
+Y_NAMES = ("x1", "x2", "P1", "P2")
+Y_STEP = {**dict(zip(Y_NAMES, Y_STEPS)), "xv_meas": 1.0e-4}  # V: a measured spool's
+STATE_STEP = 1.0e-4  # perturbation of the law's own states (a spool estimate, V)
+STATE_ITERATIONS = 3  # Newton steps to the law's states' fixed point at the operating point
+SPOOL = 4  # the plant state that is the spool position xs
 FREQUENCY_POINTS = 300  # of L's frequency response, log-spaced from FREQUENCY_LOW_HZ to 0.49/Ts
 FREQUENCY_LOW_HZ = 0.5
 MARGINAL = 1.0e-9  # |z − 1| below this: a marginal mode (see margins)
@@ -166,6 +171,24 @@ class LoopPlant:
     y0: np.ndarray  # (4,): the measurement at the operating point
     ref: np.ndarray  # (4,): the reference there (x1d = x1, ẋ1d = the speed)
     dt: float
+    spool: float = 0.0  # V: the valve's spool position there (a measured spool's reading)
+
+    def measurement(self, names: tuple[str, ...]) -> tuple[np.ndarray, np.ndarray]:
+        """(y, ∂y/∂x) of the measurement entries `names`: x1, x2, P1, P2 from the sensors, xv_meas the
+        spool position (a servovalve with spool feedback)."""
+        rows, values = [], []
+        for name in names:
+            if name in Y_NAMES:
+                rows.append(self.m[Y_NAMES.index(name)])
+                values.append(self.y0[Y_NAMES.index(name)])
+            elif name == "xv_meas":
+                row = np.zeros(self.m.shape[1])
+                row[SPOOL] = 1.0
+                rows.append(row)
+                values.append(self.spool)
+            else:
+                raise ValueError(f"the linearised loop has no measurement {name!r}")
+        return np.array(values), np.array(rows)
 
 
 def loop_plant(geometry: PlantParams, rig: PlantConfig, sensors: SensorConfig, dt: float,
@@ -187,22 +210,106 @@ def loop_plant(geometry: PlantParams, rig: PlantConfig, sensors: SensorConfig, d
     a = (advanced[:, 0:2 * n:2] - advanced[:, 1:2 * n:2]) / (2.0 * steps)
     m = ((y[0:2 * n:2] - y[1:2 * n:2]) / (2.0 * steps)[:, None]).T
     b = (advanced[:, 2 * n] - advanced[:, 2 * n + 1]) / (2.0 * COMMAND_STEP)
-    return LoopPlant(a=a, b=b, m=m, y0=y[2 * n], ref=np.array([state[0], speed, 0.0, 0.0]), dt=dt)
+    return LoopPlant(a=a, b=b, m=m, y0=y[2 * n], ref=np.array([state[0], speed, 0.0, 0.0]), dt=dt,
+                     spool=float(state[SPOOL]))
+
+
+@dataclass(frozen=True)
+class LawLinear:
+    """The law linearised about an operating point, as a sampled controller: the command it
+    computes u = ky·y + ks·s and the next value of its own states s⁺ = gy·y + gs·s, for deviations
+    of the measurement entries `y_names` and of the states besides θ̂ (a spool estimate; θ̂ is
+    frozen at θ0, module docstring). A law without such states has ks, gy, gs empty."""
+
+    y_names: tuple[str, ...]
+    ky: np.ndarray  # (ny,)
+    ks: np.ndarray  # (ns,)
+    gy: np.ndarray  # (ns, ny)
+    gs: np.ndarray  # (ns, ns)
+
+    @staticmethod
+    def static(row: np.ndarray) -> LawLinear:
+        """A law of ∂xv_raw/∂(x1, x2, P1, P2) = `row` alone."""
+        return LawLinear(Y_NAMES, np.asarray(row, dtype=float), np.zeros(0), np.zeros((0, 4)), np.zeros((0, 0)))
+
+    def loop(self, plant: LoopPlant) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(A, B, C) of the loop broken at the valve command: the plant's and the law's states."""
+        _, m = plant.measurement(self.y_names)
+        ns = len(self.ks)
+        if ns == 0:
+            return plant.a, plant.b, self.ky @ m
+        n = plant.a.shape[0]
+        a = np.block([[plant.a, np.zeros((n, ns))], [self.gy @ m, self.gs]])
+        return a, np.concatenate((plant.b, np.zeros(ns))), np.concatenate((self.ky @ m, self.ks))
+
+
+def _law_arrays(step: Any) -> tuple[tuple[str, ...], dict[str, tuple[str, ...]], list]:
+    """(the step's input arrays, the entries of each, its states besides θ̂ (the first))."""
+    names = tuple(getattr(step, "input_names", ("ref", "y", "theta_hat")))
+    entries = dict(getattr(step, "entries", {"y": Y_NAMES}))
+    states = list(getattr(step, "states", ()))[1:]
+    return names, entries, states
+
+
+def _evaluate(step: Any, arrays: dict[str, np.ndarray], states: list) -> tuple[np.ndarray, list[np.ndarray]]:
+    """(xv_raw, [each state's next value]) of rows of `arrays`."""
+    if not hasattr(step, "step_batch"):  # a function (ref, y, θ) → xv_raw of rows
+        return np.asarray(step(arrays["ref"], arrays["y"], arrays["theta_hat"]), dtype=float), []
+    result = step.step_batch(**arrays)
+    nexts = [np.asarray(getattr(result, f"{s.name}_next"), dtype=float).reshape(len(arrays["y"]), -1)
+             for s in states]
+    return np.asarray(result.xv_raw, dtype=float), nexts
+
+
+def law_linear(step: Any, plant: LoopPlant, theta: np.ndarray | None = None) -> LawLinear:
+    """`step` (anything with step_batch, or a function (ref, y, θ) → xv_raw of rows) linearised at the
+    operating point's measurement, θ̂ = `theta` (default: the step's θ0): by central differences in
+    each measurement entry and in each of its own states, about the states' fixed point there."""
+    names, entries, states = _law_arrays(step)
+    theta = np.asarray(step.theta0 if theta is None else theta, dtype=float)
+    y_names = tuple(entries.get("y", Y_NAMES))
+    y0, _ = plant.measurement(y_names)
+    ref_size = len(entries.get("ref", plant.ref))
+    ref = np.concatenate((plant.ref, np.zeros(ref_size - len(plant.ref))))
+    sizes = [len(np.atleast_1d(s.init)) for s in states]
+    ny, ns = len(y0), sum(sizes)
+    y_steps = np.array([Y_STEP.get(n, 1.0e-4) for n in y_names])
+    s_steps = np.full(ns, STATE_STEP)
+
+    def columns(s0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """xv_raw and the next states at (y0, s0) and ± each step (rows: base, then pairs)."""
+        rows = 1 + 2 * (ny + ns)
+        y = np.tile(y0, (rows, 1))
+        s = np.tile(s0, (rows, 1))
+        for i in range(ny):
+            y[1 + 2 * i, i] += y_steps[i]
+            y[2 + 2 * i, i] -= y_steps[i]
+        for j in range(ns):
+            s[1 + 2 * (ny + j), j] += s_steps[j]
+            s[2 + 2 * (ny + j), j] -= s_steps[j]
+        arrays = {"ref": np.tile(ref, (rows, 1)), "y": y, "theta_hat": np.tile(theta, (rows, 1))}
+        start = 0
+        for state, size in zip(states, sizes):
+            arrays[state.name] = s[:, start:start + size]
+            start += size
+        xv, nexts = _evaluate(step, {n: arrays[n] for n in names}, states)
+        return xv, (np.hstack(nexts) if nexts else np.zeros((rows, 0)))
+
+    steps = np.concatenate((y_steps, s_steps))
+    s0 = np.concatenate([np.atleast_1d(np.asarray(st.init, dtype=float)) for st in states]) if states else np.zeros(0)
+    for k in range(STATE_ITERATIONS + 1 if ns else 1):
+        xv, nxt = columns(s0)
+        dxv = (xv[1::2] - xv[2::2]) / (2.0 * steps)
+        dnext = ((nxt[1::2] - nxt[2::2]) / (2.0 * steps)[:, None]).T  # (ns, ny + ns)
+        if k < STATE_ITERATIONS and ns:
+            # the law's own states at their fixed point for this measurement, s = f(y0, s): Newton
+            s0 = s0 + np.linalg.solve(np.eye(ns) - dnext[:, ny:], nxt[0] - s0)
+    return LawLinear(y_names, dxv[:ny], dxv[ny:], dnext[:, :ny], dnext[:, ny:])
 
 
 def law_row(step: Any, plant: LoopPlant, theta: np.ndarray | None = None) -> np.ndarray:
-    """∂xv_raw/∂y (4,) of `step` (anything with step_batch, or a function (ref, y, θ) → xv_raw of
-    rows) at the operating point's measurement, θ̂ = `theta` (default: the step's θ0)."""
-    theta = np.asarray(step.theta0 if theta is None else theta, dtype=float)
-    steps = np.array(Y_STEPS)
-    y = np.tile(plant.y0, (8, 1))
-    for i in range(4):
-        y[2 * i, i] += steps[i]
-        y[2 * i + 1, i] -= steps[i]
-    ref, th = np.tile(plant.ref, (8, 1)), np.tile(theta, (8, 1))
-    xv = np.asarray(step.step_batch(ref, y, th).xv_raw if hasattr(step, "step_batch") else step(ref, y, th),
-                    dtype=float)
-    return (xv[0::2] - xv[1::2]) / (2.0 * steps)
+    """∂xv_raw/∂y (4,) of a law without states of its own (`law_linear`'s ky)."""
+    return law_linear(step, plant, theta).ky
 
 
 def with_delay(a: np.ndarray, b: np.ndarray, c: np.ndarray, delay: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -219,7 +326,7 @@ def linearise(step: Any, geometry: PlantParams, rig: PlantConfig, sensors: Senso
               speed: float = 0.0, delay: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(A, B, C) of the sampled loop broken at the valve command (module docstring)."""
     plant = loop_plant(geometry, rig, sensors, dt, speed)
-    return with_delay(plant.a, plant.b, law_row(step, plant) @ plant.m, delay)
+    return with_delay(*law_linear(step, plant).loop(plant), delay)
 
 
 def frequency_grid(dt: float) -> np.ndarray:

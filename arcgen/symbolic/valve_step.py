@@ -90,13 +90,17 @@ def valve_step_law(spec: ModelSpec, gains: dict[str, sp.Expr] | None = None) -> 
     xv_hat = sp.symbols(XV_HAT_NAMES, **real) if estimated else ()
     xs_c = sp.Symbol("xs", **real)
     guarded = {xs_c: clamp(xv_hat[0], -xv_max, xv_max)} if estimated else {}
-    f = front(spec, gains, REF_VALVE_NAMES, Y_NAMES if estimated else Y_SPOOL_NAMES, guarded, xv_hat)
+    # k4: the model file's, or a design's symbol (an independent variable of the derivation)
+    k4 = (gains or {}).get("k4", number(v.k4))
+    symbolic = (k4,) if isinstance(k4, sp.Symbol) else ()
+    f = front(spec, {k: g for k, g in (gains or {}).items() if k != "k4"} or None, REF_VALVE_NAMES,
+              Y_NAMES if estimated else Y_SPOOL_NAMES, guarded, (*xv_hat, *symbolic))
     cyl, g, ref, y, theta_hat, th, x1c, d = f.cyl, f.g, f.ref, f.y, f.theta_hat, f.th, f.x1c, f.derivation
     x1, x2, P1, P2 = y[:4]
     x3, x4, s1, s2, h1, h2 = f.x3, f.x4, f.s1, f.s2, f.s2.h1, f.s2.h2
     xs = xs_c if estimated else y[4]
     lo, hi = f.stroke
-    k4, w4, tau_v = number(v.k4), number(v.w4), number(v.tau_v)
+    w4, tau_v = number(v.w4), number(v.tau_v)
 
     # 1. The paper's command as the virtual control.
     g3, g4 = flow_gains(d, cyl, spec, x3, x4, sp.GreaterThan(s2.alpha3, 0))
