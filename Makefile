@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-stamp
 MODELS := $(wildcard examples/*.yaml)
 
-.PHONY: build test bench daq mcu lint clean
+.PHONY: build test test-fast bench daq mcu lint clean
 
 build: $(STAMP)
 	@for model in $(MODELS); do $(BIN)/arcgen build $$model || exit 1; done
@@ -20,6 +20,10 @@ $(STAMP): pyproject.toml
 
 test: $(STAMP)
 	$(BIN)/python -m pytest
+
+# the tests not marked slow (tests/conftest.py): under a minute of CPU
+test-fast: $(STAMP)
+	$(BIN)/python -m pytest -m "not slow"
 
 bench: $(STAMP)
 	$(BIN)/python bench/run.py
