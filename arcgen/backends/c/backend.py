@@ -86,6 +86,7 @@ def render_c(ir: StepIR, precision: str = "double") -> dict[str, str]:
         "batch_inputs": ", ".join(f"const {real_type} *{g.name}" for g in arrays),
         "batch_states": ", ".join(f"{real_type} *{st['name']}" for st in states),
         "row_start": row_start,
+        "state_loops": any(len(s.entries) > 1 for s in ir.states),  # a state of one entry is copied without one
         "input_sum": balanced_sum(entries),
         "finite_inputs": " || ".join(finite[:2]) + "".join(f"\n            || {f}" for f in finite[2:]),
         "uses": helpers_used(ir.name, step.text),
