@@ -22,17 +22,20 @@ def pytest_addoption(parser: pytest.Parser) -> None:
 
 # The markers `slow` and `toolchain` (pyproject.toml) are given here, by test file or by test (every
 # parametrization of it), so that the test files need not change for them. `slow`: what costs the
-# most CPU, measured with `pytest --durations`; what is left (`make test-fast`, `pytest -m "not slow"`)
-# takes under a minute of CPU. `toolchain`: needs more than the C compiler (the Cortex-M cross compiler
-# and QEMU, cppcheck, cmake); such a test skips, naming what to install, when it is missing.
+# most CPU (user + sys, the processes a test starts included), measured test by test; what is left
+# (`make test-fast`, `pytest -m "not slow"`) takes under a minute of CPU. A new test file is fast until
+# it is listed here: when the fast set grows past a minute, `pytest -m "not slow" --durations=40` names
+# what to list. `toolchain`: needs more than the C compiler (the Cortex-M cross compiler and QEMU,
+# cppcheck, cmake); such a test skips, naming what to install, when it is missing. Every toolchain test
+# is slow too, so the fast set needs only the C compiler.
 SLOW_FILES = frozenset({
     "test_casadi_peer.py", "test_cli_eval.py", "test_compiled_loop.py", "test_daq.py", "test_derivatives.py",
     "test_design.py", "test_fmu.py", "test_fmu_cosim.py", "test_fmu_hardening.py", "test_fuzz.py",
-    "test_golden.py", "test_identify_bias.py",
-    "test_identify_rigs.py", "test_identify_roundtrip.py", "test_identify_trust.py", "test_mcu.py",
-    "test_runtime_misra.py", "test_sim_batch.py", "test_sim_pid.py", "test_sim_plant.py", "test_sim_study.py",
-    "test_sim_theorem.py", "test_sim_user.py", "test_sweep.py", "test_sweep_dask.py", "test_sweep_replay.py",
-    "test_sweep_tune.py", "test_valve_step_derivation.py",
+    "test_golden.py", "test_identify_bias.py", "test_identify_rigs.py", "test_identify_roundtrip.py",
+    "test_identify_trust.py", "test_loop_valve_step.py", "test_mcu.py", "test_runtime_misra.py",
+    "test_sim_batch.py", "test_sim_pid.py", "test_sim_plant.py", "test_sim_study.py", "test_sim_theorem.py",
+    "test_sim_user.py", "test_sweep.py", "test_sweep_dask.py", "test_sweep_replay.py", "test_sweep_tune.py",
+    "test_valve_step_derivation.py",
 })
 SLOW_TESTS = frozenset({
     "test_bad_input.py::test_the_arcgen_command_rejects_a_malformed_model_file_cleanly",
@@ -46,6 +49,7 @@ SLOW_TESTS = frozenset({
     "test_freeze_adaptation.py::test_a_saturating_step_keeps_theta_exactly_with_freeze_on_and_moves_it_with_freeze_off",
     "test_generic_interface.py::test_the_fmu_of_the_variant_validates_and_equals_the_c_step",
     "test_generic_interface.py::test_the_variant_loads_with_its_interface_from_the_ir",
+    "test_generic_interface.py::test_the_variants_c_has_only_the_recorded_misra_deviations",
     "test_hand_c.py::test_c_matches_reference_on_random_points",
     "test_hardening_files.py::test_sim_out_never_writes_through_a_planted_link",
     "test_hardening_files.py::test_a_foreign_report_survives_an_out_that_names_a_folder",
@@ -85,6 +89,7 @@ SLOW_TESTS = frozenset({
 })
 TOOLCHAIN_FILES = frozenset({"test_mcu.py", "test_runtime_misra.py"})
 TOOLCHAIN_TESTS = frozenset({
+    "test_generic_interface.py::test_the_variants_c_has_only_the_recorded_misra_deviations",
     "test_fmu.py::test_the_fmus_sources_rebuild_with_fmpys_cmake_project_into_a_binary_giving_the_same_results",
 })
 
