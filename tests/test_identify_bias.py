@@ -47,19 +47,25 @@ def test_a_signal_its_derivative_and_its_second_derivative_see_the_same_filter(f
 
 
 @pytest.fixture(scope="module")
-def geometry():
+def rigs():
+    """The base rig and the one with a second-order valve: three logs each, as features."""
     spec = load_model(MODEL, allow_identify=True)
-    return spec.plant, spec.controller.v_c
+    plant = spec.plant
+    out = {}
+    for changes in ((), ("valve",)):
+        rig, _ = variant_rig(changes)
+        programs = [p for p in short_programs() if p.name in ("medium", "fast", "pulses")]
+        feats = []
+        for p, c in zip(programs, record(rig, plant, programs)):
+            log = Log(name=p.name, t=c["t"], u=c["u"], x1=c["x1"], P1=c["P1"], P2=c["P2"])
+            feats += [features(piece, plant) for piece in pieces(log, plant.Ps, plant.Pr)]
+        out["second_order_valve" if changes else "base"] = (rig, feats)
+    return spec, out
 
 
-@pytest.mark.parametrize("changes", [(), ("valve",)], ids=["base", "second_order_valve"])
-def test_the_equation_error_mass_is_within_3_percent_on_rigs_where_it_was_biased_high(changes, geometry):
-    plant, v_c = geometry
-    rig, _ = variant_rig(changes)
-    programs = [p for p in short_programs() if p.name in ("medium", "fast", "pulses")]
-    feats = []
-    for p, c in zip(programs, record(rig, plant, programs)):
-        log = Log(name=p.name, t=c["t"], u=c["u"], x1=c["x1"], P1=c["P1"], P2=c["P2"], Ps=None, Pr=None)
-        feats += [features(piece, plant) for piece in pieces(log, plant.Ps, plant.Pr)]
-    m = force_fit(feats, Known(plant, v_c)).estimates["m"].value
+@pytest.mark.parametrize("name", ["base", "second_order_valve"])
+def test_the_equation_error_mass_is_within_3_percent_on_rigs_where_it_was_biased_high(name, rigs):
+    spec, found = rigs
+    rig, feats = found[name]
+    m = force_fit(feats, Known(spec.plant, spec.controller.v_c)).estimates["m"].value
     assert abs(m / truth(rig)["m"] - 1.0) <= 0.03, m / truth(rig)["m"] - 1.0

@@ -318,3 +318,28 @@ def test_a_log_in_other_units_is_refused_naming_the_column(tmp_path, capsys, col
     log = write_log(tmp_path / "units.csv", columns)
     message = refused(tmp_path, [log], capsys)
     assert message.startswith(f"arcgen: units.csv: {says}")
+
+
+def test_noise_is_estimated_as_logged_on_a_jittered_log_with_lost_samples():
+    """Interpolating a jittered log onto a grid averages its noise away (by 0.63-0.8 at 35 % jitter):
+    the noise is estimated on the samples as logged; lost samples are bridged, marked, not data."""
+    rng = np.random.default_rng(3)
+    steps = 1e-3 * (1.0 + 0.35 * rng.uniform(-1.0, 1.0, 4000))
+    t = np.concatenate(([0.0], np.cumsum(steps)))[:4000]
+    keep = np.ones(t.size, dtype=bool)
+    keep[rng.choice(t.size - 2, 40, replace=False) + 1] = False  # single samples lost
+    keep[2000:2006] = False  # and a burst
+    smooth = 0.1 * np.sin(2.0 * math.pi * 0.7 * t)
+    sx, sp = 2e-4, 3e4
+    columns = {"t": t, "u": np.sin(t), "x1": smooth + sx * rng.standard_normal(t.size),
+               "P1": 0.4 * PS + 1e5 * np.sin(3 * t) + sp * rng.standard_normal(t.size),
+               "P2": 0.5 * PS + sp * rng.standard_normal(t.size)}
+    log = Log(name="jitter.csv", **{k: v[keep] for k, v in columns.items()})
+    (piece,) = pieces(log, PS, 0.0)
+    assert piece.sigma_x == pytest.approx(sx, rel=0.08) and piece.sigma_p == pytest.approx(sp, rel=0.08)
+    assert 40 <= np.count_nonzero(piece.bridged) <= 130  # 1-2 grid samples a lost sample, 6-7 the burst
+    # the grid's own noise is the logged σ times noise_scale (below 1 between two samples)
+    truth = 0.1 * np.sin(2.0 * math.pi * 0.7 * piece.t)
+    scaled = ((piece.x1 - truth) / (sx * piece.noise_scale))[~piece.bridged]
+    assert float(np.std(scaled)) == pytest.approx(1.0, abs=0.08)
+    assert float(np.std((piece.x1 - truth)[~piece.bridged])) < 0.9 * sx

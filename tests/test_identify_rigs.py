@@ -53,6 +53,8 @@ def test_identified_parameters_are_within_tolerance_of_the_truth(rig, rig_logs, 
     for key, tolerance in TOLERANCE.items():
         assert abs(errors[key]) <= tolerance, (key, errors)
     assert abs(plant.valve_bandwidth / true["valve_hz"] - 1.0) <= VALVE_TOLERANCE, (result.valve_hz, true)
+    # the order chosen from the data: these valves are first-order lags (the roundtrip's is second order)
+    assert plant.valve.order == 1 == true["valve_order"], result.output_error.order_costs
 
 
 def test_reordering_logs_and_their_columns_changes_no_estimate(rig_logs, tmp_path):

@@ -1,10 +1,13 @@
 """From a rig the development never saw to a controller: identify → build → closed loop.
 
-The rig is drawn from HELD_OUT, a seed fixed before any run on it and never tuned: its mass,
-bulk modulus, entrained air, flow gains, LuGre friction, leakage, valve bandwidth (10-20 Hz),
-noise levels and (non-uniform) sample rate all come from the draw. The issue's numbers: kq1, kq2
-within 5 %, m within 15 %, beta_e within 25 %; the identified model builds; its ARC, on that rig,
-tracks within 1.3 times the RMS error of an ARC built from the true parameters.
+The rig is the issue's held-out rig (`identify_rig.variant_rig`): the rig drawn from seed 9173 (a
+seed fixed before any run on it: mass, bulk modulus, entrained air, flow gains, LuGre friction,
+leakage, noise levels and sample rate from the draw) with a faster, second-order valve (30 Hz,
+damping 0.55), twice the sensor noise, an internal leakage the model file does not give,
+timestamps with 35 % jitter and 1 % of the samples lost, and another mass, other flow gains and
+friction. The issue's numbers: kq1, kq2 within 5 %, m within 15 %, beta_e within 25 %; the valve's
+order found; the identified model builds; its ARC, on that rig, tracks within 1.3 times the RMS
+error of an ARC built from the true parameters.
 """
 
 from __future__ import annotations
@@ -14,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from identify_rig import random_rig, record, short_programs, truth, write_log
+from identify_rig import BASE_SEED, lose_samples, record, short_programs, truth, variant_rig, write_log
 
 import arcgen
 from arcgen.cli import main
@@ -28,7 +31,7 @@ from arcgen.sim.trajectory import point_to_point
 
 ROOT = Path(__file__).resolve().parents[1]
 MODEL = ROOT / "examples" / "identify" / "arm.yaml"
-HELD_OUT = 9173
+HELD_OUT = BASE_SEED
 DONE_WHEN = {"kq1": 0.05, "kq2": 0.05, "m": 0.15, "beta_e": 0.25}
 RMS_RATIO = 1.3
 PNG = b"\x89PNG\r\n\x1a\n"
@@ -38,11 +41,12 @@ PNG = b"\x89PNG\r\n\x1a\n"
 def held_out(tmp_path_factory: pytest.TempPathFactory):
     """The held-out rig, its logs (one with its columns in another order), and the identification."""
     folder = tmp_path_factory.mktemp("held_out")
-    rig = random_rig(HELD_OUT)
+    rig, lost = variant_rig()
     geometry = load_model(MODEL, allow_identify=True).plant
     programs = short_programs()
     logs = []
     for i, (p, columns) in enumerate(zip(programs, record(rig, geometry, programs))):
+        columns = lose_samples(columns, lost, HELD_OUT + i)
         order = ("t", "u", "x1", "P1", "P2") if i % 2 == 0 else ("P2", "P1", "x1", "u", "t")
         logs.append(write_log(folder / f"{p.name}.csv", columns, order))
     out = folder / "arm_identified.yaml"
@@ -58,13 +62,14 @@ def test_held_out_rig_parameters_meet_the_issue_tolerances(held_out):
     assert all(abs(errors[k]) <= tol for k, tol in DONE_WHEN.items()), errors
 
 
-def test_identified_valve_bandwidth_is_written_and_within_30_percent(held_out):
+def test_the_valve_is_written_second_order_with_its_bandwidth_within_30_percent(held_out):
     rig, out, result, _ = held_out
-    written = load_model(out).plant.valve_bandwidth
-    assert written == pytest.approx(result.valve_hz, rel=1e-5)
-    assert abs(written / truth(rig)["valve_hz"] - 1.0) <= 0.3
-    line = next(x for x in out.read_text().splitlines() if x.startswith("  valve_bandwidth: "))
-    assert "# Hz, identified first-order valve lag, ±2σ" in line
+    valve = load_model(out).plant.valve
+    assert valve.order == 2 == truth(rig)["valve_order"]
+    assert valve.bandwidth == pytest.approx(result.valve_hz, rel=1e-5)
+    assert abs(valve.bandwidth / truth(rig)["valve_hz"] - 1.0) <= 0.3
+    line = next(x for x in out.read_text().splitlines() if x.startswith("  valve: {order: 2, bandwidth: "))
+    assert "damping: " in line and "# bandwidth in Hz, identified valve, second order: residual " in line, line
 
 
 def test_identified_model_builds_as_written(held_out, tmp_path, capsys):

@@ -1,8 +1,8 @@
 """`arcgen identify` writes nothing its own logs contradict, as a user with a bad rig meets it.
 
-A rig the model cannot explain (an internal leakage the model file does not give; a P2 sensor that
-reads 20 % low) is refused with exit code 2 and one line naming the log, the channel and the likely
-cause, and nothing is written; `--accept-poor-fit` writes the file and its first line says so. The
+A rig the model cannot explain (an internal leakage the model file does not give, which the
+refinement estimates and names with its value; a P2 sensor that reads 20 % low: the log, the
+channel and the likely cause) is refused with exit code 2 and one line, and nothing is written; `--accept-poor-fit` writes the file and its first line says so. The
 same rig without the fault is identified (the check can pass). Supply and return columns that
 contradict the chambers are refused in one line before any fit. Every test runs with numpy and
 Python warnings as errors: no warning reaches the user.
@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 from pathlib import Path
 
 import numpy as np
@@ -78,7 +79,10 @@ def test_a_leakage_the_model_file_does_not_give_is_refused_in_one_line_and_nothi
     assert not out.exists()
     line = one_line(err)
     assert line.startswith("arcgen: the identified values do not explain the logs, nothing written"), line
-    assert "residual of" in line and " σ in " in line and "leakage" in line, line
+    # the refinement finds the leakage itself (a nuisance parameter): named, with its value and the fix
+    found = re.search(r"Ctm: the logs show an internal leakage of ([0-9.e+-]+) ± ", line)
+    assert found and "give plant.Ctm: " in line, line
+    assert float(found.group(1)) == pytest.approx(LEAKAGE, rel=0.2), line
 
 
 def test_accept_poor_fit_writes_the_file_and_its_first_line_says_so(rigs, tmp_path, capsys):

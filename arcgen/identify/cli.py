@@ -104,10 +104,8 @@ def identify_files(model: Path, log_paths: Sequence[Path], out: Path, report: Pa
     values = {n: e.value for n, e in result.final.items()}
     notes = {n: f"identified: ±2σ [{e.value - 2 * e.sigma:.4g}, {e.value + 2 * e.sigma:.4g}], {e.stage} on {e.data}"
              for n, e in result.final.items()}
-    tau = result.tau
-    spread = 2.0 * tau.sigma / tau.value if tau.value > 0 else float("nan")
-    valve_note = f"identified first-order valve lag, ±2σ {100 * spread:.0f} %, {tau.stage} on {tau.data}"
-    identified = rewrite(text, values, notes, model.name, result.valve_hz, valve_note)
+    identified = rewrite(text, values, notes, model.name, result.valve_hz, valve_note(result), result.valve_order,
+                         result.zeta.value if result.zeta is not None else None)
     found = result.verdict
     if found is not None and found.problems:
         say("accepted a poor fit: " + "; ".join(found.problems))
@@ -122,6 +120,24 @@ def identify_files(model: Path, log_paths: Sequence[Path], out: Path, report: Pa
     say(f"wrote {out}: " + ", ".join(f"{n} = {number(v)}" for n, v in values.items())
         + f"; valve {result.valve_hz:.3g} Hz")
     return result
+
+
+def valve_note(result: Identification) -> str:
+    """The comment of the identified `plant.valve`: its order, why, and its intervals."""
+    tau = result.tau
+    spread = 2.0 * tau.sigma / tau.value if tau.value > 0 else float("nan")
+    oe = result.output_error
+    costs = oe.order_costs if oe is not None else {}
+    if result.valve_order == 2:
+        zeta = result.zeta
+        why = (f"second order: residual {100 * (1 - costs[2] / costs[1]):.1f} % below the first order's"
+               if 1 in costs and 2 in costs else "second order")
+        intervals = f"±2σ {100 * spread:.0f} % (bandwidth), ±{2 * zeta.sigma:.2g} (damping)"
+    else:
+        why = (f"first order: a second-order valve lowers the residual by {100 * (1 - costs[2] / costs[1]):.1f} % only"
+               if 1 in costs and 2 in costs else "first order")
+        intervals = f"±2σ {100 * spread:.0f} %"
+    return f"identified valve, {why}; {intervals}, {tau.stage} on {tau.data}"
 
 
 def _same_file(a: Path, b: Path) -> bool:

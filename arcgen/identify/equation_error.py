@@ -56,6 +56,9 @@ class Fit:
     series: list[dict[str, np.ndarray]] = field(default_factory=list)  # per piece: t, measured, predicted
     windows: list[WindowResidual] = field(default_factory=list)  # output error: the residual of each window
     at_bound: dict[str, str] = field(default_factory=dict)  # output error: parameter -> the bound it ended at
+    valve_order: int = 1  # output error: the valve's order it chose
+    order_costs: dict[int, float] = field(default_factory=dict)  # output error: the cost of each order tried
+    interval_sources: dict[str, np.ndarray] = field(default_factory=dict)  # output error: variances (scaled)
 
 
 @dataclass(frozen=True)
@@ -77,11 +80,14 @@ class WindowResidual:
 
 @dataclass(frozen=True)
 class Known:
-    """The model file's values (NaN where `identify`), and v_c of the controller's friction."""
+    """The model file's values (NaN where `identify`), v_c of the controller's friction, and the
+    valve if the model file gives one."""
 
     plant: PlantParams
     v_c: float
-    tau: float | None = None
+    tau: float | None = None  # s: the valve the model file gives (1/(2π·bandwidth)), None: fitted
+    order: int = 1  # the given valve's order
+    zeta: float | None = None  # the given second-order valve's damping
 
     def given(self, name: str) -> bool:
         return not math.isnan(getattr(self.plant, name))
@@ -180,7 +186,7 @@ def flow_fit(feats: Sequence[Features], known: Known) -> Fit:
 def pressure_fit(feats: Sequence[Features], known: Known, kq1: float, kq2: float) -> Fit:
     """Stage 2: 1/βe (linear) and the valve's τ (scalar search) from the chamber equations."""
     plant = known.plant
-    masks = [f.valid for f in feats]
+    masks = [f.data for f in feats]
     fixed_beta = known.given("beta_e")
 
     fixed = [flow_terms(f, plant, 0.0) for f in feats]
@@ -230,7 +236,7 @@ def pressure_fit(feats: Sequence[Features], known: Known, kq1: float, kq2: float
                        "predicted2": (tm["lhs2"][mk] - kq2 * tm["g2"][mk]) / (tm["V2"][mk] * inv_beta)})
     return Fit("pressure dynamics (beta_e, valve lag)", estimates, cond,
                int(sum(np.count_nonzero(mk) for mk in masks)), seconds, float(np.sqrt(np.mean(res**2))),
-               "m/s", series)
+               "m/s (flow ÷ area)", series)
 
 
 FORCE_NAMES = ("m", "b", "Fc", "F0")
@@ -239,7 +245,7 @@ FORCE_NAMES = ("m", "b", "Fc", "F0")
 def force_fit(feats: Sequence[Features], known: Known) -> Fit:
     """Stage 3: m, b, Fc ≥ 0 and the constant F0 from the force balance in motion."""
     plant = known.plant
-    masks = [f.valid & (np.abs(f.v_m) > f.thresholds["velocity"]) for f in feats]
+    masks = [f.data & (np.abs(f.v_m) > f.thresholds["velocity"]) for f in feats]
     columns = {name: [] for name in FORCE_NAMES}
     ys = []
     for f, mk in zip(feats, masks):

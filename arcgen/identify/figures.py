@@ -114,20 +114,34 @@ def force(result: Identification, path: Path) -> Path:
     return _save(fig, path)
 
 
+# each equation-error fit's residual as drawn: (key of the series, label, scale to the unit, unit)
+RESIDUALS = {
+    "flow": ((("measured1", "predicted1", "chamber 1"), ("measured2", "predicted2", "chamber 2")), 6e4, "l/min"),
+    "pressure": ((("measured1", "predicted1", "chamber 1"), ("measured2", "predicted2", "chamber 2")), 1e-6,
+                 "MPa/s"),
+    "force": ((("measured", "predicted", "piston force"),), 1e-3, "kN"),
+}
+
+
 def residuals(result: Identification, path: Path) -> Path:
     fits = result.equation_error
     fig, axes = plt.subplots(len(fits), 1, figsize=(9, 2.4 * len(fits) + 0.4), squeeze=False)
-    for ax, fit in zip(axes[:, 0], fits):
-        offset = 0.0
-        for s in fit.series:
-            if "measured" in s:
-                res = s["measured"] - s["predicted"]
-            else:
-                res = s.get("measured1", np.zeros(0)) - s.get("predicted1", np.zeros(0))
-            ax.plot(*_thin(s["t"] + offset, res), ".", ms=1)
-            offset += float(s["t"][-1] - s["t"][0]) + 0.5 if len(s["t"]) else 0.0
-        ax.set_title(f"{fit.title}: residual (chamber 1 for the flows)", fontsize=9)
-        ax.set_ylabel(fit.unit)
+    for ax, fit, kind in zip(axes[:, 0], fits, ("flow", "pressure", "force")):
+        channels, scale, unit = RESIDUALS[kind]
+        for c, (measured, predicted, label) in enumerate(channels):
+            offset = 0.0
+            for k, s in enumerate(fit.series):
+                if measured in s and predicted in s and len(s["t"]):
+                    res = (s[measured] - s[predicted]) * scale
+                    ax.plot(*_thin(s["t"] + offset, res), ".", ms=1, color=("tab:blue", "tab:orange")[c],
+                            label=label if k == 0 else None)
+                offset += float(s["t"][-1] - s["t"][0]) + 0.5 if len(s["t"]) else 0.0
+        what = {"flow": "measured − predicted chamber flow", "pressure": "measured − predicted pressure rate",
+                "force": "measured − predicted piston force"}[kind]
+        ax.set_title(f"{fit.title}: {what}", fontsize=9)
+        ax.set_ylabel(f"[{unit}]")
+        if len(channels) > 1:
+            ax.legend(fontsize=7, markerscale=5, loc="upper right")
     axes[-1, 0].set_xlabel("t [s], pieces one after the other")
     return _save(fig, path)
 
@@ -141,13 +155,18 @@ def output_error(result: Identification, path: Path) -> Path:
             for w in range(min(len(g["t"]), 24)):
                 t = np.arange(g["t"].shape[1]) * (g["t"][w, 1] - g["t"][w, 0]) + offset
                 for ax, key, scale in zip(axes, ("x", "P1", "P2"), (1e3, 1e-6, 1e-6)):
-                    ax.plot(t, g[key][w] * scale, color="0.6", lw=0.8)
-                    ax.plot(t, g[key + "_sim"][w] * scale, color="tab:blue", lw=0.8)
+                    # the simulation as a line, the measurement over it as points: both stay visible
+                    ax.plot(t, g[key + "_sim"][w] * scale, color="tab:blue", lw=1.2, zorder=1,
+                            label="simulated" if w == 0 and offset == 0.0 else None)
+                    ax.plot(*_thin(t, g[key][w] * scale), ".", ms=1.2, color="black", zorder=2,
+                            label="measured" if w == 0 and offset == 0.0 else None)
                 offset = float(t[-1]) + 0.05
     for ax, label in zip(axes, ("x1 [mm]", "P1 [MPa]", "P2 [MPa]")):
         ax.set_ylabel(label)
-    axes[0].set_title("output error: measured (grey) and simulated (blue), windows one after the other",
-                      fontsize=9)
+    axes[0].set_title("output error: measured (black points) over simulated (blue line), windows one after the "
+                      "other", fontsize=9)
+    if fit is not None and fit.series:
+        axes[0].legend(fontsize=7, markerscale=5, loc="upper right")
     axes[-1].set_xlabel("window time [s]")
     return _save(fig, path)
 

@@ -27,7 +27,8 @@ Say = Callable[[str], None]
 
 @dataclass
 class Identification:
-    """What `identify` found; `final` holds the values to write (SI), `tau` the valve's lag [s]."""
+    """What `identify` found; `final` holds the values to write (SI), `tau` the valve's 1/(2π·bandwidth)
+    [s] (a first-order valve's time constant, a second-order one's 1/ωn)."""
 
     wanted: tuple[str, ...]
     logs: list[Log]
@@ -38,6 +39,8 @@ class Identification:
     tau: Estimate
     seconds: dict[str, float] = field(default_factory=dict)
     verdict: Verdict | None = None  # the check that the refined values explain the logs
+    valve_order: int = 1  # the valve's order, chosen from the logs (or the model file's)
+    zeta: Estimate | None = None  # a second-order valve's damping
 
     @property
     def valve_hz(self) -> float:
@@ -123,6 +126,16 @@ def implausible(estimates: dict[str, Estimate], wanted: Sequence[str]) -> dict[s
     return out
 
 
+def _widened(refined: Estimate, first: Estimate | None) -> Estimate:
+    """The refined value with an interval that holds the first stage's value too: two estimates of
+    one parameter weighted differently by the same data differ by the model's structural error,
+    which no residual-based interval sees (σ at least half their difference)."""
+    if first is None or not math.isfinite(first.value):
+        return refined
+    sigma = max(refined.sigma, 0.5 * abs(refined.value - first.value))
+    return dataclasses.replace(refined, sigma=sigma)
+
+
 def tau_of(estimates: dict[str, Estimate], known: Known) -> float:
     """The valve's time constant: the model file's, or the one estimated."""
     return known.tau if known.tau is not None else estimates["tau"].value
@@ -156,8 +169,12 @@ def _identify(spec: ModelSpec, logs: Sequence[Log], say: Say, refine: bool, acce
     if problems:
         raise IdentifyError(refusal(problems))
 
-    given_hz = getattr(spec.plant, "valve_bandwidth", None)  # a valve the model file states is not fitted
-    known = Known(spec.plant, spec.controller.v_c, None if given_hz is None else 1.0 / (2.0 * math.pi * given_hz))
+    valve = getattr(spec.plant, "valve", None)  # a valve the model file states is not fitted
+    if valve is None:
+        known = Known(spec.plant, spec.controller.v_c)
+    else:
+        known = Known(spec.plant, spec.controller.v_c, 1.0 / (2.0 * math.pi * valve.bandwidth), valve.order,
+                      valve.damping)
     mark = time.perf_counter()
     flow = flow_fit(feats, known)
     kq1 = flow.estimates["kq1"].value if "kq1" in flow.estimates else spec.plant.kq1
@@ -176,6 +193,8 @@ def _identify(spec: ModelSpec, logs: Sequence[Log], say: Say, refine: bool, acce
         check_finite(fit, wanted)
     final = {n: first[n] for n in wanted}
     tau = first["tau"] if known.tau is None else Estimate("tau", known.tau, 0.0, "given", "the model file")
+    zeta = None if known.zeta is None else Estimate("zeta", known.zeta, 0.0, "given", "the model file")
+    order = known.order
     oe = None
     if refine:
         from arcgen.identify.output_error import refine as output_error
@@ -183,13 +202,19 @@ def _identify(spec: ModelSpec, logs: Sequence[Log], say: Say, refine: bool, acce
         mark = time.perf_counter()
         oe = output_error(feats, known, first, wanted)
         seconds["output error"] = time.perf_counter() - mark
-        final = {n: oe.estimates[n] for n in wanted}
+        final = {n: _widened(oe.estimates[n], first.get(n)) for n in wanted}
         tau = oe.estimates["tau"]
+        order = oe.valve_order
+        zeta = oe.estimates.get("zeta") if order == 2 else None
+        shown = f"first-order {1.0 / (2.0 * math.pi * tau.value):.3g} Hz" if order == 1 else (
+            f"second-order {1.0 / (2.0 * math.pi * tau.value):.3g} Hz, damping {zeta.value:.2g}")
         say("output error: " + ", ".join(f"{n} = {final[n].value:.4g}" for n in wanted)
-            + f", valve {1.0 / (2.0 * math.pi * tau.value):.3g} Hz ({seconds['output error']:.1f} s)")
+            + f", valve {shown} ({seconds['output error']:.1f} s)")
         check_finite(oe, wanted)
         span = float(np.median([np.median(f.piece.Ps - f.piece.Pr) for f in feats]))
-        found = verdict(oe, first, wanted, span)
+        kq1_found = final["kq1"].value if "kq1" in final else spec.plant.kq1
+        full_flow = abs(kq1_found) * spec.controller.xv_max * math.sqrt(0.5 * span)
+        found = verdict(oe, first, wanted, span, full_flow, spec.plant.Ctm)
         say(f"check: {found.summary}")
         if found.problems and not accept_poor_fit:
             raise IdentifyError("the identified values do not explain the logs, nothing written "
@@ -203,4 +228,4 @@ def _identify(spec: ModelSpec, logs: Sequence[Log], say: Say, refine: bool, acce
     elif problems:
         raise IdentifyError(refusal(problems))
     return Identification(wanted=wanted, logs=list(logs), features=feats, equation_error=ee, output_error=oe,
-                          final=final, tau=tau, seconds=seconds, verdict=found)
+                          final=final, tau=tau, seconds=seconds, verdict=found, valve_order=order, zeta=zeta)

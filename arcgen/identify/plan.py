@@ -3,8 +3,10 @@
 Each CSV has the columns t,x1d,dx1d,ddx1d,dddx1d (SI, at the model's Ts), for any position
 controller of the rig to follow:
 - `moves_slow.csv`, `moves_medium.csv`, `moves_fast.csv`: jerk-limited point-to-point moves over
-  70 % of the stroke, centred, both ways, at 15 %, 40 % and 80 % of the stroke per second, each
-  reaching its speed in 0.1 s: long constant-speed stretches at several speeds (kq1, kq2, b),
+  70 % of the stroke, centred, both ways, at 15 %, 40 % and 80 % of the stroke per second (but
+  at least 0.05, 0.075 and 0.1 m/s: slower, a position loop on a real seal sticks and slips and
+  holds no constant speed), each reaching its speed in 0.1 s, with as many passes as give 6 s of
+  constant speed (at least 4): long constant-speed stretches at several speeds (kq1, kq2, b),
   both directions (Fc), brisk starts and stops (m, and the pressure transients for beta_e);
 - `chirp.csv`: a position sine sweeping 0.3 to 2 Hz at 5 % of the stroke (beta_e, the valve lag).
 """
@@ -23,6 +25,8 @@ from arcgen.model import ModelSpec
 from arcgen.sim.trajectory import point_to_point
 
 SPEEDS = {"slow": 0.15, "medium": 0.4, "fast": 0.8}  # stroke lengths per second
+MIN_SPEED = 0.05  # m/s: slower, a closed loop on a real seal sticks and slips (no constant speed)
+STEADY = 6.0  # s: the constant-speed time each run holds at least (more passes when the stroke is short)
 RAMP = 0.1  # s to reach the speed
 TRAVEL = 0.7  # of the stroke
 CHIRP = (0.3, 2.0, 12.0, 0.05)  # Hz from, Hz to, duration s, amplitude (of the stroke)
@@ -63,10 +67,12 @@ def write_plan(spec: ModelSpec, out: Path, model_name: str = "MODEL.yaml") -> li
     ts = spec.controller.Ts
     files: dict[str, str] = {}
     for name, fraction in SPEEDS.items():
-        vmax = fraction * length
+        vmax = max(fraction * length, MIN_SPEED * (1.0 + 0.5 * list(SPEEDS).index(name)))
         amax = vmax / RAMP
-        profile = point_to_point(name, (centre - half, centre + half, centre - half, centre + half,
-                                        centre - half), vmax=vmax, amax=amax, jmax=10.0 * amax,
+        per_pass = max(2.0 * half / vmax - RAMP, 0.1)
+        passes = max(4, math.ceil(STEADY / per_pass))
+        ends = [centre - half if k % 2 == 0 else centre + half for k in range(passes + 1)]
+        profile = point_to_point(name, tuple(ends), vmax=vmax, amax=amax, jmax=10.0 * amax,
                                  dwell=DWELL, dwell_start=DWELL)
         t = np.arange(int(round(profile.duration / ts)) + 1) * ts
         files[f"moves_{name}.csv"] = _csv(t, profile.evaluate(t))

@@ -17,7 +17,7 @@ from arcgen.identify.segments import FLOW_FILTER, FORCE_FILTER
 from arcgen.model import ModelSpec
 
 UNITS = {"kq1": "m³/(s·V·√Pa)", "kq2": "m³/(s·V·√Pa)", "beta_e": "Pa", "m": "kg", "b": "N·s/m", "Fc": "N",
-         "F0": "N", "tau": "s"}
+         "F0": "N", "tau": "s", "zeta": "1", "Ctm": "m³/(s·Pa)"}
 # The files of a report (`figures.write_all` draws the PNGs): checked before the identification runs.
 FILES = ("report.md", "segments.png", "flows.png", "pressure_rates.png", "force.png", "residuals.png",
          "output_error.png")
@@ -51,9 +51,21 @@ def write_report(out: Path, result: Identification, spec: ModelSpec, model: Path
 
 def _markdown(result: Identification, spec: ModelSpec, model: Path, identified: str, pngs: list[Path]) -> str:
     lines = [f"# Identification of `{model.name}`", ""]
-    lines += ["Parameters identified: " + ", ".join(f"`{n}`" for n in result.wanted)
-              + f"; valve bandwidth {result.valve_hz:.3g} Hz (first-order lag τ = {result.tau.value * 1e3:.3g} ms).",
-              ""]
+    if result.valve_order == 2 and result.zeta is not None:
+        valve = f"a second-order valve of {result.valve_hz:.3g} Hz, damping {result.zeta.value:.2g}"
+    else:
+        valve = f"a first-order valve of {result.valve_hz:.3g} Hz (τ = {result.tau.value * 1e3:.3g} ms)"
+    lines += ["Parameters identified: " + ", ".join(f"`{n}`" for n in result.wanted) + f"; {valve}.", ""]
+    oe_fit = result.output_error
+    if oe_fit is not None and len(oe_fit.order_costs) == 2:
+        c1, c2 = oe_fit.order_costs[1], oe_fit.order_costs[2]
+        lines += [f"Valve order: the refinement's cost is {c1:.6g} with a first-order valve and {c2:.6g} with a "
+                  f"second-order one ({100 * (1 - c2 / c1):+.2f} %); order {oe_fit.valve_order} kept (a second order "
+                  "must lower it by 2 % and by more than the BIC penalty of its extra parameter, or by 0.3 % with a "
+                  "damping below 0.5, a resonance no lag has).", ""]
+    if result.verdict is not None:
+        lines += [f"Check: {result.verdict.summary}." + ("" if not result.verdict.problems else
+                                                          " Problems: " + "; ".join(result.verdict.problems)), ""]
     lines += ["## Logs", "", "| piece | duration [s] | grid [ms] | σ(x1) [mm] | σ(P) [kPa] | constant speed [s] "
               "| accelerating [s] | pressure transients [s] |", "| --- | --- | --- | --- | --- | --- | --- | --- |"]
     for f in result.features:
@@ -63,19 +75,26 @@ def _markdown(result: Identification, spec: ModelSpec, model: Path, identified: 
                      f"| {f.transient.sum() * dt:.2f} |")
     lines += ["", "Noise levels are estimated from the logs (fourth differences); samples near the stroke ends "
               "and chambers near cavitation are not used. See `segments.png`.", ""]
-    names = list(result.wanted) + ["tau", "F0"]
+    names = list(result.wanted) + ["tau", "zeta", "F0", "Ctm"]
     ee = {n: e for fit in result.equation_error for n, e in fit.estimates.items()}
     oe = result.output_error.estimates if result.output_error is not None else {}
     lines += ["## Estimates (±2σ)", "", "| parameter | unit | equation error | output error | written |",
               "| --- | --- | --- | --- | --- |"]
     for n in names:
+        if n not in ee and n not in oe:
+            continue
         written = f"{result.final[n].value:.6g}" if n in result.final else ("–" if n != "tau" else
                                                                              f"{result.valve_hz:.4g} Hz")
         lines.append(f"| `{n}` | {UNITS[n]} | {_cell(ee.get(n))} | {_cell(oe.get(n))} | {written} |")
-    lines += ["", "F0 is a constant force in the load equation (e.g. a weight); it is fitted, not written. "
-              "Intervals: residual variance × (JᵀJ)⁻¹, inflated by the residuals' correlation time; "
-              "they hold for the model's structure and say nothing of what it leaves out "
-              "(stiction, a valve of higher order, a bulk modulus that varies with pressure).", ""]
+    lines += ["", "tau is 1/(2π·bandwidth) of the valve (a first-order valve's time constant, a second-order one's "
+              "1/ωn); zeta a second-order valve's damping. F0 is a constant force in the load equation (e.g. a "
+              "weight) and Ctm an internal leakage beyond the model file's; both are fitted, not written. "
+              "Intervals of the refinement: for each parameter the largest of three variances — the residual "
+              "variance × (JᵀJ)⁻¹ inflated by the residuals' correlation time, a block bootstrap over 1 s blocks of "
+              "windows and a leave-one-log-out jackknife (both linearised) — and the written interval holds the "
+              "equation-error value too (σ at least half the two stages' difference). They hold for the model's "
+              "structure; a bulk modulus that varies with pressure (entrained air) or a friction other than "
+              "the controller's law biases beyond them.", ""]
     lines += ["## Fits", "", "| fit | samples | seconds | condition number | residual RMS |",
               "| --- | --- | --- | --- | --- |"]
     fits = [*result.equation_error, *([result.output_error] if result.output_error is not None else [])]
@@ -83,8 +102,10 @@ def _markdown(result: Identification, spec: ModelSpec, model: Path, identified: 
         lines.append(f"| {fit.title} | {fit.samples} | {fit.seconds:.1f} | {fit.cond:.3g} | {fit.rms:.3g} {fit.unit} |")
     lines += ["", "## Method", "",
               f"1. Flow equation (2)-(3), quasi-steady samples (constant speed, command held, pressures steady): "
-              f"A·ẋ + leakage = kq·xv·√ΔP per chamber, linear least squares → kq1, kq2. Savitzky-Golay filter "
-              f"{FLOW_FILTER.window * 1e3:.0f} ms, order {FLOW_FILTER.order}, applied to both sides.",
+              f"A·ẋ + leakage = kq·xv·√ΔP per chamber, linear least squares → kq1, kq2. One filter of "
+              f"{FLOW_FILTER.window * 1e3:.0f} ms (the double integral of the order-{FLOW_FILTER.order} "
+              "Savitzky-Golay second-derivative kernel) on every term, derivatives taken as its central "
+              "differences: the same gain and phase on both sides.",
               "2. Pressure dynamics, all valid samples: the same equations with the compressibility term "
               "(1/βe)·V·Ṗ, the spool xv a first-order lag of the command; 1/βe by linear least squares for each "
               "τ, τ by a bounded scalar search.",
@@ -92,8 +113,11 @@ def _markdown(result: Identification, spec: ModelSpec, model: Path, identified: 
               f"least squares (b, Fc ≥ 0); filter {FORCE_FILTER.window * 1e3:.0f} ms, order {FORCE_FILTER.order}; "
               f"v_c = {spec.controller.v_c:g} m/s from the model file (the controller's friction law).",
               f"4. Output error: windows of {WINDOW:g} s, each simulated from the measured state under the logged "
-              "command (RK4), x1, P1, P2 compared with the logs in units of their noise; all parameters at once "
-              "by scipy.optimize.least_squares (soft-L1 loss), from the values of 1-3. The values written are "
+              "command (RK4), x1, P1, P2 compared with the logs in units of their noise (as logged, before the "
+              "interpolation onto the grid; samples bridging lost ones left out); all parameters at once, an "
+              "internal leakage beyond the model file's included, by scipy.optimize.least_squares (soft-L1 "
+              "loss), fenced in around the values of 1-3 and started from several valve bandwidths; with a "
+              "first-order and with a second-order valve, the order kept as above. The values written are "
               "these.", "",
               "## Timing", "", ", ".join(f"{k} {v:.1f} s" for k, v in result.seconds.items()), "",
               "## Figures", ""]

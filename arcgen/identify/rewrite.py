@@ -3,31 +3,21 @@
 The file is never regenerated from its values: the YAML nodes' positions say where each
 `identify` scalar is, only those characters change, and a comment with the ±2σ interval and the
 data the estimate came from is added at the end of its line (after any comment already there).
-Every other line, comment and key stays as it was. The valve's bandwidth goes into
-`plant.valve_bandwidth` when the model files of this arcgen have that key: as a new line after
-the plant section's last key, unless the file gives a value already.
+Every other line, comment and key stays as it was. The valve identified goes into
+`plant.valve: {order, bandwidth[, damping]}` as a new line after the plant section's last key,
+unless the file gives a valve already (`plant.valve` or the older `plant.valve_bandwidth`).
 """
 
 from __future__ import annotations
 
-import dataclasses
 from collections.abc import Mapping
 
 import yaml
 
 from arcgen.identify.logs import IdentifyError
-from arcgen.model import IDENTIFY, RANGES, ModelError, PlantParams, parse_model
+from arcgen.model import IDENTIFY, RANGES, ModelError, parse_model
 
 VALVE_KEY = "valve_bandwidth"
-
-
-def model_has_valve_key() -> bool:
-    """Whether model files accept plant.valve_bandwidth (Hz): a field of the plant, or the optional
-    key that reads as a first-order plant.valve."""
-    from arcgen import model
-
-    return VALVE_KEY in {f.name for f in dataclasses.fields(PlantParams)} or VALVE_KEY in getattr(
-        model, "PLANT_OPTIONAL", {})
 
 
 def number(value: float) -> str:
@@ -36,8 +26,10 @@ def number(value: float) -> str:
 
 
 def rewrite(text: str, values: Mapping[str, float], notes: Mapping[str, str], source: str,
-            valve_hz: float | None = None, valve_note: str = "") -> str:
-    """`text` with plant.<key>: identify replaced by values[key] and notes[key] as a comment."""
+            valve_hz: float | None = None, valve_note: str = "", valve_order: int = 1,
+            valve_damping: float | None = None) -> str:
+    """`text` with plant.<key>: identify replaced by values[key] and notes[key] as a comment, and the
+    valve (bandwidth `valve_hz`, order, damping of a second-order one) as `plant.valve`."""
     root = yaml.compose(text, Loader=yaml.SafeLoader)
     plant = _child(root, "plant")
     if plant is None:
@@ -79,10 +71,15 @@ def rewrite(text: str, values: Mapping[str, float], notes: Mapping[str, str], so
             joined = comment
         out[line] = head.rstrip() + (pad + joined if joined else "") + newline
     result = "".join(out)
-    low, high = RANGES.get(f"plant.{VALVE_KEY}", (0.0, float("inf")))
+    low, high = RANGES.get("plant.valve.bandwidth", (0.0, float("inf")))
     plausible = valve_hz is not None and low <= valve_hz <= high  # a slow ramp gives no bandwidth
-    if plausible and model_has_valve_key() and _child(plant, VALVE_KEY) is None and _child(plant, "valve") is None:
-        result = _insert_after(result, plant, f"{VALVE_KEY}: {number(valve_hz)}", f"Hz, {valve_note}")
+    if valve_order == 2:
+        d_low, d_high = RANGES.get("plant.valve.damping", (0.0, float("inf")))
+        plausible = plausible and valve_damping is not None and d_low <= valve_damping <= d_high
+    if plausible and _child(plant, VALVE_KEY) is None and _child(plant, "valve") is None:
+        entry = f"valve: {{order: {valve_order}, bandwidth: {number(valve_hz)}"
+        entry += f", damping: {valve_damping:.3g}}}" if valve_order == 2 else "}"
+        result = _insert_after(result, plant, entry, f"bandwidth in Hz, {valve_note}")
     try:
         parse_model(result, source=source)
     except ModelError as exc:

@@ -2,7 +2,11 @@
 
 A log sampled non-uniformly is interpolated onto a grid of its median spacing (at most 1 kHz):
 positions and pressures linearly, the valve command as it was held (zero-order hold, as a
-controller's output is). A gap of more than `GAP_FACTOR` median spacings splits a log into pieces.
+controller's output is). A gap of more than `GAP_FACTOR` median spacings and `GAP_SECONDS` splits a
+log into pieces; a shorter gap (lost samples) is bridged on the grid, and the grid samples inside
+it (`Piece.bridged`) are no data: no fit uses them. The noise of each signal is estimated from
+the samples as logged (`noise_level`, before any interpolation, which averages noise away: by
+√((1 − α)² + α²) at a fraction α of the way between two samples, `Piece.noise_scale`).
 
 Derivatives come from a Savitzky-Golay filter (a local least-squares polynomial, scipy's
 `savgol_filter`); each equation is filtered as a whole with one filter, its derivatives and its
@@ -21,6 +25,8 @@ from scipy.signal import savgol_coeffs
 from arcgen.identify.logs import Log
 
 GAP_FACTOR = 5.0
+GAP_SECONDS = 0.02  # s: a gap shorter than this is bridged, not split at
+LOST = 1.5  # a spacing above this many median spacings has lost samples
 MAX_RATE = 1000.0  # Hz: faster logs are resampled to 1 kHz
 MIN_PIECE = 0.3  # s: shorter pieces between gaps are dropped
 
@@ -38,6 +44,10 @@ class Piece:
     P2: np.ndarray
     Ps: np.ndarray
     Pr: np.ndarray
+    sigma_x: float = 0.0  # m: the noise σ of x1 as logged (0: estimate from the grid)
+    sigma_p: float = 0.0  # Pa: of P1 and P2 (the larger)
+    bridged: np.ndarray | None = None  # grid samples inside a gap of lost samples
+    noise_scale: np.ndarray | None = None  # the noise σ of each grid sample over the logged σ
 
     def __len__(self) -> int:
         return len(self.t)
@@ -49,7 +59,7 @@ def pieces(log: Log, Ps: float, Pr: float) -> list[Piece]:
     spacing = float(np.median(steps))
     # two significant digits: logs of one rig share a grid, so their windows simulate as one batch
     dt = float(f"{max(spacing, 1.0 / MAX_RATE):.2g}")
-    cuts = np.flatnonzero(steps > GAP_FACTOR * spacing) + 1
+    cuts = np.flatnonzero(steps > max(GAP_FACTOR * spacing, GAP_SECONDS)) + 1
     out = []
     bounds = [0, *cuts.tolist(), len(log.t)]
     for k, (a, b) in enumerate(zip(bounds[:-1], bounds[1:])):
@@ -66,9 +76,18 @@ def pieces(log: Log, Ps: float, Pr: float) -> list[Piece]:
             return np.interp(grid, t, column[a:b])
 
         name = log.name if len(bounds) == 2 else f"{log.name}[{k + 1}]"
+        gap = np.diff(t) > LOST * spacing
+        left = np.clip(held, 0, len(t) - 2)
+        alpha = np.clip((grid - t[left]) / (t[left + 1] - t[left]), 0.0, 1.0)
+        bridged = gap[left] & (alpha > 1e-9) & (alpha < 1.0 - 1e-9)
+        x_raw, p1_raw, p2_raw = log.x1[a:b], log.P1[a:b], log.P2[a:b]
+        sigma_x = max(noise_level(x_raw, dt), quantum(x_raw) / np.sqrt(12.0), 1e-9)
+        sigma_p = max(noise_level(p1_raw, dt), noise_level(p2_raw, dt),
+                      max(quantum(p1_raw), quantum(p2_raw)) / np.sqrt(12.0), 1.0)
         out.append(Piece(name=name, t=grid, dt=dt, u=log.u[a:b][held], x1=linear(log.x1, 0.0),
                          P1=linear(log.P1, 0.0), P2=linear(log.P2, 0.0), Ps=linear(log.Ps, Ps),
-                         Pr=linear(log.Pr, Pr)))
+                         Pr=linear(log.Pr, Pr), sigma_x=sigma_x, sigma_p=sigma_p, bridged=bridged,
+                         noise_scale=np.sqrt((1.0 - alpha) ** 2 + alpha**2)))
     return out
 
 
@@ -147,3 +166,18 @@ def noise_level(values: np.ndarray, dt: float) -> float:
     spread = 1.4826 * np.median(np.abs(d4 - np.median(d4)))
     inliers = d4[np.abs(d4 - np.median(d4)) <= 5.0 * spread] if spread > 0 else d4
     return float(np.std(inliers) / np.sqrt(70.0))
+
+
+def quantum(values: np.ndarray) -> float:
+    """The quantisation step of a signal: the most common smallest non-zero difference, 0 if none
+    stands out (a signal that is not quantised)."""
+    d = np.abs(np.diff(values))
+    d = d[d > 0]
+    if d.size == 0:
+        return 0.0
+    smallest = float(np.min(d))
+    # quantised: every difference is a multiple of the smallest one
+    ratio = d / smallest
+    if np.mean(np.abs(ratio - np.round(ratio)) < 1e-3) > 0.99:
+        return smallest
+    return 0.0

@@ -9,7 +9,12 @@ channel) and the likely cause:
   a quieter sensor does not turn the same misfit into a refusal;
 - the two stages: the equation-error and the refinement's value of a parameter differ by more than
   3 combined σ plus the first stage's known structural error (`ALLOWANCE`, a fraction of it);
-- a fence: a parameter that ended on a bound of the refinement (`output_error.fences`).
+- a fence: a parameter that ended on a bound of the refinement (`output_error.fences`);
+- a leakage: the refinement's internal leakage beyond the model file's Ctm, when it is above its
+  noise (3 σ) and passes more than `LEAK_SHARE` of the valve's full flow at half the supply: the
+  model file's leakage is wrong (the values are written only with --accept-poor-fit).
+The valve's two stages are compared by the delay they give: τ of a first-order lag, 2ζ/ωn of a
+second-order valve.
 """
 
 from __future__ import annotations
@@ -26,6 +31,7 @@ MAX_RESIDUAL = 3.0  # noise units
 MAX_SHARE = 0.25  # of the windows
 PRESSURE_RESOLUTION = 0.01  # of Ps - Pr
 ALLOWANCE = {"kq1": 0.05, "kq2": 0.05, "beta_e": 0.25, "m": 0.25, "b": 1.0, "Fc": 1.0, "tau": 0.5}
+LEAK_SHARE = 0.02  # of the valve's full flow at half the supply
 CAUSES = {
     "kq1": "a leakage the model file does not give, or a supply pressure other than the model file's",
     "kq2": "a leakage the model file does not give, or a supply pressure other than the model file's",
@@ -33,7 +39,9 @@ CAUSES = {
     "m": "valve dynamics or friction the force balance does not model",
     "b": "friction that is not the controller's law",
     "Fc": "friction that is not the controller's law",
-    "tau": "a valve that is not a first-order lag (second order, or faster than the logs resolve)",
+    "tau": "a valve faster than the logs resolve, or not a lag of first or second order",
+    "zeta": "a valve faster than the logs resolve, or not a lag of first or second order",
+    "Ctm": "a leakage far larger than a cylinder has: the pressure columns or their units",
 }
 CHANNEL_CAUSES = {"x1": "motion the model does not follow (a leakage the model file does not give, friction that is not the "
                         "controller's law, a load)",
@@ -42,7 +50,7 @@ CHANNEL_CAUSES = {"x1": "motion the model does not follow (a leakage the model f
                   "P2": "pressure dynamics the model lacks (a leakage the model file does not give, "
                         "a valve of another order)"}
 UNITS = {"kq1": "m³/(s·V·√Pa)", "kq2": "m³/(s·V·√Pa)", "beta_e": "Pa", "m": "kg", "b": "N·s/m", "Fc": "N",
-         "tau": "s"}
+         "tau": "s", "zeta": "1", "Ctm": "m³/(s·Pa)"}
 
 
 @dataclass(frozen=True)
@@ -71,8 +79,10 @@ def rms(channels: Mapping[str, float]) -> float:
     return math.sqrt(sum(v * v for v in channels.values()) / len(channels))
 
 
-def verdict(oe: Fit, first: Mapping[str, Estimate], wanted: Sequence[str], span: float) -> Verdict:
-    """Check the refinement `oe` against the logs and the first stage's values `first`."""
+def verdict(oe: Fit, first: Mapping[str, Estimate], wanted: Sequence[str], span: float,
+            full_flow: float | None = None, Ctm: float = 0.0) -> Verdict:
+    """Check the refinement `oe` against the logs and the first stage's values `first`; `full_flow`
+    [m³/s] is the valve's full flow at half the supply, `Ctm` the model file's internal leakage."""
     problems: list[str] = []
     windows = [scaled(w, span) for w in oe.windows]
     values = np.array([rms(c) for c in windows]) if windows else np.zeros(1)
@@ -92,6 +102,9 @@ def verdict(oe: Fit, first: Mapping[str, Estimate], wanted: Sequence[str], span:
         if name not in first or name not in oe.estimates or oe.estimates[name].stage != "output error":
             continue
         a, b = first[name], oe.estimates[name]
+        if name == "tau" and "zeta" in oe.estimates:  # a second-order valve: its delay 2ζ/ωn
+            z = oe.estimates["zeta"].value
+            b = Estimate("tau", 2.0 * z * b.value, 2.0 * z * b.sigma, b.stage, b.data)
         sa = a.sigma if math.isfinite(a.sigma) else 0.0
         allowed = 3.0 * math.hypot(sa, b.sigma) + ALLOWANCE[name] * abs(a.value)
         if abs(b.value - a.value) > allowed:
@@ -99,8 +112,16 @@ def verdict(oe: Fit, first: Mapping[str, Estimate], wanted: Sequence[str], span:
             problems.append(f"{shown}: equation error {_pm(a.value, sa)}, refinement {_pm(b.value, b.sigma)} "
                             f"{UNITS[name]} ({100 * (b.value / a.value - 1):+.0f} %): the stages disagree beyond their "
                             f"intervals; likely {CAUSES[name]}")
+    leak = oe.estimates.get("Ctm")
+    if leak is not None and full_flow is not None and leak.sigma > 0 and leak.value > 3.0 * leak.sigma:
+        flow = leak.value * 0.5 * span
+        if flow > LEAK_SHARE * full_flow:
+            problems.append(f"Ctm: the logs show an internal leakage of {leak.value:.2g} ± {2 * leak.sigma:.1g} "
+                            f"m³/(s·Pa) beyond the model file's {Ctm:g} ({6e4 * flow:.2g} l/min at "
+                            f"{0.5 * span / 1e6:.3g} MPa, {100 * flow / full_flow:.0f} % of the valve's full flow): "
+                            f"likely a worn piston seal or a bypass; give plant.Ctm: {Ctm + leak.value:.2g}")
     for name, where in oe.at_bound.items():
-        shown = "valve τ" if name == "tau" else name
+        shown = {"tau": "valve τ", "zeta": "valve damping"}.get(name, name)
         problems.append(f"{shown}: the refinement ended at {where}; likely {CAUSES.get(name, 'a model the logs contradict')}")
     return Verdict(median, worst_log, worst, share, problems)
 
