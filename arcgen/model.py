@@ -121,6 +121,7 @@ AXIS: dict[str, tuple[tuple[float, float], tuple[float, float], str]] = {
 DISPLAY = {"cm^2": 1e-4, "L": 1e-3, "MPa": 1e6, "bar": 1e5, "kg": 1.0, "kN": 1e3, "mm": 1e-3, "Hz": 1.0,
            "l/min": 1 / 6e4, "V": 1.0, "ms": 1e-3}
 DEFAULT_V_C = 0.01  # m/s, ARC_SPEC §4
+DEAD_VOLUME_FRACTION = 0.01  # of Vh1 (Vh2): the least chamber volume at the stroke's ends
 DEFAULT_XV_MAX = 10.0  # V, ARC_SPEC §4
 DEFAULT_DP_MIN_FRACTION = 0.01  # of Ps - Pr, ARC_SPEC §4
 # of Ps - Pr: a measured pressure below Pr - margin or above Ps + margin is implausible (the
@@ -529,8 +530,14 @@ class _Document:
         self._check(lo < hi, "plant.stroke", f"min must be less than max, got [{lo:g}, {hi:g}] m")
         v1 = values["Vh1"] + values["A1"] * lo
         v2 = values["Vh2"] - values["A2"] * hi
-        self._check(v1 > 0, "plant.stroke", f"chamber 1 volume Vh1 + A1*x1 is not positive at x1 = {lo:g} m")
-        self._check(v2 > 0, "plant.stroke", f"chamber 2 volume Vh2 - A2*x1 is not positive at x1 = {hi:g} m")
+        # a chamber keeps the volume of its ports and hoses at the stroke's end; one that (nearly)
+        # vanishes there makes h1 or h2 = Vh/V a ratio of rounding errors
+        for i, (v, vh, x, form) in enumerate(((v1, values["Vh1"], lo, "Vh1 + A1*x1"),
+                                              (v2, values["Vh2"], hi, "Vh2 - A2*x1")), 1):
+            self._check(v >= DEAD_VOLUME_FRACTION * vh, "plant.stroke",
+                        f"chamber {i} volume {form} is {v * 1e3:.3g} L at x1 = {x:g} m: it must keep at least "
+                        f"{100 * DEAD_VOLUME_FRACTION:g} % of Vh{i} ({DEAD_VOLUME_FRACTION * vh * 1e3:.3g} L), "
+                        "the volume of its ports and hoses")
         values["stroke"] = (lo, hi)
         values["valve"] = self._valve(section)
         self._check_ranges()

@@ -409,6 +409,9 @@ CASES = [
     Case("key_with_a_tab", insert("scaling", '"Sc\\t3": 1'), "scaling.Sc\\t3", says="unknown key"),
     Case("key_with_a_line_separator", insert("scaling", '"Sc\\u20283": 1'), "scaling.Sc\\u20283",
          says="unknown key"),
+    # a chamber that vanishes at a stroke end: h1 = Vh/V1 is then a ratio of rounding errors
+    Case("chamber_volume_vanishes_at_the_stroke_end", set_value("plant.stroke", '["-0.245 m", "0.2 m"]'),
+         "plant.stroke", says="it must keep at least 1 % of Vh1"),
     Case("key_in_the_wrong_case", insert("plant", 'vh1: "30 in^3"'), "plant.vh1", says="did you mean 'Vh1'?"),
     Case("key_of_1000_characters", insert("controller", "k" * 1000 + ": 1"), None,
          says="controller.kkkkkkkk"),

@@ -412,8 +412,9 @@ def test_the_generated_python_step_of_a_valve_step_build_is_the_law_evaluated_di
         vector = [*(b[j] for b in batch[:n_out]), *(v for group in batch[n_out:-1] for v in group[j])]
         for k, a, b in zip(names, scalar, vector, strict=True):
             for value in (a, float(b)):
-                worst = max(worst, abs(value - direct[k]) / (abs(direct[k]) + scales.get(k, 0.0) + 1e-300))
-                assert within(value, direct[k], scales.get(k, 0.0), PY_RTOL), (k, value, direct[k])
+                # the other outputs: relative to |value| + 1, as everywhere (α3, z3 are differences)
+                worst = max(worst, abs(value - direct[k]) / (abs(direct[k]) + scales.get(k, 1.0)))
+                assert within(value, direct[k], scales.get(k, 1.0), PY_RTOL), (k, value, direct[k])
         assert batch[-1][j] == status
     print(f"{name} {spool}: generated Python step vs the law evaluated directly, worst relative {worst:.2e}; "
           f"ops after CSE {ir.ops_after_cse}")

@@ -18,7 +18,7 @@ plant:
   Ctm: "2e-12 m^3/(s*Pa)"
   Cem1: "1e-12 m^3/(s*Pa)"
   Cem2: "1e-12 m^3/(s*Pa)"
-  stroke: ["-0.15 m", "0.15 m"]
+  stroke: ["-0.14 m", "0.15 m"]
 
 scaling:
   Sc3: "1e6 Pa"
