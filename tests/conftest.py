@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import warnings
 from pathlib import Path
 
 import pytest
@@ -106,14 +107,20 @@ def pytest_ignore_collect(collection_path: Path, config: pytest.Config) -> bool 
     return None
 
 
-def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    seen = set()
     for item in items:
         file = item.path.name
         test = f"{file}::{getattr(item, 'originalname', item.name)}"
+        seen |= {file, test}
         if file in SLOW_FILES or test in SLOW_TESTS:
             item.add_marker(pytest.mark.slow)
         if file in TOOLCHAIN_FILES or test in TOOLCHAIN_TESTS:
             item.add_marker(pytest.mark.toolchain)
+    whole_suite = config.args_source == pytest.Config.ArgsSource.TESTPATHS and not (
+        config.getoption("markexpr") or config.getoption("keyword"))
+    if whole_suite and (stale := sorted((SLOW_FILES | SLOW_TESTS | TOOLCHAIN_FILES | TOOLCHAIN_TESTS) - seen)):
+        warnings.warn(pytest.PytestWarning(f"tests/conftest.py marks tests that are not there: {stale}"))
 
 
 @pytest.fixture(scope="session", autouse=True)
