@@ -72,7 +72,12 @@ class ClosedLoop:
         self.lengths = [round(r.trajectory.duration / dt) + 1 for r in runs]
         self.n_steps = max(self.lengths)
         self.t = np.arange(self.n_steps) * dt
-        self.ref = np.stack([r.trajectory.evaluate(self.t) for r in runs])  # (R, N, 4)
+        # (R, N, 4), or 5 where a reference is snap-limited (x1d⁽⁴⁾, arcgen.sim.snap): NaN then for
+        # the others, which only a law that takes x1d⁽⁴⁾ refuses
+        refs = [r.trajectory.evaluate(self.t) for r in runs]
+        columns = max(v.shape[-1] for v in refs)
+        self.ref = np.stack([np.pad(v, ((0, 0), (0, columns - v.shape[-1])), constant_values=np.nan)
+                             for v in refs])
         self._plant = Plant(geometry, [r.plant for r in runs])
         self._sense = Sensors(sensors, dt, self.n_steps, [r.seed for r in runs], geometry)
         self.rows_of: dict[str, list[int]] = {}

@@ -29,27 +29,39 @@ class Controller(Protocol):
 
 
 class AdaptiveController:
-    """ARC or DRC: `step_function` is a loaded generated controller (it has `step_batch`)."""
+    """ARC or DRC: `step_function` is a loaded generated controller (it has `step_batch`). It carries
+    every state of the law (θ̂, and the valve step's spool estimate) from sample to sample, and takes
+    as many reference columns as the law does (x1d⁽⁴⁾ for the valve step)."""
 
     def __init__(self, step_function: Any) -> None:
         self.step_function = step_function
         self.theta: np.ndarray | None = None
-        self.next_theta = np.zeros((0, step_function.sizes["theta_hat"]))
+        self.states: dict[str, np.ndarray] = {}
+        self.ref_size = step_function.sizes["ref"]
         self.status = np.zeros(0, dtype=int)
         self.last: Any = None
 
     def reset(self, n: int) -> None:
-        self.next_theta = np.tile(np.asarray(self.step_function.theta0, dtype=float), (n, 1))
-        self.theta = self.next_theta.copy()
+        self.states = {k: np.asarray(v, dtype=float) for k, v in self.step_function.initial_states(n).items()}
+        self.theta = self.states["theta_hat"].copy()
         self.status = np.zeros(n, dtype=int)
 
     def command(self, ref: np.ndarray, y: np.ndarray) -> np.ndarray:
-        self.theta = self.next_theta
-        result = self.step_function.step_batch(ref, y, self.theta)
-        self.next_theta = np.asarray(result.theta_next, dtype=float)
+        if ref.shape[1] < self.ref_size or np.isnan(ref[:, self.ref_size - 1]).any():
+            raise ValueError(f"the controller takes {self.ref_size} reference columns (x1d and its derivatives up "
+                             f"to order {self.ref_size - 1}); this reference has fewer: use a snap-limited "
+                             "one (arcgen.sim.snap)")
+        self.theta = self.states["theta_hat"]
+        result = self.step_function.step_batch(ref=ref[:, :self.ref_size], y=y, **self.states)
+        self.states = {k: np.asarray(v, dtype=float).reshape(len(y), -1)
+                       for k, v in self.step_function.next_states(result).items()}
         self.status = self.status | np.asarray(result.status, dtype=int)
         self.last = result
         return np.asarray(result.xv, dtype=float)
+
+    @property
+    def next_theta(self) -> np.ndarray:
+        return self.states["theta_hat"]
 
 
 def drc_variant(spec: ModelSpec) -> ModelSpec:

@@ -110,21 +110,36 @@ def moves(spec: ModelSpec | None = None) -> Moves:
                  float(f"{loaded:.3g}"), True)
 
 
-def slow_move(spec: ModelSpec | None = None) -> JerkProfile:
+# s: the time over which a snap-limited move's jerk ramps where the jerk-limited one jumps (the
+# valve step's references; a tenth of the fast move's jerk phase)
+SNAP_RISE = 0.01
+
+
+def slow_move(spec: ModelSpec | None = None) -> Trajectory:
     """The slow point-to-point move: the paper's vmax = 0.1 m/s, amax = 0.2 m/s², jmax = 2 m/s³
     (or `moves(spec)`'s)."""
     m = moves(spec)
     v, a, j = m.slow
-    return point_to_point("slow", m.positions, vmax=v, amax=a, jmax=j, dwell=2.0, dwell_start=0.5,
-                          dwell_end=SETTLE_DWELL)
+    return for_law(spec, point_to_point("slow", m.positions, vmax=v, amax=a, jmax=j, dwell=2.0, dwell_start=0.5,
+                                        dwell_end=SETTLE_DWELL))
 
 
-def fast_move(spec: ModelSpec | None = None) -> JerkProfile:
+def fast_move(spec: ModelSpec | None = None) -> Trajectory:
     """The fast point-to-point move: the paper's vmax = 0.3 m/s, amax = 3 m/s², jmax = 30 m/s³ (or
     `moves(spec)`'s)."""
     m = moves(spec)
     v, a, j = m.fast
-    return point_to_point("fast", m.positions, vmax=v, amax=a, jmax=j, dwell=1.5, dwell_start=0.5)
+    return for_law(spec, point_to_point("fast", m.positions, vmax=v, amax=a, jmax=j, dwell=1.5, dwell_start=0.5))
+
+
+def for_law(spec: ModelSpec | None, move: JerkProfile) -> Trajectory:
+    """`move` as the law of `spec` takes it: snap-limited (x1d⁽⁴⁾, `SNAP_RISE`) for the valve step,
+    which differentiates the paper's command once more; the jerk-limited move itself otherwise."""
+    if spec is None or spec.controller.valve_step is None:
+        return move
+    from arcgen.sim.snap import snap_limited
+
+    return snap_limited(move, SNAP_RISE)
 
 
 def paper_experiments(spec: ModelSpec, seed: int) -> list[Experiment]:

@@ -412,7 +412,8 @@ def bode_figure(systems: list[tuple[str, tuple[np.ndarray, np.ndarray, np.ndarra
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    responses = [frequency_response(*abc, dt, name=label) for label, abc in systems]
+    # python-control refuses a '.' in a system's name ("-0.3 m/s"): the one-dot leader looks the same
+    responses = [frequency_response(*abc, dt, name=label.replace(".", "\u2024")) for label, abc in systems]
     plot = control.bode_plot(responses, display_margins=True, Hz=True, title=title, initial_phase=0.0)
     figure = plot.figure
     figure.set_size_inches(8.0, 6.5)

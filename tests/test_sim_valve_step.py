@@ -1,0 +1,62 @@
+"""The valve step (docs/valve_step.md) in the simulator's numpy loop: the controller carries its spool
+estimate from sample to sample, takes the snap-limited reference's x1d⁽⁴⁾, and tracks the fast move
+on the simulated rig; a reference without x1d⁽⁴⁾ is refused in one line."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import arcgen
+from arcgen.build import build
+from arcgen.model import parse_model
+from arcgen.sim.closed_loop import Run, simulate
+from arcgen.sim.controllers import AdaptiveController
+from arcgen.sim.experiments import SNAP_RISE, fast_move
+from arcgen.sim.plant import PlantConfig
+from arcgen.sim.sensors import SensorConfig
+from arcgen.sim.snap import SnapProfile
+
+ROOT = Path(__file__).resolve().parents[1]
+EXAMPLE = (ROOT / "examples" / "swing_arm.yaml").read_text(encoding="utf-8")
+SPEC = parse_model(EXAMPLE.replace("controller:\n", 'controller:\n  valve_step: {k4: "60 1/s"}\n', 1), "vs.yaml")
+
+
+@pytest.fixture(scope="module")
+def step(tmp_path_factory):
+    return arcgen.load(build(SPEC, tmp_path_factory.mktemp("vs")).path, backend="c")
+
+
+def test_the_valve_steps_moves_are_snap_limited_and_the_papers_are_not():
+    move = fast_move(SPEC)
+    assert isinstance(move, SnapProfile) and move.evaluate(np.zeros(3)).shape == (3, 5)
+    plain = parse_model(EXAMPLE, "swing_arm.yaml")
+    assert fast_move(plain).evaluate(np.zeros(3)).shape == (3, 4)
+    assert move.duration == pytest.approx(fast_move(plain).duration + SNAP_RISE)
+
+
+def test_the_valve_step_tracks_the_fast_move_on_the_rig_carrying_its_spool_estimate(step):
+    rig = PlantConfig.realistic(SPEC, SPEC.plant.m)
+    controller = AdaptiveController(step)
+    run = Run("fast", "ARC", fast_move(SPEC), rig, seed=3)
+    (log,) = simulate([run], {"ARC": controller}, SPEC.plant, SensorConfig.rig(), SPEC.controller.Ts)
+    assert not log.diverged and log.status & 17 == 0
+    assert np.abs(log.error).max() < 5e-3  # m: the paper's bound for ARC on the fast move
+    # the spool estimate is the command through the declared 10 Hz lag, sample by sample
+    xv_hat = controller.states["xv_hat"][0, 0]
+    assert abs(xv_hat) <= SPEC.controller.xv_max
+    e = np.exp(-SPEC.controller.Ts * 2 * np.pi * 10.0)
+    estimate = 0.0
+    for command in log.xv:
+        estimate = command + (estimate - command) * e
+    assert xv_hat == pytest.approx(estimate, rel=1e-9, abs=1e-12)
+
+
+def test_a_reference_without_its_fourth_derivative_is_refused(step):
+    plain = parse_model(EXAMPLE, "swing_arm.yaml")
+    rig = PlantConfig.realistic(SPEC, SPEC.plant.m)
+    run = Run("fast", "ARC", fast_move(plain), rig, seed=3)
+    with pytest.raises(ValueError, match="takes 5 reference columns.*snap-limited"):
+        simulate([run], {"ARC": AdaptiveController(step)}, SPEC.plant, SensorConfig.rig(), SPEC.controller.Ts)
