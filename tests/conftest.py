@@ -46,6 +46,7 @@ SLOW_TESTS = frozenset({
     "test_c_backend.py::test_batch_shim_compiles_clean_and_exports_only_its_entry_point",
     "test_c_backend.py::test_c_compiles_clean_under_strict_flags",
     "test_c_backend.py::test_exported_symbols_are_prefixed_and_only_libm_is_needed",
+    "test_c_backend.py::test_float_build_uses_float_functions_and_literals_only",
     "test_c_backend.py::test_float_build_xv_is_within_10_mV_of_the_double_reference",
     "test_freeze_adaptation.py::test_a_saturating_step_keeps_theta_exactly_with_freeze_on_and_moves_it_with_freeze_off",
     "test_generic_interface.py::test_the_fmu_of_the_variant_validates_and_equals_the_c_step",
@@ -87,6 +88,7 @@ SLOW_TESTS = frozenset({
     "test_units.py::test_si_and_other_units_give_step_functions_that_agree_to_1e_12",
     "test_units.py::test_where_the_conversion_is_exact_both_spellings_build_identical_bytes",
     "test_valve_step_reference_selfcheck.py::test_udot_c_matches_finite_difference_along_trajectory",
+    "test_valve_step_vs_reference.py::test_generated_valve_step_matches_the_hand_reference_on_random_points",
 })
 TOOLCHAIN_FILES = frozenset({"test_mcu.py", "test_runtime_misra.py"})
 TOOLCHAIN_TESTS = frozenset({
