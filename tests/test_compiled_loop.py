@@ -4,12 +4,16 @@ experiments and on 32 sweep draws of both valve orders (the fast move's first mo
 
 from __future__ import annotations
 
+import csv
 import dataclasses
+import json
 from pathlib import Path
 
 import numpy as np
 import pytest
+from short_move import write_move_csv
 
+from arcgen.cli import main
 from arcgen.model import load_model
 from arcgen.sim import compiled
 from arcgen.sim.closed_loop import Run, simulate
@@ -115,3 +119,35 @@ def test_exact_sensors_and_the_observer_compiled_equal_the_numpy_loop(steps) -> 
     for sensors in (SensorConfig.ideal(), dataclasses.replace(SensorConfig.rig(), velocity="observer")):
         reference, logs = both_loops(runs, lambda: {"ARC": AdaptiveController(arc)}, sensors)
         assert_same(reference, logs)
+
+
+def test_arcgen_sim_and_sweep_give_the_numpy_loops_numbers_with_the_compiled_loop(tmp_path: Path) -> None:
+    """`--loop compiled` (the default) and `--loop numpy` of `arcgen sim` (metrics and each sample's
+    status bits in --save-traces) and `arcgen sweep` (runs.csv, both valve orders) agree to 1e-9 mm."""
+    move = write_move_csv(tmp_path / "move.csv")
+    sims, sweeps = {}, {}
+    for loop in ("compiled", "numpy"):
+        out = tmp_path / f"sim-{loop}"
+        assert main(["sim", str(MODEL), "--trajectory", str(move), "--controllers", "ARC,DRC", "--backend", "c",
+                     "--loop", loop, "--save-traces", "--quiet", "--out", str(out)]) == 0
+        sims[loop] = (json.loads((out / "metrics.json").read_text()),
+                      {c: np.loadtxt(out / f"traces_move_{c}.csv", delimiter=",", skiprows=1) for c in ("ARC", "DRC")})
+        out = tmp_path / f"sweep-{loop}"
+        assert main(["sweep", str(MODEL), "--trajectory", str(move), "--draws", "4", "--vary", "m=uniform(1500,5000)",
+                     "--vary", "valve_order=choice(1,2)", "--controllers", "ARC,DRC", "--scheduler", "synchronous",
+                     "--loop", loop, "--quiet", "--out", str(out)]) == 0
+        with (out / "runs.csv").open() as handle:
+            sweeps[loop] = list(csv.DictReader(handle))
+    for c in ("ARC", "DRC"):
+        a, b = sims["compiled"][0]["move"][c], sims["numpy"][0]["move"][c]
+        for metric in ("rms_error_mm", "max_abs_error_mm", "final_error_mm", "saturated_fraction"):
+            assert abs(a[metric] - b[metric]) <= TOLERANCE_MM, (c, metric)
+        ta, tb = sims["compiled"][1][c], sims["numpy"][1][c]
+        assert ta.shape == tb.shape and np.max(np.abs(ta - tb) / (1.0 + np.abs(tb))) <= 1e-9
+    assert {r["m"] for r in sweeps["compiled"]} == {r["m"] for r in sweeps["numpy"]}
+    assert len({float(r["valve_order"]) for r in sweeps["compiled"]}) == 2
+    for a, b in zip(sweeps["compiled"], sweeps["numpy"], strict=True):
+        assert (a["draw"], a["experiment"], a["controller"], a["status_bits"]) == \
+            (b["draw"], b["experiment"], b["controller"], b["status_bits"])
+        for metric in ("rms_error_mm", "max_abs_error_mm", "final_error_mm"):
+            assert abs(float(a[metric]) - float(b[metric])) <= TOLERANCE_MM
