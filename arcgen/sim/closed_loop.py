@@ -4,6 +4,10 @@ At sample k (t = k·Ts) the sensors measure the true state, each controller comp
 commands from the reference at t, and the plant integrates over [t, t + Ts] with the commands
 held (zero-order hold). All runs advance together; a run shorter than the longest one continues
 at its final reference, and its log is cut at its own duration.
+
+This numpy loop is the reference: `arcgen.sim.compiled` runs the same loop in C (the default of
+`arcgen sim`, `sweep` and `tune`; `--loop numpy` runs this one), and tests/test_compiled_loop.py
+pins the two together to 1e-9 mm.
 """
 
 from __future__ import annotations

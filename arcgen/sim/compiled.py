@@ -456,7 +456,6 @@ def run_compiled(spec: ModelSpec, runs: Sequence[Run], plans: Mapping[str, Contr
         out.step_status = np.empty(total, dtype=np.intc)
     saturation = u_max * (1.0 - 1e-9) if saturation is None else saturation
     sensor = sensor_vector(sensors, dt, geometry, saturation, u_max)
-    substeps = runs[0].plant.substeps
     rng = np.array([rng_state(r.seed) for r in runs], dtype=np.uint64)
     work = np.empty(3 * n_steps)
 
@@ -464,7 +463,7 @@ def run_compiled(spec: ModelSpec, runs: Sequence[Run], plans: Mapping[str, Contr
         return None if a is None else a.ctypes.data
 
     for rows, shape, table in plant_groups(spec, [r.plant for r in runs]):
-        code, library = _library(spec, shape, codes, substeps)
+        code, library = _library(spec, shape, codes, runs[rows[0]].plant.substeps)
         n_state, n_param = len(shape.names), max(1, code.n_param)
         ints = np.zeros((len(rows), 5), dtype=np.intc)
         reals = np.zeros((len(rows), n_state + n_param + 5))
