@@ -17,7 +17,7 @@ from arcgen.sim.controllers import AdaptiveController
 from arcgen.sim.experiments import SNAP_RISE, fast_move
 from arcgen.sim.plant import PlantConfig
 from arcgen.sim.sensors import SensorConfig
-from arcgen.sim.snap import SnapProfile
+from arcgen.sim.snap import SmoothProfile
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLE = (ROOT / "examples" / "swing_arm.yaml").read_text(encoding="utf-8")
@@ -31,7 +31,7 @@ def step(tmp_path_factory):
 
 def test_the_valve_steps_moves_are_snap_limited_and_the_papers_are_not():
     move = fast_move(SPEC)
-    assert isinstance(move, SnapProfile) and move.evaluate(np.zeros(3)).shape == (3, 5)
+    assert isinstance(move, SmoothProfile) and move.evaluate(np.zeros(3)).shape == (3, 5)
     plain = parse_model(EXAMPLE, "swing_arm.yaml")
     assert fast_move(plain).evaluate(np.zeros(3)).shape == (3, 4)
     assert move.duration == pytest.approx(fast_move(plain).duration + SNAP_RISE)

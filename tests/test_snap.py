@@ -66,3 +66,23 @@ def test_bad_input():
         SnapProfile("x", 0.0, (1.0,), ())
     with pytest.raises(ValueError, match="negative"):
         SnapProfile("x", 0.0, (-1.0,), (0.0,))
+
+
+def test_each_average_is_one_order_smoother_and_still_the_move():
+    """Twice averaged (crackle-limited, x1d⁽⁵⁾ for a second-order valve's step): the derivatives are
+    the derivatives, and it rests where the move rests."""
+    from arcgen.sim.snap import smoothed
+
+    twice = smoothed(snap_limited(MOVE, RISE), RISE)
+    assert twice.order == 5 and twice.duration == pytest.approx(MOVE.duration + 2 * RISE)
+    t = np.linspace(0.0, twice.duration, 3001)[1:-1]
+    h = 1e-6
+    values, central = twice.evaluate(t), (twice.evaluate(t + h) - twice.evaluate(t - h)) / (2 * h)
+    same = np.searchsorted(twice.starts, t + h) == np.searchsorted(twice.starts, t - h)
+    for i in range(5):
+        scale = np.abs(values[:, i + 1]).max()
+        np.testing.assert_allclose(central[same, i] / scale, values[same, i + 1] / scale, atol=1e-6)
+    end = twice.evaluate(np.array([twice.duration]))
+    np.testing.assert_allclose(end[0, 0], 0.0, atol=1e-12)
+    np.testing.assert_allclose(end[0, 1:], 0.0, atol=1e-7)
+    assert np.abs(values[:, 5]).max() <= 2 * (2 * 30.0 / RISE) / RISE * (1 + 1e-12)

@@ -133,13 +133,17 @@ def fast_move(spec: ModelSpec | None = None) -> Trajectory:
 
 
 def for_law(spec: ModelSpec | None, move: JerkProfile) -> Trajectory:
-    """`move` as the law of `spec` takes it: snap-limited (x1d⁽⁴⁾, `SNAP_RISE`) for the valve step,
-    which differentiates the paper's command once more; the jerk-limited move itself otherwise."""
+    """`move` as the law of `spec` takes it: for the valve step, which differentiates the paper's
+    command once per valve order, snap-limited (x1d⁽⁴⁾) with a first-order valve and
+    crackle-limited (x1d⁽⁵⁾) with a second-order one, each order by a `SNAP_RISE` average; the
+    jerk-limited move itself otherwise."""
     if spec is None or spec.controller.valve_step is None:
         return move
-    from arcgen.sim.snap import snap_limited
+    from arcgen.sim.snap import smoothed
 
-    return snap_limited(move, SNAP_RISE)
+    smooth = smoothed(move, SNAP_RISE)
+    order = spec.plant.valve.order if spec.plant.valve is not None else 1
+    return smooth if order == 1 else smoothed(smooth, SNAP_RISE)
 
 
 def paper_experiments(spec: ModelSpec, seed: int) -> list[Experiment]:

@@ -144,10 +144,11 @@ def tuning_key(geometry: PlantParams, plant: PlantConfig, sensors: SensorConfig,
         # the cylinder only (optional keys unset); the valve tuned against is the rig's
         "geometry": {k: v for k, v in asdict(geometry).items() if v is not None and k != "valve"},
         "plant": plant.describe(), "sensors": sensors.describe(),
-        # a jerk-limited move by its jerks (the keys of the tunings already cached), a snap-limited
-        # one (arcgen.sim.snap) by its snaps
+        # a jerk-limited move by its jerks (the keys of the tunings already cached), a smoother one
+        # (arcgen.sim.snap) by its order and top derivative
         "trajectory": [trajectory.x0, list(trajectory.durations),
-                       *([list(trajectory.jerks)] if hasattr(trajectory, "jerks") else ["snap", list(trajectory.snaps)])],
+                       *([list(trajectory.jerks)] if hasattr(trajectory, "jerks")
+                         else [f"order {trajectory.order}", list(trajectory.tops)])],
         "dt": dt, "u_max": u_max, "settings": asdict(settings), "noise_seed": noise_seed,
         "procedure": PROCEDURE_TAG,
     }
