@@ -67,19 +67,26 @@ class Design:
     evaluations: int
 
 
+VALVE_GAINS = ("k4", "k5")  # the valve step's (controller.valve_step), k5 with a second-order valve
+
+
 def current_gain(spec: ModelSpec, name: str) -> float:
-    """The model file's value of gain `name` (k4: the valve step's)."""
-    return spec.controller.valve_step.k4 if name == "k4" else getattr(spec.controller, name)
+    """The model file's value of gain `name` (k4, k5: the valve step's)."""
+    return getattr(spec.controller.valve_step, name) if name in VALVE_GAINS else getattr(spec.controller, name)
 
 
 def gain_path(name: str) -> tuple[str, ...]:
     """Where gain `name` is in the model file."""
-    return ("controller", "valve_step", "k4") if name == "k4" else ("controller", name)
+    return ("controller", "valve_step", name) if name in VALVE_GAINS else ("controller", name)
 
 
 def gain_names(spec: ModelSpec) -> tuple[str, ...]:
-    """The gains a design chooses: kp, k2, k3, and k4 of the valve step when it is on."""
-    return GAINS + (("k4",) if spec.controller.valve_step is not None else ())
+    """The gains a design chooses: kp, k2, k3, and the valve step's when it is on: k4, and k5 with a
+    second-order valve (its step 4)."""
+    if spec.controller.valve_step is None:
+        return GAINS
+    second = spec.plant.valve is not None and spec.plant.valve.order == 2
+    return GAINS + VALVE_GAINS[: 2 if second else 1]
 
 
 @dataclass(frozen=True)
