@@ -127,12 +127,15 @@ def implausible(estimates: dict[str, Estimate], wanted: Sequence[str]) -> dict[s
 
 
 def _widened(refined: Estimate, first: Estimate | None) -> Estimate:
-    """The refined value with an interval that holds the first stage's value too: two estimates of
-    one parameter weighted differently by the same data differ by the model's structural error,
-    which no residual-based interval sees (σ at least half their difference)."""
+    """The refined value with an interval that holds the first stage's value by a margin: two
+    estimates of one parameter that weight the same data differently differ by the model's
+    structural error (entrained air for βe, a friction that is not the controller's law for m, b,
+    Fc), which no residual-based interval sees, and the refined value errs by as much as the
+    first: σ at least their difference (on the rigs of `identify_rig` half of it left a fifth of
+    the intervals short of the truth)."""
     if first is None or not math.isfinite(first.value):
         return refined
-    sigma = max(refined.sigma, 0.5 * abs(refined.value - first.value))
+    sigma = max(refined.sigma, abs(refined.value - first.value))
     return dataclasses.replace(refined, sigma=sigma)
 
 
