@@ -7,7 +7,8 @@ the model file's reader (arcgen.model), the command line (arcgen.cli, where no b
 the deployment rows (arcgen.backends.mcu.rows) and the tuner's gain names (arcgen.sweep.tune) read
 them here. A consumer that has a build reads the same names from its manifest. This module imports
 nothing, so that every one of them can. A law with the valve step (docs/valve_step.md) takes the
-longer tables below: REF_VALVE, Y_SPOOL (a measured spool) and the state XV_HAT (an estimated one).
+longer tables below: REF_VALVE, Y_SPOOL (a measured spool) and the state XV_HAT (an estimated one);
+with a second-order valve (its step 4) REF_VALVE2 and the two-entry state XV_HAT2.
 """
 
 from __future__ import annotations
@@ -36,3 +37,14 @@ XV_HAT_NEXT = ("xv_hat_next",)
 REF_VALVE_NAMES = tuple(n for n, _ in REF_VALVE)
 Y_SPOOL_NAMES = tuple(n for n, _ in Y_SPOOL)
 XV_HAT_NAMES = tuple(n for n, _ in XV_HAT)
+
+# With a second-order valve (plant.valve order 2) the valve step has a fourth step (docs/valve_step.md,
+# "Step 4"): the reference gains x1d⁽⁵⁾ as well, and the estimated spool is a state of two entries,
+# its position and rate (xs_hat, dxs_hat; next values xv_hat_next, dxv_hat_next). A measured spool
+# has no second-order form (a position feedback gives no rate).
+REF_VALVE2: tuple[tuple[str, str], ...] = (*REF_VALVE, ("dddddx1d", "m/s^5"))
+XV_HAT2: tuple[tuple[str, str], ...] = (*XV_HAT, ("dxs_hat", "V/s"))
+XV_HAT2_NEXT = (*XV_HAT_NEXT, "dxv_hat_next")
+
+REF_VALVE2_NAMES = tuple(n for n, _ in REF_VALVE2)
+XV_HAT2_NAMES = tuple(n for n, _ in XV_HAT2)

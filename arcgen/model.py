@@ -62,8 +62,9 @@ PLANT_OPTIONAL = {"valve_bandwidth": "frequency"}  # order 1 (the older form of 
 VALVE_KINDS = {"order": "number", "bandwidth": "frequency", "damping": "number"}
 # Boolean options of the controller section (beyond the paper), all false by default.
 CONTROLLER_FLAGS = ("freeze_adaptation_on_saturation",)
-# controller.valve_step (beyond the paper, docs/valve_step.md): false, or {k4, w4, spool}
-VALVE_STEP_KEYS = ("k4", "w4", "spool")
+# controller.valve_step (beyond the paper, docs/valve_step.md): false, or {k4, w4, k5, w5, spool}
+# (k5, w5: step 4, a second-order valve's only)
+VALVE_STEP_KEYS = ("k4", "w4", "k5", "w5", "spool")
 SPOOL_SOURCES = ("estimated", "measured")  # the first is the default
 # Plausible SI values, [low, high] inclusive, generous by orders of magnitude on either side of any
 # hydraulic axis (README's key table): a value outside is a typo or a unit slip, and far outside it
@@ -84,6 +85,7 @@ RANGES: dict[str, tuple[float, float]] = {
     "controller.c_theta3": (1e-6, 1e6), "controller.v_c": (1e-9, 1e3), "controller.dp_min": (1e-6, 1e9),
     "controller.pressure_margin": (1e-6, 1e9),
     "controller.valve_step.k4": (1e-6, 1e9), "controller.valve_step.w4": (1e-9, 1e9),
+    "controller.valve_step.k5": (1e-6, 1e9), "controller.valve_step.w5": (1e-9, 1e9),
     "controller.xv_max": (1e-6, 1e4), "controller.theta.min": (-1e12, 1e12),
     "controller.theta.max": (-1e12, 1e12), "controller.theta.init": (-1e12, 1e12),
     "controller.theta.gamma": (0.0, 1e12),
@@ -169,32 +171,32 @@ class ValveSpec:
 @dataclass(frozen=True)
 class ValveStepSpec:
     """`controller.valve_step` (beyond the paper; docs/valve_step.md pins it): the servovalve as a
-    third backstepping step, the paper's command its virtual control.
+    third backstepping step, the paper's command its virtual control, and with a second-order valve
+    (plant.valve order 2) a fourth, the desired spool velocity α4 its virtual control.
 
-    k4 [1/s] > 0 is the gain of the step (required: the page pins no default), w4 > 0 its weight in
+    k4 [1/s] > 0 is the gain of step 3 (required: the page pins no default), w4 > 0 its weight in
     V4 = V3 + (w4/2)·z4² (default w3), spool where the spool position comes from: `estimated` (a
-    controller state xv_hat, the default) or `measured` (an input xv_meas). tau_v [s] is the valve's
-    lag of plant.valve: 1/(2π·bandwidth) for order 1, 2ζ/ωv (ωv = 2π·bandwidth) for order 2, which
-    the step takes as the first-order lag of the same low-frequency phase (`note` says so)."""
+    controller state xv_hat, the default) or `measured` (an input xv_meas; first order only).
+    order is plant.valve's. First order: tau_v [s] = 1/(2π·bandwidth) is the valve's lag. Second
+    order: omega_v = 2π·bandwidth [rad/s] and zeta = damping of ẍs = ωv²·(xc − xs) − 2ζ·ωv·ẋs, k5
+    [1/s] > 0 the gain of step 4 (required) and w5 > 0 its weight in V5 = V4 + (w5/2)·z5² (default
+    w4)."""
 
     k4: float
     w4: float
     spool: str
-    tau_v: float
-    note: str | None = None  # one line for a second-order valve
+    tau_v: float | None  # order 1 only
+    order: int = 1
+    omega_v: float | None = None  # order 2 only
+    zeta: float | None = None  # order 2 only
+    k5: float | None = None  # order 2 only
+    w5: float | None = None  # order 2 only
 
     def describe(self) -> str:
-        return f"k4 {self.k4!r}, w4 {self.w4!r}, spool {self.spool}, tau_v {self.tau_v!r}"
-
-
-def valve_lag(valve: ValveSpec) -> tuple[float, str | None]:
-    """τv of the valve step for `plant.valve`, and a one-line note when it is an approximation."""
-    wv = 2.0 * math.pi * valve.bandwidth
-    if valve.order == 1:
-        return 1.0 / wv, None
-    tau = 2.0 * valve.damping / wv
-    return tau, (f"controller.valve_step: the second-order valve ({valve.describe()}) is stepped as the "
-                 f"first-order lag of the same low-frequency phase, tau_v = 2*zeta/omega_v = {tau * 1e3:.4g} ms")
+        if self.order == 1:
+            return f"k4 {self.k4!r}, w4 {self.w4!r}, spool {self.spool}, tau_v {self.tau_v!r}"
+        return (f"k4 {self.k4!r}, w4 {self.w4!r}, k5 {self.k5!r}, w5 {self.w5!r}, spool {self.spool}, "
+                f"omega_v {self.omega_v!r}, zeta {self.zeta!r}")
 
 
 @dataclass(frozen=True)
@@ -657,10 +659,11 @@ class _Document:
         return ControllerSpec(**values)
 
     def _valve_step(self, raw: Any, plant: PlantParams, w3: float) -> ValveStepSpec:
-        """`controller.valve_step`: true or {k4, w4, spool} (false is off and never reaches here)."""
+        """`controller.valve_step`: true or {k4, w4, k5, w5, spool} (false is off and never reaches
+        here); k5 required with a second-order plant.valve and refused with a first-order one."""
         path = "controller.valve_step"
         self._check(raw is True or isinstance(raw, dict), path,
-                    f"must be false, true or a mapping {{k4, w4, spool}}, got {clip(repr(raw))}")
+                    f"must be false, true or a mapping {{k4, w4, k5, w5, spool}}, got {clip(repr(raw))}")
         entry = {} if raw is True else self._mapping(raw, path, (), VALVE_STEP_KEYS)
         if "k4" not in entry:
             self._fail(f"{path}.k4", "missing key (the valve step's gain [1/s] has no default; write "
@@ -673,11 +676,25 @@ class _Document:
                     f"must be one of {', '.join(SPOOL_SOURCES)}, got {clip(repr(spool))}")
         self._check(plant.valve is not None, path, "needs plant.valve (its order and bandwidth give the "
                                                    "step's lag tau_v), e.g. valve: {order: 1, bandwidth: \"10 Hz\"}")
-        tau_v, note = valve_lag(plant.valve)
-        if note is not None:  # `arcgen build` prints it, one line
-            line = self.lines.get(path)
-            self.warnings.append(f"{self.source}:{line}: note: {note}" if line else f"{self.source}: note: {note}")
-        return ValveStepSpec(k4=k4, w4=w4, spool=spool, tau_v=tau_v, note=note)
+        valve = plant.valve
+        omega_v = 2.0 * math.pi * valve.bandwidth
+        if valve.order == 1:
+            for key in ("k5", "w5"):
+                self._check(key not in entry, f"{path}.{key}",
+                            "a first-order valve has no step 4; remove the key or give plant.valve order: 2")
+            return ValveStepSpec(k4=k4, w4=w4, spool=spool, tau_v=1.0 / omega_v)
+        self._check(spool != "measured", f"{path}.spool",
+                    "measured cannot be used with a second-order valve (plant.valve order 2): step 4 needs "
+                    "the spool's rate, which a position feedback does not give; use spool: estimated")
+        if "k5" not in entry:
+            self._fail(f"{path}.k5", "missing key (a second-order valve's step 4 needs its gain [1/s], "
+                                     "which has no default; write valve_step: {k4: ..., k5: ...})",
+                       self.lines.get(path))
+        k5 = self._positive(entry["k5"], f"{path}.k5", "rate")
+        w5 = self._positive(entry["w5"], f"{path}.w5", "number") if "w5" in entry else w4
+        self._check_ranges()
+        return ValveStepSpec(k4=k4, w4=w4, spool=spool, tau_v=None, order=2, omega_v=omega_v,
+                             zeta=valve.damping, k5=k5, w5=w5)
 
     def _uncertainty(self, raw: Any, plant: PlantParams, scaling: Scaling,
                      nominal: tuple[float, ...]) -> dict[str, dict[str, float]]:

@@ -163,6 +163,8 @@ class Case:
     says: str = ""  # a fragment of the message, where the problem is worth pinning
 
 
+FIRST_ORDER_VALVE = 'valve: {order: 1, bandwidth: "25 Hz"}'
+SECOND_ORDER_VALVE = 'valve: {order: 2, bandwidth: "25 Hz", damping: 0.7}'
 BOMB = "\n".join(["lol0: &l0 [0, 0, 0, 0, 0, 0, 0, 0, 0, 0]"]
                  + [f"lol{i}: &l{i} [{', '.join([f'*l{i - 1}'] * 10)}]" for i in range(1, 7)])
 
@@ -419,7 +421,7 @@ CASES = [
     Case("valve_step_true_without_its_gain", insert("controller", "valve_step: true"), "controller.valve_step.k4",
          says="missing key (the valve step's gain [1/s] has no default"),
     Case("valve_step_a_word", insert("controller", "valve_step: fast"), "controller.valve_step",
-         says="must be false, true or a mapping {k4, w4, spool}, got 'fast'"),
+         says="must be false, true or a mapping {k4, w4, k5, w5, spool}, got 'fast'"),
     Case("valve_step_null", insert("controller", "valve_step: null"), "controller.valve_step",
          says="must be false, true or a mapping"),
     Case("valve_step_misspelt_key", insert("controller", 'valve_step: {k4: "50 1/s", spol: measured}'),
@@ -436,6 +438,40 @@ CASES = [
          "controller.valve_step.spool", says="must be one of estimated, measured, got 'guessed'"),
     Case("valve_step_without_a_valve", insert("controller", 'valve_step: {k4: "50 1/s"}'),
          "controller.valve_step", says="needs plant.valve"),
+    # step 4 of a second-order valve: k5 required there, k5 and w5 refused with a first-order valve
+    Case("valve_step_second_order_without_k5",
+         both(insert("plant", SECOND_ORDER_VALVE), insert("controller", 'valve_step: {k4: "50 1/s"}'),
+              "controller.valve_step"),
+         "controller.valve_step.k5", says="missing key (a second-order valve's step 4 needs its gain"),
+    Case("valve_step_k5_with_a_first_order_valve",
+         both(insert("plant", FIRST_ORDER_VALVE), insert("controller", 'valve_step: {k4: "50 1/s", k5: "90 1/s"}'),
+              "controller.valve_step"),
+         "controller.valve_step.k5", says="a first-order valve has no step 4"),
+    Case("valve_step_w5_with_a_first_order_valve",
+         both(insert("plant", FIRST_ORDER_VALVE), insert("controller", 'valve_step: {k4: "50 1/s", w5: 0.5}'),
+              "controller.valve_step"),
+         "controller.valve_step.w5", says="a first-order valve has no step 4"),
+    Case("valve_step_measured_spool_of_a_second_order_valve",
+         both(insert("plant", SECOND_ORDER_VALVE),
+              insert("controller", 'valve_step: {k4: "50 1/s", k5: "90 1/s", spool: measured}'),
+              "controller.valve_step"),
+         "controller.valve_step.spool", says="measured cannot be used with a second-order valve"),
+    Case("valve_step_k5_negative",
+         both(insert("plant", SECOND_ORDER_VALVE), insert("controller", 'valve_step: {k4: "50 1/s", k5: "-9 1/s"}'),
+              "controller.valve_step"),
+         "controller.valve_step.k5", says="must be positive"),
+    Case("valve_step_k5_a_length",
+         both(insert("plant", SECOND_ORDER_VALVE), insert("controller", 'valve_step: {k4: "50 1/s", k5: "9 mm"}'),
+              "controller.valve_step"),
+         "controller.valve_step.k5", says="expected"),
+    Case("valve_step_k5_far_too_large",
+         both(insert("plant", SECOND_ORDER_VALVE), insert("controller", 'valve_step: {k4: "50 1/s", k5: "1e12 1/s"}'),
+              "controller.valve_step"),
+         "controller.valve_step.k5", says="outside the plausible range [1e-06, 1e+09] 1/s"),
+    Case("valve_step_w5_zero",
+         both(insert("plant", SECOND_ORDER_VALVE),
+              insert("controller", 'valve_step: {k4: "50 1/s", k5: "90 1/s", w5: 0}'), "controller.valve_step"),
+         "controller.valve_step.w5", says="must be positive"),
 ]
 CASE_BY_ID = {case.id: case for case in CASES}
 assert len(CASE_BY_ID) == len(CASES)

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 import re
 import shutil
 from pathlib import Path
@@ -110,3 +111,28 @@ def test_the_valve_step_law_takes_the_interface_tables_that_extend_the_papers():
         assert [s.name for s in step.states] == [n for n in expected if n.endswith("_hat")]
         assert step.states[-1].next_outputs == (interface.XV_HAT_NEXT if spool == "estimated"
                                                 else tuple(f"{n}_next" for n in interface.THETA_NAMES))
+
+
+def test_a_second_order_valves_step_4_takes_x1d5_and_a_spool_estimate_of_two_entries():
+    """With plant.valve order 2 (docs/valve_step.md, Step 4) the reference gains x1d⁽⁵⁾ (dddddx1d)
+    and the estimated spool is a state of two entries, its position and rate, through
+    arcgen.interface alone."""
+    from arcgen.model import parse_model
+    from arcgen.symbolic import valve_step
+
+    assert interface.REF_VALVE2 == (*interface.REF_VALVE, ("dddddx1d", "m/s^5"))
+    assert interface.XV_HAT2 == (*interface.XV_HAT, ("dxs_hat", "V/s"))
+    assert interface.XV_HAT2_NEXT == (*interface.XV_HAT_NEXT, "dxv_hat_next")
+    text = re.sub(r"^  valve: .*$", '  valve: {order: 2, bandwidth: "20 Hz", damping: 0.7}',
+                  (ROOT / "examples" / "swing_arm.yaml").read_text(), count=1, flags=re.M)
+    spec = parse_model(text.replace("controller:\n", 'controller:\n  valve_step: {k4: "60 1/s", k5: "150 1/s"}\n'),
+                       "swing_arm.yaml")
+    step = valve_step.valve_step_law(spec).step
+    arrays = {g.name: tuple(map(str, g.symbols)) for g in step.inputs}
+    assert arrays == {"ref": interface.REF_VALVE2_NAMES, "y": interface.Y_NAMES, "theta_hat": interface.THETA_NAMES,
+                      interface.XV_HAT_ARRAY: interface.XV_HAT2_NAMES}
+    assert [g.units for g in step.inputs if g.name == "ref"] == [tuple(u for _, u in interface.REF_VALVE2)]
+    spool = step.states[-1]
+    assert spool.entries == interface.XV_HAT2_NAMES and spool.next_outputs == interface.XV_HAT2_NEXT
+    assert spool.init == (0.0, 0.0) and spool.max == (spec.controller.xv_max,
+                                                       2.0 * 2.0 * math.pi * 20.0 * spec.controller.xv_max)

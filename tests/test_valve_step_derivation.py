@@ -46,7 +46,7 @@ from arcgen.interface import REF_VALVE_NAMES, THETA_NAMES
 from arcgen.ir import lower
 from arcgen.model import ModelSpec, parse_model
 from arcgen.symbolic.arc import arc_law
-from arcgen.symbolic.valve_step import ValveStepLaw, valve_step_law
+from arcgen.symbolic.valve_step import ValveStepLaw, spool_rate_bound, spool_transition, valve_step_law
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "bench"))
@@ -61,25 +61,36 @@ VALVES = {  # a first-order valve for each model, as the trajectory test integra
     "theorem_eps": '{order: 1, bandwidth: "25 Hz"}',
     "heldout_boom": '{order: 1, bandwidth: "15 Hz"}',
 }
+VALVES2 = {  # a second-order valve for each model (step 4): under-, near-critically and over-damped
+    "swing_arm": '{order: 2, bandwidth: "20 Hz", damping: 0.7}',
+    "theorem_eps": '{order: 2, bandwidth: "25 Hz", damping: 0.95}',
+    "heldout_boom": '{order: 2, bandwidth: "15 Hz", damping: 1.3}',
+}
 GAINS = {"swing_arm": '"60 1/s"', "theorem_eps": '"120 1/s"', "heldout_boom": '"90 1/s"'}
+GAINS5 = {"swing_arm": '"150 1/s"', "theorem_eps": '"200 1/s"', "heldout_boom": '"120 1/s"'}
 SOURCES = {"swing_arm": ROOT / "examples" / "swing_arm.yaml", "theorem_eps": ROOT / "bench" / "models" / "theorem_eps.yaml",
            "heldout_boom": ROOT / "bench" / "models" / "heldout_boom.yaml"}
 SPOOLS = ("measured", "estimated")
 
 
-def valve_step_text(name: str, spool: str, valve: str | None = None) -> str:
-    """The model file `name` with a valve (unless it has one) and controller.valve_step on."""
+def valve_step_text(name: str, spool: str, order: int = 1) -> str:
+    """The model file `name` with a valve (of `order`; the swing arm's own first-order one for order
+    1) and controller.valve_step on (with k5 for a second-order valve; heldout_boom's w4, w5 not the
+    defaults)."""
     text = SOURCES[name].read_text()
-    valve = valve or VALVES[name]
+    valve = VALVES[name] if order == 1 else VALVES2[name]
     if valve is not None:
+        text = re.sub(r"^  valve: .*\n", "", text, flags=re.M)
         text = re.sub(r"^(  stroke:.*)$", rf"\1\n  valve: {valve}", text, count=1, flags=re.M)
     w4 = ", w4: 0.7" if name == "heldout_boom" else ""
-    return text.replace("controller:\n", f"controller:\n  valve_step: {{k4: {GAINS[name]}{w4}, spool: {spool}}}\n", 1)
+    step4 = "" if order == 1 else f", k5: {GAINS5[name]}" + (", w5: 0.4" if name == "heldout_boom" else "")
+    return text.replace("controller:\n", f"controller:\n  valve_step: {{k4: {GAINS[name]}{w4}{step4}, spool: {spool}}}\n", 1)
 
 
 @cache
-def law_of(name: str, spool: str) -> tuple[ModelSpec, ValveStepLaw]:
-    spec = parse_model(valve_step_text(name, spool), f"{name}.yaml")
+def law_of(name: str, spool: str, order: int = 1) -> tuple[ModelSpec, ValveStepLaw]:
+    spec = parse_model(valve_step_text(name, spool, order), f"{name}.yaml")
+    assert spec.controller.valve_step.order == order
     return spec, valve_step_law(spec)
 
 
@@ -197,7 +208,9 @@ def casadi_ud_jacobian(name: str, spool: str) -> ca.Function:
 
 def random_points(spec: ModelSpec, n: int, seed: int, spool: str):
     """Operating points: reference and its derivatives, states near it, θ̂ inside its bounds (10 %
-    away), the spool in ±0.8·xv_max; a few positions beyond the stroke's upper end."""
+    away), the spool in ±0.8·xv_max; a few positions beyond the stroke's upper end. A second-order
+    valve: x1d⁽⁵⁾ too, and the spool's rate in ±0.8 of its bound 2·ωv·xv_max."""
+    second = spec.controller.valve_step.order == 2
     rng = np.random.default_rng(seed)
     p, c = spec.plant, spec.controller
     lo, hi = p.stroke
@@ -215,7 +228,10 @@ def random_points(spec: ModelSpec, n: int, seed: int, spool: str):
         y = [x1, ref[1] + rng.uniform(-0.05, 0.05), *rng.uniform(p.Pr + 0.05 * dp, p.Ps - 0.05 * dp, 2)]
         theta = tlo + (thi - tlo) * rng.uniform(0.1, 0.9, 6)
         xs = rng.uniform(-0.8, 0.8) * c.xv_max
-        if spool == "measured":
+        if second:
+            ref.append(rng.uniform(-3000.0, 3000.0))
+            points.append((ref, y, list(theta), (xs, rng.uniform(-0.8, 0.8) * spool_rate_bound(spec))))
+        elif spool == "measured":
             points.append((ref, [*y, xs], list(theta), ()))
         else:
             points.append((ref, y, list(theta), (xs,)))
@@ -265,6 +281,117 @@ def test_udot_c_equals_casadi_ad_of_the_paper_command_with_the_pinned_rates(name
         if err > AD_RTOL or not pieces_ok:
             bad.append(f"ref={ref} y={y} theta={theta} xv_hat={xv_hat}: udot_c {v['udot_c']!r} vs {expected!r}")
     print(f"{name} {spool}: udot_c vs CasADi AD, worst relative {worst:.2e}")
+    assert not bad, f"{len(bad)} of {len(points)} differ (worst {worst:.2e}), e.g.\n" + "\n".join(bad[:3])
+
+
+CHAIN4 = ("alpha4", "alpha4dot_c", "udot_c", "vs", "z5", *(f"dalpha4_d{n}" for n in ("x1", "x2", "x3", "x4", "t", "us")),
+          *(f"dalpha4_dtheta{i}" for i in range(1, 7)), "x2dot_hat", "x3dot_hat", "x4dot_hat",
+          *(f"theta{i}_rate" for i in range(1, 7)), *(f"tau_{i}" for i in range(1, 7)), "us", "ud", "z4", "z3", "G")
+
+
+@cache
+def casadi_alpha4(name: str) -> ca.Function:
+    """α4 of docs/valve_step.md (step 3, item 4) built on the CasADi step (bench/casadi_arc.py: its
+    xv_raw is Sc4·ud, its z2, z3, α2, α3 the paper's), with u̇dc assembled from CasADi's AD Jacobian
+    of ud and the page's rates (τ of (8) rebuilt in CasADi from the step's z2, z3, α3 and the AD
+    partials of its α2), and the terms of α̇4c = Σ ∂α4/∂v·v̇c from CasADi's AD Jacobian of that α4:
+    the reference to x1d⁽⁴⁾ (rate x1d⁽⁵⁾), x1, x2, P1, P2, θ̂ (the projected γ·τ) and the spool xs
+    (rate ẋs). Inputs ref[6], y[4], theta[6], xs, dxs; outputs α4, the terms of u̇dc, of α̇4c, τ."""
+    spec, _ = law_of(name, "estimated", 2)
+    k = casadi_arc.constants(spec)
+    v = spec.controller.valve_step
+    step = casadi_arc.step_function(spec)
+    ref, y, th = ca.SX.sym("ref", 6), ca.SX.sym("y", 4), ca.SX.sym("th", 6)
+    xs, dxs = ca.SX.sym("xs"), ca.SX.sym("dxs")
+    out = step(ref[:4], y, th)
+    xv_raw, z2, z3, alpha2, alpha3 = out[1], out[3], out[4], out[5], out[6]
+    ud = xv_raw / k.sc4
+    x1, x2, p1, p2 = ca.vertsplit(y)
+    x3, x4 = p1 / k.sc3, p2 / k.sc3
+    xc = ca.fmin(ca.fmax(x1, k.stroke[0]), k.stroke[1])
+    h1, h2 = k.vh / (k.vh1 + k.a1 * xc), k.vh / (k.vh2 - k.a2 * xc)
+    us = xs / k.sc4
+    # the page's rates: (9), and model (6) with θ̂ and the spool on the branch of us ≥ 0, floored
+    load = x3 - k.ac * x4 - k.b_bar * x2 - k.fc_bar * ca.tanh(x2 / k.v_c)
+    x2dot = th[0] * load + th[1]
+    opening = us >= 0
+    g3s = ca.sqrt(ca.fmax(ca.if_else(opening, k.ps_bar - x3, x3 - k.pr_bar), k.dp_min_bar))
+    g4s = k.kqc * ca.sqrt(ca.fmax(ca.if_else(opening, x4 - k.pr_bar, k.ps_bar - x4), k.dp_min_bar))
+    x3dot = h1 * (th[2] * (-k.a1_bar * x2 + g3s * us) - th[3] * (x3 - x4) - th[4] * (x3 - k.pr_bar))
+    x4dot = h2 * (th[2] * (k.a2_bar * x2 - g4s * us) + th[3] * (x3 - x4) - th[5] * (x4 - k.pr_bar))
+    # τ = w2·φ2·z2 + w3·φ3·z3 of (8): φ2 of step 1, φ3 of (17) from the AD partials of the step's α2
+    phi2 = casadi_arc._step1(k, x1, x2, ref[0], ref[1], ref[2], th).phi2
+    d_a2 = ca.jacobian(alpha2, ca.vertcat(x1, x2, ref[0], ref[1], ref[2]))
+    alpha2dot_c = ca.mtimes(d_a2, ca.vertcat(x2, x2dot, ref[1], ref[2], ref[3]))
+    d_x2 = d_a2[0, 1]
+    w23 = k.w2 / k.w3
+    flow = (k.a1_bar * h1 + k.a2_bar * k.ac * h2) * x2
+    leak_tm, leak_1, leak_2 = (h1 + k.ac * h2) * (x3 - x4), h1 * (x3 - k.pr_bar), k.ac * h2 * (x4 - k.pr_bar)
+    alpha3a = -(w23 * z2 * th[0] - th[2] * flow - th[3] * leak_tm - th[4] * leak_1 + th[5] * leak_2
+                - alpha2dot_c) / th[2]
+    phi3 = ca.vertcat(w23 * z2 - d_x2 * load, -d_x2, -flow + alpha3a, -leak_tm, -leak_1, leak_2)
+    tau = k.w2 * phi2 * z2 + k.w3 * phi3 * z3
+    rates = []
+    for i in range(6):
+        rate = k.gamma[i] * tau[i]
+        stopped = ca.logic_or(ca.logic_and(th[i] >= k.theta_max[i], rate > 0),
+                              ca.logic_and(th[i] <= k.theta_min[i], rate < 0))
+        rates.append(ca.if_else(stopped, 0.0, rate))
+    theta_rate = ca.vertcat(*rates)
+    # u̇dc and α4 = u̇dc − k4·z4 − (w3/w4)·θ̂3·G·z3, G on α3's branch
+    ud_terms = ca.jacobian(ud, ca.vertcat(ref[:4], y, th)).T * ca.vertcat(
+        ref[1:5], x2, x2dot, k.sc3 * x3dot, k.sc3 * x4dot, theta_rate)
+    udot_c = ca.sum1(ud_terms)
+    extend = alpha3 >= 0
+    g3 = ca.sqrt(ca.fmax(ca.if_else(extend, k.ps_bar - x3, x3 - k.pr_bar), k.dp_min_bar))
+    g4 = k.kqc * ca.sqrt(ca.fmax(ca.if_else(extend, x4 - k.pr_bar, k.ps_bar - x4), k.dp_min_bar))
+    G = h1 * g3 + k.ac * h2 * g4
+    alpha4 = udot_c - v.k4 * (us - ud) - k.w3 / v.w4 * th[2] * G * z3
+    a4_jacobian = ca.jacobian(alpha4, ca.vertcat(ref[:5], y, th, xs)).T
+    a4_terms = a4_jacobian * ca.vertcat(ref[1:6], x2, x2dot, k.sc3 * x3dot, k.sc3 * x4dot, theta_rate, dxs)
+    return ca.Function("alpha4_ad", [ref, y, th, xs, dxs], [alpha4, ud_terms, a4_terms, tau, a4_jacobian])
+
+
+@pytest.mark.parametrize("name", list(SOURCES))
+def test_alpha4dot_c_equals_casadi_ad_of_alpha4_with_the_pinned_rates(name: str) -> None:
+    """Step 4 (second-order valve): arcgen's α̇4c, from the reverse sweep over the law's quantities
+    (itself over u̇dc's own adjoints), against CasADi's AD of the CasADi α4 at random points; each
+    partial, and α4 itself, too."""
+    spec, law = law_of(name, "estimated", 2)
+    f = evaluator(law, list(CHAIN4))
+    fn = casadi_alpha4(name)
+    bad, worst, worst_value = [], 0.0, 0.0
+    points = random_points(spec, N_POINTS, seed=sum(map(ord, name + "step 4")), spool="estimated")
+    c = spec.controller
+    xv_max, rate_max = c.xv_max, spool_rate_bound(spec)
+    for ref, y, theta, xv_hat in points:
+        assert abs(xv_hat[0]) < xv_max and abs(xv_hat[1]) < rate_max  # inside the clamps: xs, ẋs as given
+        v = f(ref, y, theta, xv_hat)
+        a4, ud_terms, a4_terms, tau, jac = (np.array(a, dtype=float).ravel() for a in fn(ref, y, theta, *xv_hat))
+        mine_tau = np.array([v[f"tau_{i}"] for i in range(1, 7)])
+        assert np.all(np.abs(mine_tau - tau) <= 1e-9 * (np.abs(tau) + np.abs(tau).max())), (mine_tau, tau)
+        # α4 as the page writes it: u̇dc (its terms' size) − k4·z4 − (w3/w4)·θ̂3·G·z3
+        value_scale = (float(np.abs(ud_terms).sum()) + c.valve_step.k4 * abs(v["z4"])
+                       + c.w3 / c.valve_step.w4 * abs(theta[2] * v["G"] * v["z3"]))
+        value_err = abs(v["alpha4"] - a4[0]) / (abs(a4[0]) + value_scale)
+        worst_value = max(worst_value, value_err)
+        expected, scale = float(a4_terms.sum()), float(np.abs(a4_terms).sum())
+        err = abs(v["alpha4dot_c"] - expected) / (abs(v["alpha4dot_c"]) + scale)
+        worst = max(worst, err)
+        # the pieces: ∂α4/∂x1, ∂x2, ∂x3 = Sc3·∂P1, ∂x4, each θ̂, ∂us = Sc4·∂xs (the Jacobian's order:
+        # ref[5], y[4], θ̂[6], xs); the rate vs and z5 = vs − α4
+        sc3, sc4 = spec.scaling.Sc3, spec.scaling.Sc4
+        mine = [v[f"dalpha4_d{n}"] for n in ("x1", "x2", "x3", "x4")] + [
+            v[f"dalpha4_dtheta{i}"] for i in range(1, 7)] + [v["dalpha4_dus"]]
+        theirs = [jac[5], jac[6], sc3 * jac[7], sc3 * jac[8], *jac[9:15], sc4 * jac[15]]
+        pieces_ok = all(within(a, b, abs(b) * 1e-3 + 1e-12 * scale, AD_RTOL) for a, b in zip(mine, theirs))
+        pieces_ok &= within(v["vs"], xv_hat[1] / sc4, 0.0, 1e-13)
+        pieces_ok &= within(v["z5"], v["vs"] - v["alpha4"], abs(v["alpha4"]), 1e-15)
+        if err > AD_RTOL or value_err > 1e-10 or not pieces_ok:
+            bad.append(f"ref={ref} y={y} theta={theta} xv_hat={xv_hat}: alpha4dot_c {v['alpha4dot_c']!r} vs "
+                       f"{expected!r} (rel {err:.2e}); alpha4 {v['alpha4']!r} vs {a4[0]!r}; pieces {pieces_ok}")
+    print(f"{name} order 2: alpha4dot_c vs CasADi AD, worst relative {worst:.2e}; alpha4 vs CasADi's "
+          f"{worst_value:.2e}")
     assert not bad, f"{len(bad)} of {len(points)} differ (worst {worst:.2e}), e.g.\n" + "\n".join(bad[:3])
 
 
