@@ -28,24 +28,40 @@ if TYPE_CHECKING:
 
 @dataclass(frozen=True)
 class EvalColumns:
-    """The CSV columns of `arcgen eval`, all read from the build's manifest: the input columns of ref,
-    y and theta_hat in argument order, and the written ones (the outputs, the next state, status)."""
+    """The CSV columns of `arcgen eval`, all read from the build's verified interface: the input
+    columns of each array that is not a state (ref, y, …) and of each state (theta_hat, …), in
+    argument order, and the written ones (the outputs, the next states, status)."""
 
-    ref: tuple[str, ...]
-    y: tuple[str, ...]
-    theta: tuple[str, ...]
+    arrays: tuple[tuple[str, tuple[str, ...]], ...]  # (name, entries) of the arrays that are not states
+    states: tuple[tuple[str, tuple[str, ...]], ...]  # (name, entries) of the states
     outputs: tuple[str, ...]  # the step's outputs in the manifest's order
     next_state: tuple[str, ...]
 
     @classmethod
     def of(cls, step: StepFunction) -> EvalColumns:
-        from arcgen.runtime import INPUT_ORDER
+        states = {s.name for s in step.states}
+        return cls(tuple((g, step.entries[g]) for g in step.input_names if g not in states),
+                   tuple((s.name, step.entries[s.name]) for s in step.states), tuple(step.outputs), step.next_names)
 
-        return cls(*(step.entries[g] for g in INPUT_ORDER), tuple(step.outputs), step.next_names)
+    @property
+    def plain(self) -> tuple[str, ...]:
+        return tuple(e for _, entries in self.arrays for e in entries)
+
+    @property
+    def state_columns(self) -> tuple[str, ...]:
+        return tuple(e for _, entries in self.states for e in entries)
 
     @property
     def written(self) -> tuple[str, ...]:
         return (*self.outputs, *self.next_state, "status")
+
+    def split(self, values: np.ndarray, groups: tuple[tuple[str, tuple[str, ...]], ...]) -> dict[str, np.ndarray]:
+        """The columns of `values` (rows, Σ entries) as one array per group, by name."""
+        out, start = {}, 0
+        for name, entries in groups:
+            out[name] = values[:, start:start + len(entries)]
+            start += len(entries)
+        return out
 
 
 class UsageError(Exception):
@@ -123,11 +139,12 @@ def _add_eval(sub: argparse._SubParsersAction) -> None:
     ev = sub.add_parser("eval", help=COMMANDS["eval"][2])
     ev.add_argument("build_dir", type=Path)
     ev.add_argument("--backend", choices=("python", "c"), default="python")
-    ev.add_argument("--input", type=Path, required=True, help="CSV with columns " + ",".join(
-        REF_NAMES + Y_NAMES + THETA_NAMES))
+    ev.add_argument("--input", type=Path, required=True, help="CSV with a column per input entry of the build "
+                    "(the paper's law: " + ",".join(REF_NAMES + Y_NAMES + THETA_NAMES) + ")")
     ev.add_argument("--output", type=Path, required=True)
     ev.add_argument("--carry-theta", action="store_true",
-                    help="start theta_hat at theta0 and carry it from row to row (replay a logged run)")
+                    help="start theta_hat (and every other state of the law, such as the valve step's spool "
+                         "estimate) at its initial value and carry it from row to row (replay a logged run)")
     ev.set_defaults(func=_eval)
 
 
@@ -190,24 +207,26 @@ def _eval(args: argparse.Namespace) -> int:
         writer = csv.writer(out.handle, lineterminator="\n")
         writer.writerow(source.header + list(columns.written))
         out.handle.flush()
-        theta = step.theta0
-        n_ref = len(columns.ref)
+        states = step.initial_states()
         for rows, lines in source.chunks():
-            values = source.values(rows, lines, columns.ref + columns.y)
-            ref, y = values[:, :n_ref], values[:, n_ref:]
+            arrays = columns.split(source.values(rows, lines, columns.plain), columns.arrays)
             if args.carry_theta:
                 if source.unused:
                     source.values(rows, lines, source.unused)  # checked like the others, then not used
                 reals, status = [], []
                 for i in range(len(rows)):
-                    result = step.step(ref[i], y[i], theta)
-                    reals.append([*(getattr(result, o) for o in columns.outputs), *result.theta_next])
+                    result = step.step(**{k: v[i] for k, v in arrays.items()}, **states)
+                    states = step.next_states(result)
+                    reals.append([*(getattr(result, o) for o in columns.outputs),
+                                  *(v for name, _ in columns.states for v in np.ravel(states[name]))])
                     status.append(result.status)
-                    theta = result.theta_next
             else:
-                batch = step.step_batch(ref, y, source.values(rows, lines, columns.theta))
+                given = columns.split(source.values(rows, lines, columns.state_columns), columns.states)
+                batch = step.step_batch(**arrays, **given)
+                nexts = step.next_states(batch)
                 reals = np.column_stack([*(np.asarray(getattr(batch, o), dtype=float) for o in columns.outputs),
-                                         np.asarray(batch.theta_next, dtype=float)]).tolist()
+                                         *(np.asarray(nexts[name], dtype=float).reshape(len(rows), -1)
+                                           for name, _ in columns.states)]).tolist()
                 status = np.asarray(batch.status).tolist()
             for row, values, bits in zip(rows, reals, status):
                 writer.writerow([*row, *map(_number, values), str(int(bits))])
@@ -323,10 +342,10 @@ class _CsvInput:
                                  "rename or drop it")
             seen[name] = i
         c = self.columns
-        needed = c.ref + c.y + (() if self.carry_theta else c.theta)
-        # --carry-theta: theta columns that are present are not used, but copied to the output as they
+        needed = c.plain + (() if self.carry_theta else c.state_columns)
+        # --carry-theta: state columns that are present are not used, but copied to the output as they
         # are, so their cells must be numbers like every other input cell
-        self.unused = tuple(name for name in c.theta if self.carry_theta and name in seen)
+        self.unused = tuple(name for name in c.state_columns if self.carry_theta and name in seen)
         missing = [c for c in needed if c not in seen]
         if missing:
             raise UsageError(f"{self.path}:{self._reader.line_num}: missing column(s) {', '.join(missing)}")

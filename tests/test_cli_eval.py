@@ -492,11 +492,11 @@ class Recorder:
             step = real_load(*args, **kwargs)
             real_batch = step.step_batch
 
-            def step_batch(ref: Any, y: Any, theta: Any) -> Any:
-                self.sizes.append(len(ref))
+            def step_batch(*arrays: Any, **named: Any) -> Any:
+                self.sizes.append(len(arrays[0] if arrays else named["ref"]))
                 if before is not None:
                     before(len(self.sizes))
-                return real_batch(ref, y, theta)
+                return real_batch(*arrays, **named)
 
             step.step_batch = step_batch
             return step
