@@ -22,10 +22,10 @@ except ImportError:  # not POSIX: writers are not serialised
     fcntl = None  # type: ignore[assignment]
 
 from arcgen.backends import BACKENDS, resolve_options
+from arcgen.files import MANIFEST
 from arcgen.ir import LoweringError, StepDescription, StepIR, lower
 from arcgen.model import ModelError, ModelSpec
 
-MANIFEST = "manifest.json"
 BUILD_MARKER = "arcgen_build"  # the manifest key that makes a folder an arcgen build (a later build may replace it)
 BUILD_FORMAT = 1
 

@@ -121,6 +121,8 @@ def read_regular(path: str | Path, limit: int | None = None) -> bytes | None:
 # --- the plan of one write --------------------------------------------------------------------------
 
 
+MANIFEST = "manifest.json"  # the file of a build folder that names and hashes the others
+
 @dataclass
 class _Folder:
     path: Path

@@ -57,7 +57,7 @@ from typing import Any
 
 import numpy as np
 
-from arcgen.build import MANIFEST
+from arcgen.files import MANIFEST
 from arcgen.model import NAME_PATTERN
 
 BACKENDS = ("python", "c")
