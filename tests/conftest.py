@@ -37,7 +37,7 @@ SLOW_FILES = frozenset({
     "test_sim_batch.py", "test_sim_pid.py", "test_sim_plant.py", "test_sim_study.py", "test_sim_theorem.py",
     "test_sim_user.py", "test_sim_valve_step.py", "test_sweep.py", "test_sweep_dask.py",
     "test_sweep_replay.py", "test_sweep_tune.py", "test_valve_step_derivation.py",
-    "test_valve_step_vs_reference.py",
+    "test_valve_step_vs_reference.py", "test_eval_states.py",
 })
 SLOW_TESTS = frozenset({
     "test_bad_input.py::test_the_arcgen_command_rejects_a_malformed_model_file_cleanly",
@@ -89,6 +89,7 @@ SLOW_TESTS = frozenset({
     "test_units.py::test_si_and_other_units_give_step_functions_that_agree_to_1e_12",
     "test_units.py::test_where_the_conversion_is_exact_both_spellings_build_identical_bytes",
     "test_valve_step_reference_selfcheck.py::test_udot_c_matches_finite_difference_along_trajectory",
+    "test_valve_step_reference_selfcheck.py::test_alpha4dot_c_matches_finite_difference_along_trajectory",
 })
 TOOLCHAIN_FILES = frozenset({"test_mcu.py", "test_runtime_misra.py"})
 TOOLCHAIN_TESTS = frozenset({
