@@ -1,16 +1,18 @@
 """How often the ±2σ intervals `arcgen identify` writes hold the truth, over seeded rigs.
 
-    .venv/bin/python examples/identify/coverage.py [FIRST_SEED] [COUNT]
+    .venv/bin/python examples/identify/coverage.py [FIRST_SEED] [COUNT] [--second-order]
 
 Draws COUNT rigs of the tests' `identify_rig` (seeds FIRST_SEED...; each its own mass, bulk
 modulus, entrained air, flow gains, LuGre friction, leakage, valve, noise and sample rate),
 records the five short programs on each, identifies them (refinement included) and prints, per
-parameter, the error and whether the truth is inside the interval; then the coverage. Not part of
-`make test` (about 10 s of CPU time per rig).
+parameter, the error and whether the truth is inside the interval; then the coverage, and how
+often the valve's order was found. `--second-order` makes every valve second order (the draw's
+bandwidth, damping 0.5). Not part of `make test` (about 6 s of CPU time per rig).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import sys
 import time
 from pathlib import Path
@@ -28,13 +30,15 @@ MODEL = ROOT / "examples" / "identify" / "arm.yaml"
 NAMES = ("kq1", "kq2", "beta_e", "m", "b", "Fc")
 
 
-def main(first: int, count: int) -> None:
+def main(first: int, count: int, second_order: bool = False) -> None:
     spec = load_model(MODEL, allow_identify=True)
     inside = {n: 0 for n in NAMES}
     orders = []
     done = 0
     for seed in range(first, first + count):
         rig = random_rig(seed)
+        if second_order:
+            rig = dataclasses.replace(rig, plant=dataclasses.replace(rig.plant, valve_order=2, valve_damping=0.5))
         programs = short_programs()
         logs = [Log(name=f"{p.name}.csv", t=c["t"], u=c["u"], x1=c["x1"], P1=c["P1"], P2=c["P2"])
                 for p, c in zip(programs, record(rig, spec.plant, programs))]
@@ -62,5 +66,5 @@ def main(first: int, count: int) -> None:
 
 
 if __name__ == "__main__":
-    args = [int(a) for a in sys.argv[1:]]
-    main(args[0] if args else 11, args[1] if len(args) > 1 else 10)
+    args = [int(a) for a in sys.argv[1:] if a != "--second-order"]
+    main(args[0] if args else 11, args[1] if len(args) > 1 else 10, "--second-order" in sys.argv)
