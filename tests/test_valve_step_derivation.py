@@ -42,7 +42,7 @@ from scipy.integrate import solve_ivp
 from sympy.printing.pycode import PythonCodePrinter
 
 from arcgen.backends.python.backend import render_python
-from arcgen.interface import REF_VALVE_NAMES, THETA_NAMES
+from arcgen.interface import REF_VALVE2_NAMES, REF_VALVE_NAMES, THETA_NAMES
 from arcgen.ir import lower
 from arcgen.model import ModelSpec, parse_model
 from arcgen.symbolic.arc import arc_law
@@ -398,46 +398,58 @@ def test_alpha4dot_c_equals_casadi_ad_of_alpha4_with_the_pinned_rates(name: str)
 # --- (b) finite differences along a trajectory ---------------------------------------------------
 
 
-def reference(spec: ModelSpec, t: float) -> list[float]:
-    """A smooth reference inside the stroke: a sum of two sines, x1d and four exact derivatives."""
+def reference(spec: ModelSpec, t: float, n: int = 5) -> list[float]:
+    """A smooth reference inside the stroke: a sum of two sines, x1d and n − 1 exact derivatives."""
     lo, hi = spec.plant.stroke
     a = 0.04 * (hi - lo)
-    out = [0.0] * 5
+    out = [0.0] * n
     for amp, w in ((a, 2.0 * math.pi * 0.5), (0.3 * a, 2.0 * math.pi * 1.3)):
         s, c = math.sin(w * t), math.cos(w * t)
-        for k, v in enumerate((s, c, -s, -c, s)):
+        for k, v in enumerate((s, c, -s, -c, s, c)[:n]):
             out[k] += amp * w**k * v
     out[0] += 0.5 * (lo + hi)
     return out
 
 
-def simulate(name: str, spool: str, duration: float = 1.2):
-    """Model (6) with the first-order valve τv·ẋs = −xs + xv, the plant's θ = θ̂ adapting by the
-    projected rate of (8), the loop closed by the valve step's command xv. Returns the dense
-    solution s(t) = (x1, x2, P1, P2, xs, θ̂), the law's inputs at (t, s), the model and the law."""
-    spec, law = law_of(name, spool)
+def simulate(name: str, spool: str, duration: float = 1.2, order: int = 1):
+    """Model (6) with the valve of `order` (first: τv·ẋs = −xv + xs; second: ẍs = ωv²·(xv − xs) −
+    2ζ·ωv·ẋs), the plant's θ = θ̂ adapting by the projected rate of (8), the loop closed by the valve
+    step's command xv. Returns the dense solution s(t) = (x1, x2, P1, P2, xs[, ẋs], θ̂), the law's
+    inputs at (t, s) (with a second-order valve the spool entries are the plant's xs, ẋs), the model
+    and the law."""
+    spec, law = law_of(name, spool, order)
     r = rig(spec)
+    v = spec.controller.valve_step
+    n_spool = order
     f = evaluator(law, ["xv", *(f"theta{i}_rate" for i in range(1, 7))])
 
     def inputs(t, s):
-        x1, x2, p1, p2, xs = s[:5]
-        theta = list(s[5:])
+        x1, x2, p1, p2 = s[:4]
+        spool_state = tuple(s[4:4 + n_spool])
+        theta = list(s[4 + n_spool:])
         y = [x1, x2, p1, p2]
-        return reference(spec, t), (y + [xs]) if spool == "measured" else y, theta, () if spool == "measured" else (xs,)
+        if spool == "measured":
+            return reference(spec, t), y + [spool_state[0]], theta, ()
+        return reference(spec, t, 5 + order - 1), y, theta, spool_state
 
     def rhs(t, s):
         ref, y, theta, xv_hat = inputs(t, s)
-        v = f(ref, y, theta, xv_hat)
+        out = f(ref, y, theta, xv_hat)
         xs = s[4]
         x2dot, x3dot, x4dot = model_rates(r, y, theta, xs / r.sc4)
-        return [s[1], x2dot, x3dot * r.sc3, x4dot * r.sc3, (v["xv"] - xs) / r.tau_v,
-                *(v[f"theta{i}_rate"] for i in range(1, 7))]
+        if order == 1:
+            valve = [(out["xv"] - xs) / r.tau_v]
+        else:
+            valve = [s[5], v.omega_v**2 * (out["xv"] - xs) - 2.0 * v.zeta * v.omega_v * s[5]]
+        return [s[1], x2dot, x3dot * r.sc3, x4dot * r.sc3, *valve, *(out[f"theta{i}_rate"] for i in range(1, 7))]
 
     p = spec.plant
     ref0 = reference(spec, 0.0)
-    s0 = [ref0[0], ref0[1], p.A2 * (p.Ps + p.Pr) / (p.A1 + p.A2), p.A1 * (p.Ps + p.Pr) / (p.A1 + p.A2), 0.0,
-          *spec.theta0]
-    scale = np.array([1e-3, 1e-2, p.Ps, p.Ps, 1.0, *(max(abs(t.max), abs(t.min)) for t in spec.controller.theta)])
+    s0 = [ref0[0], ref0[1], p.A2 * (p.Ps + p.Pr) / (p.A1 + p.A2), p.A1 * (p.Ps + p.Pr) / (p.A1 + p.A2),
+          *[0.0] * n_spool, *spec.theta0]
+    spool_scale = [1.0] if order == 1 else [1.0, v.omega_v]
+    scale = np.array([1e-3, 1e-2, p.Ps, p.Ps, *spool_scale,
+                      *(max(abs(t.max), abs(t.min)) for t in spec.controller.theta)])
     sol = solve_ivp(rhs, (0.0, duration), s0, method="DOP853", rtol=1e-13, atol=1e-14 * scale, dense_output=True)
     assert sol.success, sol.message
     return sol.sol, inputs, spec, law
@@ -478,19 +490,79 @@ def test_udot_c_is_the_time_derivative_of_ud_along_a_simulated_trajectory(name: 
     assert not bad, f"{len(bad)} of {checked} differ (worst {worst:.2e}):\n" + "\n".join(bad[:5])
 
 
+@pytest.mark.parametrize("name", list(SOURCES))
+def test_alpha4dot_c_is_the_time_derivative_of_alpha4_along_a_simulated_trajectory(name: str) -> None:
+    """Step 4: the plant with its second-order valve, the law's spool inputs the plant's (xs, ẋs):
+    α̇4c equals the central differences of α4 along the closed loop (stencils where the branch of
+    (19) or of the spool's sign switches, or a spool entry is clamped, skipped)."""
+    solution, inputs, spec, law = simulate(name, "estimated", order=2)
+    f = evaluator(law, ["alpha4", "alpha4dot_c", "alpha3", "us", "vs",
+                        *(f"dalpha4_d{n}" for n in ("x1", "x2", "x3", "x4", "t", "us")),
+                        *(f"dalpha4_dtheta{i}" for i in range(1, 7)), *(f"theta{i}_rate" for i in range(1, 7))])
+    lo = np.array([t.min for t in spec.controller.theta])
+    hi = np.array([t.max for t in spec.controller.theta])
+    adapted = np.array([t.gamma > 0 for t in spec.controller.theta])
+    xv_max, rate_max = spec.controller.xv_max, spool_rate_bound(spec)
+    r = rig(spec)
+    h = FD_STEP
+    checked, bad, worst, clamped = 0, [], 0.0, 0
+    for t in np.linspace(0.2, 1.1, 61):
+        stencil = [inputs(tk, solution(tk)) for tk in t + h * np.arange(-2, 3)]
+        values = [f(*point) for point in stencil]
+        if len({v["alpha3"] >= 0 for v in values}) > 1 or len({v["us"] >= 0 for v in values}) > 1:
+            continue  # a branch of (19) or of (5) for the spool switches inside the stencil: a kink
+        if any(abs(p[3][0]) > xv_max or abs(p[3][1]) > rate_max for p in stencil):
+            clamped += 1
+            continue
+        s = solution(t)
+        assert np.all((s[6:] > lo) & (s[6:] < hi) | ~adapted), "theta_hat reached a bound"
+        a = [v["alpha4"] for v in values]
+        fd = (a[0] - 8 * a[1] + 8 * a[3] - a[4]) / (12 * h)
+        mid = values[2]
+        ref, y, theta, _ = stencil[2]
+        x2dot, x3dot, x4dot = model_rates(r, y, theta, s[4] / r.sc4)
+        scale = (abs(mid["dalpha4_dx1"] * y[1]) + abs(mid["dalpha4_dx2"] * x2dot) + abs(mid["dalpha4_dx3"] * x3dot)
+                 + abs(mid["dalpha4_dx4"] * x4dot) + abs(mid["dalpha4_dt"]) + abs(mid["dalpha4_dus"] * mid["vs"])
+                 + sum(abs(mid[f"dalpha4_dtheta{i}"] * mid[f"theta{i}_rate"]) for i in range(1, 7)))
+        err = abs(fd - mid["alpha4dot_c"]) / (abs(mid["alpha4dot_c"]) + scale)
+        worst = max(worst, err)
+        checked += 1
+        if err > FD_RTOL:
+            bad.append(f"t={t:.4f}: fd {fd!r} alpha4dot_c {mid['alpha4dot_c']!r} (rel {err:.2e})")
+    print(f"{name} order 2: alpha4dot_c vs central differences of alpha4, {checked} points ({clamped} with a "
+          f"clamped spool skipped), worst relative {worst:.2e}")
+    assert checked >= 40, checked
+    assert not bad, f"{len(bad)} of {checked} differ (worst {worst:.2e}):\n" + "\n".join(bad[:5])
+
+
 # --- the generated Python step ------------------------------------------------------------------
 
 
 PY_RTOL = 1e-12
 
 
-def operand_scale(spec: ModelSpec, v: dict[str, float], terms: float) -> dict[str, float]:
-    """The size of what xv_raw = Sc4·(us + τv·(u̇dc − k4·z4 − (w3/w4)·θ̂3·G·z3)) is summed from
-    (`terms`: Σ|terms of u̇dc|): two orders of evaluation differ by a few ulp of it."""
+def operand_scale(spec: ModelSpec, v: dict[str, float], terms: float, terms4: float = 0.0) -> dict[str, float]:
+    """The size of what xv_raw = Sc4·uc is summed from: first order uc = us + τv·(u̇dc − k4·z4 −
+    (w3/w4)·θ̂3·G·z3) (`terms`: Σ|terms of u̇dc|), second order uc = us + (2ζ/ωv)·vs + (α̇4c − k5·z5 −
+    (w4/w5)·z4)/ωv² (`terms4`: Σ|terms of α̇4c|); and of α4, z5: two orders of evaluation differ by a
+    few ulp of it."""
     vs = spec.controller.valve_step
     sc4 = spec.scaling.Sc4
-    uc = abs(v["us"]) + vs.tau_v * (terms + vs.k4 * abs(v["z4"]) + abs(v["uc"] - v["us"]) / vs.tau_v)
-    return {"xv": sc4 * uc, "xv_raw": sc4 * uc}
+    alpha4 = terms + vs.k4 * abs(v["z4"]) + spec.controller.w3 / vs.w4 * abs(v["theta3_c"] * v["G"] * v["z3"])
+    if vs.order == 1:
+        uc = abs(v["us"]) + vs.tau_v * (terms + vs.k4 * abs(v["z4"]) + abs(v["uc"] - v["us"]) / vs.tau_v)
+        return {"xv": sc4 * uc, "xv_raw": sc4 * uc, "alpha4": uc / vs.tau_v}
+    uc = (abs(v["us"]) + 2.0 * vs.zeta / vs.omega_v * abs(v["vs"])
+          + (terms4 + vs.k5 * (abs(v["vs"]) + alpha4) + vs.w4 / vs.w5 * abs(v["z4"])) / vs.omega_v**2)
+    return {"xv": sc4 * uc, "xv_raw": sc4 * uc, "alpha4": alpha4, "z5": abs(v["vs"]) + alpha4}
+
+
+def alpha4_terms(r: Rig, ref, y, theta, v: dict[str, float]) -> float:
+    """Σ|terms of α̇4c| at a point, from the law's own partials and rates (the size it is summed from)."""
+    x2dot, x3dot, x4dot = model_rates(r, y, theta, v["us"])
+    return (abs(v["dalpha4_dx1"] * y[1]) + abs(v["dalpha4_dx2"] * x2dot) + abs(v["dalpha4_dx3"] * x3dot)
+            + abs(v["dalpha4_dx4"] * x4dot) + abs(v["dalpha4_dt"]) + abs(v["dalpha4_dus"] * v["vs"])
+            + sum(abs(v[f"dalpha4_dtheta{i}"] * v[f"theta{i}_rate"]) for i in range(1, 7)))
 
 
 def python_step(law: ValveStepLaw) -> tuple[types.ModuleType, object]:
@@ -502,35 +574,50 @@ def python_step(law: ValveStepLaw) -> tuple[types.ModuleType, object]:
     return module, ir
 
 
-@pytest.mark.parametrize("spool", SPOOLS)
-@pytest.mark.parametrize("name", list(SOURCES))
-def test_the_generated_python_step_of_a_valve_step_build_is_the_law_evaluated_directly(name: str, spool: str) -> None:
-    spec, law = law_of(name, spool)
+BUILDS = [(name, spool, 1) for name in SOURCES for spool in SPOOLS] + [(name, "estimated", 2) for name in SOURCES]
+
+
+@pytest.mark.parametrize(("name", "spool", "order"), BUILDS)
+def test_the_generated_python_step_of_a_valve_step_build_is_the_law_evaluated_directly(name: str, spool: str,
+                                                                                      order: int) -> None:
+    spec, law = law_of(name, spool, order)
     r = rig(spec)
     module, ir = python_step(law)
-    estimated = spool == "estimated"
-    assert module.OUTPUTS == ("xv", "xv_raw", "e1", "z2", "z3", "alpha2", "alpha3", "z4", "xv_d")
+    estimated, second = spool == "estimated", order == 2
+    assert module.OUTPUTS == ("xv", "xv_raw", "e1", "z2", "z3", "alpha2", "alpha3", "z4", "xv_d", "alpha4",
+                              *(["z5"] if second else []))
     assert [g.name for g in ir.inputs] == ["ref", "y", "theta_hat", *(["xv_hat"] if estimated else [])]
-    assert ir.input("ref").entries == REF_VALVE_NAMES
+    assert ir.input("ref").entries == (REF_VALVE2_NAMES if second else REF_VALVE_NAMES)
     assert (ir.input("y").entries[-1] == "xv_meas") != estimated
     assert [s.name for s in ir.states] == ["theta_hat", *(["xv_hat"] if estimated else [])]
-    next_names = [*(f"{n}_next" for n in THETA_NAMES), *(["xv_hat_next"] if estimated else [])]
+    spool_next = {(True, False): ["xv_hat_next"], (True, True): ["xv_hat_next", "dxv_hat_next"]}
+    next_names = [*(f"{n}_next" for n in THETA_NAMES), *spool_next.get((estimated, second), [])]
     names = [*module.OUTPUTS, *next_names]
-    f = evaluator(law, [*names, *CHAIN, "z4", "uc", "xs", "xv_raw"])
+    extra = list(CHAIN4) + ["dxs", *(f"dalpha4_d{n}" for n in ("x1", "x2", "x3", "x4", "t", "us"))] if second else []
+    f = evaluator(law, list(dict.fromkeys([*names, *CHAIN, "z4", "uc", "xs", "xv_raw", "G", "z3", *extra])))
     points = random_points(spec, 100, seed=7, spool=spool)
     tables = [np.array([p[k] for p in points]) for k in range(4 if estimated else 3)]
     batch = module.step_batch(*tables)
     n_out = len(module.OUTPUTS)
+    phi = spool_transition(spec) if second else None
     worst = 0.0
     for j, (ref, y, theta, xv_hat) in enumerate(points):
         result = module.step(ref, y, theta, *([xv_hat] if estimated else []))
         outputs, nexts, status = result[:n_out], result[n_out:-1], result[-1]
         direct = f(ref, y, theta, xv_hat)
+        direct["theta3_c"] = min(max(theta[2], r.lo[2]), r.hi[2])
         partials = (direct["dud_dx1"], direct["dud_dx2"], direct["dud_dx3"], direct["dud_dx4"], [0.0] * 4,
                     np.array([direct[f"dud_dtheta{i}"] for i in range(1, 7)]))
         terms = chain_terms(r, ref, y, theta, direct["us"], [direct[f"tau_{i}"] for i in range(1, 7)], partials)
-        scales = operand_scale(spec, direct, float(np.abs(terms).sum()) + abs(direct["dud_dt"]))
-        scales["xv_hat_next"] = scales["xv"] + abs(direct["xs"])
+        terms4 = alpha4_terms(r, ref, y, theta, direct) if second else 0.0
+        scales = operand_scale(spec, direct, float(np.abs(terms).sum()) + abs(direct["dud_dt"]), terms4)
+        if second:
+            (p11, p12), (p21, p22) = phi
+            xs, dxs, xv = direct["xs"], direct["dxs"], direct["xv"]
+            scales["xv_hat_next"] = abs(p11 * xs) + abs(p12 * dxs) + abs(1.0 - p11) * (abs(xv) + scales["xv"])
+            scales["dxv_hat_next"] = abs(p21) * (abs(xs) + abs(xv) + scales["xv"]) + abs(p22 * dxs)
+        else:
+            scales["xv_hat_next"] = scales["xv"] + abs(direct["xs"])
         assert status & 17 == 0, status  # neither a non-finite input nor a numeric fault
         # bit 4 is the saturation of this step's command Sc4·uc, not of the paper's xv_d; bit 2 the stroke's
         assert bool(status & 4) == (abs(direct["xv_raw"]) > spec.controller.xv_max)
@@ -543,23 +630,24 @@ def test_the_generated_python_step_of_a_valve_step_build_is_the_law_evaluated_di
                 worst = max(worst, abs(value - direct[k]) / (abs(direct[k]) + scales.get(k, 1.0)))
                 assert within(value, direct[k], scales.get(k, 1.0), PY_RTOL), (k, value, direct[k])
         assert batch[-1][j] == status
-    print(f"{name} {spool}: generated Python step vs the law evaluated directly, worst relative {worst:.2e}; "
-          f"ops after CSE {ir.ops_after_cse}")
+    print(f"{name} {spool} order {order}: generated Python step vs the law evaluated directly, worst relative "
+          f"{worst:.2e}; ops after CSE {ir.ops_after_cse}")
 
 
-@pytest.mark.parametrize("spool", SPOOLS)
-def test_both_backends_of_a_valve_step_build_load_and_give_the_law(spool: str, tmp_path: Path) -> None:
+@pytest.mark.parametrize(("spool", "order"), [("measured", 1), ("estimated", 1), ("estimated", 2)])
+def test_both_backends_of_a_valve_step_build_load_and_give_the_law(spool: str, order: int, tmp_path: Path) -> None:
     """The build's files (arcgen.build.generate: every backend from one IR), loaded by arcgen.load with
-    the Python and the C backend, give the direct evaluation's command, z4 and next states."""
+    the Python and the C backend, give the direct evaluation's command, z4, α4 (z5) and next states."""
     import arcgen
     from arcgen.build import generate
 
-    spec, law = law_of("heldout_boom", spool)
+    spec, law = law_of("heldout_boom", spool, order)
     _, files, _ = generate(spec)
     for file, data in files.items():
         (tmp_path / file).write_bytes(data)
-    f = evaluator(law, ["xv", "z4", "xv_d", *(f"{n}_next" for n in THETA_NAMES),
-                        *(["xv_hat_next"] if spool == "estimated" else [])])
+    spool_next = ([] if spool == "measured" else ["xv_hat_next"]) + (["dxv_hat_next"] if order == 2 else [])
+    f = evaluator(law, ["xv", "z4", "xv_d", "alpha4", *(["z5"] if order == 2 else []),
+                        *(f"{n}_next" for n in THETA_NAMES), *spool_next])
     points = random_points(spec, 20, seed=11, spool=spool)
     for backend in ("python", "c"):
         ctrl = arcgen.load(tmp_path, backend=backend)
@@ -569,9 +657,12 @@ def test_both_backends_of_a_valve_step_build_load_and_give_the_law(spool: str, t
             assert r.status & 17 == 0
             assert r.xv == pytest.approx(direct["xv"], rel=1e-9, abs=1e-9)
             assert r.z4 == pytest.approx(direct["z4"], rel=1e-9, abs=1e-9)
+            assert r.alpha4 == pytest.approx(direct["alpha4"], rel=1e-9, abs=1e-9)
+            if order == 2:
+                assert r.z5 == pytest.approx(direct["z5"], rel=1e-9, abs=1e-9)
             assert list(r.theta_next) == pytest.approx([direct[f"{n}_next"] for n in THETA_NAMES], rel=1e-12)
             if xv_hat:
-                assert list(r.xv_next) == pytest.approx([direct["xv_hat_next"]], rel=1e-9, abs=1e-9)
+                assert list(r.xv_next) == pytest.approx([direct[n] for n in spool_next], rel=1e-9, abs=1e-9)
 
 
 def test_the_spool_estimate_is_kept_in_its_bounds_and_replaced_as_pinned_after_a_fault() -> None:
@@ -594,6 +685,98 @@ def test_the_spool_estimate_is_kept_in_its_bounds_and_replaced_as_pinned_after_a
         assert result[-1] == module.STATUS_NONFINITE_INPUT
         assert result[:n_out] == (0.0,) * n_out
         assert result[-2] == (expected,) and result[-3] == tuple(theta)
+
+
+@pytest.mark.parametrize("name", list(SOURCES))
+def test_the_second_order_spool_estimate_is_the_held_commands_exact_response_kept_in_its_bounds(name: str) -> None:
+    """(xs, ẋs)_next of a second-order valve: the lag ẍs = ωv²·(xv − xs) − 2ζ·ωv·ẋs integrated over one
+    sample with xv held (a fine DOP853, not the law's Φ), each entry clamped to ±xv_max, ±2·ωv·xv_max;
+    the inputs clamped to those bounds first; after a non-finite input the given estimate clamped
+    (0 where not finite), θ̂ kept, every output 0."""
+    spec, law = law_of(name, "estimated", 2)
+    module, _ = python_step(law)
+    n_out = len(module.OUTPUTS)
+    v, c = spec.controller.valve_step, spec.controller
+    xv_max, rate_max = c.xv_max, spool_rate_bound(spec)
+    assert rate_max == pytest.approx(2.0 * 2.0 * math.pi * spec.plant.valve.bandwidth * xv_max, rel=1e-15)
+    ref, y, theta, _ = random_points(spec, 1, seed=3, spool="estimated")[0]
+
+    def held(xs: float, dxs: float, xv: float) -> tuple[float, float]:
+        sol = solve_ivp(lambda _t, s: [s[1], v.omega_v**2 * (xv - s[0]) - 2.0 * v.zeta * v.omega_v * s[1]],
+                        (0.0, c.Ts), [xs, dxs], method="DOP853", rtol=1e-13, atol=1e-13 * xv_max)
+        return float(sol.y[0, -1]), float(sol.y[1, -1])
+
+    worst = 0.0
+    for xv_hat in ((3.0, 0.0), (-2.0, 0.3 * rate_max), (0.5 * xv_max, -0.7 * rate_max), (25.0, 0.0),
+                   (-40.0, 5.0 * rate_max), (0.0, -9.0 * rate_max)):
+        result = module.step(ref, y, theta, list(xv_hat))
+        xv, nxt = result[0], result[-2]
+        xs, dxs = min(max(xv_hat[0], -xv_max), xv_max), min(max(xv_hat[1], -rate_max), rate_max)
+        position, rate = held(xs, dxs, xv)
+        expected = (min(max(position, -xv_max), xv_max), min(max(rate, -rate_max), rate_max))
+        worst = max(worst, abs(nxt[0] - expected[0]) / xv_max, abs(nxt[1] - expected[1]) / rate_max)
+        assert nxt[0] == pytest.approx(expected[0], rel=1e-10, abs=1e-10 * xv_max)
+        assert nxt[1] == pytest.approx(expected[1], rel=1e-10, abs=1e-10 * rate_max)
+        assert -xv_max <= nxt[0] <= xv_max and -rate_max <= nxt[1] <= rate_max
+    for bad_y, xv_hat, expected in (([math.nan, *y[1:]], (4.0, 1.0), (4.0, 1.0)),
+                                    (y, (math.inf, 2.0), (0.0, 2.0)), (y, (1.0, math.nan), (1.0, 0.0)),
+                                    ([math.nan, *y[1:]], (30.0, -9.0 * rate_max), (xv_max, -rate_max))):
+        result = module.step(ref, bad_y, theta, list(xv_hat))
+        assert result[-1] == module.STATUS_NONFINITE_INPUT
+        assert result[:n_out] == (0.0,) * n_out
+        assert result[-2] == expected and result[-3] == tuple(theta)
+    print(f"{name}: the second-order spool estimate vs the held command's response, worst {worst:.2e} of its bound")
+
+
+def test_a_second_order_valve_reads_k5_and_w5_and_its_lag_and_a_first_order_one_as_before() -> None:
+    spec, _ = law_of("swing_arm", "estimated", 2)
+    v = spec.controller.valve_step
+    assert (v.order, v.k5, v.w5, v.w4, v.tau_v) == (2, 150.0, spec.controller.w3, spec.controller.w3, None)
+    assert v.omega_v == pytest.approx(2.0 * math.pi * 20.0, rel=1e-15) and v.zeta == 0.7
+    boom, _ = law_of("heldout_boom", "estimated", 2)
+    assert (boom.controller.valve_step.w4, boom.controller.valve_step.w5) == (0.7, 0.4)
+    first, _ = law_of("swing_arm", "estimated")
+    assert (first.controller.valve_step.order, first.controller.valve_step.k5) == (1, None)
+    assert first.controller.valve_step.tau_v == pytest.approx(1.0 / (2.0 * math.pi * 10.0), rel=1e-15)
+    assert first.controller.valve_step.describe() == (f"k4 60.0, w4 {first.controller.w3!r}, spool estimated, "
+                                                      f"tau_v {first.controller.valve_step.tau_v!r}")
+
+
+def test_a_design_passes_k5_as_a_symbol_like_k4() -> None:
+    """valve_step_law(spec, gains) takes k4 and k5 as sympy symbols (a design's independent
+    variables): the law at the model's own values equals the built one."""
+    import sympy as sp
+
+    spec, law = law_of("swing_arm", "estimated", 2)
+    k4, k5 = sp.symbols("k4 k5", real=True, positive=True)
+    symbolic = valve_step_law(spec, {"k4": k4, "k5": k5})
+    assert k4 in symbolic.derivation.variables and k5 in symbolic.derivation.variables
+    ref, y, theta, xv_hat = random_points(spec, 1, seed=5, spool="estimated")[0]
+    at = {k4: spec.controller.valve_step.k4, k5: spec.controller.valve_step.k5}
+    names = ["xv_raw", "alpha4", "z5"]
+    got = evaluator_at(symbolic, names, at)(ref, y, theta, xv_hat)
+    want = evaluator(law, names)(ref, y, theta, xv_hat)
+    for n in names:
+        assert got[n] == pytest.approx(want[n], rel=1e-12, abs=1e-12), n
+    with pytest.raises(ValueError, match="k5 is the gain of step 4"):
+        valve_step_law(law_of("swing_arm", "estimated")[0], {"k5": k5})
+
+
+def evaluator_at(law: ValveStepLaw, names: list[str], values: dict):
+    """`evaluator` of a law whose definitions hold symbols (a design's gains), at `values` for them."""
+    import dataclasses
+
+    from arcgen.symbolic.derivation import Derivation
+
+    d = Derivation(list(law.derivation.variables))
+    d.definitions = {k: e.xreplace(values) for k, e in law.derivation.definitions.items()}
+    fixed = dataclasses.replace(law, derivation=d, outputs={k: sp_subs(e, values) for k, e in law.outputs.items()},
+                                quantities={k: sp_subs(e, values) for k, e in law.quantities.items()})
+    return evaluator(fixed, names)
+
+
+def sp_subs(expr, values):
+    return expr.xreplace(values) if hasattr(expr, "xreplace") else expr
 
 
 def test_a_model_without_valve_step_builds_the_papers_law_and_one_with_it_the_valve_steps() -> None:
