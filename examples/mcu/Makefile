@@ -36,6 +36,13 @@ LDFLAGS := -DPICOLIBC_INTEGER_PRINTF_SCANF $(MEMORY)
 QEMUFLAGS := -nographic -semihosting-config enable=on,target=native -icount shift=0
 
 STEP      := $(BUILD)/$(NAME)
+# The model the build folder holds: rewritten when MODEL names another file (two models of the same
+# name, the paper's law and a valve step, must not share a stale build).
+MODEL_STAMP := $(BUILD)/model.txt
+ifneq ($(filter-out clean,$(or $(MAKECMDGOALS),all)),)
+$(shell mkdir -p $(BUILD) && echo '$(abspath $(MODEL))' | cmp -s - $(MODEL_STAMP) \
+        || echo '$(abspath $(MODEL))' > $(MODEL_STAMP))
+endif
 GENERATOR := $(wildcard $(ROOT)/arcgen/*.py $(ROOT)/arcgen/*/*.py $(ROOT)/arcgen/*/*/*.py $(ROOT)/templates/c/*.j2 \
                         $(ROOT)/arcgen/backends/mcu/templates/*.j2)
 
@@ -46,7 +53,7 @@ all: $(foreach c,$(CORES),$(BUILD)/$(c)/mcu.elf)
 run: $(foreach c,$(CORES),$(BUILD)/$(c)/run.txt) $(BUILD)/expected.txt
 	@$(PYTHON) -m arcgen.backends.mcu check $(BUILD) --name $(NAME) $(CORES)
 
-$(STEP)/manifest.json: $(MODEL) $(GENERATOR)
+$(STEP)/manifest.json: $(MODEL) $(MODEL_STAMP) $(GENERATOR)
 	$(ARCGEN) build $(MODEL) --out $(BUILD) --precision float
 
 $(BUILD)/expected.txt: $(STEP)/manifest.json

@@ -2,17 +2,20 @@
  * mcu_main.c: the generated float step on a Cortex-M, run under QEMU with semihosting.
  *
  * For each row of mcu_rows.h (operating points and fault rows, as float bit patterns) it runs the
- * step with theta_hat carried from row to row, starting at theta0, and prints the bit patterns of
- * xv and theta_hat and the status, so that the host can compare them with its own float build
- * exactly. It also counts the instructions of each row's step with SysTick: under QEMU with
- * `-icount shift=0` every instruction takes 1 ns of virtual time, and SysTick counts that time at
- * the CPU clock, so the count is deterministic. The step is repeated MCU_REPEAT times from the same
- * state (one tick is tens of instructions) and a loop that calls an empty function of the same
- * signature is subtracted. A calibration line gives the ticks of MCU_CAL_NOPS nop instructions.
+ * step with every state carried from row to row, starting at the step's init, and prints the bit
+ * patterns of the command and of every state entry and the status, so that the host can compare
+ * them with its own float build exactly. The step's arrays, its call and its state entries come
+ * from mcu_rows.h (generated from the build's IR): this file has no array sizes or names. It also
+ * counts the instructions of each row's step with SysTick: under QEMU with `-icount shift=0` every
+ * instruction takes 1 ns of virtual time, and SysTick counts that time at the CPU clock, so the
+ * count is deterministic. The step is repeated MCU_REPEAT times from the same state (one tick is
+ * tens of instructions) and the same loop calling an empty function of the same signature
+ * (mcu_nothing, the same call) is subtracted. A calibration line gives the ticks of MCU_CAL_NOPS nop
+ * instructions.
  *
  * Output lines:
  *   cal <nops> <ticks> <MCU_REPEAT>
- *   row <i> <xv bits> <status> <theta_hat bits...> <ticks of MCU_REPEAT steps> <ticks of the empty loop>
+ *   row <i> <command bits> <status> <state entry bits...> <ticks of MCU_REPEAT steps> <ticks of the empty loop>
  *   done <rows>
  */
 #include <stdint.h>
@@ -31,29 +34,13 @@
 #define SYST_CVR (*(volatile uint32_t *)0xE000E018u)
 #define SYST_MASK 0x00FFFFFFu
 
-int mcu_nothing(MCU_STATE *s, const MCU_REAL ref[4], const MCU_REAL y[4], MCU_REAL *xv, MCU_DIAG *diag);
 int main(void);
-
-/* An empty step: what the measuring loop costs without the step itself. */
-__attribute__((noinline)) int mcu_nothing(MCU_STATE *s, const MCU_REAL ref[4], const MCU_REAL y[4], MCU_REAL *xv,
-                                          MCU_DIAG *diag)
-{
-    __asm__ volatile("" : : "r"(s), "r"(ref), "r"(y), "r"(xv), "r"(diag) : "memory");
-    return 0;
-}
 
 static uint32_t bits(MCU_REAL value)
 {
     uint32_t u;
     memcpy(&u, &value, sizeof u);
     return u;
-}
-
-static MCU_REAL real_of(uint32_t u)
-{
-    MCU_REAL value;
-    memcpy(&value, &u, sizeof value);
-    return value;
 }
 
 static void systick_start(void)
@@ -68,19 +55,17 @@ static uint32_t elapsed(uint32_t start, uint32_t end)
     return (start - end) & SYST_MASK; /* SysTick counts down */
 }
 
-typedef int (*step_function)(MCU_STATE *, const MCU_REAL[4], const MCU_REAL[4], MCU_REAL *, MCU_DIAG *);
-
 /* Ticks of MCU_REPEAT calls of `step`, each from the same state. */
-static uint32_t measure(step_function step, const MCU_STATE *from, const MCU_REAL ref[4], const MCU_REAL y[4])
+static uint32_t measure(mcu_step_function step, const MCU_STATE *from, const mcu_inputs *in)
 {
     MCU_STATE s;
-    MCU_REAL xv;
+    MCU_REAL command;
     uint32_t start, end;
     int r;
     start = SYST_CVR;
     for (r = 0; r < MCU_REPEAT; ++r) {
         s = *from;
-        (void)step(&s, ref, y, &xv, NULL);
+        (void)MCU_CALL(step, &s, in, &command);
     }
     end = SYST_CVR;
     return elapsed(start, end);
@@ -98,19 +83,18 @@ int main(void)
     printf("cal %d %lu %d\n", MCU_CAL_NOPS, (unsigned long)elapsed(start, end), MCU_REPEAT);
     MCU_INIT(&s);
     for (i = 0; i < MCU_N_ROWS; ++i) {
-        MCU_REAL ref[4], y[4], xv;
+        mcu_inputs in;
+        MCU_REAL command, entries[MCU_N_STATE_ENTRIES];
         uint32_t ticks_step, ticks_empty;
         int status;
-        for (j = 0; j < 4; ++j) {
-            ref[j] = real_of(mcu_rows[i][j]);
-            y[j] = real_of(mcu_rows[i][4 + j]);
-        }
-        ticks_step = measure(MCU_STEP, &s, ref, y);
-        ticks_empty = measure(mcu_nothing, &s, ref, y);
-        status = MCU_STEP(&s, ref, y, &xv, NULL);
-        printf("row %d %08lx %d", i, (unsigned long)bits(xv), status);
-        for (j = 0; j < MCU_N_THETA; ++j) {
-            printf(" %08lx", (unsigned long)bits(s.theta_hat[j]));
+        mcu_unpack(i, &in);
+        ticks_step = measure(MCU_STEP, &s, &in);
+        ticks_empty = measure(mcu_nothing, &s, &in);
+        status = MCU_CALL(MCU_STEP, &s, &in, &command);
+        mcu_state_entries(&s, entries);
+        printf("row %d %08lx %d", i, (unsigned long)bits(command), status);
+        for (j = 0; j < MCU_N_STATE_ENTRIES; ++j) {
+            printf(" %08lx", (unsigned long)bits(entries[j]));
         }
         printf(" %lu %lu\n", (unsigned long)ticks_step, (unsigned long)ticks_empty);
     }

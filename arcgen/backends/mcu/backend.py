@@ -4,8 +4,10 @@
 warning flags and -Werror, links them with a harness (`mcu_main.c`) against picolibc, and runs the
 image under QEMU (`mps2-an386` = Cortex-M4, `mps2-an500` = Cortex-M7) with semihosting. This module
 is the host side of that run: it renders the input rows for the harness (`mcu_rows.h`, float bit
-patterns), computes what the host float build gives for them, and checks the run: every row's xv,
-status and θ̂ must equal the host's bit for bit. It also reports per step the flash of the step object
+patterns) with the step's interface (read from the build's IR: the harness has no array sizes or
+names of its own), computes what the host float build gives for them, and checks the run: every
+row's command, status and every state entry (each state carried from its initial value) must equal
+the host's bit for bit. It also reports per step the flash of the step object
 (`arm-none-eabi-size`), its stack (`-fstack-usage`), the instructions executed (SysTick under
 `-icount shift=0`) and that the object holds no double-precision instruction and no call of a
 soft-float double routine (`__aeabi_d*`).
@@ -24,7 +26,6 @@ from pathlib import Path
 import jinja2
 import numpy as np
 
-from arcgen.backends.mcu.rows import COLUMNS
 from arcgen.ir import StepIR
 
 INSTALL_HINT = "apt-get install gcc-arm-none-eabi picolibc-arm-none-eabi qemu-system-arm"
@@ -88,32 +89,83 @@ def float_bits(values) -> list[str]:
     return [f"0x{int(b):08x}" for b in np.asarray(values, dtype=np.float32).view(np.uint32).ravel()]
 
 
+def plain_arrays(ir: StepIR) -> list[dict]:
+    """The step's input arrays that are not states, in the IR's order, as the rows hold them: name,
+    size, entries and the column of the first entry."""
+    arrays, offset = [], 0
+    for g in ir.arguments:
+        arrays.append({"name": g.name, "size": g.size, "entries": list(g.entries), "offset": offset})
+        offset += g.size
+    return arrays
+
+
+def row_columns(ir: StepIR) -> list[str]:
+    """The columns of a row: every entry of the input arrays that are not states, in the IR's order."""
+    return [e for g in ir.arguments for e in g.entries]
+
+
 def render_rows(ir: StepIR, rows: np.ndarray) -> dict[str, bytes]:
-    """`mcu_rows.h`: the rows as float bit patterns, and the step's names for the harness."""
-    if rows.ndim != 2 or rows.shape[1] != len(COLUMNS):
-        raise ValueError(f"rows must be (N, {len(COLUMNS)})")
+    """`mcu_rows.h`: the rows as float bit patterns, and the step's interface for the harness: the
+    struct of its input arrays, the row's unpacking into it, a call of the step (and of an empty
+    step of the same signature) on it, and every state entry in order."""
+    columns = row_columns(ir)
+    if rows.ndim != 2 or rows.shape[1] != len(columns):
+        raise ValueError(f"rows must be (N, {len(columns)}): {', '.join(columns)}")
+    NAME = ir.name.upper()
+    states, offset = [], 0
+    for st in ir.states:
+        states.append({"name": st.name, "size": len(st.entries), "entries": list(st.entries), "offset": offset,
+                       "macro": f"{NAME}_N_{st.base.upper()}"})
+        offset += len(st.entries)
     text = _environment().get_template("mcu_rows.h.j2").render(
-        template="mcu_rows.h.j2", name=ir.name, NAME=ir.name.upper(), source=ir.source, columns=COLUMNS,
+        template="mcu_rows.h.j2", name=ir.name, NAME=NAME, source=ir.source, columns=columns,
+        arrays=plain_arrays(ir), states=states, n_state=offset, command=ir.command.name,
         rows=[float_bits(row) for row in rows])
     return {"mcu_rows.h": text.encode()}
 
 
 def host_results(build_dir: Path, rows: np.ndarray) -> list[str]:
-    """One line per row, `xv status theta...` as float bit patterns: the host float build with θ̂
-    carried from θ0, as the harness runs it."""
+    """One line per row, `command status state-entries...` as float bit patterns: the host float
+    build with every state carried from its initial value, as the harness runs it."""
     import arcgen
 
     step = arcgen.load(build_dir, backend="c")
     if step.manifest["precision"] != "float":
         raise McuError(f"{build_dir}: the Cortex-M target runs the float build (arcgen build --precision float)")
-    theta = step.theta0
+    states = step.initial_states()
+    plain = [n for n in step.input_names if n not in states]
+    widths = [step.sizes[n] for n in plain]
+    if rows.ndim != 2 or rows.shape[1] != sum(widths):
+        raise McuError(f"{build_dir}: the rows have {rows.shape[-1]} columns, the step's "
+                       f"{', '.join(plain)} {sum(widths)}")
+    bounds = np.cumsum([0, *widths])
+    command = step.interface.command
     lines = []
-    n_ref = step.sizes["ref"]
     for row in rows:
-        r = step.step(row[:n_ref], row[n_ref:], theta)
-        theta = r.theta_next
-        lines.append(" ".join([float_bits([r.xv])[0][2:], str(r.status), *(b[2:] for b in float_bits(theta))]))
+        arrays = {n: row[a:b] for n, a, b in zip(plain, bounds[:-1], bounds[1:])}
+        r = step.step(**arrays, **states)
+        states = step.next_states(r)
+        entries = np.concatenate([states[s.name] for s in step.states])
+        lines.append(" ".join([float_bits([getattr(r, command)])[0][2:], str(r.status),
+                               *(b[2:] for b in float_bits(entries))]))
     return lines
+
+
+def result_fields(build: Path, name: str) -> dict:
+    """What each word of a result line is, from the build's IR (`<name>/<name>.ir.json`): the
+    command's name, the state entries (`array[i]` in order) and the non-finite-input status bit."""
+    file = build / name / f"{name}.ir.json"
+    try:
+        ir = json.loads(file.read_text())
+        states = ir["states"] if "states" in ir else [ir["state"]]
+        return {
+            "command": next(o["name"] for o in ir["outputs"] if o["role"] == "command"),
+            "states": [s["name"] for s in states],
+            "state_entries": [f"{s['name']}[{i}]" for s in states for i in range(len(s["entries"]))],
+            "nonfinite_bit": next(b["bit"] for b in ir["status"] if b["kind"] == "nonfinite_input"),
+        }
+    except (OSError, ValueError, KeyError, TypeError, StopIteration) as exc:
+        raise McuError(f"{file}: not the IR of the run's build ({exc})") from None
 
 
 # -- reading a run --------------------------------------------------------------------------------
@@ -124,7 +176,7 @@ class Run:
     cal_nops: int
     cal_ticks: int
     repeat: int
-    results: list[str]  # "xv status theta..." per row, as host_results
+    results: list[str]  # "command status state-entries..." per row, as host_results
     ticks: list[tuple[int, int]]  # (MCU_REPEAT steps, the empty loop) per row
 
     def instructions(self) -> list[float]:
@@ -209,7 +261,10 @@ def object_figures(obj: Path, name: str) -> dict:
 def check(build: Path, cores: list[str], name: str) -> dict:
     """Compare each core's run with the host and gather the figures; McuError on any difference."""
     expected = (build / EXPECTED).read_text().splitlines()
-    report: dict = {"rows": len(expected), "cores": {}}
+    fields = result_fields(build, name)
+    words = [fields["command"], "status", *fields["state_entries"]]
+    report: dict = {"rows": len(expected), "command": fields["command"], "states": fields["states"],
+                    "result_words": words, "cores": {}}
     for key in cores:
         core = CORES[key]
         run_file = build / key / RUN
@@ -218,8 +273,9 @@ def check(build: Path, cores: list[str], name: str) -> dict:
             raise McuError(f"{run_file}: {len(run.results)} rows, the host has {len(expected)}")
         for i, (got, want) in enumerate(zip(run.results, expected)):
             if got != want:
+                differ = [w for w, a, b in zip(words, got.split(), want.split()) if a != b]
                 raise McuError(f"{core.title} row {i}: target '{got}' differs from host '{want}' "
-                               "(xv status theta bits)")
+                               f"in {', '.join(differ) or 'length'} ({' '.join(words)})")
         figures = object_figures(build / key / f"{name}.o", name)
         image = subprocess.run([f"{CROSS}nm", str(build / key / "mcu.elf")], capture_output=True, text=True,
                                check=True).stdout.split()
@@ -229,8 +285,9 @@ def check(build: Path, cores: list[str], name: str) -> dict:
                            f"{figures['double_instructions'] + figures['soft_double_calls']}")
         counts = run.instructions()
         status = [int(r.split()[1]) for r in expected]
-        regular = [c for c, s in zip(counts, status) if not s & 1]
-        nonfinite = [c for c, s in zip(counts, status) if s & 1]
+        bit = fields["nonfinite_bit"]
+        regular = [c for c, s in zip(counts, status) if not s & bit]
+        nonfinite = [c for c, s in zip(counts, status) if s & bit]
         worst = max(regular)
         cycles = worst + (core.div_cycles - 1) * figures["static_div_sqrt"]
         report["cores"][key] = {
@@ -251,12 +308,15 @@ def check(build: Path, cores: list[str], name: str) -> dict:
 
 
 def format_report(report: dict) -> str:
-    lines = [f"{report['rows']} rows, xv, status and theta_hat equal to the host float build bit for bit"]
+    lines = [f"{report['rows']} rows, {report['command']}, status and {' and '.join(report['states'])} "
+             "equal to the host float build bit for bit"]
     for c in report["cores"].values():
         lines.append(
             f"{c['core']} ({c['qemu']}): step flash {c['flash_bytes']} B, stack {c['stack_bytes']} B, "
-            f"{c['instructions_per_step_max']:.0f} instructions per step (mean {c['instructions_per_step_mean']:.0f}, "
-            f"{c['instructions_per_step_nonfinite_input']:.0f} on a non-finite input), no double-precision code; "
+            f"{c['instructions_per_step_max']:.0f} instructions per step (mean {c['instructions_per_step_mean']:.0f}"
+            + ("" if c["instructions_per_step_nonfinite_input"] is None else
+               f", {c['instructions_per_step_nonfinite_input']:.0f} on a non-finite input")
+            + "), no double-precision code; "
             f"about {c['estimate_us']:.2f} us at {c['estimate_clock_mhz']:.0f} MHz ({c['estimate_part']}, "
             f"{c['static_div_sqrt']} divisions/square roots at {CORES_BY_TITLE[c['core']].div_cycles} cycles)")
     return "\n".join(lines)
