@@ -31,6 +31,8 @@ def test_tune_lowers_the_p95_rms_error_where_the_paper_gains_limit_cycle(tmp_pat
     assert after["p95_rms_mm"] < 0.5 * before["p95_rms_mm"]
     assert after["diverged"] == 0 and after["p95_saturated"] <= 0.05
     assert isinstance(result["converged"], bool) and result["evaluations"] <= 10
+    held = result["validation"]  # the chosen gains scored over the first 256 draws as well
+    assert held["draws"] == 256 and held["p95_rms_mm"] > 0 and "Over the first 256 draws" in out.read_text()
     tuned = load_model(out)
     # written to 4 significant digits with their unit
     assert {n: getattr(tuned.controller, n) for n in ("kp", "k2", "k3")} == pytest.approx(result["gains_after"], rel=1e-3)

@@ -170,6 +170,9 @@ def add_tune_parser(subparsers: argparse._SubParsersAction) -> argparse.Argument
                         help=f"most candidate sweeps, the start included (default: {DEFAULT_BUDGET}); Nelder-Mead "
                              f"stops before it once converged (simplex within {XTOL:g} in every log-gain, costs "
                              f"within {FTOL_MM:g} mm)")
+    parser.add_argument("--validate-draws", type=int, default=256, metavar="N",
+                        help="score the chosen gains over the first N draws too (those tuned on among them) and say "
+                             "whether the result holds there (default: 256; 0: not)")
     parser.add_argument("--max-saturation", type=float, default=0.05,
                         help="most p95 fraction of samples with the valve command at its limit (default: 0.05)")
     parser.add_argument("--out", type=Path, required=True, metavar="TUNED.yaml", help="the tuned model file")
@@ -183,13 +186,15 @@ def run_tune(args: argparse.Namespace) -> int:
 
     from arcgen.model import parse_model
     from arcgen.sweep.outputs import summary
-    from arcgen.sweep.tune import TuneError, gain, key_path, parse_gains, tune
+    from arcgen.sweep.tune import TuneError, gain, key_path, parse_gains, tune, validate
     from arcgen.sweep.yamledit import EditError, replace_scalars
 
     say = say_to_stderr(args.quiet)
     try:
         if args.budget < 2:
             raise SetupError(f"--budget {args.budget}: need at least 2 candidates (the start and one more)")
+        if args.validate_draws < 0:
+            raise SetupError(f"--validate-draws {args.validate_draws}: must not be negative")
         if not 0.0 <= args.max_saturation <= 1.0:
             raise SetupError(f"--max-saturation {args.max_saturation}: must be within [0, 1]")
         check([args.out, tune_json(args.out)])  # before anything is computed or cached
@@ -200,7 +205,17 @@ def run_tune(args: argparse.Namespace) -> int:
             say(f"tune {', '.join(names)} ({args.method}, at most {args.budget} sweeps of {args.draws} draws) "
                 f"on {executor.describe()}")
             result = tune(sweep, names, executor, args.method, args.budget, args.max_saturation, args.limit_mm, say)
+            held = (validate(sweep, result.after.gains, args.validate_draws, executor, args.limit_mm)
+                    if args.validate_draws > args.draws else None)
         chosen, before, after = result.after.gains, result.before.score, result.after.score
+        if held is None:
+            validation = ""
+        else:
+            verdict = ("it holds there" if held.diverged == 0 and held.p95_saturated <= args.max_saturation
+                       else "the limits do not hold there: tune on more draws")
+            validation = (f"\nOver the first {args.validate_draws} draws (the {args.draws} tuned on among them): p95 RMS "
+                          f"{held.p95_rms_mm:.4g} mm, {held.diverged} diverged, p95 saturated {held.p95_saturated:.3g}, "
+                          f"survived {held.survived:.0%}; {verdict}.")
         header = (
             f"Gains {', '.join(names)} chosen by `arcgen tune` ({args.method} over log-gains, "
             f"{result.evaluations} candidate sweeps, "
@@ -211,7 +226,7 @@ def run_tune(args: argparse.Namespace) -> int:
             f"no diverged draw and p95 saturated fraction <= {args.max_saturation:g}.\n"
             f"Before: p95 RMS {before.p95_rms_mm:.4g} mm, {before.diverged} diverged, survived {before.survived:.0%}"
             f" (<= {args.limit_mm:g} mm); after: p95 RMS {after.p95_rms_mm:.4g} mm, {after.diverged} diverged, "
-            f"survived {after.survived:.0%}.\n"
+            f"survived {after.survived:.0%}.{validation}\n"
             "Was: " + ", ".join(f"{n} = {gain(sweep.spec, n):.6g}" for n in names) + ".")
         # each value to 4 significant digits (what the sweeps resolve), a gain with its unit
         written = {key_path(n): (f'"{v:.4g} 1/s"' if not n.startswith("gamma") else f"{v:.4g}", "arcgen tune")
@@ -222,6 +237,7 @@ def run_tune(args: argparse.Namespace) -> int:
         print(f"arcgen: {exc}", file=sys.stderr)
         return 2
     report = {"method": args.method, "evaluations": result.evaluations, "converged": result.converged,
+              "validation": None if held is None else {"draws": args.validate_draws, **dataclasses.asdict(held)},
               "gains_before": result.before.gains,
               "gains_after": chosen, "cost_history": list(result.history),
               "before": {"score": dataclasses.asdict(before), "summary": summary(result.before.records)},
@@ -229,7 +245,8 @@ def run_tune(args: argparse.Namespace) -> int:
     write({args.out: tuned, tune_json(args.out): json.dumps(report, indent=2) + "\n"})
     say(f"before: p95 RMS {before.p95_rms_mm:.4g} mm, {before.diverged} diverged, survived {before.survived:.0%}; "
         f"after: p95 RMS {after.p95_rms_mm:.4g} mm, {after.diverged} diverged, survived {after.survived:.0%}")
-    say(f"{result.evaluations} candidate sweeps, " + ("converged" if result.converged else "ended by the budget"))
+    say(f"{result.evaluations} candidate sweeps, " + ("converged" if result.converged else "ended by the budget")
+        + validation.replace("\n", "; "))
     say(f"wrote {args.out} and {tune_json(args.out)}")
     return 0
 

@@ -203,6 +203,15 @@ def tune(sweep: SweepSpec, names: tuple[str, ...], executor: Executor, method: s
                       history=tuple(c.cost for c in tuner.evaluated), converged=converged)
 
 
+def validate(sweep: SweepSpec, gains: dict[str, float], n_draws: int, executor: Executor, limit_mm: float) -> Score:
+    """The score of ARC with `gains` over the sweep's first `n_draws` draws (those it was tuned on among
+    them): whether the tuned result holds beyond the draws the search saw."""
+    from arcgen.sweep.sweep import run_sweep
+
+    check = dataclasses.replace(sweep, spec=with_gains(sweep.spec, gains), n_draws=n_draws, controllers=("ARC",))
+    return score(run_sweep(check, executor, f"validation, {n_draws} draws").records, limit_mm)
+
+
 def _initial_population(start: np.ndarray, size: int, seed: int) -> np.ndarray:
     """The model's gains and size − 1 others, log-uniform within one decade of them (seeded)."""
     rng = np.random.default_rng(seed)
