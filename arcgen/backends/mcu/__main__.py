@@ -10,7 +10,8 @@ import argparse
 import sys
 from pathlib import Path
 
-from arcgen.backends.mcu.backend import CORES, EXPECTED, McuError, check, format_report, host_results, render_rows
+from arcgen.backends.mcu.backend import (CORES, EXPECTED, McuError, check, format_report, host_results, render_rows,
+                                         row_columns)
 from arcgen.backends.mcu.rows import input_rows
 from arcgen.ir import StepIR
 from arcgen.model import ModelError, load_model
@@ -33,7 +34,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "rows":
             spec = load_model(args.model)
             ir = StepIR.from_json((args.build_dir / f"{spec.name}.ir.json").read_text())
-            table = input_rows(spec)
+            table = input_rows(spec, columns=row_columns(ir))
             args.out.mkdir(parents=True, exist_ok=True)
             for file, data in render_rows(ir, table).items():
                 (args.out / file).write_bytes(data)
@@ -41,7 +42,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{args.out}: {len(table)} rows for the harness and the host float build's results")
         else:
             print(format_report(check(args.dir, args.cores, args.name)))
-    except (ModelError, McuError, OSError) as exc:
+    except (ModelError, McuError, OSError, ValueError) as exc:
         print(f"arcgen: {exc}", file=sys.stderr)
         return 1
     return 0
