@@ -26,6 +26,7 @@ import dataclasses
 import hashlib
 import json
 import math
+import re
 import threading
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -73,6 +74,16 @@ def controller_code(build_dir: str | Path) -> ControllerCode:
         if hashlib.sha256(data).hexdigest() != manifest["files"].get(file):
             raise runtime.RuntimeBackendError(f"{build_dir / file}: does not match its manifest's sha256")
         sources.append((file, data.decode("utf-8")))
+    header = sources[0][1]
+    step = re.search(rf"\bint {name}_step\({name}_state \*s,\s*const {name}_real ref\[4\],\s*const {name}_real y\[4\],"
+                     rf"\s*{name}_real \*xv,\s*{name}_diag \*diag\);", header)
+    diag = re.search(rf"typedef struct \{{([^}}]*)\}} {name}_diag;", header)
+    if (step is None or f"{name}_real theta_hat[6];" not in header.replace(f"{name.upper()}_N_THETA", "6")
+            or diag is None or not {"z2", "z3"} <= set(re.findall(r"\b(z2|z3)\b", diag.group(1)))
+            or f"typedef double {name}_real;" not in header or f"#define {name.upper()}_N_THETA 6\n" not in header):
+        raise runtime.RuntimeBackendError(
+            f"{build_dir / (name + '.h')}: the compiled loop runs a double step of ref[4], y[4] and theta_hat[6] "
+            "with z2, z3 among its diagnostics; use the numpy loop (--loop numpy) for this one")
     return ControllerCode(name, tuple(sources))
 
 
