@@ -35,10 +35,13 @@ def main(argv: list[str] | None = None) -> int:
             spec = load_model(args.model)
             ir = StepIR.from_json((args.build_dir / f"{spec.name}.ir.json").read_text())
             table = input_rows(spec, columns=row_columns(ir))
+            files = render_rows(ir, table)
+            expected = "\n".join(host_results(args.build_dir, table)) + "\n"
             args.out.mkdir(parents=True, exist_ok=True)
-            for file, data in render_rows(ir, table).items():
+            # expected.txt first: the header, newer, is then up to date for make (its rule has no recipe)
+            (args.out / EXPECTED).write_text(expected)
+            for file, data in files.items():
                 (args.out / file).write_bytes(data)
-            (args.out / EXPECTED).write_text("\n".join(host_results(args.build_dir, table)) + "\n")
             print(f"{args.out}: {len(table)} rows for the harness and the host float build's results")
         else:
             print(format_report(check(args.dir, args.cores, args.name)))

@@ -238,8 +238,8 @@ def object_figures(obj: Path, name: str) -> dict:
     instructions = [line.split("\t", 2)[1:] for line in disassembly.splitlines() if re.match(r"\s+[0-9a-f]+:\t", line)]
     mnemonics = [parts[0].strip() for parts in instructions if parts]
     doubles = sorted({m for m in mnemonics if ".f64" in m or m.endswith(".f64")})
-    undefined = subprocess.run([f"{CROSS}nm", "-u", str(obj)], capture_output=True, text=True,
-                               check=True).stdout.split()
+    undefined = [line.split()[-1] for line in subprocess.run([f"{CROSS}nm", "-u", str(obj)], capture_output=True,
+                                                             text=True, check=True).stdout.splitlines() if line.strip()]
     soft_double = sorted(s for s in undefined if s.startswith("__aeabi_d") or s in ("sqrt", "fabs", "tanh", "exp"))
     return {
         "flash_bytes": flash,
@@ -281,8 +281,11 @@ def check(build: Path, cores: list[str], name: str) -> dict:
                                check=True).stdout.split()
         figures["soft_double_calls"] += sorted({s for s in image if s.startswith("__aeabi_d")})
         if figures["double_instructions"] or figures["soft_double_calls"]:
+            # the library functions the step object calls: one of them may compute in double
+            calls = [s for s in figures["undefined"] if not s.startswith("__aeabi_")]
             raise McuError(f"{core.title}: double-precision code in the float step: "
-                           f"{figures['double_instructions'] + figures['soft_double_calls']}")
+                           f"{figures['double_instructions'] + figures['soft_double_calls']}"
+                           + (f" (the step object calls {', '.join(calls)})" if calls else ""))
         counts = run.instructions()
         status = [int(r.split()[1]) for r in expected]
         bit = fields["nonfinite_bit"]
