@@ -240,7 +240,7 @@ def object_figures(obj: Path, name: str) -> dict:
     doubles = sorted({m for m in mnemonics if ".f64" in m or m.endswith(".f64")})
     undefined = [line.split()[-1] for line in subprocess.run([f"{CROSS}nm", "-u", str(obj)], capture_output=True,
                                                              text=True, check=True).stdout.splitlines() if line.strip()]
-    soft_double = sorted(s for s in undefined if s.startswith("__aeabi_d") or s in ("sqrt", "fabs", "tanh", "exp"))
+    soft_double = sorted(s for s in undefined if s.startswith("__aeabi_d") or s in ("sqrt", "fabs", "tanh", "exp", "pow", "log", "cbrt", "sin", "cos"))
     return {
         "flash_bytes": flash,
         "ram_bytes": ram,
