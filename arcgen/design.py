@@ -68,6 +68,8 @@ class Design:
 
 
 VALVE_GAINS = ("k4", "k5")  # the valve step's (controller.valve_step), k5 with a second-order valve
+# the rays of the valve step's gains, (k4/ω[, k5/ω]), by how many there are (none: the paper's law)
+VALVE_RAYS = {0: ((),), 1: ((1.0,), (2.0,), (3.0,)), 2: ((1.0, 1.0), (1.0, 3.0), (2.0, 4.0), (3.0, 8.0))}
 
 
 def current_gain(spec: ModelSpec, name: str) -> float:
@@ -257,21 +259,35 @@ def design(spec: ModelSpec, valves: Sequence[ValveSpec], phase_margin: float = D
              f"target phase margin {phase_margin:g}°")
 
     names = search.gains
+    # the valve step's inner gains on rays k4 = r4·ω, k5 = r5·ω (its steps want to be faster than the
+    # outer ones); the paper's law has the one ray kp = k2 = k3 = ω
+    rays = VALVE_RAYS[len(names) - len(GAINS)]
 
-    def equal(omega: float) -> bool:
-        return search.passes(dict.fromkeys(names, omega))[0]
+    def on_ray(omega: float, ray: tuple[float, ...]) -> dict[str, float]:
+        return {**dict.fromkeys(GAINS, omega), **{n: r * omega for n, r in zip(names[len(GAINS):], ray)}}
 
     # the loop can fail at low gains too (the model-based terms with θ̂ far from a corner's θ need
     # feedback to hold them), so the largest feasible ω is found on a grid, then bisected above it
     grid = [float(w) for w in np.geomspace(OMEGA_LOW, OMEGA_HIGH, GRID_POINTS)]
-    top = next((k for k in range(GRID_POINTS - 1, -1, -1) if equal(grid[k])), None)  # failures are cheap
-    if top is None:  # the best the grid reaches, for the message
-        tables = [(search.table(dict.fromkeys(names, w)).worst, w) for w in grid[::2]]
-        best, omega = min(tables, key=lambda item: item[0].badness())
-        raise DesignError(no_design(spec, phase_margin, best, omega))
+    tops = []
+    for ray in rays:
+        top = next((k for k in range(GRID_POINTS - 1, -1, -1) if search.passes(on_ray(grid[k], ray))[0]), None)
+        if top is not None:
+            tops.append((top, -rays.index(ray), ray))
+    if not tops:  # the best the grid reaches, for the message
+        tables = [(search.table(on_ray(w, ray)).worst, w, ray) for ray in rays
+                  for w in grid[::2 if len(rays) == 1 else 3]]
+        best, omega, ray = min(tables, key=lambda item: item[0].badness())
+        raise DesignError(no_design(spec, phase_margin, best, omega, dict(zip(names[len(GAINS):], ray))))
+    top, _, ray = max(tops)
+
+    def equal(omega: float) -> bool:
+        return search.passes(on_ray(omega, ray))[0]
+
     omega = _largest(equal, grid[top], grid[min(top + 1, GRID_POINTS - 1)])
-    gains = dict.fromkeys(names, round_down(omega))
-    progress(f"design: {' = '.join(names)} = {gains['kp']:.3g} 1/s on the equal ray ({search.evaluations} evaluations)")
+    gains = {n: round_down(v) for n, v in on_ray(omega, ray).items()}
+    inner = "".join(f", {n} = {r:g}·ω" for n, r in zip(names[len(GAINS):], ray))
+    progress(f"design: kp = k2 = k3 = ω = {gains['kp']:.3g} 1/s{inner} ({search.evaluations} evaluations)")
     for name in names:  # the margin left, gain by gain
         def raised(value: float, name: str = name) -> bool:
             return search.passes({**gains, name: value})[0]
@@ -285,14 +301,16 @@ def design(spec: ModelSpec, valves: Sequence[ValveSpec], phase_margin: float = D
                   limiting=limiting, bounds_limit=bounds_sentence(spec, limiting), evaluations=search.evaluations)
 
 
-def no_design(spec: ModelSpec, phase_margin: float, best: CornerMargins, omega: float) -> str:
-    """The refusal: no equal gains on the grid reach the target; the most they reach, and where."""
+def no_design(spec: ModelSpec, phase_margin: float, best: CornerMargins, omega: float,
+              inner: dict[str, float] | None = None) -> str:
+    """The refusal: no gains on the grid's rays reach the target; the most they reach, and where."""
     m = best.margins
+    at = "".join(f", {n} = {r * omega:.3g}" for n, r in (inner or {}).items())
     if not m.stable:
         reached = "every gain leaves a growing mode"
         ask = "a faster valve or narrower θ bounds would help"
     else:
-        reached = f"the most is {best.phase_margin:.1f}° at kp = k2 = k3 = {omega:.3g} 1/s"
+        reached = f"the most is {best.phase_margin:.1f}° at kp = k2 = k3 = {omega:.3g}{at} 1/s"
         ask = (f"ask for --phase-margin {math.floor(best.phase_margin)} or less, or narrow the θ bounds"
                if best.phase_margin >= 1.0 else "a faster valve or narrower θ bounds would help")
     return (f"{spec.name}: no gains kp = k2 = k3 from {OMEGA_LOW:g} to {OMEGA_HIGH:g} 1/s reach a {phase_margin:g}° "

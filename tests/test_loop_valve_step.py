@@ -108,3 +108,23 @@ def test_the_law_as_a_function_of_its_gains_is_the_generated_valve_step(step):
     for name in ("xv_raw", "xv_hat_next"):
         e, g = np.asarray(getattr(expected, name), dtype=float).ravel(), np.asarray(getattr(got, name)).ravel()
         assert np.max(np.abs(g - e) / np.maximum(1.0, np.abs(e))) < 1e-12, name
+
+
+def test_with_a_second_order_valve_the_valve_step_has_a_design_where_the_papers_law_has_none():
+    """The second-order 15 Hz valve (ζ 1): every gain of the paper's law leaves a growing mode at some
+    corner; the valve step (steps 3 and 4) holds every corner, its inner gains on a faster ray."""
+    from arcgen.design import DesignError
+
+    second = 'valve: {order: 2, bandwidth: "15 Hz", damping: 1.0}'
+    paper_text = EXAMPLE.replace('valve: {order: 1, bandwidth: "10 Hz"}', second, 1)
+    assert paper_text != EXAMPLE
+    valves = (ValveSpec(2, 15.0, 1.0),)
+    with pytest.raises(DesignError, match="every gain leaves a growing mode"):
+        design(parse_model(paper_text, "paper2.yaml"), valves, 15.0)
+    ours = parse_model(paper_text.replace("controller:\n", 'controller:\n  valve_step: {k4: "60 1/s", k5: "150 1/s"}\n',
+                                          1), "valve2.yaml")
+    result = design(ours, valves, 15.0)
+    assert set(result.gains) == {"kp", "k2", "k3", "k4", "k5"}
+    worst = result.check.worst
+    assert worst.margins.stable and worst.phase_margin >= 15.0
+    assert result.gains["k5"] > result.gains["k4"] > result.gains["kp"]
