@@ -400,7 +400,7 @@ class LoopOutput:
     lengths: list[int]
     n_steps: int
     t: np.ndarray
-    ref: np.ndarray  # (runs, n_steps, 4)
+    ref: np.ndarray  # (runs, n_steps, the reference entries)
     error: np.ndarray | None
     saturated: np.ndarray | None
     state: np.ndarray | None
