@@ -198,9 +198,9 @@ def test_a_row_that_differs_from_the_host_fails_the_check_naming_the_row_and_the
 
 @toolchain
 def test_a_second_order_valve_step_runs_on_both_cores_and_agrees_with_the_host_bit_for_bit(runs: Runs) -> None:
-    """ref[6] (x1d⁽⁵⁾) and the two-entry spool estimate through the same harness. Its step calls
-    powf (x^1.5 in the rate of alpha4), which picolibc computes in double: the check refuses the
-    image for that alone, after every row agreed; the test then stops as an expected failure."""
+    """ref[6] (x1d⁽⁵⁾) and the two-entry spool estimate through the same harness, with no double code
+    (the C printer writes x^1.5 in the rate of alpha4 as x*sqrtf(x), not powf, which picolibc
+    computes in double)."""
     build, result, name = runs.make("valve_step_order2")
     _, states = ir_of(build, name)
     assert [s["name"] for s in states] == ["theta_hat", "xv_hat"] and len(states[1]["entries"]) == 2
@@ -209,10 +209,7 @@ def test_a_second_order_valve_step_runs_on_both_cores_and_agrees_with_the_host_b
     assert {len(line.split()) for line in expected} == {2 + 6 + 2}
     for core in ("m4", "m7"):
         assert parse_run((build / core / "run.txt").read_text()).results == expected
-    if result.returncode != 0:
-        assert "double-precision code in the float step" in result.stderr and "calls powf" in result.stderr, \
-            result.stdout[-2000:] + result.stderr[-2000:]
-        pytest.xfail("the second-order step calls powf(x, 1.5f), double inside picolibc (x*sqrtf(x) would not)")
+    assert result.returncode == 0, result.stdout[-2000:] + result.stderr[-2000:]
 
 
 # -- the rows (no toolchain needed) ------------------------------------------------------------------

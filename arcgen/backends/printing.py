@@ -46,6 +46,11 @@ class StepPrinterMixin:
             return self.form("sqrt", x=self._print(base))
         if exp == -sp.S.Half:
             return f"({self.real_literal(1.0)}/{self.form('sqrt', x=self._print(base))})"
+        if exp.is_Rational and exp.q == 2 and 3 <= abs(exp.p) <= 5:
+            # x^(3/2) = x*sqrt(x), x^(5/2) = x*x*sqrt(x) (the derivatives of a square root): no pow(),
+            # which a float target would promote to double
+            product = "*".join([b] * (abs(exp.p) // 2) + [self.form("sqrt", x=self._print(base))])
+            return f"({product})" if exp > 0 else f"({self.real_literal(1.0)}/({product}))"
         if exp.is_Integer and 1 <= abs(int(exp)) <= 4:
             n = abs(int(exp))
             product = "*".join([b] * n)

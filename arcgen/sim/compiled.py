@@ -61,6 +61,12 @@ class ControllerCode:
 
     name: str
     sources: tuple[tuple[str, str], ...]
+    n_ref: int = 4  # the reference entries its step takes (x1d⁽⁴⁾, x1d⁽⁵⁾ for the valve step)
+
+
+def reference_width(codes: Sequence[ControllerCode]) -> int:
+    """The columns of the loop's reference table: the most any of its controllers takes (4 at least)."""
+    return max([4, *(c.n_ref for c in codes)])
 
 
 def controller_code(build_dir: str | Path) -> ControllerCode:
@@ -75,16 +81,18 @@ def controller_code(build_dir: str | Path) -> ControllerCode:
             raise runtime.RuntimeBackendError(f"{build_dir / file}: does not match its manifest's sha256")
         sources.append((file, data.decode("utf-8")))
     header = sources[0][1]
-    step = re.search(rf"\bint {name}_step\({name}_state \*s,\s*const {name}_real ref\[4\],\s*const {name}_real y\[4\],"
-                     rf"\s*{name}_real \*xv,\s*{name}_diag \*diag\);", header)
+    # the step of the paper's law, or of a law with more reference entries and more states (the valve
+    # step's spool estimate: in the state struct, initialised by NAME_init like θ̂)
+    step = re.search(rf"\bint {name}_step\({name}_state \*s,\s*const {name}_real ref\[([4-6])\],\s*const {name}_real "
+                     rf"y\[4\],\s*{name}_real \*xv,\s*{name}_diag \*diag\);", header)
     diag = re.search(rf"typedef struct \{{([^}}]*)\}} {name}_diag;", header)
     if (step is None or f"{name}_real theta_hat[6];" not in header.replace(f"{name.upper()}_N_THETA", "6")
             or diag is None or not {"z2", "z3"} <= set(re.findall(r"\b(z2|z3)\b", diag.group(1)))
             or f"typedef double {name}_real;" not in header or f"#define {name.upper()}_N_THETA 6\n" not in header):
         raise runtime.RuntimeBackendError(
-            f"{build_dir / (name + '.h')}: the compiled loop runs a double step of ref[4], y[4] and theta_hat[6] "
-            "with z2, z3 among its diagnostics; use the numpy loop (--loop numpy) for this one")
-    return ControllerCode(name, tuple(sources))
+            f"{build_dir / (name + '.h')}: the compiled loop runs a double step of ref[4..6], y[4] and theta_hat[6] "
+            "(and any further states) with z2, z3 among its diagnostics; use the numpy loop (--loop numpy) for this one")
+    return ControllerCode(name, tuple(sources), int(step.group(1)))
 
 
 # -- the plant as a parametric derivative ----------------------------------------------------------
@@ -328,6 +336,7 @@ def loop_sources(prefix: str, plant: PlantCode, controllers: Sequence[Controller
         "assignments": [{"ctype": t, "name": n, "code": c} for t, n, c in plant.assignments],
         "derivatives": plant.derivatives, "uses": plant.uses, "ops": plant.ops,
         "rows": rows, "numpy_rows": [(i, STATE_ROWS[n]) for i, n in enumerate(plant.names)],
+        "n_ref": reference_width(controllers),
         "floor_rows": [rows["P1"], rows["P2"]] if plant.floor is not None else [],
         "floor": c_literal(plant.floor, "double") if plant.floor is not None else "",
     }
@@ -431,10 +440,19 @@ def run_compiled(spec: ModelSpec, runs: Sequence[Run], plans: Mapping[str, Contr
     # references: one table per distinct trajectory
     refs: dict[int, np.ndarray] = {}
     ref_of = []
+    width = reference_width([p.code for p in plans.values() if p.code is not None])
     for r in runs:
         key = id(r.trajectory)
         if key not in refs:
-            refs[key] = np.ascontiguousarray(r.trajectory.evaluate(t), dtype=float)
+            values = np.asarray(r.trajectory.evaluate(t), dtype=float)
+            code = plans[r.controller].code
+            if code is not None and values.shape[1] < code.n_ref:
+                raise ValueError(f"the controller takes {code.n_ref} reference columns (x1d and its derivatives up "
+                                 f"to order {code.n_ref - 1}); this reference has fewer: use a smoother one "
+                                 "(arcgen.sim.snap)")
+            # a table of `width` columns; a reference with fewer (a PID's) padded with NaN
+            refs[key] = np.ascontiguousarray(np.pad(values[:, :width], ((0, 0), (0, width - min(width, values.shape[1]))),
+                                                    constant_values=np.nan))
         ref_of.append(key)
     keys = list(refs)
     ref_table = np.ascontiguousarray(np.concatenate([refs[k] for k in keys]))
