@@ -60,3 +60,25 @@ def test_a_reference_without_its_fourth_derivative_is_refused(step):
     run = Run("fast", "ARC", fast_move(plain), rig, seed=3)
     with pytest.raises(ValueError, match="takes 5 reference columns.*snap-limited"):
         simulate([run], {"ARC": AdaptiveController(step)}, SPEC.plant, SensorConfig.rig(), SPEC.controller.Ts)
+
+
+@pytest.mark.parametrize("order", [1, 2])
+def test_the_compiled_loop_runs_the_valve_step_as_the_numpy_loop_does(order, tmp_path):
+    """The paper's three experiments with the valve step (both valve orders: x1d⁽⁴⁾ or x1d⁽⁵⁾, one or
+    two spool-estimate entries): the compiled loop's errors are the numpy loop's to 1e-9 mm."""
+    from arcgen.sim.experiments import paper_experiments, run_experiments
+
+    text = EXAMPLE.replace("controller:\n", 'controller:\n  valve_step: {k4: "60 1/s"}\n', 1)
+    if order == 2:
+        text = text.replace('valve: {order: 1, bandwidth: "10 Hz"}', 'valve: {order: 2, bandwidth: "25 Hz", damping: 0.8}', 1)
+        text = text.replace('valve_step: {k4: "60 1/s"}', 'valve_step: {k4: "60 1/s", k5: "150 1/s"}', 1)
+    spec = parse_model(text, "vs.yaml")
+    step = arcgen.load(build(spec, tmp_path).path, backend="c")
+    rig = PlantConfig.realistic(spec, spec.plant.m)
+    experiments = paper_experiments(spec, seed=1)
+    assert all(e.trajectory.evaluate(np.zeros(1)).shape[1] == 4 + order for e in experiments)
+    logs = {loop: run_experiments(spec, experiments, {"ARC": lambda n: AdaptiveController(step)}, rig,
+                                  SensorConfig.rig(), loop=loop) for loop in ("numpy", "compiled")}
+    for numpy_log, compiled_log in zip(logs["numpy"], logs["compiled"]):
+        assert not numpy_log.diverged
+        np.testing.assert_allclose(compiled_log.error * 1e3, numpy_log.error * 1e3, rtol=0, atol=1e-9)
