@@ -67,7 +67,7 @@ CONTROLLER_FLAGS = ("freeze_adaptation_on_saturation",)
 VALVE_STEP_KEYS = ("k4", "w4", "k5", "w5", "spool")
 SPOOL_SOURCES = ("estimated", "measured")  # the first is the default
 # Plausible SI values, [low, high] inclusive, generous by orders of magnitude on either side of any
-# hydraulic axis (README's key table): a value outside is a typo or a unit slip, and far outside it
+# hydraulic axis (docs/model-file.md's key table): a value outside is a typo or a unit slip, and far outside it
 # overflows the law's arithmetic (Pr = -1e300 psi, gamma = 1e308, xv_max = 1e-300 V).
 RANGES: dict[str, tuple[float, float]] = {
     "plant.A1": (1e-9, 100.0), "plant.A2": (1e-9, 100.0), "plant.Vh1": (1e-12, 1e3), "plant.Vh2": (1e-12, 1e3),

@@ -157,7 +157,7 @@ controller:
   w3: 1
   gain_form: constant
   xv_max: "{v['rated_signal']:.6g} V"
-  uncertainty:                    # theta bounds and theta0 follow (README: the parameters)
+  uncertainty:                    # theta bounds and theta0 follow (docs/model-file.md: the parameters)
     m: ["{v['mass_min']:.6g} kg", "{v['mass_max']:.6g} kg"]
     beta_e: ["{BETA_E_RANGE[0]:.3g} Pa", "{BETA_E_RANGE[1]:.3g} Pa"]
 """

@@ -273,7 +273,7 @@ def saturated(xv_raw: sp.Expr, xv_max: sp.Expr) -> sp.Basic:
     the law's command is not what the plant receives, so z3 and with it τ = w2·φ2·z2 + w3·φ3·z3 grow
     with an error the command cannot remove, and (8) integrates it into θ̂ as if a parameter were
     wrong: the windup of θ̂2 (the disturbance estimate) that the rig shows on the fast move with a
-    1000 psi supply (peak 3.6 m/s², 0.36 with the key; README). Holding θ̂ for those samples is the usual anti-windup of
+    1000 psi supply (peak 3.6 m/s², 0.36 with the key, on an earlier rig; docs/beyond-the-paper.md). Holding θ̂ for those samples is the usual anti-windup of
     adaptive control; the projection keeps θ̂ bounded either way, so this trades speed of learning
     for not learning from saturated samples."""
     return sp.StrictGreaterThan(sp.Abs(xv_raw), xv_max)

@@ -16,7 +16,7 @@ compiler for this machine's platform. The instantiation token is a hash of the s
 model description, and the zip has fixed timestamps and sorted entries, so the same model gives
 the same `.fmu` bytes.
 
-Timing of a step's FMU (see README.md): inputs set before `doStep(t, Ts)` are the samples at t; the
+Timing of a step's FMU (see docs/targets.md): inputs set before `doStep(t, Ts)` are the samples at t; the
 step runs once; after it, the command is the one computed from those samples and the states their
 values for the next sample. A communication step of n*Ts (n a whole number, relative tolerance
 TS_TOLERANCE) runs the step n times on the held inputs; any other step size is refused with a
