@@ -51,7 +51,12 @@ DEFAULT_DAMPINGS = (0.7, 1.0)  # of a second-order valve the model file does not
 
 
 class DesignError(ModelError):
-    """No gains reach the target; one line naming the limiting corner."""
+    """No gains reach the target; one line naming the limiting corner. `reachable`: the most phase
+    margin the grid reached at every corner (None when every gain leaves a growing mode)."""
+
+    def __init__(self, message: str, reachable: float | None = None) -> None:
+        super().__init__(message)
+        self.reachable = reachable
 
 
 @dataclass(frozen=True)
@@ -278,7 +283,8 @@ def design(spec: ModelSpec, valves: Sequence[ValveSpec], phase_margin: float = D
         tables = [(search.table(on_ray(w, ray)).worst, w, ray) for ray in rays
                   for w in grid[::2 if len(rays) == 1 else 3]]
         best, omega, ray = min(tables, key=lambda item: item[0].badness())
-        raise DesignError(no_design(spec, phase_margin, best, omega, dict(zip(names[len(GAINS):], ray))))
+        raise DesignError(no_design(spec, phase_margin, best, omega, dict(zip(names[len(GAINS):], ray))),
+                          best.phase_margin if best.margins.stable else None)
     top, _, ray = max(tops)
 
     def equal(omega: float) -> bool:
@@ -381,7 +387,7 @@ def add_parser(subparsers) -> None:
     parser.add_argument("model", type=Path, help="the model file (YAML)")
     parser.add_argument("--out", type=Path, required=True, metavar="DESIGNED.yaml",
                         help="the model file with the designed gains (every other line kept)")
-    parser.add_argument("--phase-margin", type=float, default=DEFAULT_PHASE_MARGIN, metavar="DEG",
+    parser.add_argument("--phase-margin", type=float, default=None, metavar="DEG",
                         help=f"least phase margin at every corner (default: {DEFAULT_PHASE_MARGIN:g})")
     parser.add_argument("--valve-bandwidth", metavar="LO..HI", help="valve bandwidths [Hz, or with units]")
     parser.add_argument("--valve-order", metavar="1,2", help="valve orders, comma-separated")
@@ -406,8 +412,9 @@ def run(args) -> int:
     started = time.process_time()
     spec = load_model(args.model)
     try:
-        if not 0.0 < args.phase_margin < 90.0:
-            raise ValueError(f"--phase-margin {args.phase_margin:g}: must be between 0 and 90 degrees")
+        target = DEFAULT_PHASE_MARGIN if args.phase_margin is None else args.phase_margin
+        if not 0.0 < target < 90.0:
+            raise ValueError(f"--phase-margin {target:g}: must be between 0 and 90 degrees")
         bandwidth = None if args.valve_bandwidth is None else parse_range(args.valve_bandwidth, "frequency",
                                                                            "--valve-bandwidth")
         damping = None if args.valve_damping is None else parse_range(args.valve_damping, "number", "--valve-damping")
@@ -422,7 +429,19 @@ def run(args) -> int:
         return 2
     valves, _ = design_valves(spec, bandwidth, orders, damping)
     text = args.model.read_text(encoding="utf-8")
-    result = design(spec, valves, args.phase_margin, say)
+    try:
+        result = design(spec, valves, target, say)
+    except DesignError as exc:
+        # the default target out of reach: design for the most the loop holds at every corner, and say so
+        # (an explicit --phase-margin is a requirement: refused)
+        if args.phase_margin is not None or exc.reachable is None or exc.reachable < 1.0:
+            raise
+        target = float(math.floor(exc.reachable))
+        more = ("" if spec.controller.valve_step is not None else
+                "; the valve step (controller.valve_step, beyond the paper) holds more")
+        print(f"arcgen: warning: {DEFAULT_PHASE_MARGIN:g}° is out of reach at {spec.name}'s corners (the most is "
+              f"{exc.reachable:.1f}°): designed for {target:g}°; narrow the θ bounds{more}", file=sys.stderr)
+        result = design(spec, valves, target, say)
     out_text = designed_model(text, args.model.name, result, valves)
     designed = parse_model(out_text, source=args.out.name)
     # the generated code of the designed file, checked at the same corners: the margins printed are its own
@@ -437,7 +456,7 @@ def run(args) -> int:
     print(", ".join(f"{n} = {v:.3g} 1/s" for n, v in result.gains.items())
           + f" (were {', '.join(f'{current_gain(spec, n):.3g}' for n in result.gains)})")
     print(f"generated code of {args.out.name}: {check.summary()}")
-    if not check.passes(args.phase_margin):
+    if not check.passes(target):
         print(f"arcgen: warning: the built step misses the target at {worst.corner.label()} "
               f"({worst.phase_margin:.1f}°)", file=sys.stderr)
     if result.bounds_limit:

@@ -92,12 +92,25 @@ def test_bad_design_options_are_one_line_and_write_nothing(tmp_path, capsys, arg
 
 def test_the_spec_bounds_refuse_40_degrees_and_say_the_most_any_gain_reaches(tmp_path, capsys) -> None:
     """The example as shipped (m ∈ [1000, 6000] kg, βe ∈ [2e8, 5e8] Pa, first-order 10 Hz): no gains
-    hold 40° at the light-arm, stiff-oil corner; the line says the most reachable and what to ask."""
+    hold 40° at the light-arm, stiff-oil corner; asked for 40°, the line says the most reachable and
+    what to ask."""
     out = tmp_path / "designed.yaml"
-    assert main(["design", str(MODEL), "--out", str(out), "--quiet"]) == 2
+    assert main(["design", str(MODEL), "--out", str(out), "--quiet", "--phase-margin", "40"]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "the most is" in err and "ask for --phase-margin" in err
     assert "limited at θ1 max, θ3 max" in err and not out.exists()
+
+
+def test_without_a_target_the_design_is_for_the_most_the_corners_hold_and_says_so(tmp_path, capsys) -> None:
+    """No --phase-margin and the default 40° out of reach: the design is for the most reachable margin
+    (rounded down), with one warning naming it and what would hold more; the file is written."""
+    out = tmp_path / "designed.yaml"
+    assert main(["design", str(MODEL), "--out", str(out), "--quiet"]) == 0
+    captured = capsys.readouterr()
+    (warning,) = [line for line in captured.err.splitlines() if "warning" in line]
+    assert "40° is out of reach" in warning and "designed for 29°" in warning and "valve step" in warning
+    designed = load_model(out)
+    assert "worst phase margin" in out.read_text() and designed.controller.kp < 19.0
 
 
 def test_no_gains_for_a_valve_far_too_slow_is_one_line_naming_the_corner(tmp_path, capsys) -> None:
