@@ -68,6 +68,23 @@ def test_distribution_texts_parse_to_their_kind_and_numbers(text: str, kind: str
 def test_bad_distribution_texts_are_refused_naming_the_problem(text: str, problem: str) -> None:
     with pytest.raises(DistributionError, match=problem):
         parse(text)
+    with pytest.raises(DistributionError, match=problem if problem != "not a number" else "cannot read"):
+        parse(text, "mass")  # as for a parameter whose values may carry units
+
+
+def test_distribution_values_may_carry_the_parameters_units() -> None:
+    """`--vary m=uniform(1.5 t, 5 t)`, `--vary Ps=normal(150bar, 5 bar)`: SI values; a wrong dimension
+    is one line naming it."""
+    from arcgen.sweep.draws import parse_vary
+
+    assert parse_vary("m=uniform(1.5 t, 5 t)").dist.args == (1500.0, 5000.0)
+    assert parse_vary("Ps=normal(150bar, 5 bar)").dist.args == pytest.approx((1.5e7, 5e5))
+    assert parse_vary("valve_hz=choice(10 Hz, 0.02 kHz)").dist.args == pytest.approx((10.0, 20.0))
+    assert parse_vary("m=uniform(1500, 5000)").dist.args == (1500.0, 5000.0)
+    with pytest.raises(ValueError, match="dimension \\[length\\], expected a mass"):
+        parse_vary("m=uniform(1.5 m, 5 t)")
+    with pytest.raises(ValueError, match="cannot read '1_000'"):
+        parse_vary("m=uniform(1_000, 5000)")
 
 
 def test_samples_stay_within_uniform_bounds_and_choice_values() -> None:

@@ -42,7 +42,9 @@ def test_the_replay_command_of_a_worst_run_reproduces_its_draw(tmp_path: Path) -
 
 @pytest.mark.parametrize(("setting", "problem"), [
     ("zeta=1", "expected NAME=VALUE with NAME one of"),
-    ("m=heavy", "m: 'heavy' is not a number"),
+    ("m=heavy", "m: 'heavy': cannot read 'heavy' as a quantity with units"),
+    ("m=1.5 m", "has dimension [length], expected a mass"),
+    ("m=nan", "m: 'nan' is not a finite number"),
     ("m=-5", "outside its range"),
     ("Ps=1e5", "not above the return pressure"),
 ])

@@ -186,9 +186,9 @@ def rig_values(settings: list[str]) -> dict[str, float]:
         if name in values:
             raise ValueError(f"{name} given more than once")
         try:
-            value = float(number)
-        except ValueError:
-            raise ValueError(f"{name}: {number.strip()!r} is not a number") from None
+            value = PARAMETERS[name].value(number)
+        except ValueError as exc:
+            raise ValueError(f"{name}: {exc}") from None
         if not PARAMETERS[name].valid(value):
             raise ValueError(f"{name} = {value:g} is outside its range ({PARAMETERS[name].range_text()})")
         values[name] = value

@@ -28,6 +28,20 @@ class RigParameter:
     lower_open: bool = True
     upper: float = math.inf
     choices: tuple[float, ...] = ()  # a structural choice: only these values
+    kind: str = "number"  # its kind of quantity (arcgen.units): a value may carry units of it
+
+    def value(self, text: str) -> float:
+        """The SI value of a command-line text: a decimal (SI) or a quantity with units of this kind
+        (`150bar`, `1.5 t`); ValueError with a one-line message."""
+        from arcgen.numbers import CELL_PATTERN, DECIMAL_PATTERN, number_or_quantity
+        from arcgen.units import UnitError, to_si
+
+        if CELL_PATTERN.match(text.strip()) and not DECIMAL_PATTERN.match(text.strip()):
+            raise ValueError(f"{text.strip()!r} is not a finite number")
+        try:
+            return to_si(number_or_quantity(text), self.kind)
+        except UnitError as exc:
+            raise ValueError(f"{text.strip()!r}: {exc}") from None
 
     def valid(self, value: float) -> bool:
         if self.choices:
@@ -44,20 +58,21 @@ class RigParameter:
 
 PARAMETERS: dict[str, RigParameter] = {p.name: p for p in (
     RigParameter("m", "kg", "moving mass of the unloaded arm; an experiment with a payload "
-                 "(slow_loaded) adds the payload's equivalent mass on top"),
-    RigParameter("beta_e", "Pa", "bulk modulus of the oil and hoses (entrained air as in the realistic rig)"),
-    RigParameter("valve_hz", "Hz", "servovalve bandwidth"),
+                 "(slow_loaded) adds the payload's equivalent mass on top", kind="mass"),
+    RigParameter("beta_e", "Pa", "bulk modulus of the oil and hoses (entrained air as in the realistic rig)",
+                 kind="pressure"),
+    RigParameter("valve_hz", "Hz", "servovalve bandwidth", kind="frequency"),
     RigParameter("valve_damping", "1", "damping ratio of the second-order valve (--valve second-order, "
                  "or valve_order 2)"),
     RigParameter("valve_order", "1", "servovalve order: 1, a first-order lag at valve_hz; 2, a second-order "
                  "spool at valve_hz with valve_damping (e.g. choice(1,2))", choices=(1.0, 2.0)),
-    RigParameter("b", "N*s/m", "viscous friction coefficient", lower_open=False),
-    RigParameter("Fc", "N", "Coulomb friction; the static friction Fs keeps its ratio to Fc"),
-    RigParameter("Ps", "Pa", "supply pressure (gauge; above Pr)"),
-    RigParameter("Pr", "Pa", "return pressure (gauge; below Ps)", lower_open=False),
+    RigParameter("b", "N*s/m", "viscous friction coefficient", lower_open=False, kind="damping"),
+    RigParameter("Fc", "N", "Coulomb friction; the static friction Fs keeps its ratio to Fc", kind="force"),
+    RigParameter("Ps", "Pa", "supply pressure (gauge; above Pr)", kind="pressure"),
+    RigParameter("Pr", "Pa", "return pressure (gauge; below Ps)", lower_open=False, kind="pressure"),
     RigParameter("kq_scale", "1", "factor on both true flow gains kq1, kq2 (1.05 = +5 % flow-gain error)"),
     RigParameter("load_force", "N", "constant disturbance force on the rod (+ pushes towards +x1)",
-                 lower=-math.inf, lower_open=False),
+                 lower=-math.inf, lower_open=False, kind="force"),
 )}
 
 

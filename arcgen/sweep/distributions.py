@@ -1,5 +1,7 @@
 """The DIST of `--vary NAME=DIST`: `uniform(a,b)`, `loguniform(a,b)`, `normal(mu,sigma)`,
-`choice(a,b,...)` or a number, all SI. Parsed with `float` only: the text is never evaluated.
+`choice(a,b,...)` or a number: each a decimal (SI) or, given the parameter's kind of quantity, a
+quantity with units (`uniform(1.5 t, 5 t)`), read by arcgen.numbers and arcgen.units: the text is
+never evaluated.
 """
 
 from __future__ import annotations
@@ -40,18 +42,29 @@ class Distribution:
         return a[int(rng.integers(len(a)))]
 
 
-def _number(text: str, where: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise DistributionError(f"{where}: {text.strip()!r} is not a number") from None
+def _number(text: str, where: str, kind: str | None = None) -> float:
+    from arcgen.numbers import CELL_PATTERN, DECIMAL_PATTERN
+
+    if CELL_PATTERN.match(text.strip()) and not DECIMAL_PATTERN.match(text.strip()):
+        raise DistributionError(f"{where}: {text.strip()!r} is not a finite number")
+    if kind is not None and not DECIMAL_PATTERN.match(text):
+        from arcgen.units import UnitError, to_si
+
+        try:
+            return to_si(text.strip(), kind)
+        except UnitError as exc:
+            raise DistributionError(f"{where}: {text.strip()!r}: {exc}") from None
+    if not DECIMAL_PATTERN.match(text):
+        raise DistributionError(f"{where}: {text.strip()!r} is not a number")
+    value = float(text)
     if not math.isfinite(value):
         raise DistributionError(f"{where}: {text.strip()!r} is not a finite number")
     return value
 
 
-def parse(text: str) -> Distribution:
-    """The distribution a DIST text names; `DistributionError` for anything else."""
+def parse(text: str, kind: str | None = None) -> Distribution:
+    """The distribution a DIST text names, its values SI (with `kind`, arcgen.units' kind of the
+    parameter, they may carry units); `DistributionError` for anything else."""
     stripped = text.strip()
     if not stripped:
         raise DistributionError("empty distribution (expected e.g. uniform(1500,5000) or a number)")
@@ -59,14 +72,16 @@ def parse(text: str) -> Distribution:
     if match is None:
         if "(" in stripped or ")" in stripped:
             raise DistributionError(f"{stripped!r}: expected KIND(args) with KIND one of {', '.join(KINDS)}")
-        return Distribution("fixed", (_number(stripped, "distribution"),), stripped)
-    kind, inner = match.groups()
+        return Distribution("fixed", (_number(stripped, "distribution", kind),), stripped)
+    unit_kind = kind
+    name, inner = match.groups()
+    kind = name
     if kind not in KINDS:
         raise DistributionError(f"{stripped!r}: unknown distribution {kind!r} (use one of {', '.join(KINDS)})")
     parts = [p for p in inner.split(",")]
     if not inner.strip():
         parts = []
-    args = tuple(_number(p, f"{kind}(...)") for p in parts)
+    args = tuple(_number(p, f"{name}(...)", unit_kind) for p in parts)
     if kind in ("uniform", "loguniform", "normal") and len(args) != 2:
         raise DistributionError(f"{stripped!r}: {kind} takes 2 numbers, got {len(args)}")
     if kind == "choice" and not args:

@@ -57,11 +57,11 @@ def parse_vary(text: str) -> Vary:
         raise VaryError(f"--vary {text!r}: expected NAME=DIST")
     if name not in PARAMETERS:
         raise VaryError(f"--vary {text!r}: unknown parameter {name!r} (one of {', '.join(PARAMETERS)})")
+    param = PARAMETERS[name]
     try:
-        dist = parse(dist_text)
+        dist = parse(dist_text, param.kind)
     except DistributionError as exc:
         raise VaryError(f"--vary {name}: {exc}") from None
-    param = PARAMETERS[name]
     if dist.kind == "normal":
         checked = (dist.args[0],)
     elif dist.kind in ("uniform", "loguniform"):
