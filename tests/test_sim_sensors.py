@@ -110,3 +110,21 @@ def test_observer_follows_a_move_without_the_filters_lag() -> None:
 def test_observer_needs_the_model() -> None:
     with pytest.raises(ValueError, match="observer"):
         Sensors(SensorConfig(velocity="observer"), DT, 10, [0])
+
+
+def test_the_rigs_transducers_are_sized_to_the_cylinder_and_the_swing_arms_rig_is_unchanged():
+    """12-bit position over the stroke, pressures over twice the supply, the offset 0.25 % of that:
+    the swing arm's (0.4 m, 3000 psi) exactly, a 500 mm, 200 bar cylinder's its own."""
+    from pathlib import Path
+
+    from arcgen.model import load_model, parse_model
+
+    root = Path(__file__).resolve().parents[1]
+    text = (root / "examples" / "swing_arm.yaml").read_text(encoding="utf-8")
+    assert SensorConfig.rig(parse_model(text, "arm.yaml")) == SensorConfig.rig()
+    other = parse_model(text.replace('stroke: ["-0.2 m", "0.2 m"]', 'stroke: ["-0.1 m", "0.4 m"]', 1)
+                        .replace('Ps: "1500 psi"', 'Ps: "200 bar"', 1), "other.yaml")
+    sensors = SensorConfig.rig(other)
+    assert sensors.full_scales == pytest.approx((0.5, 4.0e7))
+    assert sensors.pressure_offset == pytest.approx((1.0e5, 0.0))
+    assert load_model(root / "examples" / "swing_arm.yaml").plant.Ps == pytest.approx(1500 * 6894.757293168361)

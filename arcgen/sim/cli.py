@@ -262,7 +262,7 @@ def run(args: argparse.Namespace) -> int:
         bar.advance(1)
     seconds["build"] = time.perf_counter() - started
 
-    sensors = SensorConfig.rig()
+    sensors = SensorConfig.rig(spec)
     mark = time.perf_counter()
     vendor, vendor_source, tuning, source = _pid_tunings(spec, plant, sensors, selected, args.retune, meter)
     seconds["PID gains"] = time.perf_counter() - mark

@@ -348,6 +348,7 @@ def _assumption_lines(spec: ModelSpec, experiments: Sequence[Experiment], plant:
              f"second-order, ωn = {plant.valve_hz:g} Hz, ζ = {plant.valve_damping:g}")
     off1, off2 = sensors.pressure_offset
     force = p.A1 * off1 - p.A2 * off2
+    position_fs, pressure_fs = sensors.full_scales
     lines = ["## Assumptions and what each decides", "",
              "Chosen from the paper and physics first, then run (the order is in the notes of the change that "
              "introduced them); the id in brackets is the one the claims cite.", ""]
@@ -379,12 +380,12 @@ def _assumption_lines(spec: ModelSpec, experiments: Sequence[Experiment], plant:
                   f"The controller's model has b = {p.b:g} N·s/m and Fc = {p.Fc:g} N (smooth Coulomb, tanh at "
                   f"v_c = {c.v_c:g} m/s)."),
               f"- [`offset`] The rig's constant force-level disturbance: the head-end pressure transducer reads "
-              f"{off1 / 1e3:.1f} kPa ({off1 / PSI:.1f} psi, 0.25 % of its 3000 psi full scale) high, the rod-end one "
-              f"{off2 / 1e3:.1f} kPa; to the controller a constant force error of {force:.0f} N. Chosen over a preload "
-              "because the swing joint moves in a horizontal plane (no gravity load) and an uncalibrated zero of "
-              "that size is within an industrial transducer's tolerance. A valve null bias would not do (a flow "
-              "error that θ2 does not remove). External load force on the rod: "
-              f"{plant.load_force:g} N.",
+              f"{off1 / 1e3:.1f} kPa ({off1 / PSI:.1f} psi, 0.25 % of its {pressure_fs / 1e5:.4g} bar, {pressure_fs / PSI:.0f} psi, full scale) "
+              f"high, the rod-end one {off2 / 1e3:.1f} kPa; to the controller a constant force error of {force:.0f} N. "
+              "Chosen over a preload (after the paper's swing joint, which moves in a horizontal plane with no "
+              "gravity load) because an uncalibrated zero of that size is within an industrial transducer's "
+              "tolerance. A valve null bias would not do (a flow error that θ2 does not remove). External load "
+              f"force on the rod: {plant.load_force:g} N.",
               f"- Leakage: internal Ctm = {plant.Ctm:g} m³/(s·Pa), external Cem1 = {plant.Cem1:g}, "
               f"Cem2 = {plant.Cem2:g} m³/(s·Pa); the controller assumes none.",
               f"- [`bulk`] Bulk modulus: {plant.beta_e:.3g} Pa for oil and hoses with {100 * plant.air_fraction:g} % "
@@ -402,7 +403,7 @@ def _assumption_lines(spec: ModelSpec, experiments: Sequence[Experiment], plant:
               "", "### Sensors", "",
               f"- [`noise`] Position: white Gaussian noise σ = {sensors.position_noise * 1e3:g} mm (the paper's noise "
               f"level of about 1 mm read as ±2σ), quantised to {sensors.position_resolution * 1e3:.4g} mm (12 bit "
-              "over 0.4 m).",
+              f"over {position_fs:.4g} m, the stroke).",
               ]
     if sensors.velocity == "observer":
         lines.append(f"- [`velocity`] Velocity: a pressure-aided observer, poles at {sensors.observer_hz:g} Hz "
@@ -416,7 +417,8 @@ def _assumption_lines(spec: ModelSpec, experiments: Sequence[Experiment], plant:
                   "exactly; 20 Hz is the least, the lag of a higher cut-off costs less in the loop than its noise): "
                   + ", ".join(f"{k:g} Hz: {v * 1e3:.2f} mm/s" for k, v in velocity_table.items()) + ".")
     lines += [f"- Pressures: σ = {sensors.pressure_noise / 1e3:g} kPa, quantised to "
-              f"{sensors.pressure_resolution / 1e3:.3g} kPa (12 bit over 3000 psi), offsets as above.",
+              f"{sensors.pressure_resolution / 1e3:.3g} kPa (12 bit over {pressure_fs / 1e5:.4g} bar, {pressure_fs / PSI:.0f} psi, twice the "
+              "supply), offsets as above.",
               "- Each experiment has its own noise seed; all controllers of an experiment see the same noise.",
               "", "### Experiments", "",
               f"- The {moves(spec).describe()}.",

@@ -46,7 +46,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from arcgen.model import PlantParams
+from arcgen.model import ModelSpec, PlantParams
 from arcgen.sim.trajectory import Trajectory
 
 PSI = 6894.757293168
@@ -75,11 +75,25 @@ class SensorConfig:
             raise ValueError(f"velocity must be one of {', '.join(VELOCITY_ESTIMATORS)}, got {self.velocity!r}")
 
     @classmethod
-    def rig(cls) -> SensorConfig:
+    def rig(cls, spec: ModelSpec | None = None) -> SensorConfig:
         """The simulated rig's sensors: the filtered difference at RIG_CUTOFF_HZ, the head-end
-        transducer 0.25 % FS high (module docstring). `SensorConfig()`: 20 Hz and no offset."""
-        return cls(velocity="difference", velocity_cutoff_hz=RIG_CUTOFF_HZ,
-                   pressure_offset=(0.0025 * PRESSURE_FULL_SCALE, 0.0))
+        transducer 0.25 % FS high (module docstring). `SensorConfig()`: 20 Hz and no offset.
+
+        With `spec`, the 12-bit transducers are sized to its cylinder: the position's full scale its
+        stroke, the pressures' twice its supply (the swing arm's 0.4 m and 3000 psi: the same rig)."""
+        position_fs, pressure_fs = 0.4, PRESSURE_FULL_SCALE
+        if spec is not None:
+            # the swing arm's own values to rounding: its rig exactly (the shipped tunings are keyed by it)
+            sized = (spec.plant.stroke[1] - spec.plant.stroke[0], 2.0 * spec.plant.Ps)
+            position_fs, pressure_fs = (d if abs(v / d - 1.0) < 1e-9 else v
+                                        for v, d in zip(sized, (position_fs, pressure_fs)))
+        return cls(velocity="difference", velocity_cutoff_hz=RIG_CUTOFF_HZ, position_resolution=position_fs / 4096,
+                   pressure_resolution=pressure_fs / 4096, pressure_offset=(0.0025 * pressure_fs, 0.0))
+
+    @property
+    def full_scales(self) -> tuple[float, float]:
+        """(position, pressure) full scale of the 12-bit transducers [m, Pa]."""
+        return self.position_resolution * 4096, self.pressure_resolution * 4096
 
     @classmethod
     def ideal(cls) -> SensorConfig:

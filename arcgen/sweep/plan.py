@@ -99,5 +99,5 @@ def sweep_spec(spec: ModelSpec, experiment: str, trajectory: Path | None, varies
     name, experiments = experiments_of(spec, experiment, trajectory)
     return SweepSpec(spec=spec, experiment_set=name, experiments=experiments, varies=tuple(varies),
                      n_draws=n_draws, seed=seed, controllers=controllers, backend=backend,
-                     base_plant=base_plant(spec, valve), sensors=SensorConfig.rig(), pid_gains=gains, batch_size=batch,
+                     base_plant=base_plant(spec, valve), sensors=SensorConfig.rig(spec), pid_gains=gains, batch_size=batch,
                      loop=loop)
