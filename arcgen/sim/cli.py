@@ -79,7 +79,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
                              "first-order 10 Hz): first-order[:HZ], second-order[:HZ[:ZETA]] (default: the model's "
                              "valve of that order, else 10 Hz and 15 Hz, ζ = 1) or ideal")
     parser.add_argument("--rig", dest="rig", metavar="NAME=VALUE", action="append", default=[],
-                        help="a true-rig value of this run, SI, as `arcgen sweep --vary` names them (m, beta_e, "
+                        help="a true-rig value of this run (a decimal is SI; or with units, Ps=150bar), as `arcgen sweep --vary` names them (m, beta_e, "
                              "valve_hz, valve_damping, b, Fc, Ps, Pr, kq_scale, load_force); repeatable; the "
                              "replay commands of a sweep's report use it. The PID gains stay those of the "
                              "nominal rig, as in the sweep")

@@ -35,7 +35,7 @@ def _common(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--draws", type=int, required=True, metavar="N", help="number of draws of the rig")
     parser.add_argument("--vary", action="append", default=[], metavar="NAME=DIST",
                         help=f"a rig parameter and its distribution (repeat for more); DIST: "
-                             f"{', '.join(k + '(...)' for k in KINDS)} or a number, SI")
+                             f"{', '.join(k + '(...)' for k in KINDS)} or a number, each a decimal (SI) or with units (m=uniform(1.5 t, 5 t))")
     parser.add_argument("--seed", type=int, default=1, help="seed of the draws and their noise (default: 1)")
     parser.add_argument("--backend", choices=("python", "c"), default="c",
                         help="backend of the generated controllers in the numpy loop (default: c; the compiled "
