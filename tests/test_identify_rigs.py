@@ -9,13 +9,16 @@ LuGre law) and the valve's bandwidth within 30 %.
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pytest
-from identify_rig import random_rig, record, short_programs, truth, write_log
+from identify_rig import random_rig, record, short_programs, truth, variant_rig, write_log
 
 from arcgen.identify.cli import identify_files
+from arcgen.identify.logs import Log
+from arcgen.identify.pipeline import identify
 from arcgen.model import load_model
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -75,3 +78,39 @@ def read_columns(path: Path) -> dict[str, np.ndarray]:
     header = path.read_text().splitlines()[0].split(",")
     data = np.loadtxt(path, delimiter=",", skiprows=1)
     return {name: data[:, j] for j, name in enumerate(header)}
+
+
+def test_beta_e_is_widened_by_a_pressure_dependent_bulk_modulus_and_only_by_one(tmp_path):
+    """Issue 17's 'plant' variant: its rig's entrained air (0.8 % at atmospheric pressure) puts the
+    effective bulk modulus 2-18 % below the oil's over the logged pressures, which the model's one βe
+    cannot represent, and the refined βe comes out low. The structure check (βe refitted as two
+    moduli, of the chambers below and above the median pressure) finds the halves apart, the
+    stiffer one above, and widens βe's interval to the truth (or refuses, naming the cause); on the
+    same rig without air the halves agree and nothing is widened or refused. βe alone is identified
+    here, the rest given their true values (the CPU of one refinement of five: about 11 s for both
+    rigs); examples/identify/variants.py runs the full identification of the variant."""
+    text = MODEL.read_text()
+    for air in ("entrained", "none"):
+        rig, _ = variant_rig(["plant"])
+        if air == "none":
+            rig = replace(rig, plant=replace(rig.plant, air_fraction=0.0))
+        true = truth(rig)
+        given = text.replace("  beta_e: identify", f"  valve_bandwidth: {true['valve_hz']!r}\n  beta_e: identify")
+        for key in ("kq1", "kq2", "m", "b", "Fc"):
+            given = given.replace(f"  {key}: identify", f"  {key}: {true[key]!r}")
+        (tmp_path / "arm.yaml").write_text(given)
+        spec = load_model(tmp_path / "arm.yaml", allow_identify=True)
+        programs = short_programs()
+        logs = [Log(name=f"{p.name}.csv", t=c["t"], u=c["u"], x1=c["x1"], P1=c["P1"], P2=c["P2"])
+                for p, c in zip(programs, record(rig, spec.plant, programs))]
+        result = identify(spec, logs, quiet, accept_poor_fit=True)
+        assert result.wanted == ("beta_e",)
+        low, high, _, _, spread, _ = result.output_error.interval_sources["pressure split"]
+        written, refined = result.final["beta_e"], result.output_error.estimates["beta_e"]
+        refused = [p for p in result.verdict.problems if "pressure-dependent bulk modulus" in p]
+        if air == "entrained":
+            assert spread > 0.0 and high > low, (low, high)
+            assert refined.sigma == pytest.approx(spread * refined.value)  # the floor set βe's interval
+            assert refused or abs(written.value - true["beta_e"]) <= 2.0 * written.sigma, (written, true)
+        else:
+            assert spread == 0.0 and not refused, (low, high, refused)

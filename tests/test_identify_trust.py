@@ -141,6 +141,23 @@ def test_two_stages_that_disagree_beyond_their_intervals_are_named():
     assert len(noisy.problems) == 1 and noisy.problems[0].startswith("the refined model leaves a residual of 4 σ")
 
 
+def test_a_bulk_modulus_that_differs_far_between_low_and_high_pressure_is_refused_in_one_line():
+    first = {"beta_e": Estimate("beta_e", 3.0e8, 1.0e7, "equation error", "")}
+    refined = {"beta_e": Estimate("beta_e", 2.9e8, 2.0e7, "output error", "")}
+
+    def fit(low: float, high: float, spread: float) -> Fit:
+        return Fit("oe", refined, 1.0, 1, 1.0, 1.0, "σ", [], windows(1.0),
+                   interval_sources={"pressure split": np.array([low, high, 0.01, 0.01, spread, 2.8e6])})
+
+    found = verdict(fit(-0.2, 0.1, 0.3), first, ["beta_e"], 6.9e6)
+    assert found.problems == [
+        "beta_e: fitted separately on the chambers below and above 2.8 MPa, the two differ by +35 %, more than a "
+        "constant βe can stand for: likely a pressure-dependent bulk modulus (entrained air?)"]
+    # a spread within the allowance only widens the interval (output_error); halves within their noise pass
+    assert verdict(fit(-0.05, 0.04, 0.09), first, ["beta_e"], 6.9e6).problems == []
+    assert verdict(fit(-0.2, 0.1, 0.0), first, ["beta_e"], 6.9e6).problems == []
+
+
 def test_the_valve_cannot_run_to_a_bandwidth_no_valve_has():
     for tau in (0.36e-3, 1.0e-3, 0.01, 0.5):
         lower, upper = fences(["tau"], np.array([math.log(tau)]))

@@ -33,7 +33,12 @@ overconfident: the residual variance (inflated by the residuals' correlation tim
 a block bootstrap over the windows, linearised (the sandwich H⁻¹·Σ gᵦ·gᵦᵀ·H⁻¹ with gᵦ the gradient
 of block b of windows): the spread the residual really has, correlated within a window; and
 a leave-one-log-out jackknife, linearised in the same way: the spread between logs, which a model
-error that differs from log to log (a valve, a friction, a leakage) leaves.
+error that differs from log to log (a valve, a friction, a leakage) leaves. None of them sees a
+structural error that every log shares: the model's one βe, where entrained air makes the effective
+bulk modulus rise with pressure, comes out low on every log alike. So βe has a model-structure
+check (`pressure_split`): refitted as two moduli, one for the chambers below the median logged
+pressure and one above it; when the two disagree beyond their intervals, the spread between them
+is a floor under βe's σ, and a spread beyond the trust check's βe allowance is refused (`trust`).
 """
 
 from __future__ import annotations
@@ -73,6 +78,7 @@ RESONANT = 0.5
 BLOCK = 1.0  # s: windows of one piece within this span form one block of the bootstrap
 VALVE_HZ = (2.0, 150.0)  # the valve bandwidths the refinement may reach
 FRICTION_FACTOR = 4.0
+SPLIT_SIGMAS = 2.0  # βe of the low- and high-pressure halves disagreeing beyond this: the model's structure
 AT_BOUND = 0.01  # a parameter within 1 % of its fence's width of a fence ended there
 
 
@@ -150,6 +156,13 @@ def simulate(group: _Group, feats: Sequence[Features], known: Known,
         return np.repeat(np.array([p[name] for p in sets], dtype=float), W)
 
     inv_m, beta, tau = 1.0 / column("m"), column("beta_e"), column("tau")
+    # the structure check's βe of chambers below (`beta_low`) and above (`beta_high`) `p_split`, as
+    # factors of beta_e (1 and 1 in the model itself)
+    split = any("p_split" in p for p in sets)
+    if split:
+        p_split = np.repeat(np.array([p.get("p_split", math.inf) for p in sets]), W)
+        beta_low = beta * np.repeat(np.array([p.get("beta_low", 1.0) for p in sets]), W)
+        beta_high = beta * np.repeat(np.array([p.get("beta_high", 1.0) for p in sets]), W)
     kq1, kq2, b, Fc, F0 = (column(n) for n in ("kq1", "kq2", "b", "Fc", "F0"))
     Ctm = plant.Ctm + column("Ctm")
     two_zeta = 2.0 * column("zeta") if order == 2 else None
@@ -183,8 +196,10 @@ def simulate(group: _Group, feats: Sequence[Features], known: Known,
             d = np.empty_like(st)
             d[0] = v
             d[1] = (A1 * P1 - A2 * P2 - b * v - Fc * np.tanh(v * inv_vc) - F0) * inv_m
-            d[2] = beta / (plant.Vh1 + A1 * x) * (q1 - A1 * v - internal - plant.Cem1 * (P1 - Pr))
-            d[3] = beta / (plant.Vh2 - A2 * x) * (A2 * v - q2 + internal - plant.Cem2 * (P2 - Pr))
+            beta1 = np.where(P1 < p_split, beta_low, beta_high) if split else beta
+            beta2 = np.where(P2 < p_split, beta_low, beta_high) if split else beta
+            d[2] = beta1 / (plant.Vh1 + A1 * x) * (q1 - A1 * v - internal - plant.Cem1 * (P1 - Pr))
+            d[3] = beta2 / (plant.Vh2 - A2 * x) * (A2 * v - q2 + internal - plant.Cem2 * (P2 - Pr))
             if order == 1:
                 d[4] = (u - xv) / tau
                 d[5] = 0.0
@@ -269,6 +284,13 @@ class _Problem:
                                      L - 1))
                 first += W
         return np.concatenate(window), np.concatenate(log)
+
+    def pressures(self) -> np.ndarray:
+        """For each residual row: the measured pressure of its chamber [Pa] (NaN for the x1 rows)."""
+        out = [np.full(sum(g.u.shape[0] * (g.u.shape[1] - 1) for g in self.groups), np.nan)]
+        for name in ("P1", "P2"):
+            out.append(np.concatenate([getattr(g, name)[:, 1:].ravel() for g in self.groups]))
+        return np.concatenate(out)
 
     def blocks(self) -> np.ndarray:
         """The bootstrap block of each window: windows of one piece within BLOCK seconds."""
@@ -406,6 +428,14 @@ def _finish(problem: _Problem, solution: _Solution, lower: np.ndarray, upper: np
     cond = float(singular[0] / singular[-1]) if singular[-1] > 0 else math.inf
     window_of, log_of = problem.rows()
     cov, sources = intervals(J, r, len(free), problem.blocks()[window_of], log_of)
+    if "beta_e" in free:  # the model-structure check: βe fitted on low- and on high-pressure chambers
+        i = free.index("beta_e")
+        split = pressure_split(problem, values, r)
+        sources["pressure split"] = np.array(split)
+        if split[4] ** 2 > cov[i, i]:  # the spread the constant βe cannot explain: a floor under its variance
+            scale = np.ones(len(free))
+            scale[i] = split[4] / math.sqrt(max(cov[i, i], 1e-300))
+            cov = cov * np.outer(scale, scale)
     seconds = sum(g.u.size * g.dt for g in groups)
     used = len({feats[i].piece.name.split("[")[0] for g in groups for i, _ in g.pieces})
     data = f"{sum(len(g.u) for g in groups)} windows of {WINDOW:g} s ({seconds:.1f} s) of {used} log(s)"
@@ -468,6 +498,50 @@ def intervals(J: np.ndarray, r: np.ndarray, p: int, block: np.ndarray, log: np.n
     scale = np.sqrt(variance / np.maximum(np.diag(jacobian), 1e-300))
     cov = jacobian * np.outer(scale, scale)  # the Jacobian's correlations, the largest variances
     return cov / np.outer(norms, norms), {k: v / norms**2 for k, v in out.items()}
+
+
+def pressure_split(problem: _Problem, values: Mapping[str, float], r: np.ndarray) -> tuple[float, ...]:
+    """The model-structure check of βe: the model's one βe replaced by two, one for a chamber below
+    the median logged chamber pressure and one above it, fitted (one Gauss-Newton step from the
+    refined βe, the other parameters at their refined values, sensitivities simulated) on the same
+    windows: (log βe low, log βe high relative to the refined, σ low, σ high, spread, the median
+    pressure [Pa]). A constant βe finds the halves alike; entrained air, whose compliance falls with pressure, makes the low half's
+    lower. The spread is |high − low| when they disagree beyond `SPLIT_SIGMAS` σ of their difference
+    (else 0): the variation of the effective modulus over the logged pressures that the one βe cannot
+    represent. It is a floor under βe's σ, a Type-B term taken from the data by the rule the two
+    stages' difference follows (`pipeline._widened`): two estimates that weight the data differently
+    differ by the structural error, and the refined value, a weighted mean of the halves' moduli,
+    errs by as much (the oil's own modulus lies beyond the stiffer half's: on the 'plant' variant of
+    `identify_rig` the refined βe is 6 % low with the halves 9 % apart; half the spread as σ left one
+    of ten drawn rigs, 6 % low with the halves 5 % apart, outside its interval). The sensitivities
+    are simulated, not taken from the rows' pressures: a pressure transient's misfit at one sample
+    is the modulus's effect along the whole path that led to it."""
+    pressure = problem.pressures()
+    rows = np.isfinite(pressure)
+    middle = float(np.median(pressure[rows]))
+    base = {**values, "p_split": middle}
+    sets = [base, {**base, "beta_low": math.exp(STEP)}, {**base, "beta_high": math.exp(STEP)}]
+    parts: list[list[np.ndarray]] = [[], [], []]
+    for g in problem.groups:
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+            sim = simulate(g, problem.feats, problem.known, sets, problem.order)
+        for j, sigma in ((0, g.sigma_x), (1, g.sigma_p), (2, g.sigma_p)):
+            parts[j].append((sim[:, j] * (g.weight / sigma))[:, :, 1:].reshape(len(sets), -1))
+    y = np.concatenate([np.concatenate(p, axis=1) for p in parts], axis=1)
+    A = ((y[1:] - y[0]) / STEP).T  # (n, 2): the rows' sensitivities to the low and the high βe
+    if not (np.all(np.isfinite(A)) and A.shape[0] == len(r)):
+        return (0.0, 0.0, math.inf, math.inf, 0.0, middle)
+    w = (1.0 + (r / 3.0) ** 2) ** -0.25  # the soft-L1 loss's weights, as in the refinement
+    Aw, rw = A * w[:, None], r * w
+    H = np.linalg.pinv(Aw.T @ Aw, rcond=1e-12)
+    shift = -H @ (Aw.T @ rw)
+    rest = rw + Aw @ shift
+    cov = H * (float(rest @ rest) / max(len(rest) - 2, 1) * correlation_time(rest))
+    low, high = float(shift[0]), float(shift[1])
+    sd = math.sqrt(max(cov[0, 0] + cov[1, 1] - 2.0 * cov[0, 1], 0.0))
+    disagree = abs(high - low) > SPLIT_SIGMAS * sd
+    return (low, high, math.sqrt(cov[0, 0]), math.sqrt(cov[1, 1]), abs(high - low) if disagree else 0.0,
+            middle)
 
 
 def fences(free: Sequence[str], x0: np.ndarray, Ctm: float = 0.0) -> tuple[np.ndarray, np.ndarray]:

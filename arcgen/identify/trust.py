@@ -10,6 +10,10 @@ channel) and the likely cause:
 - the two stages: the equation-error and the refinement's value of a parameter differ by more than
   3 combined σ plus the first stage's known structural error (`ALLOWANCE`, a fraction of it);
 - a fence: a parameter that ended on a bound of the refinement (`output_error.fences`);
+- βe's structure: refitted as two moduli, of the chambers below and above the median pressure
+  (`output_error.pressure_split`), it differs by more than βe's `ALLOWANCE` (and beyond the two
+  halves' intervals): the bulk modulus depends on the pressure (entrained air) far more than a
+  constant βe with a widened interval can stand for (a smaller spread only widens βe's interval);
 - a leakage: the refinement's internal leakage beyond the model file's Ctm, when it is above its
   noise (3 σ) and passes more than `LEAK_SHARE` of the valve's full flow at half the supply: the
   model file's leakage is wrong (the values are written only with --accept-poor-fit).
@@ -112,6 +116,11 @@ def verdict(oe: Fit, first: Mapping[str, Estimate], wanted: Sequence[str], span:
             problems.append(f"{shown}: equation error {_pm(a.value, sa)}, refinement {_pm(b.value, b.sigma)} "
                             f"{UNITS[name]} ({100 * (b.value / a.value - 1):+.0f} %): the stages disagree beyond their "
                             f"intervals; likely {CAUSES[name]}")
+    split = oe.interval_sources.get("pressure split")
+    if split is not None and "beta_e" in wanted and abs(split[1] - split[0]) > math.log1p(ALLOWANCE["beta_e"]) and split[4] > 0:
+        problems.append(f"beta_e: fitted separately on the chambers below and above {split[5] / 1e6:.2g} MPa, the two "
+                        f"differ by {100 * (math.exp(split[1] - split[0]) - 1):+.0f} %, more than a constant βe can "
+                        "stand for: likely a pressure-dependent bulk modulus (entrained air?)")
     leak = oe.estimates.get("Ctm")
     if leak is not None and full_flow is not None and leak.sigma > 0 and leak.value > 3.0 * leak.sigma:
         flow = leak.value * 0.5 * span
