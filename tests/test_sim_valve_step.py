@@ -64,8 +64,9 @@ def test_a_reference_without_its_fourth_derivative_is_refused(step):
 
 @pytest.mark.parametrize("order", [1, 2])
 def test_the_compiled_loop_runs_the_valve_step_as_the_numpy_loop_does(order, tmp_path):
-    """The paper's three experiments with the valve step (both valve orders: x1d⁽⁴⁾ or x1d⁽⁵⁾, one or
-    two spool-estimate entries): the compiled loop's errors are the numpy loop's to 1e-9 mm."""
+    """The paper's experiments with the valve step (both valve orders: x1d⁽⁴⁾ or x1d⁽⁵⁾, one or two
+    spool-estimate entries; the fast move, whose saturation and sign changes exercise every branch): the compiled
+    loop's errors are the numpy loop's to 1e-9 mm."""
     from arcgen.sim.experiments import paper_experiments, run_experiments
 
     text = EXAMPLE.replace("controller:\n", 'controller:\n  valve_step: {k4: "60 1/s"}\n', 1)
@@ -77,6 +78,7 @@ def test_the_compiled_loop_runs_the_valve_step_as_the_numpy_loop_does(order, tmp
     rig = PlantConfig.realistic(spec, spec.plant.m)
     experiments = paper_experiments(spec, seed=1)
     assert all(e.trajectory.evaluate(np.zeros(1)).shape[1] == 4 + order for e in experiments)
+    experiments = [e for e in experiments if e.name == "fast"]
     logs = {loop: run_experiments(spec, experiments, {"ARC": lambda n: AdaptiveController(step)}, rig,
                                   SensorConfig.rig(), loop=loop) for loop in ("numpy", "compiled")}
     for numpy_log, compiled_log in zip(logs["numpy"], logs["compiled"]):

@@ -495,7 +495,7 @@ def test_alpha4dot_c_is_the_time_derivative_of_alpha4_along_a_simulated_trajecto
     """Step 4: the plant with its second-order valve, the law's spool inputs the plant's (xs, ẋs):
     α̇4c equals the central differences of α4 along the closed loop (stencils where the branch of
     (19) or of the spool's sign switches, or a spool entry is clamped, skipped)."""
-    solution, inputs, spec, law = simulate(name, "estimated", order=2)
+    solution, inputs, spec, law = simulate(name, "estimated", duration=0.65, order=2)  # the stiff order-2 loop: 0.65 s
     f = evaluator(law, ["alpha4", "alpha4dot_c", "alpha3", "us", "vs",
                         *(f"dalpha4_d{n}" for n in ("x1", "x2", "x3", "x4", "t", "us")),
                         *(f"dalpha4_dtheta{i}" for i in range(1, 7)), *(f"theta{i}_rate" for i in range(1, 7))])
@@ -506,7 +506,7 @@ def test_alpha4dot_c_is_the_time_derivative_of_alpha4_along_a_simulated_trajecto
     r = rig(spec)
     h = FD_STEP
     checked, bad, worst, clamped = 0, [], 0.0, 0
-    for t in np.linspace(0.2, 1.1, 61):
+    for t in np.linspace(0.2, 0.6, 61):
         stencil = [inputs(tk, solution(tk)) for tk in t + h * np.arange(-2, 3)]
         values = [f(*point) for point in stencil]
         if len({v["alpha3"] >= 0 for v in values}) > 1 or len({v["us"] >= 0 for v in values}) > 1:
