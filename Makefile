@@ -18,8 +18,9 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install --quiet --disable-pip-version-check -e ".[test]"
 	touch $(STAMP)
 
+# every test, one worker process per core, each test file in one worker (its fixtures and folders)
 test: $(STAMP)
-	$(BIN)/python -m pytest
+	$(BIN)/python -m pytest -n auto --dist loadfile
 
 # the tests not marked slow (tests/conftest.py): under a minute of CPU
 test-fast: $(STAMP)
