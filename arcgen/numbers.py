@@ -56,6 +56,19 @@ def number_or_quantity(text: str) -> float | str:
     return float(text) if DECIMAL_PATTERN.match(text) else text.strip()
 
 
+def quantity(text: str, kind: str) -> float:
+    """A command-line value of a kind of quantity (arcgen.units): a decimal (SI) or a quantity with
+    units (`150bar`, `1.5 t`), as an SI float; `NumberError` naming the text and the problem."""
+    from arcgen.units import UnitError, to_si
+
+    if CELL_PATTERN.match(text) and not DECIMAL_PATTERN.match(text):
+        raise NumberError(f"'{shown(text)}' is not a finite number")
+    try:
+        return to_si(number_or_quantity(text), kind)
+    except UnitError as exc:
+        raise NumberError(f"'{shown(text)}': {exc}") from None
+
+
 def number(text: str, finite: bool = True) -> float:
     """The value of one cell; `NumberError` if it is not a number (or, with `finite`, not finite)."""
     if not (DECIMAL_PATTERN if finite else CELL_PATTERN).match(text):

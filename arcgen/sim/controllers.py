@@ -59,10 +59,6 @@ class AdaptiveController:
         self.last = result
         return np.asarray(result.xv, dtype=float)
 
-    @property
-    def next_theta(self) -> np.ndarray:
-        return self.states["theta_hat"]
-
 
 def drc_variant(spec: ModelSpec) -> ModelSpec:
     """The paper's DRC: the same model with every adaptation rate set to 0, named <name>_drc."""

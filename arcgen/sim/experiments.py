@@ -142,8 +142,7 @@ def for_law(spec: ModelSpec | None, move: JerkProfile) -> Trajectory:
     from arcgen.sim.snap import smoothed
 
     smooth = smoothed(move, SNAP_RISE)
-    order = spec.plant.valve.order if spec.plant.valve is not None else 1
-    return smooth if order == 1 else smoothed(smooth, SNAP_RISE)
+    return smooth if spec.plant.valve.order == 1 else smoothed(smooth, SNAP_RISE)  # the step needs plant.valve
 
 
 def paper_experiments(spec: ModelSpec, seed: int) -> list[Experiment]:

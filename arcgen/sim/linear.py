@@ -227,11 +227,6 @@ class LawLinear:
     gy: np.ndarray  # (ns, ny)
     gs: np.ndarray  # (ns, ns)
 
-    @staticmethod
-    def static(row: np.ndarray) -> LawLinear:
-        """A law of ∂xv_raw/∂(x1, x2, P1, P2) = `row` alone."""
-        return LawLinear(Y_NAMES, np.asarray(row, dtype=float), np.zeros(0), np.zeros((0, 4)), np.zeros((0, 0)))
-
     def loop(self, plant: LoopPlant) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(A, B, C) of the loop broken at the valve command: the plant's and the law's states."""
         _, m = plant.measurement(self.y_names)
@@ -243,33 +238,24 @@ class LawLinear:
         return a, np.concatenate((plant.b, np.zeros(ns))), np.concatenate((self.ky @ m, self.ks))
 
 
-def _law_arrays(step: Any) -> tuple[tuple[str, ...], dict[str, tuple[str, ...]], list]:
-    """(the step's input arrays, the entries of each, its states besides θ̂ (the first))."""
-    names = tuple(getattr(step, "input_names", ("ref", "y", "theta_hat")))
-    entries = dict(getattr(step, "entries", {"y": Y_NAMES}))
-    states = list(getattr(step, "states", ()))[1:]
-    return names, entries, states
-
-
 def _evaluate(step: Any, arrays: dict[str, np.ndarray], states: list) -> tuple[np.ndarray, list[np.ndarray]]:
     """(xv_raw, [each state's next value]) of rows of `arrays`."""
-    if not hasattr(step, "step_batch"):  # a function (ref, y, θ) → xv_raw of rows
-        return np.asarray(step(arrays["ref"], arrays["y"], arrays["theta_hat"]), dtype=float), []
     result = step.step_batch(**arrays)
     nexts = [np.asarray(getattr(result, f"{s.name}_next"), dtype=float).reshape(len(arrays["y"]), -1)
              for s in states]
     return np.asarray(result.xv_raw, dtype=float), nexts
 
 
-def law_linear(step: Any, plant: LoopPlant, theta: np.ndarray | None = None) -> LawLinear:
-    """`step` (anything with step_batch, or a function (ref, y, θ) → xv_raw of rows) linearised at the
-    operating point's measurement, θ̂ = `theta` (default: the step's θ0): by central differences in
-    each measurement entry and in each of its own states, about the states' fixed point there."""
-    names, entries, states = _law_arrays(step)
-    theta = np.asarray(step.theta0 if theta is None else theta, dtype=float)
-    y_names = tuple(entries.get("y", Y_NAMES))
+def law_linear(step: Any, plant: LoopPlant) -> LawLinear:
+    """`step` (a loaded build, or anything with its `input_names`, `entries`, `states`, `theta0` and
+    `step_batch`, such as arcgen.design's law at given gains) linearised at the operating point's
+    measurement, θ̂ = its θ0: by central differences in each measurement
+    entry and in each of its own states (those after θ̂), about the states' fixed point there."""
+    names, states = step.input_names, list(step.states)[1:]
+    theta = np.asarray(step.theta0, dtype=float)
+    y_names = tuple(step.entries["y"])
     y0, _ = plant.measurement(y_names)
-    ref_size = len(entries.get("ref", plant.ref))
+    ref_size = len(step.entries["ref"])
     ref = np.concatenate((plant.ref, np.zeros(ref_size - len(plant.ref))))
     sizes = [len(np.atleast_1d(s.init)) for s in states]
     ny, ns = len(y0), sum(sizes)
@@ -305,11 +291,6 @@ def law_linear(step: Any, plant: LoopPlant, theta: np.ndarray | None = None) -> 
             # the law's own states at their fixed point for this measurement, s = f(y0, s): Newton
             s0 = s0 + np.linalg.solve(np.eye(ns) - dnext[:, ny:], nxt[0] - s0)
     return LawLinear(y_names, dxv[:ny], dxv[ny:], dnext[:, :ny], dnext[:, ny:])
-
-
-def law_row(step: Any, plant: LoopPlant, theta: np.ndarray | None = None) -> np.ndarray:
-    """∂xv_raw/∂y (4,) of a law without states of its own (`law_linear`'s ky)."""
-    return law_linear(step, plant, theta).ky
 
 
 def with_delay(a: np.ndarray, b: np.ndarray, c: np.ndarray, delay: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -33,15 +33,9 @@ class RigParameter:
     def value(self, text: str) -> float:
         """The SI value of a command-line text: a decimal (SI) or a quantity with units of this kind
         (`150bar`, `1.5 t`); ValueError with a one-line message."""
-        from arcgen.numbers import CELL_PATTERN, DECIMAL_PATTERN, number_or_quantity
-        from arcgen.units import UnitError, to_si
+        from arcgen.numbers import quantity
 
-        if CELL_PATTERN.match(text.strip()) and not DECIMAL_PATTERN.match(text.strip()):
-            raise ValueError(f"{text.strip()!r} is not a finite number")
-        try:
-            return to_si(number_or_quantity(text), self.kind)
-        except UnitError as exc:
-            raise ValueError(f"{text.strip()!r}: {exc}") from None
+        return quantity(text, self.kind)
 
     def valid(self, value: float) -> bool:
         if self.choices:

@@ -43,23 +43,13 @@ class Distribution:
 
 
 def _number(text: str, where: str, kind: str | None = None) -> float:
-    from arcgen.numbers import CELL_PATTERN, DECIMAL_PATTERN
+    """One value of a DIST: a finite decimal (SI), or with `kind` also a quantity with units."""
+    from arcgen.numbers import NumberError, number, quantity
 
-    if CELL_PATTERN.match(text.strip()) and not DECIMAL_PATTERN.match(text.strip()):
-        raise DistributionError(f"{where}: {text.strip()!r} is not a finite number")
-    if kind is not None and not DECIMAL_PATTERN.match(text):
-        from arcgen.units import UnitError, to_si
-
-        try:
-            return to_si(text.strip(), kind)
-        except UnitError as exc:
-            raise DistributionError(f"{where}: {text.strip()!r}: {exc}") from None
-    if not DECIMAL_PATTERN.match(text):
-        raise DistributionError(f"{where}: {text.strip()!r} is not a number")
-    value = float(text)
-    if not math.isfinite(value):
-        raise DistributionError(f"{where}: {text.strip()!r} is not a finite number")
-    return value
+    try:
+        return number(text) if kind is None else quantity(text, kind)
+    except NumberError as exc:
+        raise DistributionError(f"{where}: {exc}") from None
 
 
 def parse(text: str, kind: str | None = None) -> Distribution:
