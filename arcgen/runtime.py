@@ -57,8 +57,8 @@ from typing import Any
 
 import numpy as np
 
-from arcgen.files import MANIFEST
-from arcgen.model import NAME_PATTERN
+from arcgen.codegen.files import MANIFEST
+from arcgen.codegen.cnames import NAME_PATTERN
 
 BACKENDS = ("python", "c")
 C_FLAGS = ("-std=c99", "-O2", "-fPIC", "-shared")
@@ -619,7 +619,7 @@ class StepFunction:
 class PythonStep(StepFunction):
     """The Python backend: the build's verified module, executed.
 
-    A float build's module computes in float (numpy.float32, see arcgen.backends.python.backend)
+    A float build's module computes in float (numpy.float32, see arcgen.codegen.backends.python.backend)
     with the literals, inward-rounded bounds and exact constant comparisons of the C float step, so
     the two backends of one build agree on the status bits and on non-finite and overflowing values:
     an input no float holds (x2 = 1e39, P1 = 1e300) is NONFINITE_INPUT in both, a value that
@@ -831,7 +831,7 @@ def _check_owned(st: os.stat_result, path: Path, what: str) -> None:
 
 def private_cache_dir() -> Path:
     """The cache folder: created 0700, refused when it is a link, another user's or writable by others."""
-    from arcgen.files import private_folder_problem
+    from arcgen.codegen.files import private_folder_problem
 
     path = cache_dir()
     problem = private_folder_problem(path)

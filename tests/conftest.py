@@ -10,8 +10,8 @@ import pytest
 from support import CONFIGS, to_yaml
 
 import arcgen
-from arcgen.build import build
-from arcgen.model import load_model
+from arcgen.hydraulics.pipeline import build
+from arcgen.hydraulics.model import load_model
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -75,7 +75,7 @@ SLOW_TESTS = frozenset({
     "test_identify_inputs.py::test_log_order_and_column_order_do_not_change_what_is_read",
     "test_ir.py::test_cse_reduces_the_op_count",
     "test_ir.py::test_ir_json_round_trip_renders_the_same_files",
-    "test_ir.py::test_wheel_ships_the_templates_of_every_backend_folder",
+    "test_ir.py::test_wheel_ships_every_template_of_the_top_level_folder",
     "test_ir.py::test_installed_wheel_builds_the_example_byte_for_byte",
     "test_loopcheck.py::test_the_worst_corner_of_the_paper_gains_is_the_light_arm_and_the_build_warns",
     "test_loopcheck.py::test_margins_prints_the_whole_table",

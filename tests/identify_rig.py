@@ -15,8 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
-from arcgen.model import PlantParams
-from arcgen.sim.plant import Plant, PlantConfig
+from arcgen.hydraulics.model import PlantParams
+from arcgen.hydraulics.plant import Plant, PlantConfig
 from arcgen.sim.trajectory import point_to_point
 
 PSI = 6894.757293168

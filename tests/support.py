@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from arcgen.backends.c.backend import render_c
+from arcgen.codegen.backends.c.backend import render_c
 from reference.arc_reference import paper_model
 
 RTOL = 1e-12

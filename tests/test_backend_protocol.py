@@ -12,10 +12,10 @@ from pathlib import Path
 import pytest
 from support import CONFIGS, to_yaml
 
-from arcgen.backends import BACKENDS, register, resolve_options, unregister
-from arcgen.build import MANIFEST, build
-from arcgen.ir import COMMAND, DIAGNOSTIC, NEXT_STATE, StepIR
-from arcgen.model import parse_model
+from arcgen.codegen.backends import BACKENDS, register, resolve_options, unregister
+from arcgen.hydraulics.pipeline import MANIFEST, build
+from arcgen.codegen.ir import COMMAND, DIAGNOSTIC, NEXT_STATE, StepIR
+from arcgen.hydraulics.model import parse_model
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -80,15 +80,15 @@ def test_the_registry_refuses_a_second_backend_of_a_name_and_a_non_backend(markd
 
 
 def test_lower_imports_nothing_of_the_model_or_the_symbolic_side() -> None:
-    tree = ast.parse((ROOT / "arcgen" / "ir.py").read_text())
+    tree = ast.parse((ROOT / "arcgen" / "codegen" / "ir.py").read_text())
     imported = {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)}
     imported |= {a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
     assert not {m for m in imported if m and m.startswith("arcgen")}, imported
 
 
 def test_every_output_has_a_role_and_the_state_is_the_next_state_outputs(spec) -> None:
-    from arcgen.ir import lower
-    from arcgen.symbolic.arc import arc_law
+    from arcgen.codegen.ir import lower
+    from arcgen.hydraulics.arc import arc_law
 
     ir = lower(arc_law(spec).step)
     assert [o.name for o in ir.role(COMMAND)] == ["xv"]

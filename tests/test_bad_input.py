@@ -25,7 +25,7 @@ from support import CONFIGS, to_yaml
 
 import arcgen
 from arcgen.cli import main
-from arcgen.model import parse_model
+from arcgen.hydraulics.model import parse_model
 
 ARCGEN = shutil.which("arcgen", path=str(Path(sys.executable).parent)) or "arcgen"
 MODEL_FILE = "model.yaml"

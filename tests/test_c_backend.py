@@ -14,9 +14,9 @@ from reference.arc_reference import reference_step
 from support import CONFIGS, random_points, to_yaml
 
 import arcgen
-from arcgen.build import build
-from arcgen.model import parse_model
-from arcgen.plantgen import build_plant
+from arcgen.hydraulics.pipeline import build
+from arcgen.hydraulics.model import parse_model
+from arcgen.hydraulics.plantgen import build_plant
 
 STRICT = ["-std=c99", "-pedantic", "-Wall", "-Wextra", "-Wshadow", "-Wdouble-promotion", "-Wfloat-conversion",
           "-Wmissing-prototypes", "-Wstrict-prototypes", "-Wconversion", "-Wcast-qual", "-Wundef", "-Werror", "-O2"]

@@ -18,10 +18,10 @@ import pytest
 import sympy as sp
 from support import compile_toy_c
 
-from arcgen.backends.c.stepcode import finite_proxy, finite_values
-from arcgen.ir import (COMMAND, DIAGNOSTIC, NEXT_STATE, NONFINITE_INPUT, NUMERIC_FAULT, Constant, Fallback,
+from arcgen.codegen.backends.c.stepcode import finite_proxy, finite_values
+from arcgen.codegen.ir import (COMMAND, DIAGNOSTIC, NEXT_STATE, NONFINITE_INPUT, NUMERIC_FAULT, Constant, Fallback,
                        InputArray, OutputSpec, State, StatusBit, StepDescription, lower)
-from arcgen.symbolic.arc import clamp, projected_update
+from arcgen.hydraulics.arc import clamp, projected_update
 
 K = 1e38
 K2 = 1e30

@@ -1,4 +1,4 @@
-"""The C step's code is printed for a short critical path (arcgen/backends/c/stepcode.py, latency.py)
+"""The C step's code is printed for a short critical path (arcgen/codegen/backends/c/stepcode.py, latency.py)
 and stays accurate: a sum adds its latest-ready term last, a division by a value of the inputs alone
 is a product with its reciprocal computed up front, tanh is one expm1 (accurate to a few ulp, ±1 for
 large |x|), and every operator's precedence is explicit (MISRA C:2012 rule 12.1).
@@ -19,8 +19,8 @@ import pytest
 import sympy as sp
 from support import compile_toy_c
 
-from arcgen.backends.c.printer import CPrinter, primary
-from arcgen.ir import (COMMAND, DIAGNOSTIC, NEXT_STATE, NONFINITE_INPUT, NUMERIC_FAULT, Constant, Fallback,
+from arcgen.codegen.backends.c.printer import CPrinter, primary
+from arcgen.codegen.ir import (COMMAND, DIAGNOSTIC, NEXT_STATE, NONFINITE_INPUT, NUMERIC_FAULT, Constant, Fallback,
                        InputArray, OutputSpec, State, StatusBit, StepDescription, lower)
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -21,7 +21,7 @@ import pytest
 from reference.arc_reference import reference_step
 from support import CONFIGS, OUT_KEYS, edge_points, mismatches, random_points, theta_bounds, to_yaml
 
-from arcgen.model import ModelSpec, load_model, parse_model
+from arcgen.hydraulics.model import ModelSpec, load_model, parse_model
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "bench"))

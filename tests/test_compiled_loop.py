@@ -14,13 +14,13 @@ import pytest
 from short_move import write_move_csv
 
 from arcgen.cli import main
-from arcgen.model import load_model
+from arcgen.hydraulics.model import load_model
 from arcgen.sim import compiled
 from arcgen.sim.closed_loop import Run, simulate
 from arcgen.sim.controllers import AdaptiveController, drc_variant, generated_step
 from arcgen.sim.experiments import paper_experiments
 from arcgen.sim.pid import PIVF, PIVFGains
-from arcgen.sim.plant import PlantConfig
+from arcgen.hydraulics.plant import PlantConfig
 from arcgen.sim.rig import true_rig
 from arcgen.sim.sensors import SensorConfig
 from arcgen.sim.trajectory import Sinusoid, point_to_point

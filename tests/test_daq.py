@@ -3,7 +3,7 @@
 The example is built with its own Makefile into a temporary copy and run for a short time; the
 checks are on the JSON summary it prints last (timing is not asserted: test machines are noisy).
 The generated plant C is loaded with ctypes and compared with the numpy plant of the simulator
-(arcgen.sim.plant.Plant) at the same PlantConfig: the derivatives at random states (RTOL_PLANT, see
+(arcgen.hydraulics.plant.Plant) at the same PlantConfig: the derivatives at random states (RTOL_PLANT, see
 there), for the realistic rig of the example and two other structures, and a short RK4 trajectory.
 """
 
@@ -20,11 +20,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from arcgen.model import load_model
+from arcgen.hydraulics.model import load_model
 from arcgen.cli import main
-from arcgen.plantgen import build_plant, generate_plant
-from arcgen.sim.plant import P_ATM, P_VAPOUR, STATE_SIZE, Plant, PlantConfig
-from arcgen.symbolic.plant import STATE_ROWS, default_config, nominal_config
+from arcgen.hydraulics.plantgen import build_plant, generate_plant
+from arcgen.hydraulics.plant import P_ATM, P_VAPOUR, STATE_SIZE, Plant, PlantConfig
+from arcgen.hydraulics.plant_symbolic import STATE_ROWS, default_config, nominal_config
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLE = ROOT / "examples" / "daq"
@@ -169,7 +169,7 @@ def _states(names: list[str], config: PlantConfig, n: int, rng: np.random.Genera
 
 
 def _numpy_derivatives(config: PlantConfig, names: list[str], s: np.ndarray, u: np.ndarray) -> np.ndarray:
-    """ds/dt of arcgen.sim.plant.Plant at the same states: (n, len(names))."""
+    """ds/dt of arcgen.hydraulics.plant.Plant at the same states: (n, len(names))."""
     rows = [STATE_ROWS[name] for name in names]
     full = np.zeros((STATE_SIZE, len(s)))
     full[rows] = s.T

@@ -33,8 +33,8 @@ import sympy as sp
 from reference.arc_reference import reference_step
 from support import ATOL_UNIT, CONFIGS, RTOL, THETA_KEYS, random_points, theta_bounds, to_yaml
 
-from arcgen.model import parse_model
-from arcgen.symbolic.arc import ArcLaw, arc_law
+from arcgen.hydraulics.model import parse_model
+from arcgen.hydraulics.arc import ArcLaw, arc_law
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
 casadi_arc = importlib.import_module("casadi_arc")  # bench/ is not a package

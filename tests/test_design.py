@@ -9,9 +9,9 @@ import pytest
 
 import arcgen
 from arcgen.cli import main
-from arcgen.design import GAINS, ParametricLaw, design_valves, round_down
-from arcgen.loopcheck import check_build
-from arcgen.model import ValveSpec, load_model
+from arcgen.sim.design import GAINS, ParametricLaw, design_valves, round_down
+from arcgen.sim.loopcheck import check_build
+from arcgen.hydraulics.model import ValveSpec, load_model
 
 ROOT = Path(__file__).resolve().parents[1]
 MODEL = ROOT / "examples" / "swing_arm.yaml"
@@ -64,7 +64,7 @@ def test_design_writes_gains_whose_generated_code_holds_the_margin_at_every_corn
     assert main(["design", str(model), "--out", str(out), "--quiet"]) == 0
     printed = capsys.readouterr().out
     designed = load_model(out)
-    check = check_build(designed, arcgen.build.build(designed, tmp_path / "build").path)
+    check = check_build(designed, arcgen.hydraulics.pipeline.build(designed, tmp_path / "build").path)
     assert check.passes(40.0), check.table()
     assert "θ bounds, not the gains, limit" in printed and "θ1max/θ1min = 3.33" in printed
     before = [x for x in NARROW.splitlines()]

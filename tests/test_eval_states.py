@@ -9,9 +9,9 @@ from pathlib import Path
 import numpy as np
 
 import arcgen
-from arcgen.build import build
+from arcgen.hydraulics.pipeline import build
 from arcgen.cli import main
-from arcgen.model import parse_model
+from arcgen.hydraulics.model import parse_model
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLE = (ROOT / "examples" / "swing_arm.yaml").read_text(encoding="utf-8")

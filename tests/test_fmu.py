@@ -1,7 +1,7 @@
 """The controller FMU (`arcgen build --fmu 2|3`): valid for FMPy, and the same numbers as the C step.
 
 FMPy is the judge: `fmpy.validation.validate_fmu` must report no problem, and `fmpy.simulate_fmu`
-drives the FMU from an input table (the rows of `arcgen.backends.mcu.rows`, fault rows included)
+drives the FMU from an input table (the rows of `arcgen.targets.mcu.rows`, fault rows included)
 with a communication step of Ts. Row k is applied at t_k = k*Ts; the output recorded at t_{k+1} is
 the result of the step on row k, and must equal the direct C call (`arcgen.load(build, "c")`,
 θ̂ carried from θ0) bit for bit: xv, status and θ̂.
@@ -22,12 +22,12 @@ import numpy as np
 import pytest
 
 import arcgen
-from arcgen.backends import BACKENDS
-from arcgen.backends.fmu.backend import VERSIONS
-from arcgen.backends.mcu.rows import COLUMNS, input_rows
-from arcgen.build import build
+from arcgen.codegen.backends import BACKENDS
+from arcgen.codegen.backends.fmu.backend import VERSIONS
+from arcgen.targets.mcu.rows import COLUMNS, input_rows
+from arcgen.hydraulics.pipeline import build
 from arcgen.cli import main
-from arcgen.model import load_model
+from arcgen.hydraulics.model import load_model
 
 fmpy = pytest.importorskip("fmpy", reason="needs FMPy: pip install fmpy==0.3.32")
 from fmpy import read_model_description, simulate_fmu  # noqa: E402
@@ -179,7 +179,7 @@ def test_the_fmu_is_a_registered_backend_that_writes_nothing_unless_asked(spec, 
 
 def test_without_fmpys_headers_the_build_stops_with_one_line_naming_the_install_and_writes_nothing(
         tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys) -> None:
-    import arcgen.backends.fmu.backend as backend
+    import arcgen.codegen.backends.fmu.backend as backend
 
     monkeypatch.setattr(backend.importlib.util, "find_spec", lambda name: None)
     assert main(["build", str(MODEL), "--out", str(tmp_path), "--fmu", "3"]) == 1

@@ -21,10 +21,10 @@ import numpy as np
 import pytest
 
 import arcgen
-from arcgen.backends.fmu.backend import C_FLAGS, VERSIONS
-from arcgen.build import build
-from arcgen.model import load_model
-from arcgen.plantgen import build_plant
+from arcgen.codegen.backends.fmu.backend import C_FLAGS, VERSIONS
+from arcgen.hydraulics.pipeline import build
+from arcgen.hydraulics.model import load_model
+from arcgen.hydraulics.plantgen import build_plant
 
 fmpy = pytest.importorskip("fmpy", reason="needs FMPy: pip install fmpy==0.3.32")
 from fmpy import extract, read_model_description  # noqa: E402

@@ -30,11 +30,11 @@ import numpy as np
 import pytest
 
 import arcgen
-from arcgen.backends.fmu.backend import C_FLAGS, VERSIONS, fmi_headers
-from arcgen.backends.mcu.rows import COLUMNS, input_rows
-from arcgen.build import build
-from arcgen.model import load_model
-from arcgen.plantgen import build_plant
+from arcgen.codegen.backends.fmu.backend import C_FLAGS, VERSIONS, fmi_headers
+from arcgen.targets.mcu.rows import COLUMNS, input_rows
+from arcgen.hydraulics.pipeline import build
+from arcgen.hydraulics.model import load_model
+from arcgen.hydraulics.plantgen import build_plant
 
 fmpy = pytest.importorskip("fmpy", reason="needs FMPy: pip install fmpy==0.3.32")
 from fmpy import extract, read_model_description, simulate_fmu  # noqa: E402

@@ -14,8 +14,8 @@ from reference.arc_reference import STATUS_XV_SATURATED, paper_model, reference_
 from support import close, to_yaml
 
 import arcgen
-from arcgen.build import build
-from arcgen.model import load_model
+from arcgen.hydraulics.pipeline import build
+from arcgen.hydraulics.model import load_model
 
 ROOT = Path(__file__).resolve().parents[1]
 Y = [0.0, 0.0, 3.0e6, 4.0e6]

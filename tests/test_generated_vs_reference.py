@@ -12,7 +12,7 @@ from reference.arc_reference import reference_step
 from support import CONFIGS, OUT_KEYS, edge_points, mismatches, random_points
 
 import arcgen
-from arcgen.model import load_model
+from arcgen.hydraulics.model import load_model
 
 ROOT = Path(__file__).resolve().parents[1]
 N_POINTS = 1500

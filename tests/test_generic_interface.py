@@ -22,10 +22,10 @@ import pytest
 import sympy as sp
 
 import arcgen
-from arcgen.build import build
-from arcgen.ir import DIAGNOSTIC, NEXT_STATE, Fallback, InputArray, OutputSpec, State, StepDescription
-from arcgen.model import load_model
-from arcgen.symbolic.arc import arc_law
+from arcgen.hydraulics.pipeline import build
+from arcgen.codegen.ir import DIAGNOSTIC, NEXT_STATE, Fallback, InputArray, OutputSpec, State, StepDescription
+from arcgen.hydraulics.model import load_model
+from arcgen.hydraulics.arc import arc_law
 
 ROOT = Path(__file__).resolve().parents[1]
 MODEL = ROOT / "examples" / "swing_arm.yaml"

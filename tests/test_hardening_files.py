@@ -2,14 +2,14 @@
 
 - Links planted at the fixed temp names `.NAME.tmp` of `identify --out` and `tune --out` are never
   followed, and `--out` never becomes a link; a FIFO planted there does not hang the command.
-- `identify --plan --out DIR` and `--report DIR` write through arcgen.files: a link, a FIFO or a file
+- `identify --plan --out DIR` and `--report DIR` write through arcgen.codegen.files: a link, a FIFO or a file
   arcgen did not write at one of their names is refused in one line, and nothing is written.
 - Every output path of a command is checked before anything is written: a foreign report.md survives an
   `--out` that names a folder.
 - `sweep --scheduler tcp://...` to a server on 127.0.0.1 that is not Dask (it answers garbage, or says
   nothing) is one line within the connect timeout; an address that is not one is refused before any
   connection.
-- Log, trajectory and eval cells are read by one number parser (arcgen.numbers): `1_0`, `0.0١`,
+- Log, trajectory and eval cells are read by one number parser (arcgen.hydraulics.numbers): `1_0`, `0.0١`,
   fullwidth digits and Unicode spaces are refused wherever arcgen reads numbers.
 
 The hostile servers listen on 127.0.0.1 only, each for at most SERVER_LIFETIME seconds, and stop by
@@ -33,9 +33,11 @@ import numpy as np
 import pytest
 from identify_rig import random_rig, record, short_programs, write_log
 
-from arcgen import files, numbers
+from arcgen.codegen import files
+
+from arcgen.hydraulics import numbers
 from arcgen.cli import main
-from arcgen.model import load_model
+from arcgen.hydraulics.model import load_model
 
 ROOT = Path(__file__).resolve().parents[1]
 ARM = ROOT / "examples" / "identify" / "arm.yaml"
@@ -384,7 +386,7 @@ def test_sweep_refuses_a_foreign_or_planted_file_in_its_folder_before_it_runs(
     assert sorted(listing(out)) == sorted(k for k in before if k != "summary.json")
 
 
-# --- arcgen.files ------------------------------------------------------------------------------------------
+# --- arcgen.codegen.files ------------------------------------------------------------------------------------------
 
 
 def test_write_file_refuses_a_link_a_folder_and_a_fifo_and_leaves_no_temp(tmp_path: Path) -> None:
@@ -504,7 +506,7 @@ def test_the_shared_parser_refuses_what_float_would_read_and_what_is_not_finite(
 
 @pytest.mark.parametrize("cell", HOSTILE_CELLS + ["1.5", " -2e-3\t", "+.5", "5.", "-inf", "NaN", "Infinity"])
 def test_eval_and_the_shared_parser_agree_on_every_cell(cell: str) -> None:
-    """eval's cell reader (arcgen.cli) takes exactly the numbers arcgen.numbers takes."""
+    """eval's cell reader (arcgen.cli) takes exactly the numbers arcgen.hydraulics.numbers takes."""
     from arcgen.cli import UsageError, _cell
 
     try:

@@ -351,8 +351,8 @@ def float_steps(tmp_path_factory: pytest.TempPathFactory) -> dict[str, dict[str,
     """Float builds of the paper's model and of the one with friction (its tanh), both backends each."""
     from support import CONFIGS, to_yaml
 
-    from arcgen.build import build
-    from arcgen.model import parse_model
+    from arcgen.hydraulics.pipeline import build
+    from arcgen.hydraulics.model import parse_model
 
     out = tmp_path_factory.mktemp("float")
     steps = {}

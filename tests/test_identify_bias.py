@@ -22,7 +22,7 @@ from arcgen.identify.equation_error import Known, force_fit
 from arcgen.identify.logs import Log
 from arcgen.identify.segments import FLOW_FILTER, FORCE_FILTER, features
 from arcgen.identify.signals import pieces
-from arcgen.model import load_model
+from arcgen.hydraulics.model import load_model
 
 ROOT = Path(__file__).resolve().parents[1]
 MODEL = ROOT / "examples" / "identify" / "arm.yaml"

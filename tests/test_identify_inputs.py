@@ -22,7 +22,7 @@ from arcgen.cli import main
 from arcgen.identify.logs import Log, read_logs
 from arcgen.identify.rewrite import rewrite
 from arcgen.identify.signals import pieces
-from arcgen.model import IDENTIFIABLE, parse_model
+from arcgen.hydraulics.model import IDENTIFIABLE, parse_model
 
 ROOT = Path(__file__).resolve().parents[1]
 MODEL = ROOT / "examples" / "identify" / "arm.yaml"
@@ -272,7 +272,7 @@ def test_plan_writes_trajectories_inside_the_stroke_with_consistent_derivatives(
     assert code == 0, err
     files = sorted(p.name for p in (tmp_path / "plan").iterdir())
     assert files == [".arcgen-files.json", "README.md", "chirp.csv", "moves_fast.csv", "moves_medium.csv",
-                     "moves_slow.csv"]  # the record of what arcgen wrote there (arcgen.files), then the plan
+                     "moves_slow.csv"]  # the record of what arcgen wrote there (arcgen.codegen.files), then the plan
     files = files[1:]
     lo, hi = -0.2, 0.2
     speeds = []

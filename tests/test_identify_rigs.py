@@ -16,10 +16,10 @@ import numpy as np
 import pytest
 from identify_rig import random_rig, record, short_programs, truth, variant_rig, write_log
 
-from arcgen.identify.cli import identify_files
+from arcgen.cli.identify import identify_files
 from arcgen.identify.logs import Log
 from arcgen.identify.pipeline import identify
-from arcgen.model import load_model
+from arcgen.hydraulics.model import load_model
 
 ROOT = Path(__file__).resolve().parents[1]
 MODEL = ROOT / "examples" / "identify" / "arm.yaml"

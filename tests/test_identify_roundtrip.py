@@ -21,9 +21,9 @@ from identify_rig import BASE_SEED, lose_samples, record, short_programs, truth,
 
 import arcgen
 from arcgen.cli import main
-from arcgen.identify.cli import identify_files
+from arcgen.cli.identify import identify_files
 from arcgen.identify.rewrite import rewrite
-from arcgen.model import load_model
+from arcgen.hydraulics.model import load_model
 from arcgen.sim.closed_loop import Run, simulate
 from arcgen.sim.controllers import AdaptiveController
 from arcgen.sim.sensors import SensorConfig

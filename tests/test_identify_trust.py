@@ -25,7 +25,7 @@ from arcgen.identify.logs import IdentifyError
 from arcgen.identify.output_error import VALVE_HZ, fences
 from arcgen.identify.pipeline import check_finite
 from arcgen.identify.trust import verdict
-from arcgen.model import load_model
+from arcgen.hydraulics.model import load_model
 
 pytestmark = pytest.mark.filterwarnings("error")
 

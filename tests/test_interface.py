@@ -1,4 +1,4 @@
-"""The step's sizes (4, 4, 6) are written once, in arcgen.interface; every consumer derives its names
+"""The step's sizes (4, 4, 6) are written once, in arcgen.hydraulics.interface; every consumer derives its names
 and sizes from it, or, where a build is at hand (`arcgen eval`), from the build's manifest."""
 
 from __future__ import annotations
@@ -10,13 +10,12 @@ import re
 import shutil
 from pathlib import Path
 
-from arcgen import interface
-from arcgen.backends.mcu import rows
+from arcgen.hydraulics import interface
+from arcgen.targets.mcu import rows
 from arcgen.cli import main
-from arcgen.model import THETA_KEYS, THETA_KINDS
+from arcgen.hydraulics.model import THETA_KEYS, THETA_KINDS
 from arcgen.sweep import tune
-from arcgen.symbolic import arc
-
+from arcgen.hydraulics import arc
 ROOT = Path(__file__).resolve().parents[1]
 BUILD = ROOT / "generated" / "swing_arm"
 
@@ -47,7 +46,7 @@ def _eval(build: Path, header: list[str], values: list[float], out: Path) -> lis
 
 def test_eval_takes_its_columns_from_the_build_and_refuses_a_manifest_that_renames_them(tmp_path, capsys):
     """eval's columns are the build's (the manifest's names, which the loader checks against
-    arcgen.interface and the hashed IR). A copy whose manifest alone renames the input entries or the
+    arcgen.hydraulics.interface and the hashed IR). A copy whose manifest alone renames the input entries or the
     next state is an edited build: refused in one line, nothing written (the hardening issue: sizes
     and names come from what was verified, not from the one unhashed file)."""
     from arcgen.cli import main
@@ -89,11 +88,10 @@ def test_no_module_of_arcgen_writes_the_step_sizes_as_literals_in_the_removed_fo
 
 
 def test_the_valve_step_law_takes_the_interface_tables_that_extend_the_papers():
-    """The valve step (docs/valve_step.md) grows the interface through arcgen.interface alone: x1d⁽⁴⁾
+    """The valve step (docs/valve_step.md) grows the interface through arcgen.hydraulics.interface alone: x1d⁽⁴⁾
     after the paper's reference, xv_meas after its measurement, the state xv_hat (entry xs_hat)."""
-    from arcgen.model import parse_model
-    from arcgen.symbolic import valve_step
-
+    from arcgen.hydraulics.model import parse_model
+    from arcgen.hydraulics import valve_step
     assert interface.REF_VALVE[: len(interface.REF)] == interface.REF
     assert interface.REF_VALVE[len(interface.REF):] == (("ddddx1d", "m/s^4"),)
     assert interface.Y_SPOOL == (*interface.Y, ("xv_meas", "V"))
@@ -116,10 +114,9 @@ def test_the_valve_step_law_takes_the_interface_tables_that_extend_the_papers():
 def test_a_second_order_valves_step_4_takes_x1d5_and_a_spool_estimate_of_two_entries():
     """With plant.valve order 2 (docs/valve_step.md, Step 4) the reference gains x1d⁽⁵⁾ (dddddx1d)
     and the estimated spool is a state of two entries, its position and rate, through
-    arcgen.interface alone."""
-    from arcgen.model import parse_model
-    from arcgen.symbolic import valve_step
-
+    arcgen.hydraulics.interface alone."""
+    from arcgen.hydraulics.model import parse_model
+    from arcgen.hydraulics import valve_step
     assert interface.REF_VALVE2 == (*interface.REF_VALVE, ("dddddx1d", "m/s^5"))
     assert interface.XV_HAT2 == (*interface.XV_HAT, ("dxs_hat", "V/s"))
     assert interface.XV_HAT2_NEXT == (*interface.XV_HAT_NEXT, "dxv_hat_next")

@@ -13,12 +13,12 @@ import pytest
 import sympy as sp
 from support import CONFIGS, to_yaml
 
-from arcgen.backends import BACKENDS
-from arcgen.ir import (COMMAND, NEXT_STATE, NONFINITE_INPUT, NUMERIC_FAULT, Fallback, InputArray, OutputSpec, State,
+from arcgen.codegen.backends import BACKENDS
+from arcgen.codegen.ir import (COMMAND, NEXT_STATE, NONFINITE_INPUT, NUMERIC_FAULT, Fallback, InputArray, OutputSpec, State,
                        StatusBit, StepDescription, StepIR, expr_to_tree, lower, tree_to_expr)
-from arcgen.model import parse_model
-from arcgen.symbolic.arc import arc_law
-from arcgen.symbolic.derivation import Derivation
+from arcgen.hydraulics.model import parse_model
+from arcgen.hydraulics.arc import arc_law
+from arcgen.hydraulics.derivation import Derivation
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -107,10 +107,11 @@ def wheel(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return path
 
 
-def test_wheel_ships_the_templates_of_every_backend_folder(wheel: Path) -> None:
+def test_wheel_ships_every_template_of_the_top_level_folder(wheel: Path) -> None:
+    """templates/<folder>/<file> is arcgen/templates/<folder>/<file> in the wheel."""
     names = set(zipfile.ZipFile(wheel).namelist())
-    templates = {p.relative_to(ROOT).as_posix() for p in (ROOT / "arcgen" / "backends").glob("*/templates/*.j2")}
-    assert {t.split("/")[2] for t in templates} >= {"c", "python"}
+    templates = {"arcgen/" + p.relative_to(ROOT).as_posix() for p in (ROOT / "templates").glob("*/*.j2")}
+    assert {t.split("/")[2] for t in templates} >= {"c", "python", "fmu", "loop", "mcu"}
     assert templates <= names, sorted(templates - names)
 
 

@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 
 import arcgen
-from arcgen.build import build
-from arcgen.design import design, designed_model
-from arcgen.loopcheck import check_step, corner_rig, corners
-from arcgen.model import ValveSpec, load_model, parse_model
+from arcgen.hydraulics.pipeline import build
+from arcgen.sim.design import design, designed_model
+from arcgen.sim.loopcheck import check_step, corner_rig, corners
+from arcgen.hydraulics.model import ValveSpec, load_model, parse_model
 from arcgen.sim.linear import MARGINAL, _Loop, law_linear, loop_plant, operating_point
 from arcgen.sim.sensors import SensorConfig
 
@@ -93,7 +93,7 @@ def test_design_chooses_k4_and_writes_it_into_the_valve_step_mapping():
 def test_the_law_as_a_function_of_its_gains_is_the_generated_valve_step(step):
     """ParametricLaw of the valve step at the model's own gains (k4 among them) equals the built
     step's xv_raw and xv_hat_next to 1e-12 (relative to max(1, |value|)) at 300 random points."""
-    from arcgen.design import ParametricLaw
+    from arcgen.sim.design import ParametricLaw
 
     c = SPEC.controller
     law = ParametricLaw(SPEC).at({"kp": c.kp, "k2": c.k2, "k3": c.k3, "k4": c.valve_step.k4})
@@ -113,7 +113,7 @@ def test_the_law_as_a_function_of_its_gains_is_the_generated_valve_step(step):
 def test_with_a_second_order_valve_the_valve_step_has_a_design_where_the_papers_law_has_none():
     """The second-order 15 Hz valve (ζ 1): every gain of the paper's law leaves a growing mode at some
     corner; the valve step (steps 3 and 4) holds every corner, its inner gains on a faster ray."""
-    from arcgen.design import DesignError
+    from arcgen.sim.design import DesignError
 
     second = 'valve: {order: 2, bandwidth: "15 Hz", damping: 1.0}'
     paper_text = EXAMPLE.replace('valve: {order: 1, bandwidth: "10 Hz"}', second, 1)

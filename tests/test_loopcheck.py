@@ -1,4 +1,4 @@
-"""The loop check (arcgen.loopcheck): the generated law's margins at every corner, in the build's
+"""The loop check (arcgen.sim.loopcheck): the generated law's margins at every corner, in the build's
 output and manifest, and in agreement with the simulated rig's linearised loop."""
 
 from __future__ import annotations
@@ -10,10 +10,10 @@ import pytest
 
 import arcgen
 from arcgen.cli import main
-from arcgen.loopcheck import WARN_PHASE_MARGIN, check_step, pressure_loop
-from arcgen.model import ValveSpec, load_model, nominal_theta
+from arcgen.sim.loopcheck import WARN_PHASE_MARGIN, check_step, pressure_loop
+from arcgen.hydraulics.model import ValveSpec, load_model, nominal_theta
 from arcgen.sim.linear import loop_margins
-from arcgen.sim.plant import PlantConfig
+from arcgen.hydraulics.plant import PlantConfig
 from arcgen.sim.sensors import SensorConfig
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -3,7 +3,7 @@ agrees with the host float build exactly, for the paper's law and for the valve 
 
 examples/mcu is built with its own Makefile in a temporary copy: the float build, cross-compiled
 with the strict flags and -Werror for both cores, linked with the harness against picolibc and run
-under QEMU (`mps2-an386`, `mps2-an500`) on the rows of `arcgen.backends.mcu.rows` (operating points
+under QEMU (`mps2-an386`, `mps2-an500`) on the rows of `arcgen.targets.mcu.rows` (operating points
 and fault rows), every state carried from its initial value. `make run` fails unless every row's
 command, status and state entries equal the host's bit for bit; the tests then read its report.
 The harness is generic over the step's interface (mcu_rows.h is generated from the build's IR): the
@@ -23,9 +23,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from arcgen.backends.mcu.backend import INSTALL_HINT, McuError, check, missing_tools, parse_run
-from arcgen.backends.mcu.rows import COLUMNS, input_rows, reference_order
-from arcgen.model import load_model
+from arcgen.targets.mcu.backend import INSTALL_HINT, McuError, check, missing_tools, parse_run
+from arcgen.targets.mcu.rows import COLUMNS, input_rows, reference_order
+from arcgen.hydraulics.model import load_model
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLE = ROOT / "examples" / "mcu"

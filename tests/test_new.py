@@ -7,7 +7,7 @@ import math
 import pytest
 
 from arcgen.cli import main
-from arcgen.model import load_model
+from arcgen.hydraulics.model import load_model
 
 CYLINDER = ["--bore", "63 mm", "--rod", "36 mm", "--stroke", "500 mm", "--supply", "200 bar", "--mass", "800 kg",
             "--rated-flow", "40 l/min", "--valve-bandwidth", "20 Hz"]

@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from arcgen.cli import main
-from arcgen.model import parse_model
+from arcgen.hydraulics.model import parse_model
 
 ROOT = Path(__file__).resolve().parents[1]
 SWING_ARM = (ROOT / "examples" / "swing_arm.yaml").read_text(encoding="utf-8")

@@ -22,8 +22,8 @@ import pytest
 from support import CONFIGS, to_yaml
 
 import arcgen
-from arcgen.build import build
-from arcgen.model import parse_model
+from arcgen.hydraulics.pipeline import build
+from arcgen.hydraulics.model import parse_model
 
 ROOT = Path(__file__).resolve().parents[1]
 CC = shutil.which("cc") or "cc"

@@ -7,10 +7,10 @@ from pathlib import Path
 
 import numpy as np
 
-from arcgen.model import load_model
+from arcgen.hydraulics.model import load_model
 from arcgen.sim.experiments import Case, Experiment, run_metrics, simulate_cases
 from arcgen.sim.pid import PIVF, PIVFGains
-from arcgen.sim.plant import PlantConfig
+from arcgen.hydraulics.plant import PlantConfig
 from arcgen.sim.sensors import SensorConfig
 from arcgen.sim.trajectory import point_to_point
 

@@ -11,10 +11,10 @@ import numpy as np
 import pytest
 
 import arcgen
-from arcgen.loopcheck import pressure_loop
-from arcgen.model import load_model
+from arcgen.sim.loopcheck import pressure_loop
+from arcgen.hydraulics.model import load_model
 from arcgen.sim.linear import _Loop, linearise, loop_margins, operating_point
-from arcgen.sim.plant import PlantConfig
+from arcgen.hydraulics.plant import PlantConfig
 from arcgen.sim.sensors import SensorConfig
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -59,7 +59,7 @@ def test_linear_model_predicts_the_noiseless_loop_near_its_operating_point(speed
 
 def test_with_an_ideal_valve_the_loop_crosses_over_at_the_loop_checks_gain() -> None:
     """The plant of the model's own structure, exact states, no valve: L ≈ K/s near the crossover,
-    with K = θ3·|∂α3/∂PL| of `arcgen.loopcheck` (an independent derivative of α3, in P1 alone:
+    with K = θ3·|∂α3/∂PL| of `arcgen.sim.loopcheck` (an independent derivative of α3, in P1 alone:
     within 15 %, since the command moves both chambers and the load with them)."""
     gain = pressure_loop(SPEC, STEP).gain
     margins = loop_margins(STEP, SPEC.plant, PlantConfig.ideal(SPEC), SensorConfig.ideal(), DT)

@@ -8,11 +8,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from arcgen.model import load_model
+from arcgen.hydraulics.model import load_model
 from arcgen.sim.experiments import slow_move
 from arcgen.sim.pid import PIVF, PIVFGains
 from arcgen.sim.pid_start import coarse_substeps
-from arcgen.sim.plant import PlantConfig
+from arcgen.hydraulics.plant import PlantConfig
 from arcgen.sim.sensors import SensorConfig
 from arcgen.sim.trajectory import point_to_point
 from arcgen.sim import vendor_tuning

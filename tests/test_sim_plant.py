@@ -1,4 +1,4 @@
-"""The true cylinder (arcgen.sim.plant): energy, pressures, flows, valve, batching."""
+"""The true cylinder (arcgen.hydraulics.plant): energy, pressures, flows, valve, batching."""
 
 from __future__ import annotations
 
@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from arcgen.model import load_model
-from arcgen.sim.plant import P_ATM, P_VAPOUR, Plant, PlantConfig
+from arcgen.hydraulics.model import load_model
+from arcgen.hydraulics.plant import P_ATM, P_VAPOUR, Plant, PlantConfig
 
 MODEL = Path(__file__).resolve().parents[1] / "examples" / "swing_arm.yaml"
 SPEC = load_model(MODEL)

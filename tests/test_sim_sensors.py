@@ -8,9 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from arcgen.model import load_model
+from arcgen.hydraulics.model import load_model
 from arcgen.sim.experiments import fast_move
-from arcgen.sim.plant import STATE_SIZE
+from arcgen.hydraulics.plant import STATE_SIZE
 from arcgen.sim.sensors import CUTOFFS, SensorConfig, Sensors, butterworth2, velocity_errors
 
 DT = 1e-3
@@ -117,7 +117,7 @@ def test_the_rigs_transducers_are_sized_to_the_cylinder_and_the_swing_arms_rig_i
     the swing arm's (0.4 m, 3000 psi) exactly, a 500 mm, 200 bar cylinder's its own."""
     from pathlib import Path
 
-    from arcgen.model import load_model, parse_model
+    from arcgen.hydraulics.model import load_model, parse_model
 
     root = Path(__file__).resolve().parents[1]
     text = (root / "examples" / "swing_arm.yaml").read_text(encoding="utf-8")

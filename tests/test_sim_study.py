@@ -10,13 +10,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import arcgen.sim.cli as sim_cli
+import arcgen.cli.sim as sim_cli
 from arcgen.cli import main
-from arcgen.model import load_model
+from arcgen.hydraulics.model import load_model
 from arcgen.sim.controllers import AdaptiveController, drc_variant, generated_step
 from arcgen.sim.experiments import Experiment, run_experiments, slow_move
 from arcgen.sim.pid import PIVF, PIVFGains
-from arcgen.sim.plant import PlantConfig
+from arcgen.hydraulics.plant import PlantConfig
 from arcgen.sim.sensors import SensorConfig
 from arcgen.sim.trajectory import point_to_point
 from arcgen.sim.tuning import TuningSettings, committed_results, tuning_key
@@ -147,7 +147,7 @@ def test_cli_rejects_a_bad_csv_with_one_line(tmp_path, capsys) -> None:
 def test_valve_option_takes_the_order_bandwidth_and_damping() -> None:
     """--valve over the model file's plant.valve: nothing given is the model's valve (the rig has it
     already); a kind without numbers takes the model's valve of that order, else the defaults."""
-    from arcgen.model import ValveSpec
+    from arcgen.hydraulics.model import ValveSpec
 
     assert sim_cli.valve_fields(None, SPEC) == {"valve_order": 1, "valve_hz": 10.0}
     assert sim_cli.valve_fields("first-order", SPEC) == {"valve_order": 1, "valve_hz": 10.0}

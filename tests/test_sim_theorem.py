@@ -17,10 +17,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from arcgen.model import ThetaSpec, load_model
+from arcgen.hydraulics.model import ThetaSpec, load_model
 from arcgen.sim.closed_loop import Run, simulate
 from arcgen.sim.controllers import AdaptiveController, drc_variant, generated_step
-from arcgen.sim.plant import PlantConfig
+from arcgen.hydraulics.plant import PlantConfig
 from arcgen.sim.sensors import SensorConfig
 from arcgen.sim.trajectory import point_to_point
 

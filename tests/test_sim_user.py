@@ -17,12 +17,12 @@ from short_move import write_move_csv
 
 import arcgen.sim.closed_loop as closed_loop
 from arcgen.cli import main
-from arcgen.files import OutputError
-from arcgen.model import load_model
+from arcgen.codegen.files import OutputError
+from arcgen.hydraulics.model import load_model
 from arcgen.sim import pid_start, traces, tuning, user_cache, vendor_tuning
 from arcgen.sim.experiments import slow_move
 from arcgen.sim.pid import PIVF, PIVFGains
-from arcgen.sim.plant import PlantConfig
+from arcgen.hydraulics.plant import PlantConfig
 from arcgen.sim.progress import Meter
 from arcgen.sim.sensors import SensorConfig
 from arcgen.sim.trajectory import point_to_point
@@ -317,7 +317,7 @@ def test_save_traces_writes_a_csv_per_experiment_and_controller_and_one_mat_file
 
 
 def test_traces_refuse_to_replace_a_file_arcgen_did_not_write(tmp_path) -> None:
-    """arcgen.files' rule for an output folder: a traces file there that arcgen did not write is refused,
+    """arcgen.codegen.files' rule for an output folder: a traces file there that arcgen did not write is refused,
     and nothing is written."""
     tiny = point_to_point("tiny", (0.0, 0.001), 0.1, 0.2, 2.0, dwell=0.01)
     logs = closed_loop.simulate([closed_loop.Run("tiny", "PID", tiny, RIG, 1)],

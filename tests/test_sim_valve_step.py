@@ -10,12 +10,12 @@ import numpy as np
 import pytest
 
 import arcgen
-from arcgen.build import build
-from arcgen.model import parse_model
+from arcgen.hydraulics.pipeline import build
+from arcgen.hydraulics.model import parse_model
 from arcgen.sim.closed_loop import Run, simulate
 from arcgen.sim.controllers import AdaptiveController
 from arcgen.sim.experiments import SNAP_RISE, fast_move
-from arcgen.sim.plant import PlantConfig
+from arcgen.hydraulics.plant import PlantConfig
 from arcgen.sim.sensors import SensorConfig
 from arcgen.sim.snap import SmoothProfile
 

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from arcgen.model import load_model
+from arcgen.hydraulics.model import load_model
 from arcgen.sim import velocity_choice
-from arcgen.sim.plant import PlantConfig
+from arcgen.hydraulics.plant import PlantConfig
 from arcgen.sim.sensors import SensorConfig
 from arcgen.sim.velocity_choice import VelocityStudy, candidate_name, candidates, study_key
 

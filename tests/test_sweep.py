@@ -14,12 +14,12 @@ import numpy as np
 import pytest
 
 from arcgen.cli import main
-from arcgen.model import load_model
+from arcgen.hydraulics.model import load_model
 from arcgen.sim.closed_loop import Run, simulate
 from arcgen.sim.controllers import AdaptiveController
 from arcgen.sim.experiments import LOADED_MASS, run_metrics
 from arcgen.sim.pid import PIVF, PIVFGains
-from arcgen.sim.plant import PlantConfig
+from arcgen.hydraulics.plant import PlantConfig
 from arcgen.sim.sensors import SensorConfig
 from arcgen.sim.trajectory import point_to_point
 from arcgen.sweep.batch import METRICS, outcome_metrics, step_function

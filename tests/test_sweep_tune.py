@@ -12,7 +12,7 @@ import pytest
 from short_move import write_move_csv
 
 from arcgen.cli import main
-from arcgen.model import load_model
+from arcgen.hydraulics.model import load_model
 from arcgen.sweep.yamledit import EditError, replace_values
 
 MODEL = Path(__file__).resolve().parents[1] / "examples" / "swing_arm.yaml"

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from arcgen.model import ModelError, load_model, nominal_theta, parse_model
+from arcgen.hydraulics.model import ModelError, load_model, nominal_theta, parse_model
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLE = (ROOT / "examples" / "swing_arm.yaml").read_text()

@@ -16,10 +16,10 @@ from reference.arc_reference import INCH, PSI, paper_model
 from support import CONFIGS, random_points, to_yaml
 
 import arcgen
-from arcgen.build import MANIFEST, build, generate
-from arcgen.ir import expr_to_tree
-from arcgen.model import ValveSpec, ModelError, ModelSpec, load_model, parse_model
-from arcgen.units import UnitError, to_si
+from arcgen.hydraulics.pipeline import MANIFEST, build, generate
+from arcgen.codegen.ir import expr_to_tree
+from arcgen.hydraulics.model import ValveSpec, ModelError, ModelSpec, load_model, parse_model
+from arcgen.hydraulics.units import UnitError, to_si
 
 ROOT = Path(__file__).resolve().parents[1]
 SPEC_RTOL = 1e-15
@@ -329,7 +329,7 @@ def test_rated_flow_at_a_rated_drop_across_the_valve_gives_kq_per_land() -> None
 
 
 def test_a_long_quantity_is_refused_before_any_pattern_or_pint_reads_it(monkeypatch: pytest.MonkeyPatch) -> None:
-    import arcgen.units as units
+    import arcgen.hydraulics.units as units
 
     class Untouchable:
         def fullmatch(self, text: str) -> None:

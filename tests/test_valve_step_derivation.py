@@ -13,7 +13,7 @@ on the swing arm (examples/swing_arm.yaml) and on two held-out models (bench/mod
 heldout_boom.yaml: Theorem 1's gains with both ε terms, friction, leakage, all six θ adapted), each
 with a spool both measured and estimated. The law is evaluated directly: each named quantity in
 definition order, printed by sympy's own Python printer (none of arcgen's IR, CSE or printers). The
-last tests check that the generated Python step of a valve-step build (arcgen.ir.lower and the
+last tests check that the generated Python step of a valve-step build (arcgen.codegen.ir.lower and the
 Python backend, scalar and batch) equals that direct evaluation, that a build's Python and C steps
 loaded by arcgen.load give it too, and the spool estimate's bounds and fallback (docs/valve_step.md,
 Safety).
@@ -41,12 +41,12 @@ import pytest
 from scipy.integrate import solve_ivp
 from sympy.printing.pycode import PythonCodePrinter
 
-from arcgen.backends.python.backend import render_python
-from arcgen.interface import REF_VALVE2_NAMES, REF_VALVE_NAMES, THETA_NAMES
-from arcgen.ir import lower
-from arcgen.model import ModelSpec, parse_model
-from arcgen.symbolic.arc import arc_law
-from arcgen.symbolic.valve_step import ValveStepLaw, spool_rate_bound, spool_transition, valve_step_law
+from arcgen.codegen.backends.python.backend import render_python
+from arcgen.hydraulics.interface import REF_VALVE2_NAMES, REF_VALVE_NAMES, THETA_NAMES
+from arcgen.codegen.ir import lower
+from arcgen.hydraulics.model import ModelSpec, parse_model
+from arcgen.hydraulics.arc import arc_law
+from arcgen.hydraulics.valve_step import ValveStepLaw, spool_rate_bound, spool_transition, valve_step_law
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "bench"))
@@ -566,7 +566,7 @@ def alpha4_terms(r: Rig, ref, y, theta, v: dict[str, float]) -> float:
 
 
 def python_step(law: ValveStepLaw) -> tuple[types.ModuleType, object]:
-    """The valve-step law lowered (arcgen.ir.lower) and rendered by the Python backend, as a module."""
+    """The valve-step law lowered (arcgen.codegen.ir.lower) and rendered by the Python backend, as a module."""
     ir = lower(law.step)
     (source,) = render_python(ir).values()
     module = types.ModuleType("valve_step")
@@ -636,10 +636,10 @@ def test_the_generated_python_step_of_a_valve_step_build_is_the_law_evaluated_di
 
 @pytest.mark.parametrize(("spool", "order"), [("measured", 1), ("estimated", 1), ("estimated", 2)])
 def test_both_backends_of_a_valve_step_build_load_and_give_the_law(spool: str, order: int, tmp_path: Path) -> None:
-    """The build's files (arcgen.build.generate: every backend from one IR), loaded by arcgen.load with
+    """The build's files (arcgen.hydraulics.pipeline.generate: every backend from one IR), loaded by arcgen.load with
     the Python and the C backend, give the direct evaluation's command, z4, α4 (z5) and next states."""
     import arcgen
-    from arcgen.build import generate
+    from arcgen.hydraulics.pipeline import generate
 
     spec, law = law_of("heldout_boom", spool, order)
     _, files, _ = generate(spec)
@@ -766,7 +766,7 @@ def evaluator_at(law: ValveStepLaw, names: list[str], values: dict):
     """`evaluator` of a law whose definitions hold symbols (a design's gains), at `values` for them."""
     import dataclasses
 
-    from arcgen.symbolic.derivation import Derivation
+    from arcgen.hydraulics.derivation import Derivation
 
     d = Derivation(list(law.derivation.variables))
     d.definitions = {k: e.xreplace(values) for k, e in law.derivation.definitions.items()}

@@ -17,8 +17,8 @@ from support import edge_points, random_points
 from test_generated_vs_reference import spec_as_dict
 
 import arcgen
-from arcgen.build import build
-from arcgen.model import parse_model
+from arcgen.hydraulics.pipeline import build
+from arcgen.hydraulics.model import parse_model
 
 ROOT = Path(__file__).resolve().parents[1]
 VALUES = ("xv", "xv_raw", "e1", "z2", "z3", "alpha2", "alpha3", "z4", "xv_d", "alpha4")

@@ -26,7 +26,7 @@ from scipy.optimize import lsq_linear, minimize_scalar
 
 from arcgen.identify.physics import chamber_volumes, leakage_flows, orifice_roots, valve_lag
 from arcgen.identify.segments import FLOW_FILTER, FORCE_FILTER, Features
-from arcgen.model import PlantParams
+from arcgen.hydraulics.model import PlantParams
 
 TAU_RANGE = (1.0e-3, 0.1)  # s: valve time constants searched (1.6 Hz to 160 Hz)
 

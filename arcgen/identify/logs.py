@@ -2,7 +2,7 @@
 
 Optional columns: x2 (read and checked, not used: velocities come from x1 through the same
 smoothing differentiator as every other derivative), Ps and Pr (measured supply and return
-pressures, used instead of the model file's). A cell is a number as `arcgen.numbers` reads one
+pressures, used instead of the model file's). A cell is a number as `arcgen.hydraulics.numbers` reads one
 (ASCII decimal, finite: not `1_0`, `0.0١`, `nan` or `1e999`), as in every file arcgen reads. Every
 problem is an `IdentifyError` with one line naming the file, the line and the column.
 """
@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from arcgen.numbers import CellError, table
+from arcgen.hydraulics.numbers import CellError, table
 
 REQUIRED = ("t", "u", "x1", "P1", "P2")
 OPTIONAL = ("x2", "Ps", "Pr")

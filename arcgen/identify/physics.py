@@ -18,7 +18,7 @@ import math
 import numpy as np
 from scipy.signal import lfilter, lfilter_zi
 
-from arcgen.model import PlantParams
+from arcgen.hydraulics.model import PlantParams
 
 
 def orifice_roots(xv: np.ndarray, P1: np.ndarray, P2: np.ndarray, Ps: np.ndarray,

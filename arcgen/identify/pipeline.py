@@ -20,7 +20,7 @@ from arcgen.identify.logs import IdentifyError, Log
 from arcgen.identify.segments import Features, features
 from arcgen.identify.signals import pieces
 from arcgen.identify.trust import Verdict, verdict
-from arcgen.model import IDENTIFIABLE, ModelSpec
+from arcgen.hydraulics.model import IDENTIFIABLE, ModelSpec
 
 Say = Callable[[str], None]
 

@@ -20,8 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
-from arcgen.files import write_into
-from arcgen.model import ModelSpec
+from arcgen.codegen.files import write_into
+from arcgen.hydraulics.model import ModelSpec
 from arcgen.sim.trajectory import point_to_point
 
 SPEEDS = {"slow": 0.15, "medium": 0.4, "fast": 0.8}  # stroke lengths per second
@@ -58,7 +58,7 @@ A parameter the logs cannot identify is refused, naming the motion that is missi
 
 
 def write_plan(spec: ModelSpec, out: Path, model_name: str = "MODEL.yaml") -> list[Path]:
-    """Write the trajectories and README.md into the output folder `out` (arcgen.files: all at once,
+    """Write the trajectories and README.md into the output folder `out` (arcgen.codegen.files: all at once,
     never through a link, never over a file arcgen did not write there); returns the files written."""
     lo, hi = spec.plant.stroke
     length = hi - lo

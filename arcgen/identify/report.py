@@ -1,6 +1,6 @@
 """`--report DIR`: report.md (logs, segments, every fit with its condition number, the estimates
 of both stages with ±2σ intervals) and the PNG figures of `figures`. The figures are drawn into a
-private temporary folder; every file then goes into DIR through arcgen.files, with the identified
+private temporary folder; every file then goes into DIR through arcgen.codegen.files, with the identified
 model file, all checked before any is written (no link followed, no file replaced that arcgen did
 not write there)."""
 
@@ -14,7 +14,7 @@ from arcgen.identify.equation_error import Estimate
 from arcgen.identify.output_error import WINDOW
 from arcgen.identify.pipeline import Identification
 from arcgen.identify.segments import FLOW_FILTER, FORCE_FILTER
-from arcgen.model import ModelSpec
+from arcgen.hydraulics.model import ModelSpec
 
 UNITS = {"kq1": "m³/(s·V·√Pa)", "kq2": "m³/(s·V·√Pa)", "beta_e": "Pa", "m": "kg", "b": "N·s/m", "Fc": "N",
          "F0": "N", "tau": "s", "zeta": "1", "Ctm": "m³/(s·Pa)"}
@@ -44,7 +44,7 @@ def report_files(result: Identification, spec: ModelSpec, model: Path, identifie
 
 def write_report(out: Path, result: Identification, spec: ModelSpec, model: Path, identified: str) -> list[Path]:
     """report.md and the figures into the output folder `out`; returns the files."""
-    from arcgen.files import write_into
+    from arcgen.codegen.files import write_into
 
     return write_into(out, report_files(result, spec, model, identified))
 

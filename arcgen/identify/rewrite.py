@@ -15,7 +15,7 @@ from collections.abc import Mapping
 import yaml
 
 from arcgen.identify.logs import IdentifyError
-from arcgen.model import IDENTIFY, RANGES, ModelError, parse_model
+from arcgen.hydraulics.model import IDENTIFY, RANGES, ModelError, parse_model
 
 VALVE_KEY = "valve_bandwidth"
 

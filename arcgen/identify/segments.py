@@ -24,7 +24,7 @@ from scipy.ndimage import binary_dilation, binary_erosion
 
 from arcgen.identify.physics import chamber_volumes, valve_lag
 from arcgen.identify.signals import Filter, Piece, noise_level, quantum
-from arcgen.model import PlantParams
+from arcgen.hydraulics.model import PlantParams
 
 FLOW_FILTER = Filter(window=0.05, order=5)
 FORCE_FILTER = Filter(window=0.1, order=3)

@@ -17,10 +17,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from arcgen.interface import THETA_NAMES, Y_NAMES
-from arcgen.model import PlantParams
+from arcgen.hydraulics.interface import THETA_NAMES, Y_NAMES
+from arcgen.hydraulics.model import PlantParams
 from arcgen.sim.controllers import Controller
-from arcgen.sim.plant import STATE_SIZE, Plant, PlantConfig
+from arcgen.hydraulics.plant import STATE_SIZE, Plant, PlantConfig
 from arcgen.sim.sensors import SensorConfig, Sensors
 from arcgen.sim.trajectory import Trajectory
 

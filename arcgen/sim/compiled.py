@@ -2,8 +2,8 @@
 one C call (`arcgen.sim.closed_loop` is the numpy reference it is pinned to).
 
 What goes into the C, and where it comes from:
-- the plant: `arcgen.symbolic.plant.plant_model` of every run's `PlantConfig`, through the same
-  `arcgen.ir.lower` and C printer as `arcgen plant`. Runs of one structure share one derivative:
+- the plant: `arcgen.hydraulics.plant_symbolic.plant_model` of every run's `PlantConfig`, through the same
+  `arcgen.codegen.ir.lower` and C printer as `arcgen plant`. Runs of one structure share one derivative:
   the numbers of the sympy plant that differ between the runs (position by position in the
   expression trees, which must otherwise be identical) become a per-run parameter vector, the
   others stay literals. Runs whose trees differ (a value that is 0 or ±1 in one of them, or sympy
@@ -31,25 +31,23 @@ import threading
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from functools import lru_cache
-from importlib import resources
 from pathlib import Path
 from typing import Any
 
-import jinja2
 import numpy as np
 import sympy as sp
 
 from arcgen import runtime
-from arcgen.backends.c.printer import CPrinter, c_literal, helpers_used, typed_assignments
-from arcgen.ir import RATE, InputArray, OutputSpec, StepDescription, lower
-from arcgen.model import ModelSpec, PlantParams
-from arcgen.render import environment
+from arcgen.codegen.backends.c.printer import CPrinter, c_literal, helpers_used, typed_assignments
+from arcgen.codegen.ir import RATE, InputArray, OutputSpec, StepDescription, lower
+from arcgen.hydraulics.model import ModelSpec, PlantParams
+from arcgen.codegen.render import render
 from arcgen.sim.closed_loop import Run, RunLog
-from arcgen.sim.plant import STATE_SIZE, Plant, PlantConfig
+from arcgen.hydraulics.plant import STATE_SIZE, Plant, PlantConfig
 from arcgen.sim.sensors import SensorConfig, butterworth2
-from arcgen.symbolic import plant as symbolic_plant
-from arcgen.symbolic.cylinder import number
-from arcgen.symbolic.plant import STATE_ROWS
+from arcgen.hydraulics import plant_symbolic as symbolic_plant
+from arcgen.hydraulics.cylinder import number
+from arcgen.hydraulics.plant_symbolic import STATE_ROWS
 
 RECORDS = ("outcome", "full")  # what a run keeps: the error and saturation, or every signal
 SENSOR_SIZE = 22
@@ -117,7 +115,7 @@ class _SymbolicMath:
 
 
 def _number(value: Any) -> sp.Expr:
-    """`arcgen.symbolic.cylinder.number`, with a sympy expression of the parameters passed through."""
+    """`arcgen.hydraulics.cylinder.number`, with a sympy expression of the parameters passed through."""
     if isinstance(value, sp.Basic) and not value.is_Number:
         return value
     return number(value)
@@ -160,7 +158,7 @@ _shapes: dict[tuple[str, tuple], PlantShape] = {}
 
 
 def plant_shape(spec: ModelSpec, config: PlantConfig) -> PlantShape:
-    """`arcgen.symbolic.plant.plant_model` of the config with its PARAMETERS as sympy symbols (cached
+    """`arcgen.hydraulics.plant_symbolic.plant_model` of the config with its PARAMETERS as sympy symbols (cached
     per structure). The derivation takes them through its `number` and `math`, which are given
     symbol-aware versions for the call: the same equations, with those values left open."""
     key = (spec.name + repr(spec.plant), structure_key(config))
@@ -260,7 +258,7 @@ def plant_groups(spec: ModelSpec, configs: Sequence[PlantConfig]) -> list[tuple[
 
 @lru_cache(maxsize=32)
 def lower_plant(prefix: str, shape: PlantShape) -> PlantCode:
-    """The shape's derivative through `arcgen.ir.lower` and the controller's C printer."""
+    """The shape's derivative through `arcgen.codegen.ir.lower` and the controller's C printer."""
     state = sp.symbols(shape.names, real=True)
     command = sp.Symbol("xv_cmd", real=True)
     rhs, derived = hoist(shape.rhs, shape.parameters)
@@ -313,16 +311,6 @@ def lower_plant(prefix: str, shape: PlantShape) -> PlantCode:
 # -- the C sources and the library ----------------------------------------------------------------
 
 
-@lru_cache(maxsize=1)
-def _templates() -> jinja2.Environment:
-    base = environment()
-    return jinja2.Environment(
-        loader=jinja2.ChoiceLoader([jinja2.FileSystemLoader(str(resources.files("arcgen.sim") / "templates")),
-                                    base.loader]),
-        undefined=jinja2.StrictUndefined, keep_trailing_newline=True, trim_blocks=True, lstrip_blocks=True,
-        autoescape=False)
-
-
 def loop_sources(prefix: str, plant: PlantCode, controllers: Sequence[ControllerCode], substeps: int,
                  source: str) -> dict[str, str]:
     """The C files of one loop library: the loop, the ziggurat's tables and the controllers' steps."""
@@ -340,9 +328,7 @@ def loop_sources(prefix: str, plant: PlantCode, controllers: Sequence[Controller
         "floor_rows": [rows["P1"], rows["P2"]] if plant.floor is not None else [],
         "floor": c_literal(plant.floor, "double") if plant.floor is not None else "",
     }
-    env = _templates()
-    files = {f"{prefix}.c": env.get_template("loop.c.j2").render(**context),
-             "ziggurat.h": env.get_template("ziggurat.h.j2").render()}
+    files = {f"{prefix}.c": render("loop/loop.c.j2", context), "ziggurat.h": render("loop/ziggurat.h.j2", {})}
     for c in controllers:
         files.update(dict(c.sources))
     return files

@@ -14,8 +14,8 @@ from typing import Any, Protocol
 import numpy as np
 
 import arcgen
-from arcgen.build import build
-from arcgen.model import ModelSpec
+from arcgen.hydraulics.pipeline import build
+from arcgen.hydraulics.model import ModelSpec
 
 
 class Controller(Protocol):

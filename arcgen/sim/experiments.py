@@ -19,10 +19,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from arcgen.model import ModelSpec
+from arcgen.hydraulics.model import ModelSpec
 from arcgen.sim.closed_loop import Run, RunLog, simulate
 from arcgen.sim.controllers import Controller
-from arcgen.sim.plant import PlantConfig
+from arcgen.hydraulics.plant import PlantConfig
 from arcgen.sim.sensors import SensorConfig
 from arcgen.sim.trajectory import JerkProfile, Sinusoid, Trajectory, point_to_point
 

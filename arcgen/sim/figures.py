@@ -18,7 +18,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402  (the backend is chosen first)
 import numpy as np  # noqa: E402
 
-from arcgen.model import ModelSpec  # noqa: E402
+from arcgen.hydraulics.model import ModelSpec  # noqa: E402
 from arcgen.sim.closed_loop import RunLog  # noqa: E402
 
 COLOURS = {"ARC": "tab:blue", "DRC": "tab:orange", "PID": "tab:green", "PID_best": "tab:olive"}

@@ -31,8 +31,8 @@ from typing import Any
 import numpy as np
 from scipy.optimize import fsolve
 
-from arcgen.model import PlantParams
-from arcgen.sim.plant import STATE_SIZE, Plant, PlantConfig
+from arcgen.hydraulics.model import PlantParams
+from arcgen.hydraulics.plant import STATE_SIZE, Plant, PlantConfig
 from arcgen.sim.sensors import SensorConfig, Sensors
 
 #: perturbation of each plant state (x1, x2, P1, P2, xs, ẋs, zf) and of the estimator's memory
@@ -248,7 +248,7 @@ def _evaluate(step: Any, arrays: dict[str, np.ndarray], states: list) -> tuple[n
 
 def law_linear(step: Any, plant: LoopPlant) -> LawLinear:
     """`step` (a loaded build, or anything with its `input_names`, `entries`, `states`, `theta0` and
-    `step_batch`, such as arcgen.design's law at given gains) linearised at the operating point's
+    `step_batch`, such as arcgen.sim.design's law at given gains) linearised at the operating point's
     measurement, θ̂ = its θ0: by central differences in each measurement
     entry and in each of its own states (those after θ̂), about the states' fixed point there."""
     names, states = step.input_names, list(step.states)[1:]

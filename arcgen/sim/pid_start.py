@@ -35,9 +35,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from arcgen.model import PlantParams
+from arcgen.hydraulics.model import PlantParams
 from arcgen.sim.pid import PIVFGains
-from arcgen.sim.plant import Plant, PlantConfig
+from arcgen.hydraulics.plant import Plant, PlantConfig
 
 DELAY_SAMPLES = 1.5  # the zero-order hold's half sample and one sample of computation
 

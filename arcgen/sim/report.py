@@ -7,11 +7,11 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from arcgen.model import ModelSpec, nominal_theta
+from arcgen.hydraulics.model import ModelSpec, nominal_theta
 from arcgen.sim.experiments import FINAL_WINDOW, SETTLE_DWELL, Experiment, moves
 from arcgen.sim.linear import LoopMargins
 from arcgen.sim.pid import GAIN_NAMES
-from arcgen.sim.plant import P_ATM, P_VAPOUR, PlantConfig
+from arcgen.hydraulics.plant import P_ATM, P_VAPOUR, PlantConfig
 from arcgen.sim.sensors import PSI, SensorConfig
 from arcgen.sim.trajectory import JerkProfile, SampledTrajectory, Sinusoid
 from arcgen.sim.tuning import TuningResult
@@ -162,7 +162,7 @@ def write(
     bode: str | None = None,
 ) -> Path:
     """Write the report; `seconds` holds wall times by stage; `check` is the build's
-    arcgen.loopcheck.LoopCheck and `bode` the file name of the loop's Bode plot."""
+    arcgen.sim.loopcheck.LoopCheck and `bode` the file name of the loop's Bode plot."""
     resolution_mm = sensors.position_resolution * 1e3
     lines = [f"# Closed-loop simulation of `{spec.name}`: experiment `{experiment_name}`", ""]
     lines += [
@@ -240,7 +240,7 @@ def _margin_lines(margins: Sequence[tuple[float, LoopMargins]], check=None, bode
         point = "at rest, x1 = 0" if speed == 0.0 else f"cruising at {speed:+g} m/s through x1 = 0"
         lines.append(f"| {point} | {_margin_text(m)} |")
     if check is not None:
-        lines += ["", "The build's own loop check (`arcgen build` prints its worst corner; `arcgen.loopcheck`) is the "
+        lines += ["", "The build's own loop check (`arcgen build` prints its worst corner; `arcgen.sim.loopcheck`) is the "
                   "same linearisation with the controller's model (6) for the plant at every corner of its θ bounds, "
                   "at rest and cruising at ±0.3 m/s, with the model file's valve and one sample of computation delay. "
                   "The rig above has one plant inside those bounds; the corners bound what any rig within them can do:",

@@ -2,7 +2,7 @@
 and `arcgen sim --rig NAME=VALUE` sets.
 
 Each has a unit (SI), a range of valid values, and how it sets the true plant of a run
-(`arcgen.sim.plant.PlantConfig`; every numeric field of it may differ within one batch). The
+(`arcgen.hydraulics.plant.PlantConfig`; every numeric field of it may differ within one batch). The
 controller never sees these values: it keeps the model file's.
 """
 
@@ -13,8 +13,8 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 
-from arcgen.model import PlantParams
-from arcgen.sim.plant import PlantConfig
+from arcgen.hydraulics.model import PlantParams
+from arcgen.hydraulics.plant import PlantConfig
 
 
 @dataclass(frozen=True)
@@ -28,12 +28,12 @@ class RigParameter:
     lower_open: bool = True
     upper: float = math.inf
     choices: tuple[float, ...] = ()  # a structural choice: only these values
-    kind: str = "number"  # its kind of quantity (arcgen.units): a value may carry units of it
+    kind: str = "number"  # its kind of quantity (arcgen.hydraulics.units): a value may carry units of it
 
     def value(self, text: str) -> float:
         """The SI value of a command-line text: a decimal (SI) or a quantity with units of this kind
         (`150bar`, `1.5 t`); ValueError with a one-line message."""
-        from arcgen.numbers import quantity
+        from arcgen.hydraulics.numbers import quantity
 
         return quantity(text, self.kind)
 

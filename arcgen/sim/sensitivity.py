@@ -12,13 +12,13 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-from arcgen.model import ModelSpec
+from arcgen.hydraulics.model import ModelSpec
 from arcgen.sim import vendor_tuning
 from arcgen.sim.controllers import AdaptiveController, drc_variant, generated_step
 from arcgen.sim.experiments import metrics_table, paper_experiments, run_experiments
 from arcgen.sim.linear import loop_margins
 from arcgen.sim.pid import PIVF
-from arcgen.sim.plant import PlantConfig
+from arcgen.hydraulics.plant import PlantConfig
 from arcgen.sim.report import SensitivityResult
 from arcgen.sim.sensors import PSI, SensorConfig
 from arcgen.sim.vendor_tuning import VendorSettings

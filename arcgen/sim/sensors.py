@@ -46,7 +46,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from arcgen.model import ModelSpec, PlantParams
+from arcgen.hydraulics.model import ModelSpec, PlantParams
 from arcgen.sim.trajectory import Trajectory
 
 PSI = 6894.757293168

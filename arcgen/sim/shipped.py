@@ -12,7 +12,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from arcgen.files import read_regular, write_file
+from arcgen.codegen.files import read_regular, write_file
 
 MAX_CACHED = 16 << 20  # bytes: a cached result is a few kB
 
@@ -40,6 +40,6 @@ def lookup(key: str, filename: str, cache_file: Path) -> tuple[Any, str] | None:
 
 
 def store(data: Any, cache_file: Path) -> Path:
-    """Write a freshly computed result's JSON data to its cache file (arcgen.files: atomically, so a
+    """Write a freshly computed result's JSON data to its cache file (arcgen.codegen.files: atomically, so a
     reader finds the whole result or none, and never through a link planted at its name)."""
     return write_file(cache_file, json.dumps(data, indent=2, sort_keys=True) + "\n")

@@ -15,7 +15,7 @@ of the controller (Ts), the columns named with their SI unit (`x1_m`, `P1_Pa`, .
 `traces.mat` (scipy.io.savemat, MATLAB 5 format) holds the same columns as one struct,
 `traces.<experiment>.<controller>.<column>` (names made MATLAB identifiers: `sine_0_1Hz`), with
 `experiments`, `controllers` and `columns` listing the original names. Both are written into the
-output folder with `arcgen.files` (atomically; a file there that arcgen did not write is refused).
+output folder with `arcgen.codegen.files` (atomically; a file there that arcgen did not write is refused).
 """
 
 from __future__ import annotations
@@ -27,9 +27,9 @@ from pathlib import Path
 
 import numpy as np
 
-from arcgen.files import check as check_files
-from arcgen.files import write_into
-from arcgen.interface import THETA
+from arcgen.codegen.files import check as check_files
+from arcgen.codegen.files import write_into
+from arcgen.hydraulics.interface import THETA
 from arcgen.sim.closed_loop import RunLog
 from arcgen.sim.controllers import AdaptiveController
 
@@ -134,7 +134,7 @@ def file_names(runs: Sequence[tuple[str, str]]) -> list[str]:
 
 
 def check(out: Path, runs: Sequence[tuple[str, str]]) -> None:
-    """Refuse (arcgen.files.OutputError), before any simulation, what `write` would refuse."""
+    """Refuse (arcgen.codegen.files.OutputError), before any simulation, what `write` would refuse."""
     check_files(folders={out: file_names(runs)})
 
 

@@ -19,7 +19,7 @@ from typing import Protocol
 
 import numpy as np
 
-from arcgen.numbers import CellError, table
+from arcgen.hydraulics.numbers import CellError, table
 
 
 class Trajectory(Protocol):
@@ -266,7 +266,7 @@ def from_csv(path: str | Path, dt: float, sigma: float | None = None) -> Sampled
     for line, row in body:
         if len(row) != len(header):
             raise ValueError(f"{path}:{line}: {len(row)} fields, need {len(header)} numbers")
-    try:  # the cells are numbers as every file arcgen reads has them (arcgen.numbers): finite ASCII decimals
+    try:  # the cells are numbers as every file arcgen reads has them (arcgen.hydraulics.numbers): finite ASCII decimals
         data = table([row for _, row in body]) if body else np.empty((0, len(header)))
     except CellError as exc:
         raise ValueError(f"{path}:{body[exc.row][0]}: column {header[exc.column]}: {exc}") from None

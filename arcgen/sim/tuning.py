@@ -42,12 +42,12 @@ from pathlib import Path
 import numpy as np
 from scipy import optimize
 
-from arcgen.model import PlantParams
+from arcgen.hydraulics.model import PlantParams
 from arcgen.sim import user_cache
 from arcgen.sim.closed_loop import Run, RunLog, simulate
 from arcgen.sim.pid import GAIN_NAMES, PIVF, PIVFGains
 from arcgen.sim.pid_start import coarse_substeps, start_gains
-from arcgen.sim.plant import PlantConfig
+from arcgen.hydraulics.plant import PlantConfig
 from arcgen.sim.progress import Meter, loop_cost, meter_of
 from arcgen.sim.sensors import SensorConfig
 from arcgen.sim.shipped import shipped

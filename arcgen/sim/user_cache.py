@@ -2,7 +2,7 @@
 
 The folder is `$ARCGEN_CACHE_DIR/tunings` when ARCGEN_CACHE_DIR is set (the variable of the runtime's
 compile cache too), else `$XDG_CACHE_HOME/arcgen/tunings` or `~/.cache/arcgen/tunings`. Entries are named by the hash of the rig they were computed for
-(`pid_<key>.json`, `pid_vendor_<key>.json`), written and read with `arcgen.files` (atomically, never
+(`pid_<key>.json`, `pid_vendor_<key>.json`), written and read with `arcgen.codegen.files` (atomically, never
 through a link; a link, FIFO or folder at an entry's name is no entry). The folder is made private
 (0700); one that is a symbolic link, another user's, or writable by others is not used: the result
 is then computed and not kept, with a one-line note.
@@ -16,7 +16,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, TypeVar
 
-from arcgen.files import OutputError, read_regular, write_file
+from arcgen.codegen.files import OutputError, read_regular, write_file
 from arcgen.sim.shipped import MAX_CACHED, lookup, shipped, store
 
 ENV = "ARCGEN_CACHE_DIR"  # the runtime's compile cache is under the same root
@@ -36,7 +36,7 @@ def root() -> Path:
 
 def folder(say: Callable[[str], None] | None = None) -> Path | None:
     """The tunings' folder, made if missing; None (after a note to `say`) when it cannot be used."""
-    from arcgen.files import private_folder_problem
+    from arcgen.codegen.files import private_folder_problem
 
     path = root() / SUBFOLDER
     problem = private_folder_problem(path)

@@ -19,10 +19,10 @@ from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-from arcgen.model import ModelSpec
+from arcgen.hydraulics.model import ModelSpec
 from arcgen.sim.controllers import AdaptiveController, generated_step
 from arcgen.sim.experiments import metrics_table, paper_experiments, run_experiments
-from arcgen.sim.plant import PlantConfig
+from arcgen.hydraulics.plant import PlantConfig
 from arcgen.sim.sensors import CUTOFFS, SensorConfig
 from arcgen.sim.shipped import lookup, shipped, store
 

@@ -23,14 +23,14 @@ from pathlib import Path
 import numpy as np
 
 import arcgen
-from arcgen.build import build
-from arcgen.model import ModelSpec
+from arcgen.hydraulics.pipeline import build
+from arcgen.hydraulics.model import ModelSpec
 from arcgen.sim import compiled
 from arcgen.sim.closed_loop import Run
 from arcgen.sim.controllers import AdaptiveController, Controller, drc_variant
 from arcgen.sim.experiments import FINAL_WINDOW, Experiment
 from arcgen.sim.pid import PIVF, PIVFGains
-from arcgen.sim.plant import PlantConfig
+from arcgen.hydraulics.plant import PlantConfig
 from arcgen.sim.sensors import SensorConfig
 from arcgen.sweep.draws import Draw
 from arcgen.sweep.loop import RunOutcome, run_loop

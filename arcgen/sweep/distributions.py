@@ -1,6 +1,6 @@
 """The DIST of `--vary NAME=DIST`: `uniform(a,b)`, `loguniform(a,b)`, `normal(mu,sigma)`,
 `choice(a,b,...)` or a number: each a decimal (SI) or, given the parameter's kind of quantity, a
-quantity with units (`uniform(1.5 t, 5 t)`), read by arcgen.numbers and arcgen.units: the text is
+quantity with units (`uniform(1.5 t, 5 t)`), read by arcgen.hydraulics.numbers and arcgen.hydraulics.units: the text is
 never evaluated.
 """
 
@@ -44,7 +44,7 @@ class Distribution:
 
 def _number(text: str, where: str, kind: str | None = None) -> float:
     """One value of a DIST: a finite decimal (SI), or with `kind` also a quantity with units."""
-    from arcgen.numbers import NumberError, number, quantity
+    from arcgen.hydraulics.numbers import NumberError, number, quantity
 
     try:
         return number(text) if kind is None else quantity(text, kind)
@@ -53,7 +53,7 @@ def _number(text: str, where: str, kind: str | None = None) -> float:
 
 
 def parse(text: str, kind: str | None = None) -> Distribution:
-    """The distribution a DIST text names, its values SI (with `kind`, arcgen.units' kind of the
+    """The distribution a DIST text names, its values SI (with `kind`, arcgen.hydraulics.units' kind of the
     parameter, they may carry units); `DistributionError` for anything else."""
     stripped = text.strip()
     if not stripped:

@@ -25,7 +25,7 @@ import dask
 from dask.callbacks import Callback
 from tqdm import tqdm
 
-from arcgen.model import printable
+from arcgen.hydraulics.model import printable
 
 LOCAL_SCHEDULERS = ("synchronous", "threads", "processes")
 SCHEDULERS = (*LOCAL_SCHEDULERS, "local")

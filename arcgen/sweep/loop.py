@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from arcgen.model import PlantParams
+from arcgen.hydraulics.model import PlantParams
 from arcgen.sim.closed_loop import ClosedLoop, Run
 from arcgen.sim.controllers import Controller
 from arcgen.sim.sensors import SensorConfig

@@ -9,10 +9,10 @@ import dataclasses
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
-from arcgen.model import ModelSpec
+from arcgen.hydraulics.model import ModelSpec
 from arcgen.sim.experiments import Experiment, paper_experiments, sine_experiments
 from arcgen.sim.pid import PIVFGains
-from arcgen.sim.plant import PlantConfig
+from arcgen.hydraulics.plant import PlantConfig
 from arcgen.sim.sensors import SensorConfig
 from arcgen.sim.trajectory import from_csv
 from arcgen.sim.vendor_tuning import VendorSettings, cached_or_tuned
@@ -54,8 +54,7 @@ def experiments_of(spec: ModelSpec, experiment: str, trajectory: Path | None) ->
 def base_plant(spec: ModelSpec, valve: str | None) -> PlantConfig:
     """The realistic rig of `arcgen sim` (PlantConfig.realistic) with the servovalve `arcgen sim
     --valve` gives it (its own parser of the text where it has one)."""
-    from arcgen.sim import cli as sim_cli
-
+    from arcgen.cli import sim as sim_cli
     plant = PlantConfig.realistic(spec, spec.plant.m)
     parse_valve = getattr(sim_cli, "valve_fields", None)
     if parse_valve is not None:

@@ -21,7 +21,7 @@ def sim_has_rig_flag() -> bool:
     """Whether `arcgen sim` takes the true-rig values of a draw (`--rig NAME=VALUE`)."""
     import argparse
 
-    from arcgen.sim.cli import add_parser
+    from arcgen.cli.sim import add_parser
 
     parser = argparse.ArgumentParser()
     sim = add_parser(parser.add_subparsers())

@@ -6,10 +6,10 @@ import math
 import time
 from dataclasses import dataclass, replace
 
-from arcgen.model import ModelSpec
+from arcgen.hydraulics.model import ModelSpec
 from arcgen.sim.experiments import Experiment
 from arcgen.sim.pid import PIVFGains
-from arcgen.sim.plant import PlantConfig
+from arcgen.hydraulics.plant import PlantConfig
 from arcgen.sim.sensors import SensorConfig
 from arcgen.sweep.batch import BatchResult, BatchTask, RunRecord, Trace, badness, run_batch
 from arcgen.sweep.draws import Vary, draws

@@ -23,8 +23,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import optimize
 
-from arcgen.interface import THETA_NAMES
-from arcgen.model import ModelSpec
+from arcgen.hydraulics.interface import THETA_NAMES
+from arcgen.hydraulics.model import ModelSpec
 from arcgen.sweep.batch import RunRecord, run_batch
 from arcgen.sweep.execute import Executor
 from arcgen.sweep.sweep import SweepSpec, batch_size, tasks_of
