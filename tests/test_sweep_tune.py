@@ -13,7 +13,7 @@ from short_move import write_move_csv
 
 from arcgen.cli import main
 from arcgen.hydraulics.model import load_model
-from arcgen.sweep.yamledit import EditError, replace_values
+from arcgen.hydraulics.model_text import EditError, replace
 
 MODEL = Path(__file__).resolve().parents[1] / "examples" / "swing_arm.yaml"
 
@@ -45,13 +45,13 @@ def test_tune_lowers_the_p95_rms_error_where_the_paper_gains_limit_cycle(tmp_pat
 
 def test_a_flow_mapping_value_is_replaced_in_place_with_its_comment_kept() -> None:
     text = "a:\n  b: {min: 1, gamma: 0.01}   # keep me\n  c: 2\n"
-    edited = replace_values(text, {("a", "b", "gamma"): 0.5}, "tuned", "x.yaml")
+    edited = replace(text, {("a", "b", "gamma"): ("0.5", "")}, "tuned", "x.yaml")
     assert edited == "# tuned\na:\n  b: {min: 1, gamma: 0.5}   # keep me\n  c: 2\n"
 
 
 def test_a_missing_key_cannot_be_edited() -> None:
     with pytest.raises(EditError, match="no key a.z"):
-        replace_values("a:\n  b: 1\n", {("a", "z"): 1.0}, "", "x.yaml")
+        replace("a:\n  b: 1\n", {("a", "z"): ("1.0", "")}, "", "x.yaml")
 
 
 @pytest.mark.parametrize(("extra", "problem"), [

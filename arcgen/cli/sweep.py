@@ -187,7 +187,7 @@ def run_tune(args: argparse.Namespace) -> int:
     from arcgen.hydraulics.model import parse_model
     from arcgen.sweep.outputs import summary
     from arcgen.sweep.tune import TuneError, gain, key_path, parse_gains, tune, validate
-    from arcgen.sweep.yamledit import EditError, replace_scalars
+    from arcgen.hydraulics.model_text import EditError, replace
 
     say = say_to_stderr(args.quiet)
     try:
@@ -231,7 +231,7 @@ def run_tune(args: argparse.Namespace) -> int:
         # each value to 4 significant digits (what the sweeps resolve), a gain with its unit
         written = {key_path(n): (f'"{v:.4g} 1/s"' if not n.startswith("gamma") else f"{v:.4g}", "arcgen tune")
                    for n, v in chosen.items()}
-        tuned = replace_scalars(text, written, header, args.model.name)
+        tuned = replace(text, written, header, args.model.name)
         parse_model(tuned, source=args.out.name)
     except (*SWEEP_ERRORS, TuneError, EditError) as exc:
         print(f"arcgen: {exc}", file=sys.stderr)

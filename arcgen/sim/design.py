@@ -339,7 +339,7 @@ def bounds_sentence(spec: ModelSpec, limiting: CornerMargins) -> str | None:
 
 def designed_model(text: str, source: str, result: Design, valves: Sequence[ValveSpec]) -> str:
     """The model file's text with kp, k2, k3 replaced (each with a comment of the margin reached)."""
-    from arcgen.sweep.yamledit import replace_scalars
+    from arcgen.hydraulics.model_text import replace
 
     worst = result.check.worst
     margin = worst.margins.phase_margin_deg
@@ -352,7 +352,7 @@ def designed_model(text: str, source: str, result: Design, valves: Sequence[Valv
               f"{'; '.join(v.describe() for v in valves)}.")
     if result.bounds_limit:
         header += "\n" + result.bounds_limit[0].upper() + result.bounds_limit[1:] + "."
-    return replace_scalars(text, values, header, source)
+    return replace(text, values, header, source)
 
 
 def parse_range(text: str, kind: str, what: str) -> tuple[float, float]:

@@ -5,6 +5,6 @@ Modules: `distributions` (the `--vary NAME=DIST` texts; the NAMEs are `arcgen.si
 of draws as one vectorised simulation: the unit of work of a Dask task), `execute` (schedulers:
 synchronous, threads, processes, a `distributed.LocalCluster`, or a running `dask scheduler`),
 `sweep` (a whole sweep), `outputs` (runs.csv, summary.json), `figures`, `report`, `tune`
-(a scipy optimiser over log-gains, each candidate a sweep), `yamledit` (gains written into the
-model file's own text) and `cli` (`arcgen sweep`, `arcgen tune`).
+(a scipy optimiser over log-gains, each candidate a sweep; the gains go into the model file's own
+text through arcgen.hydraulics.model_text). The commands are arcgen.cli.sweep's.
 """
