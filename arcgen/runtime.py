@@ -59,6 +59,7 @@ import numpy as np
 
 from arcgen.codegen.files import MANIFEST
 from arcgen.codegen.cnames import NAME_PATTERN
+from arcgen.codegen.signature import InputGroup
 
 BACKENDS = ("python", "c")
 C_FLAGS = ("-std=c99", "-O2", "-fPIC", "-shared")
@@ -93,20 +94,6 @@ def result_type(fields: tuple[str, ...], aliases: tuple[tuple[str, str], ...] = 
 
 
 @dataclass(frozen=True)
-class InputArray:
-    """An input array of the step: its name, entry names and units (SI), what it is."""
-
-    name: str
-    entries: tuple[str, ...]
-    units: tuple[str, ...]
-    doc: str
-
-    @property
-    def size(self) -> int:
-        return len(self.entries)
-
-
-@dataclass(frozen=True)
 class StateArray:
     """A state the step carries: the input array `name`, its initial value and bounds, the outputs
     that are its next value, and the result field that holds them (`<base>_next`)."""
@@ -131,7 +118,7 @@ class StateArray:
 class Interface:
     """The step's interface, read from the build's verified IR."""
 
-    inputs: tuple[InputArray, ...]
+    inputs: tuple[InputGroup, ...]
     outputs: tuple[tuple[str, str], ...]  # (name, role) of the command and the diagnostics, in row order
     states: tuple[StateArray, ...]
     constants: dict[str, float]
@@ -334,7 +321,7 @@ def _interface_of(ir: dict) -> Interface:
         units = g["units"]
         if not isinstance(units, list) or len(units) != len(entries) or not all(isinstance(u, str) for u in units):
             raise ValueError("units")
-        inputs.append(InputArray(str(g["name"]), entries, tuple(units), str(g.get("doc", ""))))
+        inputs.append(InputGroup(str(g["name"]), entries, tuple(units), str(g.get("doc", ""))))
     _names([g.name for g in inputs])
     _names([e for g in inputs for e in g.entries])
     roles = [(o["name"], o["role"]) for o in ir["outputs"]]

@@ -83,7 +83,8 @@ def test_lower_imports_nothing_of_the_model_or_the_symbolic_side() -> None:
     tree = ast.parse((ROOT / "arcgen" / "codegen" / "ir.py").read_text())
     imported = {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)}
     imported |= {a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
-    assert not {m for m in imported if m and m.startswith("arcgen")}, imported
+    # the plain-data interface it shares with the runtime (arcgen.codegen.signature) and nothing else
+    assert {m for m in imported if m and m.startswith("arcgen")} <= {"arcgen.codegen.signature"}, imported
 
 
 def test_every_output_has_a_role_and_the_state_is_the_next_state_outputs(spec) -> None:

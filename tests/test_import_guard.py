@@ -1,6 +1,7 @@
 """What a cheap entry point imports, checked in a fresh interpreter: `import arcgen` and `arcgen --version`
-load none of the heavy libraries, and arcgen.codegen.ir, the contract between the math and the backends, loads
-no other module of arcgen (test_backend_protocol reads ir.py's own import lines; this follows them all).
+load none of the heavy libraries, and arcgen.codegen.ir, the contract between the math and the backends,
+loads no other module of arcgen but the plain-data signature it shares with the runtime
+(test_backend_protocol reads ir.py's own import lines; this follows them all).
 
 Only the sets of modules are asserted; their cost in CPU seconds is a measurement (docs/benchmarks.md),
 not a test, so a loaded machine cannot fail it."""
@@ -75,7 +76,8 @@ def test_arcgen_version_loads_no_heavy_library(how: str) -> None:
 
 def test_the_ir_loads_no_other_arcgen_module_even_indirectly() -> None:
     modules = loaded_by("import arcgen.codegen.ir")
-    assert sorted(m for m in modules if m.startswith("arcgen")) == ["arcgen", "arcgen.codegen", "arcgen.codegen.ir"]
+    assert sorted(m for m in modules if m.startswith("arcgen")) == ["arcgen", "arcgen.codegen", "arcgen.codegen.ir",
+                                                                    "arcgen.codegen.signature"]
 
 
 # The layers of the package (README "Layout"): the generator and the runtime know no hydraulics and no

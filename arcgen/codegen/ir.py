@@ -23,6 +23,8 @@ from typing import Any
 
 import sympy as sp
 
+from arcgen.codegen.signature import InputGroup
+
 TEMP_PREFIX = "_tmp"
 
 # Output roles.
@@ -161,20 +163,6 @@ class StepDescription:
 
 
 # -- the lowered form every backend renders --------------------------------------------------------
-
-@dataclass(frozen=True)
-class InputGroup:
-    """An input array of the lowered step: its name, entry names and units."""
-
-    name: str
-    entries: tuple[str, ...]
-    units: tuple[str, ...]
-    doc: str
-
-    @property
-    def size(self) -> int:
-        return len(self.entries)
-
 
 @dataclass(frozen=True)
 class Output:
