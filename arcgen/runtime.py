@@ -40,8 +40,6 @@ import math
 import operator
 import os
 import re
-import shlex
-import shutil
 import stat
 import subprocess
 import sys
@@ -59,6 +57,7 @@ import numpy as np
 
 from arcgen.codegen.files import MANIFEST
 from arcgen.codegen.cnames import NAME_PATTERN
+from arcgen.codegen import toolchain
 from arcgen.codegen.signature import InputGroup
 
 BACKENDS = ("python", "c")
@@ -802,11 +801,11 @@ def cache_dir() -> Path:
 
 
 def compiler() -> list[str]:
-    command = shlex.split(os.environ.get("CC", "cc"))
-    if not command or shutil.which(command[0]) is None:
-        raise RuntimeBackendError(
-            f"no C compiler found (looked for {command[0] if command else 'cc'!r}); install gcc or clang, or set CC")
-    return command
+    """arcgen.codegen.toolchain's compiler; its absence is a RuntimeBackendError of the same line."""
+    try:
+        return toolchain.compiler()
+    except toolchain.NoCompiler as exc:
+        raise RuntimeBackendError(str(exc)) from None
 
 
 def _check_owned(st: os.stat_result, path: Path, what: str) -> None:

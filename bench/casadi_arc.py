@@ -18,7 +18,7 @@ from pathlib import Path
 
 import casadi as ca
 
-from arcgen.model import ModelSpec
+from arcgen.hydraulics.model import ModelSpec
 
 NONFINITE_INPUT = 1
 STROKE_CLAMP = 2

@@ -12,7 +12,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import shlex
 import shutil
 import statistics
 import subprocess
@@ -24,8 +23,9 @@ from pathlib import Path
 import casadi_arc
 import numpy as np
 
-from arcgen.build import build
-from arcgen.model import ModelSpec, load_model
+from arcgen.codegen import toolchain
+from arcgen.hydraulics.pipeline import build
+from arcgen.hydraulics.model import ModelSpec, load_model
 from arcgen.runtime import load
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -161,10 +161,10 @@ def operating_points(spec: ModelSpec, n: int, seed: int) -> np.ndarray:
 
 
 def compiler() -> list[str]:
-    command = shlex.split(os.environ.get("CC", "cc"))
-    if not command or shutil.which(command[0]) is None:
-        sys.exit("bench: no C compiler (set CC)")
-    return command
+    try:
+        return toolchain.compiler()
+    except toolchain.NoCompiler as exc:
+        sys.exit(f"bench: {exc}")
 
 
 def compile_object(cc: list[str], flags: list[str], source: Path, obj: Path, extra: list[str]) -> float:
@@ -180,15 +180,15 @@ def compile_object(cc: list[str], flags: list[str], source: Path, obj: Path, ext
 
 COLD_GENERATE = """\
 import json, sys
-from arcgen.build import generate
-from arcgen.model import load_model
+from arcgen.hydraulics.pipeline import generate
+from arcgen.hydraulics.model import load_model
 ir, _, seconds = generate(load_model(sys.argv[1]), "double")
 print(json.dumps({**seconds, "ops_before_cse": ir.ops_before_cse, "ops_after_cse": ir.ops_after_cse}))
 """
 
 
 def cold_generate(path: Path) -> dict[str, float]:
-    """`arcgen.build.generate` of one model in a fresh interpreter, as `arcgen build` runs it: its stage
+    """`arcgen.hydraulics.pipeline.generate` of one model in a fresh interpreter, as `arcgen build` runs it: its stage
     times and op counts, independent of what was derived before in this process."""
     res = subprocess.run([sys.executable, "-c", COLD_GENERATE, str(path)], capture_output=True, text=True,
                          check=False)
@@ -349,7 +349,7 @@ class ModelBench:
 
 
 SECTIONS: list[tuple[str, list[str]]] = [
-    ("build (arcgen.build.generate in a fresh interpreter; cc -O2 -c of the generated step)",
+    ("build (arcgen.hydraulics.pipeline.generate in a fresh interpreter; cc -O2 -c of the generated step)",
      ["derive s", "cse s", "render s", "compile s", "ops before CSE", "ops after CSE",
       "casadi SX+codegen s", "casadi instructions"]),
     *(
@@ -432,7 +432,7 @@ def print_loops() -> None:
     from arcgen.sim.controllers import AdaptiveController, drc_variant, generated_step
     from arcgen.sim.experiments import fast_move, paper_experiments
     from arcgen.sim.pid import PIVF, PIVFGains
-    from arcgen.sim.plant import PlantConfig
+    from arcgen.hydraulics.plant import PlantConfig
     from arcgen.sim.rig import true_rig
     from arcgen.sim.sensors import SensorConfig
     from arcgen.sweep.draws import draws, parse_varies

@@ -27,7 +27,7 @@ CONTROLLER := $(BUILD)/$(NAME)
 PLANT      := $(BUILD)/$(NAME)_plant
 # The generator itself: regenerate when it changes.
 GENERATOR  := $(wildcard $(ROOT)/arcgen/*.py $(ROOT)/arcgen/*/*.py $(ROOT)/arcgen/*/*/*.py \
-              $(ROOT)/arcgen/backends/*/templates/*.j2)
+              $(ROOT)/templates/*/*.j2)
 
 # The hardware layer: the simulated cylinder. For a board: HAL_SRC := hal_myboard.c, HAL_HDR :=
 HAL_SRC := hal_sim.c $(PLANT)/$(NAME)_plant.c

@@ -24,7 +24,7 @@ from identify_rig import random_rig, record, short_programs, truth  # noqa: E402
 
 from arcgen.identify.logs import Log  # noqa: E402
 from arcgen.identify.pipeline import identify  # noqa: E402
-from arcgen.model import load_model  # noqa: E402
+from arcgen.hydraulics.model import load_model  # noqa: E402
 
 MODEL = ROOT / "examples" / "identify" / "arm.yaml"
 NAMES = ("kq1", "kq2", "beta_e", "m", "b", "Fc")

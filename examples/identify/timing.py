@@ -20,7 +20,7 @@ sys.path.insert(0, str(ROOT / "tests"))
 
 from identify_rig import chirp, moves, pulses, random_rig, record, truth, write_log  # noqa: E402
 
-from arcgen.model import load_model  # noqa: E402
+from arcgen.hydraulics.model import load_model  # noqa: E402
 
 MODEL = ROOT / "examples" / "identify" / "arm.yaml"
 

@@ -28,7 +28,7 @@ from identify_rig import VARIANTS, lose_samples, record, short_programs, truth, 
 
 from arcgen.identify.logs import read_logs  # noqa: E402
 from arcgen.identify.pipeline import identify  # noqa: E402
-from arcgen.model import load_model  # noqa: E402
+from arcgen.hydraulics.model import load_model  # noqa: E402
 
 MODEL = ROOT / "examples" / "identify" / "arm.yaml"
 NAMES = ("kq1", "kq2", "beta_e", "m", "b", "Fc")

@@ -44,20 +44,20 @@ $(shell mkdir -p $(BUILD) && echo '$(abspath $(MODEL))' | cmp -s - $(MODEL_STAMP
         || echo '$(abspath $(MODEL))' > $(MODEL_STAMP))
 endif
 GENERATOR := $(wildcard $(ROOT)/arcgen/*.py $(ROOT)/arcgen/*/*.py $(ROOT)/arcgen/*/*/*.py $(ROOT)/templates/c/*.j2 \
-                        $(ROOT)/arcgen/backends/mcu/templates/*.j2)
+                        $(ROOT)/templates/mcu/*.j2)
 
 .PHONY: all run clean
 
 all: $(foreach c,$(CORES),$(BUILD)/$(c)/mcu.elf)
 
 run: $(foreach c,$(CORES),$(BUILD)/$(c)/run.txt) $(BUILD)/expected.txt
-	@$(PYTHON) -m arcgen.backends.mcu check $(BUILD) --name $(NAME) $(CORES)
+	@$(PYTHON) -m arcgen.targets.mcu check $(BUILD) --name $(NAME) $(CORES)
 
 $(STEP)/manifest.json: $(MODEL) $(MODEL_STAMP) $(GENERATOR)
 	$(ARCGEN) build $(MODEL) --out $(BUILD) --precision float
 
 $(BUILD)/expected.txt: $(STEP)/manifest.json
-	$(PYTHON) -m arcgen.backends.mcu rows $(MODEL) $(STEP) --out $(BUILD)
+	$(PYTHON) -m arcgen.targets.mcu rows $(MODEL) $(STEP) --out $(BUILD)
 $(BUILD)/mcu_rows.h: $(BUILD)/expected.txt ;
 
 define core

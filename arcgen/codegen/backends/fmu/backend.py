@@ -36,11 +36,8 @@ from __future__ import annotations
 import hashlib
 import importlib.util
 import io
-import os
 import platform
 import re
-import shlex
-import shutil
 import subprocess
 import sys
 import tempfile
@@ -53,6 +50,7 @@ import sympy as sp
 
 from arcgen.codegen.backends.c.backend import PRECISIONS, render_c
 from arcgen.codegen.backends.c.printer import c_bound_literal, c_literal
+from arcgen.codegen import toolchain
 from arcgen.codegen.backends.printing import as_clamp
 from arcgen.codegen.ir import DIAGNOSTIC, StepIR
 from arcgen.codegen.render import render
@@ -337,11 +335,10 @@ def platform_folder(version: int) -> str:
 
 
 def _compiler() -> list[str]:
-    command = shlex.split(os.environ.get("CC", "cc"))
-    if not command or shutil.which(command[0]) is None:
-        raise FmuError(f"no C compiler found (looked for {command[0] if command else 'cc'!r}); "
-                       "install gcc or clang, or set CC")
-    return command
+    try:
+        return toolchain.compiler()
+    except toolchain.NoCompiler as exc:
+        raise FmuError(str(exc)) from None
 
 
 def compile_binary(files: dict[str, bytes], version: int, identifier: str) -> bytes:
