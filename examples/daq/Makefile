@@ -26,7 +26,7 @@ LDLIBS  := -lm
 CONTROLLER := $(BUILD)/$(NAME)
 PLANT      := $(BUILD)/$(NAME)_plant
 # The generator itself: regenerate when it changes.
-GENERATOR  := $(wildcard $(ROOT)/arcgen/*.py $(ROOT)/arcgen/*/*.py $(ROOT)/arcgen/*/*/*.py \
+GENERATOR  := $(wildcard $(ROOT)/arcgen/*.py $(ROOT)/arcgen/*/*.py $(ROOT)/arcgen/*/*/*.py $(ROOT)/arcgen/*/*/*/*.py \
               $(ROOT)/templates/*/*.j2)
 
 # The hardware layer: the simulated cylinder. For a board: HAL_SRC := hal_myboard.c, HAL_HDR :=

@@ -43,7 +43,8 @@ ifneq ($(filter-out clean,$(or $(MAKECMDGOALS),all)),)
 $(shell mkdir -p $(BUILD) && echo '$(abspath $(MODEL))' | cmp -s - $(MODEL_STAMP) \
         || echo '$(abspath $(MODEL))' > $(MODEL_STAMP))
 endif
-GENERATOR := $(wildcard $(ROOT)/arcgen/*.py $(ROOT)/arcgen/*/*.py $(ROOT)/arcgen/*/*/*.py $(ROOT)/templates/c/*.j2 \
+GENERATOR := $(wildcard $(ROOT)/arcgen/*.py $(ROOT)/arcgen/*/*.py $(ROOT)/arcgen/*/*/*.py $(ROOT)/arcgen/*/*/*/*.py \
+                        $(ROOT)/templates/c/*.j2 \
                         $(ROOT)/templates/mcu/*.j2)
 
 .PHONY: all run clean
