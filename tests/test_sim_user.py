@@ -8,6 +8,7 @@ import io
 import json
 import math
 import os
+import re
 from pathlib import Path
 
 import numpy as np
@@ -341,3 +342,38 @@ def test_save_traces_refuses_a_foreign_file_before_it_simulates(tmp_path, capsys
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 2 and len(err) == 1 and err[0].startswith("arcgen: --save-traces: ") and "traces.mat" in err[0]
     assert not (tmp_path / "metrics.json").exists() and not (tmp_path / "cache").exists()
+
+
+NEW_CYLINDER = ["--bore", "63 mm", "--rod", "36 mm", "--stroke", "500 mm", "--supply", "200 bar", "--mass", "800 kg",
+                "--rated-flow", "40 l/min", "--valve-bandwidth", "20 Hz"]
+
+
+@pytest.mark.parametrize("friction", [False, True])
+def test_the_report_of_a_users_cylinder_names_its_values_not_the_swing_arms(tmp_path, friction: bool) -> None:
+    """The sim report's assumptions of the `arcgen new` cylinder (README section 3): its supply, valve, mass and
+    βe ranges and its friction, none of the paper's swing arm (1500 psi, 6000 kg, 1e8 Pa, 10 Hz, b = Fc = 0 when
+    the file has friction)."""
+    from arcgen.sim import report
+    from arcgen.sim.experiments import paper_experiments
+
+    path = tmp_path / "my_arm.yaml"
+    assert main(["new", "--out", str(path), *NEW_CYLINDER]) == 0
+    if friction:
+        text = path.read_text()
+        text = re.sub(r"(?m)^  b: 0.*$", '  b: "1500 N*s/m"', text)
+        path.write_text(re.sub(r"(?m)^  Fc: 0.*$", '  Fc: "200 N"', text))
+    spec = load_model(path)
+    rig = PlantConfig.realistic(spec, spec.plant.m)
+    lines = report._assumption_lines(spec, paper_experiments(spec, 1), rig, SensorConfig.rig(spec),
+                                     {15.0: 0.01, 20.0: 0.015, 30.0: 0.02})
+    text = "\n".join(lines)
+    assert "200 bar" in text and "2901 psi" in text and "first-order 20 Hz" in text
+    assert "m ≤ 1600 kg" in text and "βe ≥ 2e+08 Pa" in text and "m ∈ [400, 1600] kg" in text
+    for swing_arm in ("1500 psi", "6000 kg", "1e8 Pa", "10 Hz", "ARC_SPEC §4 (not in the paper)", "3000 psi",
+                      "valve_bandwidth"):
+        assert swing_arm not in text, swing_arm
+    assert "15 Hz is the least" in text  # the least of the table given, not a fixed cut-off
+    if friction:
+        assert "b = Fc = 0" not in text and "b = 1500 N·s/m and Fc = 200 N" in text
+    else:
+        assert "b = Fc = 0 in the model file" in text

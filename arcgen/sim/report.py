@@ -33,30 +33,44 @@ Metrics = dict[str, dict[str, dict[str, float | None]]]
 GAIN_UNITS = ("V/m", "V/(m·s)", "V/(m/s)", "V/(m/s)", "V/(m/s²)")
 
 
-# The assumptions the paper's claims depend on (ids used in the claims and the report).
-ASSUMPTIONS = {
-    "Ps": "supply pressure (ARC_SPEC §4: 1500 psi, not in the paper): whether the fast move is feasible "
-          "without saturating the valve through the cruise",
-    "valve": "servovalve dynamics (the paper: bandwidth ~10 Hz): the phase lag in the pressure loop, "
-             "hence whether that loop is clean or limit-cycles",
-    "bounds": "θ1min, θ3min (m ≤ 6000 kg, βe ≥ 1e8 Pa, assumed): they divide k2 and k3 and so set the pressure "
-              "loop's gain (gain-setting, ARC_SPEC §4)",
-    "velocity": "the velocity estimate (observer or filtered difference): its lag in the position and "
-                "pressure loops",
-    "friction": "the true friction (b, Fc, stiction): what θ̂2 must learn and what stalls the PID's integral",
-    "offset": "the constant force-level disturbance (a pressure-transducer zero offset): DRC's final offset",
-    "dwell": "the dwell before the final error is measured: whether θ̂2 has finished unlearning the "
-             "sliding friction",
-    "pid": "how the motion controller was tuned (vendor procedure vs least-RMS search): every PID number",
-    "noise": "the position noise and resolution: what 'noise level' means",
-    "bulk": "the true bulk modulus and air: the true θ3, a factor of the pressure loop's gain",
-}
+# The assumptions the paper's claims depend on (ids used in the claims and the report); `assumptions(spec)`
+# words them with the given model's values.
+ASSUMPTION_IDS = ("Ps", "valve", "bounds", "velocity", "friction", "offset", "dwell", "pid", "noise", "bulk")
+
+
+def assumptions(spec: ModelSpec) -> dict[str, str]:
+    """What each assumption decides, with the values of `spec` (the model file the report is of)."""
+    p, c = spec.plant, spec.controller
+    t1, t3 = c.theta[0], c.theta[2]
+    m_hi, m_lo = spec.scaling.Sc3 * p.A1 / t1.min, spec.scaling.Sc3 * p.A1 / t1.max
+    nominal3 = nominal_theta(p, spec.scaling)[2]
+    beta_lo, beta_hi = p.beta_e * t3.min / nominal3, p.beta_e * t3.max / nominal3
+    valve = ("none declared: the rig runs a first-order 10 Hz lag" if p.valve is None else
+             f"the model file's {p.valve.describe()}")
+    return {
+        "Ps": f"supply pressure (the model file's {p.Ps / 1e5:.4g} bar, {p.Ps / PSI:.0f} psi, on the rig too): "
+              "whether the fast move is feasible without saturating the valve through the cruise",
+        "valve": f"servovalve dynamics ({valve}): the phase lag in the pressure loop, hence whether that loop is "
+                 "clean or limit-cycles",
+        "bounds": f"θ1min, θ3min (the model file's m ≤ {m_hi:.4g} kg and βe ≥ {beta_lo:.3g} Pa; its ranges m ∈ "
+                  f"[{m_lo:.4g}, {m_hi:.4g}] kg, βe ∈ [{beta_lo:.3g}, {beta_hi:.3g}] Pa): they divide k2 and k3 and "
+                  "so set the pressure loop's gain (gain-setting, ARC_SPEC §4)",
+        "velocity": "the velocity estimate (observer or filtered difference): its lag in the position and "
+                    "pressure loops",
+        "friction": "the true friction (b, Fc, stiction): what θ̂2 must learn and what stalls the PID's integral",
+        "offset": "the constant force-level disturbance (a pressure-transducer zero offset): DRC's final offset",
+        "dwell": "the dwell before the final error is measured: whether θ̂2 has finished unlearning the "
+                 "sliding friction",
+        "pid": "how the motion controller was tuned (vendor procedure vs least-RMS search): every PID number",
+        "noise": "the position noise and resolution: what 'noise level' means",
+        "bulk": "the true bulk modulus and air: the true θ3, a factor of the pressure loop's gain",
+    }
 
 
 @dataclass(frozen=True)
 class Claim:
     """One statement of the paper (ARC_SPEC §5), whether the simulation bears it out, and the
-    assumptions (keys of ASSUMPTIONS) its outcome depends on."""
+    assumptions (ASSUMPTION_IDS) its outcome depends on."""
 
     text: str
     holds: bool
@@ -226,6 +240,10 @@ def _margin_text(m: LoopMargins) -> str:
     return f"{cross} | {phase} | {gain} | {m.mode_hz:.1f} Hz | {m.mode_damping:+.3f}"
 
 
+def _cruise(check) -> float:
+    return max((abs(r.corner.speed) for r in check.rows), default=0.0)
+
+
 def _margin_lines(margins: Sequence[tuple[float, LoopMargins]], check=None, bode: str | None = None) -> list[str]:
     lines = ["", "### The loop linearised (`arcgen.sim.linear`)", "",
              "The sampled loop of this rig — the sensors' velocity estimate, the generated ARC step with θ̂ = θ0, the "
@@ -242,7 +260,7 @@ def _margin_lines(margins: Sequence[tuple[float, LoopMargins]], check=None, bode
     if check is not None:
         lines += ["", "The build's own loop check (`arcgen build` prints its worst corner; `arcgen.sim.loopcheck`) is the "
                   "same linearisation with the controller's model (6) for the plant at every corner of its θ bounds, "
-                  "at rest and cruising at ±0.3 m/s, with the model file's valve and one sample of computation delay. "
+                  f"at rest and cruising at ±{_cruise(check):.2g} m/s (the fast move's speed), with the model file's valve and one sample of computation delay. "
                   "The rig above has one plant inside those bounds; the corners bound what any rig within them can do:",
                   "", f"- {check.summary()}"]
         warning = check.warning()
@@ -283,7 +301,7 @@ def _velocity_lines(study: VelocityStudy | None, sensors: SensorConfig) -> list[
 def _sensitivity_lines(results: Sequence[SensitivityResult], spec: ModelSpec, experiments: Sequence[Experiment],
                        resolution_mm: float) -> list[str]:
     theta1 = true_theta1(spec, experiments[1].mass)
-    verdicts = [paper_claims(r.metrics, theta1, resolution_mm) for r in results]
+    verdicts = [paper_claims(r.metrics, theta1, resolution_mm, experiments[1].mass) for r in results]
     lines = ["", "## Sensitivity: the claims under other assumptions", "",
              "Each column changes one assumption of the default rig (the first column) and reruns the paper "
              "experiment; the PID is retuned by the vendor procedure on that rig. `yes`/`no`: whether the claim "
@@ -339,6 +357,26 @@ def _pid_lines(tuning: TuningResult, tuning_source: str, vendor: VendorTuning | 
     return lines
 
 
+def _least(table: dict[float, float]) -> str:
+    return "—" if not table else format(min(table, key=table.get), "g")
+
+
+def _valve_source(spec: ModelSpec, plant: PlantConfig) -> str:
+    """Where the rig's valve comes from: the model file's `plant.valve`, `--valve`, or the default."""
+    declared = spec.plant.valve
+    if plant.valve_hz is None:
+        return "An ideal valve (`--valve ideal`)" + (f"; the model file declares a {declared.describe()} one."
+                                                      if declared is not None else ".")
+    same = declared is not None and declared.order == plant.valve_order and declared.bandwidth == plant.valve_hz \
+        and (declared.order == 1 or declared.damping == plant.valve_damping)
+    if same:
+        return "The model file's `plant.valve` (the rig has the valve its model declares)."
+    if declared is not None:
+        return f"Set by `--valve`; the model file declares a {declared.describe()} one."
+    return ("The model file declares no `plant.valve`: the paper's \"bandwidth around 10 Hz\" as the one model that "
+            "number determines, a first-order lag with its −3 dB point there.")
+
+
 def _assumption_lines(spec: ModelSpec, experiments: Sequence[Experiment], plant: PlantConfig,
                       sensors: SensorConfig, velocity_table: dict[float, float]) -> list[str]:
     c, p, s = spec.controller, spec.plant, spec.scaling
@@ -352,8 +390,8 @@ def _assumption_lines(spec: ModelSpec, experiments: Sequence[Experiment], plant:
     lines = ["## Assumptions and what each decides", "",
              "Chosen from the paper and physics first, then run (the order is in the notes of the change that "
              "introduced them); the id in brackets is the one the claims cite.", ""]
-    lines += [f"- `{key}`: {text}." for key, text in ASSUMPTIONS.items()]
-    lines += ["", "### From ARC_SPEC §4 (not in the paper)", "",
+    lines += [f"- `{key}`: {text}." for key, text in assumptions(spec).items()]
+    lines += ["", f"### From the model file of `{spec.name}`", "",
               f"- [`Ps`] Supply pressure Ps = {p.Ps / 1e5:.4g} bar ({p.Ps / PSI:.0f} psi, {p.Ps / 1e6:.3f} MPa) in the "
               f"model file and on the rig, return Pr = {p.Pr / 1e5:.3g} bar (gauge); absolute pressure = gauge + "
               f"{P_ATM:.0f} Pa.",
@@ -382,8 +420,8 @@ def _assumption_lines(spec: ModelSpec, experiments: Sequence[Experiment], plant:
               f"- [`offset`] The rig's constant force-level disturbance: the head-end pressure transducer reads "
               f"{off1 / 1e3:.1f} kPa ({off1 / PSI:.1f} psi, 0.25 % of its {pressure_fs / 1e5:.4g} bar, {pressure_fs / PSI:.0f} psi, full scale) "
               f"high, the rod-end one {off2 / 1e3:.1f} kPa; to the controller a constant force error of {force:.0f} N. "
-              "Chosen over a preload (after the paper's swing joint, which moves in a horizontal plane with no "
-              "gravity load) because an uncalibrated zero of that size is within an industrial transducer's "
+              "Chosen over a preload (the rig has no gravity load: a cylinder moving in a horizontal plane, as the "
+              "paper's swing joint) because an uncalibrated zero of that size is within an industrial transducer's "
               "tolerance. A valve null bias would not do (a flow error that θ2 does not remove). External load "
               f"force on the rod: {plant.load_force:g} N.",
               f"- Leakage: internal Ctm = {plant.Ctm:g} m³/(s·Pa), external Cem1 = {plant.Cem1:g}, "
@@ -393,11 +431,9 @@ def _assumption_lines(spec: ModelSpec, experiments: Sequence[Experiment], plant:
               f"below the vapour pressure {P_VAPOUR:g} Pa absolute. The controller's βe is {p.beta_e:.3g} Pa.",
               f"- Orifices (3) with a laminar region below {plant.p_laminar:g} Pa (flow ∝ ΔP/(ΔP² + p²)^¼, "
               "reverse flow when a chamber is above Ps).",
-              f"- [`valve`] Servovalve: {valve}; spool travel ±{plant.xv_limit:g} V. The paper's \"bandwidth around "
-              "10 Hz\" is one number from a dynamic test; the one model it determines is a first-order lag with its "
-              "−3 dB point there (also the form of the model file's `plant.valve_bandwidth`). A second-order spool "
-              "with ωn = 15 Hz, ζ = 1 has the same −3 dB point (−3.2 dB, −67° at 10 Hz) but 22° more lag there; "
-              "`--valve second-order` runs it (see the sensitivity section).",
+              f"- [`valve`] Servovalve: {valve}; spool travel ±{plant.xv_limit:g} V. {_valve_source(spec, plant)} "
+              "`--valve first-order[:HZ]`, `second-order[:HZ[:ZETA]]` or `ideal` runs another (see the sensitivity "
+              "section).",
               f"- End stops at the stroke ends ({'yes' if plant.end_stops else 'no'}).",
               f"- Integration: classical RK4, {plant.substeps} steps per sample, zero-order hold of the command.",
               "", "### Sensors", "",
@@ -414,7 +450,8 @@ def _assumption_lines(spec: ModelSpec, experiments: Sequence[Experiment], plant:
                      f"Butterworth at {sensors.velocity_cutoff_hz:g} Hz.")
     lines[-1] += (" How it was chosen: *The velocity estimate, chosen in closed loop* above. Open-loop RMS error of "
                   "the filtered difference along the fast move per cut-off (the cylinder following the reference "
-                  "exactly; 20 Hz is the least, the lag of a higher cut-off costs less in the loop than its noise): "
+                  f"exactly; {_least(velocity_table)} Hz is the least, the lag of a higher cut-off costs less in the loop than its "
+                  "noise): "
                   + ", ".join(f"{k:g} Hz: {v * 1e3:.2f} mm/s" for k, v in velocity_table.items()) + ".")
     lines += [f"- Pressures: σ = {sensors.pressure_noise / 1e3:g} kPa, quantised to "
               f"{sensors.pressure_resolution / 1e3:.3g} kPa (12 bit over {pressure_fs / 1e5:.4g} bar, {pressure_fs / PSI:.0f} psi, twice the "
