@@ -849,10 +849,11 @@ def _read_entry(path: Path) -> tuple[int, bytes] | None:
         raise
 
 
-def load_library(name: str, sources: dict[str, str]) -> tuple[ctypes.CDLL, Path]:
-    """The shared library of a C build's sources, compiled once per content hash and verified."""
+def load_library(name: str, sources: dict[str, str], flags: tuple[str, ...] = ()) -> tuple[ctypes.CDLL, Path]:
+    """The shared library of a C build's sources, compiled once per content hash and verified;
+    `flags`: compiler flags after C_FLAGS (the compiled loop's optimisation)."""
     cc = compiler()
-    key = hashlib.sha256(json.dumps([cc, C_FLAGS, sorted(sources.items())]).encode()).hexdigest()[:20]
+    key = hashlib.sha256(json.dumps([cc, [*C_FLAGS, *flags], sorted(sources.items())]).encode()).hexdigest()[:20]
     cache = private_cache_dir()
     library, digest_file = cache / f"lib{name}-{key}.so", cache / f"lib{name}-{key}.sha256"
     for attempt in range(2):
@@ -868,7 +869,7 @@ def load_library(name: str, sources: dict[str, str]) -> tuple[ctypes.CDLL, Path]
             finally:
                 os.close(fd)
         if attempt == 0:
-            _compile(cc, name, sources, cache, library, digest_file)
+            _compile(cc, name, sources, cache, library, digest_file, flags)
     raise RuntimeBackendError(f"{library}: the compiled library does not match its sha256 after compiling")
 
 
@@ -894,12 +895,13 @@ def _dlopen(fd: int, library: Path) -> ctypes.CDLL:
     return handle
 
 
-def _compile(cc: list[str], name: str, sources: dict[str, str], cache: Path, library: Path, digest_file: Path) -> None:
+def _compile(cc: list[str], name: str, sources: dict[str, str], cache: Path, library: Path, digest_file: Path,
+             flags: tuple[str, ...] = ()) -> None:
     with tempfile.TemporaryDirectory(prefix=".arcgen-cc-", dir=cache) as tmp:
         for file, text in sources.items():
             Path(tmp, file).write_text(text)
         output = Path(tmp, library.name)
-        command = [*cc, *C_FLAGS, "-o", library.name, *sorted(f for f in sources if f.endswith(".c")), "-lm"]
+        command = [*cc, *C_FLAGS, *flags, "-o", library.name, *sorted(f for f in sources if f.endswith(".c")), "-lm"]
         result = subprocess.run(command, capture_output=True, text=True, cwd=tmp)
         if result.returncode != 0:
             first = (result.stderr.strip().splitlines() or ["(no message)"])[0]

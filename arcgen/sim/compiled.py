@@ -51,6 +51,11 @@ from arcgen.hydraulics.plant_symbolic import STATE_ROWS
 
 RECORDS = ("outcome", "full")  # what a run keeps: the error and saturation, or every signal
 SENSOR_SIZE = 22
+LANES = 8  # runs whose plants advance together (the W of loop.c.j2): one AVX-512 vector of doubles
+# The loop library is compiled on the machine that runs it: for its processor, with the
+# plant's lanes vectorised; no contraction into FMA and no fast-math, so that every operation rounds
+# as the C of the generated step does (errno is not read, its setting not kept).
+LOOP_FLAGS = ("-O3", "-march=native", "-fno-math-errno", "-ffp-contract=off")
 
 
 @dataclass(frozen=True)
@@ -324,7 +329,7 @@ def loop_sources(prefix: str, plant: PlantCode, controllers: Sequence[Controller
         "assignments": [{"ctype": t, "name": n, "code": c} for t, n, c in plant.assignments],
         "derivatives": plant.derivatives, "uses": plant.uses, "ops": plant.ops,
         "rows": rows, "numpy_rows": [(i, STATE_ROWS[n]) for i, n in enumerate(plant.names)],
-        "n_ref": reference_width(controllers),
+        "n_ref": reference_width(controllers), "lanes": LANES,
         "floor_rows": [rows["P1"], rows["P2"]] if plant.floor is not None else [],
         "floor": c_literal(plant.floor, "double") if plant.floor is not None else "",
     }
@@ -338,13 +343,33 @@ class LoopLibrary:
     """A compiled loop: `run` on flat arrays (see loop.c.j2)."""
 
     def __init__(self, prefix: str, sources: dict[str, str]) -> None:
-        library, self.path = runtime.load_library(prefix, sources)
+        try:
+            library, self.path = runtime.load_library(prefix, {**sources, f"{prefix}.c": _for_this_cpu(sources[f"{prefix}.c"])},
+                                                      LOOP_FLAGS)
+        except runtime.RuntimeBackendError:  # a compiler without those flags: the portable ones
+            library, self.path = runtime.load_library(prefix, sources)
         self.run = getattr(library, f"{prefix}_run")
         self.run.restype = ctypes.c_int
         self.run.argtypes = [ctypes.c_int] + [ctypes.c_void_p] * 16
         self.normals = getattr(library, f"{prefix}_normals")
         self.normals.restype = None
         self.normals.argtypes = [ctypes.c_void_p, ctypes.c_int, ctypes.c_void_p]
+
+
+@lru_cache(maxsize=1)
+def _cpu() -> str:
+    """What -march=native compiles for, as far as the library's cache must tell machines apart (a
+    cache folder shared by different processors): the processor's model and flags."""
+    try:
+        text = Path("/proc/cpuinfo").read_text(errors="replace")
+    except OSError:
+        return "unknown"
+    lines = [line for line in text.splitlines() if line.split(":")[0].strip() in ("model name", "flags")]
+    return hashlib.sha256("\n".join(sorted(set(lines))).encode()).hexdigest()[:16]
+
+
+def _for_this_cpu(source: str) -> str:
+    return f"{source}/* compiled with {' '.join(LOOP_FLAGS)} for processor {_cpu()} */\n"
 
 
 _libraries: dict[str, LoopLibrary] = {}
@@ -472,12 +497,15 @@ def run_compiled(spec: ModelSpec, runs: Sequence[Run], plans: Mapping[str, Contr
     saturation = u_max * (1.0 - 1e-9) if saturation is None else saturation
     sensor = sensor_vector(sensors, dt, geometry, saturation, u_max)
     rng = np.array([rng_state(r.seed) for r in runs], dtype=np.uint64)
-    work = np.empty(3 * n_steps)
+    work = np.empty(LANES * 3 * n_steps)
 
     def pointer(a: np.ndarray | None) -> int | None:
         return None if a is None else a.ctypes.data
 
     for rows, shape, table in plant_groups(spec, [r.plant for r in runs]):
+        # the lanes of a block alike: runs of one length and one controller side by side
+        order = sorted(range(len(rows)), key=lambda j: (-lengths[rows[j]], kind[runs[rows[j]].controller], j))
+        rows, table = [rows[j] for j in order], table[order]
         code, library = _library(spec, shape, codes, runs[rows[0]].plant.substeps)
         n_state, n_param = len(shape.names), max(1, code.n_param)
         ints = np.zeros((len(rows), 5), dtype=np.intc)
