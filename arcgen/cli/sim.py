@@ -338,7 +338,7 @@ def _finish(args, spec, out, stage, cache, name, experiments, logs, metrics, tun
     bode = "loop_bode.png"
     bode_figure([("this rig at rest", linearise(arc_step, spec.plant, plant, sensors, ts)),
                  (f"worst corner: {worst.label()}",
-                  linearise(arc_step, spec.plant, corner_rig(spec, worst), SensorConfig.rig(), ts, worst.speed,
+                  linearise(arc_step, spec.plant, corner_rig(spec, worst), SensorConfig.rig(spec), ts, worst.speed,
                             DELAY_SAMPLES))],
                 ts, out / bode, f"{spec.name}: return ratio at the valve command")
     written = [*written, out / bode]

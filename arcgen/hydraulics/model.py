@@ -56,6 +56,7 @@ CONTROLLER_REQUIRED = {
 CONTROLLER_OPTIONAL = {
     "eps2": "number", "eps3": "number", "delta_d": "acceleration", "c_theta3": "number",
     "v_c": "velocity", "dp_min": "pressure", "xv_max": "voltage", "pressure_margin": "pressure",
+    "velocity_cutoff": "frequency",
 }
 PLANT_OPTIONAL = {"valve_bandwidth": "frequency"}  # order 1 (the older form of plant.valve)
 VALVE_KINDS = {"order": "number", "bandwidth": "frequency", "damping": "number"}
@@ -117,6 +118,7 @@ AXIS: dict[str, tuple[tuple[float, float], tuple[float, float], str]] = {
     "plant.rated_drop": ((1e5, 7e7), (5e5, 2.1e7), "bar"),
     "plant.rated_signal": ((1e-4, 1e3), (5e-3, 100.0), "V"),
     "controller.Ts": ((1e-6, 0.1), (2e-5, 0.01), "ms"),
+    "controller.velocity_cutoff": ((0.1, 1e5), (5.0, 200.0), "Hz"),
 }
 # From SI to the unit a message shows a value in.
 DISPLAY = {"cm^2": 1e-4, "L": 1e-3, "MPa": 1e6, "bar": 1e5, "kg": 1.0, "kN": 1e3, "mm": 1e-3, "Hz": 1.0,
@@ -274,6 +276,10 @@ class ControllerSpec:
     freeze_adaptation_on_saturation: bool  # beyond the paper: θ̂next = θ̂ while |xv_raw| > xv_max
     theta: tuple[ThetaSpec, ...]
     valve_step: ValveStepSpec | None = None  # beyond the paper: None is off (the paper's law)
+    # Hz: the cut-off of the velocity estimate x2 the step is fed (the DAQ's filtered difference of
+    # the position); not part of the law: the loop check, design, sim and sweep assume it. None: the
+    # simulated rig's own (arcgen.sim.sensors.RIG_CUTOFF_HZ)
+    velocity_cutoff: float | None = None
 
 
 @dataclass(frozen=True)
@@ -647,6 +653,12 @@ class _Document:
             section, "pressure_margin", "pressure", DEFAULT_PRESSURE_MARGIN_FRACTION * (plant.Ps - plant.Pr))
         if section.get("valve_step", False) is not False:
             values["valve_step"] = self._valve_step(section["valve_step"], plant, values["w3"])
+        if "velocity_cutoff" in section:
+            cutoff = self._positive(section["velocity_cutoff"], "controller.velocity_cutoff", "frequency")
+            self._check(cutoff < 0.5 / values["Ts"], "controller.velocity_cutoff",
+                        f"must be below the sampling's Nyquist frequency 1/(2 Ts) = {0.5 / values['Ts']:g} Hz, "
+                        f"got {cutoff:g} Hz")
+            values["velocity_cutoff"] = cutoff
         nominal = nominal_theta(plant, scaling)
         for i, value in enumerate(nominal):
             self._check(math.isfinite(value) or (self.allow_identify and math.isnan(value)), "controller.theta", f"the nominal theta{i + 1} of these plant and "

@@ -213,7 +213,7 @@ class CornerPlants:
         from arcgen.sim.sensors import SensorConfig
 
         self.spec, self.corners = spec, tuple(corner_list)
-        sensors, dt = SensorConfig.rig(), spec.controller.Ts
+        sensors, dt = SensorConfig.rig(spec), spec.controller.Ts
         self.plants = [loop_plant(spec.plant, corner_rig(spec, c), sensors, dt, c.speed) for c in self.corners]
 
     def margins(self, i: int, law):

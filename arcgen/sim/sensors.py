@@ -80,14 +80,16 @@ class SensorConfig:
         transducer 0.25 % FS high (module docstring). `SensorConfig()`: 20 Hz and no offset.
 
         With `spec`, the 12-bit transducers are sized to its cylinder: the position's full scale its
-        stroke, the pressures' twice its supply (the swing arm's 0.4 m and 3000 psi: the same rig)."""
+        stroke, the pressures' twice its supply (the swing arm's 0.4 m and 3000 psi: the same rig), and
+        the velocity estimate's cut-off is its `controller.velocity_cutoff` when it gives one."""
         position_fs, pressure_fs = 0.4, PRESSURE_FULL_SCALE
         if spec is not None:
             # the swing arm's own values to rounding: its rig exactly (the shipped tunings are keyed by it)
             sized = (spec.plant.stroke[1] - spec.plant.stroke[0], 2.0 * spec.plant.Ps)
             position_fs, pressure_fs = (d if abs(v / d - 1.0) < 1e-9 else v
                                         for v, d in zip(sized, (position_fs, pressure_fs)))
-        return cls(velocity="difference", velocity_cutoff_hz=RIG_CUTOFF_HZ, position_resolution=position_fs / 4096,
+        cutoff = RIG_CUTOFF_HZ if spec is None or spec.controller.velocity_cutoff is None else spec.controller.velocity_cutoff
+        return cls(velocity="difference", velocity_cutoff_hz=cutoff, position_resolution=position_fs / 4096,
                    pressure_resolution=pressure_fs / 4096, pressure_offset=(0.0025 * pressure_fs, 0.0))
 
     @property
