@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-stamp
 MODELS := $(wildcard examples/*.yaml)
 
-.PHONY: build test test-fast bench daq mcu lint clean
+.PHONY: build test test-fast bench figures daq mcu lint clean
 
 build: $(STAMP)
 	@for model in $(MODELS); do $(BIN)/arcgen build $$model || exit 1; done
@@ -28,6 +28,11 @@ test-fast: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python bench/run.py
+
+# every figure and simulated number README.md and docs/ quote, regenerated into docs/figures/ and
+# compared with the pages (docs/figures.py; minutes of CPU)
+figures: $(STAMP)
+	$(BIN)/python docs/figures.py
 
 # MODEL=path/to/model.yaml (default: the swing arm), read from where make is run
 daq: $(STAMP)

@@ -154,3 +154,57 @@ def write_all(logs: Sequence[RunLog], spec: ModelSpec, true_theta1: dict[str, fl
     paths.append(valve(logs, spec, out / "valve.png"))
     paths.append(theta(logs, true_theta1, out / "theta.png"))
     return paths
+
+
+def loop_bode(systems: Sequence[tuple[str, tuple[np.ndarray, np.ndarray, np.ndarray]]], dt: float, path: Path,
+              title: str) -> Path:
+    """A Bode plot of the return ratios `systems` [(label, (A, B, C))] of arcgen.sim.linear, broken at the valve
+    command: gain in dB and phase in degrees against frequency in Hz, each loop's phase margin marked at its
+    gain crossover and its gain margin at its phase crossover (python-control's stability_margins), the legend
+    below the axes."""
+    import control
+
+    from arcgen.sim.linear import frequency_response
+
+    fig, (ax_g, ax_p) = plt.subplots(2, 1, figsize=(9, 7), sharex=True)
+    colours = ("tab:blue", "tab:orange", "tab:green", "tab:red")
+    low, high = -180.0, 0.0
+    for (label, abc), colour in zip(systems, colours):
+        response = frequency_response(*abc, dt)
+        hz = response.omega / (2 * np.pi)
+        values = np.asarray(response.frdata).reshape(-1)
+        gain_db = 20 * np.log10(np.abs(values))
+        phase = np.degrees(np.unwrap(np.angle(values)))
+        phase -= 360.0 * np.round(phase[0] / 360.0)  # the low-frequency phase within ±180°
+        low, high = min(low, float(phase.min())), max(high, float(phase.max()))
+        gm, pm, _, wpc, wgc, _ = control.stability_margins(response)
+        name = label
+        if np.isfinite(pm) and np.isfinite(wgc):
+            name += f": phase margin {pm:+.1f}° at {wgc / (2 * np.pi):.1f} Hz"
+            at = float(np.interp(wgc / (2 * np.pi), hz, phase))
+            edge = 180.0 * (2 * np.floor(at / 360.0) + 1)  # the nearest odd multiple of 180° below
+            ax_p.annotate("", xy=(wgc / (2 * np.pi), at), xytext=(wgc / (2 * np.pi), edge),
+                          arrowprops={"arrowstyle": "<->", "color": colour, "lw": 1.5})
+            ax_g.axvline(wgc / (2 * np.pi), color=colour, ls=":", lw=0.9)
+        if np.isfinite(gm) and np.isfinite(wpc) and gm > 0:
+            name += f", gain margin {20 * np.log10(gm):+.1f} dB at {wpc / (2 * np.pi):.1f} Hz"
+            ax_g.annotate("", xy=(wpc / (2 * np.pi), 0.0), xytext=(wpc / (2 * np.pi), -20 * np.log10(gm)),
+                          arrowprops={"arrowstyle": "<->", "color": colour, "lw": 1.5})
+        ax_g.semilogx(hz, gain_db, color=colour, lw=1.4, label=name)
+        ax_p.semilogx(hz, phase, color=colour, lw=1.4)
+    ax_g.axhline(0.0, color="k", lw=0.8)
+    for level in (-180.0, 180.0):
+        ax_p.axhline(level, color="k", lw=0.8, ls="--")
+    ax_g.set_ylabel("loop gain |L| [dB]")
+    ax_p.set_ylabel("loop phase ∠L [deg]")
+    ax_p.set_xlabel("frequency [Hz]")
+    ax_p.set_yticks(np.arange(90 * np.floor(low / 90), 90 * np.ceil(high / 90) + 1, 90))
+    ax_p.set_ylim(low - 15, high + 15)
+    ax_g.set_title(title, fontsize=11)
+    for ax in (ax_g, ax_p):
+        ax.grid(alpha=0.3, which="both")
+    fig.legend(*ax_g.get_legend_handles_labels(), loc="lower center", fontsize=8.5, ncol=1, frameon=False)
+    fig.tight_layout(rect=(0, 0.01 + 0.028 * len(systems), 1, 1))
+    fig.savefig(path, dpi=DPI)
+    plt.close(fig)
+    return path
