@@ -196,7 +196,13 @@ class LoopPrinter(CPrinter):
     def _print_Pow(self, expr: sp.Pow, rational: bool = False) -> str:
         if expr.exp == sp.Rational(1, 4):
             return f"sqrt(sqrt({self._print(expr.base)}))"
+        if expr.base == sp.E:
+            return self._print_exp(sp.exp(expr.exp, evaluate=False))
         return super()._print_Pow(expr, rational)
+
+    def _print_exp(self, expr: sp.Expr) -> str:
+        """exp as the loop's `<prefix>_exp` (loop.c.j2): 0 where exp is below the normal doubles."""
+        return f"{self.name}_exp({self._print(expr.args[0])})"
 
 
 def hoist(rhs: Sequence[sp.Expr], parameters: Sequence[sp.Symbol]) -> tuple[list[sp.Expr], list[tuple[sp.Symbol, sp.Expr]]]:
