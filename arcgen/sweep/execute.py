@@ -3,7 +3,10 @@
 `--scheduler`:
 - `synchronous`, `threads`, `processes`: `dask.compute` over one delayed task per batch with
   that local scheduler (`processes`: one process per core);
-- `local` (default): a `distributed.LocalCluster` of one single-threaded worker process per core;
+- `local` (default): a `distributed.LocalCluster` in this process, one worker thread per core (the
+  compiled loop runs without the GIL, so the threads run batches in parallel; the controllers are
+  built, the plants derived and the loop libraries loaded once for all of them, where worker
+  processes would each import, build and load their own);
 - `tcp://HOST:PORT`: a running `dask scheduler` and its workers (which must be able to import
   arcgen, the same version).
 One `Executor` is opened per command, so `arcgen tune` evaluates every candidate on the same
@@ -147,7 +150,7 @@ class Executor:
 
             with warnings.catch_warnings():  # "port 8787 in use": its health routes move to a free port
                 warnings.simplefilter("ignore", UserWarning)
-                cluster = LocalCluster(n_workers=self.n_workers, threads_per_worker=1, processes=True,
+                cluster = LocalCluster(n_workers=1, threads_per_worker=self.n_workers, processes=False,
                                        dashboard_address=None, silence_logs=logging.CRITICAL)
             self._owned.append(cluster)
             self.client = Client(cluster)
@@ -155,8 +158,9 @@ class Executor:
         elif isinstance(self.scheduler, str) and self.scheduler.startswith("tcp://"):
             self.client = _connect(check_scheduler(self.scheduler))
             self._owned.append(self.client)
-        if self.client is not None:
-            self.n_workers = max(1, len(self.client.scheduler_info(n_workers=-1)["workers"]))
+        if self.client is not None:  # the threads of all workers
+            workers = self.client.scheduler_info(n_workers=-1)["workers"].values()
+            self.n_workers = max(1, sum(int(w.get("nthreads", 1)) for w in workers))
         elif self.scheduler == "synchronous":
             self.n_workers = 1
         return self
@@ -176,8 +180,9 @@ class Executor:
     def describe(self) -> str:
         if self.client is None:
             return f"dask {self.scheduler} scheduler, {self.n_workers} worker(s)"
-        kind = "distributed.LocalCluster" if self.scheduler == "local" else f"Dask cluster {self.client.scheduler.address}"
-        return f"{kind}, {self.n_workers} worker(s)"
+        if self.scheduler == "local":
+            return f"distributed.LocalCluster in this process, {self.n_workers} worker thread(s)"
+        return f"Dask cluster {self.client.scheduler.address}, {self.n_workers} worker(s)"
 
     def map(self, fn: Callable[[Any], Any], tasks: Sequence[Any], desc: str) -> list[Any]:
         """fn(task) for every task, results in the order of `tasks`; `BatchError` if one fails."""
