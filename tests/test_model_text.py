@@ -54,3 +54,10 @@ def test_a_new_entry_goes_after_the_last_key_of_its_section() -> None:
     out = insert_entry(TEXT, "plant", "valve: {order: 1, bandwidth: 12}", "bandwidth in Hz")
     assert out == TEXT.replace("  b: 2000\n", "  b: 2000\n  valve: {order: 1, bandwidth: 12}  # bandwidth in Hz\n")
     assert insert_entry(TEXT, "nowhere", "x: 1", "n") == TEXT
+
+
+def test_the_same_note_of_two_values_on_one_line_is_written_once() -> None:
+    """Design writes k4 and k5 of one flow mapping with the same note: the line says it once."""
+    out = replace(TEXT, {("controller", "valve_step", "k4"): ('"70 1/s"', "arcgen design: 40°"),
+                         ("controller", "valve_step", "w4"): ("2.0", "arcgen design: 40°")})
+    assert '  valve_step: {k4: "70 1/s", w4: 2.0}  # arcgen design: 40°\n' in out

@@ -76,7 +76,7 @@ def replace(text: str, values: Mapping[Path, tuple[str, str]], header: str = "",
         head, tail = body[:content_end], body[content_end:]
         for start, end, new, _ in sorted(items, reverse=True):
             head = head[: start - begin] + new + head[end - begin:]
-        note = "; ".join(n for *_, n in sorted(items) if n)
+        note = "; ".join(dict.fromkeys(n for *_, n in sorted(items) if n))  # a note said once a line
         comment = tail.strip()
         if comments == "append" and comment:  # the user's comment first, in its column; the note after it
             gap = len(tail) - len(tail.lstrip())
