@@ -178,12 +178,12 @@ def _version() -> str:
 
 
 def _build(args: argparse.Namespace) -> int:
+    spec = load_model(args.model)  # first: a wrong file is one line without the generator's imports
+    for warning in spec.warnings:
+        print(f"arcgen: {warning}", file=sys.stderr)
     from arcgen.hydraulics.pipeline import build
     from arcgen.sim.loopcheck import check_build
 
-    spec = load_model(args.model)
-    for warning in spec.warnings:
-        print(f"arcgen: {warning}", file=sys.stderr)
     result = build(spec, args.out, precision=args.precision, fmu=args.fmu, loop_check=check_build)
     total = sum(result.seconds.values())
     print(f"{result.path}: {result.ir.ops_after_cse} ops ({result.ir.ops_before_cse} before CSE), "
