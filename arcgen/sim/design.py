@@ -194,8 +194,9 @@ def design_valves(spec: ModelSpec, bandwidth: tuple[float, float] | None, orders
     return tuple(valves), given or bool(bandwidth or orders)
 
 
-class _Search:
-    """Margins of candidate gains at the corners, the failing corners first."""
+class Search:
+    """Margins of candidate gains at the corners, the failing corners first. Its corner plants and the
+    law with symbolic gains cost most of a design; one search serves designs for several targets."""
 
     def __init__(self, spec: ModelSpec, valves: Sequence[ValveSpec], target: float,
                  progress: Callable[[str], None]) -> None:
@@ -256,10 +257,13 @@ def round_down(value: float) -> float:
 
 
 def design(spec: ModelSpec, valves: Sequence[ValveSpec], phase_margin: float = DEFAULT_PHASE_MARGIN,
-           progress: Callable[[str], None] = lambda _: None) -> Design:
+           progress: Callable[[str], None] = lambda _: None, search: Search | None = None) -> Design:
     """kp, k2, k3 for `spec` at every corner of `valves` (module docstring); DesignError when even
-    ω = OMEGA_LOW does not reach `phase_margin`."""
-    search = _Search(spec, valves, phase_margin, progress)
+    ω = OMEGA_LOW does not reach `phase_margin`. `search`: one made for the same spec and valves
+    before (a design for another target), else a new one."""
+    if search is None:
+        search = Search(spec, valves, phase_margin, progress)
+    search.target, search.active, search.evaluations = phase_margin, [], 0
     progress(f"design: {len(search.plants.corners)} corners ({len(valves)} valve(s) × 3 θ1 × 2 θ3 × 3 speeds), "
              f"target phase margin {phase_margin:g}°")
 
@@ -429,8 +433,9 @@ def run(args) -> int:
         return 2
     valves, _ = design_valves(spec, bandwidth, orders, damping)
     text = args.model.read_text(encoding="utf-8")
+    search = Search(spec, valves, target, say)
     try:
-        result = design(spec, valves, target, say)
+        result = design(spec, valves, target, say, search)
     except DesignError as exc:
         # the default target out of reach: design for the most the loop holds at every corner, and say so
         # (an explicit --phase-margin is a requirement: refused)
@@ -441,7 +446,7 @@ def run(args) -> int:
                 "; the valve step (controller.valve_step, beyond the paper) holds more")
         print(f"arcgen: warning: {DEFAULT_PHASE_MARGIN:g}° is out of reach at {spec.name}'s corners (the most is "
               f"{exc.reachable:.1f}°): designed for {target:g}°; narrow the θ bounds{more}", file=sys.stderr)
-        result = design(spec, valves, target, say)
+        result = design(spec, valves, target, say, search)  # the same corners and law: no second derivation
     out_text = designed_model(text, args.model.name, result, valves)
     designed = parse_model(out_text, source=args.out.name)
     # the generated code of the designed file, checked at the same corners: the margins printed are its own
