@@ -55,7 +55,7 @@ LANES = 8  # runs whose plants advance together (the W of loop.c.j2): one AVX-51
 # The loop library is compiled on the machine that runs it: for its processor, with the
 # plant's lanes vectorised; no contraction into FMA and no fast-math, so that every operation rounds
 # as the C of the generated step does (errno is not read, its setting not kept).
-LOOP_FLAGS = ("-O3", "-march=native", "-fno-math-errno", "-ffp-contract=off")
+LOOP_FLAGS = ("-O2", "-fvect-cost-model=dynamic", "-march=native", "-fno-math-errno", "-ffp-contract=off")
 
 
 @dataclass(frozen=True)
