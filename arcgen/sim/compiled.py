@@ -83,7 +83,11 @@ def controller_code(build_dir: str | Path) -> ControllerCode:
         if hashlib.sha256(data).hexdigest() != manifest["files"].get(file):
             raise runtime.RuntimeBackendError(f"{build_dir / file}: does not match its manifest's sha256")
         sources.append((file, data.decode("utf-8")))
-    header = sources[0][1]
+    return code_of(name, sources[0][1], sources[1][1], build_dir / f"{name}.h")
+
+
+def code_of(name: str, header: str, source: str, where: str | Path) -> ControllerCode:
+    """The loop's controller of a C step's header and source (`where`: what an error names)."""
     # the step of the paper's law, or of a law with more reference entries and more states (the valve
     # step's spool estimate: in the state struct, initialised by NAME_init like θ̂)
     step = re.search(rf"\bint {name}_step\({name}_state \*s,\s*const {name}_real ref\[([4-6])\],\s*const {name}_real "
@@ -93,9 +97,9 @@ def controller_code(build_dir: str | Path) -> ControllerCode:
             or diag is None or not {"z2", "z3"} <= set(re.findall(r"\b(z2|z3)\b", diag.group(1)))
             or f"typedef double {name}_real;" not in header or f"#define {name.upper()}_N_THETA 6\n" not in header):
         raise runtime.RuntimeBackendError(
-            f"{build_dir / (name + '.h')}: the compiled loop runs a double step of ref[4..6], y[4] and theta_hat[6] "
+            f"{where}: the compiled loop runs a double step of ref[4..6], y[4] and theta_hat[6] "
             "(and any further states) with z2, z3 among its diagnostics; use the numpy loop (--loop numpy) for this one")
-    return ControllerCode(name, tuple(sources), int(step.group(1)))
+    return ControllerCode(name, ((f"{name}.h", header), (f"{name}.c", source)), int(step.group(1)))
 
 
 # -- the plant as a parametric derivative ----------------------------------------------------------

@@ -23,8 +23,10 @@ from pathlib import Path
 import numpy as np
 
 import arcgen
-from arcgen.hydraulics.pipeline import build
-from arcgen.hydraulics.model import ModelSpec
+from arcgen.codegen.backends.c.backend import render_c
+from arcgen.codegen.ir import LoweringError, lower
+from arcgen.hydraulics.pipeline import build, controller_law
+from arcgen.hydraulics.model import ModelError, ModelSpec
 from arcgen.sim import compiled
 from arcgen.sim.closed_loop import Run
 from arcgen.sim.controllers import AdaptiveController, Controller, drc_variant
@@ -131,13 +133,18 @@ def step_function(spec: ModelSpec, backend: str) -> arcgen.StepFunction:
 
 
 def controller_code(spec: ModelSpec) -> compiled.ControllerCode:
-    """The generated C step of `spec` for the compiled loop: built once per process into a private
-    folder, its verified sources kept and the folder removed."""
+    """The generated C step of `spec` for the compiled loop, once per process: the C backend's files of
+    the step `arcgen build` generates (the law lowered to the same IR, rendered by the same backend
+    at double precision), without the other backends, the manifest or a folder."""
     key = spec_digest(spec)
     with _lock:
         if key not in _codes:
-            with tempfile.TemporaryDirectory(prefix="arcgen-sweep-") as folder:
-                _codes[key] = compiled.controller_code(build(spec, Path(folder) / key).path)
+            try:
+                ir = lower(controller_law(spec))
+            except LoweringError as exc:
+                raise ModelError(str(exc)) from None
+            files = render_c(ir, "double")
+            _codes[key] = compiled.code_of(ir.name, files[f"{ir.name}.h"], files[f"{ir.name}.c"], f"{ir.name}.h")
         return _codes[key]
 
 
