@@ -328,7 +328,8 @@ def lower_plant(prefix: str, shape: PlantShape) -> PlantCode:
 
 def loop_sources(prefix: str, plant: PlantCode, controllers: Sequence[ControllerCode], substeps: int,
                  source: str) -> dict[str, str]:
-    """The C files of one loop library: the loop, the ziggurat's tables and the controllers' steps."""
+    """The C files of one loop library: the loop and the ziggurat's tables (the controllers' steps are
+    libraries of their own, `controller_library`, passed to the loop's run by their addresses)."""
     rows = {n: i for i, n in enumerate(plant.names)}
     context = {
         "prefix": prefix, "source": source, "controllers": controllers, "n_state": len(plant.names),
@@ -343,24 +344,92 @@ def loop_sources(prefix: str, plant: PlantCode, controllers: Sequence[Controller
         "floor_rows": [rows["P1"], rows["P2"]] if plant.floor is not None else [],
         "floor": c_literal(plant.floor, "double") if plant.floor is not None else "",
     }
-    files = {f"{prefix}.c": render("loop/loop.c.j2", context), "ziggurat.h": render("loop/ziggurat.h.j2", {})}
-    for c in controllers:
-        files.update(dict(c.sources))
-    return files
+    return {f"{prefix}.c": render("loop/loop.c.j2", context), "ziggurat.h": render("loop/ziggurat.h.j2", {})}
+
+
+def _compile_library(prefix: str, sources: dict[str, str]) -> tuple[ctypes.CDLL, Path]:
+    """`runtime.load_library` with LOOP_FLAGS, or the portable flags if the compiler refuses them."""
+    main = f"{prefix}.c"
+    try:
+        return runtime.load_library(prefix, {**sources, main: _for_this_cpu(sources[main])}, LOOP_FLAGS)
+    except runtime.RuntimeBackendError:
+        return runtime.load_library(prefix, sources)
+
+
+# The entry points of a generated step for the loop (loop.c.j2's init_fn and step_fn), compiled with
+# the step's own files into a library of its own: a new controller (a tune candidate) compiles these
+# alone, the loop and its plant not again.
+CONTROLLER_SHIM = """\
+/* {name}_loop.c: {name}_step for the compiled loop of arcgen.sim.compiled. Generated; do not edit. */
+#include <stddef.h>
+
+#include "{name}.h"
+
+int {name}_loop_state_bytes(void);
+void {name}_loop_init(void *state);
+int {name}_loop_step(void *state, const double *ref, const double *y, double *u, double *theta, double *z);
+
+int {name}_loop_state_bytes(void)
+{{
+    return (int)sizeof({name}_state);
+}}
+
+void {name}_loop_init(void *state)
+{{
+    {name}_init(({name}_state *)state);
+}}
+
+int {name}_loop_step(void *state, const double *ref, const double *y, double *u, double *theta, double *z)
+{{
+    {name}_state *s = ({name}_state *)state;
+    {name}_diag d;
+    int i, bit;
+    for (i = 0; i < 6; ++i) {{
+        theta[i] = s->theta_hat[i];
+    }}
+    bit = {name}_step(s, ref, y, u, &d);
+    z[0] = d.z2;
+    z[1] = d.z3;
+    return bit;
+}}
+"""
+
+
+class ControllerLibrary:
+    """A generated step compiled for the loop: the addresses of its init and step, its state's size."""
+
+    def __init__(self, code: ControllerCode) -> None:
+        name = code.name
+        library, self.path = _compile_library(f"{name}_loop", {**dict(code.sources),
+                                                                f"{name}_loop.c": CONTROLLER_SHIM.format(name=name)})
+        self._library = library  # the addresses below live as long as it does
+        size = getattr(library, f"{name}_loop_state_bytes")
+        size.restype = ctypes.c_int
+        self.state_bytes = int(size())
+        self.init = ctypes.cast(getattr(library, f"{name}_loop_init"), ctypes.c_void_p).value
+        self.step = ctypes.cast(getattr(library, f"{name}_loop_step"), ctypes.c_void_p).value
+
+
+_controllers: dict[str, ControllerLibrary] = {}
+
+
+def controller_library(code: ControllerCode) -> ControllerLibrary:
+    key = hashlib.sha256(json.dumps([code.name, list(code.sources)]).encode()).hexdigest()
+    with _libraries_lock:
+        if key not in _controllers:
+            _controllers[key] = ControllerLibrary(code)
+        return _controllers[key]
 
 
 class LoopLibrary:
     """A compiled loop: `run` on flat arrays (see loop.c.j2)."""
 
     def __init__(self, prefix: str, sources: dict[str, str]) -> None:
-        try:
-            library, self.path = runtime.load_library(prefix, {**sources, f"{prefix}.c": _for_this_cpu(sources[f"{prefix}.c"])},
-                                                      LOOP_FLAGS)
-        except runtime.RuntimeBackendError:  # a compiler without those flags: the portable ones
-            library, self.path = runtime.load_library(prefix, sources)
+        library, self.path = _compile_library(prefix, sources)
         self.run = getattr(library, f"{prefix}_run")
         self.run.restype = ctypes.c_int
-        self.run.argtypes = [ctypes.c_int] + [ctypes.c_void_p] * 16
+        self.run.argtypes = ([ctypes.c_int] + [ctypes.c_void_p] * 16
+                             + [ctypes.c_int, ctypes.c_void_p, ctypes.c_int, ctypes.c_void_p])
         self.normals = getattr(library, f"{prefix}_normals")
         self.normals.restype = None
         self.normals.argtypes = [ctypes.c_void_p, ctypes.c_int, ctypes.c_void_p]
@@ -508,6 +577,11 @@ def run_compiled(spec: ModelSpec, runs: Sequence[Run], plans: Mapping[str, Contr
     sensor = sensor_vector(sensors, dt, geometry, saturation, u_max)
     rng = np.array([rng_state(r.seed) for r in runs], dtype=np.uint64)
     work = np.empty(LANES * 3 * n_steps)
+    steps = [controller_library(c) for c in codes]
+    entries = np.array([a for s in steps for a in (s.init, s.step)] or [0], dtype=np.uintp)
+    state_bytes = 64 * -(-max([64, *(s.state_bytes for s in steps)]) // 64)
+    states = np.zeros(LANES * state_bytes + 64, dtype=np.uint8)
+    aligned = states.ctypes.data + (-states.ctypes.data) % 64  # each lane's state on a 64-byte line
 
     def pointer(a: np.ndarray | None) -> int | None:
         return None if a is None else a.ctypes.data
@@ -531,7 +605,8 @@ def run_compiled(spec: ModelSpec, runs: Sequence[Run], plans: Mapping[str, Contr
         library.run(len(rows), ints.ctypes.data, reals.ctypes.data, grng.ctypes.data, ref_table.ctypes.data,
                     sensor.ctypes.data, work.ctypes.data, pointer(out.error), pointer(out.saturated),
                     pointer(out.state), pointer(out.y), pointer(out.xv), pointer(out.theta), pointer(out.z),
-                    pointer(out.step_status), status.ctypes.data, diverged.ctypes.data)
+                    pointer(out.step_status), status.ctypes.data, diverged.ctypes.data,
+                    len(steps), entries.ctypes.data, state_bytes, aligned)
         out.status[rows] = status
         out.diverged[rows] = diverged
     return out
