@@ -110,6 +110,35 @@ def test_32_sweep_draws_of_both_valve_orders_compiled_equal_the_numpy_loop(steps
         assert_same(reference, logs)
 
 
+def test_a_runs_outcome_does_not_depend_on_the_lane_or_the_runs_beside_it(steps) -> None:
+    """The loop advances the plants of compiled.LANES runs together: each run's error, saturation and
+    status are bit for bit the same in a batch of 21 (three blocks, runs of three lengths and three
+    controllers) as beside the longest run alone (the noise of a run depends on the batch's longest,
+    so that one is kept)."""
+    arc, drc = steps
+    base = PlantConfig.realistic(SPEC, SPEC.plant.m)
+    varies = parse_varies(["m=uniform(1500,5000)", "valve_hz=uniform(8,25)"])
+    runs = []
+    for i, d in enumerate(draws(3, 7, varies)):
+        rig = true_rig(base, SPEC.plant, d.as_dict(), SPEC.plant.m)
+        move = Sinusoid("sine", 0.0, 0.05, 2.0, 0.2 + 0.05 * (i % 3))
+        runs += [Run("sine", c, move, rig, d.noise_seed) for c in ("ARC", "DRC", "PID")]
+    assert len(runs) > 2 * compiled.LANES
+    plans = compiled.plans_of({"ARC": AdaptiveController(arc), "DRC": AdaptiveController(drc),
+                               "PID": PIVF([GAINS] * 7, DT)})
+    together = compiled.run_compiled(SPEC, runs, plans, SensorConfig.rig(), DT)
+    longest = int(np.argmax(together.lengths))
+    for i, run in enumerate(runs):
+        pair = compiled.run_compiled(SPEC, [run] if i == longest else [run, runs[longest]], plans,
+                                     SensorConfig.rig(), DT)
+        big = slice(together.offsets[i], together.offsets[i] + together.lengths[i])
+        small = slice(0, pair.lengths[0])
+        assert pair.lengths[0] == together.lengths[i]
+        assert np.array_equal(together.error[big].view(np.uint64), pair.error[small].view(np.uint64)), i
+        assert np.array_equal(together.saturated[big], pair.saturated[small]), i
+        assert (together.status[i], together.diverged[i]) == (pair.status[0], pair.diverged[0]), i
+
+
 def test_exact_sensors_and_the_observer_compiled_equal_the_numpy_loop(steps) -> None:
     arc, _ = steps
     move = Sinusoid("sine", 0.0, 0.05, 1.0, 1.0)
