@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 from arcgen.hydraulics.model import ModelSpec
 from arcgen.sim.experiments import Experiment
@@ -100,7 +100,3 @@ def run_sweep(sweep: SweepSpec, executor: Executor, desc: str = "sweep") -> Swee
     return SweepResult(records=records, traces=merge_traces(results, sweep.controllers, WORST_PER_CONTROLLER),
                        batches=len(tasks), batch_size=size, seconds=seconds,
                        run_samples=sweep.samples_per_draw() * sweep.n_draws, where=executor.describe())
-
-
-def with_spec(sweep: SweepSpec, spec: ModelSpec) -> SweepSpec:
-    return replace(sweep, spec=spec)

@@ -436,11 +436,5 @@ class FmuBackend:
         return {path: compile_fmu(data, version, path.removesuffix(".fmu")) for path, data in files.items()}
 
 
-def fmu_file_name(identifier: str) -> str:
-    if not re.fullmatch(r"[a-z_][a-z0-9_]*", identifier):
-        raise ValueError(f"{identifier!r} is not a C identifier")
-    return f"{identifier}.fmu"
-
-
 __all__ = ["VERSIONS", "FmuBackend", "FmuError", "FmuModel", "Variable", "base_units", "build_fmu", "compile_fmu",
            "controller_fmu", "controller_model", "fmi_unit", "render_fmu", "xml_number"]
