@@ -527,22 +527,25 @@ def run_compiled(spec: ModelSpec, runs: Sequence[Run], plans: Mapping[str, Contr
     lengths = [round(r.trajectory.duration / dt) + 1 for r in runs]
     n_steps = max(lengths)
     t = np.arange(n_steps) * dt
-    # references: one table per distinct trajectory
-    refs: dict[int, np.ndarray] = {}
+    # references: one table per distinct trajectory (equal values of a hashable one, as the experiment
+    # an array of runs rebuilds for each, are one)
+    refs: dict[object, np.ndarray] = {}
+    columns: dict[object, int] = {}
     ref_of = []
     width = reference_width([p.code for p in plans.values() if p.code is not None])
     for r in runs:
-        key = id(r.trajectory)
+        key = _reference_key(r.trajectory)
         if key not in refs:
             values = np.asarray(r.trajectory.evaluate(t), dtype=float)
-            code = plans[r.controller].code
-            if code is not None and values.shape[1] < code.n_ref:
-                raise ValueError(f"the controller takes {code.n_ref} reference columns (x1d and its derivatives up "
-                                 f"to order {code.n_ref - 1}); this reference has fewer: use a smoother one "
-                                 "(arcgen.sim.snap)")
+            columns[key] = values.shape[1]
             # a table of `width` columns; a reference with fewer (a PID's) padded with NaN
             refs[key] = np.ascontiguousarray(np.pad(values[:, :width], ((0, 0), (0, width - min(width, values.shape[1]))),
                                                     constant_values=np.nan))
+        code = plans[r.controller].code
+        if code is not None and columns[key] < code.n_ref:
+            raise ValueError(f"the controller takes {code.n_ref} reference columns (x1d and its derivatives up "
+                             f"to order {code.n_ref - 1}); this reference has fewer: use a smoother one "
+                             "(arcgen.sim.snap)")
         ref_of.append(key)
     keys = list(refs)
     ref_table = np.ascontiguousarray(np.concatenate([refs[k] for k in keys]))
@@ -610,6 +613,16 @@ def run_compiled(spec: ModelSpec, runs: Sequence[Run], plans: Mapping[str, Contr
         out.status[rows] = status
         out.diverged[rows] = diverged
     return out
+
+
+def _reference_key(trajectory: Any) -> object:
+    """A trajectory as a key of the reference tables: itself if it is hashable (a frozen dataclass of
+    numbers: equal ones evaluate alike), else its identity."""
+    try:
+        hash(trajectory)
+    except TypeError:
+        return ("id", id(trajectory))
+    return (type(trajectory), trajectory)
 
 
 def _library(spec: ModelSpec, shape: PlantShape, codes: Sequence[ControllerCode],
