@@ -142,6 +142,21 @@ QUOTES: list[tuple[str, str, str | tuple[str, ...]]] = [
       "sweep.first.ARC.slow_p95_mm", "sweep.vs1.ARC.fast_p95_mm", "sweep.first.ARC.fast_p95_mm",
       "sweep.vs1.ARC.fast_sat_p95_pct", "sweep.vs2.ARC.survival_pct", "sweep.second.ARC.survival_pct")),
     ("docs/beyond-the-paper.md", "--controllers ARC`, about {} s of CPU each", "sweep.vs1.cpu_s"),
+    # docs/identify.md: the held-out rig, the variants, the coverage
+    ("docs/identify.md", "kq {} / {} %, βe {} ± {} %,\nm {} ± {} % (the interval misses), a second-order valve at {} Hz with "
+     "ζ {}, leakage {}.", ("identify.all.kq1", "identify.all.kq2", "identify.all.beta_e", "identify.all.beta_e_2sigma",
+                          "identify.all.m", "identify.all.m_2sigma", "identify.all.valve_hz",
+                          "identify.all.valve_damping", "identify.all.leakage")),
+    ("docs/identify.md", "structure\ncheck (the truth outside), is {} ± {} % with it",
+     ("identify.plant.beta_e", "identify.plant.beta_e_2sigma")),
+    ("docs/identify.md", "(±5.9 → ±{} %, ±13.2 → ±{} %,\n±9.6 → ±{} %; the noise variant's ±{} % and the held-out rig's "
+     "±{} % are unchanged)", ("identify.valve.beta_e_2sigma", "identify.leakage.beta_e_2sigma",
+                              "identify.clock.beta_e_2sigma", "identify.noise.beta_e_2sigma", "identify.all.beta_e_2sigma")),
+    ("docs/identify.md", "(seeds 11-30): kq1, kq2, m, βe {} %,\nb, Fc {} %; on 10 with a second-order valve (seeds 11-20) "
+     "{} %. The valve order is right on {} of\n{} first-order and {} of {} second-order rigs",
+     ("identify.coverage.first.kq_m_beta_pct", "identify.coverage.first.b_Fc_pct", "identify.coverage.second.all_pct",
+      "identify.coverage.first.order_right", "identify.coverage.first.rigs", "identify.coverage.second.order_right",
+      "identify.coverage.second.rigs")),
     # docs/robustness.md: the sweeps
     ("docs/robustness.md", "ARC survives {} % of the draws, DRC {} %,\nPID none. p95 RMS slow / slow with the payload / "
      "fast: ARC {} / {} / {} mm, DRC {} /\n{} / {} mm, PID {} / {} / {} mm; the fast move's p95 saturated fraction {}.",
@@ -149,7 +164,7 @@ QUOTES: list[tuple[str, str, str | tuple[str, ...]]] = [
       "sweep.first.ARC.loaded_p95_mm", "sweep.first.ARC.fast_p95_mm", "sweep.first.DRC.slow_p95_mm",
       "sweep.first.DRC.loaded_p95_mm", "sweep.first.DRC.fast_p95_mm", "sweep.first.PID.slow_p95_mm",
       "sweep.first.PID.loaded_p95_mm", "sweep.first.PID.fast_p95_mm", "sweep.first.ARC.fast_sat_p95")),
-    ("docs/robustness.md", "±5 % kq; {} s of CPU on the compiled loop", "sweep.both.cpu_s"),
+    ("docs/robustness.md", "±5 % kq; {} s of CPU on the compiled loop in one process", "sweep.both.cpu_s"),
     ("docs/robustness.md", "with the paper's gains ARC survives\n{} % of the draws (DRC {} %); p95 RMS {} mm slow, {} mm "
      "with the payload, {} mm fast\n(p95 saturated {}). The light half keeps: below 3250 kg {} of {} first-order draws "
      "and {} of {}\nsecond-order ones survive; above it {} of {}, all on the fast move",
@@ -166,8 +181,8 @@ QUOTES: list[tuple[str, str, str | tuple[str, ...]]] = [
     ("docs/robustness.md", "survive {} of 64 draws (p95\nRMS {} mm slow, {} mm fast, none diverged, {} s)",
      ("sweep.narrow.ARC.survived", "sweep.narrow.ARC.slow_p95_mm", "sweep.narrow.ARC.fast_p95_mm",
       "sweep.narrow.cpu_s")),
-    ("docs/robustness.md", "the issue's \"768 runs\" of\nthe paper experiment) takes {} s", "sweep.first.cpu_s"),
-    ("docs/robustness.md", "the both-orders sweep of ARC and DRC\nabove {} s", "sweep.both.cpu_s"),
+    ("docs/robustness.md", "`make figures` runs them, the paper sweep takes {} s and the both-orders sweep {} s)",
+     ("sweep.first.cpu_s", "sweep.both.cpu_s")),
 ]
 
 
@@ -196,15 +211,31 @@ class Steps:
         shown = "arcgen " + " ".join(shlex.quote(str(a)) for a in args)
         self.command = f"{shown}  (in {cwd.relative_to(ROOT)})"
         before = cpu_of_children()
-        done = subprocess.run([str(ARCGEN), *map(str, args)], cwd=cwd, capture_output=True, text=True,
-                              env={**os.environ, **(env or {})})
+        for _ in range(2):  # a command killed by a signal (a compiled loop rebuilt under it) is run once more
+            done = subprocess.run([str(ARCGEN), *map(str, args)], cwd=cwd, capture_output=True, text=True,
+                                  env={**os.environ, **(env or {})})
+            if done.returncode >= 0:
+                break
+            print(f"figures: {self.command} killed by signal {-done.returncode}; once more", flush=True)
         cpu = cpu_of_children() - before
         if done.returncode != 0 and not (refusal and done.returncode in (1, 2)):
             raise SystemExit(f"figures: {self.command} failed (exit {done.returncode}):\n{done.stdout}{done.stderr}")
         return done.stdout + done.stderr, cpu
 
+    def python(self, script: str, args: list[str]) -> tuple[str, float]:
+        """Run `.venv/bin/python SCRIPT ARGS` (a script of the repository) from the repository's root."""
+        self.command = " ".join([".venv/bin/python", script, *map(shlex.quote, args)])
+        before = cpu_of_children()
+        done = subprocess.run([str(ROOT / ".venv" / "bin" / "python"), script, *args], cwd=ROOT, capture_output=True,
+                              text=True)
+        cpu = cpu_of_children() - before
+        if done.returncode != 0:
+            raise SystemExit(f"figures: {self.command} failed (exit {done.returncode}):\n{done.stdout}{done.stderr}")
+        return done.stdout + done.stderr, cpu
+
     def put(self, key: str, value: float, fmt: str, command: str | None = None, tolerance: float | None = None
             ) -> None:
+        value = int(round(value)) if fmt == "d" else float(value)
         entry = {"value": value, "text": format(value, fmt), "format": fmt, "command": command or self.command}
         if tolerance is not None:
             entry["tolerance"] = tolerance
@@ -357,7 +388,8 @@ def step_new(steps: Steps) -> None:
 def step_loop_check(steps: Steps) -> None:
     """docs/design.md: the loop check of the swing arm's build, both valves; the rig's own margins."""
     folder = fresh("loop_check")
-    text, _ = steps.arcgen(["build", str(ROOT / "examples" / "swing_arm.yaml"), "--out", "build", "--margins"], folder)
+    shutil.copyfile(ROOT / "examples" / "swing_arm.yaml", folder / "swing_arm.yaml")
+    text, _ = steps.arcgen(["build", "swing_arm.yaml", "--out", "build", "--margins"], folder)
     steps.put("swing.check.worst_deg", number(WORST, text), ".1f")
     steps.put("swing.ops", number(r"(\d+) ops \(", text), "d")
     steps.put("swing.check.nominal_theta3min_deg",
@@ -368,7 +400,6 @@ def step_loop_check(steps: Steps) -> None:
     text, _ = steps.arcgen(["build", model.name, "--out", "build2", "--margins"], folder)
     steps.put("swing.check2.worst_deg", number(WORST, text), ".1f")
     # the rig's own linearised loop (arcgen sim's report), the paper's gains
-    shutil.copyfile(ROOT / "examples" / "swing_arm.yaml", folder / "swing_arm.yaml")
     metrics, out, report = sim(steps, "swing.paper1", folder / "swing_arm.yaml", folder,
                                controllers="ARC,DRC,PID,PID_best")  # the committed PID tunings: none tuned here
     for experiment in ("slow", "slow_loaded", "fast"):
@@ -560,15 +591,52 @@ def step_sweeps(steps: Steps) -> None:
         sweep(steps, key, folder / name, folder, draws, vary, "ARC")
 
 
+WRITTEN = r"{}\s+equation error\s+\S+ %, written\s+([-+][\d.]+) ± ([\d.]+) %"
+
+
+def step_identify(steps: Steps) -> None:
+    """docs/identify.md: the held-out rig and its variants identified, and the intervals' coverage."""
+    text, _ = steps.python("examples/identify/variants.py", ["all", "plant", "valve", "leakage", "clock", "noise"])
+    blocks = dict(re.findall(r"(?ms)^\[([^\]]+)\][^\n]*\n(.*?)(?=^\[|\Z)", text))
+    names = {"valve+noise+leakage+clock+plant": "all", "plant": "plant", "valve": "valve", "leakage": "leakage",
+             "clock": "clock", "noise": "noise"}
+    for block, name in names.items():
+        if block not in blocks:
+            raise SystemExit(f"figures: no [{block}] in the output of {steps.command}:\n{text}")
+        for parameter in ("kq1", "kq2", "beta_e", "m"):
+            found = re.search(WRITTEN.format(parameter), blocks[block])
+            steps.put(f"identify.{name}.{parameter}", float(found.group(1)), "+.1f")
+            steps.put(f"identify.{name}.{parameter}_2sigma", float(found.group(2)), ".1f")
+    held_out = blocks["valve+noise+leakage+clock+plant"]
+    valve = re.search(r"valve: order (\d), ([\d.]+) Hz, damping ([\d.]+)", held_out)
+    steps.put("identify.all.valve_hz", float(valve.group(2)), ".1f")
+    steps.put("identify.all.valve_damping", float(valve.group(3)), ".2f")
+    steps.put("identify.all.leakage", number(r"leakage beyond the model file's: (\S+) ±", held_out), ".3g")
+    for key, args, rigs in (("first", ["11", "20"], 20), ("second", ["11", "10", "--second-order"], 10)):
+        text, _ = steps.python("examples/identify/coverage.py", args)
+        line = re.search(r"coverage of ±2σ: (.*)", text).group(1)
+        covered = {name: float(value) for name, value in re.findall(r"(\w+) ([\d.]+) %", line)}
+        for group, parameters in (("kq_m_beta", ("kq1", "kq2", "m", "beta_e")), ("b_Fc", ("b", "Fc")),
+                                  ("all", ("kq1", "kq2", "m", "beta_e", "b", "Fc"))):
+            values = {covered[p] for p in parameters}
+            steps.put(f"identify.coverage.{key}.{group}_pct", values.pop() if len(values) == 1 else -1.0, ".0f",
+                      f"{steps.command} (-1: the parameters' coverages differ)")
+        right = re.search(r"valve order right in (\d+)/(\d+)", text)
+        steps.put(f"identify.coverage.{key}.order_right", int(right.group(1)), "d")
+        steps.put(f"identify.coverage.{key}.rigs", int(right.group(2)), "d")
+        if int(right.group(2)) != rigs:
+            raise SystemExit(f"figures: {steps.command} identified {right.group(2)} rigs, not {rigs}")
+
+
 STEPS: dict[str, Callable[[Steps], None]] = {
     "new": step_new, "loop_check": step_loop_check, "freeze": step_freeze, "designs": step_designs,
-    "sweeps": step_sweeps,
+    "sweeps": step_sweeps, "identify": step_identify,
 }
 
 
 # --- the comparison -------------------------------------------------------------------------------------------
 
-NUMBER = r"([−+-]?\d[\d.]*)"
+NUMBER = r"([−+-]?\d[\d.]*(?:e[−+-]?\d+)?)"
 
 
 def keys_of(key: str | tuple[str, ...]) -> tuple[str, ...]:
@@ -625,6 +693,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     numbers = json.loads(NUMBERS.read_text()) if NUMBERS.exists() else {}
     if not args.compare:
+        if not args.only:
+            numbers = {}  # every step: no number kept from an earlier run
         steps = Steps(numbers)
         chosen = args.only or list(STEPS)
         total = 0.0
