@@ -46,10 +46,11 @@ def _common(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--valve", default=None, metavar="MODEL",
                         help="servovalve of the true rig, as `arcgen sim --valve` takes it (default: its default)")
     parser.add_argument("--scheduler", default="local", metavar="|".join(SCHEDULERS) + "|tcp://HOST:PORT",
-                        help="where batches run (default: local, a distributed.LocalCluster, one worker "
-                             "process per core); tcp://HOST:PORT: a running `dask scheduler`")
+                        help="where batches run (default: local, a distributed.LocalCluster in this process, one "
+                             "worker thread per core); tcp://HOST:PORT: a running `dask scheduler`")
     parser.add_argument("--workers", type=int, metavar="N",
-                        help="worker processes of local, processes and threads (default: one per core)")
+                        help="worker threads of local and threads, processes of processes (default: one per "
+                             "core)")
     parser.add_argument("--batch-size", type=int, metavar="DRAWS",
                         help="draws per batch (default: as many as memory allows with every worker busy)")
     parser.add_argument("--limit-mm", type=float, default=DEFAULT_LIMIT_MM,
