@@ -181,8 +181,8 @@ QUOTES: list[tuple[str, str, str | tuple[str, ...]]] = [
     ("docs/robustness.md", "survive {} of 64 draws (p95\nRMS {} mm slow, {} mm fast, none diverged, {} s)",
      ("sweep.narrow.ARC.survived", "sweep.narrow.ARC.slow_p95_mm", "sweep.narrow.ARC.fast_p95_mm",
       "sweep.narrow.cpu_s")),
-    ("docs/robustness.md", "`make figures` runs them, the paper sweep takes {} s and the both-orders sweep {} s)",
-     ("sweep.first.cpu_s", "sweep.both.cpu_s")),
+    ("docs/robustness.md", "`make figures` runs them, the numbers above) the paper sweep\ntakes {} s and the both-orders "
+     "sweep {} s.", ("sweep.first.cpu_s", "sweep.both.cpu_s")),
 ]
 
 
