@@ -377,3 +377,5 @@ def test_the_report_of_a_users_cylinder_names_its_values_not_the_swing_arms(tmp_
         assert "b = Fc = 0" not in text and "b = 1500 N·s/m and Fc = 200 N" in text
     else:
         assert "b = Fc = 0 in the model file" in text
+    velocity = "\n".join(report._velocity_lines(None, SensorConfig.rig(spec)))
+    assert "No study for this rig" in velocity and "the swing arm's rig chose" in velocity

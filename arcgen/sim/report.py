@@ -278,7 +278,9 @@ def _velocity_lines(study: VelocityStudy | None, sensors: SensorConfig) -> list[
     lines = ["", "### The velocity estimate, chosen in closed loop", "",
              (velocity_choice.__doc__ or "").split("\n\n")[1].replace("\n", " "), ""]
     if study is None:
-        return lines + ["(No study for this rig was shipped or computed: run `arcgen sim MODEL --velocity-study`.)"]
+        return lines + [f"No study for this rig was shipped or computed: this run uses `{candidate_name(sensors)}`, the "
+                        "estimate the study shipped for the swing arm's rig chose; `arcgen sim MODEL --velocity-study` "
+                        "runs the study on this rig (its valves are the two above, whatever the model file's)."]
     valves = [v for v in velocity_choice.VALVES if v in next(iter(study.rms_mm.values()))]
     order = velocity_choice.EXPERIMENTS  # the JSON keeps its keys sorted
     lines += ["| candidate | " + " | ".join(f"{v}: ARC RMS slow / loaded / fast [mm] | fast max [mm] | slow saturated"
