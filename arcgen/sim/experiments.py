@@ -254,18 +254,36 @@ def run_metrics(log: RunLog, xv_max: float = 10.0) -> dict[str, float | None]:
     remains at rest).
     """
     e = log.error
-    window = max(1, round(FINAL_WINDOW / (log.t[1] - log.t[0])))
     theta = log.theta
     speed = np.abs(log.ref[:, 1])
     cruise = (speed >= 0.99 * speed.max()) & (log.ref[:, 2] == 0.0) & (speed > 0.0)
+    common = error_metrics(e, saturated_samples(log.xv, xv_max), log.t[1] - log.t[0])
     return {
-        "max_abs_error_mm": float(np.max(np.abs(e)) * 1e3),
+        "max_abs_error_mm": common["max_abs_error_mm"],
         "cruise_max_error_mm": float(np.max(np.abs(e[cruise])) * 1e3) if cruise.any() else None,
-        "final_error_mm": float(abs(np.mean(e[-window:])) * 1e3),
-        "rms_error_mm": float(np.sqrt(np.mean(e**2)) * 1e3),
-        "saturated_fraction": float(np.mean(np.abs(log.xv) >= xv_max * (1.0 - 1e-9))),
+        "final_error_mm": common["final_error_mm"],
+        "rms_error_mm": common["rms_error_mm"],
+        "saturated_fraction": common["saturated_fraction"],
         "theta1_initial": None if theta is None else float(theta[0, 0]),
         "theta1_final": None if theta is None else float(theta[-1, 0]),
+    }
+
+
+def saturated_samples(xv: np.ndarray, xv_max: float) -> np.ndarray:
+    """The samples whose command is at ±xv_max (to 1e-9 of it: the step clamps to xv_max exactly)."""
+    return np.abs(xv) >= xv_max * (1.0 - 1e-9)
+
+
+def error_metrics(e: np.ndarray, saturated: np.ndarray, dt: float) -> dict[str, float]:
+    """The metrics of a run's tracking error `e` [m] that `arcgen sim` and `arcgen sweep` both report,
+    in mm: max |e| and RMS e over the run, the final error |mean e| over its last FINAL_WINDOW (the
+    offset that remains at rest), and the share of `saturated` samples."""
+    window = max(1, round(FINAL_WINDOW / dt))
+    return {
+        "max_abs_error_mm": float(np.max(np.abs(e)) * 1e3),
+        "final_error_mm": float(abs(np.mean(e[-window:])) * 1e3),
+        "rms_error_mm": float(np.sqrt(np.mean(e**2)) * 1e3),
+        "saturated_fraction": float(np.mean(saturated)),
     }
 
 

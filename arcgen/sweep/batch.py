@@ -30,7 +30,7 @@ from arcgen.hydraulics.model import ModelError, ModelSpec
 from arcgen.sim import compiled
 from arcgen.sim.closed_loop import Run
 from arcgen.sim.controllers import AdaptiveController, Controller, drc_variant
-from arcgen.sim.experiments import FINAL_WINDOW, Experiment
+from arcgen.sim.experiments import Experiment, error_metrics
 from arcgen.sim.pid import PIVF, PIVFGains
 from arcgen.hydraulics.plant import PlantConfig
 from arcgen.sim.sensors import SensorConfig
@@ -97,14 +97,13 @@ def badness(record: RunRecord) -> tuple[float, float, int]:
 
 
 def outcome_metrics(outcome: RunOutcome, dt: float) -> dict[str, float]:
-    """The metrics of runs.csv, by the formulas of `arcgen.sim.experiments.run_metrics` (mm)."""
-    e = outcome.error
-    window = max(1, round(FINAL_WINDOW / dt))
+    """The metrics of runs.csv: `arcgen sim`'s (arcgen.sim.experiments.error_metrics), mm."""
+    common = error_metrics(outcome.error, outcome.saturated, dt)
     return {
-        "rms_error_mm": float(np.sqrt(np.mean(e**2)) * 1e3),
-        "max_abs_error_mm": float(np.max(np.abs(e)) * 1e3),
-        "final_error_mm": float(abs(np.mean(e[-window:])) * 1e3),
-        "saturated_fraction": float(np.mean(outcome.saturated)),
+        "rms_error_mm": common["rms_error_mm"],
+        "max_abs_error_mm": common["max_abs_error_mm"],
+        "final_error_mm": common["final_error_mm"],
+        "saturated_fraction": common["saturated_fraction"],
         "diverged": float(outcome.diverged),
         "status_bits": float(outcome.status),
     }

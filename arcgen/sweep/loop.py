@@ -18,6 +18,7 @@ import numpy as np
 from arcgen.hydraulics.model import PlantParams
 from arcgen.sim.closed_loop import ClosedLoop, Run
 from arcgen.sim.controllers import Controller
+from arcgen.sim.experiments import saturated_samples
 from arcgen.sim.sensors import SensorConfig
 
 
@@ -36,13 +37,12 @@ def run_loop(runs: Sequence[Run], controllers: Mapping[str, Controller], geometr
              sensors: SensorConfig, dt: float, xv_limit: float) -> list[RunOutcome]:
     """All runs together, as `simulate` runs them; outcomes in the order of `runs`."""
     loop = ClosedLoop(runs, controllers, geometry, sensors, dt)
-    saturation = xv_limit * (1.0 - 1e-9)  # as run_metrics counts it
     position = np.empty((len(runs), loop.n_steps))
     saturated = np.empty((len(runs), loop.n_steps), dtype=bool)
 
     def record(k: int, state: np.ndarray, y: np.ndarray, u: np.ndarray) -> None:
         position[:, k] = state[0]
-        saturated[:, k] = np.abs(u) >= saturation
+        saturated[:, k] = saturated_samples(u, xv_limit)
 
     loop.run(record)
     return [RunOutcome(error=position[i, :m] - loop.ref[i, :m, 0], saturated=saturated[i, :m],
