@@ -4,7 +4,7 @@ cppcheck's MISRA addon (`cppcheck --addon=misra --std=c99`) reports nothing on t
 (`STEP_RULES` is empty: its printer makes every operator's precedence explicit, rule 12.1, and the
 step has one exit, rule 15.5) and, on the simulated plant, only the advisory rules of `PLANT_RULES`,
 each listed with the reason it is deviated from. Any other finding is a defect of the generator
-(tests/test_runtime_misra.py checks every committed build).
+(tests/codegen/test_runtime_misra.py checks every committed build).
 """
 
 from __future__ import annotations
