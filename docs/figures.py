@@ -178,6 +178,14 @@ QUOTES: list[tuple[str, str, str | tuple[str, ...]]] = [
      "{} mm fast with p95 saturated fractions of {} and {}",
      ("sweep.tuned.ARC.survival_pct", "sweep.tuned.cpu_s", "sweep.tuned.ARC.slow_p95_mm", "sweep.tuned.ARC.fast_p95_mm",
       "sweep.tuned.ARC.slow_sat_p95", "sweep.tuned.ARC.fast_sat_p95")),
+    ("docs/robustness.md", "converged after {} candidate sweeps in {} s of CPU in one process", ("tune.evaluations",
+                                                                                         "tune.cpu_s")),
+    ("docs/robustness.md", "on kp {}, k2 {}, k3 {}, γ1 {}, γ2 {} (the\npaper's 19, 19, 19, 0.01, 0.08): over its 32 draws "
+     "p95 RMS {} → {} mm and survival {} → {} %.\nOver all 256 draws those gains survive {} % (the paper's gains {} %), "
+     "but the worst experiment's\np95 RMS is {} mm and the p95 saturated fraction {},",
+     ("tune.kp", "tune.k2", "tune.k3", "tune.gamma1", "tune.gamma2", "tune.before.p95_mm", "tune.after.p95_mm",
+      "tune.before.survival_pct", "tune.after.survival_pct", "tune.validation.survival_pct",
+      "sweep.first.ARC.survival_pct", "tune.validation.p95_mm", "tune.validation.saturated_p95")),
     ("docs/robustness.md", "survive {} of 64 draws (p95\nRMS {} mm slow, {} mm fast, none diverged, {} s)",
      ("sweep.narrow.ARC.survived", "sweep.narrow.ARC.slow_p95_mm", "sweep.narrow.ARC.fast_p95_mm",
       "sweep.narrow.cpu_s")),
@@ -591,6 +599,28 @@ def step_sweeps(steps: Steps) -> None:
         sweep(steps, key, folder / name, folder, draws, vary, "ARC")
 
 
+def step_tune(steps: Steps) -> None:
+    """docs/robustness.md: `arcgen tune` of the swing arm on the paper sweep's 32 draws, validated on 256."""
+    folder = fresh("tune")
+    model = swing_variant(folder, "swing_arm.yaml")
+    _, cpu = steps.arcgen(["tune", model.name, "--experiment", "paper", "--draws", "32", *PAPER_DRAWS,
+                           "--max-saturation", "0.1", "--validate-draws", "256", "--scheduler", "synchronous",
+                           "--quiet", "--out", "tuned.yaml"], folder)
+    report = json.loads((folder / "tuned.tune.json").read_text())
+    steps.put("tune.cpu_s", cpu, ".0f", tolerance=CPU_TOLERANCE)
+    steps.put("tune.evaluations", report["evaluations"], "d")
+    steps.put("tune.converged", int(report["converged"]), "d")
+    for name, value in report["gains_after"].items():
+        steps.put(f"tune.{name}", value, ".4g")
+    for when in ("before", "after"):
+        steps.put(f"tune.{when}.p95_mm", report[when]["score"]["p95_rms_mm"], ".4g")
+        steps.put(f"tune.{when}.survival_pct", 100 * report[when]["score"]["survived"], ".0f")
+    held = report["validation"]
+    steps.put("tune.validation.survival_pct", 100 * held["survived"], ".1f")
+    steps.put("tune.validation.p95_mm", held["p95_rms_mm"], ".2f")
+    steps.put("tune.validation.saturated_p95", held["p95_saturated"], ".3g")
+
+
 WRITTEN = r"{}\s+equation error\s+\S+ %, written\s+([-+][\d.]+) ± ([\d.]+) %"
 
 
@@ -630,7 +660,7 @@ def step_identify(steps: Steps) -> None:
 
 STEPS: dict[str, Callable[[Steps], None]] = {
     "new": step_new, "loop_check": step_loop_check, "freeze": step_freeze, "designs": step_designs,
-    "sweeps": step_sweeps, "identify": step_identify,
+    "sweeps": step_sweeps, "tune": step_tune, "identify": step_identify,
 }
 
 
