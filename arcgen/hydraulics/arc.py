@@ -300,8 +300,9 @@ def status_bits(x1, theta_hat, xv_raw, g: Settings, stroke, xv_max, pressure_out
 def arc_law(spec: ModelSpec, gains: dict[str, sp.Expr] | None = None) -> ArcLaw:
     """Build the law of ARC_SPEC §2 for `spec`, with the safety guards of §3.
 
-    `gains` replaces some of kp, k2, k3 by other expressions (symbols: the law as a function of
-    its gains, which `arcgen design` evaluates; a build never passes it).
+    `gains` replaces some of kp, k2, k3 (or `gamma`, the tuple Γ) by other expressions (symbols: the
+    law as a function of its gains, which `arcgen design` evaluates and `arcgen tune`'s compiled loop
+    takes as run-time inputs; a build never passes it).
 
     With `controller.valve_step` on (beyond the paper), the law is the valve step's of
     docs/valve_step.md: `arcgen.hydraulics.valve_step.valve_step_law`."""
@@ -382,8 +383,10 @@ def front(spec: ModelSpec, gains: dict[str, sp.Expr] | None = None, ref_names: t
     guards.update({th[i]: clamp(theta_hat[i], g.lo[i], g.hi[i]) for i in range(len(th))})
     guards.update(guarded or {})
 
-    d = Derivation([*ref, *y, *variables, *th, x1c, *(guarded or {}),
-                    *(v for v in (gains or {}).values() if isinstance(v, sp.Symbol))])
+    # a gain given as a symbol (or a Γ with symbols among its entries) is an independent variable
+    symbolic = [s for v in (gains or {}).values() for s in (v if isinstance(v, tuple) else (v,))
+                if isinstance(s, sp.Symbol)]
+    d = Derivation([*ref, *y, *variables, *th, x1c, *(guarded or {}), *symbolic])
     x3 = d.define("x3", P1 / cyl.Sc3)  # the scaled states of (4)
     x4 = d.define("x4", P2 / cyl.Sc3)
     s1 = step1(d, cyl, g, ref, y, th)

@@ -9,7 +9,9 @@ What goes into the C, and where it comes from:
   others stay literals. Runs whose trees differ (a value that is 0 or ±1 in one of them, or sympy
   ordering terms by their values) are compiled as groups of their own;
 - the controllers: the generated C step of each adaptive controller (ARC, DRC), its sources
-  verified against its build's manifest, compiled with the loop; the PIV&F law of
+  verified against its build's manifest, compiled with the loop (or, for `arcgen tune`, the same
+  law's step with the tuned gains as an input array `gains`: its `ControllerPlan.gains` are copied into
+  each run's controller state, so one compiled step serves every candidate); the PIV&F law of
   `arcgen.sim.pid` (the same operations in the same order);
 - the sensors: noise of numpy's `default_rng(seed).standard_normal` reproduced bit for bit (PCG64
   and numpy's ziggurat tables), so a run's noise is its seed's whatever the batch, and the
@@ -65,6 +67,7 @@ class ControllerCode:
     name: str
     sources: tuple[tuple[str, str], ...]
     n_ref: int = 4  # the reference entries its step takes (x1d⁽⁴⁾, x1d⁽⁵⁾ for the valve step)
+    gains: tuple[str, ...] = ()  # the entries of its run-time `gains` array (none: a build's step)
 
 
 def reference_width(codes: Sequence[ControllerCode]) -> int:
@@ -86,12 +89,15 @@ def controller_code(build_dir: str | Path) -> ControllerCode:
     return code_of(name, sources[0][1], sources[1][1], build_dir / f"{name}.h")
 
 
-def code_of(name: str, header: str, source: str, where: str | Path) -> ControllerCode:
-    """The loop's controller of a C step's header and source (`where`: what an error names)."""
+def code_of(name: str, header: str, source: str, where: str | Path, gains: Sequence[str] = ()) -> ControllerCode:
+    """The loop's controller of a C step's header and source (`where`: what an error names). `gains`:
+    the entries of the step's input array `gains` after y (a law with run-time gains), none for a
+    build's step."""
     # the step of the paper's law, or of a law with more reference entries and more states (the valve
     # step's spool estimate: in the state struct, initialised by NAME_init like θ̂)
+    extra = rf"const {name}_real gains\[{len(gains)}\],\s*" if gains else ""
     step = re.search(rf"\bint {name}_step\({name}_state \*s,\s*const {name}_real ref\[([4-6])\],\s*const {name}_real "
-                     rf"y\[4\],\s*{name}_real \*xv,\s*{name}_diag \*diag\);", header)
+                     rf"y\[4\],\s*{extra}{name}_real \*xv,\s*{name}_diag \*diag\);", header)
     diag = re.search(rf"typedef struct \{{([^}}]*)\}} {name}_diag;", header)
     if (step is None or f"{name}_real theta_hat[6];" not in header.replace(f"{name.upper()}_N_THETA", "6")
             or diag is None or not {"z2", "z3"} <= set(re.findall(r"\b(z2|z3)\b", diag.group(1)))
@@ -99,7 +105,7 @@ def code_of(name: str, header: str, source: str, where: str | Path) -> Controlle
         raise runtime.RuntimeBackendError(
             f"{where}: the compiled loop runs a double step of ref[4..6], y[4] and theta_hat[6] "
             "(and any further states) with z2, z3 among its diagnostics; use the numpy loop (--loop numpy) for this one")
-    return ControllerCode(name, ((f"{name}.h", header), (f"{name}.c", source)), int(step.group(1)))
+    return ControllerCode(name, ((f"{name}.h", header), (f"{name}.c", source)), int(step.group(1)), tuple(gains))
 
 
 # -- the plant as a parametric derivative ----------------------------------------------------------
@@ -357,42 +363,60 @@ def _compile_library(prefix: str, sources: dict[str, str]) -> tuple[ctypes.CDLL,
 
 
 # The entry points of a generated step for the loop (loop.c.j2's init_fn and step_fn), compiled with
-# the step's own files into a library of its own: a new controller (a tune candidate) compiles these
-# alone, the loop and its plant not again.
+# the step's own files into a library of its own: a new controller (a tune candidate with its gains
+# as constants) compiles these alone, the loop and its plant not again. A step with run-time gains
+# (`ControllerCode.gains`) keeps them in the loop's state, after its own, copied there by the init.
 CONTROLLER_SHIM = """\
 /* {name}_loop.c: {name}_step for the compiled loop of arcgen.sim.compiled. Generated; do not edit. */
 #include <stddef.h>
 
 #include "{name}.h"
 
+typedef struct {{
+    {name}_state s;
+{gains_field}}} {name}_loop_state;
+
 int {name}_loop_state_bytes(void);
-void {name}_loop_init(void *state);
+void {name}_loop_init(void *state, const double *gains);
 int {name}_loop_step(void *state, const double *ref, const double *y, double *u, double *theta, double *z);
 
 int {name}_loop_state_bytes(void)
 {{
-    return (int)sizeof({name}_state);
+    return (int)sizeof({name}_loop_state);
 }}
 
-void {name}_loop_init(void *state)
+void {name}_loop_init(void *state, const double *gains)
 {{
-    {name}_init(({name}_state *)state);
+    {name}_loop_state *l = ({name}_loop_state *)state;
+{gains_init}    {name}_init(&l->s);
 }}
 
 int {name}_loop_step(void *state, const double *ref, const double *y, double *u, double *theta, double *z)
 {{
-    {name}_state *s = ({name}_state *)state;
+    {name}_loop_state *l = ({name}_loop_state *)state;
     {name}_diag d;
     int i, bit;
     for (i = 0; i < 6; ++i) {{
-        theta[i] = s->theta_hat[i];
+        theta[i] = l->s.theta_hat[i];
     }}
-    bit = {name}_step(s, ref, y, u, &d);
+    bit = {name}_step(&l->s, ref, y, {gains_argument}u, &d);
     z[0] = d.z2;
     z[1] = d.z3;
     return bit;
 }}
 """
+
+
+def controller_shim(code: ControllerCode) -> str:
+    """The loop's entry points of `code` (CONTROLLER_SHIM), with its run-time gains if it has any."""
+    n = len(code.gains)
+    if not n:
+        return CONTROLLER_SHIM.format(name=code.name, gains_field="", gains_init="    (void)gains;\n",
+                                      gains_argument="")
+    return CONTROLLER_SHIM.format(
+        name=code.name, gains_field=f"    double gains[{n}];  /* {', '.join(code.gains)} */\n",
+        gains_init=f"    int i;\n    for (i = 0; i < {n}; ++i) {{\n        l->gains[i] = gains[i];\n    }}\n",
+        gains_argument="l->gains, ")
 
 
 class ControllerLibrary:
@@ -401,7 +425,7 @@ class ControllerLibrary:
     def __init__(self, code: ControllerCode) -> None:
         name = code.name
         library, self.path = _compile_library(f"{name}_loop", {**dict(code.sources),
-                                                                f"{name}_loop.c": CONTROLLER_SHIM.format(name=name)})
+                                                                f"{name}_loop.c": controller_shim(code)})
         self._library = library  # the addresses below live as long as it does
         size = getattr(library, f"{name}_loop_state_bytes")
         size.restype = ctypes.c_int
@@ -414,7 +438,7 @@ _controllers: dict[str, ControllerLibrary] = {}
 
 
 def controller_library(code: ControllerCode) -> ControllerLibrary:
-    key = hashlib.sha256(json.dumps([code.name, list(code.sources)]).encode()).hexdigest()
+    key = hashlib.sha256(json.dumps([code.name, list(code.sources), list(code.gains)]).encode()).hexdigest()
     with _libraries_lock:
         if key not in _controllers:
             _controllers[key] = ControllerLibrary(code)
@@ -480,6 +504,7 @@ class ControllerPlan:
     code: ControllerCode | None = None
     pid_gains: np.ndarray | None = None  # (rows, 5) for the PID
     u_max: float = 10.0
+    gains: tuple[float, ...] = ()  # the values of code.gains, its run-time gains (every run of the plan's)
 
 
 def sensor_vector(config: SensorConfig, dt: float, geometry: PlantParams, saturation: float, u_max: float) -> np.ndarray:
@@ -581,7 +606,15 @@ def run_compiled(spec: ModelSpec, runs: Sequence[Run], plans: Mapping[str, Contr
     rng = np.array([rng_state(r.seed) for r in runs], dtype=np.uint64)
     work = np.empty(LANES * 3 * n_steps)
     steps = [controller_library(c) for c in codes]
-    entries = np.array([a for s in steps for a in (s.init, s.step)] or [0], dtype=np.uintp)
+    gain_values = []
+    for name, c in zip(adaptive, codes):
+        values = np.ascontiguousarray(plans[name].gains, dtype=float)
+        if values.shape != (len(c.gains),):
+            raise ValueError(f"controller {name!r}: its step takes {len(c.gains)} run-time gains "
+                             f"({', '.join(c.gains) or 'none'}), the plan gives {values.size}")
+        gain_values.append(np.append(values, np.nan))  # never empty: its address is passed
+    entries = np.array([a for s, g in zip(steps, gain_values) for a in (s.init, s.step, g.ctypes.data)] or [0],
+                       dtype=np.uintp)
     state_bytes = 64 * -(-max([64, *(s.state_bytes for s in steps)]) // 64)
     states = np.zeros(LANES * state_bytes + 64, dtype=np.uint8)
     aligned = states.ctypes.data + (-states.ctypes.data) % 64  # each lane's state on a 64-byte line

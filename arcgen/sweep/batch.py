@@ -8,6 +8,13 @@ process, simulates every draw × experiment × controller of the batch, and retu
 (`arcgen.sim.compiled`: plant, sensors and controllers in C); with `loop="numpy"` it is the
 numpy reference (one vectorised `Plant` batch, each controller stepping all its rows at once with
 `step_batch`). Both give the same errors to rounding (tests/test_compiled_loop.py).
+
+`runtime_gains` (`arcgen tune`'s tuned gains, in the compiled loop): ARC's step takes those gains
+as an input array instead of as constants. Its law is derived with them as symbols (independent
+variables of the derivation, as `arcgen design` derives it) and lowered and rendered by the same
+`lower` and C backend as a build, once per process for every value of them: a candidate of a tune
+changes numbers only, not the controller's code. Its records equal those of the step built with the
+gains as constants (the model file's way) to rounding (tests/test_tune_runtime_gains.py).
 """
 
 from __future__ import annotations
@@ -21,10 +28,11 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import sympy as sp
 
 import arcgen
 from arcgen.codegen.backends.c.backend import render_c
-from arcgen.codegen.ir import LoweringError, lower
+from arcgen.codegen.ir import InputArray, LoweringError, StepDescription, lower
 from arcgen.hydraulics.pipeline import build, controller_law
 from arcgen.hydraulics.model import ModelError, ModelSpec
 from arcgen.sim import compiled
@@ -58,6 +66,7 @@ class BatchTask:
     worst_per_controller: int = 3
     trace_every: int = 5
     loop: str = "compiled"  # LOOPS
+    runtime_gains: tuple[str, ...] = ()  # gains of ARC that are inputs of its compiled step (module docstring)
 
 
 @dataclass(frozen=True)
@@ -147,8 +156,66 @@ def controller_code(spec: ModelSpec) -> compiled.ControllerCode:
         return _codes[key]
 
 
+def gain(spec: ModelSpec, name: str) -> float:
+    """The model file's value of a gain: kp, k2, k3 or gamma<i>, the adaptation rate of θi."""
+    if name.startswith("gamma"):
+        return spec.controller.theta[int(name[5:]) - 1].gamma
+    return getattr(spec.controller, name)
+
+
+def with_gains(spec: ModelSpec, values: dict[str, float]) -> ModelSpec:
+    """`spec` with these gains (names as `gain`'s)."""
+    controller = spec.controller
+    theta = list(controller.theta)
+    plain = {}
+    for name, value in values.items():
+        if name.startswith("gamma"):
+            i = int(name[5:]) - 1
+            theta[i] = dataclasses.replace(theta[i], gamma=value)
+        else:
+            plain[name] = value
+    return dataclasses.replace(spec, controller=dataclasses.replace(controller, theta=tuple(theta), **plain))
+
+
+def runtime_law(spec: ModelSpec, names: Sequence[str]) -> StepDescription:
+    """ARC's step with the gains `names` (`gain`'s) as an input array `gains` after its others: the law
+    derived with them as symbols (`arc_law(spec, gains)`, Γ's entries among them as a tuple), every
+    other value the model file's. A build never takes this path."""
+    from arcgen.hydraulics.arc import Settings, arc_law
+
+    symbols = {n: sp.Symbol(n, real=True, positive=True) for n in names}
+    gains: dict[str, object] = {n: v for n, v in symbols.items() if not n.startswith("gamma")}
+    if any(n.startswith("gamma") for n in names):
+        gains["gamma"] = tuple(symbols.get(f"gamma{i}", g)
+                               for i, g in enumerate(Settings.from_spec(spec).gamma, 1))
+    step = arc_law(spec, gains).step
+    values = tuple(symbols.values())
+    return dataclasses.replace(step, inputs=(*step.inputs, InputArray(
+        "gains", values, ("",) * len(values), "run-time gains " + ", ".join(names))))
+
+
+def runtime_code(spec: ModelSpec, names: tuple[str, ...]) -> compiled.ControllerCode:
+    """`controller_code` of ARC with the gains `names` run-time inputs (`runtime_law`): once per process
+    for every value of those gains."""
+    key = "runtime " + spec_digest(with_gains(spec, dict.fromkeys(names, 1.0))) + " " + ",".join(names)
+    with _lock:
+        if key not in _codes:
+            try:
+                ir = lower(runtime_law(spec, names))
+            except LoweringError as exc:
+                raise ModelError(str(exc)) from None
+            files = render_c(ir, "double")
+            _codes[key] = compiled.code_of(ir.name, files[f"{ir.name}.h"], files[f"{ir.name}.c"], f"{ir.name}.h",
+                                           names)
+        return _codes[key]
+
+
 def controller_plan(task: BatchTask, name: str, n: int) -> compiled.ControllerPlan:
     """The compiled loop's controller of `n` rows: ARC, DRC (its Γ = 0 variant) or PID (frozen gains)."""
+    if name == "ARC" and task.runtime_gains:
+        names = tuple(task.runtime_gains)
+        return compiled.ControllerPlan(code=runtime_code(task.spec, names),
+                                       gains=tuple(float(gain(task.spec, g)) for g in names))
     if name == "ARC":
         return compiled.ControllerPlan(code=controller_code(task.spec))
     if name == "DRC":

@@ -37,6 +37,7 @@ class SweepSpec:
     pid_gains: PIVFGains | None
     batch_size: int | None = None
     loop: str = "compiled"  # arcgen.sweep.batch.LOOPS
+    runtime_gains: tuple[str, ...] = ()  # ARC's gains that are inputs of its compiled step (arcgen.sweep.batch)
 
     def samples_per_draw(self) -> int:
         ts = self.spec.controller.Ts
@@ -75,7 +76,7 @@ def tasks_of(sweep: SweepSpec, size: int) -> list[BatchTask]:
     return [BatchTask(spec=sweep.spec, experiments=sweep.experiments, draws=tuple(all_draws[i:i + size]),
                       controllers=sweep.controllers, backend=sweep.backend, base_plant=sweep.base_plant,
                       sensors=sweep.sensors, pid_gains=sweep.pid_gains, worst_per_controller=WORST_PER_CONTROLLER,
-                      loop=sweep.loop)
+                      loop=sweep.loop, runtime_gains=sweep.runtime_gains)
             for i in range(0, sweep.n_draws, size)]
 
 

@@ -3,7 +3,9 @@
 The search runs over the natural logarithms of the listed gains (kp, k2, k3 of (10)–(19), and
 the adaptation rates γ1 … γ6 of Γ), each within two decades of the model file's value. Every
 candidate is the ARC generated from the model with those gains, evaluated as a whole sweep
-(the same draws, noise and scheduler for every candidate). The cost is the p95 over the draws
+(the same draws, noise and scheduler for every candidate). In the compiled loop the listed gains
+are run-time inputs of the ARC step (arcgen.sweep.batch): its law is derived and compiled once for
+the whole search, each candidate changes numbers only. The cost is the p95 over the draws
 of the RMS tracking error of the worst experiment (the largest of the experiments' p95);
 a candidate with a diverged draw or whose p95 saturated fraction exceeds the limit costs
 INFEASIBLE plus its violation. Optimisers (scipy.optimize): Nelder–Mead from the model's gains
@@ -25,7 +27,7 @@ from scipy import optimize
 
 from arcgen.hydraulics.interface import THETA_NAMES
 from arcgen.hydraulics.model import ModelSpec
-from arcgen.sweep.batch import RunRecord, run_batch
+from arcgen.sweep.batch import RunRecord, gain, run_batch, with_gains
 from arcgen.sweep.execute import Executor
 from arcgen.sweep.sweep import SweepSpec, batch_size, tasks_of
 
@@ -58,30 +60,11 @@ def parse_gains(text: str, spec: ModelSpec) -> tuple[str, ...]:
     return names
 
 
-def gain(spec: ModelSpec, name: str) -> float:
-    if name.startswith("gamma"):
-        return spec.controller.theta[int(name[5:]) - 1].gamma
-    return getattr(spec.controller, name)
-
-
 def key_path(name: str) -> tuple[str, ...]:
     """Where a gain is in the model file."""
     if name.startswith("gamma"):
         return ("controller", "theta", f"theta{name[5:]}", "gamma")
     return ("controller", name)
-
-
-def with_gains(spec: ModelSpec, values: dict[str, float]) -> ModelSpec:
-    controller = spec.controller
-    theta = list(controller.theta)
-    plain = {}
-    for name, value in values.items():
-        if name.startswith("gamma"):
-            i = int(name[5:]) - 1
-            theta[i] = dataclasses.replace(theta[i], gamma=value)
-        else:
-            plain[name] = value
-    return dataclasses.replace(spec, controller=dataclasses.replace(controller, theta=tuple(theta), **plain))
 
 
 @dataclass(frozen=True)
@@ -137,7 +120,9 @@ class Tuner:
 
     def __init__(self, sweep: SweepSpec, names: tuple[str, ...], executor: Executor, max_saturation: float,
                  limit_mm: float, say: Callable[[str], None]) -> None:
-        self.sweep = dataclasses.replace(sweep, controllers=("ARC",))
+        # in the compiled loop the tuned gains are inputs of ARC's step: derived and compiled once
+        self.sweep = dataclasses.replace(sweep, controllers=("ARC",),
+                                         runtime_gains=names if sweep.loop == "compiled" else ())
         self.names = names
         self.executor = executor
         self.max_saturation = max_saturation
