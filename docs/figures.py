@@ -13,7 +13,7 @@ a mismatch is printed and the exit status is 1.
 QUOTES links a page's text to keys of numbers.json: each `{}` in the quoted text stands for a
 number as numbers.json prints it (its "text"). A CPU time has a relative tolerance (the machine is
 shared): its quote must be within it; every other number must be quoted with the same digits.
-tests/test_docs_numbers.py checks the committed JSON against the pages the same way.
+tests/project/test_docs_numbers.py checks the committed JSON against the pages the same way.
 """
 
 from __future__ import annotations

@@ -6,7 +6,7 @@ held (zero-order hold). All runs advance together; a run shorter than the longes
 at its final reference, and its log is cut at its own duration.
 
 This numpy loop is the reference: `arcgen.sim.compiled` runs the same loop in C (the default of
-`arcgen sim`, `sweep` and `tune`; `--loop numpy` runs this one), and tests/test_compiled_loop.py
+`arcgen sim`, `sweep` and `tune`; `--loop numpy` runs this one), and tests/sim/test_compiled_loop.py
 pins the two together to 1e-9 mm.
 """
 

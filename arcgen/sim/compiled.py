@@ -18,7 +18,7 @@ What goes into the C, and where it comes from:
   quantisation and velocity estimates of `arcgen.sim.sensors`.
 
 Everything outside the plant's derivative is computed in the numpy loop's order, so the two loops
-agree to the rounding of the derivative's terms (tests/test_compiled_loop.py: 1e-9 mm).
+agree to the rounding of the derivative's terms (tests/sim/test_compiled_loop.py: 1e-9 mm).
 """
 
 from __future__ import annotations

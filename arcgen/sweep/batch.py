@@ -7,14 +7,14 @@ process, simulates every draw × experiment × controller of the batch, and retu
 `loop="compiled"` (the default) the batch is one call of the compiled loop
 (`arcgen.sim.compiled`: plant, sensors and controllers in C); with `loop="numpy"` it is the
 numpy reference (one vectorised `Plant` batch, each controller stepping all its rows at once with
-`step_batch`). Both give the same errors to rounding (tests/test_compiled_loop.py).
+`step_batch`). Both give the same errors to rounding (tests/sim/test_compiled_loop.py).
 
 `runtime_gains` (`arcgen tune`'s tuned gains, in the compiled loop): ARC's step takes those gains
 as an input array instead of as constants. Its law is derived with them as symbols (independent
 variables of the derivation, as `arcgen design` derives it) and lowered and rendered by the same
 `lower` and C backend as a build, once per process for every value of them: a candidate of a tune
 changes numbers only, not the controller's code. Its records equal those of the step built with the
-gains as constants (the model file's way) to rounding (tests/test_tune_runtime_gains.py).
+gains as constants (the model file's way) to rounding (tests/sweep/test_tune_runtime_gains.py).
 """
 
 from __future__ import annotations

@@ -4,7 +4,7 @@
 and sample, a gigabyte for a batch of 576 runs of the 11.7 s paper moves. A sweep needs the
 tracking error and whether the valve command sat at its limit, so it runs the same `ClosedLoop`
 and records those two (9 bytes per run and sample), with the same final status and divergence
-flags: every run's numbers are the ones `simulate` gives (tests/test_sweep.py checks they are
+flags: every run's numbers are the ones `simulate` gives (tests/sweep/test_sweep.py checks they are
 equal to the last bit).
 """
 

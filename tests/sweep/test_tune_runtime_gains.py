@@ -18,7 +18,7 @@ from arcgen.sweep.plan import sweep_spec
 from arcgen.sweep.sweep import tasks_of
 from arcgen.sweep.tune import score
 
-MODEL = Path(__file__).resolve().parents[1] / "examples" / "swing_arm.yaml"
+MODEL = Path(__file__).resolve().parents[2] / "examples" / "swing_arm.yaml"
 EXAMPLE = MODEL.read_text(encoding="utf-8")
 VALVE_STEP = parse_model(EXAMPLE.replace("controller:\n", 'controller:\n  valve_step: {k4: "60 1/s"}\n', 1),
                          "valve_step.yaml")

@@ -30,7 +30,7 @@ from arcgen.sim.trajectory import point_to_point
 from arcgen.sim.tuning import TuningResult, TuningSettings, cached_or_tuned, rest_to_rest_pieces, tune_pid
 from arcgen.sim.vendor_tuning import VendorSettings, VendorTuning
 
-MODEL = Path(__file__).resolve().parents[1] / "examples" / "swing_arm.yaml"
+MODEL = Path(__file__).resolve().parents[2] / "examples" / "swing_arm.yaml"
 SPEC = load_model(MODEL)
 DT, UMAX = SPEC.controller.Ts, SPEC.controller.xv_max
 RIG = PlantConfig.realistic(SPEC, SPEC.plant.m)

@@ -32,7 +32,7 @@ from arcgen.sweep.plan import sweep_spec
 from arcgen.sim.rig import PARAMETERS, true_rig
 from arcgen.sweep.sweep import run_sweep
 
-MODEL = Path(__file__).resolve().parents[1] / "examples" / "swing_arm.yaml"
+MODEL = Path(__file__).resolve().parents[2] / "examples" / "swing_arm.yaml"
 SPEC = load_model(MODEL)
 DT = SPEC.controller.Ts
 SHORT = point_to_point("short", (0.0, 0.01), vmax=0.1, amax=1.0, jmax=10.0, dwell=0.05, dwell_start=0.02)

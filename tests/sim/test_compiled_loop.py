@@ -26,7 +26,7 @@ from arcgen.sim.sensors import SensorConfig
 from arcgen.sim.trajectory import Sinusoid, point_to_point
 from arcgen.sweep.draws import draws, parse_varies
 
-MODEL = Path(__file__).resolve().parents[1] / "examples" / "swing_arm.yaml"
+MODEL = Path(__file__).resolve().parents[2] / "examples" / "swing_arm.yaml"
 SPEC = load_model(MODEL)
 DT = SPEC.controller.Ts
 GAINS = PIVFGains(SGP=139.3, SGI=2402.3, SGV=4.71, SGVF=31.5, SGAF=0.29)

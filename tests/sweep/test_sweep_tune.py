@@ -15,7 +15,7 @@ from arcgen.cli import main
 from arcgen.hydraulics.model import load_model
 from arcgen.hydraulics.model_text import EditError, replace
 
-MODEL = Path(__file__).resolve().parents[1] / "examples" / "swing_arm.yaml"
+MODEL = Path(__file__).resolve().parents[2] / "examples" / "swing_arm.yaml"
 
 
 def test_tune_lowers_the_p95_rms_error_where_the_paper_gains_limit_cycle(tmp_path: Path) -> None:
