@@ -35,7 +35,7 @@ from arcgen.sim.experiments import (
 )
 from arcgen.sim import traces, tuning as pid_tuning, velocity_choice, vendor_tuning
 from arcgen.sim.loopcheck import DELAY_SAMPLES, check_step, corner_rig
-from arcgen.sim.linear import bode_figure, linearise, loop_margins
+from arcgen.sim.linear import linearise, loop_margins
 from arcgen.sim.pid import PIVF, PIVFGains
 from arcgen.hydraulics.plant import PlantConfig
 from arcgen.sim.progress import Meter
@@ -336,11 +336,11 @@ def _finish(args, spec, out, stage, cache, name, experiments, logs, metrics, tun
     check = check_step(spec, arc_step)  # the build's own loop check, the same as `arcgen build` prints
     worst = check.worst.corner
     bode = "loop_bode.png"
-    bode_figure([("this rig at rest", linearise(arc_step, spec.plant, plant, sensors, ts)),
-                 (f"worst corner: {worst.label()}",
-                  linearise(arc_step, spec.plant, corner_rig(spec, worst), SensorConfig.rig(spec), ts, worst.speed,
-                            DELAY_SAMPLES))],
-                ts, out / bode, f"{spec.name}: return ratio at the valve command")
+    loops = [("this rig at rest", linearise(arc_step, spec.plant, plant, sensors, ts)),
+             (f"worst corner: {worst.label()}",
+              linearise(arc_step, spec.plant, corner_rig(spec, worst), SensorConfig.rig(spec), ts, worst.speed,
+                        DELAY_SAMPLES))]
+    figures.loop_bode(loops, ts, out / bode, f"{spec.name}: return ratio at the valve command")
     written = [*written, out / bode]
     seconds["figures and report"] = time.perf_counter() - mark
     if args.velocity_study:

@@ -381,23 +381,3 @@ def loop_margins(step: Any, geometry: PlantParams, rig: PlantConfig, sensors: Se
                  speed: float = 0.0, delay: int = 0) -> LoopMargins:
     """`margins` of the loop linearised at rest (speed 0) or cruising at `speed` [m/s]."""
     return margins(*linearise(step, geometry, rig, sensors, dt, speed, delay), dt)
-
-
-def bode_figure(systems: list[tuple[str, tuple[np.ndarray, np.ndarray, np.ndarray]]], dt: float, path,
-                title: str) -> None:
-    """A Bode plot of the return ratios `systems` [(label, (A, B, C))] with the margins of each
-    marked (python-control's bode_plot), written as a PNG."""
-    import control
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    # python-control refuses a '.' in a system's name ("-0.3 m/s"): the one-dot leader looks the same
-    responses = [frequency_response(*abc, dt, name=label.replace(".", "\u2024")) for label, abc in systems]
-    plot = control.bode_plot(responses, display_margins=True, Hz=True, title=title, initial_phase=0.0)
-    figure = plot.figure
-    figure.set_size_inches(8.0, 6.5)
-    figure.tight_layout()
-    figure.savefig(path, dpi=110)
-    plt.close(figure)
