@@ -14,13 +14,12 @@ hydraulic axis, with the scope trace of a small position step or of a trapezoida
    the step is not clean yet, lowered step by step until it is.
 4. Integral gain. SGI raised step by step (×2) while the step keeps at most 10 % overshoot
    and no ringing; the last such value is halved (the guide's margin against load changes).
-5. Velocity feed-forward. On a trapezoidal move out and back over the axis's own stroke (on the
-   swing arm −0.15 → +0.15 → −0.15 m) at 0.1 m/s and 0.2 m/s², SGVF chosen on a grid so that the
-   following error during the constant-velocity parts is closest to zero in both directions (the
-   larger of the two mean following errors is the least): a single-rod cylinder needs more volts per m/s
-   retracting than extending (A2/(kq2·√(Ps − P2)) against A1/(kq1·√(Ps − P1)): on the swing arm
-   at 0.1 m/s, 26.5 against 18.9 V/(m/s) by the orifice law), so one SGVF can null only one
-   direction, and the technician balances the two on the trace.
+5. Velocity feed-forward. On a slow trapezoidal move out and back over most of the axis's stroke
+   (sized to the cylinder: below), SGVF chosen on a grid so that the following error during the
+   constant-velocity parts is closest to zero in both directions (the larger of the two mean
+   following errors is the least): a single-rod cylinder needs more volts per m/s retracting than
+   extending (A2/(kq2·√(Ps − P2)) against A1/(kq1·√(Ps − P1)) by the orifice law), so one SGVF can
+   null only one direction, and the technician balances the two on the trace.
 6. Acceleration feed-forward. On the same move, SGAF chosen on a grid for the least peak
    error during the acceleration and deceleration parts of both directions.
 
@@ -34,7 +33,9 @@ four times the model's acceleration feed-forward, each rounded down to 1, 2 or 5
 ten (on the swing arm 10 V/m, 0.05 V/(m/s), 1 V/(m·s) and 2 V/(m/s²)), so that the ladders span the
 ultimate gain of any cylinder. The trapezoidal move is the paper's −0.15 → +0.15 → −0.15 m when it
 fits the stroke with 5 % to spare at each end (else ±75 % of the half stroke about its middle), at
-the paper's 0.1 m/s (a quarter of the valve's no-load speed when 0.1 m/s is more than 30 % of it).
+the paper's 0.1 m/s (a quarter of the valve's no-load speed when 0.1 m/s is more than 30 % of it),
+accelerating at the speed per 0.5 s; on the swing arm at 0.1 m/s the orifice law asks 26.5 V/(m/s)
+retracting against 18.9 extending.
 The tests are integrated with the fewest RK4 steps per sample that resolve the rig's fastest mode
 (`pid_start.coarse_substeps`: one on the swing arm, where the rig's three give the same gains).
 Results are cached by a hash of the rig, the sensors, the settings and the procedure;

@@ -379,3 +379,14 @@ def test_the_report_of_a_users_cylinder_names_its_values_not_the_swing_arms(tmp_
         assert "b = Fc = 0 in the model file" in text
     velocity = "\n".join(report._velocity_lines(None, SensorConfig.rig(spec)))
     assert "No study for this rig" in velocity and "the swing arm's rig chose" in velocity
+
+
+def test_the_vendor_procedure_in_every_report_names_no_rigs_numbers() -> None:
+    """Steps 1-6 as the report prints them for any cylinder: the swing arm's move, speed and volts per
+    m/s are the module's own example, not the procedure's text."""
+    from arcgen.sim.vendor_tuning import procedure_text
+
+    text = procedure_text()
+    assert text.startswith("1. Proportional gain") and "6. Acceleration feed-forward" in text
+    for swing_arm in ("0.15", "0.1 m/s", "0.2 m/s²", "26.5", "18.9", "swing arm"):
+        assert swing_arm not in text, swing_arm
