@@ -11,6 +11,7 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.patches  # noqa: E402
+import matplotlib.ticker  # noqa: E402
 import matplotlib.pyplot as plt  # noqa: E402 (after the backend is chosen)
 import numpy as np  # noqa: E402
 
@@ -79,9 +80,12 @@ def robustness_map(records: Sequence[RunRecord], names: tuple[str, str], limit_m
         ax.set_xlabel(f"{names[0]} [{PARAMETERS[names[0]].unit}]")
         ax.set_ylabel(f"{names[1]} [{PARAMETERS[names[1]].unit}]")
     if image is not None:
-        fig.colorbar(image, ax=axes[0].tolist(), shrink=0.9, label="p95 RMS, worst experiment [mm]")
-    fig.suptitle(f"p95 over the draws in each cell of the worst experiment's RMS error; framed: <= {limit_mm:g} mm",
-                 fontsize=9)
+        bar = fig.colorbar(image, ax=axes[0].tolist(), shrink=0.9, label="p95 RMS, worst experiment [mm]")
+        plain = matplotlib.ticker.FuncFormatter(lambda v, _: f"{v:g}")  # 0.2, 6: not 2×10⁻¹, 6×10⁰
+        bar.ax.yaxis.set_major_formatter(plain)
+        bar.ax.yaxis.set_minor_formatter(plain)
+    fig.suptitle(f"p95 over the draws in each cell of the worst experiment's RMS error;\nframed: <= {limit_mm:g} mm",
+                 fontsize=9)  # two lines: the figure of one controller is narrow
     fig.savefig(path, dpi=DPI)
     plt.close(fig)
     return path
