@@ -7,10 +7,8 @@ import csv
 import dataclasses
 import json
 import math
-import os
 import re
 import sys
-import tempfile
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -200,11 +198,12 @@ def _build(args: argparse.Namespace) -> int:
 def _eval(args: argparse.Namespace) -> int:
     """Stream the input CSV in chunks of CHUNK_ROWS rows into a private temp file beside the output,
     which replaces the output only when every row has been computed and written."""
+    from arcgen.codegen import files
     from arcgen.runtime import load
 
     step = load(args.build_dir, backend=args.backend)
     columns = EvalColumns.of(step)
-    with _CsvInput(args.input, columns, carry_theta=args.carry_theta) as source, _AtomicOutput(args.output) as out:
+    with _CsvInput(args.input, columns, carry_theta=args.carry_theta) as source, files.AtomicOutput(args.output) as out:
         writer = csv.writer(out.handle, lineterminator="\n")
         writer.writerow(source.header + list(columns.written))
         out.handle.flush()
@@ -393,54 +392,6 @@ def _cell(text: str, column: str, line: int, path: Path) -> float:
 
 def _shown(text: str) -> str:
     return printable(text, 40)
-
-
-class _AtomicOutput:
-    """A private temp file beside `path` (mkstemp: a fresh name opened with O_EXCL, so a link planted at
-    any name is never followed), moved over `path` with os.replace on success, removed on failure; a
-    folder made for it is removed again on failure."""
-
-    def __init__(self, path: Path) -> None:
-        self.path = path
-        self._made: list[Path] = []
-
-    def __enter__(self) -> _AtomicOutput:
-        missing = [p for p in (self.path.parent, *self.path.parent.parents) if not p.exists()]
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._made = list(missing)
-        try:
-            fd, name = tempfile.mkstemp(prefix=f".{self.path.name[:100]}.", suffix=".tmp", dir=self.path.parent)
-        except BaseException:
-            self._remove_made()
-            raise
-        self._tmp = Path(name)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.fchmod(fd, 0o666 & ~umask)
-        self.handle = os.fdopen(fd, "w", newline="", encoding="utf-8")
-        return self
-
-    def __exit__(self, kind: type[BaseException] | None, *exc: object) -> None:
-        try:
-            if kind is None:
-                self.handle.flush()
-                os.fsync(self.handle.fileno())
-                self.handle.close()
-                os.replace(self._tmp, self.path)
-                return
-        finally:
-            if not self.handle.closed:
-                self.handle.close()
-            if self._tmp.exists() or self._tmp.is_symlink():
-                self._tmp.unlink()
-                self._remove_made()
-
-    def _remove_made(self) -> None:
-        for folder in self._made:  # innermost first
-            try:
-                folder.rmdir()
-            except OSError:
-                break
 
 
 def _number(value: float) -> str:

@@ -17,16 +17,25 @@ on the folder).
 
 `write` checks every target of a command before it writes any, so a refused command writes nothing;
 `check` runs the same checks alone, for a command to refuse before its long work.
+
+A build folder (`arcgen build`'s and `arcgen plant`'s `OUT/<name>/`) is written whole by
+`write_folder`: staged beside it, then swapped in (one renameat2 exchange on Linux), replacing only an
+earlier arcgen build (`is_arcgen_build`: its manifest carries BUILD_MARKER).
 """
 
 from __future__ import annotations
 
 import contextlib
+import ctypes
+import errno
 import hashlib
 import json
 import os
 import secrets
+import shutil
 import stat
+import sys
+import tempfile
 from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -37,6 +46,8 @@ except ImportError:  # not POSIX: no flock, writers of one folder are not serial
     fcntl = None  # type: ignore[assignment]
 
 RECORD = ".arcgen-files.json"
+BUILD_MARKER = "arcgen_build"  # the manifest key that makes a folder an arcgen build (a later build may replace it)
+BUILD_FORMAT = 1
 RECORD_FORMAT = 1
 MAX_RECORD_BYTES = 1 << 20
 _NOFOLLOW = getattr(os, "O_NOFOLLOW", 0)
@@ -427,3 +438,185 @@ def _stage(fd: int, name: str, data: bytes) -> str:
         raise
     os.close(handle)
     return temp
+
+
+class AtomicOutput:
+    """A text file written as a stream (`arcgen eval`'s output CSV, row by row): a private temp file beside `path` (mkstemp: a fresh name opened with O_EXCL, so a link planted at
+    any name is never followed), moved over `path` with os.replace on success, removed on failure; a
+    folder made for it is removed again on failure."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self._made: list[Path] = []
+
+    def __enter__(self) -> AtomicOutput:
+        missing = [p for p in (self.path.parent, *self.path.parent.parents) if not p.exists()]
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._made = list(missing)
+        try:
+            fd, name = tempfile.mkstemp(prefix=f".{self.path.name[:100]}.", suffix=".tmp", dir=self.path.parent)
+        except BaseException:
+            self._remove_made()
+            raise
+        self._tmp = Path(name)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.fchmod(fd, 0o666 & ~umask)
+        self.handle = os.fdopen(fd, "w", newline="", encoding="utf-8")
+        return self
+
+    def __exit__(self, kind: type[BaseException] | None, *exc: object) -> None:
+        try:
+            if kind is None:
+                self.handle.flush()
+                os.fsync(self.handle.fileno())
+                self.handle.close()
+                os.replace(self._tmp, self.path)
+                return
+        finally:
+            if not self.handle.closed:
+                self.handle.close()
+            if self._tmp.exists() or self._tmp.is_symlink():
+                self._tmp.unlink()
+                self._remove_made()
+
+    def _remove_made(self) -> None:
+        for folder in self._made:  # innermost first
+            try:
+                folder.rmdir()
+            except OSError:
+                break
+
+
+# -- build folders, written whole ------------------------------------------------------------------
+
+
+def write_folder(target: Path, files: dict[str, str | bytes]) -> Path:
+    """Write `files` as the folder `target`, atomically: staged next to it, then swapped in.
+
+    `target` is replaced only when it is an earlier arcgen build (`is_arcgen_build`); anything else
+    there is refused with a `BuildFolderError` and left untouched. Writers of the same parent folder
+    are serialised by an flock on it, and on Linux the swap is one renameat2(RENAME_EXCHANGE), so a
+    reader of `target` always finds the old or the new build, never none.
+    """
+    target = Path(target)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    with _locked(target.parent):
+        _check_replaceable(target)  # before staging: a refused build writes nothing at all
+    staging = Path(tempfile.mkdtemp(prefix=f".{target.name}.", dir=target.parent))
+    try:
+        for name, text in files.items():
+            (staging / name).write_bytes(text if isinstance(text, bytes) else text.encode("utf-8"))
+        os.chmod(staging, 0o755)
+        with _locked(target.parent):
+            _check_replaceable(target)
+            _replace_dir(staging, target)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+    return target
+
+
+class BuildFolderError(RuntimeError):
+    """An output folder that is not an earlier arcgen build; one line for the user."""
+
+
+def is_arcgen_build(folder: Path) -> str | None:
+    """None when `folder` is an arcgen build folder (so a new build may replace it), else the reason.
+
+    An arcgen build: a real folder whose manifest carries BUILD_MARKER (or, written before the
+    marker existed, names the folder and matches every file's sha256), holding nothing but regular
+    files its manifest lists.
+    """
+    try:
+        manifest_path = folder / MANIFEST
+        if not manifest_path.is_file() or manifest_path.is_symlink():
+            return f"it has no {MANIFEST}"
+        data = json.loads(manifest_path.read_bytes())
+    except (OSError, ValueError):
+        return f"its {MANIFEST} is not an arcgen manifest"
+    files = data.get("files") if isinstance(data, dict) else None
+    if not isinstance(files, dict):
+        return f"its {MANIFEST} is not an arcgen manifest"
+    for entry in sorted(os.listdir(folder)):
+        path = folder / entry
+        if entry != MANIFEST and (entry not in files or path.is_symlink() or not path.is_file()):
+            return f"{entry} is not a file arcgen wrote there"
+    if data.get(BUILD_MARKER) != BUILD_FORMAT:
+        legacy = data.get("name") == folder.name and all(
+            (folder / f).is_file() and hashlib.sha256((folder / f).read_bytes()).hexdigest() == h
+            for f, h in files.items())
+        if not legacy:
+            return f"its {MANIFEST} was not written by arcgen"
+    return None
+
+
+def _check_replaceable(target: Path) -> None:
+    if not os.path.lexists(target):
+        return
+    if target.is_symlink():
+        reason = "it is a symbolic link"
+    elif not target.is_dir():
+        reason = "it is not a folder"
+    else:
+        reason = is_arcgen_build(target)
+    if reason is not None:
+        raise BuildFolderError(f"{target}: not replaced, it is not an earlier arcgen build ({reason}); "
+                               "move it away or choose another output folder")
+
+
+@contextlib.contextmanager
+def _locked(folder: Path) -> Iterator[None]:
+    """An exclusive flock on `folder` itself (no lock file), held by one writer at a time."""
+    fd = os.open(folder, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0))
+    try:
+        if fcntl is not None:
+            fcntl.flock(fd, fcntl.LOCK_EX)
+        yield
+    finally:
+        os.close(fd)  # releases the lock
+
+
+_RENAME_NOREPLACE = 1
+_RENAME_EXCHANGE = 2
+_AT_FDCWD = -100
+
+
+def _renameat2(source: Path, dest: Path, flags: int) -> bool:
+    """renameat2(2) through libc; False where it is unavailable (not Linux, old libc, a filesystem
+    without the flag), so the caller falls back to plain renames."""
+    if not sys.platform.startswith("linux"):
+        return False
+    function = getattr(ctypes.CDLL(None, use_errno=True), "renameat2", None)
+    if function is None:
+        return False
+    function.argtypes = [ctypes.c_int, ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_uint]
+    function.restype = ctypes.c_int
+    if function(_AT_FDCWD, os.fsencode(source), _AT_FDCWD, os.fsencode(dest), flags) == 0:
+        return True
+    code = ctypes.get_errno()
+    if code in (errno.ENOSYS, errno.EINVAL, errno.ENOTSUP, errno.EOPNOTSUPP):
+        return False
+    raise OSError(code, os.strerror(code), str(dest))
+
+
+def _replace_dir(new: Path, target: Path) -> None:
+    """Swap `new` into place of `target`; afterwards `new` holds the old build (if any).
+
+    Linux: one atomic exchange, a reader sees the old or the new build. Elsewhere two renames, with
+    a moment without `target`. The caller holds the parent's lock.
+    """
+    if not os.path.lexists(target):
+        if not _renameat2(new, target, _RENAME_NOREPLACE):
+            os.rename(new, target)
+        return
+    if _renameat2(new, target, _RENAME_EXCHANGE):
+        return
+    retired = Path(tempfile.mkdtemp(prefix=f".{target.name}.old.", dir=target.parent))
+    os.rename(target, retired / target.name)
+    try:
+        os.rename(new, target)
+    except OSError:
+        os.rename(retired / target.name, target)
+        raise
+    finally:
+        shutil.rmtree(retired, ignore_errors=True)

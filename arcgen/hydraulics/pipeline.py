@@ -2,33 +2,19 @@
 
 from __future__ import annotations
 
-import contextlib
-import ctypes
-import errno
 import hashlib
 import json
-import os
-import shutil
-import sys
-import tempfile
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-try:
-    import fcntl
-except ImportError:  # not POSIX: writers are not serialised
-    fcntl = None  # type: ignore[assignment]
-
 from arcgen.codegen.backends import BACKENDS, resolve_options
-from arcgen.codegen.files import MANIFEST
+from arcgen.codegen.files import BUILD_FORMAT, BUILD_MARKER, MANIFEST, write_folder
 from arcgen.codegen.ir import LoweringError, StepDescription, StepIR, lower
 from arcgen.hydraulics.model import ModelError, ModelSpec
 
-BUILD_MARKER = "arcgen_build"  # the manifest key that makes a folder an arcgen build (a later build may replace it)
-BUILD_FORMAT = 1
 
 
 @dataclass(frozen=True)
@@ -143,134 +129,3 @@ def build(spec: ModelSpec, out_dir: str | Path = "generated", precision: str = "
         write_folder(target, files)
         seconds["loop check"] = time.perf_counter() - t0
     return BuildResult(path=target, ir=ir, seconds=seconds, loop=loop)
-
-
-def write_folder(target: Path, files: dict[str, str | bytes]) -> Path:
-    """Write `files` as the folder `target`, atomically: staged next to it, then swapped in.
-
-    `target` is replaced only when it is an earlier arcgen build (`is_arcgen_build`); anything else
-    there is refused with a `BuildFolderError` and left untouched. Writers of the same parent folder
-    are serialised by an flock on it, and on Linux the swap is one renameat2(RENAME_EXCHANGE), so a
-    reader of `target` always finds the old or the new build, never none.
-    """
-    target = Path(target)
-    target.parent.mkdir(parents=True, exist_ok=True)
-    with _locked(target.parent):
-        _check_replaceable(target)  # before staging: a refused build writes nothing at all
-    staging = Path(tempfile.mkdtemp(prefix=f".{target.name}.", dir=target.parent))
-    try:
-        for name, text in files.items():
-            (staging / name).write_bytes(text if isinstance(text, bytes) else text.encode("utf-8"))
-        os.chmod(staging, 0o755)
-        with _locked(target.parent):
-            _check_replaceable(target)
-            _replace_dir(staging, target)
-    finally:
-        shutil.rmtree(staging, ignore_errors=True)
-    return target
-
-
-class BuildFolderError(RuntimeError):
-    """An output folder that is not an earlier arcgen build; one line for the user."""
-
-
-def is_arcgen_build(folder: Path) -> str | None:
-    """None when `folder` is an arcgen build folder (so a new build may replace it), else the reason.
-
-    An arcgen build: a real folder whose manifest carries BUILD_MARKER (or, written before the
-    marker existed, names the folder and matches every file's sha256), holding nothing but regular
-    files its manifest lists.
-    """
-    try:
-        manifest_path = folder / MANIFEST
-        if not manifest_path.is_file() or manifest_path.is_symlink():
-            return f"it has no {MANIFEST}"
-        data = json.loads(manifest_path.read_bytes())
-    except (OSError, ValueError):
-        return f"its {MANIFEST} is not an arcgen manifest"
-    files = data.get("files") if isinstance(data, dict) else None
-    if not isinstance(files, dict):
-        return f"its {MANIFEST} is not an arcgen manifest"
-    for entry in sorted(os.listdir(folder)):
-        path = folder / entry
-        if entry != MANIFEST and (entry not in files or path.is_symlink() or not path.is_file()):
-            return f"{entry} is not a file arcgen wrote there"
-    if data.get(BUILD_MARKER) != BUILD_FORMAT:
-        legacy = data.get("name") == folder.name and all(
-            (folder / f).is_file() and hashlib.sha256((folder / f).read_bytes()).hexdigest() == h
-            for f, h in files.items())
-        if not legacy:
-            return f"its {MANIFEST} was not written by arcgen"
-    return None
-
-
-def _check_replaceable(target: Path) -> None:
-    if not os.path.lexists(target):
-        return
-    if target.is_symlink():
-        reason = "it is a symbolic link"
-    elif not target.is_dir():
-        reason = "it is not a folder"
-    else:
-        reason = is_arcgen_build(target)
-    if reason is not None:
-        raise BuildFolderError(f"{target}: not replaced, it is not an earlier arcgen build ({reason}); "
-                               "move it away or choose another output folder")
-
-
-@contextlib.contextmanager
-def _locked(folder: Path) -> Iterator[None]:
-    """An exclusive flock on `folder` itself (no lock file), held by one writer at a time."""
-    fd = os.open(folder, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0))
-    try:
-        if fcntl is not None:
-            fcntl.flock(fd, fcntl.LOCK_EX)
-        yield
-    finally:
-        os.close(fd)  # releases the lock
-
-
-_RENAME_NOREPLACE = 1
-_RENAME_EXCHANGE = 2
-_AT_FDCWD = -100
-
-
-def _renameat2(source: Path, dest: Path, flags: int) -> bool:
-    """renameat2(2) through libc; False where it is unavailable (not Linux, old libc, a filesystem
-    without the flag), so the caller falls back to plain renames."""
-    if not sys.platform.startswith("linux"):
-        return False
-    function = getattr(ctypes.CDLL(None, use_errno=True), "renameat2", None)
-    if function is None:
-        return False
-    function.argtypes = [ctypes.c_int, ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_uint]
-    function.restype = ctypes.c_int
-    if function(_AT_FDCWD, os.fsencode(source), _AT_FDCWD, os.fsencode(dest), flags) == 0:
-        return True
-    code = ctypes.get_errno()
-    if code in (errno.ENOSYS, errno.EINVAL, errno.ENOTSUP, errno.EOPNOTSUPP):
-        return False
-    raise OSError(code, os.strerror(code), str(dest))
-
-
-def _replace_dir(new: Path, target: Path) -> None:
-    """Swap `new` into place of `target`; afterwards `new` holds the old build (if any).
-
-    Linux: one atomic exchange, a reader sees the old or the new build. Elsewhere two renames, with
-    a moment without `target`. The caller holds the parent's lock.
-    """
-    if not os.path.lexists(target):
-        if not _renameat2(new, target, _RENAME_NOREPLACE):
-            os.rename(new, target)
-        return
-    if _renameat2(new, target, _RENAME_EXCHANGE):
-        return
-    retired = Path(tempfile.mkdtemp(prefix=f".{target.name}.old.", dir=target.parent))
-    os.rename(target, retired / target.name)
-    try:
-        os.rename(new, target)
-    except OSError:
-        os.rename(retired / target.name, target)
-        raise
-    finally:
-        shutil.rmtree(retired, ignore_errors=True)

@@ -20,7 +20,7 @@ from pathlib import Path
 from arcgen.codegen.backends.c.printer import CPrinter, c_literal, helpers_used, typed_assignments
 from arcgen.codegen.backends.c.misra import PLANT_RULES, deviation_record
 from arcgen.codegen.backends.fmu.backend import MAX_SUBSTEPS, FmuModel, Variable, build_fmu, fmi_unit, xml_number
-from arcgen.hydraulics.pipeline import BUILD_FORMAT, BUILD_MARKER, write_folder
+from arcgen.codegen.files import BUILD_FORMAT, BUILD_MARKER, write_folder
 from arcgen.codegen.ir import INITIAL_STATE, RATE, InputArray, LoweringError, OutputSpec, StepDescription, lower
 from arcgen.hydraulics.model import ModelError, ModelSpec
 from arcgen.codegen.render import render, template_path

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import pytest
 
-from arcgen.hydraulics.pipeline import BUILD_FORMAT, BUILD_MARKER, MANIFEST, BuildFolderError, write_folder
+from arcgen.codegen.files import BUILD_FORMAT, BUILD_MARKER, MANIFEST, BuildFolderError, write_folder
 from arcgen.cli import main
 
 ROOT = Path(__file__).resolve().parents[2]
