@@ -512,9 +512,9 @@ def test_eval_streams_the_rows_in_chunks_and_writes_each_chunk_before_reading_th
     args = ["eval", str(built.build_dir), "--input", str(tmp_path / "in.csv")]
     assert main([*args, "--output", str(tmp_path / "whole.csv")]) == 0
 
-    import arcgen.cli
+    import arcgen.cli.eval
 
-    monkeypatch.setattr(arcgen.cli, "CHUNK_ROWS", 10)
+    monkeypatch.setattr(arcgen.cli.eval, "CHUNK_ROWS", 10)
     out = tmp_path / "chunked" / "out.csv"
     written: list[int] = []
 
@@ -537,9 +537,9 @@ def test_carry_theta_carries_the_estimate_across_chunks(workspace: Workspace, tm
     write_csv(tmp_path / "log.csv", (*REF_COLUMNS, *Y_COLUMNS), logged_run(built.model, 25))
     args = ["eval", str(built.build_dir), "--input", str(tmp_path / "log.csv"), "--carry-theta"]
     assert main([*args, "--output", str(tmp_path / "whole.csv")]) == 0
-    import arcgen.cli
+    import arcgen.cli.eval
 
-    monkeypatch.setattr(arcgen.cli, "CHUNK_ROWS", 4)
+    monkeypatch.setattr(arcgen.cli.eval, "CHUNK_ROWS", 4)
     assert main([*args, "--output", str(tmp_path / "chunked.csv")]) == 0
     assert (tmp_path / "chunked.csv").read_bytes() == (tmp_path / "whole.csv").read_bytes()
 
@@ -581,14 +581,14 @@ def test_two_evals_to_one_output_never_mix_rows(workspace: Workspace, tmp_path: 
     for name in ("a", "b"):
         assert main(["eval", str(built.build_dir), "--input", str(tmp_path / f"{name}.csv"),
                      "--output", str(tmp_path / f"{name}-alone.csv")]) == 0
-    import arcgen.cli
+    import arcgen.cli.eval
 
-    monkeypatch.setattr(arcgen.cli, "CHUNK_ROWS", 10)
+    monkeypatch.setattr(arcgen.cli.eval, "CHUNK_ROWS", 10)
     second: list[int] = []
 
     def before(call: int) -> None:
         if call == 2:  # the first eval has written one chunk of a; b runs whole now
-            monkeypatch.setattr(arcgen.cli, "CHUNK_ROWS", 1000)
+            monkeypatch.setattr(arcgen.cli.eval, "CHUNK_ROWS", 1000)
             second.append(main(["eval", str(built.build_dir), "--input", str(tmp_path / "b.csv"),
                                 "--output", str(out)]))
             assert out.read_bytes() == (tmp_path / "b-alone.csv").read_bytes()
@@ -610,9 +610,9 @@ def test_a_bad_row_after_the_first_chunk_leaves_the_old_output_and_no_temp_file(
         csv.writer(handle, lineterminator="\n").writerows([list(INPUT_COLUMNS), *rows])
     out = tmp_path / "out.csv"
     out.write_text("an earlier result\n")
-    import arcgen.cli
+    import arcgen.cli.eval
 
-    monkeypatch.setattr(arcgen.cli, "CHUNK_ROWS", 10)
+    monkeypatch.setattr(arcgen.cli.eval, "CHUNK_ROWS", 10)
     recorder = Recorder(monkeypatch)
     assert main(["eval", str(built.build_dir), "--input", str(tmp_path / "in.csv"), "--output", str(out)]) != 0
     assert recorder.sizes == [10, 10]  # two chunks computed and written to the temp file before the bad row

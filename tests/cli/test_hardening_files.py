@@ -507,7 +507,8 @@ def test_the_shared_parser_refuses_what_float_would_read_and_what_is_not_finite(
 @pytest.mark.parametrize("cell", HOSTILE_CELLS + ["1.5", " -2e-3\t", "+.5", "5.", "-inf", "NaN", "Infinity"])
 def test_eval_and_the_shared_parser_agree_on_every_cell(cell: str) -> None:
     """eval's cell reader (arcgen.cli) takes exactly the numbers arcgen.hydraulics.numbers takes."""
-    from arcgen.cli import UsageError, _cell
+    from arcgen.cli import UsageError
+    from arcgen.cli.eval import _cell
 
     try:
         expected: float | None = numbers.number(cell, finite=False)

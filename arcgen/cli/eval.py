@@ -1,0 +1,247 @@
+"""`arcgen eval`: a build evaluated on every row of a CSV file, streamed in chunks, the output written
+atomically (arcgen.codegen.files.AtomicOutput)."""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import math
+import re
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from arcgen.cli import COMMANDS, UsageError
+from arcgen.hydraulics.interface import REF_NAMES, THETA_NAMES, Y_NAMES
+from arcgen.hydraulics.model import printable
+
+if TYPE_CHECKING:
+    from arcgen.runtime import StepFunction
+
+
+@dataclass(frozen=True)
+class EvalColumns:
+    """The CSV columns of `arcgen eval`, all read from the build's verified interface: the input
+    columns of each array that is not a state (ref, y, …) and of each state (theta_hat, …), in
+    argument order, and the written ones (the outputs, the next states, status)."""
+
+    arrays: tuple[tuple[str, tuple[str, ...]], ...]  # (name, entries) of the arrays that are not states
+    states: tuple[tuple[str, tuple[str, ...]], ...]  # (name, entries) of the states
+    outputs: tuple[str, ...]  # the step's outputs in the manifest's order
+    next_state: tuple[str, ...]
+
+    @classmethod
+    def of(cls, step: StepFunction) -> EvalColumns:
+        states = {s.name for s in step.states}
+        return cls(tuple((g, step.entries[g]) for g in step.input_names if g not in states),
+                   tuple((s.name, step.entries[s.name]) for s in step.states), tuple(step.outputs), step.next_names)
+
+    @property
+    def plain(self) -> tuple[str, ...]:
+        return tuple(e for _, entries in self.arrays for e in entries)
+
+    @property
+    def state_columns(self) -> tuple[str, ...]:
+        return tuple(e for _, entries in self.states for e in entries)
+
+    @property
+    def written(self) -> tuple[str, ...]:
+        return (*self.outputs, *self.next_state, "status")
+
+    def split(self, values: np.ndarray, groups: tuple[tuple[str, tuple[str, ...]], ...]) -> dict[str, np.ndarray]:
+        """The columns of `values` (rows, Σ entries) as one array per group, by name."""
+        out, start = {}, 0
+        for name, entries in groups:
+            out[name] = values[:, start:start + len(entries)]
+            start += len(entries)
+        return out
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    ev = sub.add_parser("eval", help=COMMANDS["eval"][2])
+    ev.add_argument("build_dir", type=Path)
+    ev.add_argument("--backend", choices=("python", "c"), default="python")
+    ev.add_argument("--input", type=Path, required=True, help="CSV with a column per input entry of the build "
+                    "(the paper's law: " + ",".join(REF_NAMES + Y_NAMES + THETA_NAMES) + ")")
+    ev.add_argument("--output", type=Path, required=True)
+    ev.add_argument("--carry-theta", action="store_true",
+                    help="start theta_hat (and every other state of the law, such as the valve step's spool "
+                         "estimate) at its initial value and carry it from row to row (replay a logged run)")
+    ev.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Stream the input CSV in chunks of CHUNK_ROWS rows into a private temp file beside the output,
+    which replaces the output only when every row has been computed and written."""
+    from arcgen.codegen import files
+    from arcgen.runtime import load
+
+    step = load(args.build_dir, backend=args.backend)
+    columns = EvalColumns.of(step)
+    with _CsvInput(args.input, columns, carry_theta=args.carry_theta) as source, files.AtomicOutput(args.output) as out:
+        writer = csv.writer(out.handle, lineterminator="\n")
+        writer.writerow(source.header + list(columns.written))
+        out.handle.flush()
+        states = step.initial_states()
+        for rows, lines in source.chunks():
+            arrays = columns.split(source.values(rows, lines, columns.plain), columns.arrays)
+            if args.carry_theta:
+                if source.unused:
+                    source.values(rows, lines, source.unused)  # checked like the others, then not used
+                reals, status = [], []
+                for i in range(len(rows)):
+                    result = step.step(**{k: v[i] for k, v in arrays.items()}, **states)
+                    states = step.next_states(result)
+                    reals.append([*(getattr(result, o) for o in columns.outputs),
+                                  *(v for name, _ in columns.states for v in np.ravel(states[name]))])
+                    status.append(result.status)
+            else:
+                given = columns.split(source.values(rows, lines, columns.state_columns), columns.states)
+                batch = step.step_batch(**arrays, **given)
+                nexts = step.next_states(batch)
+                reals = np.column_stack([*(np.asarray(getattr(batch, o), dtype=float) for o in columns.outputs),
+                                         *(np.asarray(nexts[name], dtype=float).reshape(len(rows), -1)
+                                           for name, _ in columns.states)]).tolist()
+                status = np.asarray(batch.status).tolist()
+            for row, values, bits in zip(rows, reals, status):
+                writer.writerow([*row, *map(_number, values), str(int(bits))])
+            out.handle.flush()
+    return 0
+
+
+# Rows read, computed and written at a time: memory stays bounded whatever the length of the file.
+CHUNK_ROWS = 16384
+# A number in an input cell: ASCII decimal (Python's float() would also take "1_000", "١٢٣" and
+# "0x1p3"'s relatives), or one of the non-finite words a logger writes for a failed sensor
+# ("nan", "inf", "-inf", "infinity"), which the step answers with status 1 (ARC_SPEC §3).
+_DECIMAL = r"[ \t]*[+-]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?[ \t]*"
+_NON_FINITE = r"[ \t]*[+-]?(?:nan|inf|infinity)[ \t]*"
+CELL_PATTERN = re.compile(rf"(?:{_DECIMAL}|{_NON_FINITE})\Z", re.IGNORECASE)
+DECIMAL_PATTERN = re.compile(rf"{_DECIMAL}\Z")
+# Cells joined by a character no valid cell holds: one match checks a whole row.
+_SEP = "\x1f"
+ROW_PATTERN = re.compile(rf"(?:{_DECIMAL}|{_NON_FINITE})(?:{_SEP}(?:{_DECIMAL}|{_NON_FINITE}))*\Z", re.IGNORECASE)
+
+
+class _CsvInput:
+    """The input CSV: header checked on entry, then the non-blank rows in chunks, each row checked."""
+
+    def __init__(self, path: Path, columns: EvalColumns, carry_theta: bool) -> None:
+        self.path = path
+        self.columns = columns
+        self.carry_theta = carry_theta
+
+    def __enter__(self) -> _CsvInput:
+        try:
+            self._handle = self.path.open(newline="", encoding="utf-8-sig")
+        except OSError as exc:
+            raise UsageError(f"{self.path}: cannot read ({exc.strerror})") from None
+        try:
+            self._reader = csv.reader(self._handle, strict=True)
+            first = self._next_row()
+            if first is None:
+                raise UsageError(f"{self.path}: empty file, expected a header row")
+            self.header, _ = first
+            self._check_header()
+            self._pending = self._next_data_row()
+            if self._pending is None:
+                raise UsageError(f"{self.path}: no data rows, only a header")
+        except BaseException:
+            self._handle.close()
+            raise
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._handle.close()
+
+    def _next_row(self) -> tuple[list[str], int] | None:
+        """The next record and the line it starts on, or None at the end of the file."""
+        start = self._reader.line_num + 1
+        try:
+            row = next(self._reader, None)
+        except UnicodeDecodeError:
+            raise UsageError(f"{self.path}: not UTF-8 text") from None
+        except csv.Error as exc:
+            problem = "a quoted field is not closed" if "unexpected end of data" in str(exc) else str(exc)
+            raise UsageError(f"{self.path}:{start}: {problem}") from None
+        return None if row is None else (row, start)
+
+    def _next_data_row(self) -> tuple[list[str], int] | None:
+        while (item := self._next_row()) is not None:
+            row, start = item
+            if row:
+                if len(row) != len(self.header):
+                    raise UsageError(f"{self.path}:{start}: {len(row)} fields, the header has {len(self.header)}")
+                return row, self._reader.line_num
+        return None
+
+    def _check_header(self) -> None:
+        self.header = [h.strip() for h in self.header]
+        seen: dict[str, int] = {}
+        for i, name in enumerate(self.header, 1):
+            if name in seen:
+                raise UsageError(f"{self.path}:1: column '{_shown(name)}' appears twice (columns {seen[name]} "
+                                 f"and {i})")
+            if name in self.columns.written:
+                raise UsageError(f"{self.path}:1: column '{_shown(name)}' is an output column of eval; "
+                                 "rename or drop it")
+            seen[name] = i
+        c = self.columns
+        needed = c.plain + (() if self.carry_theta else c.state_columns)
+        # --carry-theta: state columns that are present are not used, but copied to the output as they
+        # are, so their cells must be numbers like every other input cell
+        self.unused = tuple(name for name in c.state_columns if self.carry_theta and name in seen)
+        missing = [c for c in needed if c not in seen]
+        if missing:
+            raise UsageError(f"{self.path}:{self._reader.line_num}: missing column(s) {', '.join(missing)}")
+        self._index = {name: i - 1 for name, i in seen.items()}
+
+    def chunks(self) -> Iterator[tuple[list[list[str]], list[int]]]:
+        """The data rows, at most CHUNK_ROWS at a time, with the line each ends on."""
+        while self._pending is not None:
+            rows, lines = [], []
+            while self._pending is not None and len(rows) < CHUNK_ROWS:
+                rows.append(self._pending[0])
+                lines.append(self._pending[1])
+                self._pending = self._next_data_row()
+            yield rows, lines
+
+    def values(self, rows: list[list[str]], lines: list[int], columns: tuple[str, ...]) -> np.ndarray:
+        """The cells of `columns` as an (n, len(columns)) array; a cell that is not a number is refused."""
+        index = [self._index[c] for c in columns]
+        cells = [[row[i] for i in index] for row in rows]
+        for line, row in zip(lines, cells):
+            joined = _SEP.join(row)
+            # a cell holding the separator itself would pass the row's one match as two cells
+            if joined.count(_SEP) != len(row) - 1 or not ROW_PATTERN.match(joined):
+                for column, cell in zip(columns, row):
+                    _cell(cell, column, line, self.path)
+        values = np.array(cells, dtype=float).reshape(len(rows), len(columns))
+        overflow = np.isinf(values)
+        if overflow.any():  # "1e999" reads as inf: a finite-looking cell whose value is not finite
+            for r, c in zip(*np.nonzero(overflow)):
+                _cell(cells[r][c], columns[c], lines[r], self.path)
+        return values
+
+
+def _cell(text: str, column: str, line: int, path: Path) -> float:
+    """One input cell as a float, or a UsageError naming the file, line, column and the problem."""
+    if not CELL_PATTERN.match(text):
+        raise UsageError(f"{path}:{line}: column {column}: '{_shown(text.strip())}' is not a number")
+    value = float(text)
+    if math.isinf(value) and DECIMAL_PATTERN.match(text):
+        raise UsageError(f"{path}:{line}: column {column}: '{_shown(text.strip())}' is beyond the range of a "
+                         "double (write inf if the logger meant an infinite value)")
+    return value
+
+
+def _shown(text: str) -> str:
+    return printable(text, 40)
+
+
+def _number(value: float) -> str:
+    """A result as text: the shortest repr that reads back to the same double."""
+    return repr(float(value)) if math.isfinite(value) else str(value)
