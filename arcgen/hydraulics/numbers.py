@@ -9,13 +9,17 @@ inf) is refused too: it is a finite-looking cell whose value is not finite.
 
 `number` reads one cell; `table` reads rows of cells at once (one match per row while every cell is
 good) and names the first bad cell's row and column. The model file's plain YAML numbers
-(arcgen.hydraulics.model) follow the same ASCII rule.
+(arcgen.hydraulics.model) follow the same ASCII rule. `csv_rows` reads a whole CSV file's rows as
+every file reader of arcgen takes them: UTF-8 with or without a BOM, each row with the line it ends
+on, a problem one line naming the file (and the line).
 """
 
 from __future__ import annotations
 
+import csv
 import math
 import re
+from pathlib import Path
 from collections.abc import Sequence
 
 import numpy as np
@@ -107,3 +111,26 @@ def _first_bad(row: Sequence[str], r: int, finite: bool, offset: int = 0) -> Non
             number(cell, finite)
         except NumberError as exc:
             raise CellError(str(exc), r, c + offset) from None
+
+
+class CsvFileError(ValueError):
+    """A CSV file that cannot be read as text rows; one line naming the file (and the line)."""
+
+
+def csv_rows(path: str | Path, what: str = "file") -> list[tuple[int, list[str]]]:
+    """Every row of the CSV file at `path` with the line it ends on (1 is the first), the header
+    included; UTF-8 text, a BOM allowed. CsvFileError names `what` the file is ("log", "trajectory")."""
+    path = Path(path)
+    rows: list[tuple[int, list[str]]] = []
+    reader = None
+    try:
+        with path.open(newline="", encoding="utf-8-sig") as handle:
+            reader = csv.reader(handle)
+            rows.extend((reader.line_num, row) for row in reader)
+    except OSError as exc:
+        raise CsvFileError(f"{path}: cannot read the {what} ({exc.strerror or exc})") from None
+    except UnicodeDecodeError:
+        raise CsvFileError(f"{path}: the {what} is not UTF-8 text") from None
+    except csv.Error as exc:
+        raise CsvFileError(f"{path}:{reader.line_num if reader is not None else 1}: {exc}") from None
+    return rows

@@ -9,14 +9,13 @@ problem is an `IdentifyError` with one line naming the file, the line and the co
 
 from __future__ import annotations
 
-import csv
 import hashlib
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from arcgen.hydraulics.numbers import CellError, table
+from arcgen.hydraulics.numbers import CellError, CsvFileError, csv_rows, table
 
 REQUIRED = ("t", "u", "x1", "P1", "P2")
 OPTIONAL = ("x2", "Ps", "Pr")
@@ -63,21 +62,13 @@ def read_log(path: str | Path) -> Log:
     path = Path(path)
     name = path.name
     try:
-        with path.open(newline="", encoding="utf-8-sig") as handle:
-            reader = csv.reader(handle)
-            header = next(reader, None)
-            rows: list[list[str]] = []
-            lines: list[int] = []
-            for row in reader:
-                if row and any(cell.strip() for cell in row):
-                    rows.append(row)
-                    lines.append(reader.line_num)
-    except OSError as exc:
-        raise IdentifyError(f"{path}: cannot read the log ({exc.strerror or exc})") from None
-    except UnicodeDecodeError:
-        raise IdentifyError(f"{path}: the log is not UTF-8 text") from None
-    except csv.Error as exc:
-        raise IdentifyError(f"{path}:{reader.line_num}: {exc}") from None
+        every = csv_rows(path, "log")
+    except CsvFileError as exc:
+        raise IdentifyError(str(exc)) from None
+    header = every[0][1] if every else None
+    kept = [(line, row) for line, row in every[1:] if row and any(cell.strip() for cell in row)]
+    rows: list[list[str]] = [row for _, row in kept]
+    lines: list[int] = [line for line, _ in kept]
     if header is None:
         raise IdentifyError(f"{path}: empty file, expected a header row with {','.join(REQUIRED)}")
     header = [h.strip() for h in header]

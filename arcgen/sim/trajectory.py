@@ -10,7 +10,6 @@ Three kinds:
 
 from __future__ import annotations
 
-import csv
 import itertools
 import math
 from dataclasses import dataclass, field
@@ -19,7 +18,7 @@ from typing import Protocol
 
 import numpy as np
 
-from arcgen.hydraulics.numbers import CellError, table
+from arcgen.hydraulics.numbers import CellError, csv_rows, table
 
 
 class Trajectory(Protocol):
@@ -250,12 +249,8 @@ def from_csv(path: str | Path, dt: float, sigma: float | None = None) -> Sampled
     median sample spacing of the file, which removes the corners of the linear resampling.
     """
     path = Path(path)
-    with path.open(newline="", encoding="utf-8-sig") as handle:  # a BOM is read as logs and eval read it
-        reader = csv.reader(handle)
-        rows, lines = [], []
-        for row in reader:
-            rows.append(row)
-            lines.append(reader.line_num)
+    every = csv_rows(path, "trajectory")  # as logs are read: UTF-8, a BOM allowed, one-line errors
+    rows, lines = [row for _, row in every], [line for line, _ in every]
     if not rows:
         raise ValueError(f"{path}: empty trajectory file")
     header = [h.strip().lower() for h in rows[0]]

@@ -148,6 +148,22 @@ def test_csv_errors_name_the_problem(tmp_path, text: str, problem: str) -> None:
         from_csv(tmp_path / "bad.csv", 1e-3)
 
 
+@pytest.mark.parametrize("data, problem", [
+    (b"t,x\n0,0\n0.1,\xff\n", "bad.csv: the trajectory is not UTF-8 text"),
+    (b"\xef\xbb\xbft,x\n0,0\n1,1\n", None),  # a BOM, as logs and eval take it
+])
+def test_a_trajectory_is_read_as_logs_are(tmp_path, data: bytes, problem: str | None) -> None:
+    """The one CSV reading of arcgen.hydraulics.numbers.csv_rows: a file that is not UTF-8 is one line
+    naming it; a BOM is not part of the header."""
+    (tmp_path / "bad.csv").write_bytes(data)
+    if problem is None:
+        assert from_csv(tmp_path / "bad.csv", 1e-3).duration == pytest.approx(1.0)
+        return
+    with pytest.raises(ValueError) as error:
+        from_csv(tmp_path / "bad.csv", 1e-3)
+    assert str(error.value).endswith(problem) and "\n" not in str(error.value)
+
+
 def test_a_test_plan_of_arcgen_identify_is_a_trajectory_arcgen_sim_reads(tmp_path) -> None:
     from arcgen.cli import main
 
