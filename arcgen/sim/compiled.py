@@ -362,61 +362,10 @@ def _compile_library(prefix: str, sources: dict[str, str]) -> tuple[ctypes.CDLL,
         return runtime.load_library(prefix, sources)
 
 
-# The entry points of a generated step for the loop (loop.c.j2's init_fn and step_fn), compiled with
-# the step's own files into a library of its own: a new controller (a tune candidate with its gains
-# as constants) compiles these alone, the loop and its plant not again. A step with run-time gains
-# (`ControllerCode.gains`) keeps them in the loop's state, after its own, copied there by the init.
-CONTROLLER_SHIM = """\
-/* {name}_loop.c: {name}_step for the compiled loop of arcgen.sim.compiled. Generated; do not edit. */
-#include <stddef.h>
-
-#include "{name}.h"
-
-typedef struct {{
-    {name}_state s;
-{gains_field}}} {name}_loop_state;
-
-int {name}_loop_state_bytes(void);
-void {name}_loop_init(void *state, const double *gains);
-int {name}_loop_step(void *state, const double *ref, const double *y, double *u, double *theta, double *z);
-
-int {name}_loop_state_bytes(void)
-{{
-    return (int)sizeof({name}_loop_state);
-}}
-
-void {name}_loop_init(void *state, const double *gains)
-{{
-    {name}_loop_state *l = ({name}_loop_state *)state;
-{gains_init}    {name}_init(&l->s);
-}}
-
-int {name}_loop_step(void *state, const double *ref, const double *y, double *u, double *theta, double *z)
-{{
-    {name}_loop_state *l = ({name}_loop_state *)state;
-    {name}_diag d;
-    int i, bit;
-    for (i = 0; i < 6; ++i) {{
-        theta[i] = l->s.theta_hat[i];
-    }}
-    bit = {name}_step(&l->s, ref, y, {gains_argument}u, &d);
-    z[0] = d.z2;
-    z[1] = d.z3;
-    return bit;
-}}
-"""
-
-
 def controller_shim(code: ControllerCode) -> str:
-    """The loop's entry points of `code` (CONTROLLER_SHIM), with its run-time gains if it has any."""
-    n = len(code.gains)
-    if not n:
-        return CONTROLLER_SHIM.format(name=code.name, gains_field="", gains_init="    (void)gains;\n",
-                                      gains_argument="")
-    return CONTROLLER_SHIM.format(
-        name=code.name, gains_field=f"    double gains[{n}];  /* {', '.join(code.gains)} */\n",
-        gains_init=f"    int i;\n    for (i = 0; i < {n}; ++i) {{\n        l->gains[i] = gains[i];\n    }}\n",
-        gains_argument="l->gains, ")
+    """The loop's entry points of `code` (templates/loop/controller.c.j2), with its run-time gains if it
+    has any."""
+    return render("loop/controller.c.j2", {"name": code.name, "NAME": code.name.upper(), "gains": list(code.gains)})
 
 
 class ControllerLibrary:
