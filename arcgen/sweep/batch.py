@@ -23,7 +23,7 @@ import dataclasses
 import hashlib
 import tempfile
 import threading
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -33,6 +33,8 @@ import sympy as sp
 import arcgen
 from arcgen.codegen.backends.c.backend import render_c
 from arcgen.codegen.ir import InputArray, LoweringError, StepDescription, lower
+from arcgen.hydraulics.gains import value as gain_value
+from arcgen.hydraulics.gains import with_values
 from arcgen.hydraulics.pipeline import build, controller_law
 from arcgen.hydraulics.model import ModelError, ModelSpec
 from arcgen.sim import compiled
@@ -107,15 +109,9 @@ def badness(record: RunRecord) -> tuple[float, float, int]:
 
 def outcome_metrics(outcome: RunOutcome, dt: float) -> dict[str, float]:
     """The metrics of runs.csv: `arcgen sim`'s (arcgen.sim.experiments.error_metrics), mm."""
-    common = error_metrics(outcome.error, outcome.saturated, dt)
-    return {
-        "rms_error_mm": common["rms_error_mm"],
-        "max_abs_error_mm": common["max_abs_error_mm"],
-        "final_error_mm": common["final_error_mm"],
-        "saturated_fraction": common["saturated_fraction"],
-        "diverged": float(outcome.diverged),
-        "status_bits": float(outcome.status),
-    }
+    metrics = {**error_metrics(outcome.error, outcome.saturated, dt), "diverged": float(outcome.diverged),
+               "status_bits": float(outcome.status)}
+    return {name: metrics[name] for name in METRICS}
 
 
 _steps: dict[tuple[str, str], arcgen.StepFunction] = {}
@@ -144,37 +140,21 @@ def controller_code(spec: ModelSpec) -> compiled.ControllerCode:
     """The generated C step of `spec` for the compiled loop, once per process: the C backend's files of
     the step `arcgen build` generates (the law lowered to the same IR, rendered by the same backend
     at double precision), without the other backends, the manifest or a folder."""
-    key = spec_digest(spec)
+    return _code(spec_digest(spec), lambda: controller_law(spec))
+
+
+def _code(key: str, law: Callable[[], StepDescription], gains: tuple[str, ...] = ()) -> compiled.ControllerCode:
+    """The loop's controller of the step `law()` describes, lowered and rendered once per process per `key`."""
     with _lock:
         if key not in _codes:
             try:
-                ir = lower(controller_law(spec))
+                ir = lower(law())
             except LoweringError as exc:
                 raise ModelError(str(exc)) from None
             files = render_c(ir, "double")
-            _codes[key] = compiled.code_of(ir.name, files[f"{ir.name}.h"], files[f"{ir.name}.c"], f"{ir.name}.h")
+            _codes[key] = compiled.code_of(ir.name, files[f"{ir.name}.h"], files[f"{ir.name}.c"], f"{ir.name}.h",
+                                           gains)
         return _codes[key]
-
-
-def gain(spec: ModelSpec, name: str) -> float:
-    """The model file's value of a gain: kp, k2, k3 or gamma<i>, the adaptation rate of θi."""
-    if name.startswith("gamma"):
-        return spec.controller.theta[int(name[5:]) - 1].gamma
-    return getattr(spec.controller, name)
-
-
-def with_gains(spec: ModelSpec, values: dict[str, float]) -> ModelSpec:
-    """`spec` with these gains (names as `gain`'s)."""
-    controller = spec.controller
-    theta = list(controller.theta)
-    plain = {}
-    for name, value in values.items():
-        if name.startswith("gamma"):
-            i = int(name[5:]) - 1
-            theta[i] = dataclasses.replace(theta[i], gamma=value)
-        else:
-            plain[name] = value
-    return dataclasses.replace(spec, controller=dataclasses.replace(controller, theta=tuple(theta), **plain))
 
 
 def runtime_law(spec: ModelSpec, names: Sequence[str]) -> StepDescription:
@@ -197,17 +177,8 @@ def runtime_law(spec: ModelSpec, names: Sequence[str]) -> StepDescription:
 def runtime_code(spec: ModelSpec, names: tuple[str, ...]) -> compiled.ControllerCode:
     """`controller_code` of ARC with the gains `names` run-time inputs (`runtime_law`): once per process
     for every value of those gains."""
-    key = "runtime " + spec_digest(with_gains(spec, dict.fromkeys(names, 1.0))) + " " + ",".join(names)
-    with _lock:
-        if key not in _codes:
-            try:
-                ir = lower(runtime_law(spec, names))
-            except LoweringError as exc:
-                raise ModelError(str(exc)) from None
-            files = render_c(ir, "double")
-            _codes[key] = compiled.code_of(ir.name, files[f"{ir.name}.h"], files[f"{ir.name}.c"], f"{ir.name}.h",
-                                           names)
-        return _codes[key]
+    key = "runtime " + spec_digest(with_values(spec, dict.fromkeys(names, 1.0))) + " " + ",".join(names)
+    return _code(key, lambda: runtime_law(spec, names), names)
 
 
 def controller_plan(task: BatchTask, name: str, n: int) -> compiled.ControllerPlan:
@@ -215,7 +186,7 @@ def controller_plan(task: BatchTask, name: str, n: int) -> compiled.ControllerPl
     if name == "ARC" and task.runtime_gains:
         names = tuple(task.runtime_gains)
         return compiled.ControllerPlan(code=runtime_code(task.spec, names),
-                                       gains=tuple(float(gain(task.spec, g)) for g in names))
+                                       gains=tuple(float(gain_value(task.spec, g)) for g in names))
     if name == "ARC":
         return compiled.ControllerPlan(code=controller_code(task.spec))
     if name == "DRC":
