@@ -5,8 +5,9 @@ from __future__ import annotations
 
 import math
 
-from arcgen.sim.design import (DEFAULT_PHASE_MARGIN, DesignError, Search, current_gain, design, design_valves,
+from arcgen.sim.design import (DEFAULT_PHASE_MARGIN, DesignError, Search, design, design_valves,
                                designed_model, parse_range)
+from arcgen.hydraulics.gains import value as gain_value
 from arcgen.sim import design as design_module
 
 
@@ -92,7 +93,7 @@ def run(args) -> int:
     write_file(args.out, out_text)
     worst = check.worst
     print(", ".join(f"{n} = {v:.3g} 1/s" for n, v in result.gains.items())
-          + f" (were {', '.join(f'{current_gain(spec, n):.3g}' for n in result.gains)})")
+          + f" (were {', '.join(f'{gain_value(spec, n):.3g}' for n in result.gains)})")
     print(f"generated code of {args.out.name}: {check.summary()}")
     if not check.passes(target):
         print(f"arcgen: warning: the built step misses the target at {worst.corner.label()} "

@@ -187,7 +187,9 @@ def run_tune(args: argparse.Namespace) -> int:
 
     from arcgen.hydraulics.model import parse_model
     from arcgen.sweep.outputs import summary
-    from arcgen.sweep.tune import TuneError, gain, key_path, parse_gains, tune, validate
+    from arcgen.hydraulics.gains import path as gain_path
+    from arcgen.hydraulics.gains import value as gain_value
+    from arcgen.sweep.tune import TuneError, parse_gains, tune, validate
     from arcgen.hydraulics.model_text import EditError, replace
 
     say = say_to_stderr(args.quiet)
@@ -228,9 +230,9 @@ def run_tune(args: argparse.Namespace) -> int:
             f"Before: p95 RMS {before.p95_rms_mm:.4g} mm, {before.diverged} diverged, survived {before.survived:.0%}"
             f" (<= {args.limit_mm:g} mm); after: p95 RMS {after.p95_rms_mm:.4g} mm, {after.diverged} diverged, "
             f"survived {after.survived:.0%}.{validation}\n"
-            "Was: " + ", ".join(f"{n} = {gain(sweep.spec, n):.6g}" for n in names) + ".")
+            "Was: " + ", ".join(f"{n} = {gain_value(sweep.spec, n):.6g}" for n in names) + ".")
         # each value to 4 significant digits (what the sweeps resolve), a gain with its unit
-        written = {key_path(n): (f'"{v:.4g} 1/s"' if not n.startswith("gamma") else f"{v:.4g}", "arcgen tune")
+        written = {gain_path(n): (f'"{v:.4g} 1/s"' if not n.startswith("gamma") else f"{v:.4g}", "arcgen tune")
                    for n, v in chosen.items()}
         tuned = replace(text, written, header, args.model.name)
         parse_model(tuned, source=args.out.name)

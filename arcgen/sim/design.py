@@ -37,6 +37,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from arcgen.sim.loopcheck import CornerMargins, CornerPlants, LoopCheck, corners, valves_of
+from arcgen.hydraulics.gains import VALVE_GAINS
+from arcgen.hydraulics.gains import path as gain_path
 from arcgen.hydraulics.model import ModelError, ModelSpec, ValveSpec
 
 DEFAULT_PHASE_MARGIN = 40.0  # degrees
@@ -72,19 +74,8 @@ class Design:
     evaluations: int
 
 
-VALVE_GAINS = ("k4", "k5")  # the valve step's (controller.valve_step), k5 with a second-order valve
 # the rays of the valve step's gains, (k4/ω[, k5/ω]), by how many there are (none: the paper's law)
 VALVE_RAYS = {0: ((),), 1: ((1.0,), (2.0,), (3.0,)), 2: ((1.0, 1.0), (1.0, 3.0), (2.0, 4.0), (3.0, 8.0))}
-
-
-def current_gain(spec: ModelSpec, name: str) -> float:
-    """The model file's value of gain `name` (k4, k5: the valve step's)."""
-    return getattr(spec.controller.valve_step, name) if name in VALVE_GAINS else getattr(spec.controller, name)
-
-
-def gain_path(name: str) -> tuple[str, ...]:
-    """Where gain `name` is in the model file."""
-    return ("controller", "valve_step", name) if name in VALVE_GAINS else ("controller", name)
 
 
 def gain_names(spec: ModelSpec) -> tuple[str, ...]:

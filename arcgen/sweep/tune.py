@@ -27,7 +27,9 @@ from scipy import optimize
 
 from arcgen.hydraulics.interface import THETA_NAMES
 from arcgen.hydraulics.model import ModelSpec
-from arcgen.sweep.batch import RunRecord, gain, run_batch, with_gains
+from arcgen.hydraulics.gains import value as gain_value
+from arcgen.hydraulics.gains import with_values
+from arcgen.sweep.batch import RunRecord, run_batch
 from arcgen.sweep.execute import Executor
 from arcgen.sweep.sweep import SweepSpec, batch_size, tasks_of
 
@@ -54,17 +56,10 @@ def parse_gains(text: str, spec: ModelSpec) -> tuple[str, ...]:
             raise TuneError(f"--tune: unknown gain {name!r} (use {', '.join(TUNABLE)})")
         if names.count(name) > 1:
             raise TuneError(f"--tune: {name} given more than once")
-        if not gain(spec, name) > 0:
-            raise TuneError(f"--tune {name}: the model's value is {gain(spec, name):g}; the search over "
+        if not gain_value(spec, name) > 0:
+            raise TuneError(f"--tune {name}: the model's value is {gain_value(spec, name):g}; the search over "
                             "log-gains needs a positive start (set it in the model file)")
     return names
-
-
-def key_path(name: str) -> tuple[str, ...]:
-    """Where a gain is in the model file."""
-    if name.startswith("gamma"):
-        return ("controller", "theta", f"theta{name[5:]}", "gamma")
-    return ("controller", name)
 
 
 @dataclass(frozen=True)
@@ -128,7 +123,7 @@ class Tuner:
         self.max_saturation = max_saturation
         self.limit_mm = limit_mm
         self.say = say
-        self.start = np.log([gain(sweep.spec, n) for n in names])
+        self.start = np.log([gain_value(sweep.spec, n) for n in names])
         self.evaluated: list[Candidate] = []
         self._cache: dict[tuple[float, ...], Candidate] = {}
 
@@ -140,7 +135,7 @@ class Tuner:
         fresh = [x for x in xs if tuple(x) not in self._cache]
         tasks, owners = [], []
         for j, x in enumerate(fresh):
-            candidate = dataclasses.replace(self.sweep, spec=with_gains(self.sweep.spec, self.gains_of(x)))
+            candidate = dataclasses.replace(self.sweep, spec=with_values(self.sweep.spec, self.gains_of(x)))
             for task in tasks_of(candidate, batch_size(candidate, self.executor.n_workers)):
                 tasks.append(task)
                 owners.append(j)
@@ -193,7 +188,7 @@ def validate(sweep: SweepSpec, gains: dict[str, float], n_draws: int, executor: 
     them): whether the tuned result holds beyond the draws the search saw."""
     from arcgen.sweep.sweep import run_sweep
 
-    check = dataclasses.replace(sweep, spec=with_gains(sweep.spec, gains), n_draws=n_draws, controllers=("ARC",))
+    check = dataclasses.replace(sweep, spec=with_values(sweep.spec, gains), n_draws=n_draws, controllers=("ARC",))
     return score(run_sweep(check, executor, f"validation, {n_draws} draws").records, limit_mm)
 
 

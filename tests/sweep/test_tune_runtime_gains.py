@@ -11,6 +11,7 @@ from pathlib import Path
 
 import pytest
 
+from arcgen.hydraulics.gains import with_values
 from arcgen.hydraulics.model import load_model, parse_model
 from arcgen.sweep import batch
 from arcgen.sweep.draws import parse_varies
@@ -33,7 +34,7 @@ FINAL_MM = 1e-12
 
 
 def records(sweep, gains: dict[str, float], runtime: tuple[str, ...]):
-    candidate = dataclasses.replace(sweep, spec=batch.with_gains(sweep.spec, gains), runtime_gains=runtime)
+    candidate = dataclasses.replace(sweep, spec=with_values(sweep.spec, gains), runtime_gains=runtime)
     return [r for task in tasks_of(candidate, sweep.n_draws) for r in batch.run_batch(task).records]
 
 
@@ -58,7 +59,7 @@ def test_a_candidate_with_run_time_gains_runs_as_the_built_controller(spec) -> N
         assert dataclasses.astuple(score(runtime, 5.0)) == pytest.approx(dataclasses.astuple(score(built, 5.0)),
                                                                          rel=RELATIVE, abs=0.0)
     # one controller code for every candidate: derived and compiled once
-    codes = {id(batch.runtime_code(batch.with_gains(spec, g), NAMES)) for g in CANDIDATES}
+    codes = {id(batch.runtime_code(with_values(spec, g), NAMES)) for g in CANDIDATES}
     assert len(codes) == 1
     code = batch.runtime_code(spec, NAMES)
     assert code.gains == NAMES and "const swing_arm_real gains[5]" in dict(code.sources)["swing_arm.h"]
