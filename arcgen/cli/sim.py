@@ -360,9 +360,11 @@ def _finish(args, spec, out, stage, cache, name, experiments, logs, metrics, tun
         results = [report.SensitivityResult(default.label, default.change, metrics, margins[0][1])]
         results += [sensitivity.run_case(case, args.backend, cache, args.seed, say) for case in changed]
         seconds["sensitivity"] = time.perf_counter() - mark
-    report.write(out / "report.md", spec, args.model, name, experiments, metrics, tuning, source, plant,
-                 sensors, table, args.backend, seconds, written, vendor, vendor_source, results, margins, study,
-                 check, bode)
+    report.write(out / "report.md", report.SimReport(
+        spec=spec, model_path=args.model, experiment_name=name, experiments=experiments, metrics=metrics,
+        tuning=tuning, tuning_source=source, plant=plant, sensors=sensors, velocity_table=table,
+        backend=args.backend, seconds=seconds, figures=written, vendor=vendor, vendor_source=vendor_source,
+        sensitivity=results, margins=margins, velocity_study=study, check=check, bode=bode))
     write_into(final_out, {p.name: p.read_bytes() for p in sorted(stage.iterdir()) if p.is_file()})
     for experiment, row in metrics.items():
         say(f"{experiment}: " + "; ".join(

@@ -1,12 +1,15 @@
 """The markdown report of a comparison: results, the claims and the assumptions they depend on,
-the two PID tunings, the sensitivity to the assumptions, and every assumption made."""
+the two PID tunings, the sensitivity to the assumptions, and every assumption made. The values are
+computed and formatted here (`context`), the templates templates/report/sim*.md.j2 lay them out."""
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
+from arcgen.codegen.render import render
 from arcgen.hydraulics.model import ModelSpec, nominal_theta
 from arcgen.sim.experiments import FINAL_WINDOW, SETTLE_DWELL, Experiment, moves
 from arcgen.sim.linear import LoopMargins
@@ -18,6 +21,9 @@ from arcgen.sim.tuning import TuningResult
 from arcgen.sim.vendor_tuning import VendorTuning, procedure_text as vendor_procedure_text
 from arcgen.sim.velocity_choice import VelocityStudy, candidate_name
 from arcgen.sim import velocity_choice
+
+if TYPE_CHECKING:
+    from arcgen.sim.loopcheck import LoopCheck
 
 
 @dataclass(frozen=True)
@@ -152,169 +158,157 @@ def _trajectory_text(experiment: Experiment) -> str:
     return f"{traj.duration:g} s"
 
 
-def write(
-    path: Path,
-    spec: ModelSpec,
-    model_path: Path,
-    experiment_name: str,
-    experiments: Sequence[Experiment],
-    metrics: Metrics,
-    tuning: TuningResult,
-    tuning_source: str,
-    plant: PlantConfig,
-    sensors: SensorConfig,
-    velocity_table: dict[float, float],
-    backend: str,
-    seconds: dict[str, float],
-    figures: Sequence[Path],
-    vendor: VendorTuning | None = None,
-    vendor_source: str = "",
-    sensitivity: Sequence[SensitivityResult] = (),
-    margins: Sequence[tuple[float, LoopMargins]] = (),
-    velocity_study: VelocityStudy | None = None,
-    check=None,
-    bode: str | None = None,
-) -> Path:
-    """Write the report; `seconds` holds wall times by stage; `check` is the build's
-    arcgen.sim.loopcheck.LoopCheck and `bode` the file name of the loop's Bode plot."""
-    resolution_mm = sensors.position_resolution * 1e3
-    lines = [f"# Closed-loop simulation of `{spec.name}`: experiment `{experiment_name}`", ""]
-    lines += [
-        f"Model file `{model_path}`. ARC and DRC are the generated step functions of `{spec.name}` and "
-        f"`{spec.name}_drc` (the same model with Γ = 0), run through `arcgen.load` with the **{backend}** "
-        "backend; `PID` is the PIV&F motion controller tuned by the vendor-style procedure below, `PID_best` the "
-        "same controller with the gains of a least-RMS search on this rig (the upper bound of what a PID can do "
-        "here, not what the paper ran). Wall time: "
-        + ", ".join(f"{k} {v:.1f} s" for k, v in seconds.items()) + ".", "",
-        "## Results", "",
-        "Errors are those of the true position x1 − x1d (the simulator knows it), not of the noisy "
-        f"measurement. Final error: |mean error| over the last {FINAL_WINDOW:g} s of the run, judged against the "
-        f"position resolution {resolution_mm:.3f} mm (the position noise is σ = {sensors.position_noise * 1e3:g} mm "
-        f"per sample). Cruise: max |e| while the reference moves at its peak speed. Saturated: share of the samples "
-        "with the valve command at ±xv_max.", "",
-        "| experiment | controller | max \\|e\\| [mm] | cruise max [mm] | RMS e [mm] | final e [mm] | saturated | "
-        "θ̂1 start | θ̂1 end |",
-        "|---|---|---|---|---|---|---|---|---|",
-    ]
-    for e, row in metrics.items():
-        for ctrl, v in row.items():
-            lines.append(f"| {e} | {ctrl} | {_fmt(v['max_abs_error_mm'])} | {_fmt(v.get('cruise_max_error_mm'))} | "
-                         f"{_fmt(v['rms_error_mm'])} | {_fmt(v['final_error_mm'], 4)} | "
-                         f"{100 * float(v['saturated_fraction'] or 0.0):.1f} % | {_fmt(v['theta1_initial'], 4)} | "
-                         f"{_fmt(v['theta1_final'], 4)} |")
-    lines += ["", "Ratios of the errors, as they come out:", "",
-              "| experiment | PID/ARC (RMS) | PID/ARC (max) | PID_best/ARC (RMS) | DRC/ARC (RMS) |",
-              "|---|---|---|---|---|"]
+@dataclass(frozen=True)
+class SimReport:
+    """What the report of a run states: the model file and its experiments, their metrics, the two PID tunings,
+    the rig and its sensors, and what else the run computed. `seconds` holds wall times by stage; `check` is the
+    build's arcgen.sim.loopcheck.LoopCheck and `bode` the file name of the loop's Bode plot."""
+
+    spec: ModelSpec
+    model_path: Path
+    experiment_name: str
+    experiments: Sequence[Experiment]
+    metrics: Metrics
+    tuning: TuningResult
+    tuning_source: str
+    plant: PlantConfig
+    sensors: SensorConfig
+    velocity_table: dict[float, float]
+    backend: str
+    seconds: dict[str, float]
+    figures: Sequence[Path]
+    vendor: VendorTuning | None = None
+    vendor_source: str = ""
+    sensitivity: Sequence[SensitivityResult] = ()
+    margins: Sequence[tuple[float, LoopMargins]] = ()
+    velocity_study: VelocityStudy | None = None
+    check: LoopCheck | None = None
+    bode: str | None = None
+
+
+TEMPLATE = "report/sim.md.j2"
+ASSUMPTIONS_TEMPLATE = "report/sim_assumptions.md.j2"
+VELOCITY_TEMPLATE = "report/sim_velocity.md.j2"
+
+
+def write(path: Path, report: SimReport) -> Path:
+    """Write the report (templates/report/sim.md.j2)."""
+    path.write_text(render(TEMPLATE, context(report)), encoding="utf-8")
+    return path
+
+
+def context(report: SimReport) -> dict[str, Any]:
+    """The report's values, formatted, by section: what the template lays out (a section left out is None)."""
+    r = report
+    resolution_mm = r.sensors.position_resolution * 1e3
+    claims = None
+    if r.experiment_name == "paper":
+        loaded = r.experiments[1].mass
+        claims = [_claim_row(c) for c in paper_claims(r.metrics, true_theta1(r.spec, loaded), resolution_mm, loaded)]
+    return {
+        "name": r.spec.name,
+        "experiment": r.experiment_name,
+        "model_path": str(r.model_path),
+        "backend": r.backend,
+        "wall_time": ", ".join(f"{k} {v:.1f} s" for k, v in r.seconds.items()),
+        "final_window": f"{FINAL_WINDOW:g}",
+        "resolution_mm": f"{resolution_mm:.3f}",
+        "noise_mm": f"{r.sensors.position_noise * 1e3:g}",
+        "results": _result_rows(r.metrics),
+        "ratios": _ratio_rows(r.metrics),
+        "claims": claims,
+        "margins": _margin_section(r.margins, r.check, r.bode) if r.margins else None,
+        "velocity": velocity_section(r.velocity_study, r.sensors),
+        "sensitivity": (_sensitivity_section(r.sensitivity, r.spec, r.experiments, resolution_mm)
+                        if r.sensitivity else None),
+        "pid": _pid_section(r.tuning, r.tuning_source, r.vendor, r.vendor_source),
+        "assumptions": assumption_section(r.spec, r.experiments, r.plant, r.sensors, r.velocity_table),
+        "figures": [f.name for f in r.figures],
+    }
+
+
+def _result_rows(metrics: Metrics) -> list[list[str]]:
+    return [[e, ctrl, _fmt(v["max_abs_error_mm"]), _fmt(v.get("cruise_max_error_mm")), _fmt(v["rms_error_mm"]),
+             _fmt(v["final_error_mm"], 4), f"{100 * float(v['saturated_fraction'] or 0.0):.1f} %",
+             _fmt(v["theta1_initial"], 4), _fmt(v["theta1_final"], 4)]
+            for e, row in metrics.items() for ctrl, v in row.items()]
+
+
+def _ratio_rows(metrics: Metrics) -> list[list[str]]:
+    rows = []
     for e, row in metrics.items():
         if {"ARC", "DRC", "PID"} <= row.keys():
             arc, drc, pid = row["ARC"], row["DRC"], row["PID"]
             best = row.get("PID_best")
-            lines.append(f"| {e} | {pid['rms_error_mm'] / arc['rms_error_mm']:.2f} | "
-                         f"{pid['max_abs_error_mm'] / arc['max_abs_error_mm']:.2f} | "
-                         f"{'—' if best is None else format(best['rms_error_mm'] / arc['rms_error_mm'], '.2f')} | "
-                         f"{drc['rms_error_mm'] / arc['rms_error_mm']:.2f} |")
-    if experiment_name == "paper":
-        lines += ["", "### The paper's claims, as simulated", "",
-                  "Each claim names the assumptions (listed under *Assumptions and what each decides*) its outcome "
-                  "depends on.", ""]
-        loaded = experiments[1].mass
-        for claim in paper_claims(metrics, true_theta1(spec, loaded), resolution_mm, loaded):
-            lines.append(f"- {'yes' if claim.holds else '**no**'}: {claim.text} ({claim.numbers}) — depends on: "
-                         + ", ".join(f"`{a}`" for a in claim.depends_on))
-    if margins:
-        lines += _margin_lines(margins, check, bode)
-    lines += _velocity_lines(velocity_study, sensors)
-    if sensitivity:
-        lines += _sensitivity_lines(sensitivity, spec, experiments, resolution_mm)
-    lines += _pid_lines(tuning, tuning_source, vendor, vendor_source)
-    lines += _assumption_lines(spec, experiments, plant, sensors, velocity_table)
-    lines += ["", "## Figures", ""] + [f"- `{f.name}`" for f in figures] + [""]
-    path.write_text("\n".join(lines), encoding="utf-8")
-    return path
+            rows.append([e, f"{pid['rms_error_mm'] / arc['rms_error_mm']:.2f}",
+                         f"{pid['max_abs_error_mm'] / arc['max_abs_error_mm']:.2f}",
+                         "—" if best is None else f"{best['rms_error_mm'] / arc['rms_error_mm']:.2f}",
+                         f"{drc['rms_error_mm'] / arc['rms_error_mm']:.2f}"])
+    return rows
 
 
-def _margin_text(m: LoopMargins) -> str:
-    cross = "—" if m.crossover_hz is None else f"{m.crossover_hz:.1f} Hz"
-    phase = "—" if m.phase_margin_deg is None else f"{m.phase_margin_deg:+.1f}°"
-    gain = "none above the crossover" if m.gain_margin_db is None else f"{m.gain_margin_db:+.1f} dB"
-    return f"{cross} | {phase} | {gain} | {m.mode_hz:.1f} Hz | {m.mode_damping:+.3f}"
+def _verdict(holds: bool) -> str:
+    return "yes" if holds else "**no**"
 
 
-def _cruise(check) -> float:
+def _claim_row(claim: Claim) -> dict[str, str]:
+    return {"verdict": _verdict(claim.holds), "text": claim.text, "numbers": claim.numbers,
+            "depends_on": ", ".join(f"`{a}`" for a in claim.depends_on)}
+
+
+def _margin_cells(m: LoopMargins) -> list[str]:
+    """Crossover, phase margin, gain margin, loop mode, its damping ratio."""
+    return ["—" if m.crossover_hz is None else f"{m.crossover_hz:.1f} Hz",
+            "—" if m.phase_margin_deg is None else f"{m.phase_margin_deg:+.1f}°",
+            "none above the crossover" if m.gain_margin_db is None else f"{m.gain_margin_db:+.1f} dB",
+            f"{m.mode_hz:.1f} Hz", f"{m.mode_damping:+.3f}"]
+
+
+def _cruise(check: LoopCheck) -> float:
     return max((abs(r.corner.speed) for r in check.rows), default=0.0)
 
 
-def _margin_lines(margins: Sequence[tuple[float, LoopMargins]], check=None, bode: str | None = None) -> list[str]:
-    lines = ["", "### The loop linearised (`arcgen.sim.linear`)", "",
-             "The sampled loop of this rig — the sensors' velocity estimate, the generated ARC step with θ̂ = θ0, the "
-             "zero-order hold, the valve and the cylinder — without noise, linearised by central differences and "
-             "broken at the valve command (python-control's margins). Phase margin at the gain crossover above 3 Hz "
-             "where it is least; gain margin at the first phase crossover above it; the closed-loop mode that grows, "
-             "or else the one of largest modulus above 3 Hz (negative damping: it grows until the command "
-             "saturates, a limit cycle).", "",
-             "| operating point | crossover | phase margin | gain margin | loop mode | its damping ratio |",
-             "|---|---|---|---|---|---|"]
-    for speed, m in margins:
-        point = "at rest, x1 = 0" if speed == 0.0 else f"cruising at {speed:+g} m/s through x1 = 0"
-        lines.append(f"| {point} | {_margin_text(m)} |")
+def _margin_section(margins: Sequence[tuple[float, LoopMargins]], check: LoopCheck | None = None,
+                    bode: str | None = None) -> dict[str, Any]:
+    rows = [["at rest, x1 = 0" if speed == 0.0 else f"cruising at {speed:+g} m/s through x1 = 0", *_margin_cells(m)]
+            for speed, m in margins]
+    loop_check = None
     if check is not None:
-        lines += ["", "The build's own loop check (`arcgen build` prints its worst corner; `arcgen.sim.loopcheck`) is the "
-                  "same linearisation with the controller's model (6) for the plant at every corner of its θ bounds, "
-                  f"at rest and cruising at ±{_cruise(check):.2g} m/s (the fast move's speed), with the model file's valve and one sample of computation delay. "
-                  "The rig above has one plant inside those bounds; the corners bound what any rig within them can do:",
-                  "", f"- {check.summary()}"]
-        warning = check.warning()
-        if warning:
-            lines.append(f"- {warning}")
-        lines += ["", "| corner | crossover | phase margin | gain margin | loop mode | its damping ratio |",
-                  "|---|---|---|---|---|---|"]
-        lines += [f"| {r.corner.label()} | {_margin_text(r.margins)} |" for r in check.rows]
-    if bode:
-        lines += ["", f"![Bode plot of the loop at rest, the rig and the check's worst corner, margins marked]({bode})"]
-    return lines
+        loop_check = {"cruise": f"{_cruise(check):.2g}", "summary": check.summary(), "warning": check.warning(),
+                      "rows": [[r.corner.label(), *_margin_cells(r.margins)] for r in check.rows]}
+    return {"rows": rows, "check": loop_check, "bode": bode or None}
 
 
-def _velocity_lines(study: VelocityStudy | None, sensors: SensorConfig) -> list[str]:
-    lines = ["", "### The velocity estimate, chosen in closed loop", "",
-             (velocity_choice.__doc__ or "").split("\n\n")[1].replace("\n", " "), ""]
+def velocity_section(study: VelocityStudy | None, sensors: SensorConfig) -> dict[str, Any]:
+    """The velocity estimate's study: its table (None without a study) and the estimate this run uses."""
+    intro = (velocity_choice.__doc__ or "").split("\n\n")[1].replace("\n", " ")
+    used = candidate_name(sensors)
     if study is None:
-        return lines + [f"No study for this rig was shipped or computed: this run uses `{candidate_name(sensors)}`, the "
-                        "estimate the study shipped for the swing arm's rig chose; `arcgen sim MODEL --velocity-study` "
-                        "runs the study on this rig (its valves are the two above, whatever the model file's)."]
+        return {"intro": intro, "used": used, "study": None}
     valves = [v for v in velocity_choice.VALVES if v in next(iter(study.rms_mm.values()))]
     order = velocity_choice.EXPERIMENTS  # the JSON keeps its keys sorted
-    lines += ["| candidate | " + " | ".join(f"{v}: ARC RMS slow / loaded / fast [mm] | fast max [mm] | slow saturated"
-                                              for v in valves) + " | worst ratio to the best |",
-              "|---|" + "---|---|---|" * len(valves) + "---|"]
     chosen = study.choice()
+    rows = []
     for name in sorted(study.rms_mm, key=study.worst_ratio):
-        cells = []
+        cells = [f"**{name}** (chosen)" if name == chosen else name]
         for v in valves:
-            cells.append(" / ".join(f"{study.rms_mm[name][v][e]:.3f}" for e in order) + f" | {study.max_mm[name][v]:.2f}"
-                         f" | {100 * study.saturated[name][v]:.1f} %")
-        label = f"**{name}** (chosen)" if name == chosen else name
-        lines.append(f"| {label} | " + " | ".join(cells) + f" | {study.worst_ratio(name):.2f} |")
-    used = candidate_name(sensors)
-    lines += ["", f"This run's estimate: {used}"
-              + (" — the choice." if used == chosen else f" — **not** the study's choice ({chosen}).")]
-    return lines
+            cells += [" / ".join(f"{study.rms_mm[name][v][e]:.3f}" for e in order), f"{study.max_mm[name][v]:.2f}",
+                      f"{100 * study.saturated[name][v]:.1f} %"]
+        rows.append([*cells, f"{study.worst_ratio(name):.2f}"])
+    return {"intro": intro, "used": used, "study": {"valves": valves, "rows": rows, "chosen": chosen}}
 
 
-def _sensitivity_lines(results: Sequence[SensitivityResult], spec: ModelSpec, experiments: Sequence[Experiment],
-                       resolution_mm: float) -> list[str]:
+def velocity_text(study: VelocityStudy | None, sensors: SensorConfig) -> str:
+    """The report's section on the velocity estimate alone (templates/report/sim_velocity.md.j2)."""
+    return render(VELOCITY_TEMPLATE, {"velocity": velocity_section(study, sensors)})
+
+
+def _sensitivity_section(results: Sequence[SensitivityResult], spec: ModelSpec, experiments: Sequence[Experiment],
+                         resolution_mm: float) -> dict[str, Any]:
     theta1 = true_theta1(spec, experiments[1].mass)
     verdicts = [paper_claims(r.metrics, theta1, resolution_mm, experiments[1].mass) for r in results]
-    lines = ["", "## Sensitivity: the claims under other assumptions", "",
-             "Each column changes one assumption of the default rig (the first column) and reruns the paper "
-             "experiment; the PID is retuned by the vendor procedure on that rig. `yes`/`no`: whether the claim "
-             "holds.", "",
-             "| claim | " + " | ".join(r.label for r in results) + " |",
-             "|---|" + "---|" * len(results)]
-    for k, claim in enumerate(verdicts[0]):
-        lines.append(f"| {claim.text} | " + " | ".join("yes" if v[k].holds else "**no**" for v in verdicts) + " |")
-    lines += ["", "| case | what changes | ARC RMS slow / loaded / fast [mm] | DRC RMS [mm] | PID RMS [mm] | "
-              "ARC fast max [mm] | ARC slow final [mm] | ARC slow saturated | linearised at rest: phase margin, "
-              "loop mode, damping |", "|---|---|---|---|---|---|---|---|---|"]
+    claims = [[claim.text, *(_verdict(v[k].holds) for v in verdicts)] for k, claim in enumerate(verdicts[0])]
+    cases = []
     for r in results:
         def rms(c: str, m=r.metrics) -> str:
             return " / ".join(f"{float(m[e][c]['rms_error_mm']):.3f}" for e in ("slow", "slow_loaded", "fast"))
@@ -323,40 +317,29 @@ def _sensitivity_lines(results: Sequence[SensitivityResult], spec: ModelSpec, ex
             pm = r.margins.phase_margin_deg
             loop = (f"{'—' if pm is None else format(pm, '+.1f') + '°'}, {r.margins.mode_hz:.1f} Hz, "
                     f"{r.margins.mode_damping:+.3f}")
-        lines.append(f"| {r.label} | {r.change} | {rms('ARC')} | {rms('DRC')} | {rms('PID')} | "
-                     f"{float(r.metrics['fast']['ARC']['max_abs_error_mm']):.2f} | "
-                     f"{float(r.metrics['slow']['ARC']['final_error_mm']):.4f} | "
-                     f"{100 * float(r.metrics['slow']['ARC']['saturated_fraction']):.1f} % | {loop} |")
-    return lines
+        cases.append([r.label, r.change, rms("ARC"), rms("DRC"), rms("PID"),
+                      f"{float(r.metrics['fast']['ARC']['max_abs_error_mm']):.2f}",
+                      f"{float(r.metrics['slow']['ARC']['final_error_mm']):.4f}",
+                      f"{100 * float(r.metrics['slow']['ARC']['saturated_fraction']):.1f} %", loop])
+    return {"labels": [r.label for r in results], "claims": claims, "cases": cases}
 
 
-def _pid_lines(tuning: TuningResult, tuning_source: str, vendor: VendorTuning | None, vendor_source: str) -> list[str]:
-    lines = ["", "## PID tunings", ""]
+def _pid_section(tuning: TuningResult, tuning_source: str, vendor: VendorTuning | None,
+                 vendor_source: str) -> dict[str, Any]:
+    by_vendor = None
     if vendor is not None:
-        lines += ["### `PID`: the vendor-style procedure", "",
-                  vendor_procedure_text(), "",
-                  f"What it found on this rig ({vendor_source}; key `{vendor.key}`):", ""]
-        lines += [f"- {entry}" for entry in vendor.log]
-        lines += ["", "| gain | value | unit |", "|---|---|---|"]
-        for name, unit in zip(GAIN_NAMES, GAIN_UNITS):
-            lines.append(f"| {name} | {getattr(vendor.gains, name):.5g} | {unit} |")
-        lines += ["", "The paper's gains (SGP = 20, SGI = 0.5, SGV = 22, SGVF = 100, SGAF = 0.02) are in the "
-                  "controller's internal units, which the paper does not give, so they cannot be compared with "
-                  "these SI values.", ""]
-    g = tuning.gains
-    lines += ["### `PID_best`: the least-RMS search (upper bound)", "", tuning.procedure, "",
-              f"Result ({tuning_source}; key `{tuning.key}`): RMS error {tuning.rms_mm:.4f} mm on "
-              f"`{tuning.trajectory}` after {tuning.evaluations} simulations "
-              f"({tuning.settings.generations} generations of {tuning.settings.population}, elite "
-              f"{tuning.settings.elite}, seed {tuning.settings.seed}, noise seed {tuning.noise_seed}).", "",
-              "| gain | value | unit | search range |", "|---|---|---|---|"]
-    for name, unit, lo, hi in zip(GAIN_NAMES, GAIN_UNITS, tuning.settings.log10_lower, tuning.settings.log10_upper):
-        lines.append(f"| {name} | {getattr(g, name):.5g} | {unit} | {10 ** lo:g} – {10 ** hi:g} |")
-    lines += ["", "Best RMS error after each generation [mm]: "
-              + ", ".join(f"{h:.4f}" for h in tuning.history_mm) + ".", "",
-              "Both tunings are frozen and used unchanged in every experiment (also the loaded and fast ones); both "
-              "are redone automatically when the rig changes (they are cached by a hash of the rig).", ""]
-    return lines
+        by_vendor = {"procedure": vendor_procedure_text(), "source": vendor_source, "key": vendor.key,
+                     "log": list(vendor.log),
+                     "gains": [[name, f"{getattr(vendor.gains, name):.5g}", unit]
+                               for name, unit in zip(GAIN_NAMES, GAIN_UNITS)]}
+    s, g = tuning.settings, tuning.gains
+    best = {"procedure": tuning.procedure, "source": tuning_source, "key": tuning.key, "rms_mm": f"{tuning.rms_mm:.4f}",
+            "trajectory": tuning.trajectory, "evaluations": tuning.evaluations, "generations": s.generations,
+            "population": s.population, "elite": s.elite, "seed": s.seed, "noise_seed": tuning.noise_seed,
+            "gains": [[name, f"{getattr(g, name):.5g}", unit, f"{10 ** lo:g} – {10 ** hi:g}"]
+                      for name, unit, lo, hi in zip(GAIN_NAMES, GAIN_UNITS, s.log10_lower, s.log10_upper)],
+            "history": ", ".join(f"{h:.4f}" for h in tuning.history_mm)}
+    return {"vendor": by_vendor, "best": best}
 
 
 def _least(table: dict[float, float]) -> str:
@@ -364,106 +347,71 @@ def _least(table: dict[float, float]) -> str:
 
 
 def _valve_source(spec: ModelSpec, plant: PlantConfig) -> str:
-    """Where the rig's valve comes from: the model file's `plant.valve`, `--valve`, or the default."""
+    """Where the rig's valve comes from: `ideal` (`--valve ideal`), `declared` (the model file's `plant.valve`),
+    `set` (`--valve`, another than the model file's) or `default` (no valve in the model file)."""
     declared = spec.plant.valve
     if plant.valve_hz is None:
-        return "An ideal valve (`--valve ideal`)" + (f"; the model file declares a {declared.describe()} one."
-                                                      if declared is not None else ".")
+        return "ideal"
     same = declared is not None and declared.order == plant.valve_order and declared.bandwidth == plant.valve_hz \
         and (declared.order == 1 or declared.damping == plant.valve_damping)
-    if same:
-        return "The model file's `plant.valve` (the rig has the valve its model declares)."
-    if declared is not None:
-        return f"Set by `--valve`; the model file declares a {declared.describe()} one."
-    return ("The model file declares no `plant.valve`: the paper's \"bandwidth around 10 Hz\" as the one model that "
-            "number determines, a first-order lag with its −3 dB point there.")
+    return "declared" if same else "set" if declared is not None else "default"
 
 
-def _assumption_lines(spec: ModelSpec, experiments: Sequence[Experiment], plant: PlantConfig,
-                      sensors: SensorConfig, velocity_table: dict[float, float]) -> list[str]:
+def assumption_section(spec: ModelSpec, experiments: Sequence[Experiment], plant: PlantConfig,
+                       sensors: SensorConfig, velocity_table: dict[float, float]) -> dict[str, Any]:
+    """Every assumption of the report's last section, its values formatted."""
     c, p, s = spec.controller, spec.plant, spec.scaling
     theta = nominal_theta(p, s)
-    valve = ("ideal" if plant.valve_hz is None else
-             f"first-order lag, −3 dB at {plant.valve_hz:g} Hz (−45° there)" if plant.valve_order == 1 else
-             f"second-order, ωn = {plant.valve_hz:g} Hz, ζ = {plant.valve_damping:g}")
     off1, off2 = sensors.pressure_offset
-    force = p.A1 * off1 - p.A2 * off2
     position_fs, pressure_fs = sensors.full_scales
-    lines = ["## Assumptions and what each decides", "",
-             "Chosen from the paper and physics first, then run (the order is in the notes of the change that "
-             "introduced them); the id in brackets is the one the claims cite.", ""]
-    lines += [f"- `{key}`: {text}." for key, text in assumptions(spec).items()]
-    lines += ["", f"### From the model file of `{spec.name}`", "",
-              f"- [`Ps`] Supply pressure Ps = {p.Ps / 1e5:.4g} bar ({p.Ps / PSI:.0f} psi, {p.Ps / 1e6:.3f} MPa) in the "
-              f"model file and on the rig, return Pr = {p.Pr / 1e5:.3g} bar (gauge); absolute pressure = gauge + "
-              f"{P_ATM:.0f} Pa.",
-              f"- Ts = {c.Ts * 1e3:g} ms, |xv| ≤ {c.xv_max:g} V, v_c = {c.v_c:g} m/s, dp_min = {c.dp_min:.4g} Pa, "
-              f"stroke [{p.stroke[0]:g}, {p.stroke[1]:g}] m.",
-              f"- Controller gains kp = {c.kp:g}, k2 = {c.k2:g}, k3 = {c.k3:g} 1/s, w2 = {c.w2:g}, w3 = {c.w3:g}, "
-              f"gain form `{c.gain_form}`; Γ = diag({', '.join(f'{t.gamma:g}' for t in c.theta)}); θ̂(0) = "
-              f"({', '.join(f'{t.init:.5g}' for t in c.theta)}); nominal θ = "
-              f"({', '.join(f'{v:.5g}' for v in theta)}).",
-              "- [`bounds`] θ bounds: " + ", ".join(f"θ{i + 1} ∈ [{t.min:.5g}, {t.max:.5g}]"
-                                                    for i, t in enumerate(c.theta))
-              + f". θ1min and θ3min are gain-setting: the law uses k2/θ1min = {c.k2 / c.theta[0].min:.3g} and "
-              f"k3/θ3min = {c.k3 / c.theta[2].min:.3g} 1/s.", "",
-              "### The true rig (the simulator's own choices)", "",
-              f"- Cylinder geometry and flow gains as in the model file; equivalent mass {experiments[0].mass:g} kg, "
-              "or as stated per experiment below.",
-              f"- [`friction`] {plant.friction}" + (
-                  f" (LuGre: σ0 = {plant.sigma0:g} N/m, σ1 = {plant.sigma1:g} N·s/m)" if plant.friction == "lugre"
-                  else f" (tanh width {plant.v_smooth:g} m/s)")
-              + f", Coulomb Fc = {plant.Fc:g} N, breakaway Fs = {plant.Fs:g} N, Stribeck velocity "
-              f"{plant.v_stribeck:g} m/s, viscous b = {plant.b:g} N·s/m. " + (
-                  "The controller models none of it (b = Fc = 0 in the model file, as in the paper)."
-                  if p.b == 0 and p.Fc == 0 else
-                  f"The controller's model has b = {p.b:g} N·s/m and Fc = {p.Fc:g} N (smooth Coulomb, tanh at "
-                  f"v_c = {c.v_c:g} m/s)."),
-              f"- [`offset`] The rig's constant force-level disturbance: the head-end pressure transducer reads "
-              f"{off1 / 1e3:.1f} kPa ({off1 / PSI:.1f} psi, 0.25 % of its {pressure_fs / 1e5:.4g} bar, {pressure_fs / PSI:.0f} psi, full scale) "
-              f"high, the rod-end one {off2 / 1e3:.1f} kPa; to the controller a constant force error of {force:.0f} N. "
-              "Chosen over a preload (the rig has no gravity load: a cylinder moving in a horizontal plane, as the "
-              "paper's swing joint) because an uncalibrated zero of that size is within an industrial transducer's "
-              "tolerance. A valve null bias would not do (a flow error that θ2 does not remove). External load "
-              f"force on the rod: {plant.load_force:g} N.",
-              f"- Leakage: internal Ctm = {plant.Ctm:g} m³/(s·Pa), external Cem1 = {plant.Cem1:g}, "
-              f"Cem2 = {plant.Cem2:g} m³/(s·Pa); the controller assumes none.",
-              f"- [`bulk`] Bulk modulus: {plant.beta_e:.3g} Pa for oil and hoses with {100 * plant.air_fraction:g} % "
-              f"air at atmospheric pressure (polytropic, κ = 1.4), so β falls at low pressure; pressures cannot fall "
-              f"below the vapour pressure {P_VAPOUR:g} Pa absolute. The controller's βe is {p.beta_e:.3g} Pa.",
-              f"- Orifices (3) with a laminar region below {plant.p_laminar:g} Pa (flow ∝ ΔP/(ΔP² + p²)^¼, "
-              "reverse flow when a chamber is above Ps).",
-              f"- [`valve`] Servovalve: {valve}; spool travel ±{plant.xv_limit:g} V. {_valve_source(spec, plant)} "
-              "`--valve first-order[:HZ]`, `second-order[:HZ[:ZETA]]` or `ideal` runs another (see the sensitivity "
-              "section).",
-              f"- End stops at the stroke ends ({'yes' if plant.end_stops else 'no'}).",
-              f"- Integration: classical RK4, {plant.substeps} steps per sample, zero-order hold of the command.",
-              "", "### Sensors", "",
-              f"- [`noise`] Position: white Gaussian noise σ = {sensors.position_noise * 1e3:g} mm (the paper's noise "
-              f"level of about 1 mm read as ±2σ), quantised to {sensors.position_resolution * 1e3:.4g} mm (12 bit "
-              f"over {position_fs:.4g} m, the stroke).",
-              ]
-    if sensors.velocity == "observer":
-        lines.append(f"- [`velocity`] Velocity: a pressure-aided observer, poles at {sensors.observer_hz:g} Hz "
-                     "(measured piston force / the model file's mass drives a kinematic model corrected by the "
-                     "position, plus an unknown-acceleration state).")
-    else:
-        lines.append(f"- [`velocity`] Velocity: backward difference of the measured position, 2nd-order "
-                     f"Butterworth at {sensors.velocity_cutoff_hz:g} Hz.")
-    lines[-1] += (" How it was chosen: *The velocity estimate, chosen in closed loop* above. Open-loop RMS error of "
-                  "the filtered difference along the fast move per cut-off (the cylinder following the reference "
-                  f"exactly; {_least(velocity_table)} Hz is the least, the lag of a higher cut-off costs less in the loop than its "
-                  "noise): "
-                  + ", ".join(f"{k:g} Hz: {v * 1e3:.2f} mm/s" for k, v in velocity_table.items()) + ".")
-    lines += [f"- Pressures: σ = {sensors.pressure_noise / 1e3:g} kPa, quantised to "
-              f"{sensors.pressure_resolution / 1e3:.3g} kPa (12 bit over {pressure_fs / 1e5:.4g} bar, {pressure_fs / PSI:.0f} psi, twice the "
-              "supply), offsets as above.",
-              "- Each experiment has its own noise seed; all controllers of an experiment see the same noise.",
-              "", "### Experiments", "",
-              f"- The {moves(spec).describe()}.",
-              f"- [`dwell`] The slow move rests {SETTLE_DWELL:g} s after its last move before the final error is "
-              "taken (after 2 s θ̂2 is still unlearning the sliding friction).", ""]
-    for e in experiments:
-        lines.append(f"- `{e.name}`: mass {e.mass:g} kg (true θ1 = {true_theta1(spec, e.mass):.4f}), noise seed "
-                     f"{e.seed}; {_trajectory_text(e)}.")
-    return lines
+    return {
+        "ids": list(assumptions(spec).items()),
+        "name": spec.name,
+        "Ps_bar": f"{p.Ps / 1e5:.4g}", "Ps_psi": f"{p.Ps / PSI:.0f}", "Ps_MPa": f"{p.Ps / 1e6:.3f}",
+        "Pr_bar": f"{p.Pr / 1e5:.3g}", "P_atm": f"{P_ATM:.0f}",
+        "Ts_ms": f"{c.Ts * 1e3:g}", "xv_max": f"{c.xv_max:g}", "v_c": f"{c.v_c:g}", "dp_min": f"{c.dp_min:.4g}",
+        "stroke": [f"{x:g}" for x in p.stroke],
+        "kp": f"{c.kp:g}", "k2": f"{c.k2:g}", "k3": f"{c.k3:g}", "w2": f"{c.w2:g}", "w3": f"{c.w3:g}",
+        "gain_form": c.gain_form,
+        "gammas": ", ".join(f"{t.gamma:g}" for t in c.theta),
+        "theta_init": ", ".join(f"{t.init:.5g}" for t in c.theta),
+        "theta_nominal": ", ".join(f"{v:.5g}" for v in theta),
+        "bounds": ", ".join(f"θ{i + 1} ∈ [{t.min:.5g}, {t.max:.5g}]" for i, t in enumerate(c.theta)),
+        "k2_theta1": f"{c.k2 / c.theta[0].min:.3g}", "k3_theta3": f"{c.k3 / c.theta[2].min:.3g}",
+        "mass": f"{experiments[0].mass:g}",
+        "friction": plant.friction, "lugre": plant.friction == "lugre",
+        "sigma0": f"{plant.sigma0:g}", "sigma1": f"{plant.sigma1:g}", "v_smooth": f"{plant.v_smooth:g}",
+        "Fc": f"{plant.Fc:g}", "Fs": f"{plant.Fs:g}", "v_stribeck": f"{plant.v_stribeck:g}", "b": f"{plant.b:g}",
+        "model_friction": not (p.b == 0 and p.Fc == 0), "model_b": f"{p.b:g}", "model_Fc": f"{p.Fc:g}",
+        "offset1_kPa": f"{off1 / 1e3:.1f}", "offset1_psi": f"{off1 / PSI:.1f}", "offset2_kPa": f"{off2 / 1e3:.1f}",
+        "pressure_fs_bar": f"{pressure_fs / 1e5:.4g}", "pressure_fs_psi": f"{pressure_fs / PSI:.0f}",
+        "offset_force": f"{p.A1 * off1 - p.A2 * off2:.0f}", "load_force": f"{plant.load_force:g}",
+        "Ctm": f"{plant.Ctm:g}", "Cem1": f"{plant.Cem1:g}", "Cem2": f"{plant.Cem2:g}",
+        "beta_e": f"{plant.beta_e:.3g}", "air_percent": f"{100 * plant.air_fraction:g}", "P_vapour": f"{P_VAPOUR:g}",
+        "model_beta_e": f"{p.beta_e:.3g}", "p_laminar": f"{plant.p_laminar:g}",
+        "valve_order": plant.valve_order,
+        "valve_hz": f"{plant.valve_hz:g}" if plant.valve_hz is not None else None,
+        "valve_damping": f"{plant.valve_damping:g}",
+        "xv_limit": f"{plant.xv_limit:g}",
+        "valve_source": _valve_source(spec, plant),
+        "declared_valve": spec.plant.valve.describe() if spec.plant.valve is not None else None,
+        "end_stops": "yes" if plant.end_stops else "no", "substeps": plant.substeps,
+        "position_noise_mm": f"{sensors.position_noise * 1e3:g}",
+        "position_resolution_mm": f"{sensors.position_resolution * 1e3:.4g}", "position_fs": f"{position_fs:.4g}",
+        "observer": sensors.velocity == "observer", "observer_hz": f"{sensors.observer_hz:g}",
+        "cutoff_hz": f"{sensors.velocity_cutoff_hz:g}",
+        "least_cutoff": _least(velocity_table),
+        "velocity_errors": ", ".join(f"{k:g} Hz: {v * 1e3:.2f} mm/s" for k, v in velocity_table.items()),
+        "pressure_noise_kPa": f"{sensors.pressure_noise / 1e3:g}",
+        "pressure_resolution_kPa": f"{sensors.pressure_resolution / 1e3:.3g}",
+        "moves": moves(spec).describe(), "dwell": f"{SETTLE_DWELL:g}",
+        "experiments": [{"name": e.name, "mass": f"{e.mass:g}", "theta1": f"{true_theta1(spec, e.mass):.4f}",
+                         "seed": e.seed, "trajectory": _trajectory_text(e)} for e in experiments],
+    }
+
+
+def assumptions_text(spec: ModelSpec, experiments: Sequence[Experiment], plant: PlantConfig, sensors: SensorConfig,
+                     velocity_table: dict[float, float]) -> str:
+    """The report's section on the assumptions alone (templates/report/sim_assumptions.md.j2)."""
+    return render(ASSUMPTIONS_TEMPLATE,
+                  {"assumptions": assumption_section(spec, experiments, plant, sensors, velocity_table)})

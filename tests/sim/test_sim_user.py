@@ -364,9 +364,8 @@ def test_the_report_of_a_users_cylinder_names_its_values_not_the_swing_arms(tmp_
         path.write_text(re.sub(r"(?m)^  Fc: 0.*$", '  Fc: "200 N"', text))
     spec = load_model(path)
     rig = PlantConfig.realistic(spec, spec.plant.m)
-    lines = report._assumption_lines(spec, paper_experiments(spec, 1), rig, SensorConfig.rig(spec),
-                                     {15.0: 0.01, 20.0: 0.015, 30.0: 0.02})
-    text = "\n".join(lines)
+    text = report.assumptions_text(spec, paper_experiments(spec, 1), rig, SensorConfig.rig(spec),
+                                   {15.0: 0.01, 20.0: 0.015, 30.0: 0.02})
     assert "200 bar" in text and "2901 psi" in text and "first-order 20 Hz" in text
     assert "m ≤ 1600 kg" in text and "βe ≥ 2e+08 Pa" in text and "m ∈ [400, 1600] kg" in text
     for swing_arm in ("1500 psi", "6000 kg", "1e8 Pa", "10 Hz", "ARC_SPEC §4 (not in the paper)", "3000 psi",
@@ -377,7 +376,7 @@ def test_the_report_of_a_users_cylinder_names_its_values_not_the_swing_arms(tmp_
         assert "b = Fc = 0" not in text and "b = 1500 N·s/m and Fc = 200 N" in text
     else:
         assert "b = Fc = 0 in the model file" in text
-    velocity = "\n".join(report._velocity_lines(None, SensorConfig.rig(spec)))
+    velocity = report.velocity_text(None, SensorConfig.rig(spec))
     assert "No study for this rig" in velocity and "the swing arm's rig chose" in velocity
 
 
