@@ -134,8 +134,8 @@ def run(args: argparse.Namespace) -> int:
     def draw_all(folder: Path) -> list[Path]:
         written = figures.write_all(result.records, result.traces, varied, args.limit_mm, folder,
                                     ranges_of(sweep.varies))
-        report.write(folder / "report.md", sweep, result, args.model, args.trajectory, args.valve, args.limit_mm,
-                     written, noise)
+        report.write(folder / "report.md", report.SweepReport(sweep, result, args.model, args.trajectory, args.valve,
+                                                              args.limit_mm, written, noise))
         return written
 
     write_outputs(args.out, {"runs.csv": runs_csv(result.records, varied),
