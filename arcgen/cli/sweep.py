@@ -153,13 +153,14 @@ def summary_line(result: SweepResult) -> str:
 
 def add_tune_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     """Add the `tune` sub-command; its `func` is `run_tune`."""
-    from arcgen.sweep.tune import DEFAULT_BUDGET, DEFAULT_TUNE, FTOL_MM, METHODS, TUNABLE, XTOL
+    from arcgen.sweep.tune import DEFAULT_BUDGET, DEFAULT_POOL, DEFAULT_TUNE, FTOL_MM, METHODS, TUNABLE, XTOL
 
     parser = subparsers.add_parser(
         "tune", help="choose ARC gains that minimise the p95 RMS error over a robustness sweep",
         description="Search the ARC gains (log-gains, scipy.optimize) for the least p95 RMS tracking error over "
                     "a sweep with no diverged draw and a bounded valve saturation; every candidate is a sweep on "
-                    "the same scheduler. Writes the model file with the chosen gains (every other line kept) and "
+                    "the same scheduler of the --draws N draws that cover the sweep's first --pick-from P (its "
+                    "corners first), validated on the first --validate-draws. Writes the model file with the chosen gains (every other line kept) and "
                     "TUNED.tune.json with the before/after summaries.",
         epilog="rig parameters (NAME of --vary), SI:\n" + help_table(),
         formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -171,6 +172,10 @@ def add_tune_parser(subparsers: argparse._SubParsersAction) -> argparse.Argument
                         help=f"most candidate sweeps, the start included (default: {DEFAULT_BUDGET}); Nelder-Mead "
                              f"stops before it once converged (simplex within {XTOL:g} in every log-gain, costs "
                              f"within {FTOL_MM:g} mm)")
+    parser.add_argument("--pick-from", type=int, default=DEFAULT_POOL, metavar="P",
+                        help=f"score every candidate on the --draws N draws that cover the box of the sweep's first "
+                             f"P draws (the draw nearest each corner, the centre's, then the farthest from those "
+                             f"taken; default: {DEFAULT_POOL}); P = N: the first N draws")
     parser.add_argument("--validate-draws", type=int, default=256, metavar="N",
                         help="score the chosen gains over the first N draws too (those tuned on among them) and say "
                              "whether the result holds there (default: 256; 0: not)")
@@ -200,14 +205,18 @@ def run_tune(args: argparse.Namespace) -> int:
             raise SetupError(f"--validate-draws {args.validate_draws}: must not be negative")
         if not 0.0 <= args.max_saturation <= 1.0:
             raise SetupError(f"--max-saturation {args.max_saturation}: must be within [0, 1]")
+        if args.pick_from < 1:
+            raise SetupError(f"--pick-from {args.pick_from}: need at least 1 draw")
         check([args.out, tune_json(args.out)])  # before anything is computed or cached
-        sweep = prepare(args, ("ARC",), args.out.parent / "cache")
+        pool = max(args.pick_from, args.draws)  # the sweep of the draws the tuned ones are chosen among
+        sweep = prepare(argparse.Namespace(**{**vars(args), "draws": pool}), ("ARC",), args.out.parent / "cache")
         text = args.model.read_text(encoding="utf-8")
         names = parse_gains(args.tune, sweep.spec)
         with Executor(args.scheduler, progress=not args.quiet, workers=args.workers) as executor:
-            say(f"tune {', '.join(names)} ({args.method}, at most {args.budget} sweeps of {args.draws} draws) "
-                f"on {executor.describe()}")
-            result = tune(sweep, names, executor, args.method, args.budget, args.max_saturation, args.limit_mm, say)
+            say(f"tune {', '.join(names)} ({args.method}, at most {args.budget} sweeps of {args.draws} draws "
+                f"of the first {pool}) on {executor.describe()}")
+            result = tune(sweep, names, executor, args.method, args.budget, args.max_saturation, args.limit_mm, say,
+                          args.draws)
             held = (validate(sweep, result.after.gains, args.validate_draws, executor, args.limit_mm)
                     if args.validate_draws > args.draws else None)
         chosen, before, after = result.after.gains, result.before.score, result.after.score
@@ -216,14 +225,16 @@ def run_tune(args: argparse.Namespace) -> int:
         else:
             verdict = ("it holds there" if held.diverged == 0 and held.p95_saturated <= args.max_saturation
                        else "the limits do not hold there: tune on more draws")
-            validation = (f"\nOver the first {args.validate_draws} draws (the {args.draws} tuned on among them): p95 RMS "
+            among = ("tuned on among them" if pool <= args.validate_draws
+                     else f"tuned on chosen among the first {pool}, some beyond them")
+            validation = (f"\nOver the first {args.validate_draws} draws (the {args.draws} {among}): p95 RMS "
                           f"{held.p95_rms_mm:.4g} mm, {held.diverged} diverged, p95 saturated {held.p95_saturated:.3g}, "
                           f"survived {held.survived:.0%}; {verdict}.")
         header = (
             f"Gains {', '.join(names)} chosen by `arcgen tune` ({args.method} over log-gains, "
             f"{result.evaluations} candidate sweeps, "
             f"{'converged' if result.converged else 'ended by the budget, not converged'}):\n"
-            f"least p95 RMS tracking error of ARC over {args.draws} draws (seed {args.seed}) of the "
+            f"least p95 RMS tracking error of ARC over {picked_text(result.draws, pool)} (seed {args.seed}) of the "
             f"{sweep.experiment_set} experiments with {' '.join('--vary ' + v.text for v in sweep.varies) or 'no --vary'}"
             f" (valve {args.valve or 'as arcgen sim by default'}),\n"
             f"no diverged draw and p95 saturated fraction <= {args.max_saturation:g}.\n"
@@ -240,6 +251,7 @@ def run_tune(args: argparse.Namespace) -> int:
         print(f"arcgen: {exc}", file=sys.stderr)
         return 2
     report = {"method": args.method, "evaluations": result.evaluations, "converged": result.converged,
+              "pick_from": pool, "draws": list(result.draws),
               "validation": None if held is None else {"draws": args.validate_draws, **dataclasses.asdict(held)},
               "gains_before": result.before.gains,
               "gains_after": chosen, "cost_history": list(result.history),
@@ -252,6 +264,13 @@ def run_tune(args: argparse.Namespace) -> int:
         + validation.replace("\n", "; "))
     say(f"wrote {args.out} and {tune_json(args.out)}")
     return 0
+
+
+def picked_text(picked: tuple[int, ...], pool: int) -> str:
+    """The draws a tune scored its candidates on, as its header names them."""
+    if len(picked) == pool:
+        return f"the first {pool} draws"
+    return f"{len(picked)} draws covering the first {pool} (draws {', '.join(map(str, picked))})"
 
 
 def tune_json(out: Path) -> Path:

@@ -2,17 +2,30 @@
 
 The search runs over the natural logarithms of the listed gains (kp, k2, k3 of (10)–(19), and
 the adaptation rates γ1 … γ6 of Γ), each within two decades of the model file's value. Every
-candidate is the ARC generated from the model with those gains, evaluated as a whole sweep
-(the same draws, noise and scheduler for every candidate). In the compiled loop the listed gains
+candidate is the ARC generated from the model with those gains, evaluated as a sweep of the same
+draws, noise and scheduler for every candidate. In the compiled loop the listed gains
 are run-time inputs of the ARC step (arcgen.sweep.batch): its law is derived and compiled once for
-the whole search, each candidate changes numbers only. The cost is the p95 over the draws
-of the RMS tracking error of the worst experiment (the largest of the experiments' p95);
-a candidate with a diverged draw or whose p95 saturated fraction exceeds the limit costs
-INFEASIBLE plus its violation. Optimisers (scipy.optimize): Nelder–Mead from the model's gains
-(deterministic), or differential evolution seeded with --seed, whose generations are evaluated
-as one map over the cluster. Nelder–Mead runs until it converges — the simplex within XTOL in
-every log-gain (2 %) and its costs within FTOL_MM of each other — or until the budget of
-candidate sweeps is spent; the result says which.
+the whole search, each candidate changes numbers only.
+
+The draws a candidate is scored on are few but chosen to stand for many (`tuning_draws`): among the
+sweep's first P draws (`--pick-from`, 256 by default) the N of `--draws` that cover the box they were
+drawn in — the draw nearest each corner of the varied parameters' box (in ranks), the centre's, then
+the farthest from those taken. The corners are where the limits bind (the heaviest arm on the slowest
+valve saturates it, the lightest on the slowest cycles), so the p95 over the N covering draws is close
+to their worst and above the p95 of the P draws: the margin on the limits is the selection's, no other
+is added. The first P draws are the first P of any sweep of the same seed, so `--validate-draws P`
+scores the chosen gains over exactly the draws the N were picked from.
+
+The cost is the p95 over the draws of the RMS tracking error of the worst experiment (the largest of
+the experiments' p95); a candidate with a diverged draw or whose p95 saturated fraction exceeds the
+limit costs INFEASIBLE plus its violation. Optimisers (scipy.optimize): Nelder–Mead from the model's
+gains (deterministic; the first simplex steps each log-gain by SIMPLEX_STEP), or differential
+evolution seeded with --seed, whose generations are evaluated as one map over the cluster.
+Nelder–Mead runs until it converges — the simplex within XTOL in every log-gain (2 %) and its costs
+within FTOL_MM of each other — or until the budget of candidate sweeps is spent; the result says
+which. On the swing arm's paper sweep (docs/robustness.md) 12 covering draws of 256 converge in
+about 130 candidate sweeps, and the gains hold their limits on all 256 draws where the first 32
+draws' did not.
 """
 
 from __future__ import annotations
@@ -29,7 +42,8 @@ from arcgen.hydraulics.interface import THETA_NAMES
 from arcgen.hydraulics.model import ModelSpec
 from arcgen.hydraulics.gains import value as gain_value
 from arcgen.hydraulics.gains import with_values
-from arcgen.sweep.batch import RunRecord, run_batch
+from arcgen.sweep.batch import BatchTask, RunRecord, run_batch
+from arcgen.sweep.draws import Draw, draws
 from arcgen.sweep.execute import Executor
 from arcgen.sweep.sweep import SweepSpec, batch_size, tasks_of
 
@@ -40,7 +54,61 @@ SPAN = math.log(100.0)  # each log-gain within two decades of the model's
 INFEASIBLE = 1.0e3  # mm: added to the cost of a candidate with a diverged draw or too much saturation
 XTOL = 0.02  # Nelder–Mead has converged when its simplex spans less than this in every log-gain ...
 FTOL_MM = 0.005  # ... and its costs differ by less than this
+SIMPLEX_STEP = 0.5  # Nelder–Mead's first simplex: the start and each log-gain once this much above it
 DEFAULT_BUDGET = 200  # candidate sweeps at most: a cap, convergence ends the search first
+DEFAULT_POOL = 256  # the tuned draws are chosen among the first this many (tuning_draws)
+
+
+def tuning_draws(sweep: SweepSpec, n: int) -> tuple[Draw, ...]:
+    """The `n` draws a tune scores every candidate on, chosen among the sweep's `n_draws` (the pool) to
+    cover the box they were drawn in: deterministic, a function of the pool alone.
+
+    Each varied parameter that varies within the pool is replaced by its rank in the pool scaled to
+    [0, 1] (so a mass, a bandwidth and a ±5 % scale weigh alike, whatever their distributions). If the
+    2^d corners of that box fit in n − 1, the pool's draw nearest each corner is taken first (in the
+    corners' binary order), then the draw nearest the centre; the rest, one at a time, is the draw
+    farthest from every one taken (maximin), ties to the lower index. With more corners than that, the
+    centre's draw and maximin alone. The draws are returned in index order, as they are in the pool: a
+    tune on them is validated on the first `--validate-draws` draws with the tuned ones among them.
+    """
+    pool = draws(sweep.seed, sweep.n_draws, sweep.varies)
+    if n >= len(pool):
+        return tuple(pool)
+    values = np.array([[v for _, v in d.values] for d in pool], dtype=float).reshape(len(pool), -1)
+    varying = [j for j in range(values.shape[1]) if np.ptp(values[:, j]) > 0]
+    if not varying:
+        return tuple(pool[:n])
+    ranks = np.column_stack([_ranks(values[:, j]) for j in varying])
+    d = ranks.shape[1]
+    chosen: list[int] = []
+
+    def nearest(point: np.ndarray) -> int:
+        distance = np.linalg.norm(ranks - point, axis=1)
+        distance[chosen] = np.inf
+        return int(np.argmin(distance))
+
+    if 2 ** d <= n - 1:
+        for corner in range(2 ** d):
+            chosen.append(nearest(np.array([(corner >> (d - 1 - j)) & 1 for j in range(d)], dtype=float)))
+    chosen.append(nearest(np.full(d, 0.5)))
+    gap = np.min(np.linalg.norm(ranks[:, None, :] - ranks[None, chosen, :], axis=2), axis=1)
+    while len(chosen) < n:
+        gap[chosen] = -np.inf
+        k = int(np.argmax(gap))
+        chosen.append(k)
+        gap = np.minimum(gap, np.linalg.norm(ranks - ranks[k], axis=1))
+    return tuple(pool[k] for k in sorted(chosen))
+
+
+def _ranks(column: np.ndarray) -> np.ndarray:
+    """Each value's rank among the column's scaled to [0, 1], equal values sharing their mean rank."""
+    order = np.argsort(column, kind="stable")
+    ranks = np.empty(len(column))
+    ranks[order] = np.arange(len(column), dtype=float)
+    for value in np.unique(column):
+        same = column == value
+        ranks[same] = ranks[same].mean()
+    return ranks / (len(column) - 1)
 
 
 class TuneError(ValueError):
@@ -108,16 +176,30 @@ class TuneResult:
     method: str
     history: tuple[float, ...]
     converged: bool = False  # the optimiser met its tolerance (else the budget ended the search)
+    draws: tuple[int, ...] = ()  # the indices of the draws tuned on (tuning_draws)
+
+
+def tasks_draws(sweep: SweepSpec) -> list[Draw]:
+    return draws(sweep.seed, sweep.n_draws, sweep.varies)
+
+
+def tasks_on(sweep: SweepSpec, chosen: Sequence[Draw], workers: int) -> list[BatchTask]:
+    """The sweep's batches of the `chosen` draws (rather than its first n_draws), batched as
+    arcgen.sweep.sweep batches as many."""
+    template = tasks_of(dataclasses.replace(sweep, n_draws=1), 1)[0]
+    size = batch_size(dataclasses.replace(sweep, n_draws=len(chosen)), workers)
+    return [dataclasses.replace(template, draws=tuple(chosen[i:i + size])) for i in range(0, len(chosen), size)]
 
 
 class Tuner:
     """Evaluates candidates as sweeps on one executor and remembers the best."""
 
     def __init__(self, sweep: SweepSpec, names: tuple[str, ...], executor: Executor, max_saturation: float,
-                 limit_mm: float, say: Callable[[str], None]) -> None:
+                 limit_mm: float, say: Callable[[str], None], draws: Sequence[Draw] | None = None) -> None:
         # in the compiled loop the tuned gains are inputs of ARC's step: derived and compiled once
         self.sweep = dataclasses.replace(sweep, controllers=("ARC",),
                                          runtime_gains=names if sweep.loop == "compiled" else ())
+        self.draws = tuple(draws) if draws is not None else tuple(tasks_draws(self.sweep))
         self.names = names
         self.executor = executor
         self.max_saturation = max_saturation
@@ -136,7 +218,7 @@ class Tuner:
         tasks, owners = [], []
         for j, x in enumerate(fresh):
             candidate = dataclasses.replace(self.sweep, spec=with_values(self.sweep.spec, self.gains_of(x)))
-            for task in tasks_of(candidate, batch_size(candidate, self.executor.n_workers)):
+            for task in tasks_on(candidate, self.draws, self.executor.n_workers):
                 tasks.append(task)
                 owners.append(j)
         n = len(self.evaluated)
@@ -157,13 +239,15 @@ class Tuner:
 
 
 def tune(sweep: SweepSpec, names: tuple[str, ...], executor: Executor, method: str, budget: int,
-         max_saturation: float, limit_mm: float, say: Callable[[str], None]) -> TuneResult:
-    """The gains of least cost (module docstring) within `budget` candidate sweeps."""
-    tuner = Tuner(sweep, names, executor, max_saturation, limit_mm, say)
+         max_saturation: float, limit_mm: float, say: Callable[[str], None], n_draws: int | None = None) -> TuneResult:
+    """The gains of least cost (module docstring) within `budget` candidate sweeps, each over the `n_draws`
+    draws of `tuning_draws` among the sweep's (all of them if None)."""
+    chosen = tuning_draws(sweep, sweep.n_draws if n_draws is None else n_draws)
+    tuner = Tuner(sweep, names, executor, max_saturation, limit_mm, say, chosen)
     before = tuner.evaluate([tuner.start])[0]
     bounds = optimize.Bounds(tuner.start - SPAN, tuner.start + SPAN)
     if method == "nelder-mead":
-        simplex = np.vstack([tuner.start, tuner.start + 0.5 * np.eye(len(names))])
+        simplex = np.vstack([tuner.start, tuner.start + SIMPLEX_STEP * np.eye(len(names))])
         found = optimize.minimize(lambda x: tuner.evaluate([x])[0].cost, tuner.start, method="Nelder-Mead",
                                   bounds=bounds, options={"initial_simplex": simplex, "maxfev": max(1, budget - 1),
                                                           "xatol": XTOL, "fatol": FTOL_MM})
@@ -180,7 +264,8 @@ def tune(sweep: SweepSpec, names: tuple[str, ...], executor: Executor, method: s
             maxiter=generations, polish=False, vectorized=True, updating="deferred", tol=0.0, atol=FTOL_MM)
         converged = bool(found.success)
     return TuneResult(before=before, after=tuner.best(), evaluations=len(tuner.evaluated), method=method,
-                      history=tuple(c.cost for c in tuner.evaluated), converged=converged)
+                      history=tuple(c.cost for c in tuner.evaluated), converged=converged,
+                      draws=tuple(d.index for d in chosen))
 
 
 def validate(sweep: SweepSpec, gains: dict[str, float], n_draws: int, executor: Executor, limit_mm: float) -> Score:
