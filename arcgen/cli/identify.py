@@ -85,7 +85,7 @@ def identify_files(model: Path, log_paths: Sequence[Path], out: Path, report: Pa
     (`trust`) are refused unless `accept_poor_fit`; then the file's first line says what failed."""
     from arcgen.codegen.files import check, write
     from arcgen.identify.pipeline import identify, wanted_parameters
-    from arcgen.identify.report import FILES, report_files
+    from arcgen.identify.report import FILES, IdentifyReport, report_files
     from arcgen.identify.rewrite import number, rewrite
 
     for source in (model, *log_paths):
@@ -114,7 +114,7 @@ def identify_files(model: Path, log_paths: Sequence[Path], out: Path, report: Pa
     folders = None
     if report is not None:
         mark = time.perf_counter()
-        folders = {report: report_files(result, spec, model, identified)}
+        folders = {report: report_files(IdentifyReport(result, spec, model, identified))}
         say(f"report: {report / 'report.md'} ({time.perf_counter() - mark:.1f} s)")
     write({out: identified}, folders)
     say(f"wrote {out}: " + ", ".join(f"{n} = {number(v)}" for n, v in values.items())
