@@ -111,7 +111,7 @@ def test_wheel_ships_every_template_of_the_top_level_folder(wheel: Path) -> None
     """templates/<folder>/<file> is arcgen/templates/<folder>/<file> in the wheel."""
     names = set(zipfile.ZipFile(wheel).namelist())
     templates = {"arcgen/" + p.relative_to(ROOT).as_posix() for p in (ROOT / "templates").glob("*/*.j2")}
-    assert {t.split("/")[2] for t in templates} >= {"c", "python", "fmu", "loop", "mcu"}
+    assert {t.split("/")[2] for t in templates} >= {"c", "python", "fmu", "loop", "mcu", "report"}
     assert templates <= names, sorted(templates - names)
 
 
