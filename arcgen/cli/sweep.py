@@ -234,7 +234,7 @@ def run_tune(args: argparse.Namespace) -> int:
             f"Gains {', '.join(names)} chosen by `arcgen tune` ({args.method} over log-gains, "
             f"{result.evaluations} candidate sweeps, "
             f"{'converged' if result.converged else 'ended by the budget, not converged'}):\n"
-            f"least p95 RMS tracking error of ARC over {picked_text(result.draws, pool)} (seed {args.seed}) of the "
+            f"least p95 RMS tracking error of ARC over {picked_text(result.draws, pool, args.seed)} of the "
             f"{sweep.experiment_set} experiments with {' '.join('--vary ' + v.text for v in sweep.varies) or 'no --vary'}"
             f" (valve {args.valve or 'as arcgen sim by default'}),\n"
             f"no diverged draw and p95 saturated fraction <= {args.max_saturation:g}.\n"
@@ -266,11 +266,11 @@ def run_tune(args: argparse.Namespace) -> int:
     return 0
 
 
-def picked_text(picked: tuple[int, ...], pool: int) -> str:
+def picked_text(picked: tuple[int, ...], pool: int, seed: int) -> str:
     """The draws a tune scored its candidates on, as its header names them."""
     if len(picked) == pool:
-        return f"the first {pool} draws"
-    return f"{len(picked)} draws covering the first {pool} (draws {', '.join(map(str, picked))})"
+        return f"the first {pool} draws (seed {seed})"
+    return f"{len(picked)} draws covering the first {pool} (seed {seed}; draws {', '.join(map(str, picked))})"
 
 
 def tune_json(out: Path) -> Path:

@@ -1,12 +1,10 @@
-# Gains kp, k2, k3, gamma1, gamma2 chosen by `arcgen tune` (nelder-mead over log-gains, 29 candidate sweeps):
-# least p95 RMS tracking error of ARC over 32 draws (seed 1) of the paper experiments with --vary m=uniform(1500,5000) --vary valve_hz=uniform(8,25) --vary kq_scale=uniform(0.95,1.05) (valve as arcgen sim by default),
+# Gains kp, k2, k3, gamma1, gamma2 chosen by `arcgen tune` (nelder-mead over log-gains, 132 candidate sweeps, converged):
+# least p95 RMS tracking error of ARC over 12 draws covering the first 256 (seed 1; draws 1, 7, 14, 17, 82, 127, 161, 170, 186, 222, 224, 230) of the paper experiments with --vary m=uniform(1500,5000) --vary valve_hz=uniform(8,25) --vary kq_scale=uniform(0.95,1.05) (valve as arcgen sim by default),
 # no diverged draw and p95 saturated fraction <= 0.1.
-# Before: p95 RMS 2.305 mm, 0 diverged, survived 56% (<= 1 mm); after: p95 RMS 1.691 mm, 0 diverged, survived 75%.
+# Before: p95 RMS 3.233 mm, 0 diverged, survived 42% (<= 1 mm); after: p95 RMS 1.542 mm, 0 diverged, survived 33%.
+# Over the first 256 draws (the 12 tuned on among them): p95 RMS 1.446 mm, 0 diverged, p95 saturated 0.0846, survived 74%; it holds there.
 # Was: kp = 19, k2 = 19, k3 = 19, gamma1 = 0.01, gamma2 = 0.08.
-# Tuned on the rig of `arcgen sim` as it is now (40 Hz filtered difference, PRESSURE_RANGE in the law): 29 sweeps, 283 s.
-# Its 32 draws: fast-move p95 saturated fraction 0.066 -> 0.096. All 256 draws of the README's sweep: survived 60.5% -> 71.1%,
-# fast-move p95 RMS 2.25 -> 1.66 mm, p95 saturated 0.070 -> 0.112 (over the 0.1 once the 224 draws not tuned on count), and
-# 7 of the 128 draws below 3250 kg are lost (6 below 1700 kg at 8.4-13.9 Hz cycle, 1 at 2236 kg, 8 Hz; README, Robustness).
+# Made by: arcgen tune examples/swing_arm.yaml --experiment paper --draws 12 --vary "m=uniform(1500,5000)" --vary "valve_hz=uniform(8,25)" --vary "kq_scale=uniform(0.95,1.05)" --max-saturation 0.1 --out examples/tune/swing_arm_tuned.yaml (docs/robustness.md, Robustness: `arcgen tune`).
 # The swing arm of Yao, Bu, Reedy and Chiu (ARC_SPEC §4), in the paper's own units.
 # Values marked "assumed" are not in the paper; see ARC_SPEC §4.
 name: swing_arm
@@ -28,6 +26,7 @@ plant:                      # the controller's model of the cylinder and valve
   Cem1: 0
   Cem2: 0
   stroke: ["-0.2 m", "0.2 m"]   # assumed
+  valve: {order: 1, bandwidth: "10 Hz"}   # the paper: "a bandwidth around 10Hz" (neglected by the law)
 
 scaling:
   Sc3: "2.8085e6 Pa"
@@ -35,9 +34,9 @@ scaling:
 
 controller:
   Ts: "1 ms"                # assumed
-  kp: 32.8016036342556
-  k2: 14.570865880721753
-  k3: 28.51853439306651
+  kp: "14.15 1/s"  # arcgen tune
+  k2: "12.24 1/s"  # arcgen tune
+  k3: "274.2 1/s"  # arcgen tune
   w2: 1
   w3: 1
   gain_form: constant
@@ -46,9 +45,9 @@ controller:
   # dp_min defaults to 1 % of Ps - Pr (assumed)
   # pressure_margin defaults to 5 % of Ps - Pr (beyond the paper: status bit 32 outside [Pr, Ps] +- it)
   theta:
-    theta1: {min: "0.94873 m/s^2", max: "5.6924 m/s^2", gamma: 0.017218793614419924}   # m in [6000, 1000] kg
-    theta2: {min: "-5 m/s^2", max: "5 m/s^2", gamma: 0.03649794801783568}
-    theta3: {min: "0.24026 1/s", max: "1.2013 1/s"}                    # beta_e in [1e8, 5e8] Pa
+    theta1: {min: "0.94873 m/s^2", max: "5.6924 m/s^2", gamma: 0.005637}  # arcgen tune
+    theta2: {min: "-5 m/s^2", max: "5 m/s^2", gamma: 0.02356}  # arcgen tune
+    theta3: {min: "0.48052 1/s", max: "1.2013 1/s"}                    # beta_e in [2e8, 5e8] Pa
     theta4: {min: "0 1/s", max: "1 1/s"}                               # leakage: not adapted
     theta5: {min: "0 1/s", max: "1 1/s"}
     theta6: {min: "0 1/s", max: "1 1/s"}
