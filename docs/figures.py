@@ -178,14 +178,19 @@ QUOTES: list[tuple[str, str, str | tuple[str, ...]]] = [
      "{} mm fast with p95 saturated fractions of {} and {}",
      ("sweep.tuned.ARC.survival_pct", "sweep.tuned.cpu_s", "sweep.tuned.ARC.slow_p95_mm", "sweep.tuned.ARC.fast_p95_mm",
       "sweep.tuned.ARC.slow_sat_p95", "sweep.tuned.ARC.fast_sat_p95")),
+    ("docs/robustness.md", "--max-saturation 0.1` (seed 1; the {} draws covering the first {} and the validation",
+     ("tune.draws", "tune.pick_from")),
     ("docs/robustness.md", "converged after {} candidate sweeps in {} s of CPU in one process", ("tune.evaluations",
                                                                                          "tune.cpu_s")),
-    ("docs/robustness.md", "on kp {}, k2 {}, k3 {}, γ1 {}, γ2 {} (the\npaper's 19, 19, 19, 0.01, 0.08): over its 32 draws "
-     "p95 RMS {} → {} mm and survival {} → {} %.\nOver all 256 draws those gains survive {} % (the paper's gains {} %), "
-     "but the worst experiment's\np95 RMS is {} mm and the p95 saturated fraction {},",
-     ("tune.kp", "tune.k2", "tune.k3", "tune.gamma1", "tune.gamma2", "tune.before.p95_mm", "tune.after.p95_mm",
-      "tune.before.survival_pct", "tune.after.survival_pct", "tune.validation.survival_pct",
-      "sweep.first.ARC.survival_pct", "tune.validation.p95_mm", "tune.validation.saturated_p95")),
+    ("docs/robustness.md", "on kp {}, k2 {}, k3 {}, γ1 {}, γ2 {} (the paper's 19, 19, 19, 0.01, 0.08): over its {} "
+     "draws p95 RMS {} → {} mm and survival {} → {} %",
+     ("tune.kp", "tune.k2", "tune.k3", "tune.gamma1", "tune.gamma2", "tune.draws", "tune.before.p95_mm",
+      "tune.after.p95_mm", "tune.before.survival_pct", "tune.after.survival_pct")),
+    ("docs/robustness.md", "Over all 256 draws those gains hold the limits they were tuned to: {} diverged and a p95 "
+     "saturated fraction of {} (limit 0.1), the worst experiment's p95 RMS {} mm (the paper's gains {} mm on the fast "
+     "move) and {} % of the draws survive (the paper's gains {} %)",
+     ("tune.validation.diverged", "tune.validation.saturated_p95", "tune.validation.p95_mm",
+      "sweep.first.ARC.fast_p95_mm", "tune.validation.survival_pct", "sweep.first.ARC.survival_pct")),
     ("docs/robustness.md", "survive {} of 64 draws (p95\nRMS {} mm slow, {} mm fast, none diverged, {} s)",
      ("sweep.narrow.ARC.survived", "sweep.narrow.ARC.slow_p95_mm", "sweep.narrow.ARC.fast_p95_mm",
       "sweep.narrow.cpu_s")),
@@ -600,16 +605,19 @@ def step_sweeps(steps: Steps) -> None:
 
 
 def step_tune(steps: Steps) -> None:
-    """docs/robustness.md: `arcgen tune` of the swing arm on the paper sweep's 32 draws, validated on 256."""
+    """docs/robustness.md: `arcgen tune` of the swing arm on 12 draws covering the paper sweep's first 256,
+    validated on those 256; and whether examples/tune/swing_arm_tuned.yaml is this command's output."""
     folder = fresh("tune")
     model = swing_variant(folder, "swing_arm.yaml")
-    _, cpu = steps.arcgen(["tune", model.name, "--experiment", "paper", "--draws", "32", *PAPER_DRAWS,
+    _, cpu = steps.arcgen(["tune", model.name, "--experiment", "paper", "--draws", "12", *PAPER_DRAWS,
                            "--max-saturation", "0.1", "--validate-draws", "256", "--scheduler", "synchronous",
                            "--quiet", "--out", "tuned.yaml"], folder)
     report = json.loads((folder / "tuned.tune.json").read_text())
     steps.put("tune.cpu_s", cpu, ".0f", tolerance=CPU_TOLERANCE)
     steps.put("tune.evaluations", report["evaluations"], "d")
     steps.put("tune.converged", int(report["converged"]), "d")
+    steps.put("tune.draws", len(report["draws"]), "d")
+    steps.put("tune.pick_from", report["pick_from"], "d")
     for name, value in report["gains_after"].items():
         steps.put(f"tune.{name}", value, ".4g")
     for when in ("before", "after"):
@@ -619,6 +627,17 @@ def step_tune(steps: Steps) -> None:
     steps.put("tune.validation.survival_pct", 100 * held["survived"], ".1f")
     steps.put("tune.validation.p95_mm", held["p95_rms_mm"], ".2f")
     steps.put("tune.validation.saturated_p95", held["p95_saturated"], ".3g")
+    steps.put("tune.validation.diverged", held["diverged"], "d")
+
+    def values(text: str) -> list[str]:  # the model file without its comment lines: the gains and the rest
+        return [line for line in text.splitlines() if not line.lstrip().startswith("#")]
+
+    example = ROOT / "examples" / "tune" / "swing_arm_tuned.yaml"
+    same = values(example.read_text(encoding="utf-8")) == values((folder / "tuned.yaml").read_text(encoding="utf-8"))
+    steps.put("tune.example_same", int(same), "d", f"{steps.command}, its tuned.yaml against {example.relative_to(ROOT)}")
+    if not same:
+        print(f"figures: {example.relative_to(ROOT)} is not the output of {steps.command}: rerun it with "
+              f"--out {example.relative_to(ROOT)}", flush=True)
 
 
 WRITTEN = r"{}\s+equation error\s+\S+ %, written\s+([-+][\d.]+) ± ([\d.]+) %"
