@@ -6,7 +6,6 @@ from __future__ import annotations
 import argparse
 import csv
 import math
-import re
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -16,7 +15,7 @@ import numpy as np
 
 from arcgen.cli import COMMANDS, UsageError
 from arcgen.hydraulics.interface import REF_NAMES, THETA_NAMES, Y_NAMES
-from arcgen.hydraulics.model import printable
+from arcgen.hydraulics import numbers
 
 if TYPE_CHECKING:
     from arcgen.runtime import StepFunction
@@ -114,20 +113,13 @@ def run(args: argparse.Namespace) -> int:
 
 # Rows read, computed and written at a time: memory stays bounded whatever the length of the file.
 CHUNK_ROWS = 16384
-# A number in an input cell: ASCII decimal (Python's float() would also take "1_000", "١٢٣" and
-# "0x1p3"'s relatives), or one of the non-finite words a logger writes for a failed sensor
-# ("nan", "inf", "-inf", "infinity"), which the step answers with status 1 (ARC_SPEC §3).
-_DECIMAL = r"[ \t]*[+-]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?[ \t]*"
-_NON_FINITE = r"[ \t]*[+-]?(?:nan|inf|infinity)[ \t]*"
-CELL_PATTERN = re.compile(rf"(?:{_DECIMAL}|{_NON_FINITE})\Z", re.IGNORECASE)
-DECIMAL_PATTERN = re.compile(rf"{_DECIMAL}\Z")
-# Cells joined by a character no valid cell holds: one match checks a whole row.
-_SEP = "\x1f"
-ROW_PATTERN = re.compile(rf"(?:{_DECIMAL}|{_NON_FINITE})(?:{_SEP}(?:{_DECIMAL}|{_NON_FINITE}))*\Z", re.IGNORECASE)
 
 
 class _CsvInput:
-    """The input CSV: header checked on entry, then the non-blank rows in chunks, each row checked."""
+    """The input CSV (arcgen.hydraulics.numbers.CsvRecords: UTF-8, a BOM allowed): header checked on
+    entry, then the non-blank rows in chunks, each cell a number by the one number policy, where the
+    non-finite words a logger writes for a failed sensor ("nan", "inf", ...) are numbers too (the
+    step answers them with status 1, ARC_SPEC §3)."""
 
     def __init__(self, path: Path, columns: EvalColumns, carry_theta: bool) -> None:
         self.path = path
@@ -135,47 +127,43 @@ class _CsvInput:
         self.carry_theta = carry_theta
 
     def __enter__(self) -> _CsvInput:
+        self._file = numbers.CsvRecords(self.path, "input")
         try:
-            self._handle = self.path.open(newline="", encoding="utf-8-sig")
-        except OSError as exc:
-            raise UsageError(f"{self.path}: cannot read ({exc.strerror})") from None
+            self._records = iter(self._file.__enter__())
+        except numbers.CsvFileError as exc:
+            raise UsageError(str(exc)) from None
         try:
-            self._reader = csv.reader(self._handle, strict=True)
-            first = self._next_row()
+            first = self._next_record()
             if first is None:
                 raise UsageError(f"{self.path}: empty file, expected a header row")
-            self.header, _ = first
+            self._header_line, self.header = first
             self._check_header()
             self._pending = self._next_data_row()
             if self._pending is None:
                 raise UsageError(f"{self.path}: no data rows, only a header")
         except BaseException:
-            self._handle.close()
+            self._file.__exit__()
             raise
         return self
 
     def __exit__(self, *exc: object) -> None:
-        self._handle.close()
+        self._file.__exit__()
 
-    def _next_row(self) -> tuple[list[str], int] | None:
-        """The next record and the line it starts on, or None at the end of the file."""
-        start = self._reader.line_num + 1
+    def _next_record(self) -> tuple[int, list[str]] | None:
+        """The next record and the line it ends on, or None at the end of the file."""
         try:
-            row = next(self._reader, None)
-        except UnicodeDecodeError:
-            raise UsageError(f"{self.path}: not UTF-8 text") from None
-        except csv.Error as exc:
-            problem = "a quoted field is not closed" if "unexpected end of data" in str(exc) else str(exc)
-            raise UsageError(f"{self.path}:{start}: {problem}") from None
-        return None if row is None else (row, start)
+            item = next(self._records, None)
+        except numbers.CsvFileError as exc:
+            raise UsageError(str(exc)) from None
+        return None if item is None else (item[1], item[2])
 
     def _next_data_row(self) -> tuple[list[str], int] | None:
-        while (item := self._next_row()) is not None:
-            row, start = item
+        while (item := self._next_record()) is not None:
+            end, row = item
             if row:
                 if len(row) != len(self.header):
-                    raise UsageError(f"{self.path}:{start}: {len(row)} fields, the header has {len(self.header)}")
-                return row, self._reader.line_num
+                    raise UsageError(f"{self.path}:{end}: {len(row)} fields, the header has {len(self.header)}")
+                return row, end
         return None
 
     def _check_header(self) -> None:
@@ -183,10 +171,10 @@ class _CsvInput:
         seen: dict[str, int] = {}
         for i, name in enumerate(self.header, 1):
             if name in seen:
-                raise UsageError(f"{self.path}:1: column '{_shown(name)}' appears twice (columns {seen[name]} "
+                raise UsageError(f"{self.path}:1: column '{numbers.shown(name)}' appears twice (columns {seen[name]} "
                                  f"and {i})")
             if name in self.columns.written:
-                raise UsageError(f"{self.path}:1: column '{_shown(name)}' is an output column of eval; "
+                raise UsageError(f"{self.path}:1: column '{numbers.shown(name)}' is an output column of eval; "
                                  "rename or drop it")
             seen[name] = i
         c = self.columns
@@ -196,7 +184,7 @@ class _CsvInput:
         self.unused = tuple(name for name in c.state_columns if self.carry_theta and name in seen)
         missing = [c for c in needed if c not in seen]
         if missing:
-            raise UsageError(f"{self.path}:{self._reader.line_num}: missing column(s) {', '.join(missing)}")
+            raise UsageError(f"{self.path}:{self._header_line}: missing column(s) {', '.join(missing)}")
         self._index = {name: i - 1 for name, i in seen.items()}
 
     def chunks(self) -> Iterator[tuple[list[list[str]], list[int]]]:
@@ -212,34 +200,10 @@ class _CsvInput:
     def values(self, rows: list[list[str]], lines: list[int], columns: tuple[str, ...]) -> np.ndarray:
         """The cells of `columns` as an (n, len(columns)) array; a cell that is not a number is refused."""
         index = [self._index[c] for c in columns]
-        cells = [[row[i] for i in index] for row in rows]
-        for line, row in zip(lines, cells):
-            joined = _SEP.join(row)
-            # a cell holding the separator itself would pass the row's one match as two cells
-            if joined.count(_SEP) != len(row) - 1 or not ROW_PATTERN.match(joined):
-                for column, cell in zip(columns, row):
-                    _cell(cell, column, line, self.path)
-        values = np.array(cells, dtype=float).reshape(len(rows), len(columns))
-        overflow = np.isinf(values)
-        if overflow.any():  # "1e999" reads as inf: a finite-looking cell whose value is not finite
-            for r, c in zip(*np.nonzero(overflow)):
-                _cell(cells[r][c], columns[c], lines[r], self.path)
-        return values
-
-
-def _cell(text: str, column: str, line: int, path: Path) -> float:
-    """One input cell as a float, or a UsageError naming the file, line, column and the problem."""
-    if not CELL_PATTERN.match(text):
-        raise UsageError(f"{path}:{line}: column {column}: '{_shown(text.strip())}' is not a number")
-    value = float(text)
-    if math.isinf(value) and DECIMAL_PATTERN.match(text):
-        raise UsageError(f"{path}:{line}: column {column}: '{_shown(text.strip())}' is beyond the range of a "
-                         "double (write inf if the logger meant an infinite value)")
-    return value
-
-
-def _shown(text: str) -> str:
-    return printable(text, 40)
+        try:
+            return numbers.table([[row[i] for i in index] for row in rows], finite=False)
+        except numbers.CellError as exc:
+            raise UsageError(f"{self.path}:{lines[exc.row]}: column {columns[exc.column]}: {exc}") from None
 
 
 def _number(value: float) -> str:

@@ -5,11 +5,10 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import math
 from pathlib import Path
 
 from arcgen.cli import UsageError
-from arcgen.cli.eval import DECIMAL_PATTERN
+from arcgen.hydraulics.numbers import NumberError, number
 from arcgen.hydraulics.model import load_model, printable
 
 
@@ -45,9 +44,10 @@ def run(args: argparse.Namespace) -> int:
         name, sep, value = (part.strip() for part in text.partition("="))
         if not sep or name not in known:
             raise UsageError(f"--set {printable(text, 40)}: expected NAME=VALUE with NAME one of {', '.join(known)}")
-        if not DECIMAL_PATTERN.match(value) or not math.isfinite(float(value)):
-            raise UsageError(f"--set {name}: '{printable(value, 40)}' is not a finite number")
-        changes[name] = float(value)
+        try:
+            changes[name] = number(value)
+        except NumberError as exc:
+            raise UsageError(f"--set {name}: {exc}") from None
     if "Fc" in changes and "Fs" not in changes:  # the breakaway force keeps its ratio, as arcgen sim --rig Fc=
         changes["Fs"] = config.Fs * changes["Fc"] / config.Fc if config.Fc > 0 else changes["Fc"]
     try:

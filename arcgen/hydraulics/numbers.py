@@ -9,9 +9,10 @@ inf) is refused too: it is a finite-looking cell whose value is not finite.
 
 `number` reads one cell; `table` reads rows of cells at once (one match per row while every cell is
 good) and names the first bad cell's row and column. The model file's plain YAML numbers
-(arcgen.hydraulics.model) follow the same ASCII rule. `csv_rows` reads a whole CSV file's rows as
-every file reader of arcgen takes them: UTF-8 with or without a BOM, each row with the line it ends
-on, a problem one line naming the file (and the line).
+(arcgen.hydraulics.model) follow the same ASCII rule. `CsvRecords` streams a CSV file's records as
+every file reader of arcgen takes them (identify's logs, a trajectory, `arcgen eval`'s input):
+UTF-8 with or without a BOM, each record with its lines, a problem one line naming the file and
+the line; `csv_rows` reads them all at once.
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ import csv
 import math
 import re
 from pathlib import Path
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 
 import numpy as np
 
@@ -117,20 +118,44 @@ class CsvFileError(ValueError):
     """A CSV file that cannot be read as text rows; one line naming the file (and the line)."""
 
 
+class CsvRecords:
+    """The records of a CSV file, streamed: `with CsvRecords(path, "log") as records: for start, end,
+    row in records: ...`, each record with the lines it starts and ends on (1 is the first; a quoted
+    field may span lines), the header included. UTF-8 text, a BOM allowed; a problem is one
+    CsvFileError naming the file, the line and `what` the file is ("log", "trajectory", "input")."""
+
+    def __init__(self, path: str | Path, what: str = "file") -> None:
+        self.path = Path(path)
+        self.what = what
+
+    def __enter__(self) -> CsvRecords:
+        try:
+            self._handle = self.path.open(newline="", encoding="utf-8-sig")
+        except OSError as exc:
+            raise CsvFileError(f"{self.path}: cannot read the {self.what} ({exc.strerror or exc})") from None
+        self._reader = csv.reader(self._handle, strict=True)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._handle.close()
+
+    def __iter__(self) -> Iterator[tuple[int, int, list[str]]]:
+        reader = self._reader
+        while True:
+            start = reader.line_num + 1
+            try:
+                row = next(reader, None)
+            except UnicodeDecodeError:
+                raise CsvFileError(f"{self.path}: the {self.what} is not UTF-8 text") from None
+            except csv.Error as exc:
+                problem = "a quoted field is not closed" if "unexpected end of data" in str(exc) else str(exc)
+                raise CsvFileError(f"{self.path}:{start}: {problem}") from None
+            if row is None:
+                return
+            yield start, reader.line_num, row
+
+
 def csv_rows(path: str | Path, what: str = "file") -> list[tuple[int, list[str]]]:
-    """Every row of the CSV file at `path` with the line it ends on (1 is the first), the header
-    included; UTF-8 text, a BOM allowed. CsvFileError names `what` the file is ("log", "trajectory")."""
-    path = Path(path)
-    rows: list[tuple[int, list[str]]] = []
-    reader = None
-    try:
-        with path.open(newline="", encoding="utf-8-sig") as handle:
-            reader = csv.reader(handle)
-            rows.extend((reader.line_num, row) for row in reader)
-    except OSError as exc:
-        raise CsvFileError(f"{path}: cannot read the {what} ({exc.strerror or exc})") from None
-    except UnicodeDecodeError:
-        raise CsvFileError(f"{path}: the {what} is not UTF-8 text") from None
-    except csv.Error as exc:
-        raise CsvFileError(f"{path}:{reader.line_num if reader is not None else 1}: {exc}") from None
-    return rows
+    """Every row of the CSV file at `path` with the line it ends on (`CsvRecords`), all at once."""
+    with CsvRecords(path, what) as records:
+        return [(end, row) for _, end, row in records]

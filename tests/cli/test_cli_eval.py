@@ -345,7 +345,7 @@ def csv_short_row(model: dict[str, Any]) -> tuple[bytes, list[str], str]:
 
 
 def csv_not_utf8(model: dict[str, Any]) -> tuple[bytes, list[str], str]:
-    return ",".join(INPUT_COLUMNS).encode() + b"\n\xff\xfe1,2\n", [], "in.csv: not UTF-8 text"
+    return ",".join(INPUT_COLUMNS).encode() + b"\n\xff\xfe1,2\n", [], "in.csv: the input is not UTF-8 text"
 
 
 def csv_nul_byte(model: dict[str, Any]) -> tuple[bytes, list[str], str]:

@@ -506,17 +506,16 @@ def test_the_shared_parser_refuses_what_float_would_read_and_what_is_not_finite(
 
 @pytest.mark.parametrize("cell", HOSTILE_CELLS + ["1.5", " -2e-3\t", "+.5", "5.", "-inf", "NaN", "Infinity"])
 def test_eval_and_the_shared_parser_agree_on_every_cell(cell: str) -> None:
-    """eval's cell reader (arcgen.cli) takes exactly the numbers arcgen.hydraulics.numbers takes."""
-    from arcgen.cli import UsageError
-    from arcgen.cli.eval import _cell
-
+    """eval reads its cells a row at a time (arcgen.hydraulics.numbers.table, one match per row): it
+    takes exactly the numbers the one-cell reading takes."""
     try:
         expected: float | None = numbers.number(cell, finite=False)
     except numbers.NumberError:
         expected = None
     try:
-        got: float | None = _cell(cell, "x", 1, Path("in.csv"))
-    except UsageError:
+        got: float | None = float(numbers.table([["0", cell, "1"]], finite=False)[0, 1])
+    except numbers.CellError as exc:
+        assert exc.column == 1
         got = None
     assert (got is None) == (expected is None)
     assert got is None or got == expected or (np.isnan(got) and np.isnan(expected))

@@ -254,7 +254,8 @@ def test_plant_command_line_builds_with_a_changed_parameter_and_refuses_bad_ones
     assert sorted(p.name for p in tmp_path.iterdir()) == ["swing_arm_plant"]  # no staging left
     capsys.readouterr()
     for setting, problem in (("colour=red", "expected NAME=VALUE with NAME one of"), ("mass", "expected NAME=VALUE"),
-                             ("mass=heavy", "'heavy' is not a finite number"), ("mass=-1", "mass must be positive")):
+                             ("mass=heavy", "'heavy' is not a number"), ("mass=nan", "'nan' is not a finite number"),
+                             ("mass=1e999", "is beyond the range of a double"), ("mass=-1", "mass must be positive")):
         assert main(["plant", str(MODEL), "--out", str(tmp_path / "bad"), "--set", setting]) == 2
         err = capsys.readouterr().err
         assert err.startswith("arcgen: --set") and problem in err and err.count("\n") == 1, err
