@@ -217,6 +217,8 @@ def gaussian_derivatives(x: np.ndarray, dt: float, sigma: float) -> np.ndarray:
     one smooth (C∞) curve: the samples convolved with g, g', g'' and g''' (cut at ±4σ, each
     derivative kernel scaled to be exact on polynomials of its order). The ends are extended with
     constant values (the reference is taken to be at rest before and after the data).
+    scipy.ndimage.gaussian_filter1d(order=k) samples the same kernels without the moment
+    corrections: cut at 4σ, its third derivative of t³/6 is off by a factor of hundreds (tested).
     """
     half = math.ceil(4.0 * sigma / dt)
     tau = np.arange(-half, half + 1) * dt

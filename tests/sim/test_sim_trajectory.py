@@ -136,6 +136,22 @@ def test_gaussian_derivatives_of_a_parabola_are_exact_inside() -> None:
     np.testing.assert_allclose(out[inside, 3], 0.0, atol=1e-3)
 
 
+def test_gaussian_derivatives_of_a_cubic_are_exact_where_scipys_filter_is_not() -> None:
+    """Why the kernels are the project's own: scipy.ndimage.gaussian_filter1d(order=k) samples the
+    same derivatives of a Gaussian but leaves out the moment corrections, so its truncated g'' sees a
+    constant and its g\'\'\' a ramp; on t³/6 its third derivative is off by far more than 1."""
+    from scipy.ndimage import gaussian_filter1d
+
+    dt, sigma = 1e-3, 0.01
+    t = np.arange(0.0, 2.0, dt)
+    inside = slice(100, -100)
+    out = gaussian_derivatives(t**3 / 6.0, dt, sigma)
+    np.testing.assert_allclose(out[inside, 2], t[inside], atol=1e-8)
+    np.testing.assert_allclose(out[inside, 3], 1.0, atol=1e-8)
+    scipys = gaussian_filter1d(t**3 / 6.0, sigma / dt, order=3, mode="nearest", truncate=4.0) / dt**3
+    assert np.abs(scipys[inside] - 1.0).max() > 1.0
+
+
 @pytest.mark.parametrize("text, problem", [
     ("time,x\n0,0\n1,1\n", "header"),
     ("t,x\n0,0\n0,1\n", "increase"),
