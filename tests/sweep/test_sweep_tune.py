@@ -31,6 +31,8 @@ def test_tune_lowers_the_p95_rms_error_where_the_paper_gains_limit_cycle(tmp_pat
     assert after["p95_rms_mm"] < 0.5 * before["p95_rms_mm"]
     assert after["diverged"] == 0 and after["p95_saturated"] <= 0.05
     assert isinstance(result["converged"], bool) and result["evaluations"] <= 10
+    # scored on the 2 draws covering the first 256 (of the mass range: the centre's and the farthest from it)
+    assert result["pick_from"] == 256 and len(result["draws"]) == 2 and "2 draws covering the first 256" in out.read_text()
     held = result["validation"]  # the chosen gains scored over the first 256 draws as well
     assert held["draws"] == 256 and held["p95_rms_mm"] > 0 and "Over the first 256 draws" in out.read_text()
     tuned = load_model(out)
@@ -58,6 +60,7 @@ def test_a_missing_key_cannot_be_edited() -> None:
     (["--tune", "kp,zeta"], "unknown gain 'zeta'"),
     (["--tune", "gamma3"], "needs a positive start"),
     (["--budget", "1"], "--budget 1"),
+    (["--pick-from", "0"], "--pick-from 0"),
     (["--vary", "valve_hz=uniform(25,8)"], "lower bound"),
 ])
 def test_tune_refusals_are_one_line_and_write_nothing(

@@ -11,11 +11,13 @@ from itertools import product
 from pathlib import Path
 
 import numpy as np
+from short_move import write_move_csv
 
 from arcgen.hydraulics.model import load_model
 from arcgen.sweep.draws import draws, parse_varies
+from arcgen.sweep.execute import Executor
 from arcgen.sweep.plan import sweep_spec
-from arcgen.sweep.tune import _ranks, tuning_draws
+from arcgen.sweep.tune import Tuner, _ranks, tuning_draws
 
 MODEL = Path(__file__).resolve().parents[2] / "examples" / "swing_arm.yaml"
 VARIES = ["m=uniform(1500,5000)", "valve_hz=uniform(8,25)", "kq_scale=uniform(0.95,1.05)"]
@@ -74,3 +76,15 @@ def test_a_fixed_parameter_is_no_dimension_and_the_rest_fill_by_maximin() -> Non
     gaps = np.diff(seven)
     assert gaps.max() < 2.5 * (1000 / 6)  # spread over the range, not clustered
     assert tuning_draws(sweep_of(["valve_hz=7"]), 3) == tuple(draws(1, 3, sweep_of(["valve_hz=7"]).varies))
+
+
+def test_a_candidate_is_scored_on_the_tuning_draws_alone(tmp_path: Path) -> None:
+    sweep = sweep_spec(SPEC, "paper", write_move_csv(tmp_path / "move.csv"),
+                       parse_varies(["m=uniform(1500,5000)", "valve_hz=uniform(8,25)"]), 64, 1, ("ARC",), "c",
+                       None, None, None)
+    chosen = tuning_draws(sweep, 5)  # 4 corners and the centre
+    with Executor("synchronous", progress=False) as executor:
+        tuner = Tuner(sweep, ("kp",), executor, 0.1, 1.0, lambda _: None, chosen)
+        candidate = tuner.evaluate([tuner.start])[0]
+    assert sorted({r.draw for r in candidate.records}) == [d.index for d in chosen]
+    assert {r.values for r in candidate.records} == {d.values for d in chosen}
