@@ -177,8 +177,8 @@ def add_tune_parser(subparsers: argparse._SubParsersAction) -> argparse.Argument
                              f"P draws (the draw nearest each corner, the centre's, then the farthest from those "
                              f"taken; default: {DEFAULT_POOL}); P = N: the first N draws")
     parser.add_argument("--validate-draws", type=int, default=256, metavar="N",
-                        help="score the chosen gains over the first N draws too (those tuned on among them) and say "
-                             "whether the result holds there (default: 256; 0: not)")
+                        help="score the chosen gains over the first N draws too (the tuned ones among them when N "
+                             ">= P) and say whether the result holds there (default: 256; 0: not)")
     parser.add_argument("--max-saturation", type=float, default=0.05,
                         help="most p95 fraction of samples with the valve command at its limit (default: 0.05)")
     parser.add_argument("--out", type=Path, required=True, metavar="TUNED.yaml", help="the tuned model file")

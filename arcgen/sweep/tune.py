@@ -270,7 +270,7 @@ def tune(sweep: SweepSpec, names: tuple[str, ...], executor: Executor, method: s
 
 def validate(sweep: SweepSpec, gains: dict[str, float], n_draws: int, executor: Executor, limit_mm: float) -> Score:
     """The score of ARC with `gains` over the sweep's first `n_draws` draws (those it was tuned on among
-    them): whether the tuned result holds beyond the draws the search saw."""
+    them when they were picked from no more): whether the tuned result holds beyond the draws the search saw."""
     from arcgen.sweep.sweep import run_sweep
 
     check = dataclasses.replace(sweep, spec=with_values(sweep.spec, gains), n_draws=n_draws, controllers=("ARC",))
