@@ -205,6 +205,8 @@ def run_tune(args: argparse.Namespace) -> int:
             raise SetupError(f"--validate-draws {args.validate_draws}: must not be negative")
         if not 0.0 <= args.max_saturation <= 1.0:
             raise SetupError(f"--max-saturation {args.max_saturation}: must be within [0, 1]")
+        if args.draws < 1:  # the sweep below is of the --pick-from draws: its check would not see these
+            raise SetupError(f"--draws {args.draws}: need at least 1 draw")
         if args.pick_from < 1:
             raise SetupError(f"--pick-from {args.pick_from}: need at least 1 draw")
         check([args.out, tune_json(args.out)])  # before anything is computed or cached

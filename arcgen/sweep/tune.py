@@ -69,7 +69,7 @@ def tuning_draws(sweep: SweepSpec, n: int) -> tuple[Draw, ...]:
     corners' binary order), then the draw nearest the centre; the rest, one at a time, is the draw
     farthest from every one taken (maximin), ties to the lower index. With more corners than that, the
     centre's draw and maximin alone. The draws are returned in index order, as they are in the pool: a
-    tune on them is validated on the first `--validate-draws` draws with the tuned ones among them.
+    tune on them validated on the pool's draws or more has the tuned ones among those validated.
     """
     pool = draws(sweep.seed, sweep.n_draws, sweep.varies)
     if n >= len(pool):

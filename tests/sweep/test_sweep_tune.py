@@ -61,6 +61,7 @@ def test_a_missing_key_cannot_be_edited() -> None:
     (["--tune", "gamma3"], "needs a positive start"),
     (["--budget", "1"], "--budget 1"),
     (["--pick-from", "0"], "--pick-from 0"),
+    (["--draws", "0"], "--draws 0"),
     (["--vary", "valve_hz=uniform(25,8)"], "lower bound"),
 ])
 def test_tune_refusals_are_one_line_and_write_nothing(
