@@ -17,6 +17,13 @@ xv = clamp(xs, ±xv_limit), between the run's own supply Ps and return Pr (by de
 file's). The spool follows the command u as a first-order lag (bandwidth ωv)
 or a second-order one (ωv, ζv), or xv = u when the valve is ideal.
 
+Two options of `Plant` itself, for the output-error simulation of `arcgen identify` (which steps
+this plant through logged windows; neither changes a default run): the supply and return pressures
+may change from step to step (`advance(..., supply=(Ps, Pr))`, e.g. a log's measured pressures),
+with a laminar region that follows them (`laminar_share`: p_lam = laminar_share·(Ps − Pr)); and the
+bulk modulus may be piecewise constant in the chamber pressure (`beta_split`: one modulus below a
+split pressure, another above it, a model-structure check's alternative to the one βe).
+
 `PlantConfig.realistic` is the swing arm as simulated for the paper's experiment;
 `PlantConfig.ideal` has exactly the structure of the controller's model (6) — constant βe, the
 square-root orifice law, the controller's friction model, no valve dynamics, no end stops — with
@@ -212,9 +219,22 @@ NOT_NUMERIC = STRUCTURAL + ("end_stops", "Ps", "Pr")
 
 
 class Plant:
-    """R runs of the cylinder advanced together; `geometry` is the cylinder of the model file."""
+    """R runs of the cylinder advanced together; `geometry` is the cylinder of the model file.
 
-    def __init__(self, geometry: PlantParams, configs: Sequence[PlantConfig]) -> None:
+    Options (keyword only; None, the default, leaves the configs' physics as it is):
+    - `laminar_share`: the orifices' laminar region as a share of each run's pressure span,
+      p_lam = laminar_share·(Ps − Pr) (of each step's supply when `advance` is given one), in
+      place of the configs' `p_laminar`; 0 is the square-root law.
+    - `beta_split` = (p_split, beta_below, beta_above) [Pa], each a number or one value a run: the
+      effective bulk modulus of a chamber is beta_below while its pressure is below p_split and
+      beta_above from there on, in place of the configs' constant `beta_e` (p_split = inf:
+      beta_below throughout). It is a second constant-modulus model, not the air model: the
+      configs must have no entrained air (`air_fraction` = 0).
+    """
+
+    def __init__(self, geometry: PlantParams, configs: Sequence[PlantConfig], *,
+                 laminar_share: float | None = None,
+                 beta_split: tuple[object, object, object] | None = None) -> None:
         if not configs:
             raise ValueError("no plant configurations")
         for name in STRUCTURAL:
@@ -268,6 +288,20 @@ class Plant:
         self.dist = col["disturbance"]
         self.dist_w = 2.0 * math.pi * col["disturbance_hz"]
         self.stop_c = 2.0 * STOP_DAMPING_RATIO * np.sqrt(STOP_STIFFNESS * col["mass"])
+        self.laminar_share = laminar_share
+        if laminar_share is not None:
+            if not laminar_share >= 0.0:
+                raise ValueError(f"laminar_share must not be negative, got {laminar_share:g}")
+            self.sqrt_orifice = laminar_share == 0.0
+            self.p_lam2 = (laminar_share * (self.Ps - self.Pr)) ** 2
+        self.beta_split = None
+        if beta_split is not None:
+            if not self.constant_beta:
+                raise ValueError("beta_split replaces a constant beta_e: the runs must have no entrained air")
+            split, below, above = (np.broadcast_to(np.asarray(a, dtype=float), (self.n,)) for a in beta_split)
+            if not (np.all(below > 0.0) and np.all(above > 0.0)):
+                raise ValueError("the bulk moduli of beta_split must be positive")
+            self.beta_split = (split, below, above)
 
     def initial_state(self, x0: np.ndarray) -> np.ndarray:
         """At rest at x0 with the valve centred and the forces balanced: A1·P1 − A2·P2 + F_load = 0
@@ -291,11 +325,22 @@ class Plant:
         eps = self.air * (P_ATM / pa) ** (1.0 / POLYTROPIC)
         return self.beta * (1.0 + eps) / (1.0 + eps * self.beta / (POLYTROPIC * pa))
 
-    def _root(self, dp: np.ndarray) -> np.ndarray:
-        """√ΔP of (3); with a laminar region, ΔP/(ΔP² + p_lam²)^¼ (smooth, odd: reverse flow)."""
+    def _root(self, dp: np.ndarray, p_lam2: np.ndarray | None = None) -> np.ndarray:
+        """√ΔP of (3); with a laminar region, ΔP/(ΔP² + p_lam²)^¼ (smooth, odd: reverse flow).
+        `p_lam2`: p_lam² of this step's supply (None: the runs' own)."""
         if self.sqrt_orifice:
             return np.sqrt(np.maximum(dp, 0.0))
-        return dp / np.sqrt(np.sqrt(dp * dp + self.p_lam2))
+        return dp / np.sqrt(np.sqrt(dp * dp + (self.p_lam2 if p_lam2 is None else p_lam2)))
+
+    def _supply(self, supply: tuple[object, object] | None
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+        """Ps, Pr and p_lam² (None: the runs' own) of one step: the runs' own, or `supply`."""
+        if supply is None:
+            return self.Ps, self.Pr, None
+        Ps, Pr = (np.asarray(a, dtype=float) for a in supply)
+        if self.laminar_share is None or self.sqrt_orifice:
+            return Ps, Pr, None
+        return Ps, Pr, (self.laminar_share * (Ps - Pr)) ** 2
 
     def friction(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Friction force F_f of the states (7, R) and the bristle rate żf (0 for "smooth")."""
@@ -308,8 +353,18 @@ class Plant:
         dz = v - self.sigma0 * np.abs(v) * zf / stribeck
         return self.sigma0 * zf + self.sigma1 * dz + self.b * v, dz
 
-    def derivative(self, t: float, s: np.ndarray, u: np.ndarray) -> np.ndarray:
-        """ds/dt of the states (7, R) under the valve command u [V] (equations (1)–(3))."""
+    def derivative(self, t: float, s: np.ndarray, u: np.ndarray,
+                   supply: tuple[object, object] | None = None) -> np.ndarray:
+        """ds/dt of the states (7, R) under the valve command u [V] (equations (1)–(3)).
+
+        `supply` = (Ps, Pr) [Pa], each a number or one value a run: this instant's supply and
+        return pressures in place of the runs' own (in the orifice flows (3), the external leakage
+        and, with `laminar_share`, the laminar region); they must keep Ps > Pr."""
+        return self._derivative(t, s, u, self._supply(supply))
+
+    def _derivative(self, t: float, s: np.ndarray, u: np.ndarray,
+                    supply: tuple[np.ndarray, np.ndarray, np.ndarray | None]) -> np.ndarray:
+        Ps, Pr, p_lam2 = supply
         g = self.geometry
         x1, x2 = s[0], s[1]
         p = s[2:4]
@@ -328,7 +383,7 @@ class Plant:
             out[5] = self.wv2 * (u - xs) - self.two_zeta_wv * dxs
         # (3): for xv ≥ 0 chamber 1 sees Ps − P1 and chamber 2 P2 − Pr; for xv < 0 the reverse.
         from_supply = (xv >= 0.0) != self.rod_end
-        q = self.kq * xv * self._root(np.where(from_supply, self.Ps - p, p - self.Pr))
+        q = self.kq * xv * self._root(np.where(from_supply, Ps - p, p - Pr), p_lam2)
         friction, out[6] = self.friction(s)
         force = g.A1 * p[0] - g.A2 * p[1] - friction + self.load_force
         if self.end_stops:
@@ -341,23 +396,29 @@ class Plant:
             acc += self.dist * np.sin(self.dist_w * t)
         # (2): V1 = Vh1 + A1·x1, V2 = Vh2 − A2·x1; ±(Q − A·ẋ − Ctm·(P1 − P2)) − Cem·(P − Pr)
         volume = self.vh + self.flow_sign * self.area * x1
-        net = self.flow_sign * (q - self.area * x2 - self.Ctm * (p[0] - p[1])) - self.Cem * (p - self.Pr)
-        beta = self.beta if self.constant_beta else self.bulk_modulus(p)
+        net = self.flow_sign * (q - self.area * x2 - self.Ctm * (p[0] - p[1])) - self.Cem * (p - Pr)
+        if self.beta_split is not None:
+            split, below, above = self.beta_split
+            beta = np.where(p < split, below, above)
+        else:
+            beta = self.beta if self.constant_beta else self.bulk_modulus(p)
         out[0] = x2
         out[1] = acc
         out[2:4] = beta / volume * net
         return out
 
-    def advance(self, t: float, s: np.ndarray, u: np.ndarray, dt: float) -> np.ndarray:
-        """The state after dt with u held (zero-order hold): `substeps` classical RK4 steps."""
+    def advance(self, t: float, s: np.ndarray, u: np.ndarray, dt: float,
+                supply: tuple[object, object] | None = None) -> np.ndarray:
+        """The state after dt with u held (zero-order hold): `substeps` classical RK4 steps.
+        `supply` = (Ps, Pr), held over dt like u: see `derivative`."""
         h = dt / self.substeps
-        f = self.derivative
+        step = self._supply(supply)
         for i in range(self.substeps):
             ti = t + i * h
-            k1 = f(ti, s, u)
-            k2 = f(ti + h / 2, s + (h / 2) * k1, u)
-            k3 = f(ti + h / 2, s + (h / 2) * k2, u)
-            k4 = f(ti + h, s + h * k3, u)
+            k1 = self._derivative(ti, s, u, step)
+            k2 = self._derivative(ti + h / 2, s + (h / 2) * k1, u, step)
+            k3 = self._derivative(ti + h / 2, s + (h / 2) * k2, u, step)
+            k4 = self._derivative(ti + h, s + h * k3, u, step)
             s = s + (h / 6) * (k1 + 2.0 * (k2 + k3) + k4)
             if not self.constant_beta:
                 np.maximum(s[2:4], P_VAPOUR - P_ATM, out=s[2:4])
