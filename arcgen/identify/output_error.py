@@ -3,9 +3,10 @@
 The logs are cut into windows of `WINDOW` seconds (multiple shooting without continuity
 constraints: each window starts from the measured, smoothed state, so an open-loop simulation
 of a closed-loop run cannot drift away). Every window is simulated from the logged valve command
-with the model of `physics` — (1)-(3) with the controller's friction law, the model file's
-leakage, a first-order valve and the orifice law with a small laminar region for the
-integrator's sake — by classical RK4 on the log's grid, all windows together. The simulated
+and supply pressures by the project's plant (`arcgen.hydraulics.plant.Plant`, the simulator's) in
+the structure the identification fits (`plant_configs`) — (1)-(3) with the controller's friction
+law, the model file's leakage, a valve lag and the orifice law with a small laminar region for the
+integrator's sake — by its classical RK4 on the log's grid, all windows together. The simulated
 x1, P1, P2 are compared with the measured ones, each divided by its noise level, and
 scipy.optimize.least_squares (trust-region reflective, soft-L1 loss: windows the model cannot
 follow, e.g. stiction at rest, weigh less) moves the parameters, starting at the equation-error
@@ -50,6 +51,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import least_squares
 
+from arcgen.hydraulics.plant import STATE_SIZE, Plant, PlantConfig
 from arcgen.identify.equation_error import Estimate, Fit, Known, WindowResidual, correlation_time
 from arcgen.identify.physics import valve_states
 from arcgen.identify.logs import IdentifyError
@@ -144,30 +146,26 @@ def simulate(group: _Group, feats: Sequence[Features], known: Known,
              sets: Sequence[Mapping[str, float]], order: int = 1) -> np.ndarray:
     """x1, P1, P2 of every window of the group under each parameter set: (K, 3, W, L).
 
-    The K sets are simulated as one batch (a finite-difference Jacobian costs about one run). The
-    valve is a first-order lag (order 1) or second order (order 2, damping `zeta`); `Ctm` is the
-    internal leakage added to the model file's."""
-    plant = known.plant
-    A1, A2 = plant.A1, plant.A2
+    The K sets are simulated as one batch (a finite-difference Jacobian costs about one run) by the
+    project's plant (`arcgen.hydraulics.plant.Plant`, K·W runs: `plant_configs`), stepped on the
+    log's grid with the logged command and the logged supply and return pressures held over each
+    sample, its laminar region `LAMINAR` of their span. A set's `p_split`, `beta_low`, `beta_high`
+    (the structure check's) make βe two moduli, beta_e·beta_low below p_split and beta_e·beta_high
+    above it. Between RK4 steps the chamber pressures are held within 20 % of the span beyond Pr
+    and Ps: not physics (no converged simulation of a rig comes near), a fence that keeps a trial
+    the integrator cannot follow finite for the least-squares fit."""
     K = len(sets)
     W, L = group.u.shape
+    configs = [c for c in plant_configs(known, sets, order) for _ in range(W)]
+    beta_split = None
+    if any("p_split" in p for p in sets):
+        def column(name: str, default: float) -> np.ndarray:
+            return np.repeat(np.array([p.get(name, default) for p in sets], dtype=float), W)
 
-    def column(name: str) -> np.ndarray:
-        return np.repeat(np.array([p[name] for p in sets], dtype=float), W)
-
-    inv_m, beta, tau = 1.0 / column("m"), column("beta_e"), column("tau")
-    # the structure check's βe of chambers below (`beta_low`) and above (`beta_high`) `p_split`, as
-    # factors of beta_e (1 and 1 in the model itself)
-    split = any("p_split" in p for p in sets)
-    if split:
-        p_split = np.repeat(np.array([p.get("p_split", math.inf) for p in sets]), W)
-        beta_low = beta * np.repeat(np.array([p.get("beta_low", 1.0) for p in sets]), W)
-        beta_high = beta * np.repeat(np.array([p.get("beta_high", 1.0) for p in sets]), W)
-    kq1, kq2, b, Fc, F0 = (column(n) for n in ("kq1", "kq2", "b", "Fc", "F0"))
-    Ctm = plant.Ctm + column("Ctm")
-    two_zeta = 2.0 * column("zeta") if order == 2 else None
-    inv_vc = 1.0 / known.v_c
-    s = np.empty((6, K * W))
+        beta = np.repeat(np.array([p["beta_e"] for p in sets], dtype=float), W)
+        beta_split = (column("p_split", math.inf), beta * column("beta_low", 1.0), beta * column("beta_high", 1.0))
+    plant = Plant(known.plant, configs, laminar_share=LAMINAR, beta_split=beta_split)
+    s = np.zeros((STATE_SIZE, K * W))
     s[:4] = np.tile(group.start.T, (1, K))
     spool = [_spool(feats, group, p, order) for p in sets]
     s[4] = np.concatenate([xv for xv, _ in spool])
@@ -175,48 +173,34 @@ def simulate(group: _Group, feats: Sequence[Features], known: Known,
     out = np.empty((3, K * W, L))
     h = group.dt / group.substeps
     u_all, Ps_all, Pr_all = (np.tile(a, (K, 1)) for a in (group.u, group.Ps, group.Pr))
-
     for k in range(L):
         out[:, :, k] = s[[0, 2, 3]]
         if k == L - 1:
             break
         u, Ps, Pr = u_all[:, k], Ps_all[:, k], Pr_all[:, k]
-        lam2 = (LAMINAR * (Ps - Pr)) ** 2
         span = Ps - Pr
         low, high = Pr - 0.2 * span, Ps + 0.2 * span
-
-        def f(st: np.ndarray) -> np.ndarray:
-            x, v, P1, P2, xv, dxv = st
-            opening = xv >= 0.0
-            d1 = np.where(opening, Ps - P1, P1 - Pr)
-            d2 = np.where(opening, P2 - Pr, Ps - P2)
-            q1 = kq1 * xv * d1 / np.sqrt(np.sqrt(d1 * d1 + lam2))
-            q2 = kq2 * xv * d2 / np.sqrt(np.sqrt(d2 * d2 + lam2))
-            internal = Ctm * (P1 - P2)
-            d = np.empty_like(st)
-            d[0] = v
-            d[1] = (A1 * P1 - A2 * P2 - b * v - Fc * np.tanh(v * inv_vc) - F0) * inv_m
-            beta1 = np.where(P1 < p_split, beta_low, beta_high) if split else beta
-            beta2 = np.where(P2 < p_split, beta_low, beta_high) if split else beta
-            d[2] = beta1 / (plant.Vh1 + A1 * x) * (q1 - A1 * v - internal - plant.Cem1 * (P1 - Pr))
-            d[3] = beta2 / (plant.Vh2 - A2 * x) * (A2 * v - q2 + internal - plant.Cem2 * (P2 - Pr))
-            if order == 1:
-                d[4] = (u - xv) / tau
-                d[5] = 0.0
-            else:
-                d[4] = dxv
-                d[5] = ((u - xv) / tau - two_zeta * dxv) / tau
-            return d
-
         for _ in range(group.substeps):
-            k1 = f(s)
-            k2 = f(s + 0.5 * h * k1)
-            k3 = f(s + 0.5 * h * k2)
-            k4 = f(s + h * k3)
-            s = s + (h / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
+            s = plant.advance(0.0, s, u, h, supply=(Ps, Pr))
             np.clip(s[2], low, high, out=s[2])
             np.clip(s[3], low, high, out=s[3])
     return out.reshape(3, K, W, L).transpose(1, 0, 2, 3)
+
+
+def plant_configs(known: Known, sets: Sequence[Mapping[str, float]], order: int = 1) -> list[PlantConfig]:
+    """The plant of each parameter set: (1)-(3) with the controller's friction law b·v + Fc·tanh(v/v_c)
+    and the constant force F0 (against +x1: load_force = −F0), the model file's leakage plus the
+    set's extra internal `Ctm`, a valve of time constant τ (ωn = 1/τ; damping `zeta` when second
+    order; its travel unlimited), no air, no end stops; one RK4 step an `advance` (`simulate` takes
+    the group's substeps itself, the pressure fence between them). The laminar region is the
+    simulation's (`LAMINAR` of the span, `simulate`)."""
+    g = known.plant
+    return [PlantConfig(
+        mass=p["m"], friction="smooth", b=p["b"], Fc=p["Fc"], Fs=p["Fc"], v_smooth=known.v_c,
+        Ctm=g.Ctm + p["Ctm"], Cem1=g.Cem1, Cem2=g.Cem2, beta_e=p["beta_e"], kq1=p["kq1"], kq2=p["kq2"],
+        valve_hz=1.0 / (2.0 * math.pi * p["tau"]), valve_order=order,
+        valve_damping=p["zeta"] if order == 2 else 0.7, xv_limit=math.inf, load_force=-p["F0"],
+        substeps=1) for p in sets]
 
 
 def _spool(feats: Sequence[Features], group: _Group, p: Mapping[str, float], order: int

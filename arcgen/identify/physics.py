@@ -9,6 +9,11 @@ with g1 = xv·√ΔP1, g2 = xv·√ΔP2. Load (1): A1·P1 − A2·P2 = m·ẍ + 
 where F0 (a constant force, e.g. a load's weight; −m·dn in (1)) is fitted but not written.
 The valve (not in the controller's model): a first-order lag τ·ẋv = u − xv, or a second-order one
 ẍv = ωn²·(u − xv) − 2ζ·ωn·ẋv with ωn = 1/τ (τ = 1/(2π·bandwidth) for both orders).
+
+These are the equation-error stage's forms: regressors linear in the parameters (xv·√ΔP for the
+flow gains, the square-root law without a laminar region) and the valve's exact zero-order-hold
+response (the spool of a window's start). The output-error refinement simulates the project's
+plant (`arcgen.hydraulics.plant`) instead of restating (1)-(3).
 """
 
 from __future__ import annotations
