@@ -1,4 +1,5 @@
-"""The user's cache of results computed for a rig (the PID tunings), shared by every output folder.
+"""The user's cache of results computed for a rig (the PID tunings), shared by every output folder,
+and of the controllers' C derived from a model file (`derived`: the sweep's ARC and DRC).
 
 The folder is `$ARCGEN_CACHE_DIR/tunings` when ARCGEN_CACHE_DIR is set (the variable of the runtime's
 compile cache too), else `$XDG_CACHE_HOME/arcgen/tunings` or `~/.cache/arcgen/tunings`. Entries are named by the hash of the rig they were computed for
@@ -6,13 +7,22 @@ compile cache too), else `$XDG_CACHE_HOME/arcgen/tunings` or `~/.cache/arcgen/tu
 through a link; a link, FIFO or folder at an entry's name is no entry). The folder is made private
 (0700); one that is a symbolic link, another user's, or writable by others is not used: the result
 is then computed and not kept, with a one-line note.
+
+Derived code is kept beside, in `laws/` under the same root, as `<kind>-<key>.json`: the key a hash
+of what it is derived from (the model as parsed) and of the generator (`generator_digest`: arcgen's
+sources and templates, the versions of Python and sympy), so that an edit of either derives anew.
+An entry holds the sha256 of its contents; one that does not match (cut short, edited) or does not
+decode is derived again and replaced, never used. An unusable folder: derived, not kept, silently.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
+import sys
 from collections.abc import Callable, Sequence
+from functools import lru_cache
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -21,6 +31,8 @@ from arcgen.sim.shipped import MAX_CACHED, lookup, shipped, store
 
 ENV = "ARCGEN_CACHE_DIR"  # the runtime's compile cache is under the same root
 SUBFOLDER = "tunings"
+LAWS = "laws"  # derived code (`derived`)
+LAW_FORMAT = 1  # of an entry of LAWS
 
 T = TypeVar("T")
 
@@ -103,3 +115,64 @@ def ship(shipped_file: str, keys: Sequence[str], prefix: str, cache_dir: Path | 
         results[key] = json.loads(raw.decode("utf-8"))
     target = Path(__file__).resolve().parent / shipped_file
     return write_file(target, json.dumps(results, indent=2, sort_keys=True) + "\n")
+
+
+@lru_cache(maxsize=1)
+def generator_digest() -> str:
+    """What derives code, as a hash: every Python file of the arcgen package and every template (their
+    paths and bytes), the versions of Python and sympy and the entries' format."""
+    import sympy
+
+    from arcgen.codegen.render import template_root
+
+    digest = hashlib.sha256(json.dumps([LAW_FORMAT, sys.version, sympy.__version__]).encode())
+    package = Path(__file__).resolve().parents[1]
+    for top, pattern in ((package, "*.py"), (template_root(), "*")):
+        for path in sorted(p for p in top.rglob(pattern) if p.is_file() and "__pycache__" not in p.parts):
+            digest.update(f"{top.name}/{path.relative_to(top).as_posix()}\0".encode())
+            digest.update(hashlib.sha256(path.read_bytes()).digest())
+    return digest.hexdigest()
+
+
+def law_key(kind: str, identity: object) -> str:
+    """The key of derived code of `kind` from `identity` (JSON data: what it is derived from) by this generator."""
+    text = json.dumps([kind, identity, generator_digest()], sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def _payload_digest(payload: Any) -> str:
+    return hashlib.sha256(json.dumps(payload, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
+
+
+def derived(kind: str, identity: object, compute: Callable[[], T], encode: Callable[[T], Any],
+            decode: Callable[[Any], T]) -> tuple[T, str]:
+    """The code of `kind` derived from `identity` (module docstring) and where it came from: "cache"
+    (an entry verified, then `decode`d: it raises ValueError, KeyError or TypeError for an entry of
+    another shape) or "derived" (`compute()`, stored as `encode(result)`, JSON data, when the folder
+    is usable)."""
+    key = law_key(kind, identity)
+    where = root() / LAWS
+    from arcgen.codegen.files import private_folder_problem
+
+    usable = private_folder_problem(where) is None
+    entry = where / f"{kind}-{key[:40]}.json"
+    if usable:
+        raw = read_regular(entry, MAX_CACHED)
+        if raw is not None:
+            try:
+                data = json.loads(raw.decode("utf-8"))
+                if (data["format"] == LAW_FORMAT and data["key"] == key
+                        and data["sha256"] == _payload_digest(data["payload"])):
+                    return decode(data["payload"]), "cache"
+            except (ValueError, KeyError, TypeError, AttributeError):  # cut short, edited, another shape
+                pass
+    result = compute()
+    if usable:
+        payload = encode(result)
+        record = {"format": LAW_FORMAT, "kind": kind, "key": key, "sha256": _payload_digest(payload),
+                  "payload": payload}
+        try:
+            write_file(entry, json.dumps(record, sort_keys=True) + "\n")
+        except (OSError, OutputError):  # not kept: derived again next time
+            pass
+    return result, "derived"

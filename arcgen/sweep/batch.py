@@ -15,6 +15,11 @@ variables of the derivation, as `arcgen design` derives it) and lowered and rend
 `lower` and C backend as a build, once per process for every value of them: a candidate of a tune
 changes numbers only, not the controller's code. Its records equal those of the step built with the
 gains as constants (the model file's way) to rounding (tests/sweep/test_tune_runtime_gains.py).
+
+The C of a controller for the compiled loop (the sympy derivation, lowering and rendering: a second
+or more of each law) is a pure function of the model as parsed and of the generator: it is kept in
+the user's cache (`arcgen.sim.user_cache.derived`, verified when read) and derived once for every
+process that runs the same law.
 """
 
 from __future__ import annotations
@@ -38,6 +43,8 @@ from arcgen.hydraulics.gains import with_values
 from arcgen.hydraulics.pipeline import build, controller_law
 from arcgen.hydraulics.model import ModelError, ModelSpec
 from arcgen.sim import compiled
+from arcgen.runtime import RuntimeBackendError
+from arcgen.sim import user_cache
 from arcgen.sim.closed_loop import Run
 from arcgen.sim.controllers import AdaptiveController, Controller, drc_variant
 from arcgen.sim.experiments import Experiment, error_metrics
@@ -137,24 +144,49 @@ def step_function(spec: ModelSpec, backend: str) -> arcgen.StepFunction:
 
 
 def controller_code(spec: ModelSpec) -> compiled.ControllerCode:
-    """The generated C step of `spec` for the compiled loop, once per process: the C backend's files of
-    the step `arcgen build` generates (the law lowered to the same IR, rendered by the same backend
-    at double precision), without the other backends, the manifest or a folder."""
-    return _code(spec_digest(spec), lambda: controller_law(spec))
+    """The generated C step of `spec` for the compiled loop, once per process (and kept in the user's
+    cache): the C backend's files of the step `arcgen build` generates (the law lowered to the same IR,
+    rendered by the same backend at double precision), without the other backends, the manifest or a
+    folder."""
+    return _code(spec_digest(spec), lambda: controller_law(spec), identity=["controller_law", repr(spec)])
 
 
-def _code(key: str, law: Callable[[], StepDescription], gains: tuple[str, ...] = ()) -> compiled.ControllerCode:
-    """The loop's controller of the step `law()` describes, lowered and rendered once per process per `key`."""
+def _code(key: str, law: Callable[[], StepDescription], gains: tuple[str, ...] = (), *,
+          identity: object) -> compiled.ControllerCode:
+    """The loop's controller of the step `law()` describes, lowered and rendered once per process per `key`,
+    or read from the user's cache by `identity` (JSON data: what `law` derives it from)."""
     with _lock:
         if key not in _codes:
-            try:
-                ir = lower(law())
-            except LoweringError as exc:
-                raise ModelError(str(exc)) from None
-            files = render_c(ir, "double")
-            _codes[key] = compiled.code_of(ir.name, files[f"{ir.name}.h"], files[f"{ir.name}.c"], f"{ir.name}.h",
-                                           gains)
+            _codes[key], _ = user_cache.derived("loop-controller", [identity, list(gains)],
+                                                lambda: _derive(law, gains), _encode, _decode)
         return _codes[key]
+
+
+def _derive(law: Callable[[], StepDescription], gains: tuple[str, ...]) -> compiled.ControllerCode:
+    try:
+        ir = lower(law())
+    except LoweringError as exc:
+        raise ModelError(str(exc)) from None
+    files = render_c(ir, "double")
+    return compiled.code_of(ir.name, files[f"{ir.name}.h"], files[f"{ir.name}.c"], f"{ir.name}.h", gains)
+
+
+def _encode(code: compiled.ControllerCode) -> dict[str, object]:
+    sources = dict(code.sources)
+    return {"name": code.name, "header": sources[f"{code.name}.h"], "source": sources[f"{code.name}.c"],
+            "gains": list(code.gains)}
+
+
+def _decode(data: dict[str, object]) -> compiled.ControllerCode:
+    """A cache entry's controller, checked as a freshly rendered one is (ValueError if it is none)."""
+    name, header, source, gains = data["name"], data["header"], data["source"], data["gains"]
+    if not (isinstance(name, str) and isinstance(header, str) and isinstance(source, str)
+            and isinstance(gains, list) and all(isinstance(g, str) for g in gains)):
+        raise ValueError("not a controller")
+    try:
+        return compiled.code_of(name, header, source, f"{name}.h", tuple(gains))
+    except RuntimeBackendError as exc:
+        raise ValueError(str(exc)) from None
 
 
 def runtime_law(spec: ModelSpec, names: Sequence[str]) -> StepDescription:
@@ -177,8 +209,9 @@ def runtime_law(spec: ModelSpec, names: Sequence[str]) -> StepDescription:
 def runtime_code(spec: ModelSpec, names: tuple[str, ...]) -> compiled.ControllerCode:
     """`controller_code` of ARC with the gains `names` run-time inputs (`runtime_law`): once per process
     for every value of those gains."""
-    key = "runtime " + spec_digest(with_values(spec, dict.fromkeys(names, 1.0))) + " " + ",".join(names)
-    return _code(key, lambda: runtime_law(spec, names), names)
+    placeholder = with_values(spec, dict.fromkeys(names, 1.0))  # the gains' values are not in the code
+    key = "runtime " + spec_digest(placeholder) + " " + ",".join(names)
+    return _code(key, lambda: runtime_law(spec, names), names, identity=["runtime_law", repr(placeholder)])
 
 
 def controller_plan(task: BatchTask, name: str, n: int) -> compiled.ControllerPlan:
