@@ -67,7 +67,7 @@ def run(args) -> int:
         return 2
     valves, _ = design_valves(spec, bandwidth, orders, damping)
     text = args.model.read_text(encoding="utf-8")
-    search = Search(spec, valves, target, say)
+    search = Search(spec, valves)
     try:
         result = design(spec, valves, target, say, search)
     except DesignError as exc:

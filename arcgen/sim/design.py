@@ -187,11 +187,11 @@ def design_valves(spec: ModelSpec, bandwidth: tuple[float, float] | None, orders
 
 class Search:
     """Margins of candidate gains at the corners, the failing corners first. Its corner plants and the
-    law with symbolic gains cost most of a design; one search serves designs for several targets."""
+    law with symbolic gains cost most of a design; one search serves designs for several targets (the
+    target is each question's). `evaluations` counts the candidates asked about."""
 
-    def __init__(self, spec: ModelSpec, valves: Sequence[ValveSpec], target: float,
-                 progress: Callable[[str], None]) -> None:
-        self.spec, self.target, self.say = spec, target, progress
+    def __init__(self, spec: ModelSpec, valves: Sequence[ValveSpec]) -> None:
+        self.spec = spec
         self.plants = CornerPlants(spec, corners(spec, valves))
         self.law = ParametricLaw(spec)
         self.gains = self.law.gains
@@ -201,8 +201,9 @@ class Search:
     def rows(self, gains: dict[str, float]) -> list[np.ndarray]:
         return self.plants.law_rows(self.law.at(gains))
 
-    def passes(self, gains: dict[str, float]) -> tuple[bool, int]:
-        """(every corner holds the target, the first corner that does not or the worst one)."""
+    def passes(self, gains: dict[str, float], target: float) -> tuple[bool, int]:
+        """(every corner holds the phase margin `target`, the first corner that does not or the worst
+        one). The corners that failed before are tried first (the answer does not depend on the order)."""
         self.evaluations += 1
         rows = self.rows(gains)
         order = self.active + [i for i in range(len(self.plants.corners)) if i not in self.active]
@@ -214,7 +215,7 @@ class Search:
         worst, worst_key = order[0], None
         for i in order:
             result = CornerMargins(self.plants.corners[i], self.plants.margins(i, rows[i]))
-            if not result.margins.stable or result.phase_margin < self.target:
+            if not result.margins.stable or result.phase_margin < target:
                 if i not in self.active:
                     self.active.insert(0, i)
                 return False, i
@@ -253,8 +254,12 @@ def design(spec: ModelSpec, valves: Sequence[ValveSpec], phase_margin: float = D
     ω = OMEGA_LOW does not reach `phase_margin`. `search`: one made for the same spec and valves
     before (a design for another target), else a new one."""
     if search is None:
-        search = Search(spec, valves, phase_margin, progress)
-    search.target, search.active, search.evaluations = phase_margin, [], 0
+        search = Search(spec, valves)
+    asked = search.evaluations
+
+    def passes(gains: dict[str, float]) -> bool:
+        return search.passes(gains, phase_margin)[0]
+
     progress(f"design: {len(search.plants.corners)} corners ({len(valves)} valve(s) × 3 θ1 × 2 θ3 × 3 speeds), "
              f"target phase margin {phase_margin:g}°")
 
@@ -271,7 +276,7 @@ def design(spec: ModelSpec, valves: Sequence[ValveSpec], phase_margin: float = D
     grid = [float(w) for w in np.geomspace(OMEGA_LOW, OMEGA_HIGH, GRID_POINTS)]
     tops = []
     for ray in rays:
-        top = next((k for k in range(GRID_POINTS - 1, -1, -1) if search.passes(on_ray(grid[k], ray))[0]), None)
+        top = next((k for k in range(GRID_POINTS - 1, -1, -1) if passes(on_ray(grid[k], ray))), None)
         if top is not None:
             tops.append((top, -rays.index(ray), ray))
     if not tops:  # the best the grid reaches, for the message
@@ -283,23 +288,23 @@ def design(spec: ModelSpec, valves: Sequence[ValveSpec], phase_margin: float = D
     top, _, ray = max(tops)
 
     def equal(omega: float) -> bool:
-        return search.passes(on_ray(omega, ray))[0]
+        return passes(on_ray(omega, ray))
 
     omega = _largest(equal, grid[top], grid[min(top + 1, GRID_POINTS - 1)])
     gains = {n: round_down(v) for n, v in on_ray(omega, ray).items()}
     inner = "".join(f", {n} = {r:g}·ω" for n, r in zip(names[len(GAINS):], ray))
-    progress(f"design: kp = k2 = k3 = ω = {gains['kp']:.3g} 1/s{inner} ({search.evaluations} evaluations)")
+    progress(f"design: kp = k2 = k3 = ω = {gains['kp']:.3g} 1/s{inner} ({search.evaluations - asked} evaluations)")
     for name in names:  # the margin left, gain by gain
         def raised(value: float, name: str = name) -> bool:
-            return search.passes({**gains, name: value})[0]
+            return passes({**gains, name: value})
 
         gains[name] = round_down(_largest(raised, gains[name], RAISE_LIMIT * gains[name], RAISE_TOLERANCE))
     progress("design: " + ", ".join(f"{n} = {v:.3g}" for n, v in gains.items())
-             + f" 1/s after raising each ({search.evaluations} evaluations)")
+             + f" 1/s after raising each ({search.evaluations - asked} evaluations)")
     check = search.table(gains)
     limiting = check.worst
     return Design(gains=gains, omega=min(gains.values()), check=check, phase_margin=phase_margin,
-                  limiting=limiting, bounds_limit=bounds_sentence(spec, limiting), evaluations=search.evaluations)
+                  limiting=limiting, bounds_limit=bounds_sentence(spec, limiting), evaluations=search.evaluations - asked)
 
 
 def no_design(spec: ModelSpec, phase_margin: float, best: CornerMargins, omega: float,
