@@ -44,6 +44,7 @@ from arcgen.codegen.backends.c.printer import CPrinter, c_literal, helpers_used,
 from arcgen.codegen.ir import RATE, InputArray, OutputSpec, StepDescription, lower
 from arcgen.hydraulics.model import ModelSpec, PlantParams
 from arcgen.codegen.render import render
+from arcgen.sim import user_cache
 from arcgen.sim.closed_loop import Run, RunLog
 from arcgen.hydraulics.plant import STATE_SIZE, Plant, PlantConfig
 from arcgen.sim.sensors import SensorConfig, butterworth2
@@ -264,17 +265,58 @@ class PlantCode:
     floor: float | None
 
 
-def plant_groups(spec: ModelSpec, configs: Sequence[PlantConfig]) -> list[tuple[list[int], PlantShape, np.ndarray]]:
-    """Runs grouped by plant structure: (their indices, the shape, the (runs, parameters) values)."""
+def plant_groups(spec: ModelSpec, configs: Sequence[PlantConfig]) -> list[tuple[list[int], PlantCode, np.ndarray]]:
+    """Runs grouped by plant structure: (their indices, the plant's code, the (runs, parameters) values)."""
     groups: dict[tuple, list[int]] = {}
     for i, config in enumerate(configs):
         groups.setdefault(structure_key(config), []).append(i)
     out = []
     for rows in groups.values():
-        shape = plant_shape(spec, configs[rows[0]])
+        code = plant_code(spec, configs[rows[0]])
         table = np.array([parameter_values(spec.plant, configs[i]) for i in rows], dtype=float)
-        out.append((rows, shape, table.reshape(len(rows), len(shape.parameters))))
+        out.append((rows, code, table.reshape(len(rows), code.n_param)))
     return out
+
+
+_plant_codes: dict[tuple[str, tuple], PlantCode] = {}
+_sources: dict[str, dict[str, str]] = {}
+_derived_lock = threading.Lock()
+
+
+def plant_code(spec: ModelSpec, config: PlantConfig) -> PlantCode:
+    """`lower_plant` of the config's `plant_shape`, once per process per structure and kept in the user's
+    cache (`arcgen.sim.user_cache.derived`, by the model and the structure): a process that finds it
+    there runs the loop without deriving the plant."""
+    prefix = f"{spec.name}_loop"
+    key = (spec.name + repr(spec.plant), structure_key(config))
+    with _derived_lock:
+        if key not in _plant_codes:
+            _plant_codes[key], _ = user_cache.derived(
+                "loop-plant", [prefix, repr(spec), repr(structure_key(config))],
+                lambda: lower_plant(prefix, plant_shape(spec, config)), _plant_json, _plant_of_json)
+        return _plant_codes[key]
+
+
+def _plant_json(code: PlantCode) -> dict[str, Any]:
+    return dataclasses.asdict(code)
+
+
+def _tuples(value: Any) -> Any:
+    return tuple(_tuples(v) for v in value) if isinstance(value, list) else value
+
+
+def _plant_of_json(data: dict[str, Any]) -> PlantCode:
+    """A cache entry's plant code (TypeError or ValueError if it is of another shape)."""
+    fields = {f.name for f in dataclasses.fields(PlantCode)}
+    if set(data) != fields or not isinstance(data["uses"], dict):
+        raise ValueError("not a plant")
+    code = PlantCode(**{k: v if k == "uses" else _tuples(v) for k, v in data.items()})
+    if not (all(isinstance(n, str) for n in code.names) and isinstance(code.n_param, int)
+            and isinstance(code.n_constant, int) and all(isinstance(d, str) for d in code.derivatives)
+            and all(len(a) == 3 and all(isinstance(x, str) for x in a) for a in code.assignments + code.constants)
+            and (code.floor is None or isinstance(code.floor, (int, float)) and not isinstance(code.floor, bool))):
+        raise ValueError("not a plant")
+    return code
 
 
 @lru_cache(maxsize=32)
@@ -473,7 +515,7 @@ class LoopOutput:
     lengths: list[int]
     n_steps: int
     t: np.ndarray
-    ref: np.ndarray  # (runs, n_steps, the reference entries)
+    references: list[np.ndarray]  # each run's reference table (n_steps, the reference entries), shared by equal ones
     error: np.ndarray | None
     saturated: np.ndarray | None
     state: np.ndarray | None
@@ -485,6 +527,11 @@ class LoopOutput:
     status: np.ndarray
     diverged: np.ndarray
     offsets: np.ndarray
+
+    @property
+    def ref(self) -> np.ndarray:
+        """(runs, n_steps, the reference entries): every run's reference, stacked (a copy)."""
+        return np.stack(self.references)
 
 
 def run_compiled(spec: ModelSpec, runs: Sequence[Run], plans: Mapping[str, ControllerPlan], sensors: SensorConfig,
@@ -515,6 +562,7 @@ def run_compiled(spec: ModelSpec, runs: Sequence[Run], plans: Mapping[str, Contr
             # a table of `width` columns; a reference with fewer (a PID's) padded with NaN
             refs[key] = np.ascontiguousarray(np.pad(values[:, :width], ((0, 0), (0, width - min(width, values.shape[1]))),
                                                     constant_values=np.nan))
+            refs[key].flags.writeable = False  # shared by the runs of the trajectory (LoopOutput.references)
         code = plans[r.controller].code
         if code is not None and columns[key] < code.n_ref:
             raise ValueError(f"the controller takes {code.n_ref} reference columns (x1d and its derivatives up "
@@ -542,7 +590,7 @@ def run_compiled(spec: ModelSpec, runs: Sequence[Run], plans: Mapping[str, Contr
             u_max = plan.u_max
     offsets = np.concatenate(([0], np.cumsum(lengths)[:-1])).astype(int)
     total = int(np.sum(lengths))
-    out = LoopOutput(lengths, n_steps, t, np.stack([refs[k] for k in ref_of]), None, None, None, None, None, None,
+    out = LoopOutput(lengths, n_steps, t, [refs[k] for k in ref_of], None, None, None, None, None, None,
                      None, None, np.zeros(len(runs), dtype=np.intc), np.zeros(len(runs), dtype=np.intc), offsets)
     out.error = np.empty(total)
     out.saturated = np.empty(total, dtype=np.uint8)
@@ -571,17 +619,17 @@ def run_compiled(spec: ModelSpec, runs: Sequence[Run], plans: Mapping[str, Contr
     def pointer(a: np.ndarray | None) -> int | None:
         return None if a is None else a.ctypes.data
 
-    for rows, shape, table in plant_groups(spec, [r.plant for r in runs]):
+    for rows, code, table in plant_groups(spec, [r.plant for r in runs]):
         # the lanes of a block alike: runs of one length and one controller side by side
         order = sorted(range(len(rows)), key=lambda j: (-lengths[rows[j]], kind[runs[rows[j]].controller], j))
         rows, table = [rows[j] for j in order], table[order]
-        code, library = _library(spec, shape, codes, runs[rows[0]].plant.substeps)
-        n_state, n_param = len(shape.names), max(1, code.n_param)
+        library = _library(spec, code, codes, runs[rows[0]].plant.substeps)
+        n_state, n_param = len(code.names), max(1, code.n_param)
         ints = np.zeros((len(rows), 5), dtype=np.intc)
         reals = np.zeros((len(rows), n_state + n_param + 5))
         for j, i in enumerate(rows):
             ints[j] = (kind[runs[i].controller], lengths[i], n_steps, ref_start[ref_of[i]], offsets[i])
-            reals[j, :n_state] = [state0[STATE_ROWS[n], i] for n in shape.names]
+            reals[j, :n_state] = [state0[STATE_ROWS[n], i] for n in code.names]
             reals[j, n_state:n_state + code.n_param] = table[j]
             reals[j, n_state + n_param:] = pid_gains[i]
         status = np.zeros(len(rows), dtype=np.intc)
@@ -607,18 +655,37 @@ def _reference_key(trajectory: Any) -> object:
     return (type(trajectory), trajectory)
 
 
-def _library(spec: ModelSpec, shape: PlantShape, codes: Sequence[ControllerCode],
-             substeps: int) -> tuple[PlantCode, LoopLibrary]:
+def _library(spec: ModelSpec, code: PlantCode, codes: Sequence[ControllerCode], substeps: int) -> LoopLibrary:
     prefix = f"{spec.name}_loop"
-    code = lower_plant(prefix, shape)
-    return code, loop_library(prefix, loop_sources(prefix, code, codes, substeps, spec.source))
+    return loop_library(prefix, cached_loop_sources(prefix, code, codes, substeps, spec.source))
+
+
+def cached_loop_sources(prefix: str, plant: PlantCode, controllers: Sequence[ControllerCode], substeps: int,
+                        source: str) -> dict[str, str]:
+    """`loop_sources`, rendered once per process and kept in the user's cache by everything it renders
+    from (the plant's code, the reference's width, the substeps, the lanes and the model's source)."""
+    identity = [prefix, _plant_json(plant), reference_width(controllers), substeps, source, LANES]
+    key = json.dumps(identity, sort_keys=True)
+
+    def decode(data: Any) -> dict[str, str]:
+        if not (isinstance(data, dict) and set(data) == {f"{prefix}.c", "ziggurat.h"}
+                and all(isinstance(v, str) for v in data.values())):
+            raise ValueError("not the loop's sources")
+        return data
+
+    with _derived_lock:
+        if key not in _sources:
+            _sources[key], _ = user_cache.derived(
+                "loop-sources", identity, lambda: loop_sources(prefix, plant, controllers, substeps, source),
+                dict, decode)
+        return _sources[key]
 
 
 def loop_library_for(spec: ModelSpec, runs: Sequence[Run], plans: Mapping[str, ControllerPlan]) -> LoopLibrary:
     """The library that runs the first plant structure of `runs` (for its noise generator, in tests)."""
-    rows, shape, table = plant_groups(spec, [r.plant for r in runs])[0]
+    rows, code, table = plant_groups(spec, [r.plant for r in runs])[0]
     codes = [p.code for p in plans.values() if p.code is not None]
-    return _library(spec, shape, codes, runs[0].plant.substeps)[1]
+    return _library(spec, code, codes, runs[0].plant.substeps)
 
 
 def plans_of(controllers: Mapping[str, Any]) -> dict[str, ControllerPlan]:
@@ -649,7 +716,7 @@ def simulate_compiled(spec: ModelSpec, runs: Sequence[Run], plans: Mapping[str, 
         adaptive = plans[r.controller].code is not None
         part = slice(at, at + m)
         logs.append(RunLog(
-            run=r, t=out.t[:m], ref=out.ref[i, :m], state=out.state[part], y=out.y[part], xv=out.xv[part],
+            run=r, t=out.t[:m], ref=out.references[i][:m], state=out.state[part], y=out.y[part], xv=out.xv[part],
             theta=out.theta[part] if adaptive else None, z=out.z[part] if adaptive else None,
             status=int(out.status[i]), diverged=bool(out.diverged[i]),
             step_status=out.step_status[part].astype(np.int64)))
