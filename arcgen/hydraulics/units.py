@@ -1,13 +1,26 @@
 """Quantities with units in model files: a number is SI, a string is parsed by pint.
 
 pint parses unit expressions with its own tokenizer; no text is ever evaluated as Python.
+
+What pint made of a text is kept in the user's cache (`units/conversions.json` under the cache root
+of arcgen.sim.user_cache: $ARCGEN_CACHE_DIR, else $XDG_CACHE_HOME/arcgen or ~/.cache/arcgen), by the
+text and its kind, for this module's source and this pint: a model file read again converts its
+quantities without importing pint or building its registry (a second of CPU). Only values that
+converted are kept, as the floats they were (JSON keeps every bit); a text that fails is refused by
+pint each time, with its message. The file holds the sha256 of its table: one that does not match,
+or that arcgen cannot use (a link, another user's folder), is no table; it is written atomically.
 """
 
 from __future__ import annotations
 
+import hashlib
+import json
 import math
+import os
 import re
+import threading
 from functools import cache, lru_cache
+from pathlib import Path
 
 # The dimension each kind of model value must have, in pint's notation.
 DIMENSIONS: dict[str, str] = {
@@ -65,6 +78,76 @@ _UNIT = rf"(?:1?\s*/\s*)?{_FACTOR}(?:\s*[*/]\s*{_FACTOR}|\s+{_FACTOR})*"
 QUANTITY_PATTERN = re.compile(rf"\s*{_NUMBER}\s*(?:{_UNIT})?\s*", re.IGNORECASE)
 
 
+CONVERSIONS = "conversions.json"  # in the folder `units` of the cache root
+MAX_CONVERSIONS = 1 << 20  # bytes of the file; a model file's quantities are a few kB
+_conversions_lock = threading.Lock()
+
+
+def _cache_folder() -> Path:
+    given = os.environ.get("ARCGEN_CACHE_DIR")
+    if given:
+        return Path(given) / "units"
+    xdg = os.environ.get("XDG_CACHE_HOME")
+    return (Path(xdg) if xdg else Path.home() / ".cache") / "arcgen" / "units"
+
+
+@lru_cache(maxsize=1)
+def _converter() -> str:
+    """What converts: this module's source and pint's version (its files' metadata, not pint itself)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        pint_version = version("pint")
+    except PackageNotFoundError:
+        pint_version = "?"
+    return hashlib.sha256(Path(__file__).read_bytes() + b"\0" + pint_version.encode()).hexdigest()
+
+
+def _table_digest(values: dict[str, float]) -> str:
+    return hashlib.sha256(json.dumps(values, sort_keys=True).encode()).hexdigest()
+
+
+@lru_cache(maxsize=1)
+def _conversions() -> dict[str, float]:
+    """The kept conversions of this converter, {kind NUL text: SI value} ({} when there are none)."""
+    from arcgen.codegen.files import private_folder_problem, read_regular
+
+    folder = _cache_folder()
+    if private_folder_problem(folder) is not None:
+        return {}
+    raw = read_regular(folder / CONVERSIONS, MAX_CONVERSIONS)
+    if raw is None:
+        return {}
+    try:
+        data = json.loads(raw.decode("utf-8"))
+        values = data["values"]
+        if (data["converter"] != _converter() or data["sha256"] != _table_digest(values)
+                or not all(isinstance(k, str) and type(v) is float and math.isfinite(v) for k, v in values.items())):
+            return {}
+        return dict(values)
+    except (ValueError, KeyError, TypeError, AttributeError):  # cut short, edited, another shape
+        return {}
+
+
+def _remember(key: str, number: float) -> None:
+    """Keep one conversion (the table rewritten whole, atomically; not kept if it cannot be)."""
+    from arcgen.codegen.files import OutputError, private_folder_problem, write_file
+
+    with _conversions_lock:
+        values = _conversions()
+        values[key] = number
+        folder = _cache_folder()
+        if private_folder_problem(folder) is not None:
+            return
+        text = json.dumps({"converter": _converter(), "sha256": _table_digest(values), "values": values},
+                          sort_keys=True)
+        if len(text) < MAX_CONVERSIONS:
+            try:
+                write_file(folder / CONVERSIONS, text + "\n")
+            except (OSError, OutputError):
+                pass
+
+
 @lru_cache(maxsize=1)
 def _registry():
     """pint's registry, imported on first use (a model file with SI numbers only never loads pint)."""
@@ -99,9 +182,21 @@ def to_si(value: object, kind: str) -> float:
 def _parse_quantity(text: str, kind: str) -> float:
     if len(text) > MAX_QUANTITY:
         raise UnitError(f"cannot read {clip(text)!r} as a quantity with units: longer than {MAX_QUANTITY} characters")
-    ureg = _registry()
     if not QUANTITY_PATTERN.fullmatch(text):
         raise UnitError(f"cannot read {text!r} as a quantity with units (a number, then a unit)")
+    key = f"{kind}\0{text}"
+    known = _conversions().get(key)
+    if known is not None:
+        return known
+    number = _convert(text, kind)
+    if math.isfinite(number):
+        _remember(key, number)
+    return number
+
+
+def _convert(text: str, kind: str) -> float:
+    """pint's SI value of a text that has the form of a quantity."""
+    ureg = _registry()
     try:
         quantity = ureg.Quantity(text)
     except Exception:  # noqa: BLE001 - pint raises many kinds of parse errors, all one to a user
