@@ -478,11 +478,17 @@ SWEEP_ARGS = ["sweep", "examples/swing_arm.yaml", "--experiment", "paper", "--dr
               "--quiet", "--out", str(BUILD / "sweep")]
 SIM_ARGS = ["sim", "examples/swing_arm.yaml", "--experiment", "paper", "--backend", "c", "--controllers",
             "ARC,DRC,PID", "--quiet", "--out", str(BUILD / "sim")]
+# The sweep twice on a cache folder of its own (ARCGEN_CACHE_DIR: the compiled libraries, the derived
+# laws and loop, the unit conversions): cold, the folder empty as for a user's first sweep; warm,
+# the folder as the cold sweep left it. The other commands use the user's cache as they find it.
+SWEEP_COLD = "arcgen sweep, 256 draws (2304 runs), cold cache"
+SWEEP_WARM = "arcgen sweep, the same, warm cache"
 COMMANDS = [
     ("arcgen --version", ["--version"]),
     ("arcgen sim, paper, ARC,DRC,PID (9 runs)", SIM_ARGS),
     ("arcgen sim, the same, --loop numpy", [*SIM_ARGS, "--loop", "numpy"]),
-    ("arcgen sweep, 256 draws (2304 runs)", SWEEP_ARGS),
+    (SWEEP_COLD, SWEEP_ARGS),
+    (SWEEP_WARM, SWEEP_ARGS),
     ("arcgen build (with the loop check)", ["build", "examples/swing_arm.yaml", "--out", str(BUILD / "cmd")]),
     ("arcgen design, 18 corners, 25°", ["design", "examples/swing_arm.yaml", "--out", str(BUILD / "designed.yaml"),
                                         "--phase-margin", "25", "--quiet"]),
@@ -492,23 +498,29 @@ COMMANDS = [
 
 
 def print_commands() -> None:
-    """Each of COMMANDS once, its CPU seconds and wall seconds."""
+    """Each of COMMANDS once, its CPU seconds and wall seconds (the sweep cold and warm: SWEEP_COLD)."""
     import resource
+    import tempfile
 
     arcgen = shutil.which("arcgen", path=str(Path(sys.executable).parent)) or "arcgen"
     print("-- commands (CPU s = user + sys of the process and its children; wall s for reference)")
     cpu = {}
+    sweep_cache = tempfile.TemporaryDirectory(prefix="arcgen-bench-cache-")
     for title, args in COMMANDS:
+        env = None
+        if title in (SWEEP_COLD, SWEEP_WARM):
+            env = {**os.environ, "ARCGEN_CACHE_DIR": str(Path(sweep_cache.name) / "cache")}
         before = resource.getrusage(resource.RUSAGE_CHILDREN)
         start = time.perf_counter()
-        done = subprocess.run([arcgen, *args], cwd=ROOT, capture_output=True, text=True, check=False)
+        done = subprocess.run([arcgen, *args], cwd=ROOT, capture_output=True, text=True, check=False, env=env)
         wall = time.perf_counter() - start
         after = resource.getrusage(resource.RUSAGE_CHILDREN)
         cpu[title] = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
         print(f"{title:<44} {cpu[title]:7.2f} CPU s {wall:8.2f} wall s   exit {done.returncode}")
-    sim, sweep = cpu[COMMANDS[1][0]], cpu[COMMANDS[3][0]]
-    print(f"the 256-draw sweep costs {sweep / sim:.1f}x the 9-run sim in CPU seconds (2304 runs against 9: "
-          f"{2304 / 9:.0f}x the runs)")
+    sweep_cache.cleanup()
+    sim, sweep = cpu[COMMANDS[1][0]], cpu[SWEEP_WARM]
+    print(f"the 256-draw sweep (warm) costs {sweep / sim:.1f}x the 9-run sim in CPU seconds (2304 runs against 9: "
+          f"{2304 / 9:.0f}x the runs); cold {cpu[SWEEP_COLD]:.2f} CPU s, warm {sweep:.2f}")
 
 
 if __name__ == "__main__":

@@ -113,8 +113,14 @@ def write_outputs(out: Path, files: dict[str, str], draw_figures: Callable[[Path
 
 def run(args: argparse.Namespace) -> int:
     """`arcgen sweep`; returns the exit code."""
+    import gc
+
     from arcgen.sweep import figures, report
     from arcgen.sweep.outputs import runs_csv, summary_json
+
+    # What the imports made lives as long as the command: out of the collector's full passes (two a
+    # sweep, each scanning every module's objects again).
+    gc.freeze()
 
     say = say_to_stderr(args.quiet)
     try:

@@ -7,6 +7,8 @@
   compiled loop runs without the GIL, so the threads run batches in parallel; the controllers are
   built, the plants derived and the loop libraries loaded once for all of them, where worker
   processes would each import, build and load their own);
+  its own diagnostics, which no one sees without its dashboard, are turned down for its life
+  (`LOCAL_CONFIG`: they cost half a CPU second every ten seconds of a sweep);
 - `tcp://HOST:PORT`: a running `dask scheduler` and its workers (which must be able to import
   arcgen, the same version).
 One `Executor` is opened per command, so `arcgen tune` evaluates every candidate on the same
@@ -32,6 +34,16 @@ from arcgen.hydraulics.model import printable
 
 LOCAL_SCHEDULERS = ("synchronous", "threads", "processes")
 SCHEDULERS = (*LOCAL_SCHEDULERS, "local")
+# The in-process cluster's diagnostics, while it runs: the worker's statistical profiler (a sample of
+# every worker thread's stack each 10 ms), the event loop's health check (each 20 ms), the system
+# monitor (each 500 ms) and its GIL poll, and work stealing (one worker: none to steal from).
+LOCAL_CONFIG = {
+    "distributed.worker.profile.enabled": False,
+    "distributed.admin.tick.interval": "1s",
+    "distributed.admin.system-monitor.interval": "2s",
+    "distributed.admin.system-monitor.gil.enabled": False,
+    "distributed.scheduler.work-stealing": False,
+}
 # tcp://HOST:PORT: HOST a DNS name, an IPv4 address or an IPv6 address in brackets; PORT 1-65535
 _ADDRESS = re.compile(r"tcp://(?P<host>\[(?P<ipv6>[0-9A-Fa-f:.]+)\]|[A-Za-z0-9](?:[A-Za-z0-9.\-]{0,252}[A-Za-z0-9])?)"
                       r":(?P<port>[0-9]{1,5})\Z")
@@ -139,6 +151,7 @@ class Executor:
         self.n_workers = workers or os.cpu_count() or 1
         self.client: Any = None
         self._owned: list[Any] = []
+        self._config: Any = None
 
     def __enter__(self) -> Executor:
         from distributed import Client
@@ -148,13 +161,18 @@ class Executor:
         elif self.scheduler == "local":
             from distributed import LocalCluster
 
-            with warnings.catch_warnings():  # "port 8787 in use": its health routes move to a free port
-                warnings.simplefilter("ignore", UserWarning)
-                cluster = LocalCluster(n_workers=1, threads_per_worker=self.n_workers, processes=False,
-                                       dashboard_address=None, silence_logs=logging.CRITICAL)
-            self._owned.append(cluster)
-            self.client = Client(cluster)
-            self._owned.insert(0, self.client)
+            self._config = dask.config.set(LOCAL_CONFIG)  # restored on exit
+            try:
+                with warnings.catch_warnings():  # "port 8787 in use": its health routes move to a free port
+                    warnings.simplefilter("ignore", UserWarning)
+                    cluster = LocalCluster(n_workers=1, threads_per_worker=self.n_workers, processes=False,
+                                           dashboard_address=None, silence_logs=logging.CRITICAL)
+                self._owned.append(cluster)
+                self.client = Client(cluster)
+                self._owned.insert(0, self.client)
+            except BaseException:
+                self.__exit__()
+                raise
         elif isinstance(self.scheduler, str) and self.scheduler.startswith("tcp://"):
             self.client = _connect(check_scheduler(self.scheduler))
             self._owned.append(self.client)
@@ -176,6 +194,9 @@ class Executor:
         finally:
             quiet.setLevel(level)
             self._owned.clear()
+            if self._config is not None:
+                self._config.__exit__(None, None, None)
+                self._config = None
 
     def describe(self) -> str:
         if self.client is None:
