@@ -203,7 +203,9 @@ def bound(rigs: Rigs, trajectory: Trajectory, dt: float, substeps: int = 4) -> B
     speed = np.broadcast_to(ref[:, 1:2], force.shape)
     opening = rigs.opening_needed(speed, force)
     limit = rigs.speed_limit(force, np.where(speed >= 0.0, 1.0, -1.0))
-    lag = _follower_lag(rigs, trajectory, t, substeps)
+    # nowhere near the limit on the sample grid (5 % to spare for what falls between samples): no lag
+    near = np.abs(speed) > 0.95 * limit
+    lag = _follower_lag(rigs, trajectory, t, substeps) if near.any() else np.zeros(force.shape)
     return Bound(t, force, opening, limit, rigs.xv_full, lag)
 
 
@@ -366,3 +368,22 @@ def sweep_bound(spec: ModelSpec, n_draws: int = 256, seed: int = 1, varies: Sequ
     masses = np.array([d.as_dict().get("m", spec.plant.m) for d in sweep_draws])
     return SweepBound(tuple(d.index for d in sweep_draws), masses, tuple(e.name for e in experiments), rms, peak,
                       infeasible)
+
+
+def threshold_mass(spec: ModelSpec, config: PlantConfig, trajectory: Trajectory, low: float = 100.0,
+                   high: float = 1.0e5, tol: float = 0.1) -> float:
+    """The least mass [kg] of `config`'s rig at which `trajectory` needs more than the full opening
+    somewhere on its sampling grid (bisection to `tol`; inf if not even at `high`)."""
+    def infeasible(m: float) -> bool:
+        rigs = Rigs.of(spec.plant, [dataclasses.replace(config, mass=m)], spec.controller.xv_max)
+        n = round(trajectory.duration / spec.controller.Ts) + 1
+        t = np.arange(n) * spec.controller.Ts
+        ref = trajectory.evaluate(t)
+        return bool(np.any(np.abs(rigs.opening_needed(ref[:, 1:2], rigs.force_needed(t, ref))) > rigs.xv_full))
+
+    if not infeasible(high):
+        return float("inf")
+    while high - low > tol:
+        mid = (low + high) / 2.0
+        low, high = (low, mid) if infeasible(mid) else (mid, high)
+    return high
