@@ -27,8 +27,9 @@ is not, the error bound is the lag of the best follower: a cylinder that is on t
 the valve can supply it; that, from the moment it cannot, pushes with the valve fully open,
 m·v̇ = F_max(v) − F_f(v) + F_load + m·(dn + d̃) (its own acceleration limit at its own speed: once it
 lags, it no longer accelerates as the reference does, so neither F(t) nor v_max(F(t)) is its own;
-integrating |ẋd| − v_max(F(t)) instead would over-state the lag, since a cylinder at v_max(F(t))
-still accelerates at ẍd and so moves past it); and that rejoins the reference the instant it catches
+integrating |ẋd| − v_max(F(t)) instead over-states the lag, since a cylinder at v_max(F(t)) still
+accelerates at ẍd and so moves past it: over the sweep's fast moves that integral reaches 12.5 mm
+where the best follower, itself a steady-flow cylinder up to its catching up, lags 4.9 mm at most); and that rejoins the reference the instant it catches
 up, braking taken as unbounded (a throttled meter-out can brake with any force). Its lag e_lb(t) ≥ 0
 is a lower bound on |x1 − x1d| of any cylinder that starts on the reference at rest, is on it where
 the reference begins to outrun it and does not lead it; the RMS of e_lb over the experiment's
@@ -46,14 +47,18 @@ Assumptions and what each does to the bound:
   bound that subtracts it is zero throughout; it is not subtracted, and the bound is one of the
   incompressible rig. How much the compressible plant actually gains: `open_loop_check` pushes the
   numpy `Plant` fully open from the steady state at the first outrun of the fast move and finds it
-  4.7 mm ahead of the steady follower after 0.4 s (3.5 t and 5 t; the follower travels 0.12 m),
+  4.6–4.7 mm ahead of the steady follower after 0.4 s (3.5 t and 5 t; the follower travels 0.12 m),
   the size of the lags themselves. So on the compressible rig the bound is an estimate that the
   closed loop's measured errors check (tests/sim/test_feasibility.py: ARC's and DRC's fast-move RMS
   are several times the bound on heavy draws), and a verdict "beyond the limit" would need the slack's
   margin; "within the limit" (all the sweep's draws, see docs/beyond-the-paper.md) only gets stronger
   with it, since the slack can only lower the bound;
-- the valve's own lag (first or second order) is left out: the spool at the full opening at once
-  can only be faster than the real one (the bound stays a lower bound);
+- the valve's own lag is left out by default: the spool at the full opening at once can only be
+  faster than the real one (the bound stays a lower bound). `valve_lag=True` keeps a first-order
+  valve's lag, the plant's own valve model, exactly (on the reference the spool's command
+  xv + ẋv/ωv must stay within the full opening, and from where it does not the spool opens towards
+  it at ωv): on the sweep's first-order valves (8–25 Hz) it raises the bound by about 5 %. A
+  second-order valve's lag is always left out;
 - leakage and the orifices' laminar region are left out: the laminar root ΔP/(ΔP² + p_lam²)^¼ is
   below √ΔP (less flow: left out, the bound stays lower), and the leakage of the realistic rig is
   Ctm·(P1 − P2) ≤ 2e-13·Ps ≈ 2e-6 m³/s, 0.35 % of the head-end flow at 0.3 m/s (mostly slowing an
@@ -157,11 +162,20 @@ class Rigs:
         head = np.where(direction >= 0.0, self.push_stall - force, force - self.pull_stall)
         return self.xv_full * np.sqrt(np.maximum(head, 0.0) / self.C)
 
-    def push(self, t: float, v: np.ndarray, direction: np.ndarray) -> np.ndarray:
-        """ẍ [m/s²] of the cylinder at v with the valve fully open towards `direction` (±1): the
-        largest (+) or smallest (−) acceleration of steady flow; a speed against the push is
-        braked at once (the caller clamps it to 0)."""
-        head = self.C * (v / self.xv_full) ** 2
+    @property
+    def valve_rate(self) -> np.ndarray:
+        """(R,) ωv [1/s] of a first-order valve (its spool: ẋv = ωv·(u − xv)); inf for an ideal valve
+        and for a second-order one (whose lag the bound leaves out)."""
+        p = self.plant
+        if p.ideal_valve or not p.first_order_valve:
+            return np.full(p.n, np.inf)
+        return p.wv
+
+    def push(self, t: float, v: np.ndarray, direction: np.ndarray, opening: np.ndarray | None = None) -> np.ndarray:
+        """ẍ [m/s²] of the cylinder at v with the valve open by |opening| (default: fully) towards
+        `direction` (±1): the largest (+) or smallest (−) acceleration of steady flow; a speed against
+        the push is braked at once (the caller clamps it to 0)."""
+        head = self.C * (v / (self.xv_full if opening is None else np.abs(opening))) ** 2
         force = np.where(direction > 0.0, self.push_stall - head, self.pull_stall + head)
         return (force - self.friction(v) + self.external(np.asarray(t))) * self.plant.inv_mass
 
@@ -192,10 +206,10 @@ class Bound:
         return np.max(self.lag, axis=0) * 1e3
 
 
-def bound(rigs: Rigs, trajectory: Trajectory, dt: float, substeps: int = 4) -> Bound:
+def bound(rigs: Rigs, trajectory: Trajectory, dt: float, substeps: int = 4, valve_lag: bool = False) -> Bound:
     """F(t), the opening it needs, v_max(F(t)) and the best follower's lag (module docstring) of
     `trajectory` on every rig, on the grid k·dt (k = 0 … round(duration/dt)); the follower is
-    integrated by RK4 at dt/substeps."""
+    integrated by RK4 at dt/substeps. `valve_lag`: with a first-order valve's own lag (`_follower_lag`)."""
     n = round(trajectory.duration / dt) + 1
     t = np.arange(n) * dt
     ref = trajectory.evaluate(t)
@@ -205,12 +219,22 @@ def bound(rigs: Rigs, trajectory: Trajectory, dt: float, substeps: int = 4) -> B
     limit = rigs.speed_limit(force, np.where(speed >= 0.0, 1.0, -1.0))
     # nowhere near the limit on the sample grid (5 % to spare for what falls between samples): no lag
     near = np.abs(speed) > 0.95 * limit
-    lag = _follower_lag(rigs, trajectory, t, substeps) if near.any() else np.zeros(force.shape)
+    if valve_lag:
+        finite = np.where(np.isfinite(opening), opening, 0.0)
+        near |= np.abs(finite + np.gradient(finite, dt, axis=0) / rigs.valve_rate) > 0.9 * rigs.xv_full
+    lag = _follower_lag(rigs, trajectory, t, substeps, valve_lag) if near.any() else np.zeros(force.shape)
     return Bound(t, force, opening, limit, rigs.xv_full, lag)
 
 
-def _follower_lag(rigs: Rigs, trajectory: Trajectory, t: np.ndarray, substeps: int) -> np.ndarray:
-    """The best follower's lag |x_f − x1d| at the samples t, (N, R)."""
+def _follower_lag(rigs: Rigs, trajectory: Trajectory, t: np.ndarray, substeps: int,
+                  valve_lag: bool = False) -> np.ndarray:
+    """The best follower's lag |x_f − x1d| at the samples t, (N, R).
+
+    `valve_lag`: a first-order spool (ẋv = ωv·(u − xv), |u| ≤ xv_full) must also keep up with the
+    opening the reference needs, xv(t): on the reference its command u = xv + ẋv/ωv stays within
+    ±xv_full, and from where it would not the follower pushes with its spool opening towards full
+    from xv(t) (xv_full + (xv(t) − xv_full)·exp(−ωv·τ)) instead of fully open at once. The spool
+    itself is of the steady-flow model: the plant's first-order valve exactly."""
     dt = t[1] - t[0] if len(t) > 1 else 1.0
     h = dt / substeps
     fine = np.arange((len(t) - 1) * substeps + 1) * h
@@ -220,6 +244,13 @@ def _follower_lag(rigs: Rigs, trajectory: Trajectory, t: np.ndarray, substeps: i
     direction = np.where(vd >= 0.0, 1.0, -1.0)[:, None]
     # the reference outruns the valve where its speed is beyond v_max(F) in its direction
     outrun = (vd[:, None] != 0.0) & (np.abs(vd)[:, None] > rigs.speed_limit(force, direction) * (1.0 + 1e-12))
+    rate = rigs.valve_rate if valve_lag else np.full(len(rigs.configs), np.inf)
+    needed = np.zeros(force.shape)
+    if np.isfinite(rate).any():
+        opening = rigs.opening_needed(np.broadcast_to(vd[:, None], force.shape), force)
+        needed = np.clip(np.where(np.isfinite(opening), opening, 0.0), -rigs.xv_full, rigs.xv_full)
+        command = needed + np.gradient(needed, h, axis=0) / rate
+        outrun |= (vd[:, None] != 0.0) & (np.abs(command) > rigs.xv_full * (1.0 + 1e-12))
     any_outrun = np.flatnonzero(outrun.any(axis=1))
     r = len(rigs.configs)
     lag = np.zeros((len(fine), r))
@@ -227,6 +258,7 @@ def _follower_lag(rigs: Rigs, trajectory: Trajectory, t: np.ndarray, substeps: i
     x = np.zeros(r)
     v = np.zeros(r)
     side = np.zeros(r)  # the push's direction while lagging
+    spool = np.zeros(r)  # the follower's spool opening at the start of the step (valve_lag)
     k = 0
     while k < len(fine) - 1:
         if not lagging.any():
@@ -236,16 +268,21 @@ def _follower_lag(rigs: Rigs, trajectory: Trajectory, t: np.ndarray, substeps: i
             k = int(later[0])
         start = outrun[k] & ~lagging
         x[start], v[start], side[start] = xd[k], vd[k], direction[k, 0]
+        spool[start] = needed[k, start]
         lagging |= start
+        target = side * rigs.xv_full
 
-        def acc(ti: float, vi: np.ndarray) -> np.ndarray:
-            return rigs.push(ti, np.where(side * vi < 0.0, 0.0, vi), side)
+        def acc(ti: float, vi: np.ndarray, tau: float) -> np.ndarray:
+            opening = np.where(np.isfinite(rate), target + (spool - target) * np.exp(-np.minimum(rate, 1e300) * tau), target)
+            opening = np.where(np.abs(opening) > 1e-9 * rigs.xv_full, opening, 1e-9 * rigs.xv_full)
+            return rigs.push(ti, np.where(side * vi < 0.0, 0.0, vi), side, opening)
 
         v0 = np.where(side * v < 0.0, 0.0, v)
-        k1 = acc(fine[k], v0)
-        k2 = acc(fine[k] + h / 2, v0 + h / 2 * k1)
-        k3 = acc(fine[k] + h / 2, v0 + h / 2 * k2)
-        k4 = acc(fine[k] + h, v0 + h * k3)
+        k1 = acc(fine[k], v0, 0.0)
+        k2 = acc(fine[k] + h / 2, v0 + h / 2 * k1, h / 2)
+        k3 = acc(fine[k] + h / 2, v0 + h / 2 * k2, h / 2)
+        k4 = acc(fine[k] + h, v0 + h * k3, h)
+        spool = target + (spool - target) * np.exp(-rate * h)
         x_new = x + h * (v0 + h / 6 * (k1 + k2 + k3))
         v_new = v0 + h / 6 * (k1 + 2 * (k2 + k3) + k4)
         x, v = np.where(lagging, x_new, x), np.where(lagging, v_new, v)
@@ -345,7 +382,7 @@ class SweepBound:
 
 
 def sweep_bound(spec: ModelSpec, n_draws: int = 256, seed: int = 1, varies: Sequence[str] = SWEEP_VARIES,
-                valve: str | None = None) -> SweepBound:
+                valve: str | None = None, valve_lag: bool = False) -> SweepBound:
     """The bound over the draws of `arcgen sweep MODEL --experiment paper --draws N --vary ...` (its
     rigs: `arcgen.sweep.plan.base_plant` and `arcgen.sim.rig.true_rig` of each draw)."""
     from arcgen.sim.experiments import paper_experiments
@@ -363,7 +400,8 @@ def sweep_bound(spec: ModelSpec, n_draws: int = 256, seed: int = 1, varies: Sequ
         configs = [true_rig(base, spec.plant, d.as_dict(), e.mass) for d in sweep_draws]
         for order in sorted({c.valve_order for c in configs}):  # one plant structure at a time
             rows = [i for i, c in enumerate(configs) if c.valve_order == order]
-            b = bound(Rigs.of(spec.plant, [configs[i] for i in rows], spec.controller.xv_max), e.trajectory, dt)
+            rigs = Rigs.of(spec.plant, [configs[i] for i in rows], spec.controller.xv_max)
+            b = bound(rigs, e.trajectory, dt, valve_lag=valve_lag)
             rms[rows, j], peak[rows, j], infeasible[rows, j] = b.rms_mm, b.max_mm, b.infeasible.any(axis=0)
     masses = np.array([d.as_dict().get("m", spec.plant.m) for d in sweep_draws])
     return SweepBound(tuple(d.index for d in sweep_draws), masses, tuple(e.name for e in experiments), rms, peak,

@@ -78,13 +78,15 @@ def test_the_bound_stays_below_what_the_closed_loops_reach_on_heavy_draws() -> N
     from arcgen.sim.rig import true_rig
 
     configs = [true_rig(base, SPEC.plant, d.as_dict(), fast.mass) for d in picked]
-    b = feasibility.bound(feasibility.Rigs.of(SPEC.plant, configs, SPEC.controller.xv_max), fast.trajectory,
-                          SPEC.controller.Ts)
+    rigs = feasibility.Rigs.of(SPEC.plant, configs, SPEC.controller.xv_max)
+    b = feasibility.bound(rigs, fast.trajectory, SPEC.controller.Ts)
+    lagged = feasibility.bound(rigs, fast.trajectory, SPEC.controller.Ts, valve_lag=True)
+    assert np.all(lagged.rms_mm >= b.rms_mm) and np.all(lagged.max_mm >= b.max_mm)  # the valve's lag only adds
     for r in records:
         i = [d.index for d in picked].index(r.draw)
         assert r.metric("rms_error_mm") > feasibility.SURVIVAL_LIMIT_MM  # the law fails this draw
-        assert 0.1 < b.rms_mm[i] <= r.metric("rms_error_mm")
-        assert b.max_mm[i] <= r.metric("max_abs_error_mm")
+        assert 0.1 < b.rms_mm[i] <= lagged.rms_mm[i] <= r.metric("rms_error_mm")
+        assert lagged.max_mm[i] <= r.metric("max_abs_error_mm")
 
 
 def test_the_full_opening_is_the_command_limit_unless_a_second_order_spool_overshoots_it() -> None:
