@@ -130,8 +130,8 @@ class Rigs:
         the LuGre bristles settled (żf = 0)."""
         p = self.plant
         v = np.asarray(v, dtype=float)
-        s = np.zeros((STATE_SIZE, *np.broadcast_shapes(v.shape, (p.n,))))
-        s[1] = v
+        s: list[np.ndarray | None] = [None] * STATE_SIZE  # the rows `Plant.friction` reads: v and zf
+        s[1] = np.broadcast_to(v, np.broadcast_shapes(v.shape, (p.n,)))
         if p.lugre:
             r = v * p.inv_vstribeck
             g = p.Fc + p.Fs_extra * np.exp(-r * r)
@@ -352,6 +352,7 @@ def open_loop_check(spec: ModelSpec, config: PlantConfig, trajectory: Trajectory
 
 # --- over a sweep -------------------------------------------------------------------------------
 
+CHUNK = 64  # rigs bounded together (the memory of a batch: some 10 arrays of samples × rigs)
 SWEEP_VARIES = ("m=uniform(1500,5000)", "valve_hz=uniform(8,25)", "kq_scale=uniform(0.95,1.05)")
 
 
@@ -399,10 +400,12 @@ def sweep_bound(spec: ModelSpec, n_draws: int = 256, seed: int = 1, varies: Sequ
     for j, e in enumerate(experiments):
         configs = [true_rig(base, spec.plant, d.as_dict(), e.mass) for d in sweep_draws]
         for order in sorted({c.valve_order for c in configs}):  # one plant structure at a time
-            rows = [i for i, c in enumerate(configs) if c.valve_order == order]
-            rigs = Rigs.of(spec.plant, [configs[i] for i in rows], spec.controller.xv_max)
-            b = bound(rigs, e.trajectory, dt, valve_lag=valve_lag)
-            rms[rows, j], peak[rows, j], infeasible[rows, j] = b.rms_mm, b.max_mm, b.infeasible.any(axis=0)
+            same = [i for i, c in enumerate(configs) if c.valve_order == order]
+            for at in range(0, len(same), CHUNK):
+                rows = same[at:at + CHUNK]
+                rigs = Rigs.of(spec.plant, [configs[i] for i in rows], spec.controller.xv_max)
+                b = bound(rigs, e.trajectory, dt, valve_lag=valve_lag)
+                rms[rows, j], peak[rows, j], infeasible[rows, j] = b.rms_mm, b.max_mm, b.infeasible.any(axis=0)
     masses = np.array([d.as_dict().get("m", spec.plant.m) for d in sweep_draws])
     return SweepBound(tuple(d.index for d in sweep_draws), masses, tuple(e.name for e in experiments), rms, peak,
                       infeasible)
