@@ -29,8 +29,9 @@ m·v̇ = F_max(v) − F_f(v) + F_load + m·(dn + d̃) (its own acceleration limi
 lags, it no longer accelerates as the reference does, so neither F(t) nor v_max(F(t)) is its own;
 integrating |ẋd| − v_max(F(t)) instead over-states the lag, since a cylinder at v_max(F(t)) still
 accelerates at ẍd and so moves past it: over the sweep's fast moves that integral reaches 12.5 mm
-where the best follower, itself a steady-flow cylinder up to its catching up, lags 4.9 mm at most); and that rejoins the reference the instant it catches
-up, braking taken as unbounded (a throttled meter-out can brake with any force). Its lag e_lb(t) ≥ 0
+where the best follower, itself a steady-flow cylinder until it catches up, lags 4.95 mm at most);
+and that rejoins the reference the instant it catches up, braking taken as unbounded (a throttled
+meter-out can brake with any force). Its lag e_lb(t) ≥ 0
 is a lower bound on |x1 − x1d| of any cylinder that starts on the reference at rest, is on it where
 the reference begins to outrun it and does not lead it; the RMS of e_lb over the experiment's
 sampling grid (t = k·Ts, k = 0 … round(duration/Ts), the loop's) bounds that run's RMS error. A
