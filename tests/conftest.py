@@ -37,7 +37,7 @@ SLOW_FILES = frozenset({
     "test_sim_batch.py", "test_sim_pid.py", "test_sim_plant.py", "test_sim_study.py", "test_sim_theorem.py",
     "test_sim_user.py", "test_sim_valve_step.py", "test_sweep.py", "test_sweep_dask.py",
     "test_sweep_replay.py", "test_sweep_tune.py", "test_valve_step_derivation.py",
-    "test_valve_step_vs_reference.py", "test_eval_states.py", "test_tune_runtime_gains.py",
+    "test_valve_step_vs_reference.py", "test_eval_states.py", "test_tune_runtime_gains.py", "test_feasibility.py",
 })
 SLOW_TESTS = frozenset({
     "test_bad_input.py::test_the_arcgen_command_rejects_a_malformed_model_file_cleanly",
