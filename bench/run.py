@@ -481,8 +481,8 @@ SIM_ARGS = ["sim", "examples/swing_arm.yaml", "--experiment", "paper", "--backen
 # The sweep twice on a cache folder of its own (ARCGEN_CACHE_DIR: the compiled libraries, the derived
 # laws and loop, the unit conversions): cold, the folder empty as for a user's first sweep; warm,
 # the folder as the cold sweep left it. The other commands use the user's cache as they find it.
-SWEEP_COLD = "arcgen sweep, 256 draws (2304 runs), cold cache"
-SWEEP_WARM = "arcgen sweep, the same, warm cache"
+SWEEP_COLD = "arcgen sweep, 256 draws (2304 runs), cold"
+SWEEP_WARM = "arcgen sweep, 256 draws (2304 runs), warm"
 COMMANDS = [
     ("arcgen --version", ["--version"]),
     ("arcgen sim, paper, ARC,DRC,PID (9 runs)", SIM_ARGS),

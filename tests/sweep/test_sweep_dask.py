@@ -157,3 +157,14 @@ def test_a_failing_batch_is_one_line_naming_its_error(local_client: Client) -> N
         executor.map(_fail, [1], "test")
     with Executor("synchronous", progress=False) as executor, pytest.raises(BatchError, match=r"^a batch failed"):
         executor.map(_fail, [2], "test")
+
+
+def test_the_local_cluster_runs_with_its_diagnostics_turned_down_and_restores_the_config() -> None:
+    from arcgen.sweep.execute import LOCAL_CONFIG
+
+    before = {key: dask.config.get(key) for key in LOCAL_CONFIG}
+    with Executor("local", progress=False, workers=1) as executor:
+        assert {key: dask.config.get(key) for key in LOCAL_CONFIG} == LOCAL_CONFIG
+        assert executor.map(abs, [-1, 2, -3], "test") == [1, 2, 3]
+    assert {key: dask.config.get(key) for key in LOCAL_CONFIG} == before
+
