@@ -39,14 +39,12 @@ from arcgen.sim.linear import linearise, loop_margins
 from arcgen.sim.pid import PIVF, PIVFGains
 from arcgen.hydraulics.plant import PlantConfig
 from arcgen.sim.progress import Meter
-from arcgen.hydraulics.plant import valve_fields as plant_valve_fields
-from arcgen.sim.rig import PARAMETERS, true_rig
+from arcgen.sim.rig import PARAMETERS, true_rig, valve_option
 from arcgen.sim.sensors import CUTOFFS, SensorConfig, velocity_errors
 from arcgen.sim.trajectory import from_csv
 from arcgen.sim.tuning import TuningSettings, cached_or_tuned
 from arcgen.sim.vendor_tuning import VendorSettings
 
-DEFAULT_FIRST_ORDER_HZ = 10.0
 MARGIN_SPEEDS = (0.0, 0.1, -0.1)  # m/s: the operating points of the report's linearised loop
 TUNING_NOISE_SEED = 1  # the PID gains are tuned once per rig, on this noise, and frozen for every --seed
 
@@ -145,36 +143,6 @@ def _gains_text(gains: PIVFGains) -> str:
     return ", ".join(f"{k} = {v:.4g}" for k, v in dataclasses.asdict(gains).items())
 
 
-def valve_fields(text: str | None, spec: ModelSpec) -> dict[str, object]:
-    """PlantConfig fields of a --valve value (see its help) over the model file's `plant.valve`;
-    ValueError with a one-line message."""
-    declared = spec.plant.valve
-    if text is None:
-        return plant_valve_fields(declared)
-    kind, *numbers = text.split(":")
-    defaults = {"first-order": (1, [DEFAULT_FIRST_ORDER_HZ]), "second-order": (2, [15.0, 1.0]), "ideal": (1, [])}
-    if kind not in defaults:
-        raise ValueError(f"{text!r}: expected first-order[:HZ], second-order[:HZ[:ZETA]] or ideal")
-    order, values = defaults[kind]
-    if declared is not None and declared.order == order and kind != "ideal":  # the model's valve of that order
-        values = [declared.bandwidth] + ([declared.damping] if order == 2 else [])
-    if len(numbers) > len(values):
-        raise ValueError(f"{text!r}: {kind} takes at most {len(values)} number(s)")
-    try:
-        given = [float(v) for v in numbers]
-    except ValueError:
-        raise ValueError(f"{text!r}: not a number") from None
-    if any(not (v > 0 and v < float("inf")) for v in given):
-        raise ValueError(f"{text!r}: bandwidth and damping must be positive")
-    values = given + values[len(given):]
-    if kind == "ideal":
-        return {"valve_hz": None}
-    out: dict[str, object] = {"valve_order": order, "valve_hz": values[0]}
-    if order == 2:
-        out["valve_damping"] = values[1]
-    return out
-
-
 def rig_values(settings: list[str]) -> dict[str, float]:
     """NAME=VALUE texts of --rig as {NAME: value}; ValueError with a one-line message."""
     values: dict[str, float] = {}
@@ -215,7 +183,7 @@ def run(args: argparse.Namespace) -> int:
     spec = load_model(args.model)
     ts, xv_max = spec.controller.Ts, spec.controller.xv_max
     try:
-        plant = dataclasses.replace(PlantConfig.realistic(spec, spec.plant.m), **valve_fields(args.valve, spec))
+        plant = dataclasses.replace(PlantConfig.realistic(spec, spec.plant.m), **valve_option(args.valve, spec))
     except ValueError as exc:
         print(f"arcgen: --valve: {exc}", file=sys.stderr)
         return 2

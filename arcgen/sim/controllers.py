@@ -14,7 +14,6 @@ from typing import Any, Protocol
 import numpy as np
 
 import arcgen
-from arcgen.hydraulics.pipeline import build
 from arcgen.hydraulics.model import ModelSpec
 
 
@@ -70,4 +69,6 @@ def drc_variant(spec: ModelSpec) -> ModelSpec:
 
 def generated_step(spec: ModelSpec, out_dir: Path, backend: str) -> arcgen.StepFunction:
     """Build the model's generated code into `out_dir` and load it with the given backend."""
+    from arcgen.hydraulics.pipeline import build  # sympy: only where a law is derived
+
     return arcgen.load(build(spec, out_dir).path, backend=backend)

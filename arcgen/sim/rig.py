@@ -13,8 +13,8 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 
-from arcgen.hydraulics.model import PlantParams
-from arcgen.hydraulics.plant import PlantConfig
+from arcgen.hydraulics.model import ModelSpec, PlantParams
+from arcgen.hydraulics.plant import PlantConfig, valve_fields
 
 
 @dataclass(frozen=True)
@@ -105,3 +105,37 @@ def true_rig(base: PlantConfig, geometry: PlantParams, values: Mapping[str, floa
         changes["kq1"] = base.kq1 * values["kq_scale"]
         changes["kq2"] = base.kq2 * values["kq_scale"]
     return dataclasses.replace(base, **changes)
+
+
+DEFAULT_FIRST_ORDER_HZ = 10.0  # Hz: `--valve first-order` of a model file without a first-order valve
+
+
+def valve_option(text: str | None, spec: ModelSpec) -> dict[str, object]:
+    """PlantConfig fields of the servovalve `arcgen sim --valve` and `arcgen sweep --valve` give the
+    simulated rig (first-order[:HZ], second-order[:HZ[:ZETA]], ideal; None: the model file's
+    `plant.valve`), over the model file's valve of that order; ValueError with a one-line message."""
+    declared = spec.plant.valve
+    if text is None:
+        return valve_fields(declared)
+    kind, *numbers = text.split(":")
+    defaults = {"first-order": (1, [DEFAULT_FIRST_ORDER_HZ]), "second-order": (2, [15.0, 1.0]), "ideal": (1, [])}
+    if kind not in defaults:
+        raise ValueError(f"{text!r}: expected first-order[:HZ], second-order[:HZ[:ZETA]] or ideal")
+    order, values = defaults[kind]
+    if declared is not None and declared.order == order and kind != "ideal":  # the model's valve of that order
+        values = [declared.bandwidth] + ([declared.damping] if order == 2 else [])
+    if len(numbers) > len(values):
+        raise ValueError(f"{text!r}: {kind} takes at most {len(values)} number(s)")
+    try:
+        given = [float(v) for v in numbers]
+    except ValueError:
+        raise ValueError(f"{text!r}: not a number") from None
+    if any(not (v > 0 and v < float("inf")) for v in given):
+        raise ValueError(f"{text!r}: bandwidth and damping must be positive")
+    values = given + values[len(given):]
+    if kind == "ideal":
+        return {"valve_hz": None}
+    out: dict[str, object] = {"valve_order": order, "valve_hz": values[0]}
+    if order == 2:
+        out["valve_damping"] = values[1]
+    return out

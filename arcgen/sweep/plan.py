@@ -12,6 +12,7 @@ from pathlib import Path
 from arcgen.hydraulics.model import ModelSpec
 from arcgen.sim.experiments import Experiment, paper_experiments, sine_experiments
 from arcgen.sim.pid import PIVFGains
+from arcgen.sim.rig import valve_option
 from arcgen.hydraulics.plant import PlantConfig
 from arcgen.sim.sensors import SensorConfig
 from arcgen.sim.trajectory import from_csv
@@ -52,21 +53,12 @@ def experiments_of(spec: ModelSpec, experiment: str, trajectory: Path | None) ->
 
 
 def base_plant(spec: ModelSpec, valve: str | None) -> PlantConfig:
-    """The realistic rig of `arcgen sim` (PlantConfig.realistic) with the servovalve `arcgen sim
-    --valve` gives it (its own parser of the text where it has one)."""
-    from arcgen.cli import sim as sim_cli
-    plant = PlantConfig.realistic(spec, spec.plant.m)
-    parse_valve = getattr(sim_cli, "valve_fields", None)
-    if parse_valve is not None:
-        try:
-            return dataclasses.replace(plant, **parse_valve(valve, spec))
-        except ValueError as exc:
-            raise SetupError(f"--valve: {exc}") from None
-    if valve in (None, "first-order"):
-        return plant
-    if valve == "second-order":
-        return dataclasses.replace(plant, valve_order=2)
-    raise SetupError(f"--valve {valve!r}: use first-order or second-order")
+    """The realistic rig of `arcgen sim` (PlantConfig.realistic) with the servovalve `--valve` gives it
+    (arcgen.sim.rig.valve_option, as `arcgen sim` reads it)."""
+    try:
+        return dataclasses.replace(PlantConfig.realistic(spec, spec.plant.m), **valve_option(valve, spec))
+    except ValueError as exc:
+        raise SetupError(f"--valve: {exc}") from None
 
 
 def pid_gains(spec: ModelSpec, plant: PlantConfig, sensors: SensorConfig, cache: Path,

@@ -21,17 +21,6 @@ from arcgen.sweep.sweep import SweepResult, SweepSpec
 REPLAY_FLAG = "--rig"  # `arcgen sim --rig NAME=VALUE`: the true-rig values of a draw
 
 
-def sim_has_rig_flag() -> bool:
-    """Whether `arcgen sim` takes the true-rig values of a draw (`--rig NAME=VALUE`)."""
-    import argparse
-
-    from arcgen.cli.sim import add_parser
-
-    parser = argparse.ArgumentParser()
-    sim = add_parser(parser.add_subparsers())
-    return any(REPLAY_FLAG in action.option_strings for action in sim._actions)
-
-
 def replay_command(sweep: SweepSpec, model: Path, trajectory: Path | None, valve: str | None, record: RunRecord,
                    noise_seed: int) -> str:
     """`arcgen sim` with the draw's noise seed and rig values: it reruns the draw's experiments
@@ -115,8 +104,6 @@ def context(report: SweepReport) -> dict[str, Any]:
         "survival": [[c, f"{survival(result.records, c, limit_mm):.1%}"] for c in sweep.controllers],
         "robustness_map": (_map_section(result.records, sweep.controllers, (varied[0], varied[1]), limit_mm,
                                         ranges_of(sweep.varies)) if len(varied) >= 2 else None),
-        "replay_flag": REPLAY_FLAG,
-        "sim_has_rig_flag": sim_has_rig_flag(),
         "worst": worst,
         "figures": [p.name for p in report.figures],
     }

@@ -16,6 +16,7 @@ from arcgen.hydraulics.model import load_model
 from arcgen.sim.controllers import AdaptiveController, drc_variant, generated_step
 from arcgen.sim.experiments import Experiment, run_experiments, slow_move
 from arcgen.sim.pid import PIVF, PIVFGains
+from arcgen.sim.rig import valve_option
 from arcgen.hydraulics.plant import PlantConfig
 from arcgen.sim.sensors import SensorConfig
 from arcgen.sim.trajectory import point_to_point
@@ -149,19 +150,19 @@ def test_valve_option_takes_the_order_bandwidth_and_damping() -> None:
     already); a kind without numbers takes the model's valve of that order, else the defaults."""
     from arcgen.hydraulics.model import ValveSpec
 
-    assert sim_cli.valve_fields(None, SPEC) == {"valve_order": 1, "valve_hz": 10.0}
-    assert sim_cli.valve_fields("first-order", SPEC) == {"valve_order": 1, "valve_hz": 10.0}
-    assert sim_cli.valve_fields("first-order:12.5", SPEC) == {"valve_order": 1, "valve_hz": 12.5}
-    assert sim_cli.valve_fields("second-order", SPEC) == {"valve_order": 2, "valve_hz": 15.0, "valve_damping": 1.0}
-    assert sim_cli.valve_fields("second-order:20:0.7", SPEC) == {"valve_order": 2, "valve_hz": 20.0,
+    assert valve_option(None, SPEC) == {"valve_order": 1, "valve_hz": 10.0}
+    assert valve_option("first-order", SPEC) == {"valve_order": 1, "valve_hz": 10.0}
+    assert valve_option("first-order:12.5", SPEC) == {"valve_order": 1, "valve_hz": 12.5}
+    assert valve_option("second-order", SPEC) == {"valve_order": 2, "valve_hz": 15.0, "valve_damping": 1.0}
+    assert valve_option("second-order:20:0.7", SPEC) == {"valve_order": 2, "valve_hz": 20.0,
                                                                  "valve_damping": 0.7}
-    assert sim_cli.valve_fields("ideal", SPEC) == {"valve_hz": None}
+    assert valve_option("ideal", SPEC) == {"valve_hz": None}
     identified = dataclasses.replace(SPEC, plant=dataclasses.replace(SPEC.plant, valve=ValveSpec(1, 14.0)))
-    assert sim_cli.valve_fields(None, identified) == {"valve_order": 1, "valve_hz": 14.0}
-    assert sim_cli.valve_fields("first-order", identified) == {"valve_order": 1, "valve_hz": 14.0}
+    assert valve_option(None, identified) == {"valve_order": 1, "valve_hz": 14.0}
+    assert valve_option("first-order", identified) == {"valve_order": 1, "valve_hz": 14.0}
     second = dataclasses.replace(SPEC, plant=dataclasses.replace(SPEC.plant, valve=ValveSpec(2, 25.0, 0.6)))
-    assert sim_cli.valve_fields("second-order", second) == {"valve_order": 2, "valve_hz": 25.0, "valve_damping": 0.6}
-    assert sim_cli.valve_fields("first-order", second) == {"valve_order": 1, "valve_hz": 10.0}
+    assert valve_option("second-order", second) == {"valve_order": 2, "valve_hz": 25.0, "valve_damping": 0.6}
+    assert valve_option("first-order", second) == {"valve_order": 1, "valve_hz": 10.0}
 
 
 @pytest.mark.parametrize("value", ["third-order", "first-order:fast", "second-order:15:1:2", "first-order:-3"])
