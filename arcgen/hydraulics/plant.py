@@ -48,6 +48,17 @@ STOP_STIFFNESS = 1.0e8  # N/m, end stops of the realistic cylinder
 STOP_DAMPING_RATIO = 0.7
 FRICTION_MODELS = ("smooth", "lugre")
 STATE_SIZE = 7
+# Every state of the plant (the generated plant has those its structure uses): unit, meaning, and its row in the numpy plant's state.
+STATES: dict[str, tuple[str, str, int]] = {
+    "x": ("m", "rod position (head-end chamber grows with x)", 0),
+    "v": ("m/s", "rod velocity", 1),
+    "P1": ("Pa", "head-end chamber pressure", 2),
+    "P2": ("Pa", "rod-end chamber pressure", 3),
+    "xv_valve": ("V", "valve spool position, in the volts of the command it follows", 4),
+    "dxv_valve": ("V/s", "valve spool velocity (second-order valve)", 5),
+    "zf": ("m", "bristle deflection of the LuGre friction", 6),
+}
+STATE_ROWS = {name: row for name, (_, _, row) in STATES.items()}
 
 
 @dataclass(frozen=True)

@@ -17,9 +17,9 @@ plant `arcgen.hydraulics.plant.Plant` takes too, and its physics is that plant's
   valve: xv = clamp(u) (ideal), or ẋv = ωv·(clamp(u) − xv) (first order), or
       ẍs = ωv²·(clamp(u) − xs) − 2ζv·ωv·ẋs, xv = clamp(xs) (second order); clamp to ±xv_limit
 
-The states are those of the numpy plant that the structure uses (`STATE_ROWS`: each one's row in
-the numpy plant's (7, R) state): x, v, P1, P2, then xv_valve (a valve with dynamics), dxv_valve
-(second order), zf (LuGre). Where the two differ, on purpose:
+The states are those of the numpy plant that the structure uses (`arcgen.hydraulics.plant.STATES`,
+each one's row in the numpy plant's (7, R) state): x, v, P1, P2, then xv_valve (a valve with
+dynamics), dxv_valve (second order), zf (LuGre). Where the two differ, on purpose:
 - the time-varying disturbance d̃(t) of `PlantConfig.ideal` needs the time, which the generated
   plant does not take: a config with `disturbance` ≠ 0 is refused;
 - the generated plant clamps the command u to ±xv_limit (a C caller may pass anything); the numpy
@@ -39,22 +39,11 @@ from dataclasses import dataclass
 import sympy as sp
 
 from arcgen.hydraulics.model import ModelSpec
-from arcgen.hydraulics.plant import (P_ATM, P_VAPOUR, POLYTROPIC, STOP_DAMPING_RATIO, STOP_STIFFNESS, PlantConfig,
-                              valve_fields)
+from arcgen.hydraulics.plant import (P_ATM, P_VAPOUR, POLYTROPIC, STATES, STOP_DAMPING_RATIO, STOP_STIFFNESS,
+                                     PlantConfig, valve_fields)
 from arcgen.hydraulics.cylinder import ScaledCylinder, number
 
 INPUT_NAME = "xv_cmd"
-# Every state the generated plant may have: unit, meaning, and its row in the numpy plant's state.
-STATES: dict[str, tuple[str, str, int]] = {
-    "x": ("m", "rod position (head-end chamber grows with x)", 0),
-    "v": ("m/s", "rod velocity", 1),
-    "P1": ("Pa", "head-end chamber pressure", 2),
-    "P2": ("Pa", "rod-end chamber pressure", 3),
-    "xv_valve": ("V", "valve spool position, in the volts of the command it follows", 4),
-    "dxv_valve": ("V/s", "valve spool velocity (second-order valve)", 5),
-    "zf": ("m", "bristle deflection of the LuGre friction", 6),
-}
-STATE_ROWS = {name: row for name, (_, _, row) in STATES.items()}
 
 
 def state_names(config: PlantConfig) -> tuple[str, ...]:

@@ -130,7 +130,7 @@ def test_the_sweep_controllers_from_the_cache_equal_the_derived_ones(cache: Path
 def test_the_loop_plant_and_sources_from_the_cache_equal_the_derived_ones(cache: Path,
                                                                          monkeypatch: pytest.MonkeyPatch) -> None:
     from arcgen.hydraulics.plant import PlantConfig
-    from arcgen.sim import compiled
+    from arcgen.sim import compiled, loopgen
 
     spec = load_model(MODEL)
     config = PlantConfig.realistic(spec, spec.plant.m)
@@ -139,13 +139,13 @@ def test_the_loop_plant_and_sources_from_the_cache_equal_the_derived_ones(cache:
         monkeypatch.setattr(compiled, memo, {})
     plant = compiled.plant_code(spec, config)
     sources = compiled.cached_loop_sources("swing_arm_loop", plant, [code], config.substeps, spec.source)
-    assert plant == compiled.lower_plant("swing_arm_loop", compiled.plant_shape(spec, config))
-    assert sources == compiled.loop_sources("swing_arm_loop", plant, [code], config.substeps, spec.source)
+    assert plant == loopgen.lower_plant("swing_arm_loop", loopgen.plant_shape(spec, config))
+    assert sources == loopgen.loop_sources("swing_arm_loop", plant, [code], config.substeps, spec.source)
     assert sorted(p.name.split("-")[0] + "-" + p.name.split("-")[1] for p in cache.iterdir()) == [
         "loop-plant", "loop-sources"]
     for memo in ("_plant_codes", "_sources"):
         monkeypatch.setattr(compiled, memo, {})
-    monkeypatch.setattr(compiled, "lower_plant", lambda *a: pytest.fail("derived again"))
-    monkeypatch.setattr(compiled, "loop_sources", lambda *a: pytest.fail("rendered again"))
+    monkeypatch.setattr(loopgen, "lower_plant", lambda *a: pytest.fail("derived again"))
+    monkeypatch.setattr(loopgen, "loop_sources", lambda *a: pytest.fail("rendered again"))
     assert compiled.plant_code(spec, config) == plant
     assert compiled.cached_loop_sources("swing_arm_loop", plant, [code], config.substeps, spec.source) == sources

@@ -24,7 +24,8 @@ from arcgen.hydraulics.model import load_model
 from arcgen.cli import main
 from arcgen.hydraulics.plantgen import build_plant, generate_plant
 from arcgen.hydraulics.plant import P_ATM, P_VAPOUR, STATE_SIZE, Plant, PlantConfig
-from arcgen.hydraulics.plant_symbolic import STATE_ROWS, default_config, nominal_config
+from arcgen.hydraulics.plant import STATE_ROWS
+from arcgen.hydraulics.plant_symbolic import default_config, nominal_config
 
 ROOT = Path(__file__).resolve().parents[2]
 EXAMPLE = ROOT / "examples" / "daq"
