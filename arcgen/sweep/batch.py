@@ -31,16 +31,13 @@ import threading
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-import sympy as sp
 
 import arcgen
-from arcgen.codegen.backends.c.backend import render_c
-from arcgen.codegen.ir import InputArray, LoweringError, StepDescription, lower
 from arcgen.hydraulics.gains import value as gain_value
 from arcgen.hydraulics.gains import with_values
-from arcgen.hydraulics.pipeline import build, controller_law
 from arcgen.hydraulics.model import ModelError, ModelSpec
 from arcgen.sim import compiled
 from arcgen.runtime import RuntimeBackendError
@@ -54,6 +51,9 @@ from arcgen.sim.sensors import SensorConfig
 from arcgen.sweep.draws import Draw
 from arcgen.sweep.loop import RunOutcome, run_loop
 from arcgen.sim.rig import true_rig
+
+if TYPE_CHECKING:
+    from arcgen.codegen.ir import StepDescription
 
 CONTROLLERS = ("ARC", "DRC", "PID")
 LOOPS = ("compiled", "numpy")
@@ -137,6 +137,8 @@ def step_function(spec: ModelSpec, backend: str) -> arcgen.StepFunction:
     key = (spec_digest(spec), backend)
     with _lock:
         if key not in _steps:
+            from arcgen.hydraulics.pipeline import build  # sympy: the numpy loop's steps only
+
             with tempfile.TemporaryDirectory(prefix="arcgen-sweep-") as folder:
                 result = build(spec, Path(folder) / key[0])
                 _steps[key] = arcgen.load(result.path, backend=backend)
@@ -148,7 +150,12 @@ def controller_code(spec: ModelSpec) -> compiled.ControllerCode:
     cache): the C backend's files of the step `arcgen build` generates (the law lowered to the same IR,
     rendered by the same backend at double precision), without the other backends, the manifest or a
     folder."""
-    return _code(spec_digest(spec), lambda: controller_law(spec), identity=["controller_law", repr(spec)])
+    def law() -> StepDescription:
+        from arcgen.hydraulics.pipeline import controller_law
+
+        return controller_law(spec)
+
+    return _code(spec_digest(spec), law, identity=["controller_law", repr(spec)])
 
 
 def _code(key: str, law: Callable[[], StepDescription], gains: tuple[str, ...] = (), *,
@@ -163,6 +170,10 @@ def _code(key: str, law: Callable[[], StepDescription], gains: tuple[str, ...] =
 
 
 def _derive(law: Callable[[], StepDescription], gains: tuple[str, ...]) -> compiled.ControllerCode:
+    """The law lowered and rendered (sympy, the IR and the C backend: only when the cache has no entry)."""
+    from arcgen.codegen.backends.c.backend import render_c
+    from arcgen.codegen.ir import LoweringError, lower
+
     try:
         ir = lower(law())
     except LoweringError as exc:
@@ -193,6 +204,9 @@ def runtime_law(spec: ModelSpec, names: Sequence[str]) -> StepDescription:
     """ARC's step with the gains `names` (`gain`'s) as an input array `gains` after its others: the law
     derived with them as symbols (`arc_law(spec, gains)`, Γ's entries among them as a tuple), every
     other value the model file's. A build never takes this path."""
+    import sympy as sp
+
+    from arcgen.codegen.ir import InputArray
     from arcgen.hydraulics.arc import Settings, arc_law
 
     symbols = {n: sp.Symbol(n, real=True, positive=True) for n in names}
