@@ -38,6 +38,7 @@ SLOW_FILES = frozenset({
     "test_sim_user.py", "test_sim_valve_step.py", "test_sweep.py", "test_sweep_dask.py",
     "test_sweep_replay.py", "test_sweep_tune.py", "test_valve_step_derivation.py",
     "test_valve_step_vs_reference.py", "test_eval_states.py", "test_tune_runtime_gains.py", "test_feasibility.py",
+    "test_sweep_figures.py", "test_valve_step_reference_selfcheck.py",
 })
 SLOW_TESTS = frozenset({
     "test_bad_input.py::test_the_arcgen_command_rejects_a_malformed_model_file_cleanly",
