@@ -187,6 +187,9 @@ def add_tune_parser(subparsers: argparse._SubParsersAction) -> argparse.Argument
                              ">= P) and say whether the result holds there (default: 256; 0: not)")
     parser.add_argument("--max-saturation", type=float, default=0.05,
                         help="most p95 fraction of samples with the valve command at its limit (default: 0.05)")
+    parser.add_argument("--phase-margin", type=float, default=None, metavar="DEG",
+                        help="keep only gains that hold this phase margin at every corner of arcgen design's check "
+                             "(the θ bounds, speeds and the model file's valve; default: no such limit)")
     parser.add_argument("--out", type=Path, required=True, metavar="TUNED.yaml", help="the tuned model file")
     parser.set_defaults(func=run_tune)
     return parser
@@ -200,7 +203,8 @@ def run_tune(args: argparse.Namespace) -> int:
     from arcgen.sweep.outputs import summary
     from arcgen.hydraulics.gains import path as gain_path
     from arcgen.hydraulics.gains import value as gain_value
-    from arcgen.sweep.tune import TuneError, parse_gains, tune, validate
+    from arcgen.hydraulics.gains import with_values
+    from arcgen.sweep.tune import MarginCheck, TuneError, parse_gains, tune, validate
     from arcgen.hydraulics.model_text import EditError, replace
 
     say = say_to_stderr(args.quiet)
@@ -215,19 +219,27 @@ def run_tune(args: argparse.Namespace) -> int:
             raise SetupError(f"--draws {args.draws}: need at least 1 draw")
         if args.pick_from < 1:
             raise SetupError(f"--pick-from {args.pick_from}: need at least 1 draw")
+        if args.phase_margin is not None and not 0.0 < args.phase_margin < 90.0:
+            raise SetupError(f"--phase-margin {args.phase_margin:g}: must be between 0 and 90 degrees")
         check([args.out, tune_json(args.out)])  # before anything is computed or cached
         pool = max(args.pick_from, args.draws)  # the sweep of the draws the tuned ones are chosen among
         sweep = prepare(argparse.Namespace(**{**vars(args), "draws": pool}), ("ARC",), args.out.parent / "cache")
         text = args.model.read_text(encoding="utf-8")
         names = parse_gains(args.tune, sweep.spec)
+        margin = None if args.phase_margin is None else MarginCheck(sweep.spec, args.phase_margin)
         with Executor(args.scheduler, progress=not args.quiet, workers=args.workers) as executor:
             say(f"tune {', '.join(names)} ({args.method}, at most {args.budget} sweeps of {args.draws} draws "
                 f"of the first {pool}) on {executor.describe()}")
             result = tune(sweep, names, executor, args.method, args.budget, args.max_saturation, args.limit_mm, say,
-                          args.draws)
+                          args.draws, margin)
             held = (validate(sweep, result.after.gains, args.validate_draws, executor, args.limit_mm)
                     if args.validate_draws > args.draws else None)
         chosen, before, after = result.after.gains, result.before.score, result.after.score
+        margins = None
+        if margin is not None:
+            margins = {"target_deg": args.phase_margin,
+                       "before_deg": margin.worst_margin(sweep.spec),
+                       "after_deg": margin.worst_margin(with_values(sweep.spec, chosen))}
         if held is None:
             validation = ""
         else:
@@ -245,7 +257,10 @@ def run_tune(args: argparse.Namespace) -> int:
             f"least p95 RMS tracking error of ARC over {picked_text(result.draws, pool, args.seed)} of the "
             f"{sweep.experiment_set} experiments with {' '.join('--vary ' + v.text for v in sweep.varies) or 'no --vary'}"
             f" (valve {args.valve or 'as arcgen sim by default'}),\n"
-            f"no diverged draw and p95 saturated fraction <= {args.max_saturation:g}.\n"
+            f"no diverged draw and p95 saturated fraction <= {args.max_saturation:g}"
+            + ("" if margins is None else
+               f", phase margin >= {args.phase_margin:g}° at every corner of arcgen design's check (worst "
+               f"{_degrees(margins['before_deg'])} before, {_degrees(margins['after_deg'])} after)") + ".\n"
             f"Before: p95 RMS {before.p95_rms_mm:.4g} mm, {before.diverged} diverged, survived {before.survived:.0%}"
             f" (<= {args.limit_mm:g} mm); after: p95 RMS {after.p95_rms_mm:.4g} mm, {after.diverged} diverged, "
             f"survived {after.survived:.0%}.{validation}\n"
@@ -259,7 +274,7 @@ def run_tune(args: argparse.Namespace) -> int:
         print(f"arcgen: {exc}", file=sys.stderr)
         return 2
     report = {"method": args.method, "evaluations": result.evaluations, "converged": result.converged,
-              "pick_from": pool, "draws": list(result.draws),
+              "pick_from": pool, "draws": list(result.draws), "phase_margin": margins,
               "validation": None if held is None else {"draws": args.validate_draws, **dataclasses.asdict(held)},
               "gains_before": result.before.gains,
               "gains_after": chosen, "cost_history": list(result.history),
@@ -272,6 +287,10 @@ def run_tune(args: argparse.Namespace) -> int:
         + validation.replace("\n", "; "))
     say(f"wrote {args.out} and {tune_json(args.out)}")
     return 0
+
+
+def _degrees(value: float | None) -> str:
+    return "a growing mode" if value is None else f"{value:.1f}°"
 
 
 def picked_text(picked: tuple[int, ...], pool: int, seed: int) -> str:

@@ -26,6 +26,12 @@ within FTOL_MM of each other — or until the budget of candidate sweeps is spen
 which. On the swing arm's paper sweep (docs/robustness.md) 12 covering draws of 256 converge in
 about 130 candidate sweeps, and the gains hold their limits on all 256 draws where the first 32
 draws' did not.
+
+The sweep's draws need not reach the corners of the controller's own θ bounds (the lightest arm, the
+softest oil), where a fast gain set loses its margin; with `--phase-margin` (`MarginCheck`) a candidate
+must also hold that phase margin at every corner of `arcgen design`'s check (arcgen.sim.design:
+the θ1 and θ3 bounds × speeds × the model file's valve, linearised): one that does not costs
+2·INFEASIBLE plus its shortfall in degrees and is not swept.
 """
 
 from __future__ import annotations
@@ -191,11 +197,41 @@ def tasks_on(sweep: SweepSpec, chosen: Sequence[Draw], workers: int) -> list[Bat
     return [dataclasses.replace(template, draws=tuple(chosen[i:i + size])) for i in range(0, len(chosen), size)]
 
 
+class MarginCheck:
+    """The least phase margin a candidate must hold at every corner of `arcgen design`'s check of the
+    model (arcgen.sim.design.Search: its corner plants and the law with symbolic gains, made once)."""
+
+    def __init__(self, spec: ModelSpec, target: float) -> None:
+        from arcgen.sim.design import Search, design_valves
+
+        self.spec = spec
+        self.target = target
+        self.search = Search(spec, design_valves(spec, None, None, None)[0])
+
+    def shortfall(self, spec: ModelSpec) -> float:
+        """0 when the gains of `spec` hold the target at every corner, else the degrees missing at the
+        worst corner; where a closed-loop mode grows, 90 + the target + 1000 × its negative damping ratio
+        (graded, so that a search finds its way back to damped modes)."""
+        gains = {n: float(gain_value(spec, n)) for n in self.search.gains}
+        if self.search.passes(gains, self.target)[0]:
+            return 0.0
+        worst = self.search.table(gains).worst
+        if not worst.margins.stable:
+            return 90.0 + self.target + 1000.0 * max(-worst.margins.mode_damping, 0.0)
+        return max(self.target - worst.phase_margin, 1e-6)
+
+    def worst_margin(self, spec: ModelSpec) -> float | None:
+        """The worst corner's phase margin of the gains of `spec` (None where a mode grows)."""
+        worst = self.search.table({n: float(gain_value(spec, n)) for n in self.search.gains}).worst
+        return worst.phase_margin if worst.margins.stable else None
+
+
 class Tuner:
     """Evaluates candidates as sweeps on one executor and remembers the best."""
 
     def __init__(self, sweep: SweepSpec, names: tuple[str, ...], executor: Executor, max_saturation: float,
-                 limit_mm: float, say: Callable[[str], None], draws: Sequence[Draw] | None = None) -> None:
+                 limit_mm: float, say: Callable[[str], None], draws: Sequence[Draw] | None = None,
+                 margin: MarginCheck | None = None) -> None:
         # in the compiled loop the tuned gains are inputs of ARC's step: derived and compiled once
         self.sweep = dataclasses.replace(sweep, controllers=("ARC",),
                                          runtime_gains=names if sweep.loop == "compiled" else ())
@@ -206,17 +242,23 @@ class Tuner:
         self.limit_mm = limit_mm
         self.say = say
         self.start = np.log([gain_value(sweep.spec, n) for n in names])
+        self.margin = margin
         self.evaluated: list[Candidate] = []
         self._cache: dict[tuple[float, ...], Candidate] = {}
 
     def gains_of(self, x: np.ndarray) -> dict[str, float]:
         return {n: float(math.exp(v)) for n, v in zip(self.names, x)}
 
-    def evaluate(self, xs: Sequence[np.ndarray]) -> list[Candidate]:
-        """Every candidate's sweep, all batches of all candidates in one map."""
-        fresh = [x for x in xs if tuple(x) not in self._cache]
+    def evaluate(self, xs: Sequence[np.ndarray], sweep_all: bool = False) -> list[Candidate]:
+        """Every candidate's sweep, all batches of all candidates in one map; with a margin check, only of
+        those that hold it (or of all, `sweep_all`: the start, which the result compares against)."""
+        fresh = [x for x in xs if tuple(x) not in self._cache or (sweep_all and not self._cache[tuple(x)].records)]
+        shortfalls = [0.0 if self.margin is None else
+                      self.margin.shortfall(with_values(self.sweep.spec, self.gains_of(x))) for x in fresh]
         tasks, owners = [], []
         for j, x in enumerate(fresh):
+            if shortfalls[j] > 0.0 and not sweep_all:
+                continue
             candidate = dataclasses.replace(self.sweep, spec=with_values(self.sweep.spec, self.gains_of(x)))
             for task in tasks_on(candidate, self.draws, self.executor.n_workers):
                 tasks.append(task)
@@ -225,13 +267,26 @@ class Tuner:
         results = self.executor.map(run_batch, tasks, f"candidates {n + 1}–{n + len(fresh)}") if tasks else []
         for j, x in enumerate(fresh):
             records = tuple(r for o, res in zip(owners, results) if o == j for r in res.records)
-            s = score(records, self.limit_mm)
-            c = Candidate(self.gains_of(x), s, s.cost(self.max_saturation), records)
+            if records:
+                s = score(records, self.limit_mm)
+                cost = s.cost(self.max_saturation)
+            else:  # short of the margin: not swept
+                s = Score(math.inf, 0, math.inf, 0.0)
+            if shortfalls[j] > 0.0:
+                cost = 2.0 * INFEASIBLE + shortfalls[j]
+            c = Candidate(self.gains_of(x), s, cost, records)
+            if tuple(x) not in self._cache:
+                self.evaluated.append(c)
+            else:
+                self.evaluated[self.evaluated.index(self._cache[tuple(x)])] = c
             self._cache[tuple(x)] = c
-            self.evaluated.append(c)
-            self.say(f"tune {len(self.evaluated)}: " + ", ".join(f"{k} = {v:.4g}" for k, v in c.gains.items())
-                     + f": p95 RMS {s.p95_rms_mm:.4g} mm, {s.diverged} diverged, "
-                       f"p95 saturated {s.p95_saturated:.3f}, survived {s.survived:.0%}")
+            gains = ", ".join(f"{k} = {v:.4g}" for k, v in c.gains.items())
+            if records:
+                self.say(f"tune {len(self.evaluated)}: {gains}: p95 RMS {s.p95_rms_mm:.4g} mm, {s.diverged} diverged, "
+                         f"p95 saturated {s.p95_saturated:.3f}, survived {s.survived:.0%}"
+                         + (f"; {shortfalls[j]:.3g}° short of the margin" if shortfalls[j] > 0.0 else ""))
+            else:
+                self.say(f"tune {len(self.evaluated)}: {gains}: {shortfalls[j]:.3g}° short of the margin, not swept")
         return [self._cache[tuple(x)] for x in xs]
 
     def best(self) -> Candidate:
@@ -239,12 +294,14 @@ class Tuner:
 
 
 def tune(sweep: SweepSpec, names: tuple[str, ...], executor: Executor, method: str, budget: int,
-         max_saturation: float, limit_mm: float, say: Callable[[str], None], n_draws: int | None = None) -> TuneResult:
+         max_saturation: float, limit_mm: float, say: Callable[[str], None], n_draws: int | None = None,
+         margin: MarginCheck | None = None) -> TuneResult:
     """The gains of least cost (module docstring) within `budget` candidate sweeps, each over the `n_draws`
-    draws of `tuning_draws` among the sweep's (all of them if None)."""
+    draws of `tuning_draws` among the sweep's (all of them if None); with `margin`, among the gains that
+    hold its phase margin at every corner."""
     chosen = tuning_draws(sweep, sweep.n_draws if n_draws is None else n_draws)
-    tuner = Tuner(sweep, names, executor, max_saturation, limit_mm, say, chosen)
-    before = tuner.evaluate([tuner.start])[0]
+    tuner = Tuner(sweep, names, executor, max_saturation, limit_mm, say, chosen, margin)
+    before = tuner.evaluate([tuner.start], sweep_all=True)[0]
     bounds = optimize.Bounds(tuner.start - SPAN, tuner.start + SPAN)
     if method == "nelder-mead":
         simplex = np.vstack([tuner.start, tuner.start + SIMPLEX_STEP * np.eye(len(names))])
@@ -263,7 +320,11 @@ def tune(sweep: SweepSpec, names: tuple[str, ...], executor: Executor, method: s
             costs, bounds, seed=sweep.seed, popsize=1, init=_initial_population(tuner.start, population, sweep.seed),
             maxiter=generations, polish=False, vectorized=True, updating="deferred", tol=0.0, atol=FTOL_MM)
         converged = bool(found.success)
-    return TuneResult(before=before, after=tuner.best(), evaluations=len(tuner.evaluated), method=method,
+    best = tuner.best()
+    if not best.records:  # no candidate held the margin: the least short of it, swept for the report
+        key = next(k for k, c in tuner._cache.items() if c is best)
+        best = tuner.evaluate([np.array(key)], sweep_all=True)[0]
+    return TuneResult(before=before, after=best, evaluations=len(tuner.evaluated), method=method,
                       history=tuple(c.cost for c in tuner.evaluated), converged=converged,
                       draws=tuple(d.index for d in chosen))
 

@@ -63,6 +63,7 @@ def test_a_missing_key_cannot_be_edited() -> None:
     (["--pick-from", "0"], "--pick-from 0"),
     (["--draws", "0"], "--draws 0"),
     (["--vary", "valve_hz=uniform(25,8)"], "lower bound"),
+    (["--phase-margin", "95"], "--phase-margin 95"),
 ])
 def test_tune_refusals_are_one_line_and_write_nothing(
         tmp_path: Path, capsys: pytest.CaptureFixture, extra: list[str], problem: str) -> None:
@@ -72,3 +73,32 @@ def test_tune_refusals_are_one_line_and_write_nothing(
     err = capsys.readouterr().err
     assert code != 0 and len(err.strip().splitlines()) == 1 and problem in err
     assert list(tmp_path.iterdir()) == []
+
+
+def test_with_a_phase_margin_a_candidate_short_of_it_is_not_swept_and_the_result_holds_it(tmp_path: Path) -> None:
+    """The swing arm's paper gains (kp = k2 = k3 = 19) miss 10° at the first-order 10 Hz valve's worst
+    corner of arcgen design's check (a mode grows there); a tune that must hold 10° starts there, sweeps only candidates that
+    hold it, and writes gains that do."""
+    import dataclasses
+
+    from arcgen.hydraulics.gains import with_values
+    from arcgen.sweep.tune import INFEASIBLE, MarginCheck
+
+    spec = load_model(MODEL)
+    check = MarginCheck(spec, 10.0)
+    assert check.shortfall(spec) > 0.0 and check.shortfall(with_values(spec, dict.fromkeys(("kp", "k2", "k3"), 4.0))) == 0
+    out = tmp_path / "tuned.yaml"
+    args = ["tune", str(MODEL), "--trajectory", str(write_move_csv(tmp_path / "move.csv")), "--draws", "2",
+            "--vary", "m=uniform(1500,2500)", "--tune", "kp,k2,k3", "--budget", "40", "--phase-margin", "10",
+            "--validate-draws", "0", "--scheduler", "synchronous", "--out", str(out), "--quiet"]
+    assert main(args) == 0
+    result = json.loads(out.with_suffix(".tune.json").read_text())
+    margins = result["phase_margin"]
+    assert margins["target_deg"] == 10.0 and margins["after_deg"] >= 10.0
+    assert margins["before_deg"] is None or margins["before_deg"] < 10.0  # None: a mode grows at a corner
+    costs = result["cost_history"]
+    assert costs[0] >= 2 * INFEASIBLE and min(costs) < INFEASIBLE  # the start short of the margin, then gains that hold it
+    tuned = load_model(out)
+    assert check.shortfall(tuned) == 0.0
+    assert "phase margin >= 10° at every corner" in out.read_text()
+    assert dataclasses.asdict(tuned.controller) != dataclasses.asdict(spec.controller)
