@@ -121,11 +121,11 @@ def ship(shipped_file: str, keys: Sequence[str], prefix: str, cache_dir: Path | 
 def generator_digest() -> str:
     """What derives code, as a hash: every Python file of the arcgen package and every template (their
     paths and bytes), the versions of Python and sympy and the entries' format."""
-    import sympy
+    from importlib.metadata import version  # sympy's version without importing sympy (a warm run needs none)
 
     from arcgen.codegen.render import template_root
 
-    digest = hashlib.sha256(json.dumps([LAW_FORMAT, sys.version, sympy.__version__]).encode())
+    digest = hashlib.sha256(json.dumps([LAW_FORMAT, sys.version, version("sympy")]).encode())
     package = Path(__file__).resolve().parents[1]
     for top, pattern in ((package, "*.py"), (template_root(), "*")):
         for path in sorted(p for p in top.rglob(pattern) if p.is_file() and "__pycache__" not in p.parts):
