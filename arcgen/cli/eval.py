@@ -4,6 +4,7 @@ atomically (arcgen.codegen.files.AtomicOutput)."""
 from __future__ import annotations
 
 import argparse
+import contextlib
 import csv
 import math
 from collections.abc import Iterator
@@ -127,12 +128,11 @@ class _CsvInput:
         self.carry_theta = carry_theta
 
     def __enter__(self) -> _CsvInput:
-        self._file = numbers.CsvRecords(self.path, "input")
-        try:
-            self._records = iter(self._file.__enter__())
-        except numbers.CsvFileError as exc:
-            raise UsageError(str(exc)) from None
-        try:
+        with contextlib.ExitStack() as stack:
+            try:
+                self._records = iter(stack.enter_context(numbers.CsvRecords(self.path, "input")))
+            except numbers.CsvFileError as exc:
+                raise UsageError(str(exc)) from None
             first = self._next_record()
             if first is None:
                 raise UsageError(f"{self.path}: empty file, expected a header row")
@@ -141,13 +141,11 @@ class _CsvInput:
             self._pending = self._next_data_row()
             if self._pending is None:
                 raise UsageError(f"{self.path}: no data rows, only a header")
-        except BaseException:
-            self._file.__exit__()
-            raise
+            self._file = stack.pop_all()  # open until __exit__
         return self
 
     def __exit__(self, *exc: object) -> None:
-        self._file.__exit__()
+        self._file.close()
 
     def _next_record(self) -> tuple[int, list[str]] | None:
         """The next record and the line it ends on, or None at the end of the file."""

@@ -43,6 +43,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy import optimize
+from scipy.stats import rankdata
 
 from arcgen.hydraulics.interface import THETA_NAMES
 from arcgen.hydraulics.model import ModelSpec
@@ -108,13 +109,7 @@ def tuning_draws(sweep: SweepSpec, n: int) -> tuple[Draw, ...]:
 
 def _ranks(column: np.ndarray) -> np.ndarray:
     """Each value's rank among the column's scaled to [0, 1], equal values sharing their mean rank."""
-    order = np.argsort(column, kind="stable")
-    ranks = np.empty(len(column))
-    ranks[order] = np.arange(len(column), dtype=float)
-    for value in np.unique(column):
-        same = column == value
-        ranks[same] = ranks[same].mean()
-    return ranks / (len(column) - 1)
+    return (rankdata(column, method="average") - 1.0) / (len(column) - 1)
 
 
 class TuneError(ValueError):
@@ -185,10 +180,6 @@ class TuneResult:
     draws: tuple[int, ...] = ()  # the indices of the draws tuned on (tuning_draws)
 
 
-def tasks_draws(sweep: SweepSpec) -> list[Draw]:
-    return draws(sweep.seed, sweep.n_draws, sweep.varies)
-
-
 def tasks_on(sweep: SweepSpec, chosen: Sequence[Draw], workers: int) -> list[BatchTask]:
     """The sweep's batches of the `chosen` draws (rather than its first n_draws), batched as
     arcgen.sweep.sweep batches as many."""
@@ -204,15 +195,17 @@ class MarginCheck:
     def __init__(self, spec: ModelSpec, target: float) -> None:
         from arcgen.sim.design import Search, design_valves
 
-        self.spec = spec
         self.target = target
         self.search = Search(spec, design_valves(spec, None, None, None)[0])
+
+    def _gains(self, spec: ModelSpec) -> dict[str, float]:
+        return {n: float(gain_value(spec, n)) for n in self.search.gains}
 
     def shortfall(self, spec: ModelSpec) -> float:
         """0 when the gains of `spec` hold the target at every corner, else the degrees missing at the
         worst corner; where a closed-loop mode grows, 90 + the target + 1000 × its negative damping ratio
         (graded, so that a search finds its way back to damped modes)."""
-        gains = {n: float(gain_value(spec, n)) for n in self.search.gains}
+        gains = self._gains(spec)
         if self.search.passes(gains, self.target)[0]:
             return 0.0
         worst = self.search.table(gains).worst
@@ -222,7 +215,7 @@ class MarginCheck:
 
     def worst_margin(self, spec: ModelSpec) -> float | None:
         """The worst corner's phase margin of the gains of `spec` (None where a mode grows)."""
-        worst = self.search.table({n: float(gain_value(spec, n)) for n in self.search.gains}).worst
+        worst = self.search.table(self._gains(spec)).worst
         return worst.phase_margin if worst.margins.stable else None
 
 
@@ -235,7 +228,7 @@ class Tuner:
         # in the compiled loop the tuned gains are inputs of ARC's step: derived and compiled once
         self.sweep = dataclasses.replace(sweep, controllers=("ARC",),
                                          runtime_gains=names if sweep.loop == "compiled" else ())
-        self.draws = tuple(draws) if draws is not None else tuple(tasks_draws(self.sweep))
+        self.draws = tuple(draws) if draws is not None else tuple(tuning_draws(self.sweep, self.sweep.n_draws))
         self.names = names
         self.executor = executor
         self.max_saturation = max_saturation
@@ -249,44 +242,40 @@ class Tuner:
     def gains_of(self, x: np.ndarray) -> dict[str, float]:
         return {n: float(math.exp(v)) for n, v in zip(self.names, x)}
 
-    def evaluate(self, xs: Sequence[np.ndarray], sweep_all: bool = False) -> list[Candidate]:
-        """Every candidate's sweep, all batches of all candidates in one map; with a margin check, only of
-        those that hold it (or of all, `sweep_all`: the start, which the result compares against)."""
-        fresh = [x for x in xs if tuple(x) not in self._cache or (sweep_all and not self._cache[tuple(x)].records)]
-        shortfalls = [0.0 if self.margin is None else
-                      self.margin.shortfall(with_values(self.sweep.spec, self.gains_of(x))) for x in fresh]
+    def records(self, xs: Sequence[np.ndarray]) -> list[tuple[RunRecord, ...]]:
+        """The sweep of each of `xs`, all batches of all of them in one map."""
         tasks, owners = [], []
-        for j, x in enumerate(fresh):
-            if shortfalls[j] > 0.0 and not sweep_all:
-                continue
+        for j, x in enumerate(xs):
             candidate = dataclasses.replace(self.sweep, spec=with_values(self.sweep.spec, self.gains_of(x)))
             for task in tasks_on(candidate, self.draws, self.executor.n_workers):
                 tasks.append(task)
                 owners.append(j)
         n = len(self.evaluated)
-        results = self.executor.map(run_batch, tasks, f"candidates {n + 1}–{n + len(fresh)}") if tasks else []
+        results = self.executor.map(run_batch, tasks, f"candidates {n + 1}–{n + len(xs)}") if tasks else []
+        return [tuple(r for o, res in zip(owners, results) if o == j for r in res.records) for j in range(len(xs))]
+
+    def evaluate(self, xs: Sequence[np.ndarray], sweep_all: bool = False) -> list[Candidate]:
+        """Every new candidate's sweep (`records`); with a margin check, only of those that hold it (or of
+        all, `sweep_all`: the start, which the result compares against)."""
+        fresh = [x for x in xs if tuple(x) not in self._cache]
+        shortfalls = [0.0 if self.margin is None else
+                      self.margin.shortfall(with_values(self.sweep.spec, self.gains_of(x))) for x in fresh]
+        swept = [j for j, short in enumerate(shortfalls) if sweep_all or short == 0.0]
+        found = dict(zip(swept, self.records([fresh[j] for j in swept])))
         for j, x in enumerate(fresh):
-            records = tuple(r for o, res in zip(owners, results) if o == j for r in res.records)
-            if records:
-                s = score(records, self.limit_mm)
-                cost = s.cost(self.max_saturation)
-            else:  # short of the margin: not swept
-                s = Score(math.inf, 0, math.inf, 0.0)
-            if shortfalls[j] > 0.0:
-                cost = 2.0 * INFEASIBLE + shortfalls[j]
+            records = found.get(j, ())
+            s = score(records, self.limit_mm) if records else Score(math.inf, 0, math.inf, 0.0)
+            cost = s.cost(self.max_saturation) if shortfalls[j] == 0.0 else 2.0 * INFEASIBLE + shortfalls[j]
             c = Candidate(self.gains_of(x), s, cost, records)
-            if tuple(x) not in self._cache:
-                self.evaluated.append(c)
-            else:
-                self.evaluated[self.evaluated.index(self._cache[tuple(x)])] = c
             self._cache[tuple(x)] = c
+            self.evaluated.append(c)
             gains = ", ".join(f"{k} = {v:.4g}" for k, v in c.gains.items())
+            short = f"{shortfalls[j]:.3g}° short of the margin" if shortfalls[j] > 0.0 else ""
             if records:
                 self.say(f"tune {len(self.evaluated)}: {gains}: p95 RMS {s.p95_rms_mm:.4g} mm, {s.diverged} diverged, "
-                         f"p95 saturated {s.p95_saturated:.3f}, survived {s.survived:.0%}"
-                         + (f"; {shortfalls[j]:.3g}° short of the margin" if shortfalls[j] > 0.0 else ""))
+                         f"p95 saturated {s.p95_saturated:.3f}, survived {s.survived:.0%}" + (f"; {short}" if short else ""))
             else:
-                self.say(f"tune {len(self.evaluated)}: {gains}: {shortfalls[j]:.3g}° short of the margin, not swept")
+                self.say(f"tune {len(self.evaluated)}: {gains}: {short}, not swept")
         return [self._cache[tuple(x)] for x in xs]
 
     def best(self) -> Candidate:
@@ -322,8 +311,8 @@ def tune(sweep: SweepSpec, names: tuple[str, ...], executor: Executor, method: s
         converged = bool(found.success)
     best = tuner.best()
     if not best.records:  # no candidate held the margin: the least short of it, swept for the report
-        key = next(k for k, c in tuner._cache.items() if c is best)
-        best = tuner.evaluate([np.array(key)], sweep_all=True)[0]
+        records = tuner.records([np.log([best.gains[n] for n in names])])[0]
+        best = dataclasses.replace(best, score=score(records, limit_mm), records=records)
     return TuneResult(before=before, after=best, evaluations=len(tuner.evaluated), method=method,
                       history=tuple(c.cost for c in tuner.evaluated), converged=converged,
                       draws=tuple(d.index for d in chosen))
