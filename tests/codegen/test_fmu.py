@@ -215,23 +215,11 @@ def test_the_fmus_sources_rebuild_with_fmpys_cmake_project_into_a_binary_giving_
 def test_a_saved_fmu_state_and_its_serialized_copy_replay_the_same_steps(spec, fmus, version: int) -> None:
     """canGetAndSetFMUState: after restoring a state taken at step 10 (directly or through its
     serialized bytes) the next steps give the same xv and θ̂ bits as the first time."""
-    from fmpy import extract
-    from fmpy.fmi2 import FMU2Slave
-    from fmpy.fmi3 import FMU3Slave
+    from fmu_slave import start_slave
 
-    path = fmus[version, "double"] / "swing_arm.fmu"
-    description = read_model_description(str(path))
+    fmu, description = start_slave(fmus[version, "double"] / "swing_arm.fmu", "c")
     vrs = {v.name: v.valueReference for v in description.modelVariables}
-    fmu = (FMU2Slave if version == 2 else FMU3Slave)(
-        guid=description.guid, unzipDirectory=extract(str(path)), modelIdentifier="swing_arm", instanceName="c")
     get, put = (fmu.getReal, fmu.setReal) if version == 2 else (fmu.getFloat64, fmu.setFloat64)
-    fmu.instantiate()
-    if version == 2:
-        fmu.setupExperiment(startTime=0.0)
-        fmu.enterInitializationMode()
-    else:
-        fmu.enterInitializationMode(startTime=0.0)
-    fmu.exitInitializationMode()
     rows = input_rows(spec)
     inputs = [vrs[c] for c in COLUMNS]
     outputs = [vrs["xv"], *(vrs[t] for t in THETA)]

@@ -27,10 +27,8 @@ from arcgen.hydraulics.model import load_model
 from arcgen.hydraulics.plantgen import build_plant
 
 fmpy = pytest.importorskip("fmpy", reason="needs FMPy: pip install fmpy==0.3.32")
-from fmpy import extract, read_model_description  # noqa: E402
-from fmpy.fmi2 import FMU2Slave  # noqa: E402
-from fmpy.fmi3 import FMU3Slave  # noqa: E402
 from fmpy.validation import validate_fmu  # noqa: E402
+from fmu_slave import start_slave  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
 MODEL = ROOT / "examples" / "swing_arm.yaml"
@@ -109,19 +107,9 @@ def direct_loop(controller: Path, plant_folder: Path, tmp: Path) -> list[tuple]:
 
 
 def _slave(path: Path, version: int, name: str):
-    description = read_model_description(str(path))
-    vrs = {v.name: v.valueReference for v in description.modelVariables}
-    cls = FMU2Slave if version == 2 else FMU3Slave
-    fmu = cls(guid=description.guid, unzipDirectory=extract(str(path)),
-              modelIdentifier=description.coSimulation.modelIdentifier, instanceName=name)
-    fmu.instantiate()
-    if version == 2:
-        fmu.setupExperiment(startTime=0.0)
-        fmu.enterInitializationMode()
-    else:
-        fmu.enterInitializationMode(startTime=0.0)
-    fmu.exitInitializationMode()
-    return fmu, vrs
+    fmu, description = start_slave(path, name)
+    assert int(description.fmiVersion[0]) == version
+    return fmu, {v.name: v.valueReference for v in description.modelVariables}
 
 
 def cosimulation(controller: Path, plant_folder: Path, version: int) -> list[tuple]:

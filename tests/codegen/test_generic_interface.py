@@ -260,27 +260,15 @@ def test_the_variants_c_has_only_the_recorded_misra_deviations(builds, name: str
 # -- the FMU backend -----------------------------------------------------------------------------
 
 fmpy = pytest.importorskip("fmpy", reason="needs FMPy: pip install fmpy==0.3.32")
-from fmpy import extract, read_model_description  # noqa: E402
-from fmpy.fmi2 import FMU2Slave  # noqa: E402
-from fmpy.fmi3 import FMU3Slave  # noqa: E402
 from fmpy.validation import validate_fmu  # noqa: E402
+from fmu_slave import start_slave  # noqa: E402
 
 
 def run_fmu(path: Path, rows: dict[str, np.ndarray], n: int, Ts: float) -> dict[str, list[float]]:
     """The FMU's real outputs after each of n doSteps of Ts on the rows' plain inputs."""
-    description = read_model_description(str(path))
+    fmu, description = start_slave(path, "generic")
     version = int(description.fmiVersion[0])
     variables = {v.name: v for v in description.modelVariables}
-    cls = FMU2Slave if version == 2 else FMU3Slave
-    fmu = cls(guid=description.guid, unzipDirectory=extract(str(path)),
-              modelIdentifier=description.coSimulation.modelIdentifier, instanceName="generic")
-    fmu.instantiate()
-    if version == 2:
-        fmu.setupExperiment(startTime=0.0)
-        fmu.enterInitializationMode()
-    else:
-        fmu.enterInitializationMode(startTime=0.0)
-    fmu.exitInitializationMode()
     get, put = (fmu.getReal, fmu.setReal) if version == 2 else (fmu.getFloat64, fmu.setFloat64)
     inputs = [v.name for v in description.modelVariables if v.causality == "input"]
     outputs = [v.name for v in description.modelVariables if v.causality == "output" and v.type != "Int32"
