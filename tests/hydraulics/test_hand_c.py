@@ -64,38 +64,17 @@ size_t hand_arc_params_size(void) { return sizeof(hand_arc_params); }
 D6 = ctypes.c_double * 6
 
 
+# the doubles of hand_arc_model taken as they are from the model's plant and controller sections
+PLANT_FIELDS = ("A1", "A2", "Vh1", "Vh2", "kq1", "kq2", "beta_e", "Ps", "Pr", "m", "b", "Fc", "Ctm", "Cem1", "Cem2")
+CONTROLLER_FIELDS = ("Ts", "kp", "k2", "k3", "w2", "w3")
+
+
 class HandArcModel(ctypes.Structure):
     """Mirror of `hand_arc_model` in hand_arc.h."""
 
     _fields_ = [
         (n, ctypes.c_double)
-        for n in (
-            "A1",
-            "A2",
-            "Vh1",
-            "Vh2",
-            "kq1",
-            "kq2",
-            "beta_e",
-            "Ps",
-            "Pr",
-            "m",
-            "b",
-            "Fc",
-            "Ctm",
-            "Cem1",
-            "Cem2",
-            "stroke_min",
-            "stroke_max",
-            "Sc3",
-            "Sc4",
-            "Ts",
-            "kp",
-            "k2",
-            "k3",
-            "w2",
-            "w3",
-        )
+        for n in (*PLANT_FIELDS, "stroke_min", "stroke_max", "Sc3", "Sc4", *CONTROLLER_FIELDS)
     ] + [
         ("theorem", ctypes.c_int),
         ("eps2", ctypes.c_double),
@@ -133,27 +112,11 @@ def to_c_model(model: dict[str, Any]) -> HandArcModel:
     """Fill the C model struct from the nested SI dict, applying the documented defaults."""
     p, s, c = model["plant"], model["scaling"], model["controller"]
     m = HandArcModel()
-    for k in (
-        "A1",
-        "A2",
-        "Vh1",
-        "Vh2",
-        "kq1",
-        "kq2",
-        "beta_e",
-        "Ps",
-        "Pr",
-        "m",
-        "b",
-        "Fc",
-        "Ctm",
-        "Cem1",
-        "Cem2",
-    ):
+    for k in PLANT_FIELDS:
         setattr(m, k, float(p[k]))
     m.stroke_min, m.stroke_max = (float(v) for v in p["stroke"])
     m.Sc3, m.Sc4 = float(s["Sc3"]), float(s["Sc4"])
-    for k in ("Ts", "kp", "k2", "k3", "w2", "w3"):
+    for k in CONTROLLER_FIELDS:
         setattr(m, k, float(c[k]))
     m.theorem = {"constant": 0, "theorem": 1}[c["gain_form"]]
     m.eps2 = _opt(c, "eps2", 0.0)  # absent -> 0 -> no robust term
