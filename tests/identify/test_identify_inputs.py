@@ -134,10 +134,16 @@ def test_one_steady_move_cannot_identify_mass_bulk_modulus_or_friction(tmp_path,
     assert "plant.b: motion at one speed only" in message
 
 
-def test_a_given_value_is_not_asked_of_the_logs(tmp_path, capsys):
+def flow_gains_only() -> str:
+    """The identify model file with m, βe, b and Fc given: only the flow gains asked of the logs."""
     text = MODEL.read_text()
     for key, value in (("m", "2200"), ("beta_e", "2.7e8"), ("b", "0"), ("Fc", "0")):
         text = text.replace(f"  {key}: identify", f"  {key}: {value}", 1)
+    return text
+
+
+def test_a_given_value_is_not_asked_of_the_logs(tmp_path, capsys):
+    text = flow_gains_only()
     model = tmp_path / "model.yaml"
     model.write_text(text)
     log = write_log(tmp_path / "ramp.csv", synthetic("ramp"))
@@ -148,9 +154,7 @@ def test_a_given_value_is_not_asked_of_the_logs(tmp_path, capsys):
 
 
 def test_a_command_of_the_wrong_sign_is_refused_with_the_convention(tmp_path, capsys):
-    text = MODEL.read_text()
-    for key, value in (("m", "2200"), ("beta_e", "2.7e8"), ("b", "0"), ("Fc", "0")):
-        text = text.replace(f"  {key}: identify", f"  {key}: {value}", 1)
+    text = flow_gains_only()
     model = tmp_path / "model.yaml"
     model.write_text(text)
     columns = synthetic("ramp")
@@ -163,9 +167,7 @@ def test_a_command_of_the_wrong_sign_is_refused_with_the_convention(tmp_path, ca
 
 
 def test_a_valve_bandwidth_the_model_file_gives_is_kept_and_not_written_again(tmp_path, capsys):
-    text = MODEL.read_text()
-    for key, value in (("m", "2200"), ("beta_e", "2.7e8"), ("b", "0"), ("Fc", "0")):
-        text = text.replace(f"  {key}: identify", f"  {key}: {value}", 1)
+    text = flow_gains_only()
     text = text.replace("  Ctm: 0 ", '  valve_bandwidth: "15 Hz"\n  Ctm: 0 ', 1)
     model = tmp_path / "model.yaml"
     model.write_text(text)
@@ -196,9 +198,7 @@ def test_log_order_and_column_order_do_not_change_what_is_read(tmp_path, log_ord
 
 
 def test_measured_supply_pressure_replaces_the_model_files(tmp_path, capsys):
-    text = MODEL.read_text()
-    for key, value in (("m", "2200"), ("beta_e", "2.7e8"), ("b", "0"), ("Fc", "0")):
-        text = text.replace(f"  {key}: identify", f"  {key}: {value}", 1)
+    text = flow_gains_only()
     model = tmp_path / "model.yaml"
     model.write_text(text)
     columns = synthetic("ramp")
