@@ -25,6 +25,8 @@ import numpy as np
 from arcgen.hydraulics.model import load_model
 from arcgen.hydraulics.plant import PlantConfig
 from arcgen.sim import feasibility
+from arcgen.sweep.feasibility import sweep_bound
+from arcgen.sweep.robustness import SURVIVAL_LIMIT_MM
 from arcgen.sim.experiments import fast_move
 
 MODEL = Path(__file__).resolve().parent / "swing_arm.yaml"
@@ -33,9 +35,9 @@ MODEL = Path(__file__).resolve().parent / "swing_arm.yaml"
 def main() -> None:
     started = time.process_time()
     spec = load_model(MODEL)
-    limit = feasibility.SURVIVAL_LIMIT_MM
+    limit = SURVIVAL_LIMIT_MM
     for valve_lag in (False, True):
-        sb = feasibility.sweep_bound(spec, valve_lag=valve_lag)
+        sb = sweep_bound(spec, valve_lag=valve_lag)
         print(f"valve lag {'kept (first order)' if valve_lag else 'left out'}:")
         for j, name in enumerate(sb.experiments):
             print(f"  {name:12s} {int(sb.infeasible[:, j].sum()):3d} of {len(sb.draws)} draws outrun the valve; "

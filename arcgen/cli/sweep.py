@@ -16,12 +16,12 @@ from arcgen.sweep.draws import VaryError, draw, parse_varies
 from arcgen.sweep.execute import SCHEDULERS, Executor, SchedulerError, check_scheduler
 from arcgen.sweep.plan import SetupError, parse_controllers, pid_gains, sweep_spec
 from arcgen.sim.rig import help_table
-from arcgen.sweep.robustness import ranges_of
+from arcgen.sweep.robustness import SURVIVAL_LIMIT_MM, ranges_of
 from arcgen.sweep.sweep import SweepResult, SweepSpec, run_sweep
 
 SWEEP_ERRORS = (VaryError, SchedulerError, SetupError)
 OUTPUTS = ("runs.csv", "summary.json", "report.md")  # with the figures, into --out
-DEFAULT_LIMIT_MM = 1.0
+DEFAULT_LIMIT_MM = SURVIVAL_LIMIT_MM
 
 
 def _common(parser: argparse.ArgumentParser) -> None:

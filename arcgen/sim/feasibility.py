@@ -1,4 +1,5 @@
-"""Can this valve make this rig follow this reference at all? A bound that no controller enters.
+"""Can this valve make this rig follow this reference at all? A bound that no controller enters (over a
+sweep's draws: arcgen.sweep.feasibility).
 
 For a true rig (`PlantConfig` and the cylinder `PlantParams`) and a reference (x1d, ẋ1d, ẍ1d of
 `Trajectory.evaluate`), along the reference:
@@ -79,9 +80,6 @@ import numpy as np
 from arcgen.hydraulics.model import ModelSpec, PlantParams
 from arcgen.hydraulics.plant import STATE_SIZE, Plant, PlantConfig
 from arcgen.sim.trajectory import Trajectory
-
-SURVIVAL_LIMIT_MM = 1.0  # the sweep's default --limit-mm
-
 
 def full_opening(config: PlantConfig, xv_max: float) -> float:
     """The largest spool opening [V] of the rig under a law that clamps its command to ±xv_max
@@ -349,67 +347,6 @@ def open_loop_check(spec: ModelSpec, config: PlantConfig, trajectory: Trajectory
             x_f, v_f = x_f + h * v_f + h * h / 2 * a, v_f + h * a
         lead = max(lead, side * (float(s[0, 0]) - x_f))
     return lead, abs(x_f - xd)
-
-
-# --- over a sweep -------------------------------------------------------------------------------
-
-CHUNK = 64  # rigs bounded together (the memory of a batch: some 10 arrays of samples × rigs)
-SWEEP_VARIES = ("m=uniform(1500,5000)", "valve_hz=uniform(8,25)", "kq_scale=uniform(0.95,1.05)")
-
-
-@dataclass(frozen=True)
-class SweepBound:
-    """The bound of every draw × experiment of a sweep (`arcgen sweep`'s draws and true rigs)."""
-
-    draws: tuple[int, ...]
-    masses: np.ndarray  # (D,) kg: the drawn mass
-    experiments: tuple[str, ...]
-    rms_mm: np.ndarray  # (D, E): the bound on each run's RMS error
-    max_mm: np.ndarray  # (D, E)
-    infeasible: np.ndarray  # (D, E) bool: the reference needs more than the full opening somewhere
-
-    def doomed(self, limit_mm: float = SURVIVAL_LIMIT_MM) -> np.ndarray:
-        """(D,): draws whose worst experiment's RMS bound is over the survival limit: no (causal,
-        non-leading) controller makes them survive."""
-        return self.rms_mm.max(axis=1) > limit_mm
-
-    def lightest_infeasible(self, experiment: str) -> float:
-        """The least drawn mass [kg] at which `experiment` needs more than the full opening (inf: none)."""
-        col = self.infeasible[:, self.experiments.index(experiment)]
-        return float(self.masses[col].min()) if col.any() else float("inf")
-
-    def heaviest_feasible(self, experiment: str) -> float:
-        col = ~self.infeasible[:, self.experiments.index(experiment)]
-        return float(self.masses[col].max()) if col.any() else float("nan")
-
-
-def sweep_bound(spec: ModelSpec, n_draws: int = 256, seed: int = 1, varies: Sequence[str] = SWEEP_VARIES,
-                valve: str | None = None, valve_lag: bool = False) -> SweepBound:
-    """The bound over the draws of `arcgen sweep MODEL --experiment paper --draws N --vary ...` (its
-    rigs: `arcgen.sweep.plan.base_plant` and `arcgen.sim.rig.true_rig` of each draw)."""
-    from arcgen.sim.experiments import paper_experiments
-    from arcgen.sim.rig import true_rig
-    from arcgen.sweep.draws import draws, parse_varies
-    from arcgen.sweep.plan import base_plant
-
-    base = base_plant(spec, valve)
-    sweep_draws = draws(seed, n_draws, parse_varies(varies))
-    experiments = paper_experiments(spec, 0)
-    dt = spec.controller.Ts
-    shape = (len(sweep_draws), len(experiments))
-    rms, peak, infeasible = np.zeros(shape), np.zeros(shape), np.zeros(shape, dtype=bool)
-    for j, e in enumerate(experiments):
-        configs = [true_rig(base, spec.plant, d.as_dict(), e.mass) for d in sweep_draws]
-        for order in sorted({c.valve_order for c in configs}):  # one plant structure at a time
-            same = [i for i, c in enumerate(configs) if c.valve_order == order]
-            for at in range(0, len(same), CHUNK):
-                rows = same[at:at + CHUNK]
-                rigs = Rigs.of(spec.plant, [configs[i] for i in rows], spec.controller.xv_max)
-                b = bound(rigs, e.trajectory, dt, valve_lag=valve_lag)
-                rms[rows, j], peak[rows, j], infeasible[rows, j] = b.rms_mm, b.max_mm, b.infeasible.any(axis=0)
-    masses = np.array([d.as_dict().get("m", spec.plant.m) for d in sweep_draws])
-    return SweepBound(tuple(d.index for d in sweep_draws), masses, tuple(e.name for e in experiments), rms, peak,
-                      infeasible)
 
 
 def threshold_mass(spec: ModelSpec, config: PlantConfig, trajectory: Trajectory, low: float = 100.0,

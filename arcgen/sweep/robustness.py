@@ -13,6 +13,8 @@ import numpy as np
 from arcgen.sweep.batch import RunRecord
 from arcgen.sweep.draws import Vary
 
+SURVIVAL_LIMIT_MM = 1.0  # a draw survives when its worst experiment's RMS error is at most this (--limit-mm)
+
 MAP_CELLS = 6
 
 

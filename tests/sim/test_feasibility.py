@@ -15,7 +15,9 @@ from arcgen.sim.experiments import fast_move, paper_experiments, slow_move
 from arcgen.sim.sensors import SensorConfig
 from arcgen.sweep.batch import BatchTask, run_batch
 from arcgen.sweep.draws import draws, parse_varies
+from arcgen.sweep.feasibility import SWEEP_VARIES
 from arcgen.sweep.plan import base_plant
+from arcgen.sweep.robustness import SURVIVAL_LIMIT_MM
 
 MODEL = Path(__file__).resolve().parents[2] / "examples" / "swing_arm.yaml"
 SPEC = load_model(MODEL)
@@ -67,7 +69,7 @@ def test_the_fast_move_outruns_the_valve_of_a_heavy_rig_only() -> None:
 def test_the_bound_stays_below_what_the_closed_loops_reach_on_heavy_draws() -> None:
     """Two of the sweep's heaviest draws (ARC and DRC fail their fast move there): the bound on the RMS error
     and on the peak error is below each law's measured one, and not trivially zero."""
-    all_draws = draws(1, 256, parse_varies(feasibility.SWEEP_VARIES))
+    all_draws = draws(1, 256, parse_varies(SWEEP_VARIES))
     masses = np.array([d.as_dict()["m"] for d in all_draws])
     picked = tuple(all_draws[i] for i in np.argsort(masses)[::-1][[0, 60]])
     fast = paper_experiments(SPEC, 0)[2]
@@ -84,7 +86,7 @@ def test_the_bound_stays_below_what_the_closed_loops_reach_on_heavy_draws() -> N
     assert np.all(lagged.rms_mm >= b.rms_mm) and np.all(lagged.max_mm >= b.max_mm)  # the valve's lag only adds
     for r in records:
         i = [d.index for d in picked].index(r.draw)
-        assert r.metric("rms_error_mm") > feasibility.SURVIVAL_LIMIT_MM  # the law fails this draw
+        assert r.metric("rms_error_mm") > SURVIVAL_LIMIT_MM  # the law fails this draw
         assert 0.1 < b.rms_mm[i] <= lagged.rms_mm[i] <= r.metric("rms_error_mm")
         assert lagged.max_mm[i] <= r.metric("max_abs_error_mm")
 
