@@ -90,6 +90,20 @@ def write(files: Mapping[Path, Data] | None = None,
     return plan.write()
 
 
+CACHE_ENV = "ARCGEN_CACHE_DIR"
+
+
+def cache_root() -> Path:
+    """The user's arcgen cache folder, under which every cache of arcgen lives (the compiled libraries,
+    the derived code, the tunings, the unit conversions): $ARCGEN_CACHE_DIR, else
+    $XDG_CACHE_HOME/arcgen, else ~/.cache/arcgen (an empty variable counts as unset)."""
+    given = os.environ.get(CACHE_ENV)
+    if given:
+        return Path(given)
+    xdg = os.environ.get("XDG_CACHE_HOME")
+    return (Path(xdg) if xdg else Path.home() / ".cache") / "arcgen"
+
+
 def private_folder_problem(path: str | Path) -> str | None:
     """Make `path` a private folder (0700, its parents as needed) and say what makes it unfit to hold a
     cache (None: fit): a symbolic link, not a folder, another user's, or writable by group or others."""

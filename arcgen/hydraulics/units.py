@@ -16,7 +16,6 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-import os
 import re
 import threading
 from functools import cache, lru_cache
@@ -84,11 +83,9 @@ _conversions_lock = threading.Lock()
 
 
 def _cache_folder() -> Path:
-    given = os.environ.get("ARCGEN_CACHE_DIR")
-    if given:
-        return Path(given) / "units"
-    xdg = os.environ.get("XDG_CACHE_HOME")
-    return (Path(xdg) if xdg else Path.home() / ".cache") / "arcgen" / "units"
+    from arcgen.codegen.files import cache_root
+
+    return cache_root() / "units"
 
 
 @lru_cache(maxsize=1)

@@ -24,8 +24,10 @@ C_FLAGS = ("-std=c99", "-O2", "-fPIC", "-shared")
 
 
 def cache_dir() -> Path:
-    root = os.environ.get("ARCGEN_CACHE_DIR") or Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "arcgen"
-    return Path(root)
+    """The compile cache: arcgen.codegen.files.cache_root."""
+    from arcgen.codegen.files import cache_root
+
+    return cache_root()
 
 
 def compiler() -> list[str]:

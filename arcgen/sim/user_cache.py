@@ -19,17 +19,16 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 import sys
 from collections.abc import Callable, Sequence
 from functools import lru_cache
 from pathlib import Path
 from typing import Any, TypeVar
 
-from arcgen.codegen.files import OutputError, read_regular, write_file
+from arcgen.codegen.files import CACHE_ENV, OutputError, cache_root, read_regular, write_file
 from arcgen.sim.shipped import MAX_CACHED, lookup, shipped, store
 
-ENV = "ARCGEN_CACHE_DIR"  # the runtime's compile cache is under the same root
+ENV = CACHE_ENV  # the runtime's compile cache is under the same root
 SUBFOLDER = "tunings"
 LAWS = "laws"  # derived code (`derived`)
 LAW_FORMAT = 1  # of an entry of LAWS
@@ -38,12 +37,8 @@ T = TypeVar("T")
 
 
 def root() -> Path:
-    """The user's arcgen cache folder (module docstring)."""
-    given = os.environ.get(ENV)
-    if given:
-        return Path(given)
-    xdg = os.environ.get("XDG_CACHE_HOME")
-    return (Path(xdg) if xdg else Path.home() / ".cache") / "arcgen"
+    """The user's arcgen cache folder (module docstring; arcgen.codegen.files.cache_root)."""
+    return cache_root()
 
 
 def folder(say: Callable[[str], None] | None = None) -> Path | None:

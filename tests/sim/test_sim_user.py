@@ -152,9 +152,14 @@ def test_the_cache_folder_is_arcgen_cache_else_xdg_else_home(tmp_path, monkeypat
     monkeypatch.delenv("ARCGEN_CACHE_DIR")
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
     assert user_cache.root() == tmp_path / "xdg" / "arcgen"
-    monkeypatch.delenv("XDG_CACHE_HOME")
+    monkeypatch.setenv("XDG_CACHE_HOME", "")  # empty: unset, not the working folder
     monkeypatch.setenv("HOME", str(tmp_path / "home"))
     assert user_cache.root() == tmp_path / "home" / ".cache" / "arcgen"
+    # one root for every cache: the compiled libraries and the unit conversions live under it too
+    from arcgen.hydraulics import units
+    from arcgen.runtime import cache_dir
+
+    assert cache_dir() == user_cache.root() and units._cache_folder() == user_cache.root() / "units"
 
 
 def _fake_result(key: str, sgp: float = 100.0) -> TuningResult:
