@@ -2,44 +2,29 @@
 map over the first two varied parameters (p95 of the RMS error per cell), the worst runs'
 error traces.
 
-Drawn without pyplot (a `Figure` on its own Agg canvas, nothing kept between figures) at the dpi
-they are saved at, with plain tick labels (0.2, 3, 10) where matplotlib would typeset 2×10⁻¹ as
-mathematics, and laid out by fixed margins in inches around their panels (`_panels`): room for
-the labels they carry, without the measuring pass of matplotlib's tight or constrained layout,
-which cost as much as drawing the figure (tests/sweep/test_sweep_figures.py checks every text
-lies within its figure and no two panels' texts overlap).
+Drawn as every figure of the project is (arcgen.sim.panels: no pyplot, fixed margins in inches
+around the panels), with plain tick labels (0.2, 3, 10) where matplotlib would typeset 2×10⁻¹ as
+mathematics (tests/sweep/test_sweep_figures.py checks every text lies within its figure and no two
+panels' texts overlap).
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
 from pathlib import Path
 
 import matplotlib.colors
 import matplotlib.patches
 import matplotlib.ticker
 import numpy as np
-from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from arcgen.sweep.batch import RunRecord, Trace
+from arcgen.sim.panels import Margins, PlainLog, panels, plain, save
 from arcgen.sim.rig import PARAMETERS
 from arcgen.sweep.robustness import MAP_CELLS, Ranges, map_cells
 
 DPI = 90
-
-
-@dataclass(frozen=True)
-class Margins:
-    """Inches around a grid of panels: to the figure's edges, and between two panels."""
-
-    left: float
-    right: float
-    bottom: float
-    top: float
-    wgap: float = 0.0
-    hgap: float = 0.0
 
 
 # room for: a y label and y tick labels of up to 6 characters on the left of a panel; a title
@@ -48,39 +33,6 @@ DISTRIBUTIONS = Margins(left=0.85, right=0.15, bottom=0.35, top=0.3, wgap=0.5)
 MAP = Margins(left=0.8, right=1.15, bottom=0.55, top=0.75, wgap=0.85)  # right: the colour bar and its labels
 MAP_BAR = (0.2, 0.13)  # the colour bar's gap to the last panel and its width [in]
 TRACES = Margins(left=0.8, right=0.15, bottom=0.5, top=0.3, hgap=0.6)
-
-
-def _panels(figsize: tuple[float, float], rows: int, cols: int, margins: Margins) -> tuple[Figure, np.ndarray]:
-    """A figure of `figsize` inches at DPI on an Agg canvas of its own, and its rows × cols panels
-    placed by `margins`."""
-    fig = Figure(figsize=figsize, dpi=DPI)
-    FigureCanvasAgg(fig)
-    width, height = figsize
-    inner_w = width - margins.left - margins.right
-    inner_h = height - margins.bottom - margins.top
-    panel_w = (inner_w - (cols - 1) * margins.wgap) / cols
-    panel_h = (inner_h - (rows - 1) * margins.hgap) / rows
-    axes = fig.subplots(rows, cols, squeeze=False, gridspec_kw={
-        "left": margins.left / width, "right": 1.0 - margins.right / width,
-        "bottom": margins.bottom / height, "top": 1.0 - margins.top / height,
-        "wspace": margins.wgap / panel_w, "hspace": margins.hgap / panel_h})
-    return fig, axes
-
-
-def _save(fig: Figure, path: Path) -> Path:
-    fig.savefig(path, dpi=DPI)
-    return path
-
-
-def _plain(v: float, _: object = None) -> str:
-    return f"{v:g}"  # 0.2, 6: not 2×10⁻¹, 6×10⁰
-
-
-class _PlainLog(matplotlib.ticker.LogFormatter):
-    """The ticks of a log axis that matplotlib labels, labelled as plain numbers."""
-
-    def _num_to_string(self, x: float, vmin: float, vmax: float) -> str:
-        return _plain(x)
 
 
 def _experiments(records: Sequence[RunRecord]) -> list[str]:
@@ -93,21 +45,21 @@ def _controllers(records: Sequence[RunRecord]) -> list[str]:
 
 def distributions(records: Sequence[RunRecord], path: Path) -> Path:
     """Box plots of the RMS error [mm] of each controller, one panel per experiment."""
-    return _save(distributions_figure(records), path)
+    return save(distributions_figure(records), path)
 
 
 def distributions_figure(records: Sequence[RunRecord]) -> Figure:
     """The figure of `distributions`."""
     experiments, controllers = _experiments(records), _controllers(records)
-    fig, axes = _panels((3.2 * len(experiments) + 1, 3.4), 1, len(experiments), DISTRIBUTIONS)
+    fig, axes = panels((3.2 * len(experiments) + 1, 3.4), 1, len(experiments), DISTRIBUTIONS, DPI)
     for ax, experiment in zip(axes[0], experiments):
         data = [[r.metric("rms_error_mm") for r in records if r.experiment == experiment and r.controller == c]
                 for c in controllers]
         ax.boxplot(data, whis=(5, 95), showfliers=True)
         ax.set_xticks(range(1, len(controllers) + 1), controllers)
         ax.set_yscale("log")
-        ax.yaxis.set_major_formatter(_PlainLog())
-        ax.yaxis.set_minor_formatter(_PlainLog(labelOnlyBase=False))
+        ax.yaxis.set_major_formatter(PlainLog())
+        ax.yaxis.set_minor_formatter(PlainLog(labelOnlyBase=False))
         ax.set_title(experiment)
         ax.grid(True, which="both", alpha=0.3)
     axes[0][0].set_ylabel("RMS tracking error [mm] (whiskers 5–95 %)")
@@ -118,7 +70,7 @@ def robustness_map(records: Sequence[RunRecord], names: tuple[str, str], limit_m
                    ranges: Ranges | None = None) -> Path:
     """p95 RMS error [mm] over a grid of the first two varied parameters, one panel per
     controller; cells whose p95 is within `limit_mm` (the controller survives them) are framed."""
-    return _save(robustness_map_figure(records, names, limit_mm, ranges), path)
+    return save(robustness_map_figure(records, names, limit_mm, ranges), path)
 
 
 def robustness_map_figure(records: Sequence[RunRecord], names: tuple[str, str], limit_mm: float,
@@ -126,7 +78,7 @@ def robustness_map_figure(records: Sequence[RunRecord], names: tuple[str, str], 
     """The figure of `robustness_map`."""
     controllers = _controllers(records)
     figsize = (3.7 * len(controllers) + 1.2, 3.6)
-    fig, axes = _panels(figsize, 1, len(controllers), MAP)
+    fig, axes = panels(figsize, 1, len(controllers), MAP, DPI)
     image = None
     cells = {c: map_cells(records, c, names, ranges) for c in controllers}
     finite = [v for _, _, p, _ in cells.values() for v in p.ravel() if np.isfinite(v)]
@@ -158,9 +110,9 @@ def robustness_map_figure(records: Sequence[RunRecord], names: tuple[str, str], 
         cax = fig.add_axes(((width - MAP.right + gap) / width, (MAP.bottom + 0.05 * panel_h) / height,
                             bar_w / width, 0.9 * panel_h / height))
         bar = fig.colorbar(image, cax=cax, label="p95 RMS, worst experiment [mm]")
-        plain = matplotlib.ticker.FuncFormatter(_plain)
-        bar.ax.yaxis.set_major_formatter(plain)
-        bar.ax.yaxis.set_minor_formatter(plain)
+        formatter = matplotlib.ticker.FuncFormatter(plain)
+        bar.ax.yaxis.set_major_formatter(formatter)
+        bar.ax.yaxis.set_minor_formatter(formatter)
     fig.suptitle(f"p95 over the draws in each cell of the worst experiment's RMS error;\nframed: <= {limit_mm:g} mm",
                  fontsize=9)  # two lines: the figure of one controller is narrow
     return fig
@@ -168,13 +120,13 @@ def robustness_map_figure(records: Sequence[RunRecord], names: tuple[str, str], 
 
 def worst_traces(traces: Sequence[Trace], path: Path) -> Path:
     """The error x1 − x1d [mm] of the worst runs of each controller."""
-    return _save(worst_traces_figure(traces), path)
+    return save(worst_traces_figure(traces), path)
 
 
 def worst_traces_figure(traces: Sequence[Trace]) -> Figure:
     """The figure of `worst_traces`."""
     controllers = list(dict.fromkeys(t.record.controller for t in traces))
-    fig, axes = _panels((8, 2.3 * len(controllers) + 0.4), len(controllers), 1, TRACES)
+    fig, axes = panels((8, 2.3 * len(controllers) + 0.4), len(controllers), 1, TRACES, DPI)
     for ax, controller in zip(axes[:, 0], controllers):
         for t in (t for t in traces if t.record.controller == controller):
             time = np.arange(len(t.error)) * t.dt * t.every

@@ -1,16 +1,13 @@
-"""The sweep's figures (arcgen.sweep.figures) are laid out by fixed margins: every label within the
-figure, and no panel's labels over another panel or its labels, for the parameters and error
-ranges a sweep can have."""
+"""The sweep's figures (arcgen.sweep.figures) are laid out by fixed margins (tests/figure_layout.py)
+for the parameters and error ranges a sweep can have."""
 
 from __future__ import annotations
 
-import itertools
 from pathlib import Path
 
 import numpy as np
 import pytest
-from matplotlib.figure import Figure
-from matplotlib.transforms import Bbox
+from figure_layout import assert_laid_out
 
 from arcgen.sweep import figures
 from arcgen.sweep.batch import METRICS, RunRecord, Trace
@@ -32,38 +29,6 @@ def records_of(names: tuple[str, str], bounds: tuple[tuple[float, float], tuple[
                 metrics.update(rms_error_mm=rms, max_abs_error_mm=3 * rms, diverged=float(draw % 17 == 3))
                 out.append(RunRecord(draw, experiment, c, values, tuple(metrics.items())))
     return out
-
-
-def boxes(fig: Figure, renderer: object) -> dict[int, list[Bbox]]:
-    """The drawn labels of each panel (tick labels, axis labels, offset texts, title), in pixels."""
-    out = {}
-    for i, ax in enumerate(fig.axes):
-        found = [ax.xaxis.get_tightbbox(renderer), ax.yaxis.get_tightbbox(renderer)]
-        found += [t.get_window_extent(renderer) for t in (ax.title, ax._left_title, ax._right_title) if t.get_text()]
-        out[i] = [b for b in found if b is not None and b.width > 0]
-    return out
-
-
-def assert_laid_out(fig: Figure) -> None:
-    fig.canvas.draw()
-    renderer = fig.canvas.get_renderer()
-    frame = fig.bbox
-    labels = boxes(fig, renderer)
-    texts = [t for t in (fig._suptitle, *fig.texts) if t is not None and t.get_visible() and t.get_text()]
-    for box in [*itertools.chain(*labels.values()), *(t.get_window_extent(renderer) for t in texts)]:
-        assert frame.x0 - 0.5 <= box.x0 and box.x1 <= frame.x1 + 0.5, (box, frame)
-        assert frame.y0 - 0.5 <= box.y0 and box.y1 <= frame.y1 + 0.5, (box, frame)
-    for (i, a), (j, b) in itertools.permutations(labels.items(), 2):
-        panel = fig.axes[j].bbox
-        for box in a:
-            assert not box.overlaps(panel), (i, j, box, panel)
-            for other in b:
-                assert not box.overlaps(other), (i, j, box, other)
-    for t in texts:
-        box = t.get_window_extent(renderer)
-        for ax, own in zip(fig.axes, labels.values()):
-            assert not box.overlaps(ax.bbox)
-            assert not any(box.overlaps(o) for o in own)
 
 
 CASES = [
