@@ -7,6 +7,7 @@ The same class runs the DRC: the step function built with Γ = 0 (`drc_variant`)
 
 from __future__ import annotations
 
+import base64
 import dataclasses
 from pathlib import Path
 from typing import Any, Protocol
@@ -14,7 +15,9 @@ from typing import Any, Protocol
 import numpy as np
 
 import arcgen
+from arcgen.codegen.files import MANIFEST, write_folder
 from arcgen.hydraulics.model import ModelSpec
+from arcgen.sim import user_cache
 
 
 class Controller(Protocol):
@@ -67,8 +70,35 @@ def drc_variant(spec: ModelSpec) -> ModelSpec:
                                controller=dataclasses.replace(controller, theta=theta))
 
 
-def generated_step(spec: ModelSpec, out_dir: Path, backend: str) -> arcgen.StepFunction:
-    """Build the model's generated code into `out_dir` and load it with the given backend."""
-    from arcgen.hydraulics.pipeline import build  # sympy: only where a law is derived
+def build_files(spec: ModelSpec) -> tuple[str, dict[str, bytes]]:
+    """The build `arcgen build` writes of `spec` (its default options): the folder's name and its files,
+    derived once and then read from the user's cache (arcgen.sim.user_cache.derived: keyed by the model
+    as parsed and by the generator's own sources, checked by its sha256)."""
+    def derive() -> tuple[str, dict[str, bytes]]:
+        from arcgen.hydraulics.pipeline import generate  # sympy: only where a law is derived
 
-    return arcgen.load(build(spec, out_dir).path, backend=backend)
+        ir, files, _ = generate(spec)
+        return ir.name, files
+
+    built, _ = user_cache.derived("build", ["build", repr(spec)], derive, _encode_build, _decode_build)
+    return built
+
+
+def _encode_build(built: tuple[str, dict[str, bytes]]) -> dict[str, object]:
+    name, files = built
+    return {"name": name, "files": {k: base64.b64encode(v).decode("ascii") for k, v in sorted(files.items())}}
+
+
+def _decode_build(data: dict[str, object]) -> tuple[str, dict[str, bytes]]:
+    name, files = data["name"], data["files"]
+    if not (isinstance(name, str) and name not in ("", ".", "..") and Path(name).name == name
+            and isinstance(files, dict) and MANIFEST in files
+            and all(isinstance(k, str) and Path(k).name == k for k in files)):
+        raise ValueError("not a build")
+    return name, {k: base64.b64decode(v, validate=True) for k, v in files.items()}
+
+
+def generated_step(spec: ModelSpec, out_dir: Path, backend: str) -> arcgen.StepFunction:
+    """The model's build (`build_files`) written into `out_dir` and loaded with the given backend."""
+    name, files = build_files(spec)
+    return arcgen.load(write_folder(Path(out_dir) / name, files), backend=backend)

@@ -43,7 +43,7 @@ from arcgen.sim import compiled
 from arcgen.runtime import RuntimeBackendError
 from arcgen.sim import user_cache
 from arcgen.sim.closed_loop import Run
-from arcgen.sim.controllers import AdaptiveController, Controller, drc_variant
+from arcgen.sim.controllers import AdaptiveController, Controller, drc_variant, generated_step
 from arcgen.sim.experiments import Experiment, error_metrics
 from arcgen.sim.pid import PIVF, PIVFGains
 from arcgen.hydraulics.plant import PlantConfig
@@ -131,17 +131,15 @@ def spec_digest(spec: ModelSpec) -> str:
 
 
 def step_function(spec: ModelSpec, backend: str) -> arcgen.StepFunction:
-    """The generated step of `spec`, built once per process into a private folder that is removed
-    once the step is loaded (the loaded step keeps what it needs: the Python module's verified
-    source, or the C library in the runtime's cache)."""
+    """The generated step of `spec` (arcgen.sim.controllers.generated_step: its build derived once, then
+    read from the user's cache), loaded once per process from a private folder that is removed once the
+    step is loaded (the loaded step keeps what it needs: the Python module's verified source, or the
+    C library in the runtime's cache)."""
     key = (spec_digest(spec), backend)
     with _lock:
         if key not in _steps:
-            from arcgen.hydraulics.pipeline import build  # sympy: the numpy loop's steps only
-
             with tempfile.TemporaryDirectory(prefix="arcgen-sweep-") as folder:
-                result = build(spec, Path(folder) / key[0])
-                _steps[key] = arcgen.load(result.path, backend=backend)
+                _steps[key] = generated_step(spec, Path(folder) / key[0], backend)
         return _steps[key]
 
 

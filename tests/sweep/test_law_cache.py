@@ -149,3 +149,34 @@ def test_the_loop_plant_and_sources_from_the_cache_equal_the_derived_ones(cache:
     monkeypatch.setattr(loopgen, "loop_sources", lambda *a: pytest.fail("rendered again"))
     assert compiled.plant_code(spec, config) == plant
     assert compiled.cached_loop_sources("swing_arm_loop", plant, [code], config.substeps, spec.source) == sources
+
+
+def test_the_sims_build_from_the_cache_is_byte_for_byte_the_build(cache: Path, tmp_path: Path,
+                                                                  monkeypatch: pytest.MonkeyPatch) -> None:
+    """`arcgen sim`'s controllers (arcgen.sim.controllers.generated_step): the build `arcgen build` writes,
+    derived once, then written from the cache without sympy; a damaged entry derives again."""
+    import numpy as np
+
+    from arcgen.hydraulics import pipeline
+    from arcgen.sim import controllers
+
+    spec = load_model(MODEL)
+    built = pipeline.build(spec, tmp_path / "reference").path
+    first = controllers.generated_step(spec, tmp_path / "first", "python")
+    monkeypatch.setattr(pipeline, "generate", lambda *a, **k: pytest.fail("derived again"))
+    second = controllers.generated_step(spec, tmp_path / "second", "c")
+    for folder in ("first", "second"):
+        written = tmp_path / folder / spec.name
+        assert sorted(p.name for p in written.iterdir()) == sorted(p.name for p in built.iterdir())
+        for p in built.iterdir():
+            assert (written / p.name).read_bytes() == p.read_bytes(), p.name
+    rows = {"ref": np.array([[0.1, 0.2, 0.3, 0.4]]), "y": np.array([[0.1, 0.19, 4e6, 3e6]])}
+    theta = first.initial_states(1)["theta_hat"]
+    a, b = first.step_batch(**rows, theta_hat=theta), second.step_batch(**rows, theta_hat=theta)
+    assert np.allclose(a.xv, b.xv, rtol=1e-12, atol=0.0)
+    entry = entry_of(cache)
+    entry.write_text(entry.read_text()[:100])
+    monkeypatch.undo()
+    monkeypatch.setenv(user_cache.ENV, str(cache.parent))
+    controllers.generated_step(spec, tmp_path / "third", "python")  # derived again, replacing the entry
+    assert json.loads(entry_of(cache).read_text())["kind"] == "build"
