@@ -6,19 +6,21 @@
 - `force.png`: the force balance, measured piston force against the fitted load (m, b, Fc);
 - `residuals.png`: the residual of every fit over time;
 - `output_error.png`: measured and simulated x1, P1, P2 in the output-error windows.
+
+Each `<name>_figure` builds the figure (arcgen.sim.panels: no pyplot, fixed margins in inches, which
+tests/identify/test_identify_roundtrip.py checks hold its labels) and `<name>` saves it.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 
-import matplotlib
+import numpy as np
+from matplotlib.figure import Figure
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402  (the backend is chosen first)
-import numpy as np  # noqa: E402
-
-from arcgen.identify.pipeline import Identification  # noqa: E402
+from arcgen.identify.pipeline import Identification
+from arcgen.sim.panels import Margins, panels, save
 
 DPI = 110
 MAX_ROWS = 7
@@ -31,16 +33,16 @@ def _thin(*arrays: np.ndarray) -> tuple[np.ndarray, ...]:
     return tuple(a[::step] for a in arrays)
 
 
-def _save(fig: plt.Figure, path: Path) -> Path:
-    fig.tight_layout()
-    fig.savefig(path, dpi=DPI)
-    plt.close(fig)
-    return path
+# room for: a y label and y tick labels of up to 7 characters left of a panel; its title above it;
+# x tick labels (and the x label of the last row) below it
+TITLED = Margins(left=1.0, right=0.2, bottom=0.55, top=0.35, hgap=0.6)
+PAIRS = Margins(left=1.0, right=0.2, bottom=0.6, top=0.35, wgap=1.1, hgap=0.6)  # two columns, each labelled
+STACKED = Margins(left=1.0, right=0.2, bottom=0.55, top=0.35, hgap=0.2)  # sharing x, one title
 
 
-def segments(result: Identification, path: Path) -> Path:
+def segments_figure(result: Identification) -> Figure:
     feats = result.features[:MAX_ROWS]
-    fig, axes = plt.subplots(len(feats), 1, figsize=(9, 1.9 * len(feats) + 0.5), squeeze=False)
+    fig, axes = panels((9, 1.9 * len(feats) + 0.5), len(feats), 1, TITLED, DPI)
     for ax, f in zip(axes[:, 0], feats):
         t, x = f.piece.t, f.piece.x1 * 1e3
         ax.plot(*_thin(t, x), color="0.6", lw=0.8, label="x1")
@@ -52,13 +54,13 @@ def segments(result: Identification, path: Path) -> Path:
         ax.set_title(f.piece.name, fontsize=9)
     axes[0, 0].legend(fontsize=7, loc="upper right", markerscale=5)
     axes[-1, 0].set_xlabel("t [s]")
-    return _save(fig, path)
+    return fig
 
 
-def flows(result: Identification, path: Path) -> Path:
+def flows_figure(result: Identification) -> Figure:
     fit = result.equation_error[0]
-    fig, axes = plt.subplots(1, 2, figsize=(9, 4))
-    for ax, chamber in zip(axes, ("1", "2")):
+    fig, axes = panels((9, 4), 1, 2, PAIRS, DPI)
+    for ax, chamber in zip(axes[0], ("1", "2")):
         measured = np.concatenate([s["measured" + chamber] for s in fit.series]) if fit.series else np.zeros(0)
         predicted = np.concatenate([s["predicted" + chamber] for s in fit.series]) if fit.series else np.zeros(0)
         ax.plot(*_thin(measured * 6e4, predicted * 6e4), ".", ms=2)
@@ -68,7 +70,7 @@ def flows(result: Identification, path: Path) -> Path:
         ax.set_xlabel(f"A{chamber}·ẋ + leakage [l/min]")
         ax.set_ylabel(f"kq{chamber}·xv·√ΔP{chamber} [l/min]")
         ax.set_title(f"chamber {chamber}, quasi-steady samples")
-    return _save(fig, path)
+    return fig
 
 
 def _busiest(result: Identification, key: str, count: int = 2) -> list[int]:
@@ -78,10 +80,10 @@ def _busiest(result: Identification, key: str, count: int = 2) -> list[int]:
     return sorted(order[:count])
 
 
-def pressure_rates(result: Identification, path: Path) -> Path:
+def pressure_rates_figure(result: Identification) -> Figure:
     fit = result.equation_error[1]
     rows = _busiest(result, "transient")
-    fig, axes = plt.subplots(len(rows), 2, figsize=(10, 2.6 * len(rows) + 0.4), squeeze=False)
+    fig, axes = panels((10, 2.6 * len(rows) + 0.4), len(rows), 2, PAIRS, DPI)
     for r, i in enumerate(rows):
         s = fit.series[i]
         for c, chamber in enumerate(("1", "2")):
@@ -94,13 +96,13 @@ def pressure_rates(result: Identification, path: Path) -> Path:
     axes[0, 0].legend(fontsize=7, markerscale=5)
     for ax in axes[-1]:
         ax.set_xlabel("t [s]")
-    return _save(fig, path)
+    return fig
 
 
-def force(result: Identification, path: Path) -> Path:
+def force_figure(result: Identification) -> Figure:
     fit = result.equation_error[2]
     rows = _busiest(result, "accelerating")
-    fig, axes = plt.subplots(len(rows), 1, figsize=(9, 2.6 * len(rows) + 0.4), squeeze=False)
+    fig, axes = panels((9, 2.6 * len(rows) + 0.4), len(rows), 1, TITLED, DPI)
     for ax, i in zip(axes[:, 0], rows):
         if i < len(fit.series):
             s = fit.series[i]
@@ -111,7 +113,7 @@ def force(result: Identification, path: Path) -> Path:
         ax.set_title(result.features[i].piece.name, fontsize=9)
     axes[0, 0].legend(fontsize=7, markerscale=5)
     axes[-1, 0].set_xlabel("t [s]")
-    return _save(fig, path)
+    return fig
 
 
 # each equation-error fit's residual as drawn: (key of the series, label, scale to the unit, unit)
@@ -123,9 +125,9 @@ RESIDUALS = {
 }
 
 
-def residuals(result: Identification, path: Path) -> Path:
+def residuals_figure(result: Identification) -> Figure:
     fits = result.equation_error
-    fig, axes = plt.subplots(len(fits), 1, figsize=(9, 2.4 * len(fits) + 0.4), squeeze=False)
+    fig, axes = panels((9, 2.4 * len(fits) + 0.4), len(fits), 1, TITLED, DPI)
     for ax, fit, kind in zip(axes[:, 0], fits, ("flow", "pressure", "force")):
         channels, scale, unit = RESIDUALS[kind]
         for c, (measured, predicted, label) in enumerate(channels):
@@ -143,12 +145,13 @@ def residuals(result: Identification, path: Path) -> Path:
         if len(channels) > 1:
             ax.legend(fontsize=7, markerscale=5, loc="upper right")
     axes[-1, 0].set_xlabel("t [s], pieces one after the other")
-    return _save(fig, path)
+    return fig
 
 
-def output_error(result: Identification, path: Path) -> Path:
+def output_error_figure(result: Identification) -> Figure:
     fit = result.output_error
-    fig, axes = plt.subplots(3, 1, figsize=(9, 7), sharex=True)
+    fig, axes = panels((9, 7), 3, 1, STACKED, DPI, sharex=True)
+    axes = axes[:, 0]
     if fit is not None:
         offset = 0.0
         for g in fit.series:
@@ -168,11 +171,15 @@ def output_error(result: Identification, path: Path) -> Path:
     if fit is not None and fit.series:
         axes[0].legend(fontsize=7, markerscale=5, loc="upper right")
     axes[-1].set_xlabel("window time [s]")
-    return _save(fig, path)
+    return fig
+
+
+FIGURES: dict[str, Callable[[Identification], Figure]] = {
+    "segments": segments_figure, "flows": flows_figure, "pressure_rates": pressure_rates_figure,
+    "force": force_figure, "residuals": residuals_figure, "output_error": output_error_figure,
+}
 
 
 def write_all(result: Identification, out: Path) -> list[Path]:
-    """Every figure into `out`."""
-    return [segments(result, out / "segments.png"), flows(result, out / "flows.png"),
-            pressure_rates(result, out / "pressure_rates.png"), force(result, out / "force.png"),
-            residuals(result, out / "residuals.png"), output_error(result, out / "output_error.png")]
+    """Every figure into `out`, as `<name>.png`."""
+    return [save(draw(result), out / f"{name}.png") for name, draw in FIGURES.items()]

@@ -116,3 +116,14 @@ def test_identified_arc_tracks_within_1_3_times_the_arc_of_the_true_parameters(h
     rms = {log.run.controller: float(np.sqrt(np.mean(log.error**2))) for log in logs}
     assert not any(log.diverged for log in logs)
     assert rms["identified"] <= RMS_RATIO * rms["true"], rms
+
+
+def test_report_figures_are_laid_out_within_their_frames(held_out):
+    """Fixed margins (arcgen.sim.panels) hold every label of the held-out rig's figures (tests/figure_layout.py)."""
+    from figure_layout import assert_laid_out
+
+    from arcgen.identify import figures
+
+    _, _, result, _ = held_out
+    for name, draw in figures.FIGURES.items():
+        assert_laid_out(draw(result))
