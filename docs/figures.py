@@ -94,6 +94,16 @@ QUOTES: list[tuple[str, str, str | tuple[str, ...]]] = [
     ("docs/design.md", "| both orders, 8–25 Hz, ζ 0.7–1, 20° | refused: the most is {}° |", "design.narrow_both_20.most_deg"),
     ("README.md", "the valve step holds all of them ({}°)", "vs.design2.worst_whole_deg"),
     ("docs/beyond-the-paper.md", "the valve step holds every corner ({}° at", "vs.design2.worst_whole_deg"),
+    # docs/beyond-the-paper.md: the DAQ's pressure-aided observer with the second-order valve
+    ("README.md", "pressure-aided velocity observer (`controller.velocity_observer`) at {}× the paper's gains",
+     "obs.gain_ratio"),
+    ("docs/beyond-the-paper.md", "the paper's at kp = k2 = k3 = {}\n1/s", "obs.paper2.kp"),
+    ("docs/beyond-the-paper.md", "the valve step at kp {}, k2 {}, k3 {}, k4 {}, k5 {} 1/s ({}× the paper's gains; the\n"
+     "generated code's own check +{}°)",
+     ("obs.vs2.kp", "obs.vs2.k2", "obs.vs2.k3", "obs.vs2.k4", "obs.vs2.k5", "obs.gain_ratio", "obs.vs2.worst_deg")),
+    ("docs/beyond-the-paper.md", "step's fast move is {} mm RMS against the paper law's {} mm ({}×) and its slow move {} mm\n"
+     "against {} mm ({}×)", ("obs.vs2.fast_mm", "obs.paper2.fast_mm", "obs.fast_ratio", "obs.vs2.slow_mm",
+                           "obs.paper2.slow_mm", "obs.slow_ratio")),
     ("docs/beyond-the-paper.md", "improves by {} % (first order) and {} % (second order)",
      ("vs.fast_gain1_pct", "vs.fast_gain2_pct")),
     # docs/benchmarks.md: the swing arm's arcgen sim, and the new cylinder's PID_best
@@ -541,6 +551,23 @@ def step_designs(steps: Steps) -> None:
             steps.put(f"vs.fast_gain{order}_pct", gain, ".0f", f"1 − {law}.fast_mm / {paper}.fast_mm")
 
 
+def step_observer(steps: Steps) -> None:
+    """docs/beyond-the-paper.md: the DAQ's pressure-aided observer (controller.velocity_observer) with the
+    second-order 15 Hz valve: the paper's law and the valve step each designed for 40°, then simulated."""
+    folder = fresh("observer")
+    observer = '  velocity_observer: "40 Hz"\n'
+    for key, valve_step in (("obs.paper2", None), ("obs.vs2", '{k4: "60 1/s", k5: "150 1/s"}')):
+        model = swing_variant(folder, key.replace(".", "_") + "_model.yaml", second_order=True,
+                              valve_step=valve_step, controller=observer)
+        out, _ = design(steps, key, model, folder, ["--phase-margin", "40"])
+        sim(steps, key, out, folder)
+    paper, vs = (steps.numbers[f"obs.{law}.kp"]["value"] for law in ("paper2", "vs2"))
+    steps.put("obs.gain_ratio", vs / paper, ".1f", "obs.vs2.kp / obs.paper2.kp")
+    for move in ("fast", "slow"):
+        paper, vs = (steps.numbers[f"obs.{law}.{move}_mm"]["value"] for law in ("paper2", "vs2"))
+        steps.put(f"obs.{move}_ratio", vs / paper, ".2g", f"obs.vs2.{move}_mm / obs.paper2.{move}_mm")
+
+
 def sweep(steps: Steps, key: str, model: Path, folder: Path, draws: int, vary: list[str], controllers: str
           ) -> list[dict]:
     """`arcgen sweep`: survival (no divergence, the worst experiment's RMS ≤ 1 mm) and p95s per controller."""
@@ -679,7 +706,7 @@ def step_identify(steps: Steps) -> None:
 
 STEPS: dict[str, Callable[[Steps], None]] = {
     "new": step_new, "loop_check": step_loop_check, "freeze": step_freeze, "designs": step_designs,
-    "sweeps": step_sweeps, "tune": step_tune, "identify": step_identify,
+    "observer": step_observer, "sweeps": step_sweeps, "tune": step_tune, "identify": step_identify,
 }
 
 

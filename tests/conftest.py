@@ -41,6 +41,7 @@ SLOW_FILES = frozenset({
     "test_sweep_figures.py", "test_valve_step_reference_selfcheck.py",
 })
 SLOW_TESTS = frozenset({
+    "test_velocity_cutoff.py::test_with_the_observer_the_valve_step_holds_40_degrees_on_the_second_order_valve_at_higher_gains",
     "test_bad_input.py::test_the_arcgen_command_rejects_a_malformed_model_file_cleanly",
     "test_bad_input.py::test_a_model_file_name_is_never_code_in_the_generated_files",
     "test_bad_input.py::test_a_missing_model_file_is_one_line_and_changes_nothing",

@@ -442,12 +442,12 @@ def step_constants(spec: ModelSpec) -> tuple[Constant, ...]:
 
 def describe(spec: ModelSpec) -> tuple[tuple[str, str], ...]:
     """Every value of the model file, SI, as `section.key` = text; an option beyond the paper that is
-    off (false, or no valve_step) and a setting not given (velocity_cutoff) are left out (a build
+    off (false, or no valve_step) and a setting not given (velocity_cutoff, velocity_observer) are left out (a build
     without them is byte for byte the build from before they existed)."""
     rows: list[tuple[str, str]] = []
     for section in ("plant", "scaling", "controller"):
         for key, value in vars(getattr(spec, section)).items():
-            if value is False or (key in ("valve_step", "velocity_cutoff") and value is None):
+            if value is False or (key in ("valve_step", "velocity_cutoff", "velocity_observer") and value is None):
                 continue
             if key == "valve_step":
                 rows.append((f"{section}.{key}", value.describe()))

@@ -56,7 +56,7 @@ CONTROLLER_REQUIRED = {
 CONTROLLER_OPTIONAL = {
     "eps2": "number", "eps3": "number", "delta_d": "acceleration", "c_theta3": "number",
     "v_c": "velocity", "dp_min": "pressure", "xv_max": "voltage", "pressure_margin": "pressure",
-    "velocity_cutoff": "frequency",
+    "velocity_cutoff": "frequency", "velocity_observer": "frequency",
 }
 PLANT_OPTIONAL = {"valve_bandwidth": "frequency"}  # order 1 (the older form of plant.valve)
 VALVE_KINDS = {"order": "number", "bandwidth": "frequency", "damping": "number"}
@@ -119,6 +119,7 @@ AXIS: dict[str, tuple[tuple[float, float], tuple[float, float], str]] = {
     "plant.rated_signal": ((1e-4, 1e3), (5e-3, 100.0), "V"),
     "controller.Ts": ((1e-6, 0.1), (2e-5, 0.01), "ms"),
     "controller.velocity_cutoff": ((0.1, 1e5), (5.0, 200.0), "Hz"),
+    "controller.velocity_observer": ((0.1, 1e5), (2.0, 150.0), "Hz"),
 }
 # From SI to the unit a message shows a value in.
 DISPLAY = {"cm^2": 1e-4, "L": 1e-3, "MPa": 1e6, "bar": 1e5, "kg": 1.0, "kN": 1e3, "mm": 1e-3, "Hz": 1.0,
@@ -280,6 +281,9 @@ class ControllerSpec:
     # the position); not part of the law: the loop check, design, sim and sweep assume it. None: the
     # simulated rig's own (arcgen.sim.sensors.RIG_CUTOFF_HZ)
     velocity_cutoff: float | None = None
+    # Hz: instead, the bandwidth of the DAQ's pressure-aided velocity observer (arcgen.sim.sensors,
+    # velocity "observer": all three poles at this frequency); not part of the law either. None: none
+    velocity_observer: float | None = None
 
 
 @dataclass(frozen=True)
@@ -659,6 +663,16 @@ class _Document:
                         f"must be below the sampling's Nyquist frequency 1/(2 Ts) = {0.5 / values['Ts']:g} Hz, "
                         f"got {cutoff:g} Hz")
             values["velocity_cutoff"] = cutoff
+        if "velocity_observer" in section:
+            self._check("velocity_cutoff" not in section, "controller.velocity_observer",
+                        "give velocity_cutoff (a filtered difference) or velocity_observer (a pressure-aided "
+                        "observer), not both: the DAQ feeds the step one velocity estimate")
+            observer = self._positive(section["velocity_observer"], "controller.velocity_observer", "frequency")
+            limit = 1.0 / (2.0 * math.pi * values["Ts"])
+            self._check(observer < limit, "controller.velocity_observer",
+                        f"must be below 1/(2π Ts) = {limit:.4g} Hz, where the observer's one Euler step a sample "
+                        f"stays well damped, got {observer:g} Hz")
+            values["velocity_observer"] = observer
         nominal = nominal_theta(plant, scaling)
         for i, value in enumerate(nominal):
             self._check(math.isfinite(value) or (self.allow_identify and math.isnan(value)), "controller.theta", f"the nominal theta{i + 1} of these plant and "

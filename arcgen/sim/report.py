@@ -218,7 +218,7 @@ def context(report: SimReport) -> dict[str, Any]:
         "ratios": _ratio_rows(r.metrics),
         "claims": claims,
         "margins": _margin_section(r.margins, r.check, r.bode) if r.margins else None,
-        "velocity": velocity_section(r.velocity_study, r.sensors),
+        "velocity": velocity_section(r.velocity_study, r.sensors, given_estimate(r.spec)),
         "sensitivity": (_sensitivity_section(r.sensitivity, r.spec, r.experiments, resolution_mm)
                         if r.sensitivity else None),
         "pid": _pid_section(r.tuning, r.tuning_source, r.vendor, r.vendor_source),
@@ -279,12 +279,22 @@ def _margin_section(margins: Sequence[tuple[float, LoopMargins]], check: LoopChe
     return {"rows": rows, "check": loop_check, "bode": bode or None}
 
 
-def velocity_section(study: VelocityStudy | None, sensors: SensorConfig) -> dict[str, Any]:
-    """The velocity estimate's study: its table (None without a study) and the estimate this run uses."""
+def given_estimate(spec: ModelSpec) -> str | None:
+    """The model file's key that sets the velocity estimate (controller.velocity_cutoff or
+    controller.velocity_observer), or None: the simulated rig's own."""
+    c = spec.controller
+    if c.velocity_observer is not None:
+        return "controller.velocity_observer"
+    return None if c.velocity_cutoff is None else "controller.velocity_cutoff"
+
+
+def velocity_section(study: VelocityStudy | None, sensors: SensorConfig, given: str | None = None) -> dict[str, Any]:
+    """The velocity estimate's study: its table (None without a study), the estimate this run uses and
+    the model file's key that set it (`given_estimate`; None: the rig's own)."""
     intro = (velocity_choice.__doc__ or "").split("\n\n")[1].replace("\n", " ")
     used = candidate_name(sensors)
     if study is None:
-        return {"intro": intro, "used": used, "study": None}
+        return {"intro": intro, "used": used, "given": given, "study": None}
     valves = [v for v in velocity_choice.VALVES if v in next(iter(study.rms_mm.values()))]
     order = velocity_choice.EXPERIMENTS  # the JSON keeps its keys sorted
     chosen = study.choice()
@@ -295,12 +305,13 @@ def velocity_section(study: VelocityStudy | None, sensors: SensorConfig) -> dict
             cells += [" / ".join(f"{study.rms_mm[name][v][e]:.3f}" for e in order), f"{study.max_mm[name][v]:.2f}",
                       f"{100 * study.saturated[name][v]:.1f} %"]
         rows.append([*cells, f"{study.worst_ratio(name):.2f}"])
-    return {"intro": intro, "used": used, "study": {"valves": valves, "rows": rows, "chosen": chosen}}
+    return {"intro": intro, "used": used, "given": given,
+            "study": {"valves": valves, "rows": rows, "chosen": chosen}}
 
 
-def velocity_text(study: VelocityStudy | None, sensors: SensorConfig) -> str:
+def velocity_text(study: VelocityStudy | None, sensors: SensorConfig, given: str | None = None) -> str:
     """The report's section on the velocity estimate alone (templates/report/sim_velocity.md.j2)."""
-    return render(VELOCITY_TEMPLATE, {"velocity": velocity_section(study, sensors)})
+    return render(VELOCITY_TEMPLATE, {"velocity": velocity_section(study, sensors, given)})
 
 
 def _sensitivity_section(results: Sequence[SensitivityResult], spec: ModelSpec, experiments: Sequence[Experiment],

@@ -81,7 +81,8 @@ class SensorConfig:
 
         With `spec`, the 12-bit transducers are sized to its cylinder: the position's full scale its
         stroke, the pressures' twice its supply (the swing arm's 0.4 m and 3000 psi: the same rig), and
-        the velocity estimate's cut-off is its `controller.velocity_cutoff` when it gives one."""
+        the velocity estimate's cut-off is its `controller.velocity_cutoff` when it gives one; with its
+        `controller.velocity_observer` the estimate is the pressure-aided observer at that bandwidth."""
         position_fs, pressure_fs = 0.4, PRESSURE_FULL_SCALE
         if spec is not None:
             # the swing arm's own values to rounding: its rig exactly (the shipped tunings are keyed by it)
@@ -89,8 +90,11 @@ class SensorConfig:
             position_fs, pressure_fs = (d if abs(v / d - 1.0) < 1e-9 else v
                                         for v, d in zip(sized, (position_fs, pressure_fs)))
         cutoff = RIG_CUTOFF_HZ if spec is None or spec.controller.velocity_cutoff is None else spec.controller.velocity_cutoff
-        return cls(velocity="difference", velocity_cutoff_hz=cutoff, position_resolution=position_fs / 4096,
-                   pressure_resolution=pressure_fs / 4096, pressure_offset=(0.0025 * pressure_fs, 0.0))
+        config = cls(velocity="difference", velocity_cutoff_hz=cutoff, position_resolution=position_fs / 4096,
+                     pressure_resolution=pressure_fs / 4096, pressure_offset=(0.0025 * pressure_fs, 0.0))
+        if spec is not None and spec.controller.velocity_observer is not None:
+            return dataclasses.replace(config, velocity="observer", observer_hz=spec.controller.velocity_observer)
+        return config
 
     @property
     def full_scales(self) -> tuple[float, float]:

@@ -383,6 +383,9 @@ def test_the_report_of_a_users_cylinder_names_its_values_not_the_swing_arms(tmp_
         assert "b = Fc = 0 in the model file" in text
     velocity = report.velocity_text(None, SensorConfig.rig(spec))
     assert "No study for this rig" in velocity and "the swing arm's rig chose" in velocity
+    given = report.velocity_text(None, SensorConfig.rig(spec), "controller.velocity_observer")
+    assert "the estimate the model file gives (`controller.velocity_observer`)" in given
+    assert "the swing arm's rig chose" not in given
 
 
 def test_the_vendor_procedure_in_every_report_names_no_rigs_numbers() -> None:
