@@ -47,6 +47,7 @@ from scipy.stats import rankdata
 
 from arcgen.hydraulics.interface import THETA_NAMES
 from arcgen.hydraulics.model import ModelSpec
+from arcgen.hydraulics.gains import VALVE_GAINS
 from arcgen.hydraulics.gains import value as gain_value
 from arcgen.hydraulics.gains import with_values
 from arcgen.sweep.batch import BatchTask, RunRecord, run_batch
@@ -54,7 +55,8 @@ from arcgen.sweep.draws import Draw, draws
 from arcgen.sweep.execute import Executor
 from arcgen.sweep.sweep import SweepSpec, batch_size, tasks_of
 
-TUNABLE = ("kp", "k2", "k3", *(f"gamma{i}" for i, _ in enumerate(THETA_NAMES, 1)))
+# k4, k5: the valve step's (controller.valve_step; k5 with a second-order valve), beyond the paper
+TUNABLE = ("kp", "k2", "k3", *VALVE_GAINS, *(f"gamma{i}" for i, _ in enumerate(THETA_NAMES, 1)))
 DEFAULT_TUNE = ("kp", "k2", "k3", "gamma1", "gamma2")
 METHODS = ("nelder-mead", "differential-evolution")
 SPAN = math.log(100.0)  # each log-gain within two decades of the model's
@@ -125,6 +127,10 @@ def parse_gains(text: str, spec: ModelSpec) -> tuple[str, ...]:
             raise TuneError(f"--tune: unknown gain {name!r} (use {', '.join(TUNABLE)})")
         if names.count(name) > 1:
             raise TuneError(f"--tune: {name} given more than once")
+        valve = spec.controller.valve_step
+        if name in VALVE_GAINS and (valve is None or (name == "k5" and valve.order != 2)):
+            raise TuneError(f"--tune {name}: a gain of the valve step's " + ("step 4, which only a second-order valve "
+                            "has" if valve is not None else "(controller.valve_step), which this model file has off"))
         if not gain_value(spec, name) > 0:
             raise TuneError(f"--tune {name}: the model's value is {gain_value(spec, name):g}; the search over "
                             "log-gains needs a positive start (set it in the model file)")

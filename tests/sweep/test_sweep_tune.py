@@ -59,6 +59,7 @@ def test_a_missing_key_cannot_be_edited() -> None:
 @pytest.mark.parametrize(("extra", "problem"), [
     (["--tune", "kp,zeta"], "unknown gain 'zeta'"),
     (["--tune", "gamma3"], "needs a positive start"),
+    (["--tune", "kp,k4"], "--tune k4: a gain of the valve step's (controller.valve_step), which this model file has off"),
     (["--budget", "1"], "--budget 1"),
     (["--pick-from", "0"], "--pick-from 0"),
     (["--draws", "0"], "--draws 0"),
@@ -102,3 +103,21 @@ def test_with_a_phase_margin_a_candidate_short_of_it_is_not_swept_and_the_result
     assert check.shortfall(tuned) == 0.0
     assert "phase margin >= 10° at every corner" in out.read_text()
     assert dataclasses.asdict(tuned.controller) != dataclasses.asdict(spec.controller)
+
+
+def test_the_valve_steps_gains_are_tunable_where_the_law_has_them() -> None:
+    """k4 with the valve step on; k5 only with a second-order valve (its step 4); each read where the model
+    file keeps it (controller.valve_step)."""
+    from arcgen.hydraulics.model import parse_model
+    from arcgen.sweep.tune import TuneError, parse_gains
+
+    text = MODEL.read_text(encoding="utf-8")
+    first = parse_model(text.replace("controller:\n", 'controller:\n  valve_step: {k4: "60 1/s"}\n', 1), "arm.yaml")
+    assert parse_gains("kp,k4", first) == ("kp", "k4")
+    with pytest.raises(TuneError, match="step 4, which only a second-order valve has"):
+        parse_gains("k5", first)
+    line = next(x for x in text.splitlines() if x.lstrip().startswith("valve:"))
+    second = parse_model(text.replace(line, line.split("valve:")[0] + 'valve: {order: 2, bandwidth: "15 Hz", damping: 1}')
+                         .replace("controller:\n", 'controller:\n  valve_step: {k4: "60 1/s", k5: "150 1/s"}\n', 1),
+                         "arm.yaml")
+    assert parse_gains("k4,k5,gamma1", second) == ("k4", "k5", "gamma1")

@@ -30,6 +30,7 @@ NAMES = ("kp", "k2", "k3", "gamma1", "gamma2")
 CANDIDATES = ({"kp": 14.71, "k2": 34.62, "k3": 27.61, "gamma1": 0.0169, "gamma2": 0.01392},
               {"kp": 41.3, "k2": 7.7, "k3": 55.0, "gamma1": 0.12, "gamma2": 0.0031})
 RELATIVE = 1e-12
+VALVE_RELATIVE, VALVE_FINAL_MM = 1e-8, 1e-8  # k4 (test_the_valve_steps_k4_as_a_run_time_gain_runs_as_...)
 FINAL_MM = 1e-12
 
 
@@ -38,14 +39,14 @@ def records(sweep, gains: dict[str, float], runtime: tuple[str, ...]):
     return [r for task in tasks_of(candidate, sweep.n_draws) for r in batch.run_batch(task).records]
 
 
-def assert_same_records(built, runtime) -> None:
+def assert_same_records(built, runtime, relative: float = RELATIVE, final_mm: float = FINAL_MM) -> None:
     assert len(built) == len(runtime) > 0
     for a, b in zip(built, runtime, strict=True):
         where = f"draw {a.draw} {a.experiment}"
         assert (a.draw, a.experiment, a.controller, a.values) == (b.draw, b.experiment, b.controller, b.values)
         for name in ("rms_error_mm", "max_abs_error_mm"):
-            assert b.metric(name) == pytest.approx(a.metric(name), rel=RELATIVE, abs=0.0), f"{where} {name}"
-        assert abs(b.metric("final_error_mm") - a.metric("final_error_mm")) <= FINAL_MM, where
+            assert b.metric(name) == pytest.approx(a.metric(name), rel=relative, abs=0.0), f"{where} {name}"
+        assert abs(b.metric("final_error_mm") - a.metric("final_error_mm")) <= final_mm, where
         for name in ("saturated_fraction", "diverged", "status_bits"):
             assert b.metric(name) == a.metric(name), f"{where} {name}"
 
@@ -74,3 +75,14 @@ def test_the_built_step_is_unchanged_by_the_run_time_path() -> None:
     law = batch.runtime_law(spec, ("kp", "gamma2"))
     assert [a.name for a in law.inputs] == ["ref", "y", "theta_hat", "gains"]
     assert [s.name for s in law.inputs[-1].symbols] == ["kp", "gamma2"]
+
+
+def test_the_valve_steps_k4_as_a_run_time_gain_runs_as_the_built_controller() -> None:
+    """`arcgen tune --tune kp,k4`: the valve step's k4 an input of the compiled step like the others. The
+    built step folds k4 into its constants (the command's 1/(2π·k4·τv)-like factors), the run-time one
+    divides by it: a few ulp a step, which 15 000 samples of closed loop carry to VALVE_RELATIVE (and the
+    final-window mean to VALVE_FINAL_MM)."""
+    sweep = sweep_spec(VALVE_STEP, "paper", None, VARIES, 2, 1, ("ARC",), "c", None, None, None)
+    names = ("kp", "k4")
+    for gains in ({"kp": 14.71, "k4": 28.2}, {"kp": 24.0, "k4": 60.0}):
+        assert_same_records(records(sweep, gains, ()), records(sweep, gains, names), VALVE_RELATIVE, VALVE_FINAL_MM)
