@@ -211,10 +211,10 @@ class MarginCheck:
         """0 when the gains of `spec` hold the target at every corner, else the degrees missing at the
         worst corner; where a closed-loop mode grows, 90 + the target + 1000 × its negative damping ratio
         (graded, so that a search finds its way back to damped modes)."""
-        gains = self._gains(spec)
-        if self.search.passes(gains, self.target)[0]:
+        check = self.search.table(self._gains(spec))  # every corner linearised once, failing or not
+        if check.passes(self.target):
             return 0.0
-        worst = self.search.table(gains).worst
+        worst = check.worst
         if not worst.margins.stable:
             return 90.0 + self.target + 1000.0 * max(-worst.margins.mode_damping, 0.0)
         return max(self.target - worst.phase_margin, 1e-6)
