@@ -1,4 +1,4 @@
-"""Figures laid out by fixed margins, for every PNG the project draws (the sim's, the sweep's).
+"""Figures laid out by fixed margins, for every PNG the project draws (the sim's, the sweep's, identify's).
 
 A figure is a `Figure` on an Agg canvas of its own, without pyplot (nothing kept between figures,
 no interactive-mode bookkeeping on each change), its panels placed by margins in inches: room for
