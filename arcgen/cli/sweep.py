@@ -159,7 +159,8 @@ def summary_line(result: SweepResult) -> str:
 
 def add_tune_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     """Add the `tune` sub-command; its `func` is `run_tune`."""
-    from arcgen.sweep.tune import DEFAULT_BUDGET, DEFAULT_POOL, DEFAULT_TUNE, FTOL_MM, METHODS, TUNABLE, XTOL
+    from arcgen.sweep.tune import (DEFAULT_BUDGET, DEFAULT_POOL, DEFAULT_TUNE, FTOL_MM, METHODS, OBJECTIVES, TUNABLE,
+                                   XTOL)
 
     parser = subparsers.add_parser(
         "tune", help="choose ARC gains that minimise the p95 RMS error over a robustness sweep",
@@ -174,6 +175,10 @@ def add_tune_parser(subparsers: argparse._SubParsersAction) -> argparse.Argument
     parser.add_argument("--tune", default=",".join(DEFAULT_TUNE),
                         help=f"comma-separated gains from {', '.join(TUNABLE)} (default: {','.join(DEFAULT_TUNE)})")
     parser.add_argument("--method", choices=METHODS, default=METHODS[0], help="optimiser (default: nelder-mead)")
+    parser.add_argument("--objective", choices=OBJECTIVES, default=OBJECTIVES[0],
+                        help="p95: the least p95 RMS error of the worst experiment (the default); survival: the "
+                             "least the draws miss of surviving (their worst RMS beyond --limit-mm, each capped at "
+                             "the limit), the p95 breaking ties")
     parser.add_argument("--budget", type=int, default=DEFAULT_BUDGET,
                         help=f"most candidate sweeps, the start included (default: {DEFAULT_BUDGET}); Nelder-Mead "
                              f"stops before it once converged (simplex within {XTOL:g} in every log-gain, costs "
@@ -231,7 +236,7 @@ def run_tune(args: argparse.Namespace) -> int:
             say(f"tune {', '.join(names)} ({args.method}, at most {args.budget} sweeps of {args.draws} draws "
                 f"of the first {pool}) on {executor.describe()}")
             result = tune(sweep, names, executor, args.method, args.budget, args.max_saturation, args.limit_mm, say,
-                          args.draws, margin)
+                          args.draws, margin, args.objective)
             held = (validate(sweep, result.after.gains, args.validate_draws, executor, args.limit_mm)
                     if args.validate_draws > args.draws else None)
         chosen, before, after = result.after.gains, result.before.score, result.after.score
@@ -254,7 +259,9 @@ def run_tune(args: argparse.Namespace) -> int:
             f"Gains {', '.join(names)} chosen by `arcgen tune` ({args.method} over log-gains, "
             f"{result.evaluations} candidate sweeps, "
             f"{'converged' if result.converged else 'ended by the budget, not converged'}):\n"
-            f"least p95 RMS tracking error of ARC over {picked_text(result.draws, pool, args.seed)} of the "
+            + ("least p95 RMS tracking error of ARC" if args.objective == "p95" else
+               f"least miss of survival (the worst RMS beyond {args.limit_mm:g} mm, capped) of ARC")
+            + f" over {picked_text(result.draws, pool, args.seed)} of the "
             f"{sweep.experiment_set} experiments with {' '.join('--vary ' + v.text for v in sweep.varies) or 'no --vary'}"
             f" (valve {args.valve or 'as arcgen sim by default'}),\n"
             f"no diverged draw and p95 saturated fraction <= {args.max_saturation:g}"
@@ -273,7 +280,8 @@ def run_tune(args: argparse.Namespace) -> int:
     except (*SWEEP_ERRORS, TuneError, EditError) as exc:
         print(f"arcgen: {exc}", file=sys.stderr)
         return 2
-    report = {"method": args.method, "evaluations": result.evaluations, "converged": result.converged,
+    report = {"method": args.method, "objective": args.objective, "evaluations": result.evaluations,
+              "converged": result.converged,
               "pick_from": pool, "draws": list(result.draws), "phase_margin": margins,
               "validation": None if held is None else {"draws": args.validate_draws, **dataclasses.asdict(held)},
               "gains_before": result.before.gains,

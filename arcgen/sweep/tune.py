@@ -16,9 +16,15 @@ to their worst and above the p95 of the P draws: the margin on the limits is the
 is added. The first P draws are the first P of any sweep of the same seed, so `--validate-draws P`
 scores the chosen gains over exactly the draws the N were picked from.
 
-The cost is the p95 over the draws of the RMS tracking error of the worst experiment (the largest of
-the experiments' p95); a candidate with a diverged draw or whose p95 saturated fraction exceeds the
-limit costs INFEASIBLE plus its violation. Optimisers (scipy.optimize): Nelder–Mead from the model's
+The cost (`--objective p95`, the default) is the p95 over the draws of the RMS tracking error of the
+worst experiment (the largest of the experiments' p95). With `--objective survival` it is what the
+draws miss of surviving instead: the mean over the draws of how far the worst experiment's RMS exceeds
+the survival limit (`--limit-mm`), each draw's excess capped at one limit (a draw far beyond it, or
+diverged, counts as one that just fails, so that hopeless draws do not steer the search), plus
+SURVIVAL_TIE × the p95 (among candidates that lose no draw, the better tracking). The p95 is set by
+the worst 5 % of the draws, often draws no gains save; the survival cost by the draws near the limit.
+Either way a candidate with a diverged draw or whose p95 saturated fraction exceeds the limit costs
+INFEASIBLE plus its violation. Optimisers (scipy.optimize): Nelder–Mead from the model's
 gains (deterministic; the first simplex steps each log-gain by SIMPLEX_STEP), or differential
 evolution seeded with --seed, whose generations are evaluated as one map over the cluster.
 Nelder–Mead runs until it converges — the simplex within XTOL in every log-gain (2 %) and its costs
@@ -59,6 +65,8 @@ from arcgen.sweep.sweep import SweepSpec, batch_size, tasks_of
 TUNABLE = ("kp", "k2", "k3", *VALVE_GAINS, *(f"gamma{i}" for i, _ in enumerate(THETA_NAMES, 1)))
 DEFAULT_TUNE = ("kp", "k2", "k3", "gamma1", "gamma2")
 METHODS = ("nelder-mead", "differential-evolution")
+OBJECTIVES = ("p95", "survival")  # the cost of a feasible candidate (module docstring)
+SURVIVAL_TIE = 0.01  # the p95's weight in the survival cost
 SPAN = math.log(100.0)  # each log-gain within two decades of the model's
 INFEASIBLE = 1.0e3  # mm: added to the cost of a candidate with a diverged draw or too much saturation
 XTOL = 0.02  # Nelder–Mead has converged when its simplex spans less than this in every log-gain ...
@@ -145,9 +153,12 @@ class Score:
     diverged: int
     p95_saturated: float
     survived: float
+    excess_mm: float = math.inf  # mean over the draws of the worst RMS beyond the limit, capped at the limit
 
-    def cost(self, max_saturation: float) -> float:
+    def cost(self, max_saturation: float, objective: str = "p95") -> float:
         if self.diverged == 0 and self.p95_saturated <= max_saturation:
+            if objective == "survival":
+                return self.excess_mm + SURVIVAL_TIE * self.p95_rms_mm
             return self.p95_rms_mm
         return INFEASIBLE + 10.0 * self.diverged + 100.0 * max(0.0, self.p95_saturated - max_saturation) \
             + min(self.p95_rms_mm, INFEASIBLE)
@@ -164,7 +175,8 @@ def score(records: Sequence[RunRecord], limit_mm: float) -> Score:
         value = math.inf if r.metric("diverged") else r.metric("rms_error_mm")
         worst[r.draw] = max(worst.get(r.draw, -math.inf), value)
     survived = float(np.mean([w <= limit_mm for w in worst.values()]))
-    return Score(p95, int(sum(r.metric("diverged") for r in records)), saturated, survived)
+    excess = float(np.mean([min(max(w - limit_mm, 0.0), limit_mm) for w in worst.values()]))
+    return Score(p95, int(sum(r.metric("diverged") for r in records)), saturated, survived, excess)
 
 
 @dataclass(frozen=True)
@@ -230,7 +242,7 @@ class Tuner:
 
     def __init__(self, sweep: SweepSpec, names: tuple[str, ...], executor: Executor, max_saturation: float,
                  limit_mm: float, say: Callable[[str], None], draws: Sequence[Draw] | None = None,
-                 margin: MarginCheck | None = None) -> None:
+                 margin: MarginCheck | None = None, objective: str = "p95") -> None:
         # in the compiled loop the tuned gains are inputs of ARC's step: derived and compiled once
         self.sweep = dataclasses.replace(sweep, controllers=("ARC",),
                                          runtime_gains=names if sweep.loop == "compiled" else ())
@@ -239,6 +251,7 @@ class Tuner:
         self.executor = executor
         self.max_saturation = max_saturation
         self.limit_mm = limit_mm
+        self.objective = objective
         self.say = say
         self.start = np.log([gain_value(sweep.spec, n) for n in names])
         self.margin = margin
@@ -271,7 +284,8 @@ class Tuner:
         for j, x in enumerate(fresh):
             records = found.get(j, ())
             s = score(records, self.limit_mm) if records else Score(math.inf, 0, math.inf, 0.0)
-            cost = s.cost(self.max_saturation) if shortfalls[j] == 0.0 else 2.0 * INFEASIBLE + shortfalls[j]
+            cost = (s.cost(self.max_saturation, self.objective) if shortfalls[j] == 0.0
+                    else 2.0 * INFEASIBLE + shortfalls[j])
             c = Candidate(self.gains_of(x), s, cost, records)
             self._cache[tuple(x)] = c
             self.evaluated.append(c)
@@ -290,12 +304,12 @@ class Tuner:
 
 def tune(sweep: SweepSpec, names: tuple[str, ...], executor: Executor, method: str, budget: int,
          max_saturation: float, limit_mm: float, say: Callable[[str], None], n_draws: int | None = None,
-         margin: MarginCheck | None = None) -> TuneResult:
-    """The gains of least cost (module docstring) within `budget` candidate sweeps, each over the `n_draws`
-    draws of `tuning_draws` among the sweep's (all of them if None); with `margin`, among the gains that
-    hold its phase margin at every corner."""
+         margin: MarginCheck | None = None, objective: str = "p95") -> TuneResult:
+    """The gains of least cost (module docstring; `objective` one of OBJECTIVES) within `budget` candidate
+    sweeps, each over the `n_draws` draws of `tuning_draws` among the sweep's (all of them if None); with
+    `margin`, among the gains that hold its phase margin at every corner."""
     chosen = tuning_draws(sweep, sweep.n_draws if n_draws is None else n_draws)
-    tuner = Tuner(sweep, names, executor, max_saturation, limit_mm, say, chosen, margin)
+    tuner = Tuner(sweep, names, executor, max_saturation, limit_mm, say, chosen, margin, objective)
     before = tuner.evaluate([tuner.start], sweep_all=True)[0]
     bounds = optimize.Bounds(tuner.start - SPAN, tuner.start + SPAN)
     if method == "nelder-mead":

@@ -121,3 +121,40 @@ def test_the_valve_steps_gains_are_tunable_where_the_law_has_them() -> None:
                          .replace("controller:\n", 'controller:\n  valve_step: {k4: "60 1/s", k5: "150 1/s"}\n', 1),
                          "arm.yaml")
     assert parse_gains("k4,k5,gamma1", second) == ("k4", "k5", "gamma1")
+
+
+def test_the_survival_cost_counts_what_the_draws_miss_of_the_limit_each_capped_at_one_limit() -> None:
+    """--objective survival: a draw within the limit costs nothing, one beyond it its excess up to one
+    limit (a diverged one, or one far off, as much as one that just fails), the p95 breaking ties."""
+    import numpy as np
+
+    from arcgen.sweep.batch import METRICS, RunRecord
+    from arcgen.sweep.tune import SURVIVAL_TIE, score
+
+    def record(draw: int, experiment: str, rms: float, diverged: bool = False) -> RunRecord:
+        metrics = dict.fromkeys(METRICS, 0.0)
+        metrics.update(rms_error_mm=rms, diverged=float(diverged))
+        return RunRecord(draw, experiment, "ARC", (), tuple(metrics.items()))
+
+    worst = [0.5, 1.25, 3.0, 40.0]  # mm: the worst experiment of each draw
+    records = [r for d, w in enumerate(worst) for r in (record(d, "slow", 0.1), record(d, "fast", w))]
+    s = score(records, 1.0)
+    assert s.survived == 0.25 and s.excess_mm == pytest.approx((0.0 + 0.25 + 1.0 + 1.0) / 4)
+    assert s.cost(1.0, "survival") == pytest.approx(s.excess_mm + SURVIVAL_TIE * s.p95_rms_mm)
+    assert s.cost(1.0) == s.p95_rms_mm  # the default objective
+    assert score([record(0, "fast", 0.2), record(1, "fast", 0.9)], 1.0).cost(1.0, "survival") == pytest.approx(
+        SURVIVAL_TIE * float(np.percentile([0.2, 0.9], 95)))
+    diverged = score([record(0, "fast", 50.0, diverged=True), record(1, "fast", 0.2)], 1.0)
+    assert diverged.excess_mm == pytest.approx(0.5) and diverged.cost(1.0, "survival") > 1.0e3  # still infeasible
+
+
+def test_tune_with_the_survival_objective_says_so(tmp_path: Path) -> None:
+    out = tmp_path / "tuned.yaml"
+    args = ["tune", str(MODEL), "--trajectory", str(write_move_csv(tmp_path / "move.csv")), "--draws", "2",
+            "--vary", "m=uniform(1500,2500)", "--tune", "kp", "--budget", "4", "--objective", "survival",
+            "--validate-draws", "0", "--scheduler", "synchronous", "--out", str(out), "--quiet"]
+    assert main(args) == 0
+    result = json.loads(out.with_suffix(".tune.json").read_text())
+    assert result["objective"] == "survival" and result["evaluations"] <= 4
+    assert "least miss of survival (the worst RMS beyond 1 mm, capped) of ARC over 2 draws" in out.read_text()
+    assert result["after"]["score"]["excess_mm"] <= result["before"]["score"]["excess_mm"]
