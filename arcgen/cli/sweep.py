@@ -231,7 +231,7 @@ def run_tune(args: argparse.Namespace) -> int:
         sweep = prepare(argparse.Namespace(**{**vars(args), "draws": pool}), ("ARC",), args.out.parent / "cache")
         text = args.model.read_text(encoding="utf-8")
         names = parse_gains(args.tune, sweep.spec)
-        margin = None if args.phase_margin is None else MarginCheck(sweep.spec, args.phase_margin)
+        margin = None if args.phase_margin is None else MarginCheck(sweep.spec, args.phase_margin, names)
         with Executor(args.scheduler, progress=not args.quiet, workers=args.workers) as executor:
             say(f"tune {', '.join(names)} ({args.method}, at most {args.budget} sweeps of {args.draws} draws "
                 f"of the first {pool}) on {executor.describe()}")

@@ -102,17 +102,25 @@ class _Result:
 
 class ParametricLaw:
     """The law's unsaturated command and its own states' next values as functions of its input
-    arrays and the gains, derived once (the same derivation as a build, `arc_law(spec, gains)`)."""
+    arrays and the gains, derived once (the same derivation as a build, `arc_law(spec, gains)`).
 
-    def __init__(self, spec: ModelSpec) -> None:
+    `rates`: adaptation rates gamma<i> to take as gains too. The paper's command does not depend on Γ
+    with θ̂ frozen, but the valve step's does: its ẋvd takes θ̂'s unprojected rate Γ·τ (docs/valve_step.md),
+    so a search over Γ (`arcgen tune --phase-margin`) must see each candidate's Γ, not the model file's."""
+
+    def __init__(self, spec: ModelSpec, rates: Sequence[str] = ()) -> None:
         import sympy as sp
         from sympy.printing.pycode import PythonCodePrinter
 
-        from arcgen.hydraulics.arc import arc_law
+        from arcgen.hydraulics.arc import Settings, arc_law
 
-        self.gains = gain_names(spec)
+        self.gains = gain_names(spec) + tuple(rates)
         symbols = sp.symbols(self.gains, real=True, positive=True)
-        law = arc_law(spec, dict(zip(self.gains, symbols)))
+        by_name = dict(zip(self.gains, symbols))
+        given: dict[str, object] = {n: v for n, v in by_name.items() if not n.startswith("gamma")}
+        if rates:
+            given["gamma"] = tuple(by_name.get(f"gamma{i}", g) for i, g in enumerate(Settings.from_spec(spec).gamma, 1))
+        law = arc_law(spec, given)
         step = law.step
         # the arrays as the step takes them; θ̂ (the first state) is frozen in a linearisation, the
         # others (a spool estimate) are the law's own dynamics
@@ -190,10 +198,10 @@ class Search:
     law with symbolic gains cost most of a design; one search serves designs for several targets (the
     target is each question's). `evaluations` counts the candidates asked about."""
 
-    def __init__(self, spec: ModelSpec, valves: Sequence[ValveSpec]) -> None:
+    def __init__(self, spec: ModelSpec, valves: Sequence[ValveSpec], rates: Sequence[str] = ()) -> None:
         self.spec = spec
         self.plants = CornerPlants(spec, corners(spec, valves))
-        self.law = ParametricLaw(spec)
+        self.law = ParametricLaw(spec, rates)
         self.gains = self.law.gains
         self.active: list[int] = []
         self.evaluations = 0

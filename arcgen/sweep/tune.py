@@ -208,13 +208,15 @@ def tasks_on(sweep: SweepSpec, chosen: Sequence[Draw], workers: int) -> list[Bat
 
 class MarginCheck:
     """The least phase margin a candidate must hold at every corner of `arcgen design`'s check of the
-    model (arcgen.sim.design.Search: its corner plants and the law with symbolic gains, made once)."""
+    model (arcgen.sim.design.Search: its corner plants and the law with symbolic gains, made once). The
+    tuned adaptation rates `names` are gains of that law too: the valve step's command depends on Γ."""
 
-    def __init__(self, spec: ModelSpec, target: float) -> None:
+    def __init__(self, spec: ModelSpec, target: float, names: Sequence[str] = ()) -> None:
         from arcgen.sim.design import Search, design_valves
 
         self.target = target
-        self.search = Search(spec, design_valves(spec, None, None, None)[0])
+        rates = [n for n in names if n.startswith("gamma")] if spec.controller.valve_step is not None else []
+        self.search = Search(spec, design_valves(spec, None, None, None)[0], rates)
 
     def _gains(self, spec: ModelSpec) -> dict[str, float]:
         return {n: float(gain_value(spec, n)) for n in self.search.gains}

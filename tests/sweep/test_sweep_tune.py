@@ -158,3 +158,23 @@ def test_tune_with_the_survival_objective_says_so(tmp_path: Path) -> None:
     assert result["objective"] == "survival" and result["evaluations"] <= 4
     assert "least miss of survival (the worst RMS beyond 1 mm, capped) of ARC over 2 draws" in out.read_text()
     assert result["after"]["score"]["excess_mm"] <= result["before"]["score"]["excess_mm"]
+
+
+def test_the_margin_check_of_a_valve_step_tune_sees_each_candidates_adaptation_rates() -> None:
+    """The valve step's command takes θ̂'s unprojected rate Γ·τ (docs/valve_step.md), so its loop depends
+    on Γ: a margin check built once at the start must evaluate a candidate's γ1, γ2 when they are tuned,
+    and then equals a check built on the candidate itself (here 12.0°; with the start's Γ it said 4.4°)."""
+    from arcgen.hydraulics.gains import with_values
+    from arcgen.hydraulics.model import parse_model
+    from arcgen.sweep.tune import MarginCheck
+
+    text = MODEL.read_text(encoding="utf-8")
+    base = parse_model(text.replace("controller:\n", 'controller:\n  valve_step: {k4: "60 1/s"}\n', 1), "arm.yaml")
+    start = with_values(base, {"kp": 24.0, "k2": 33.4, "k3": 64.1, "k4": 28.2})
+    candidate = with_values(start, {"gamma1": 0.0184, "gamma2": 0.0127})
+    own = MarginCheck(candidate, 30.0).worst_margin(candidate)
+    tuned = MarginCheck(start, 30.0, ("kp", "k2", "k3", "gamma1", "gamma2"))
+    assert own is not None and tuned.worst_margin(candidate) == pytest.approx(own, rel=1e-9)
+    assert tuned.shortfall(candidate) == pytest.approx(30.0 - own, rel=1e-9)
+    blind = MarginCheck(start, 30.0).worst_margin(candidate)  # Γ held at the start's
+    assert blind is None or abs(blind - own) > 1.0
