@@ -94,6 +94,21 @@ QUOTES: list[tuple[str, str, str | tuple[str, ...]]] = [
     ("docs/design.md", "| both orders, 8–25 Hz, ζ 0.7–1, 20° | refused: the most is {}° |", "design.narrow_both_20.most_deg"),
     ("README.md", "the valve step holds all of them ({}°)", "vs.design2.worst_whole_deg"),
     ("docs/beyond-the-paper.md", "the valve step holds every corner ({}° at", "vs.design2.worst_whole_deg"),
+    # docs/beyond-the-paper.md: tuned for survival with a margin, θ bounds narrowed to the sweep's
+    ("docs/beyond-the-paper.md", "(159 candidate sweeps, converged, {} s of CPU)", "surv.vs.tune_cpu_s"),
+    ("docs/beyond-the-paper.md", "gets kp {}, k2 {}, k3 {}, k4 {}, γ1 {}, γ2 {} 1/s, holds {}° at every corner",
+     ("surv.vs.kp", "surv.vs.k2", "surv.vs.k3", "surv.vs.k4", "surv.vs.gamma1", "surv.vs.gamma2", "surv.vs.worst_deg")),
+    ("docs/beyond-the-paper.md", "and survives {} % of the 256 first-order draws ({}; p95 RMS of the fast\nmove {} mm, "
+     "p95 saturated {})", ("sweep.surv.vs.ARC.survival_pct", "sweep.surv.vs.ARC.survived", "sweep.surv.vs.ARC.fast_p95_mm",
+                            "sweep.surv.vs.ARC.fast_sat_p95")),
+    ("docs/beyond-the-paper.md", "its slow, loaded and fast moves are {}, {} and {} mm RMS",
+     ("surv.vs.slow_mm", "surv.vs.loaded_mm", "surv.vs.fast_mm")),
+    ("docs/beyond-the-paper.md", "holds {}° and survives {} % ({} draws; its fast move's p95 {} mm)",
+     ("surv.paper.worst_deg", "sweep.surv.paper.ARC.survival_pct", "sweep.surv.paper.ARC.survived",
+      "sweep.surv.paper.ARC.fast_p95_mm")),
+    ("README.md", "and tuned for survival with 30° held at every corner it survives {} % of\n  the robustness sweep's",
+     "sweep.surv.vs.ARC.survival_pct"),
+    ("README.md", "(the paper's law tuned alike {} %)", "sweep.surv.paper.ARC.survival_pct"),
     # docs/beyond-the-paper.md: the DAQ's pressure-aided observer with the second-order valve
     ("README.md", "pressure-aided velocity observer (`controller.velocity_observer`) at {}× the paper's gains",
      "obs.gain_ratio"),
@@ -667,6 +682,31 @@ def step_tune(steps: Steps) -> None:
               f"--out {example.relative_to(ROOT)}", flush=True)
 
 
+def step_survival(steps: Steps) -> None:
+    """docs/beyond-the-paper.md: `arcgen tune --objective survival --phase-margin 30` of the valve step
+    (k4 tuned too) and of the paper's law, with θ bounds narrowed to the sweep's masses and bulk
+    moduli, each from its design; then the 256 first-order draws of the paper sweep."""
+    folder = fresh("survival")
+    for key, valve_step, target, gains in (("surv.vs", '{k4: "60 1/s"}', "40", "kp,k2,k3,k4,gamma1,gamma2"),
+                                           ("surv.paper", None, "30", "kp,k2,k3,gamma1,gamma2")):
+        model = swing_variant(folder, key.replace(".", "_") + "_model.yaml", narrow=True, valve_step=valve_step)
+        designed, _ = design(steps, f"{key}.design", model, folder, ["--phase-margin", target])
+        tuned = folder / f"{key}.yaml"
+        text, cpu = steps.arcgen(["tune", designed.name, "--experiment", "paper", "--draws", "20", *PAPER_DRAWS,
+                                  "--tune", gains, "--max-saturation", "0.1", "--objective", "survival",
+                                  "--phase-margin", "30", "--validate-draws", "0", "--scheduler", "synchronous",
+                                  "--quiet", "--out", tuned.name], folder)
+        report = json.loads(tuned.with_suffix(".tune.json").read_text())
+        steps.put(f"{key}.tune_cpu_s", cpu, ".0f", tolerance=CPU_TOLERANCE)
+        steps.put(f"{key}.evaluations", report["evaluations"], "d")
+        steps.put(f"{key}.converged", int(report["converged"]), "d")
+        steps.put(f"{key}.worst_deg", report["phase_margin"]["after_deg"], ".1f")
+        for name, value in report["gains_after"].items():
+            steps.put(f"{key}.{name}", value, ".4g")
+        sweep(steps, key, tuned, folder, 256, PAPER_DRAWS, "ARC")
+        sim(steps, key, tuned, folder)
+
+
 WRITTEN = r"{}\s+equation error\s+\S+ %, written\s+([-+][\d.]+) ± ([\d.]+) %"
 
 
@@ -706,7 +746,8 @@ def step_identify(steps: Steps) -> None:
 
 STEPS: dict[str, Callable[[Steps], None]] = {
     "new": step_new, "loop_check": step_loop_check, "freeze": step_freeze, "designs": step_designs,
-    "observer": step_observer, "sweeps": step_sweeps, "tune": step_tune, "identify": step_identify,
+    "observer": step_observer, "survival": step_survival, "sweeps": step_sweeps, "tune": step_tune,
+    "identify": step_identify,
 }
 
 
