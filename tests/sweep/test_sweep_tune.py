@@ -18,6 +18,16 @@ from arcgen.hydraulics.model_text import EditError, replace
 MODEL = Path(__file__).resolve().parents[2] / "examples" / "swing_arm.yaml"
 
 
+def short_tune(tmp_path: Path, out: Path, *extra: str) -> dict:
+    """`arcgen tune` of the swing arm on a short move over 2 draws of the mass, in this process, unvalidated,
+    into `out`, with `extra` options; its tune.json."""
+    args = ["tune", str(MODEL), "--trajectory", str(write_move_csv(tmp_path / "move.csv")), "--draws", "2",
+            "--vary", "m=uniform(1500,2500)", "--validate-draws", "0", "--scheduler", "synchronous",
+            "--out", str(out), "--quiet", *extra]
+    assert main(args) == 0
+    return json.loads(out.with_suffix(".tune.json").read_text())
+
+
 def test_tune_lowers_the_p95_rms_error_where_the_paper_gains_limit_cycle(tmp_path: Path) -> None:
     out = tmp_path / "tuned.yaml"
     args = ["tune", str(MODEL), "--trajectory", str(write_move_csv(tmp_path / "move.csv")), "--draws", "2",
@@ -89,11 +99,7 @@ def test_with_a_phase_margin_a_candidate_short_of_it_is_not_swept_and_the_result
     check = MarginCheck(spec, 10.0)
     assert check.shortfall(spec) > 0.0 and check.shortfall(with_values(spec, dict.fromkeys(("kp", "k2", "k3"), 4.0))) == 0
     out = tmp_path / "tuned.yaml"
-    args = ["tune", str(MODEL), "--trajectory", str(write_move_csv(tmp_path / "move.csv")), "--draws", "2",
-            "--vary", "m=uniform(1500,2500)", "--tune", "kp,k2,k3", "--budget", "40", "--phase-margin", "10",
-            "--validate-draws", "0", "--scheduler", "synchronous", "--out", str(out), "--quiet"]
-    assert main(args) == 0
-    result = json.loads(out.with_suffix(".tune.json").read_text())
+    result = short_tune(tmp_path, out, "--tune", "kp,k2,k3", "--budget", "40", "--phase-margin", "10")
     margins = result["phase_margin"]
     assert margins["target_deg"] == 10.0 and margins["after_deg"] >= 10.0
     assert margins["before_deg"] is None or margins["before_deg"] < 10.0  # None: a mode grows at a corner
@@ -150,11 +156,7 @@ def test_the_survival_cost_counts_what_the_draws_miss_of_the_limit_each_capped_a
 
 def test_tune_with_the_survival_objective_says_so(tmp_path: Path) -> None:
     out = tmp_path / "tuned.yaml"
-    args = ["tune", str(MODEL), "--trajectory", str(write_move_csv(tmp_path / "move.csv")), "--draws", "2",
-            "--vary", "m=uniform(1500,2500)", "--tune", "kp", "--budget", "4", "--objective", "survival",
-            "--validate-draws", "0", "--scheduler", "synchronous", "--out", str(out), "--quiet"]
-    assert main(args) == 0
-    result = json.loads(out.with_suffix(".tune.json").read_text())
+    result = short_tune(tmp_path, out, "--tune", "kp", "--budget", "4", "--objective", "survival")
     assert result["objective"] == "survival" and result["evaluations"] <= 4
     assert "least miss of survival (the worst RMS beyond 1 mm, capped) of ARC over 2 draws" in out.read_text()
     assert result["after"]["score"]["excess_mm"] <= result["before"]["score"]["excess_mm"]
