@@ -297,6 +297,15 @@ def status_bits(x1, theta_hat, xv_raw, g: Settings, stroke, xv_max, pressure_out
     )
 
 
+def law_gains(spec: ModelSpec, named: dict[str, sp.Expr]) -> dict[str, object]:
+    """`arc_law`'s `gains` for gains by name (arcgen.hydraulics.gains: kp … k5, gamma<i>): the rates
+    gamma<i> given as entries of the tuple Γ, the others the model file's."""
+    gains: dict[str, object] = {n: v for n, v in named.items() if not n.startswith("gamma")}
+    if any(n.startswith("gamma") for n in named):
+        gains["gamma"] = tuple(named.get(f"gamma{i}", g) for i, g in enumerate(Settings.from_spec(spec).gamma, 1))
+    return gains
+
+
 def arc_law(spec: ModelSpec, gains: dict[str, sp.Expr] | None = None) -> ArcLaw:
     """Build the law of ARC_SPEC §2 for `spec`, with the safety guards of §3.
 

@@ -112,15 +112,11 @@ class ParametricLaw:
         import sympy as sp
         from sympy.printing.pycode import PythonCodePrinter
 
-        from arcgen.hydraulics.arc import Settings, arc_law
+        from arcgen.hydraulics.arc import arc_law, law_gains
 
         self.gains = gain_names(spec) + tuple(rates)
         symbols = sp.symbols(self.gains, real=True, positive=True)
-        by_name = dict(zip(self.gains, symbols))
-        given: dict[str, object] = {n: v for n, v in by_name.items() if not n.startswith("gamma")}
-        if rates:
-            given["gamma"] = tuple(by_name.get(f"gamma{i}", g) for i, g in enumerate(Settings.from_spec(spec).gamma, 1))
-        law = arc_law(spec, given)
+        law = arc_law(spec, law_gains(spec, dict(zip(self.gains, symbols))))
         step = law.step
         # the arrays as the step takes them; θ̂ (the first state) is frozen in a linearisation, the
         # others (a spool estimate) are the law's own dynamics

@@ -205,14 +205,10 @@ def runtime_law(spec: ModelSpec, names: Sequence[str]) -> StepDescription:
     import sympy as sp
 
     from arcgen.codegen.ir import InputArray
-    from arcgen.hydraulics.arc import Settings, arc_law
+    from arcgen.hydraulics.arc import arc_law, law_gains
 
     symbols = {n: sp.Symbol(n, real=True, positive=True) for n in names}
-    gains: dict[str, object] = {n: v for n, v in symbols.items() if not n.startswith("gamma")}
-    if any(n.startswith("gamma") for n in names):
-        gains["gamma"] = tuple(symbols.get(f"gamma{i}", g)
-                               for i, g in enumerate(Settings.from_spec(spec).gamma, 1))
-    step = arc_law(spec, gains).step
+    step = arc_law(spec, law_gains(spec, symbols)).step
     values = tuple(symbols.values())
     return dataclasses.replace(step, inputs=(*step.inputs, InputArray(
         "gains", values, ("",) * len(values), "run-time gains " + ", ".join(names))))
