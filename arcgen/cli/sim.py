@@ -35,7 +35,8 @@ from arcgen.sim.experiments import (
 )
 from arcgen.sim import traces, tuning as pid_tuning, velocity_choice, vendor_tuning
 from arcgen.sim.loopcheck import DELAY_SAMPLES, check_step, corner_rig
-from arcgen.sim.linear import linearise, loop_margins
+from arcgen.sim.linear import linearise
+from arcgen.sim.linear import margins as margins_of
 from arcgen.sim.pid import PIVF, PIVFGains
 from arcgen.hydraulics.plant import PlantConfig
 from arcgen.sim.progress import Meter
@@ -300,11 +301,12 @@ def _finish(args, spec, out, stage, cache, name, experiments, logs, metrics, tun
 
     written = figures.write_all(logs, spec, theta1, sensors.position_noise * 1e3, out)
     table = velocity_errors(fast_move(spec), sensors, ts, args.seed, CUTOFFS)
-    margins = [(speed, loop_margins(arc_step, spec.plant, plant, sensors, ts, speed)) for speed in MARGIN_SPEEDS]
+    linearised = {speed: linearise(arc_step, spec.plant, plant, sensors, ts, speed) for speed in MARGIN_SPEEDS}
+    margins = [(speed, margins_of(*abc, ts)) for speed, abc in linearised.items()]
     check = check_step(spec, arc_step)  # the build's own loop check, the same as `arcgen build` prints
     worst = check.worst.corner
     bode = "loop_bode.png"
-    loops = [("this rig at rest", linearise(arc_step, spec.plant, plant, sensors, ts)),
+    loops = [("this rig at rest", linearised[0.0]),
              (f"worst corner: {worst.label()}",
               linearise(arc_step, spec.plant, corner_rig(spec, worst), SensorConfig.rig(spec), ts, worst.speed,
                         DELAY_SAMPLES))]
