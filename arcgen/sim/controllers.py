@@ -80,7 +80,7 @@ def build_files(spec: ModelSpec) -> tuple[str, dict[str, bytes]]:
         ir, files, _ = generate(spec)
         return ir.name, files
 
-    built, _ = user_cache.derived("build", ["build", repr(spec)], derive, _encode_build, _decode_build)
+    built, _ = user_cache.derived("build", repr(spec), derive, _encode_build, _decode_build)
     return built
 
 
