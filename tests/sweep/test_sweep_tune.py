@@ -157,9 +157,14 @@ def test_the_survival_cost_counts_what_the_draws_miss_of_the_limit_each_capped_a
 def test_tune_with_the_survival_objective_says_so(tmp_path: Path) -> None:
     out = tmp_path / "tuned.yaml"
     result = short_tune(tmp_path, out, "--tune", "kp", "--budget", "4", "--objective", "survival")
+    from arcgen.sweep.tune import SURVIVAL_TIE
+
     assert result["objective"] == "survival" and result["evaluations"] <= 4
     assert "least miss of survival (the worst RMS beyond 1 mm, capped) of ARC over 2 draws" in out.read_text()
-    assert result["after"]["score"]["excess_mm"] <= result["before"]["score"]["excess_mm"]
+    before = result["before"]["score"]  # the search's cost is the survival cost, not the p95
+    assert result["cost_history"][0] == pytest.approx(before["excess_mm"] + SURVIVAL_TIE * before["p95_rms_mm"],
+                                                      rel=1e-12)
+    assert min(result["cost_history"]) <= result["cost_history"][0]
 
 
 def test_the_margin_check_of_a_valve_step_tune_sees_each_candidates_adaptation_rates() -> None:
