@@ -1,4 +1,5 @@
-"""`arcgen build`: the model file's step functions, every backend, into OUT/<name>/, with the loop check."""
+"""`arcgen build`: the model file's step functions, every backend, into OUT/<name>/, with the loop check,
+and the velocity estimate the check assumes into OUT/<name>_velocity/ (arcgen.hydraulics.velocity)."""
 
 from __future__ import annotations
 
@@ -29,6 +30,7 @@ def run(args: argparse.Namespace) -> int:
     for warning in spec.warnings:
         print(f"arcgen: {warning}", file=sys.stderr)
     from arcgen.hydraulics.pipeline import build
+    from arcgen.hydraulics.velocity import estimate_kind, velocity_law
     from arcgen.sim.loopcheck import check_build
 
     result = build(spec, args.out, precision=args.precision, fmu=args.fmu, loop_check=check_build)
@@ -36,6 +38,11 @@ def run(args: argparse.Namespace) -> int:
     print(f"{result.path}: {result.ir.ops_after_cse} ops ({result.ir.ops_before_cse} before CSE), "
           f"{args.precision}{f', FMI {args.fmu}.0 FMU' if args.fmu else ''}, {total:.2f} s")
     print(f"{result.path}: {result.loop.summary()}")
+    estimate = build(spec, args.out, precision=args.precision, law=velocity_law)
+    kind, hz, key = estimate_kind(spec)
+    print(f"{estimate.path}: the velocity estimate y[1] the loop check assumes: "
+          f"{'pressure-aided observer' if kind == 'observer' else 'filtered difference'} at {hz:g} Hz "
+          f"({key if key != 'default' else 'the default'}), {estimate.ir.ops_after_cse} ops")
     if args.margins:
         print(result.loop.table())
     message = result.loop.warning()

@@ -279,7 +279,7 @@ class ControllerSpec:
     valve_step: ValveStepSpec | None = None  # beyond the paper: None is off (the paper's law)
     # Hz: the cut-off of the velocity estimate x2 the step is fed (the DAQ's filtered difference of
     # the position); not part of the law: the loop check, design, sim and sweep assume it. None: the
-    # simulated rig's own (arcgen.sim.sensors.RIG_CUTOFF_HZ)
+    # simulated rig's own (arcgen.hydraulics.velocity.RIG_CUTOFF_HZ); the build writes the estimate too
     velocity_cutoff: float | None = None
     # Hz: instead, the bandwidth of the DAQ's pressure-aided velocity observer (arcgen.sim.sensors,
     # velocity "observer": all three poles at this frequency); not part of the law either. None: none

@@ -43,6 +43,7 @@ from arcgen.codegen.render import render
 from arcgen.sim import user_cache
 from arcgen.sim.closed_loop import Run, RunLog
 from arcgen.hydraulics.plant import STATE_ROWS, STATE_SIZE, Plant, PlantConfig
+from arcgen.hydraulics.velocity import observer_gains
 from arcgen.sim.sensors import SensorConfig, butterworth2
 
 RECORDS = ("outcome", "full")  # what a run keeps: the error and saturation, or every signal
@@ -317,10 +318,10 @@ class ControllerPlan:
 
 def sensor_vector(config: SensorConfig, dt: float, geometry: PlantParams, saturation: float, u_max: float) -> np.ndarray:
     b, a = butterworth2(config.velocity_cutoff_hz, dt)
-    w = 2.0 * np.pi * config.observer_hz
+    l1, l2, l3 = observer_gains(config.observer_hz)
     values = [dt, config.position_noise, config.position_resolution, config.pressure_noise,
               config.pressure_resolution, float(config.pressure_offset[0]), float(config.pressure_offset[1]),
-              b[0], b[1], b[2], a[1], a[2], 3.0 * w, 3.0 * w * w, w**3, geometry.A1, geometry.A2, 1.0 / geometry.m,
+              b[0], b[1], b[2], a[1], a[2], l1, l2, l3, geometry.A1, geometry.A2, 1.0 / geometry.m,
               saturation, u_max, float(config.exact), float(config.velocity == "observer")]
     return np.array(values, dtype=float)
 

@@ -40,19 +40,19 @@ whatever batch it is simulated in; runs that share a seed see identical noise.
 from __future__ import annotations
 
 import dataclasses
-import math
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from arcgen.hydraulics import velocity
 from arcgen.hydraulics.model import ModelSpec, PlantParams
+from arcgen.hydraulics.velocity import RIG_CUTOFF_HZ, observer_gains
 from arcgen.sim.trajectory import Trajectory
 
 PSI = 6894.757293168
 CUTOFFS = (10.0, 15.0, 20.0, 30.0, 40.0, 50.0, 70.0)  # Hz, candidates for the velocity filter
 PRESSURE_FULL_SCALE = 3000.0 * PSI
-RIG_CUTOFF_HZ = 15.0  # Hz: the rig's filtered difference, chosen in closed loop (module docstring)
 VELOCITY_ESTIMATORS = ("observer", "difference")
 
 
@@ -111,12 +111,10 @@ class SensorConfig:
 
 
 def butterworth2(cutoff_hz: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
-    """(b, a) of the discrete 2nd-order Butterworth low-pass, a[0] = 1 (bilinear, prewarped)."""
-    k = math.tan(math.pi * cutoff_hz * dt)
-    norm = 1.0 + math.sqrt(2.0) * k + k * k
-    b = np.array((k * k, 2.0 * k * k, k * k)) / norm
-    a = np.array((1.0, 2.0 * (k * k - 1.0) / norm, (1.0 - math.sqrt(2.0) * k + k * k) / norm))
-    return b, a
+    """(b, a) of the discrete 2nd-order Butterworth low-pass, a[0] = 1 (bilinear, prewarped): the
+    coefficients of the generated estimate's (arcgen.hydraulics.velocity), as arrays."""
+    b, a = velocity.butterworth2(cutoff_hz, dt)
+    return np.array(b), np.array(a)
 
 
 class Sensors:
@@ -137,8 +135,7 @@ class Sensors:
         if self.observer:
             if model is None:
                 raise ValueError("the velocity observer needs the model's A1, A2 and m")
-            w = 2.0 * math.pi * config.observer_hz
-            self.gains = (3.0 * w, 3.0 * w * w, w**3)
+            self.gains = observer_gains(config.observer_hz)
             self.area = (model.A1, model.A2)
             self.inv_mass = 1.0 / model.m
             self.estimate = np.zeros((3, self.n))

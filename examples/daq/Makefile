@@ -24,6 +24,7 @@ DEFS    := -D_POSIX_C_SOURCE=200809L
 LDLIBS  := -lm
 
 CONTROLLER := $(BUILD)/$(NAME)
+VELOCITY   := $(BUILD)/$(NAME)_velocity
 PLANT      := $(BUILD)/$(NAME)_plant
 # The generator itself: regenerate when it changes.
 GENERATOR  := $(wildcard $(ROOT)/arcgen/*.py $(ROOT)/arcgen/*/*.py $(ROOT)/arcgen/*/*/*.py $(ROOT)/arcgen/*/*/*/*.py \
@@ -32,8 +33,8 @@ GENERATOR  := $(wildcard $(ROOT)/arcgen/*.py $(ROOT)/arcgen/*/*.py $(ROOT)/arcge
 # The hardware layer: the simulated cylinder. For a board: HAL_SRC := hal_myboard.c, HAL_HDR :=
 HAL_SRC := hal_sim.c $(PLANT)/$(NAME)_plant.c
 HAL_HDR := $(PLANT)/$(NAME)_plant.h
-SRC     := daq_main.c trajectory.c $(CONTROLLER)/$(NAME).c $(HAL_SRC)
-HDR     := hal.h trajectory.h $(BUILD)/daq_config.h $(CONTROLLER)/$(NAME).h $(HAL_HDR)
+SRC     := daq_main.c trajectory.c $(CONTROLLER)/$(NAME).c $(VELOCITY)/$(NAME)_velocity.c $(HAL_SRC)
+HDR     := hal.h trajectory.h $(BUILD)/daq_config.h $(CONTROLLER)/$(NAME).h $(VELOCITY)/$(NAME)_velocity.h $(HAL_HDR)
 
 .PHONY: all run clean FORCE
 
@@ -42,10 +43,12 @@ all: $(BUILD)/daq
 run: all
 	@$(BUILD)/daq --seconds $(SECONDS) $(RUNFLAGS)
 
-# Controller: arcgen build writes build/swing_arm/ (C, Python, IR, manifest) atomically.
+# Controller: arcgen build writes build/swing_arm/ (C, Python, IR, manifest) atomically, and the
+# velocity estimate its loop check assumes, build/swing_arm_velocity/.
 $(CONTROLLER)/manifest.json: $(MODEL) $(GENERATOR)
 	$(ARCGEN) build $(MODEL) --out $(BUILD)
 $(CONTROLLER)/$(NAME).c $(CONTROLLER)/$(NAME).h: $(CONTROLLER)/manifest.json ;
+$(VELOCITY)/$(NAME)_velocity.c $(VELOCITY)/$(NAME)_velocity.h: $(CONTROLLER)/manifest.json ;
 
 # Plant: the same model file's cylinder (1)-(3) with valve dynamics, build/swing_arm_plant/.
 $(PLANT)/manifest.json: $(MODEL) $(GENERATOR)
@@ -61,13 +64,15 @@ $(BUILD)/daq_config.h: $(CONTROLLER)/manifest.json $(BUILD)/model.name
 	$(PYTHON) -c 'import json, sys; m = json.load(open(sys.argv[1])); c, n = m["constants"], m["name"]; \
 	print("/* From %s; written by examples/daq/Makefile. */\n#define DAQ_TS_S %r" % (sys.argv[1], c["Ts"])); \
 	print("#define DAQ_CONTROLLER_HEADER \"%s.h\"\n#define DAQ_PLANT_HEADER \"%s_plant.h\"" % (n, n)); \
-	print("\n".join("#define daq_%s %s_%s" % (f, n, f) for f in ("state", "init", "step", "plant_rest", "plant_step"))); \
+	print("#define DAQ_VELOCITY_HEADER \"%s_velocity.h\"" % n); \
+	print("\n".join("#define daq_%s %s_%s" % (f, n, f) for f in ("state", "init", "step", "plant_rest", "plant_step", \
+	"velocity_state", "velocity_init", "velocity_step"))); \
 	print("\n".join("#define DAQ_%s %s_%s" % (f, n.upper(), f) for f in ("XV_SATURATED", "NONFINITE_INPUT", \
 	"NUMERIC_FAULT", "PLANT_N_STATE", "PLANT_P1", "PLANT_P2", "PLANT_X", "PLANT_STROKE_MIN", "PLANT_STROKE_MAX")))' \
 	$< > $@.tmp && mv $@.tmp $@
 
 $(BUILD)/daq: $(SRC) $(HDR)
-	$(CC) $(WARN) $(DEFS) $(CFLAGS) -I. -I$(BUILD) -I$(CONTROLLER) -I$(PLANT) -o $@ $(SRC) $(LDLIBS)
+	$(CC) $(WARN) $(DEFS) $(CFLAGS) -I. -I$(BUILD) -I$(CONTROLLER) -I$(VELOCITY) -I$(PLANT) -o $@ $(SRC) $(LDLIBS)
 
 clean:
 	rm -rf $(BUILD)

@@ -3,7 +3,9 @@
  *
  * Every sample period Ts (from the model file, via build/daq_config.h):
  *   sleep until the absolute deadline (clock_nanosleep on CLOCK_MONOTONIC, TIMER_ABSTIME),
- *   read the four sensors, evaluate the reference, run one controller step, write the valve.
+ *   read the position and the two pressures, estimate the velocity with the generated
+ *   <name>_velocity step (the estimate the controller's loop check and design assume), evaluate the
+ *   reference, run one controller step, write the valve.
  * The deadlines are k*Ts after the start, so timing errors do not accumulate. A period whose
  * work finishes after the next deadline is an overrun; it is counted, and the loop carries on
  * with the next deadline (which has then already passed, so that period starts at once).
@@ -28,6 +30,7 @@
 #include "daq_config.h"
 #include "hal.h"
 #include DAQ_CONTROLLER_HEADER /* the model's step, from daq_config.h */
+#include DAQ_VELOCITY_HEADER   /* the model's velocity estimate */
 #include "trajectory.h"
 
 #define NS_PER_S 1000000000LL
@@ -129,6 +132,7 @@ int main(int argc, char **argv)
     int status_seen = 0, failed = 0;
     trajectory move;
     daq_state controller;
+    daq_velocity_state velocity;
     hal_config config;
     hal *h;
 
@@ -162,6 +166,7 @@ int main(int argc, char **argv)
         return 1;
     }
     daq_init(&controller);
+    daq_velocity_init(&velocity);
     if (rt) {
         go_real_time();
     }
@@ -172,18 +177,22 @@ int main(int argc, char **argv)
     start_ns = now_ns() + period_ns; /* first deadline: one period from now */
     deadline_ns = start_ns;
     for (k = 0; k < steps; ++k) {
-        double y[4], ref[4], xv = 0.0, error;
+        double meas[3], y[4], ref[4], xv = 0.0, error;
         long long wake_ns, t0, t1, done_ns;
-        int status;
+        int status, estimate_status;
 
         sleep_until(deadline_ns);
         wake_ns = now_ns();
-        if (hal_read_sensors(h, y) != 0) {
+        if (hal_read_sensors(h, meas) != 0) {
             failed = 1;
             break;
         }
         trajectory_sample(&move, (double)k * ts, ref);
         t0 = now_ns();
+        estimate_status = daq_velocity_step(&velocity, meas, &y[1], NULL);
+        y[0] = meas[0];
+        y[2] = meas[1];
+        y[3] = meas[2];
         status = daq_step(&controller, ref, y, &xv, NULL);
         t1 = now_ns();
         if (hal_write_valve(h, xv) != 0) {
@@ -206,6 +215,13 @@ int main(int argc, char **argv)
         }
         status_seen |= status;
         saturated += (status & DAQ_XV_SATURATED) != 0;
+        if (estimate_status != 0) {
+            fprintf(stderr, "daq: velocity estimate fault, status %d at t = %.3f s\n", estimate_status,
+                    (double)k * ts);
+            failed = 1;
+            ++k;
+            break;
+        }
         if (status & (DAQ_NONFINITE_INPUT | DAQ_NUMERIC_FAULT)) {
             fprintf(stderr, "daq: controller fault, status %d at t = %.3f s\n", status, (double)k * ts);
             failed = 1;

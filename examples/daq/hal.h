@@ -32,10 +32,11 @@ hal *hal_open(const hal_config *config);
 const char *hal_describe(const hal *h);
 
 /*
- * y[0] = x1 [m] rod position, y[1] = x2 [m/s] rod velocity, y[2] = P1 [Pa] head-end pressure,
- * y[3] = P2 [Pa] rod-end pressure, as the controller expects them.
+ * meas[0] = x1 [m] rod position, meas[1] = P1 [Pa] head-end pressure, meas[2] = P2 [Pa] rod-end
+ * pressure. The velocity the controller needs is not read: the loop estimates it with the
+ * generated <name>_velocity step, the estimate the controller's loop check and design assume.
  */
-int hal_read_sensors(hal *h, double y[4]);
+int hal_read_sensors(hal *h, double meas[3]);
 
 /* Command the servovalve [V]; it holds the value until the next call. */
 int hal_write_valve(hal *h, double volts);

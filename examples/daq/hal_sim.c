@@ -11,9 +11,9 @@
  *
  * Sensors, as in the paper's set-up (each setting can be changed with -D at compile time):
  * - position: LVDT with white Gaussian noise and the quantisation of a 12-bit A/D over the stroke;
- * - velocity: backward difference of the measured position through a first-order low-pass;
  * - pressures: Gaussian noise and 12-bit quantisation over 0-3000 psi.
- * The noise is pseudo-random from hal_config.seed, so a run can be repeated exactly.
+ * The noise is pseudo-random from hal_config.seed, so a run can be repeated exactly. The velocity
+ * is not measured: daq_main.c estimates it with the generated <name>_velocity step.
  */
 #include "hal.h"
 
@@ -38,19 +38,12 @@
 #ifndef HAL_SIM_PRESSURE_RESOLUTION
 #define HAL_SIM_PRESSURE_RESOLUTION (20.68e6 / 4096.0)  /* [Pa] 12 bits over 3000 psi */
 #endif
-#ifndef HAL_SIM_VELOCITY_HZ
-#define HAL_SIM_VELOCITY_HZ 50.0             /* [Hz] cut-off of the velocity filter */
-#endif
 
 struct hal {
     double state[DAQ_PLANT_N_STATE];   /* true plant state */
     double period;                           /* [s] */
     double xv;                               /* [V] command being held */
     unsigned long long rng;                  /* noise generator state */
-    double x_previous;                       /* [m] last measured position */
-    double velocity;                         /* [m/s] filtered backward difference */
-    double velocity_gain;                    /* first-order filter coefficient */
-    int started;                             /* a position has been measured */
     char description[160];
 };
 
@@ -101,13 +94,9 @@ hal *hal_open(const hal_config *config)
     h->period = config->period_s;
     h->xv = 0.0;
     h->rng = (unsigned long long)config->seed;
-    h->x_previous = 0.0;
-    h->velocity = 0.0;
-    h->velocity_gain = 1.0 - exp(-6.283185307179586 * HAL_SIM_VELOCITY_HZ * config->period_s);
-    h->started = 0;
     snprintf(h->description, sizeof h->description,
-             "simulated cylinder (%d RK4 steps/period), position noise %.3g mm, "
-             "velocity filter %.3g Hz", HAL_SIM_SUBSTEPS, HAL_SIM_POSITION_NOISE * 1e3, HAL_SIM_VELOCITY_HZ);
+             "simulated cylinder (%d RK4 steps/period), position noise %.3g mm, pressure noise %.3g kPa",
+             HAL_SIM_SUBSTEPS, HAL_SIM_POSITION_NOISE * 1e3, HAL_SIM_PRESSURE_NOISE * 1e-3);
     the_sim_open = 1;
     return h;
 }
@@ -117,7 +106,7 @@ const char *hal_describe(const hal *h)
     return h->description;
 }
 
-int hal_read_sensors(hal *h, double y[4])
+int hal_read_sensors(hal *h, double meas[3])
 {
     double x = quantise(h->state[DAQ_PLANT_X] + HAL_SIM_POSITION_NOISE * gaussian(&h->rng),
                         HAL_SIM_POSITION_RESOLUTION);
@@ -125,17 +114,9 @@ int hal_read_sensors(hal *h, double y[4])
                          HAL_SIM_PRESSURE_RESOLUTION);
     double p2 = quantise(h->state[DAQ_PLANT_P2] + HAL_SIM_PRESSURE_NOISE * gaussian(&h->rng),
                          HAL_SIM_PRESSURE_RESOLUTION);
-    if (!h->started) {
-        h->x_previous = x;
-        h->started = 1;
-    }
-    /* velocity: backward difference, then v += g*(diff - v) (first-order low-pass) */
-    h->velocity += h->velocity_gain * ((x - h->x_previous) / h->period - h->velocity);
-    h->x_previous = x;
-    y[0] = x;
-    y[1] = h->velocity;
-    y[2] = p1;
-    y[3] = p2;
+    meas[0] = x;
+    meas[1] = p1;
+    meas[2] = p2;
     return 0;
 }
 

@@ -63,12 +63,15 @@ def render_c(ir: StepIR, precision: str = "double") -> dict[str, str]:
     finite = [f"(!{ir.name}_all_finite({g.name}, {g.size}))" for g in arrays]
     finite += [f"(!{ir.name}_all_finite(s->{st['name']}, {st['size']}))" for st in states]
     entries = [f"{'s->' if ir.state_of(g.name) else ''}{g.name}[{i}]" for g in ir.inputs for i in range(g.size)]
+    used = {str(s) for e in (*(e for _, e in ir.assignments), *(o.expr for o in ir.outputs),
+                             *(f.expr for f in ir.flags)) for s in e.free_symbols}
     context = {
         "ir": ir,
         "NAME": ir.name.upper(),
         "precision": precision,
         "real": real_type,
         "states": states,
+        "used": used,  # the input entries the step reads (a law may leave some unread)
         "assignments": step.assignments,
         "outputs": step.outputs,
         "flags": step.flags,
