@@ -31,6 +31,7 @@ import errno
 import hashlib
 import json
 import os
+import re
 import secrets
 import shutil
 import stat
@@ -102,6 +103,42 @@ def cache_root() -> Path:
         return Path(given)
     xdg = os.environ.get("XDG_CACHE_HOME")
     return (Path(xdg) if xdg else Path.home() / ".cache") / "arcgen"
+
+
+def touch(path: str | Path) -> None:
+    """Mark a cache entry as just used (its modification time, which `prune` orders by); a link is
+    not followed and a failure is ignored (a read-only cache is still a cache)."""
+    with contextlib.suppress(OSError, NotImplementedError):
+        os.utime(path, follow_symlinks=False)
+
+
+def prune(folder: str | Path, pattern: re.Pattern[str], keep: int, companions: tuple[str, ...] = ()) -> int:
+    """Remove all but the `keep` most recently used entries of a cache folder: the regular files
+    (not links, not folders) whose names match `pattern` whole, the least recently modified first
+    (`touch` refreshes an entry on use). Each removed entry's companions (its name with the suffix
+    replaced by each of `companions`, e.g. a library's ".sha256") go with it. Files of other names are
+    never touched. Another process may prune or write at the same time: a file gone already is
+    skipped, and an entry removed under a reader is derived again by it. Returns how many entries
+    were removed."""
+    folder = Path(folder)
+    entries: list[tuple[float, str]] = []
+    try:
+        with os.scandir(folder) as listing:
+            for item in listing:
+                if pattern.fullmatch(item.name) and item.is_file(follow_symlinks=False):
+                    with contextlib.suppress(OSError):
+                        entries.append((item.stat(follow_symlinks=False).st_mtime, item.name))
+    except OSError:
+        return 0
+    entries.sort(reverse=True)
+    removed = 0
+    for _, name in entries[keep:]:
+        stem = os.path.splitext(name)[0]
+        for victim in (name, *(stem + suffix for suffix in companions)):
+            with contextlib.suppress(OSError):  # gone already, or not ours to remove: unlink follows no link
+                os.unlink(folder / victim)
+        removed += 1
+    return removed
 
 
 def private_folder_problem(path: str | Path) -> str | None:

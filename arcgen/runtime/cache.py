@@ -1,4 +1,7 @@
-"""The compile cache: a build's C compiled once per content hash into a private folder, verified before dlopen."""
+"""The compile cache: a build's C compiled once per content hash into a private folder, verified before dlopen.
+
+It keeps the KEEP_LIBRARIES most recently used libraries: each compile prunes the least recently
+used beyond them, with their sha256 files (`arcgen.codegen.files.prune`; a load marks its library used)."""
 
 from __future__ import annotations
 
@@ -7,6 +10,7 @@ import errno
 import hashlib
 import json
 import os
+import re
 import stat
 import subprocess
 import sys
@@ -15,12 +19,15 @@ from pathlib import Path
 
 
 from arcgen.codegen import toolchain
+from arcgen.codegen.files import prune, touch
 
 from arcgen.runtime.interface import RuntimeBackendError
 from arcgen.runtime.manifest import READ_FLAGS, read_fd
 
 
 C_FLAGS = ("-std=c99", "-O2", "-fPIC", "-shared")
+KEEP_LIBRARIES = 256  # compiled libraries kept, the most recently used (a few tens of kB each)
+LIBRARY = re.compile(r"lib[A-Za-z0-9_]+-[0-9a-f]{20}\.so")  # the names load_library writes
 
 
 def cache_dir() -> Path:
@@ -95,11 +102,14 @@ def load_library(name: str, sources: dict[str, str], flags: tuple[str, ...] = ()
                 if stored is not None:
                     os.close(stored[0])
                 if stored is not None and data and stored[1].decode("ascii", "replace").strip() == hashlib.sha256(data).hexdigest():
-                    return _dlopen(fd, library), library
+                    handle = _dlopen(fd, library)
+                    touch(library)
+                    return handle, library
             finally:
                 os.close(fd)
         if attempt == 0:
             _compile(cc, name, sources, cache, library, digest_file, flags)
+            prune(cache, LIBRARY, KEEP_LIBRARIES, (".sha256",))
     raise RuntimeBackendError(f"{library}: the compiled library does not match its sha256 after compiling")
 
 

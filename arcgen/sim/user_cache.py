@@ -13,25 +13,30 @@ of what it is derived from (the model as parsed) and of the generator (`generato
 sources and templates, the versions of Python and sympy), so that an edit of either derives anew.
 An entry holds the sha256 of its contents; one that does not match (cut short, edited) or does not
 decode is derived again and replaced, never used. An unusable folder: derived, not kept, silently.
+The folder keeps the KEEP_LAWS most recently used entries (a build is about 0.3 MB): each new
+entry prunes the least recently used beyond them (`arcgen.codegen.files.prune`).
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
+import re
 import sys
 from collections.abc import Callable, Sequence
 from functools import lru_cache
 from pathlib import Path
 from typing import Any, TypeVar
 
-from arcgen.codegen.files import CACHE_ENV, OutputError, cache_root, read_regular, write_file
+from arcgen.codegen.files import CACHE_ENV, OutputError, cache_root, prune, read_regular, touch, write_file
 from arcgen.sim.shipped import MAX_CACHED, lookup, shipped, store
 
 ENV = CACHE_ENV  # the runtime's compile cache is under the same root
 SUBFOLDER = "tunings"
 LAWS = "laws"  # derived code (`derived`)
 LAW_FORMAT = 1  # of an entry of LAWS
+KEEP_LAWS = 128  # entries of LAWS kept, the most recently used
+LAW_ENTRY = re.compile(r"[a-z0-9_-]+-[0-9a-f]{40}\.json")  # `<kind>-<key>.json`, the names `derived` writes
 
 T = TypeVar("T")
 
@@ -158,7 +163,9 @@ def derived(kind: str, identity: object, compute: Callable[[], T], encode: Calla
                 data = json.loads(raw.decode("utf-8"))
                 if (data["format"] == LAW_FORMAT and data["key"] == key
                         and data["sha256"] == _payload_digest(data["payload"])):
-                    return decode(data["payload"]), "cache"
+                    result = decode(data["payload"])
+                    touch(entry)
+                    return result, "cache"
             except (ValueError, KeyError, TypeError, AttributeError):  # cut short, edited, another shape
                 pass
     result = compute()
@@ -170,4 +177,5 @@ def derived(kind: str, identity: object, compute: Callable[[], T], encode: Calla
             write_file(entry, json.dumps(record, sort_keys=True) + "\n")
         except (OSError, OutputError):  # not kept: derived again next time
             pass
+        prune(where, LAW_ENTRY, KEEP_LAWS)
     return result, "derived"

@@ -426,3 +426,24 @@ def test_json_nested_too_deep_is_one_line(build_copy: Path, file: str) -> None:
         rehash(build_copy, file)
     for backend in BACKENDS:
         refused(build_copy, backend, "not an arcgen build" if file == "manifest.json" else "not the IR of an arcgen")
+
+
+def test_the_compile_cache_keeps_the_most_recently_used_libraries(tmp_path: Path, monkeypatch) -> None:
+    """Each compile prunes the libraries beyond KEEP_LIBRARIES, the least recently used first, with
+    their sha256 files; a load counts as a use; other files are left alone."""
+    from arcgen.runtime import cache as runtime_cache
+
+    monkeypatch.setenv("ARCGEN_CACHE_DIR", str(tmp_path / "cache"))
+    monkeypatch.setattr(runtime_cache, "KEEP_LIBRARIES", 2)
+    source = "double f{i}(double x);\ndouble f{i}(double x) {{ return x + {i}; }}\n"
+    paths = [runtime_cache.load_library(f"keep{i}", {f"keep{i}.c": source.format(i=i)})[1] for i in range(2)]
+    for age, path in enumerate(paths):
+        os.utime(path, (1e9 + age, 1e9 + age))
+    other = paths[0].parent / "notes.txt"
+    other.write_text("mine\n")
+    os.utime(other, (1.0, 1.0))
+    assert runtime_cache.load_library("keep0", {"keep0.c": source.format(i=0)})[1] == paths[0]  # a use
+    third = runtime_cache.load_library("keep2", {"keep2.c": source.format(i=2)})[1]
+    left = sorted(p.name for p in paths[0].parent.iterdir() if not p.name.startswith("."))
+    assert left == sorted([other.name, paths[0].name, paths[0].with_suffix(".sha256").name,
+                           third.name, third.with_suffix(".sha256").name]), left

@@ -180,3 +180,24 @@ def test_the_sims_build_from_the_cache_is_byte_for_byte_the_build(cache: Path, t
     monkeypatch.setenv(user_cache.ENV, str(cache.parent))
     controllers.generated_step(spec, tmp_path / "third", "python")  # derived again, replacing the entry
     assert json.loads(entry_of(cache).read_text())["kind"] == "build"
+
+
+def test_the_folder_keeps_the_most_recently_used_entries(cache: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Beyond KEEP_LAWS entries each new one removes the least recently used; a hit counts as a use,
+    and what is not an entry's name (another file, a link) is never removed."""
+    monkeypatch.setattr(user_cache, "KEEP_LAWS", 3)
+    calls: list[int] = []
+    for i in range(3):
+        derived(calls, f"model {i}")
+    names = {i: user_cache.law_key("test", f"model {i}")[:40] for i in range(6)}
+    for age, i in enumerate(range(3)):  # model 0 the oldest, model 2 the newest
+        os.utime(cache / f"test-{names[i]}.json", (1e9 + age, 1e9 + age))
+    (cache / "notes.txt").write_text("mine\n")
+    os.utime(cache / "notes.txt", (1.0, 1.0))
+    (cache / f"test-{'0' * 40}.json").symlink_to(cache / "notes.txt")
+    assert derived(calls, "model 0") == ({"value": 42}, "cache")  # used now: the newest
+    derived(calls, "model 3")  # the fourth entry: the least recently used goes, model 1
+    kept = sorted(p.name for p in cache.iterdir())
+    assert kept == sorted(["notes.txt", f"test-{'0' * 40}.json",
+                           *(f"test-{names[i]}.json" for i in (0, 2, 3))]), kept
+    assert derived(calls, "model 1")[1] == "derived" and len(calls) == 5  # pruned: derived again
