@@ -392,6 +392,108 @@ def print_table(benches: list[ModelBench]) -> None:
             print(f"{key:{width}}" + "".join(f"{fmt(b.row.get(key, '-')):>{col}}" for b in benches))
 
 
+# The valve step (docs/valve_step.md) against the paper's law: the swing arm with `controller.valve_step`
+# on, first order and second order, as tests/targets/test_mcu.py's `valve_step_model` writes them.
+VALVE_DIR = BUILD / "valve_step"
+VALVE_LAWS = {  # harness name: (step name, valve order or None for the paper's law)
+    "paper": ("swing_arm", None),
+    "valve_step": ("valve_arm", 1),
+    "valve_step_order2": ("valve_arm2", 2),
+}
+VALVE_GAINS = {1: '{k4: "60 1/s"}', 2: '{k4: "60 1/s", k5: "150 1/s"}'}
+VALVE_ORDER2 = '  valve: {order: 2, bandwidth: "25 Hz", damping: 0.8}'
+
+
+def valve_step_model(name: str, order: int) -> Path:
+    """The swing arm with the valve step of `order` under `name`, written to VALVE_DIR."""
+    import re
+
+    text = MODELS[0].read_text()
+    text = (text.replace("\ncontroller:\n", f"\ncontroller:\n  valve_step: {VALVE_GAINS[order]}\n")
+            .replace("name: swing_arm\n", f"name: {name}\n"))
+    if order == 2:
+        text = re.sub(r"^  valve: \{order: 1, .*$", VALVE_ORDER2, text, flags=re.M)
+    model = VALVE_DIR / f"{name}.yaml"
+    model.write_text(text)
+    return model
+
+
+def valve_points(n: int, seed: int) -> np.ndarray:
+    """n rows of (ref[6], y[4]): x1 within ±0.15 m, x2 within ±0.2 m/s, P1 and P2 in 2..6 MPa, the
+    reference within a few mm and cm/s of the state, its higher derivatives bounded (±3 m/s², ±30 m/s³,
+    ±300 m/s⁴, ±3000 m/s⁵)."""
+    rng = np.random.default_rng(seed)
+    x1 = rng.uniform(-0.15, 0.15, n)
+    x2 = rng.uniform(-0.2, 0.2, n)
+    ref = np.column_stack([x1 + rng.normal(0.0, 0.005, n), x2 + rng.normal(0.0, 0.02, n),
+                           *(rng.uniform(-a, a, n) for a in (3.0, 30.0, 300.0, 3000.0))])
+    return np.column_stack([ref, x1, x2, rng.uniform(2e6, 6e6, n), rng.uniform(2e6, 6e6, n)])
+
+
+def print_valve_step(cc: list[str]) -> None:
+    """ns per step of the generated double C step of the paper's law and of the valve step (first and
+    second order), one harness (bench/valve_harness.c) linking the three step objects, each law's
+    state carried from step to step; per flag set, and the ops after CSE of each build."""
+    if VALVE_DIR.exists():
+        shutil.rmtree(VALVE_DIR)
+    VALVE_DIR.mkdir(parents=True)
+    steps: dict[str, Path] = {}
+    ops: dict[str, object] = {}
+    for law, (name, order) in VALVE_LAWS.items():
+        model = MODELS[0] if order is None else valve_step_model(name, order)
+        steps[law] = build(load_model(model), VALVE_DIR / "build", "double").path
+        ops[law] = json.loads((steps[law] / "manifest.json").read_text())["ops_after_cse"]
+    points_file = VALVE_DIR / "points.bin"
+    valve_points(N_POINTS, seed=sum(map(ord, "valve_step"))).astype("<f8").tofile(points_file)
+    include = [arg for path in steps.values() for arg in ("-I", str(path))]
+    ns: dict[str, dict[str, float]] = {}
+    spread: dict[str, dict[str, float]] = {}
+    status: dict[str, list[float]] = {}
+    for label, flags in FLAG_SETS.items():
+        out = VALVE_DIR / label.replace(" ", "").replace("-", "_").strip("_")
+        out.mkdir()
+        objects = []
+        units = [*((path / f"{VALVE_LAWS[law][0]}.c", []) for law, path in steps.items()),
+                 (BENCH / "valve_harness.c", include)]
+        for source, extra in units:
+            obj = out / f"{source.stem}.o"
+            compile_object(cc, flags, source, obj, extra)
+            objects.append(str(obj))
+        exe = out / "valve_harness"
+        res = subprocess.run([*cc, *flags, *objects, "-o", str(exe), "-lm"], capture_output=True, text=True,
+                             check=False)
+        if res.returncode != 0:
+            sys.exit(f"bench: linking the valve-step harness failed:\n{res.stderr}")
+        res = subprocess.run([str(exe), str(points_file), str(ROUNDS), str(STEPS)], capture_output=True,
+                             text=True, check=False)
+        if res.returncode != 0:
+            sys.exit(f"bench: the valve-step harness failed:\n{res.stderr}")
+        ns[label], spread[label] = {}, {}
+        for line in res.stdout.splitlines():
+            kind, law, *values = line.split()
+            if kind == "time":
+                median, lo, _ = map(float, values)
+                ns[label][law], spread[label][law] = lo, (median - lo) / lo
+            elif kind == "check" and label == "-O2":
+                status[law] = [float(v) for v in values]
+    laws = list(VALVE_LAWS)
+    heads = [*laws, *(f"{law}/paper" for law in laws[1:])]
+    col = max(len(h) for h in heads) + 2
+    width = 34
+    print(f"-- valve step against the paper's law: generated double C ns/step (fastest of {ROUNDS} x {STEPS} "
+          f"steps, {N_POINTS} points, each law's state carried from step to step)")
+    print(f"{'':{width}}" + "".join(f"{h:>{col}}" for h in heads))
+    for label in FLAG_SETS:
+        row = [ns[label][law] for law in laws] + [ns[label][law] / ns[label]["paper"] for law in laws[1:]]
+        print(f"{'ns/step ' + label:{width}}" + "".join(f"{fmt(v):>{col}}" for v in row))
+        print(f"{'spread ' + label:{width}}" + "".join(f"{fmt(spread[label][law]):>{col}}" for law in laws))
+    row = [ops[law] for law in laws] + [ops[law] / ops["paper"] for law in laws[1:]]
+    print(f"{'ops after CSE':{width}}" + "".join(f"{fmt(v):>{col}}" for v in row))
+    for i, what in enumerate(("xv saturated", "theta clamped", "pressure range", "fault")):
+        print(f"{'share of steps, ' + what:{width}}"
+              + "".join(f"{fmt(status.get(law, ['-'] * 4)[i]):>{col}}" for law in laws))
+
+
 def main() -> None:
     cc = compiler()
     version = subprocess.run([*cc, "--version"], capture_output=True, text=True, check=False).stdout
@@ -409,6 +511,7 @@ def main() -> None:
         bench.time_runtime()
         benches.append(bench)
     print_table(benches)
+    print_valve_step(cc)
     print_loops()
     print_commands()
 
