@@ -4,6 +4,9 @@ of the same law (bench/casadi_arc.py) and the hand-written C (bench/hand).
 All C implementations are compiled with the same compiler and flags, each as its own translation unit,
 linked into one harness (bench/harness.c) and timed in the same process (thread CPU time), interleaved,
 the fastest of many short rounds, over a fixed array of random operating points.  Everything built goes to bench/.build/.
+The valve step (`controller.valve_step`, first- and second-order valve) against the paper's law: the three
+generated steps linked into one harness of their own (bench/valve_harness.c), timed the same way, each law's
+state carried from step to step.
 Prints a table; asserts nothing.
 """
 
@@ -418,16 +421,21 @@ def valve_step_model(name: str, order: int) -> Path:
     return model
 
 
-def valve_points(n: int, seed: int) -> np.ndarray:
-    """n rows of (ref[6], y[4]): x1 within ±0.15 m, x2 within ±0.2 m/s, P1 and P2 in 2..6 MPa, the
-    reference within a few mm and cm/s of the state, its higher derivatives bounded (±3 m/s², ±30 m/s³,
-    ±300 m/s⁴, ±3000 m/s⁵)."""
+def valve_points(spec: ModelSpec, n: int, seed: int) -> np.ndarray:
+    """n rows of (ref[6], y[4]): x1 within ±0.15 m, x2 within ±0.2 m/s, the reference within a few mm
+    and cm/s of the state, its higher derivatives bounded (±1 m/s², ±10 m/s³, ±100 m/s⁴, ±1000 m/s⁵);
+    P2 in 3.8..6 MPa and P1 the load pressure of the reference's acceleration within 10 % (P1*A1 - P2*A2
+    = m*ddx1d), both within 2..6 MPa: rows a loop near its reference sees, not mostly saturated ones."""
     rng = np.random.default_rng(seed)
+    p = spec.plant
     x1 = rng.uniform(-0.15, 0.15, n)
     x2 = rng.uniform(-0.2, 0.2, n)
-    ref = np.column_stack([x1 + rng.normal(0.0, 0.005, n), x2 + rng.normal(0.0, 0.02, n),
-                           *(rng.uniform(-a, a, n) for a in (3.0, 30.0, 300.0, 3000.0))])
-    return np.column_stack([ref, x1, x2, rng.uniform(2e6, 6e6, n), rng.uniform(2e6, 6e6, n)])
+    ddx1d = rng.uniform(-1.0, 1.0, n)
+    ref = np.column_stack([x1 + rng.normal(0.0, 0.005, n), x2 + rng.normal(0.0, 0.02, n), ddx1d,
+                           *(rng.uniform(-a, a, n) for a in (10.0, 100.0, 1000.0))])
+    p2 = rng.uniform(3.8e6, 6e6, n)
+    p1 = np.clip((p2 * p.A2 + p.m * ddx1d * rng.normal(1.0, 0.1, n)) / p.A1, 2e6, 6e6)
+    return np.column_stack([ref, x1, x2, p1, p2])
 
 
 def print_valve_step(cc: list[str]) -> None:
@@ -444,7 +452,7 @@ def print_valve_step(cc: list[str]) -> None:
         steps[law] = build(load_model(model), VALVE_DIR / "build", "double").path
         ops[law] = json.loads((steps[law] / "manifest.json").read_text())["ops_after_cse"]
     points_file = VALVE_DIR / "points.bin"
-    valve_points(N_POINTS, seed=sum(map(ord, "valve_step"))).astype("<f8").tofile(points_file)
+    valve_points(load_model(MODELS[0]), N_POINTS, seed=sum(map(ord, "valve_step"))).astype("<f8").tofile(points_file)
     include = [arg for path in steps.values() for arg in ("-I", str(path))]
     ns: dict[str, dict[str, float]] = {}
     spread: dict[str, dict[str, float]] = {}
@@ -477,11 +485,11 @@ def print_valve_step(cc: list[str]) -> None:
             elif kind == "check" and label == "-O2":
                 status[law] = [float(v) for v in values]
     laws = list(VALVE_LAWS)
-    heads = [*laws, *(f"{law}/paper" for law in laws[1:])]
-    col = max(len(h) for h in heads) + 2
-    width = 34
-    print(f"-- valve step against the paper's law: generated double C ns/step (fastest of {ROUNDS} x {STEPS} "
-          f"steps, {N_POINTS} points, each law's state carried from step to step)")
+    heads = ["paper", "valve o1", "valve o2", "o1/paper", "o2/paper"]
+    col, width = 11, 32
+    print(f"-- valve step against the paper's law: generated double C ns/step, fastest of {ROUNDS} x {STEPS} steps, "
+          f"{N_POINTS} points, each law's state carried from step to step (o1, o2: valve_step with a first-order "
+          "and a second-order valve)")
     print(f"{'':{width}}" + "".join(f"{h:>{col}}" for h in heads))
     for label in FLAG_SETS:
         row = [ns[label][law] for law in laws] + [ns[label][law] / ns[label]["paper"] for law in laws[1:]]
@@ -490,7 +498,7 @@ def print_valve_step(cc: list[str]) -> None:
     row = [ops[law] for law in laws] + [ops[law] / ops["paper"] for law in laws[1:]]
     print(f"{'ops after CSE':{width}}" + "".join(f"{fmt(v):>{col}}" for v in row))
     for i, what in enumerate(("xv saturated", "theta clamped", "pressure range", "fault")):
-        print(f"{'share of steps, ' + what:{width}}"
+        print(f"{'share of steps: ' + what:{width}}"
               + "".join(f"{fmt(status.get(law, ['-'] * 4)[i]):>{col}}" for law in laws))
 
 
