@@ -64,7 +64,7 @@ $(BUILD)/daq_config.h: $(CONTROLLER)/manifest.json $(BUILD)/model.name
 	$(PYTHON) -c 'import json, sys; m = json.load(open(sys.argv[1])); c, n = m["constants"], m["name"]; \
 	print("/* From %s; written by examples/daq/Makefile. */\n#define DAQ_TS_S %r" % (sys.argv[1], c["Ts"])); \
 	print("#define DAQ_CONTROLLER_HEADER \"%s.h\"\n#define DAQ_PLANT_HEADER \"%s_plant.h\"" % (n, n)); \
-	print("#define DAQ_VELOCITY_HEADER \"%s_velocity.h\"" % n); \
+	print("#define DAQ_VELOCITY_HEADER \"%s_velocity.h\"\n#define DAQ_N_REF %d" % (n, len(m["inputs"]["ref"]))); \
 	print("\n".join("#define daq_%s %s_%s" % (f, n, f) for f in ("state", "init", "step", "plant_rest", "plant_step", \
 	"velocity_state", "velocity_init", "velocity_step"))); \
 	print("\n".join("#define DAQ_%s %s_%s" % (f, n.upper(), f) for f in ("XV_SATURATED", "NONFINITE_INPUT", \

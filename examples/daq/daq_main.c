@@ -41,6 +41,9 @@ static const double MOVE_POSITIONS[] = { -0.1, 0.1, -0.1 };  /* [m] */
 #define MOVE_AMAX 0.2                                        /* [m/s^2] */
 #define MOVE_JMAX (10.0 * MOVE_AMAX)                         /* [m/s^3] */
 #define MOVE_DWELL 2.4                                       /* [s] at rest between moves */
+/* A controller that takes x1d^(4) (and x1d^(5)), the valve step, gets the moves averaged over this
+ * window once (twice): snap- (crackle-) limited, as arcgen.sim.experiments.SNAP_RISE makes them. */
+#define MOVE_SNAP_RISE 0.01                                  /* [s] */
 
 static long long to_ns(const struct timespec *t)
 {
@@ -152,7 +155,9 @@ int main(int argc, char **argv)
     }
     memset(step_ns, 0, (size_t)steps * sizeof *step_ns); /* touch every page now, not in the loop */
     if (trajectory_point_to_point(&move, MOVE_POSITIONS, (int)(sizeof MOVE_POSITIONS / sizeof MOVE_POSITIONS[0]),
-                                  MOVE_VMAX, MOVE_AMAX, MOVE_JMAX, MOVE_DWELL) != 0) {
+                                  MOVE_VMAX, MOVE_AMAX, MOVE_JMAX, MOVE_DWELL) != 0
+        || (DAQ_N_REF > 4 && trajectory_smooth(&move, MOVE_SNAP_RISE) != 0)
+        || (DAQ_N_REF > 5 && trajectory_smooth(&move, MOVE_SNAP_RISE) != 0)) {
         fprintf(stderr, "daq: bad trajectory\n");
         free(step_ns);
         return 2;
@@ -177,7 +182,7 @@ int main(int argc, char **argv)
     start_ns = now_ns() + period_ns; /* first deadline: one period from now */
     deadline_ns = start_ns;
     for (k = 0; k < steps; ++k) {
-        double meas[3], y[4], ref[4], xv = 0.0, error;
+        double meas[3], y[4], ref[DAQ_N_REF], xv = 0.0, error;
         long long wake_ns, t0, t1, done_ns;
         int status, estimate_status;
 

@@ -12,6 +12,7 @@ from __future__ import annotations
 import ctypes
 import dataclasses
 import json
+import re
 import shutil
 import subprocess
 import sys
@@ -66,38 +67,84 @@ def test_short_run(example: Path) -> None:
     assert run.stderr.count("\nt ") >= 1  # a progress line per second
 
 
+VALVE_STEPS = {  # order of the valve: the controller section's valve_step, the plant's valve (None: its own)
+    1: ('{k4: "60 1/s"}', None),
+    2: ('{k4: "60 1/s", k5: "150 1/s"}', '  valve: {order: 2, bandwidth: "25 Hz", damping: 0.8}'),
+}
+
+
+@pytest.mark.parametrize("order", list(VALVE_STEPS))
+def test_the_loop_runs_the_valve_step_on_its_smoother_reference(tmp_path: Path, order: int) -> None:
+    """A model with controller.valve_step (beyond the paper): the loop builds with its larger ref
+    (x1d⁽⁴⁾, with a second-order valve x1d⁽⁵⁾: the move smoothed once or twice) and its spool
+    estimate in the state, and tracks the slow move."""
+    gains, valve = VALVE_STEPS[order]
+    text = MODEL.read_text().replace("\ncontroller:\n", f"\ncontroller:\n  valve_step: {gains}\n")
+    text = text.replace("name: swing_arm\n", "name: valve_arm\n")
+    if valve is not None:
+        text = re.sub(r"^  valve: \{order: 1, .*$", valve, text, flags=re.M)
+    model = tmp_path / "valve_arm.yaml"
+    model.write_text(text)
+    work = tmp_path / "daq"
+    shutil.copytree(EXAMPLE, work, ignore=shutil.ignore_patterns("build"))
+    subprocess.run(["make", "-C", str(work), "--no-print-directory", "all", f"ROOT={ROOT}", f"MODEL={model}",
+                    f"ARCGEN={sys.executable} -m arcgen.cli", f"PYTHON={sys.executable}"],
+                   check=True, capture_output=True, text=True, timeout=300)
+    assert f"#define DAQ_N_REF {4 + order}" in (work / "build" / "daq_config.h").read_text()
+    run = subprocess.run([str(work / "build" / "daq"), "--seconds", "3"], check=False, capture_output=True,
+                         text=True, timeout=60)
+    assert run.returncode == 0, run.stderr
+    summary = json.loads(run.stdout.strip().splitlines()[-1])
+    assert summary["steps"] == 3000 and 0 <= summary["max_abs_error_m"] < 0.01, summary
+
+
 def test_bad_arguments(example: Path) -> None:
     run = subprocess.run([str(example / "build" / "daq"), "--seconds", "-1"],
                          check=False, capture_output=True, text=True, timeout=10)
     assert run.returncode == 2 and run.stdout == ""
 
 
-def test_trajectory_matches_the_python_profile(example: Path) -> None:
-    """trajectory.c's slow move equals arcgen.sim.trajectory's jerk profile (x1d and 3 derivatives)."""
+@pytest.mark.parametrize("smoothings", [0, 1, 2])
+def test_trajectory_matches_the_python_profile(example: Path, smoothings: int) -> None:
+    """trajectory.c's slow move equals arcgen.sim.trajectory's jerk profile (x1d and 3 derivatives),
+    and smoothed once or twice (the valve step's ref[5], ref[6]) arcgen.sim.snap.smoothed's of it."""
+    from arcgen.sim.experiments import SNAP_RISE
+    from arcgen.sim.snap import smoothed
     from arcgen.sim.trajectory import point_to_point
 
-    lib_path = example / "build" / "libtrajectory.so"
+    assert f"#define MOVE_SNAP_RISE {SNAP_RISE!r}" in (EXAMPLE / "daq_main.c").read_text()
+    lib_path = example / "build" / f"libtrajectory{smoothings}.so"
     subprocess.run(["cc", *CFLAGS, "-fPIC", "-shared", "-o", str(lib_path), str(example / "trajectory.c"), "-lm"],
                    check=True, capture_output=True, text=True, timeout=60)
     lib = ctypes.CDLL(str(lib_path))
-    d4 = ctypes.c_double * 4
+    entries = 4 + smoothings
+    row_type = ctypes.c_double * entries
     positions = (ctypes.c_double * 3)(-0.1, 0.1, -0.1)
     lib.trajectory_point_to_point.argtypes = [ctypes.c_void_p, ctypes.c_double * 3, ctypes.c_int, *[ctypes.c_double] * 4]
+    lib.trajectory_smooth.argtypes = [ctypes.c_void_p, ctypes.c_double]
     lib.trajectory_duration.restype = ctypes.c_double
-    lib.trajectory_sample.argtypes = [ctypes.c_void_p, ctypes.c_double, d4]
-    tr = ctypes.create_string_buffer(16384)  # larger than sizeof(trajectory)
+    lib.trajectory_sample.argtypes = [ctypes.c_void_p, ctypes.c_double, row_type]
+    tr = ctypes.create_string_buffer(65536)  # larger than sizeof(trajectory)
     assert lib.trajectory_point_to_point(tr, positions, 3, 0.1, 0.2, 2.0, 2.4) == 0
-    assert lib.trajectory_duration(tr) == pytest.approx(10.0, abs=1e-12)
     python = point_to_point("slow", (-0.1, 0.1, -0.1), 0.1, 0.2, 2.0, dwell=2.4, dwell_start=1.2)
-    times = np.concatenate((np.linspace(0.0, 9.999, 4001), np.random.default_rng(3).uniform(0.0, 8.8, 500)))
+    for _ in range(smoothings):
+        assert lib.trajectory_smooth(tr, SNAP_RISE) == 0
+        python = smoothed(python, SNAP_RISE)
+    assert lib.trajectory_smooth(tr, 0.0) == -1
+    duration = 10.0 + smoothings * SNAP_RISE
+    assert lib.trajectory_duration(tr) == pytest.approx(duration, abs=1e-12)
+    times = np.concatenate((np.linspace(0.0, duration - 1e-3, 4001), np.random.default_rng(3).uniform(0.0, 8.8, 500)))
     expected = python.evaluate(times)
+    scale = np.max(np.abs(expected), axis=0)  # each derivative on its own scale (the snap's is 1e4 m/s⁴)
     for t, row in zip(times, expected):
-        out = d4()
+        out = row_type()
         lib.trajectory_sample(tr, float(t), out)
-        assert np.allclose(out[:], row, rtol=0, atol=1e-12), (t, out[:], row)
-    out = d4()
-    lib.trajectory_sample(tr, 10.0 + 3.7, out)  # periodic: a second pass
-    assert np.allclose(out[:], python.evaluate(np.array([3.7]))[0], atol=1e-12)
+        assert np.all(np.abs(np.array(out[:]) - row) <= 1e-12 * np.maximum(scale, 1.0)), (t, out[:], row)
+    out = row_type()
+    lib.trajectory_sample(tr, duration + 3.7, out)  # periodic: a second pass
+    assert np.allclose(out[:], python.evaluate(np.array([3.7]))[0], rtol=0, atol=1e-12 * max(scale.max(), 1.0))
+    if smoothings == 2:
+        assert lib.trajectory_smooth(tr, SNAP_RISE) == -1  # beyond crackle: refused
 
 
 # -- the generated plant against the numpy plant ------------------------------------------------
