@@ -119,12 +119,20 @@ class Fallback:
 
     `outputs`: the value of each command and diagnostic output; `state`: how each state entering
     the step becomes the state leaving it (PROJECT: each projected into its own bounds, its own
-    `init` where an entry is not finite).
+    `init` where an entry is not finite). `maps`: for a state named there, the projected state is
+    then multiplied by the matrix given (one row per entry) and each entry projected again: the
+    state's response over one sample to the fallback's command (a spool estimate following the
+    valve to the 0 V the step sends), each entry the sum of its row's products in order.
     A numeric fault keeps the status bits of the input conditions.
     """
 
     outputs: tuple[tuple[str, float], ...]
     state: str = PROJECT
+    maps: tuple[tuple[str, tuple[tuple[float, ...], ...]], ...] = ()
+
+    def map_of(self, state: str) -> tuple[tuple[float, ...], ...] | None:
+        """The matrix applied to `state` after its projection, or None."""
+        return dict(self.maps).get(state)
 
 
 @dataclass(frozen=True)
@@ -342,6 +350,13 @@ def _check_description(step: StepDescription) -> None:
         raise ValueError("a step's value outputs are one command, then its diagnostics")
     if step.fallback is not None and tuple(n for n, _ in step.fallback.outputs) != values:
         raise ValueError("the fallback must give every command and diagnostic output a value, in order")
+    if step.fallback is not None:
+        sizes_of = {st.name: len(st.entries) for st in step.states}
+        for name, matrix in step.fallback.maps:
+            n = sizes_of.get(name)
+            if n is None or len(matrix) != n or any(len(row) != n for row in matrix) or not all(
+                    math.isfinite(v) for row in matrix for v in row):
+                raise ValueError(f"fallback map of {name}: not a finite square matrix of a state's size")
     next_outputs = tuple(o.name for o in step.outputs if o.role == NEXT_STATE)
     if next_outputs != tuple(n for s in step.states for n in s.next_outputs):
         raise ValueError("the states' next_outputs must be the next_state outputs, in order")
@@ -542,7 +557,9 @@ def _ir_to_data(ir: StepIR) -> dict:
         "flags": [{"bit": f.bit, "name": f.name, "doc": f.doc, "from_inputs": f.from_inputs,
                    "expr": _OneLine(expr_to_tree(f.expr))} for f in ir.flags],
         "fallback": None if ir.fallback is None else {
-            "outputs": [_OneLine(list(o)) for o in ir.fallback.outputs], "state": ir.fallback.state},
+            "outputs": [_OneLine(list(o)) for o in ir.fallback.outputs], "state": ir.fallback.state,
+            # only when there are maps: a step without them is byte for byte the IR from before they existed
+            **({"maps": [_OneLine([n, [list(r) for r in m]]) for n, m in ir.fallback.maps]} if ir.fallback.maps else {})},
         "ops_before_cse": ir.ops_before_cse, "ops_after_cse": ir.ops_after_cse,
     }
 
@@ -560,7 +577,8 @@ def _ir_from_data(data: dict) -> StepIR:
         status=tuple(StatusBit(b["bit"], b["name"], b["doc"], b["kind"]) for b in data["status"]),
         flags=tuple(StatusFlag(f["bit"], f["name"], f["doc"], tree_to_expr(f["expr"]), f["from_inputs"])
                     for f in data["flags"]),
-        fallback=None if fallback is None else Fallback(tuple((n, float(v)) for n, v in fallback["outputs"]),
-                                                        fallback["state"]),
+        fallback=None if fallback is None else Fallback(
+            tuple((n, float(v)) for n, v in fallback["outputs"]), fallback["state"],
+            tuple((n, tuple(tuple(float(v) for v in row) for row in m)) for n, m in fallback.get("maps", ()))),
         ops_before_cse=data["ops_before_cse"], ops_after_cse=data["ops_after_cse"],
     )

@@ -300,7 +300,17 @@ def describe_valve_step(spec: ModelSpec, f: Front, xv_hat: tuple[sp.Symbol, ...]
         finite_when_inputs_are=frozenset(f.guards),
         outputs=tuple(out),
         status=status,
-        fallback=Fallback(outputs=tuple((n, 0.0) for n in names)),
+        fallback=Fallback(outputs=tuple((n, 0.0) for n in names), maps=spool_fallback(spec) if estimated else ()),
         constants=step_constants(spec),
         states=tuple(states),
     )
+
+
+def spool_fallback(spec: ModelSpec) -> tuple[tuple[str, tuple[tuple[float, ...], ...]], ...]:
+    """The spool estimate after a fault (docs/valve_step.md, Safety): the lag's exact response over
+    one sample to the xv = 0 the step then sends, from the estimate clamped to its bounds: first
+    order ·exp(−Ts/τv), second order Φ·(xs, ẋs)."""
+    v = spec.controller.valve_step
+    if v.order == 2:
+        return ((XV_HAT_ARRAY, spool_transition(spec)),)
+    return ((XV_HAT_ARRAY, ((math.exp(-spec.controller.Ts / v.tau_v),),)),)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import subprocess
 import sys
 import zipfile
@@ -168,6 +169,21 @@ def test_an_ir_of_two_states_round_trips_and_one_state_keeps_its_json_form() -> 
         _ = ir.state
     single = json.loads((ROOT / "generated" / "swing_arm" / "swing_arm.ir.json").read_text())
     assert single["state"]["name"] == "theta_hat" and "states" not in single
+
+
+def test_a_fallback_map_round_trips_and_only_a_step_with_one_writes_it() -> None:
+    mapped = Fallback((("y", 0.0),), maps=(("b_hat", ((0.5, 0.25), (0.0, 1.0))),))
+    ir = lower(_two_state_step(fallback=mapped))
+    assert ir.fallback.map_of("b_hat") == ((0.5, 0.25), (0.0, 1.0)) and ir.fallback.map_of("a") is None
+    assert StepIR.from_json(ir.to_json()) == ir
+    assert json.loads(ir.to_json())["fallback"]["maps"] == [["b_hat", [[0.5, 0.25], [0.0, 1.0]]]]
+    assert "maps" not in json.loads(lower(_two_state_step()).to_json())["fallback"]
+
+
+@pytest.mark.parametrize("maps", [(("b_hat", ((1.0,),)),), (("c", ((1.0,),)),), (("a", ((math.nan,),)),)])
+def test_a_fallback_map_that_is_not_a_finite_square_matrix_of_a_states_size_is_refused(maps) -> None:
+    with pytest.raises(ValueError, match="fallback map"):
+        lower(_two_state_step(fallback=Fallback((("y", 0.0),), maps=maps)))
 
 
 @pytest.mark.parametrize(("changes", "says"), [

@@ -665,7 +665,7 @@ def test_both_backends_of_a_valve_step_build_load_and_give_the_law(spool: str, o
                 assert list(r.xv_next) == pytest.approx([direct[n] for n in spool_next], rel=1e-9, abs=1e-9)
 
 
-def test_the_spool_estimate_is_kept_in_its_bounds_and_replaced_as_pinned_after_a_fault() -> None:
+def test_the_spool_estimate_is_kept_in_its_bounds_and_follows_the_zero_command_after_a_fault() -> None:
     spec, law = law_of("swing_arm", "estimated")
     module, _ = python_step(law)
     n_out = len(module.OUTPUTS)
@@ -678,21 +678,22 @@ def test_the_spool_estimate_is_kept_in_its_bounds_and_replaced_as_pinned_after_a
         xs = min(max(xv_hat, -xv_max), xv_max)
         assert xv_next == pytest.approx(xv + (xs - xv) * decay, rel=1e-12, abs=1e-12)
         assert -xv_max <= xv_next <= xv_max
-    # a non-finite input: xv = 0, theta_hat kept, xv_hat_next the given xv_hat clamped, 0 where not finite
-    for bad_y, xv_hat, expected in (([math.nan, *y[1:]], 4.0, 4.0), (y, math.inf, 0.0), (y, math.nan, 0.0),
-                                    ([math.nan, *y[1:]], 30.0, xv_max)):
+    # a non-finite input: xv = 0, theta_hat kept, xv_hat_next the lag's response over one sample to the
+    # 0 sent, from the given xv_hat clamped (0 where not finite)
+    for bad_y, xv_hat, pinned in (([math.nan, *y[1:]], 4.0, 4.0), (y, math.inf, 0.0), (y, math.nan, 0.0),
+                                  ([math.nan, *y[1:]], 30.0, xv_max)):
         result = module.step(ref, bad_y, theta, [xv_hat])
         assert result[-1] == module.STATUS_NONFINITE_INPUT
         assert result[:n_out] == (0.0,) * n_out
-        assert result[-2] == (expected,) and result[-3] == tuple(theta)
+        assert result[-2] == (pytest.approx(pinned * decay, rel=1e-15, abs=0.0),) and result[-3] == tuple(theta)
 
 
 @pytest.mark.parametrize("name", list(SOURCES))
 def test_the_second_order_spool_estimate_is_the_held_commands_exact_response_kept_in_its_bounds(name: str) -> None:
     """(xs, ẋs)_next of a second-order valve: the lag ẍs = ωv²·(xv − xs) − 2ζ·ωv·ẋs integrated over one
     sample with xv held (a fine DOP853, not the law's Φ), each entry clamped to ±xv_max, ±2·ωv·xv_max;
-    the inputs clamped to those bounds first; after a non-finite input the given estimate clamped
-    (0 where not finite), θ̂ kept, every output 0."""
+    the inputs clamped to those bounds first; after a non-finite input the response to the 0 sent
+    from the given estimate clamped (0 where not finite), θ̂ kept, every output 0."""
     spec, law = law_of(name, "estimated", 2)
     module, _ = python_step(law)
     n_out = len(module.OUTPUTS)
@@ -718,13 +719,18 @@ def test_the_second_order_spool_estimate_is_the_held_commands_exact_response_kep
         assert nxt[0] == pytest.approx(expected[0], rel=1e-10, abs=1e-10 * xv_max)
         assert nxt[1] == pytest.approx(expected[1], rel=1e-10, abs=1e-10 * rate_max)
         assert -xv_max <= nxt[0] <= xv_max and -rate_max <= nxt[1] <= rate_max
-    for bad_y, xv_hat, expected in (([math.nan, *y[1:]], (4.0, 1.0), (4.0, 1.0)),
-                                    (y, (math.inf, 2.0), (0.0, 2.0)), (y, (1.0, math.nan), (1.0, 0.0)),
-                                    ([math.nan, *y[1:]], (30.0, -9.0 * rate_max), (xv_max, -rate_max))):
+    # after a non-finite input: the response over one sample to the 0 sent, from the given estimate
+    # clamped (0 where not finite), each entry clamped
+    for bad_y, xv_hat, pinned in (([math.nan, *y[1:]], (4.0, 1.0), (4.0, 1.0)),
+                                  (y, (math.inf, 2.0), (0.0, 2.0)), (y, (1.0, math.nan), (1.0, 0.0)),
+                                  ([math.nan, *y[1:]], (30.0, -9.0 * rate_max), (xv_max, -rate_max))):
         result = module.step(ref, bad_y, theta, list(xv_hat))
         assert result[-1] == module.STATUS_NONFINITE_INPUT
-        assert result[:n_out] == (0.0,) * n_out
-        assert result[-2] == expected and result[-3] == tuple(theta)
+        assert result[:n_out] == (0.0,) * n_out and result[-3] == tuple(theta)
+        position, rate = held(*pinned, 0.0)
+        nxt = result[-2]
+        assert nxt[0] == pytest.approx(min(max(position, -xv_max), xv_max), rel=1e-10, abs=1e-10 * xv_max)
+        assert nxt[1] == pytest.approx(min(max(rate, -rate_max), rate_max), rel=1e-10, abs=1e-10 * rate_max)
     print(f"{name}: the second-order spool estimate vs the held command's response, worst {worst:.2e} of its bound")
 
 

@@ -962,18 +962,37 @@ def _inputs(model: dict) -> tuple[list[float], list[float], list[float], float]:
     return ref[: vs.n_ref(model)], y4, theta, xs
 
 
+def _after_zero(model: dict, pinned: list[float]) -> float | list[float]:
+    """The spool estimate's response over one sample to the xv = 0 sent after a fault, from the pinned
+    state, by a fine RK4 of the lag (not the reference's closed forms), each entry clamped."""
+    law, valve = arc._law(model), vs.valve_settings(model)
+    bounds = vs.spool_bounds(model)
+    if order(model) == 1:
+        spool, n = pinned[0], 200
+        for _ in range(n):
+            spool = rk4(lambda _t, s: [(0.0 - s[0]) / valve.tau_v], 0.0, [spool], law.ts / n)[0]
+        return min(max(spool, -bounds[0]), bounds[0])
+    s = _lag2_rk4(valve.omega_v, valve.zeta, pinned, 0.0, law.ts, 400)
+    return [min(max(v, -b), b) for v, b in zip(s, bounds, strict=True)]
+
+
 def _assert_fallback(model: dict, out: dict, theta_next: list[float], xv_hat_next) -> None:
     for key in vs.scalar_outputs(model):
         assert out[key] == 0.0, key
     assert out["theta_next"] == theta_next
-    assert out["xv_hat_next"] == xv_hat_next
+    if xv_hat_next is None or order(model) == 1:
+        assert out["xv_hat_next"] == pytest.approx(xv_hat_next, rel=1e-12, abs=1e-13)
+    else:
+        assert out["xv_hat_next"][0] == pytest.approx(xv_hat_next[0], rel=1e-12, abs=1e-12)
+        assert out["xv_hat_next"][1] == pytest.approx(xv_hat_next[1], rel=1e-11, abs=1e-10)
 
 
 @pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf], ids=["nan", "inf", "-inf"])
 @pytest.mark.parametrize("name", MODELS)
 def test_nonfinite_inputs_give_zero_and_pinned_state(name: str, bad: float) -> None:
-    """Any non-finite input: every output 0, theta_next and the spool state pinned (each entry
-    clamped to its bounds, 0 where that entry is not finite)."""
+    """Any non-finite input: every output 0, theta_next pinned, and the spool state pinned (each entry
+    clamped to its bounds, 0 where that entry is not finite) then moved by the lag over one sample
+    toward the 0 sent."""
     model = MODELS[name]()
     law = arc._law(model)
     measured = model["controller"]["valve_step"].get("spool") == "measured"
@@ -999,7 +1018,7 @@ def test_nonfinite_inputs_give_zero_and_pinned_state(name: str, bad: float) -> N
             pinned = [
                 0.0 if not math.isfinite(v) else math.copysign(b, v) for v, b in zip(given, bounds, strict=True)
             ]
-            hat_next = pinned[0] if order(model) == 1 else pinned
+            hat_next = _after_zero(model, pinned)
         want_theta = [law.theta_init[j] if not math.isfinite(th[j]) else clamped[j] for j in range(6)]
         assert out["status"] == arc.STATUS_NONFINITE_INPUT
         _assert_fallback(model, out, want_theta, hat_next)
@@ -1017,7 +1036,7 @@ def test_numeric_fault_and_bounds(name: str) -> None:
     # finite but overflowing: a numeric fault, outputs zero, the clamped states
     out = call(model, ref, [y4[0], 1e200, y4[2], y4[3]], theta, -30.0, 1e5)
     assert out["status"] & arc.STATUS_NUMERIC_FAULT
-    pinned = None if measured else (-law.xv_max if order(model) == 1 else [-law.xv_max, bounds[1]])
+    pinned = None if measured else _after_zero(model, [-law.xv_max] if order(model) == 1 else [-law.xv_max, bounds[1]])
     _assert_fallback(model, out, theta, pinned)
     # random finite inputs far outside the usual ranges: bounds always hold, nothing NaN
     rng = random.Random(3)

@@ -150,16 +150,26 @@ def test_generated_valve_step_matches_the_hand_reference_off_the_nominal_range(b
     compare(built, edge_points(built[0]), seed=13)
 
 
-def test_a_nonfinite_spool_gives_the_pinned_fallback(built) -> None:
+def test_a_nonfinite_input_gives_the_fallback_with_the_spool_following_the_zero_sent(built) -> None:
+    """A non-finite spool (or another input): xv = 0, θ̂ pinned, the spool estimate pinned then moved
+    over one sample toward the 0 sent; row by row and in a batch, each backend as the reference."""
     model, spool, steps = built
     base = random_points(model, 3, seed=14)
-    for arrays in points(model, spool, base, seed=15):
+    cases = []
+    for k, arrays in enumerate(points(model, spool, base, seed=15)):
         if spool == "measured":
             arrays["y"][4] = math.nan
-        else:
+        elif k % 2:
             arrays["xv_hat"] = [math.inf, *arrays["xv_hat"][1:]]
-        want = expected(model, arrays)
-        for step in steps.values():
+        else:  # a finite estimate outside its bounds, another input not finite
+            arrays["xv_hat"] = [3.0 * model["controller"]["xv_max"], *arrays["xv_hat"][1:]]
+            arrays["ref"][0] = math.nan
+        cases.append(arrays)
+    wants = [expected(model, a) for a in cases]
+    for step in steps.values():
+        batch = step.step_batch(**{k: np.array([a[k] for a in cases]) for k in cases[0]})
+        for i, (arrays, want) in enumerate(zip(cases, wants)):
             result = step.step(**arrays)
             assert not differences(result, want, None)
+            assert not differences(batch, want, i)
             assert result.xv == 0.0 and want["status"] & 1

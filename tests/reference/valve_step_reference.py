@@ -48,10 +48,11 @@ Readings of the specification that are choices (the most literal one is taken ea
    (saturation is judged on xv_raw, which contains the rates).
 5. Saturation (status bit 4) and freeze_adaptation_on_saturation are judged on the valve step's
    xv_raw = Sc4*uc ("outputs as ARC's"), not on xv_d; so with either valve order.
-6. In the fallbacks (non-finite input, numeric fault) xv = 0 but xv_hat_next is the given xv_hat
-   clamped (not the spool estimate's decay toward the 0 actually sent), exactly as the page says;
-   with order 2 entry by entry: each entry clamped to its own bound, 0 only where that entry is
-   not finite (a non-finite dxs_hat does not zero a finite xs_hat).  xv_hat given outside its
+6. In the fallbacks (non-finite input, numeric fault) xv = 0 and xv_hat_next is the spool
+   estimate's response to that 0 over one sample (3.6 with xv = 0: xs*exp(-Ts/tau_v), or
+   phi*(xs, dxs)), from the given xv_hat clamped entry by entry: each entry clamped to its own
+   bound, 0 only where that entry is not finite (a non-finite dxs_hat does not zero a finite
+   xs_hat); each entry of the result clamped again.  xv_hat given outside its
    bounds raises no status bit (none is defined for it); a measured spool xv_meas is used as it
    is, unclamped (the page writes xs = xv_meas).
 7. |d(alpha2)/dx2| in h3 (eps3 term) is differentiated as the smooth piece picked by the sign of
@@ -61,7 +62,7 @@ Readings of the specification that are choices (the most literal one is taken ea
 9. Numeric fault (status 16) covers, besides arc_reference's list, z4, xv_d, alpha4, z5 and
    every entry of xv_hat_next ("diagnostics, checked like the others").  Its outputs: xv, xv_raw,
    e1, z2, z3, alpha2, alpha3, z4, xv_d, alpha4 (and z5) all 0, theta_next the clamped estimate,
-   xv_hat_next the clamped xv_hat.
+   xv_hat_next as in 6.
 10. alpha4dot_c (4.2) differentiates alpha4 as the function of the point it is: udot_c inside it
     is seeded with the rates of 3.3, which are themselves functions of the point (x2dot_hat of
     x2..x4 and theta, x3dot_hat and x4dot_hat of x1..x4, theta and us, the projected gamma*tau of
@@ -692,11 +693,21 @@ def _fallback(
     result["theta_next"] = theta_next
     if valve.spool == "estimated":
         assert xv_hat is not None
+        bounds = spool_bounds(law, valve)
         pinned = [
             _clamp(v, -bound, bound) if math.isfinite(v) else 0.0
-            for v, bound in zip(xv_hat, spool_bounds(law, valve), strict=True)
+            for v, bound in zip(xv_hat, bounds, strict=True)
         ]
-        result["xv_hat_next"] = pinned if order2 else pinned[0]
+        # the response over one sample to the xv = 0 sent (3.6 with xv = 0)
+        if order2:
+            assert valve.zeta is not None
+            phi = spool_transition(valve.omega_v, valve.zeta, law.ts)
+            result["xv_hat_next"] = [
+                _clamp(phi[i][0] * pinned[0] + phi[i][1] * pinned[1], -bounds[i], bounds[i]) for i in range(2)
+            ]
+        else:
+            assert valve.tau_v is not None
+            result["xv_hat_next"] = _clamp(pinned[0] * math.exp(-law.ts / valve.tau_v), -bounds[0], bounds[0])
     else:
         result["xv_hat_next"] = None
     result["status"] = status

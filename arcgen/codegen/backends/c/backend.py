@@ -41,7 +41,21 @@ def state_names(ir: StepIR, precision: str) -> list[dict]:
              "keep": f"{ir.name}_keep_state" if single else f"{ir.name}_keep_{s.base}",
              "init": float_inward(s.init, s.min, s.max, precision),
              "min": [c_bound_literal(v, precision, 1) for v in s.min],
-             "max": [c_bound_literal(v, precision, -1) for v in s.max]} for s in ir.states]
+             "max": [c_bound_literal(v, precision, -1) for v in s.max],
+             "map": fallback_map(ir, s.name, precision)} for s in ir.states]
+
+
+def fallback_map(ir: StepIR, state: str, precision: str) -> list[str] | None:
+    """Each entry of `state` after a fault as C, from its projected value `p` (the fallback's map:
+    the sum of its row's products in order, zeros left out), or None where the state is only projected."""
+    matrix = ir.fallback.map_of(state) if ir.fallback is not None else None
+    if matrix is None:
+        return None
+    rows = []
+    for row in matrix:
+        terms = [f"{c_literal(m, precision)} * p[{j}]" for j, m in enumerate(row) if m != 0.0]
+        rows.append(" + ".join(f"({t})" for t in terms) if len(terms) > 1 else (terms[0] if terms else c_literal(0.0, precision)))
+    return rows
 
 
 def render_c(ir: StepIR, precision: str = "double") -> dict[str, str]:
@@ -92,7 +106,7 @@ def render_c(ir: StepIR, precision: str = "double") -> dict[str, str]:
         "state_loops": any(len(s.entries) > 1 for s in ir.states),  # a state of one entry is copied without one
         "input_sum": balanced_sum(entries),
         "finite_inputs": " || ".join(finite[:2]) + "".join(f"\n            || {f}" for f in finite[2:]),
-        "uses": helpers_used(ir.name, step.text),
+        "uses": helpers_used(ir.name, step.text + "".join(f"{ir.name}_clamp(" for st in states if st["map"])),
     }
     templates = {f"{ir.name}.h": "c/step.h.j2", f"{ir.name}.c": "c/step.c.j2", f"{ir.name}_batch.c": "c/batch.c.j2"}
     files = {path: render(t, context | {"template": template_path(t)}) for path, t in templates.items()}

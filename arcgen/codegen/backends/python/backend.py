@@ -62,7 +62,24 @@ def state_names(ir: StepIR, precision: str) -> list[dict]:
              "min": f"{s.base.upper()}_MIN", "max": f"{s.base.upper()}_MAX", "next": f"{s.name}_next",
              "next_tuple": python_tuple([f"out_{n}" for n in s.next_outputs]),
              "safe": "_safe_state" if single else f"_safe_{s.base}", "safe_value": "safe" if single else f"safe_{s.base}",
-             "constants": state_constants(s, precision)} for s in ir.states]
+             "constants": state_constants(s, precision),
+             "map": fallback_map(ir, s.name, precision, "p[{}]"),
+             "vector_map": fallback_map(ir, s.name, precision, "p[:, {}]")} for s in ir.states]
+
+
+def fallback_map(ir: StepIR, state: str, precision: str, entry: str) -> list[str] | None:
+    """Each entry of `state` after a fault, from its projected value (`entry` with the index: the
+    fallback's map, the sum of its row's products in order, zeros left out), or None where the state
+    is only projected (as the C backend's)."""
+    matrix = ir.fallback.map_of(state) if ir.fallback is not None else None
+    if matrix is None:
+        return None
+    rows = []
+    for row in matrix:
+        terms = [f"{python_literal(m, precision)} * {entry.format(j)}" for j, m in enumerate(row) if m != 0.0]
+        rows.append(" + ".join(f"({t})" for t in terms) if len(terms) > 1 else
+                    (terms[0] if terms else python_literal(0.0, precision)))
+    return rows
 
 
 def render_python(ir: StepIR, precision: str = "double") -> dict[str, str]:
