@@ -22,6 +22,10 @@ from arcgen.hydraulics.units import SI_UNITS, UnitError, clip, to_si
 
 # the longest name: every generated symbol and file name is built from it (`NAME_fault_outputs`, ...)
 MAX_NAME = 48
+# the folders (and C prefixes) the commands write beside a model's own <name>/: a model named with one of
+# these endings would take another model's (its files overwritten, its symbols defined twice when linked)
+COMPANION_SUFFIXES = {"_velocity": "`arcgen build` writes the velocity estimate of a model <m> as <m>_velocity",
+                      "_plant": "`arcgen plant` writes the simulated cylinder of a model <m> as <m>_plant"}
 # A model file has about a hundred values; YAML aliases could make millions of them out of a few lines.
 MAX_VALUES = 10_000
 # `1e-8` is a number in YAML 1.2 but a string to PyYAML (YAML 1.1 wants `1.0e-8`); read it as a number.
@@ -502,6 +506,8 @@ class _Document:
         self._check(len(name) <= MAX_NAME, "name", f"must be at most {MAX_NAME} characters, got {len(name)}")
         reason = reserved_reason(name)
         self._check(reason is None, "name", f"{name!r} is reserved: {reason}")
+        ending = next((e for e in COMPANION_SUFFIXES if name.endswith(e)), None)
+        self._check(ending is None, "name", f"must not end in {ending!r}: {COMPANION_SUFFIXES.get(ending, '')}")
         plant = self._plant(top["plant"])
         scaling = self._scaling(top["scaling"])
         controller = self._controller(top["controller"], plant, scaling)

@@ -34,7 +34,7 @@ from arcgen.hydraulics.model import ModelSpec
 from arcgen.hydraulics.cylinder import number
 
 RIG_CUTOFF_HZ = 15.0  # Hz: the simulated rig's filtered difference (arcgen.sim.sensors' closed-loop choice)
-SUFFIX = "_velocity"  # the estimate's build is `<model name>_velocity`
+SUFFIX = "_velocity"  # the estimate's build is `<model name>_velocity` (no model's name ends so: COMPANION_SUFFIXES)
 V_MAX = 10.0  # m/s: bound of the velocity entries of the state (applied after a fault only)
 A_MAX = 1.0e4  # m/s²: bound of the observer's acceleration entry (after a fault only)
 

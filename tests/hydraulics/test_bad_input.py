@@ -397,6 +397,9 @@ CASES = [
     Case("name_underscore", set_value("name", "_"), "name", says="leading underscore"),
     Case("name_clashing_with_the_math_h_guard", set_value("name", "_math"), "name", says="leading underscore"),
     Case("name_with_double_underscore", set_value("name", "arm__one"), "name", says="double underscore"),
+    # names that are another model's companion builds (its velocity estimate, its simulated cylinder)
+    Case("name_of_a_velocity_estimate", set_value("name", "swing_arm_velocity"), "name", says="must not end in '_velocity'"),
+    Case("name_of_a_simulated_cylinder", set_value("name", "arm_plant"), "name", says="must not end in '_plant'"),
     Case("name_a_c_keyword", set_value("name", "double"), "name", says="keyword"),
     Case("name_a_c23_keyword", set_value("name", "constexpr"), "name", says="keyword"),
     Case("name_a_math_function", set_value("name", "sqrt"), "name", says="standard library"),

@@ -139,8 +139,9 @@ def test_c_calls_from_two_threads_and_two_controllers_do_not_share_buffers(backe
     assert results[0] == results[1] == expected * 20
 
 
-def test_the_command_reports_its_version() -> None:
+@pytest.mark.parametrize("module", ["arcgen", "arcgen.cli"])
+def test_the_command_reports_its_version(module: str) -> None:
     from importlib.metadata import version
 
-    run = subprocess.run([sys.executable, "-m", "arcgen.cli", "--version"], capture_output=True, text=True)
+    run = subprocess.run([sys.executable, "-m", module, "--version"], capture_output=True, text=True)
     assert run.returncode == 0 and run.stdout == f"arcgen {version('arcgen')}\n"
