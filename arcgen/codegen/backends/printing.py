@@ -99,3 +99,14 @@ def as_clamp(expr: sp.Min) -> tuple[sp.Basic, sp.Number, sp.Number] | None:
     if not lo.is_Number or value.is_Number or not lo < hi:
         return None
     return value, lo, hi
+
+
+def matrix_rows(matrix: tuple[tuple[float, ...], ...], literal, entry) -> list[str]:
+    """Each row of the constant `matrix` times a vector, as text in a backend's language: the row's
+    products `literal(m) * entry(j)` summed in order, zeros left out (one term bare, several each in
+    parentheses, an all-zero row `literal(0.0)`)."""
+    rows = []
+    for row in matrix:
+        terms = [f"{literal(m)} * {entry(j)}" for j, m in enumerate(row) if m != 0.0]
+        rows.append(" + ".join(f"({t})" for t in terms) if len(terms) > 1 else (terms[0] if terms else literal(0.0)))
+    return rows

@@ -8,6 +8,7 @@ from collections.abc import Mapping
 from arcgen.codegen.backends.c.misra import STEP_RULES, deviation_record
 from arcgen.codegen.backends.c.printer import CPrinter, c_bound_literal, c_literal, float_inward, helpers_used
 from arcgen.codegen.backends.c.stepcode import balanced_sum, step_code
+from arcgen.codegen.backends.printing import matrix_rows
 from arcgen.codegen.ir import DIAGNOSTIC, NONFINITE_INPUT, NUMERIC_FAULT, PROJECT, StepIR
 from arcgen.codegen.render import render, template_path
 
@@ -46,16 +47,12 @@ def state_names(ir: StepIR, precision: str) -> list[dict]:
 
 
 def fallback_map(ir: StepIR, state: str, precision: str) -> list[str] | None:
-    """Each entry of `state` after a fault as C, from its projected value `p` (the fallback's map:
-    the sum of its row's products in order, zeros left out), or None where the state is only projected."""
+    """Each entry of `state` after a fault as C, from its projected value `p` (the fallback's map,
+    arcgen.codegen.backends.printing.matrix_rows), or None where the state is only projected."""
     matrix = ir.fallback.map_of(state) if ir.fallback is not None else None
     if matrix is None:
         return None
-    rows = []
-    for row in matrix:
-        terms = [f"{c_literal(m, precision)} * p[{j}]" for j, m in enumerate(row) if m != 0.0]
-        rows.append(" + ".join(f"({t})" for t in terms) if len(terms) > 1 else (terms[0] if terms else c_literal(0.0, precision)))
-    return rows
+    return matrix_rows(matrix, lambda m: c_literal(m, precision), lambda j: f"p[{j}]")
 
 
 def render_c(ir: StepIR, precision: str = "double") -> dict[str, str]:

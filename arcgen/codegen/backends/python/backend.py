@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 
+from arcgen.codegen.backends.printing import matrix_rows
 from arcgen.codegen.backends.python.printer import ScalarPrinter, VectorPrinter, float32_of, python_literal
 from arcgen.codegen.ir import NONFINITE_INPUT, NUMERIC_FAULT, PROJECT, State, StepIR
 from arcgen.codegen.render import render, template_path
@@ -69,17 +70,12 @@ def state_names(ir: StepIR, precision: str) -> list[dict]:
 
 def fallback_map(ir: StepIR, state: str, precision: str, entry: str) -> list[str] | None:
     """Each entry of `state` after a fault, from its projected value (`entry` with the index: the
-    fallback's map, the sum of its row's products in order, zeros left out), or None where the state
-    is only projected (as the C backend's)."""
+    fallback's map, arcgen.codegen.backends.printing.matrix_rows), or None where the state is only
+    projected (as the C backend's)."""
     matrix = ir.fallback.map_of(state) if ir.fallback is not None else None
     if matrix is None:
         return None
-    rows = []
-    for row in matrix:
-        terms = [f"{python_literal(m, precision)} * {entry.format(j)}" for j, m in enumerate(row) if m != 0.0]
-        rows.append(" + ".join(f"({t})" for t in terms) if len(terms) > 1 else
-                    (terms[0] if terms else python_literal(0.0, precision)))
-    return rows
+    return matrix_rows(matrix, lambda m: python_literal(m, precision), entry.format)
 
 
 def render_python(ir: StepIR, precision: str = "double") -> dict[str, str]:
