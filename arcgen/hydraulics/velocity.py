@@ -25,13 +25,12 @@ bounds), as the controller's fallback does.
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
-import sympy as sp
-
-from arcgen.codegen.ir import (COMMAND, DIAGNOSTIC, NEXT_STATE, NONFINITE_INPUT, NUMERIC_FAULT, Constant, Fallback, InputArray,
-                               OutputSpec, State, StatusBit, StepDescription)
 from arcgen.hydraulics.model import ModelSpec
-from arcgen.hydraulics.cylinder import number
+
+if TYPE_CHECKING:
+    from arcgen.codegen.ir import StepDescription
 
 RIG_CUTOFF_HZ = 15.0  # Hz: the simulated rig's filtered difference (arcgen.sim.sensors' closed-loop choice)
 SUFFIX = "_velocity"  # the estimate's build is `<model name>_velocity` (no model's name ends so: COMPANION_SUFFIXES)
@@ -67,6 +66,13 @@ def estimate_kind(spec: ModelSpec) -> tuple[str, float, str]:
 
 def velocity_law(spec: ModelSpec) -> StepDescription:
     """The model file's velocity estimate as a step: `step(meas, est_hat)` → v (module docstring)."""
+    # the symbols, imported here: the simulations take only the coefficients above, without sympy
+    import sympy as sp
+
+    from arcgen.codegen.ir import (COMMAND, DIAGNOSTIC, NEXT_STATE, NONFINITE_INPUT, NUMERIC_FAULT, Constant,
+                                   Fallback, InputArray, OutputSpec, State, StatusBit, StepDescription)
+    from arcgen.hydraulics.cylinder import number
+
     kind, hz, key = estimate_kind(spec)
     real = {"real": True}
     x, p1, p2 = meas = sp.symbols("x_meas P1 P2", **real)

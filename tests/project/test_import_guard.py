@@ -140,3 +140,11 @@ def test_every_package_of_the_tree_is_in_the_wheels_list() -> None:
     listed = set(tomllib.loads((PACKAGE.parent / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"])
     tree = {_module(p) for p in PACKAGE.rglob("__init__.py")}
     assert tree | {"arcgen.templates"} == listed
+
+
+def test_the_closed_loops_load_no_symbolic_library() -> None:
+    """The simulations (the numpy loop, the compiled loop, the sensors and the velocity estimate's
+    coefficients) run without sympy: a warm `arcgen sim` or sweep takes its builds from the cache."""
+    modules = loaded_by("import arcgen.sim.closed_loop, arcgen.sim.compiled, arcgen.sim.sensors\n"
+                        "from arcgen.hydraulics.velocity import butterworth2, observer_gains, estimate_kind")
+    assert not [m for m in modules if m.split(".")[0] in ("sympy", "pint", "casadi")]
