@@ -24,7 +24,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                        help="true parameters = the model file's, with a 10 Hz valve (default: the realistic rig)")
     plant.add_argument("--set", dest="settings", metavar="NAME=VALUE", action="append", default=[],
                        help="change one numeric true parameter, SI units (the names are listed in the header "
-                            "of the generated <name>_plant.h; Fc alone keeps the ratio Fs/Fc)")
+                            "of the generated <name>_plant.h; Fc keeps the ratios of Fs, sigma0 and sigma1 to it unless they are set too)")
     plant.add_argument("--fmu", type=int, choices=(2, 3),
                        help="also write <name>_plant.fmu, a Co-Simulation FMU of this FMI version")
     plant.set_defaults(func=run)
@@ -48,8 +48,11 @@ def run(args: argparse.Namespace) -> int:
             changes[name] = number(value)
         except NumberError as exc:
             raise UsageError(f"--set {name}: {exc}") from None
-    if "Fc" in changes and "Fs" not in changes:  # the breakaway force keeps its ratio, as arcgen sim --rig Fc=
-        changes["Fs"] = config.Fs * changes["Fc"] / config.Fc if config.Fc > 0 else changes["Fc"]
+    if "Fc" in changes and config.Fc > 0:  # Fs, σ0 and σ1 keep their ratios unless given, as arcgen sim --rig Fc=
+        scaled = config.with_coulomb(changes["Fc"])
+        changes = {"Fs": scaled.Fs, "sigma0": scaled.sigma0, "sigma1": scaled.sigma1} | changes
+    elif "Fc" in changes and "Fs" not in changes:
+        changes["Fs"] = changes["Fc"]
     try:
         config = config.replace(**changes)
         config.check()

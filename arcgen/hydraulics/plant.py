@@ -173,6 +173,19 @@ class PlantConfig:
             raise ValueError(f"unknown plant parameter(s) {', '.join(unknown)}; known: {', '.join(sorted(known))}")
         return dataclasses.replace(self, **changes)
 
+    def with_coulomb(self, Fc: float) -> PlantConfig:
+        """A copy whose friction is scaled to the Coulomb force `Fc`: the breakaway Fs and the LuGre
+        bristles' stiffness σ0 and damping σ1 keep their ratios to Fc (a seal with less friction is
+        the same seal under less normal force: the pre-sliding displacement Fc/σ0 and the bristles'
+        time constant σ1/σ0 stay the rig's). Scaling Fc alone would make the bristle state ż =
+        v − σ0·|v|·z/g(v) stiffer in proportion: at Fc = 1 N its rate σ0·|v|/g reaches 10⁵ 1/s at
+        0.1 m/s, beyond any RK4 step of the sample. Viscous b is not friction of the contact's load
+        and stays. From a rig without Coulomb friction (Fc = 0) only Fs = Fc is set."""
+        if not self.Fc > 0.0:
+            return self.replace(Fc=Fc, Fs=Fc)
+        ratio = Fc / self.Fc
+        return self.replace(Fc=Fc, Fs=self.Fs * ratio, sigma0=self.sigma0 * ratio, sigma1=self.sigma1 * ratio)
+
     def check(self) -> None:
         """Raise ValueError (one line, naming the field) unless the values describe a physical rig.
         A field that is not a number (a symbol of the compiled loop's parametric plant) is not checked."""

@@ -107,10 +107,14 @@ def code_of(name: str, header: str, source: str, where: str | Path, gains: Seque
 
 # The fields of PlantConfig that may differ between the runs of one compiled plant: each is an entry
 # of the plant's parameter vector. Every other field is a number of the generated code.
-PARAMETERS = ("mass", "b", "Fc", "Fs", "beta_e", "kq1", "kq2", "valve_hz", "valve_damping", "load_force", "Ps", "Pr")
+PARAMETERS = ("mass", "b", "Fc", "Fs", "sigma0", "sigma1", "beta_e", "kq1", "kq2", "valve_hz", "valve_damping",
+              "load_force", "Ps", "Pr")
+
+
 def parameters_of(config: PlantConfig) -> tuple[str, ...]:
-    """The PARAMETERS `config` uses (the valve's only with a valve, its damping only of order 2)."""
-    skip = set()
+    """The PARAMETERS `config` uses (the valve's only with a valve, its damping only of order 2; the
+    bristles' σ0 and σ1 only with LuGre friction: a drawn Fc scales them, PlantConfig.with_coulomb)."""
+    skip = set() if config.friction == "lugre" else {"sigma0", "sigma1"}
     if config.valve_hz is None:
         skip |= {"valve_hz", "valve_damping"}
     elif config.valve_order != 2:

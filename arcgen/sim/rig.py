@@ -61,7 +61,8 @@ PARAMETERS: dict[str, RigParameter] = {p.name: p for p in (
     RigParameter("valve_order", "1", "servovalve order: 1, a first-order lag at valve_hz; 2, a second-order "
                  "spool at valve_hz with valve_damping (e.g. choice(1,2))", choices=(1.0, 2.0)),
     RigParameter("b", "N*s/m", "viscous friction coefficient", lower_open=False, kind="damping"),
-    RigParameter("Fc", "N", "Coulomb friction; the static friction Fs keeps its ratio to Fc", kind="force"),
+    RigParameter("Fc", "N", "Coulomb friction; the static friction Fs and the LuGre bristles' stiffness and "
+                 "damping keep their ratios to Fc", kind="force"),
     RigParameter("Ps", "Pa", "supply pressure (gauge; above Pr)", kind="pressure"),
     RigParameter("Pr", "Pa", "return pressure (gauge; below Ps)", lower_open=False, kind="pressure"),
     RigParameter("kq_scale", "1", "factor on both true flow gains kq1, kq2 (1.05 = +5 % flow-gain error)"),
@@ -94,9 +95,9 @@ def true_rig(base: PlantConfig, geometry: PlantParams, values: Mapping[str, floa
     for name in ("beta_e", "valve_hz", "valve_damping", "b", "Ps", "Pr", "load_force"):
         if name in values:
             changes[name] = values[name]
-    if "Fc" in values:
-        changes["Fc"] = values["Fc"]
-        changes["Fs"] = base.Fs * values["Fc"] / base.Fc if base.Fc > 0 else values["Fc"]
+    if "Fc" in values:  # with Fs and the bristles' σ0, σ1 in proportion (PlantConfig.with_coulomb)
+        scaled = base.with_coulomb(values["Fc"])
+        changes.update(Fc=scaled.Fc, Fs=scaled.Fs, sigma0=scaled.sigma0, sigma1=scaled.sigma1)
     if "valve_order" in values:
         changes["valve_order"] = int(values["valve_order"])
         if base.valve_hz is None:

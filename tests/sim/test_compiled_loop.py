@@ -93,7 +93,8 @@ def test_32_sweep_draws_of_both_valve_orders_compiled_equal_the_numpy_loop(steps
     arc, _ = steps
     base = PlantConfig.realistic(SPEC, SPEC.plant.m)
     varies = parse_varies(["m=uniform(1500,5000)", "valve_hz=uniform(8,25)", "kq_scale=uniform(0.95,1.05)",
-                           "valve_order=choice(1,2)", "valve_damping=uniform(0.7,1)", "load_force=normal(0,200)"])
+                           "valve_order=choice(1,2)", "valve_damping=uniform(0.7,1)", "load_force=normal(0,200)",
+                           "Fc=loguniform(1,600)", "b=uniform(0,3000)"])  # Fc scales the bristles' σ0, σ1: parameters
     move = point_to_point("fast_out", (-0.15, 0.15), vmax=0.3, amax=3.0, jmax=30.0, dwell=0.4, dwell_start=0.1)
     for order in (1, 2):
         runs = []

@@ -78,6 +78,34 @@ def test_pressures_stay_physical_under_full_valve_reversals() -> None:
     assert states[:, 0].max() > hi - 1e-3  # it did reach the stop
 
 
+@pytest.mark.parametrize("fc", [1.0, 30.0, 300.0, 3000.0])
+def test_a_rig_of_any_coulomb_friction_moves_with_the_friction_of_its_seal(fc: float) -> None:
+    """`with_coulomb` (and so `--rig Fc=`, a sweep's drawn Fc): Fs, σ0, σ1 keep their ratios to Fc, so
+    the LuGre bristles keep their rate σ0·|v|/g(v) and RK4 over one sample stays stable at any Fc (σ0
+    of the 300 N rig at Fc = 1 N made that rate 10⁵ 1/s at 0.1 m/s, and the plant overflowed within
+    a sample). Driven out at a constant 1 V, the piston moves and, sliding steadily, the friction is
+    b·v + g(v) with the bristles deflected by their steady g(v)/σ0."""
+    base = PlantConfig.realistic(SPEC, SPEC.plant.m)
+    config = base.with_coulomb(fc)
+    ratio = fc / base.Fc
+    assert (config.Fs, config.sigma0, config.sigma1, config.b) == pytest.approx(
+        (base.Fs * ratio, base.sigma0 * ratio, base.sigma1 * ratio, base.b), rel=1e-15)
+    plant = Plant(SPEC.plant, [config])
+    states = _run(plant, plant.initial_state(np.array([-0.15])), lambda t: np.full(1, 1.0), 1.0)
+    assert np.all(np.isfinite(states))
+    v, z = states[-1, 1, 0], states[-1, 6, 0]
+    assert 0.01 < v < 0.5 and -0.15 < states[-1, 0, 0] < SPEC.plant.stroke[1]
+    g = config.Fc + (config.Fs - config.Fc) * math.exp(-(v / config.v_stribeck) ** 2)
+    assert z == pytest.approx(g / config.sigma0, rel=1e-3)
+    force, _ = plant.friction(states[-1])
+    assert force[0] == pytest.approx(config.b * v + g, rel=1e-3)
+
+
+def test_a_rig_without_coulomb_friction_gets_it_with_breakaway_equal() -> None:
+    config = PlantConfig.ideal(SPEC).with_coulomb(150.0)
+    assert (config.Fc, config.Fs, config.sigma0, config.sigma1) == (150.0, 150.0, 0.0, 0.0)
+
+
 def test_steady_motion_obeys_the_orifice_law() -> None:
     """Ideal plant, no friction or leakage, a constant 2 V: at the (slowly drifting) steady speed
     the flows of (3) equal A·ẋ and the piston forces balance."""
