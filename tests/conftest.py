@@ -38,7 +38,7 @@ SLOW_FILES = frozenset({
     "test_sim_user.py", "test_sim_valve_step.py", "test_sweep.py", "test_sweep_dask.py",
     "test_sweep_replay.py", "test_sweep_tune.py", "test_valve_step_derivation.py",
     "test_valve_step_vs_reference.py", "test_eval_states.py", "test_tune_runtime_gains.py", "test_feasibility.py",
-    "test_sim_figures.py", "test_sweep_figures.py", "test_valve_step_reference_selfcheck.py",
+    "test_sim_figures.py", "test_sweep_figures.py", "test_valve_step_reference_selfcheck.py", "test_rigcheck.py",
 })
 SLOW_TESTS = frozenset({
     "test_velocity_cutoff.py::test_with_the_observer_the_valve_step_holds_40_degrees_on_the_second_order_valve_at_higher_gains",

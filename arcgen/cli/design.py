@@ -87,9 +87,14 @@ def run(args) -> int:
     from arcgen.hydraulics.pipeline import build
     from arcgen.sim.loopcheck import check_build
 
+    from arcgen.runtime import load
+    from arcgen.sim.rigcheck import check_on_rig
+
     with tempfile.TemporaryDirectory(prefix=".arcgen-design-") as folder:
         built = build(designed, folder)
         check = check_build(designed, built.path, valves)
+        say("design: the designed law on the simulated rig (the paper's three moves, compiled loop)")
+        on_rig = check_on_rig(designed, load(built.path, backend="c"))
     write_file(args.out, out_text)
     worst = check.worst
     print(", ".join(f"{n} = {v:.3g} 1/s" for n, v in result.gains.items())
@@ -100,5 +105,9 @@ def run(args) -> int:
               f"({worst.phase_margin:.1f}°)", file=sys.stderr)
     if result.bounds_limit:
         print(result.bounds_limit)
+    print(f"generated code of {args.out.name}: {on_rig.summary()}")
+    rig_warning = on_rig.warning()
+    if rig_warning is not None:
+        print(f"arcgen: warning: {rig_warning}", file=sys.stderr)
     say(f"wrote {args.out} ({result.evaluations} candidate evaluations, {time.process_time() - started:.1f} s CPU)")
     return 0

@@ -107,8 +107,10 @@ def test_without_a_target_the_design_is_for_the_most_the_corners_hold_and_says_s
     out = tmp_path / "designed.yaml"
     assert main(["design", str(MODEL), "--out", str(out), "--quiet"]) == 0
     captured = capsys.readouterr()
-    (warning,) = [line for line in captured.err.splitlines() if "warning" in line]
+    warning, on_rig = [line for line in captured.err.splitlines() if "warning" in line]
     assert "40° is out of reach" in warning and "designed for 29°" in warning and "valve step" in warning
+    # and at the gains 29° allows (kp 2.38 1/s) the moves do not settle on the simulated rig: said too
+    assert "on the simulated rig the designed law ends the" in on_rig and "the tracking does not settle" in on_rig
     designed = load_model(out)
     assert "worst phase margin" in out.read_text() and designed.controller.kp < 19.0
 

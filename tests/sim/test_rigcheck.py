@@ -1,0 +1,90 @@
+"""arcgen.sim.rigcheck: the designed law on the simulated rig, the last check of `arcgen design`."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from arcgen.cli import main
+from arcgen.hydraulics.model import load_model, parse_model
+from arcgen.hydraulics.plant import PlantConfig
+from arcgen.sim.controllers import AdaptiveController, generated_step
+from arcgen.sim.experiments import paper_experiments, run_experiments, run_metrics
+from arcgen.sim.rigcheck import MoveResult, RigCheck, check_on_rig
+from arcgen.sim.sensors import SensorConfig
+
+ROOT = Path(__file__).resolve().parents[2]
+MODEL = ROOT / "examples" / "swing_arm.yaml"
+SPEC = load_model(MODEL)
+
+# The swing arm with θ bounds narrowed to m 1500–5000 kg, βe 2e8–3.5e8 Pa, a second-order 15 Hz valve and
+# the valve step at the gains `arcgen design` gives it there (43.7° at every corner): on the simulated
+# rig its θ̂2 runs to its bound after the slow move's second stop, and the move ends millimetres off.
+DRIFTING = (MODEL.read_text()
+            .replace('theta1: {min: "0.94873 m/s^2", max: "5.6924 m/s^2", gamma: 0.01}   # m in [6000, 1000] kg',
+                     'theta1: {min: "1.1385 m/s^2", max: "3.7949 m/s^2", gamma: 0.01}')
+            .replace('theta3: {min: "0.48052 1/s", max: "1.2013 1/s"}                    # beta_e in [2e8, 5e8] Pa',
+                     'theta3: {min: "0.48052 1/s", max: "0.84091 1/s"}')
+            .replace('valve: {order: 1, bandwidth: "10 Hz"}', 'valve: {order: 2, bandwidth: "15 Hz", damping: 1}')
+            .replace("controller:\n", 'controller:\n  valve_step: {k4: "15 1/s", k5: "180 1/s"}\n', 1))
+
+
+def _with(text: str, **gains: str) -> str:
+    for name, value in gains.items():
+        lines = text.splitlines(keepends=True)
+        (i,) = [k for k, line in enumerate(lines) if line.strip().startswith(f"{name}:")]
+        lines[i] = f'  {name}: "{value}"\n'
+        text = "".join(lines)
+    return text
+
+
+def test_the_rig_check_is_arc_on_the_paper_moves_as_the_numpy_loop_runs_them(tmp_path: Path) -> None:
+    """The compiled loop's moves, RMS and final errors equal the numpy loop's (the reference) to 1e-9;
+    the paper's gains on the swing arm settle, keep θ̂ inside its bounds, and warn of nothing."""
+    step = generated_step(SPEC, tmp_path, "c")
+    check = check_on_rig(SPEC, step)
+    logs = run_experiments(SPEC, paper_experiments(SPEC, 1), {"ARC": lambda n: AdaptiveController(step)},
+                           PlantConfig.realistic(SPEC, SPEC.plant.m), SensorConfig.rig(SPEC), loop="numpy")
+    assert [m.name for m in check.moves] == ["slow", "slow_loaded", "fast"] == [log.run.experiment for log in logs]
+    for move, log in zip(check.moves, logs, strict=True):
+        metrics = run_metrics(log, SPEC.controller.xv_max)
+        assert move.rms_mm == pytest.approx(metrics["rms_error_mm"], rel=1e-9)
+        assert move.final_mm == pytest.approx(metrics["final_error_mm"], rel=1e-6, abs=1e-9)
+        assert not move.diverged and move.at_bound == ()
+    assert check.warning() is None
+    assert f"slow {check.moves[0].rms_mm:.3g}" in check.summary()
+    assert check.offset_limit_mm == pytest.approx(10 * 0.4 / 4096 * 1e3)
+
+
+@pytest.mark.parametrize(("moves", "says"), [
+    ((MoveResult("slow", 0.1, 0.05, False, ()), MoveResult("fast", 0.7, 0.2, False, ())), None),
+    ((MoveResult("slow", 4.1, 7.04, False, (2,)), MoveResult("fast", 6.7, 0.5, False, ())),
+     "ends the slow move 7.04 mm off with θ̂2 at its bound: the margins hold about θ0, the adaptation drifts"),
+    ((MoveResult("slow", 4.1, 0.1, False, (1, 2)),), "designed law θ̂1, θ̂2 at their bounds"),
+    ((MoveResult("slow", 43.0, 2.5, False, ()),), "ends the slow move 2.5 mm off at rest: the margins hold, the tracking"),
+    ((MoveResult("slow", 0.1, 0.0, False, ()), MoveResult("fast", 1e3, 9.0, True, (2,))), "diverges on the fast move"),
+])
+def test_the_warning_names_what_the_margins_did_not_show(moves, says) -> None:
+    warning = RigCheck(moves, 0.977).warning()
+    assert warning == says if says is None else says in warning
+
+
+def test_a_design_whose_adaptation_drifts_is_written_with_a_warning_saying_so(tmp_path: Path, capsys) -> None:
+    """The valve step's 43.7° design on the second-order valve (DRIFTING): `arcgen design` writes it and
+    prints its moves on the simulated rig, warning that θ̂2 ends at its bound and the slow move off."""
+    spec = parse_model(_with(DRIFTING, kp="15.3 1/s", k2="15 1/s", k3="15 1/s"), source="drifting.yaml")
+    assert spec.plant.valve is not None and spec.plant.valve.order == 2
+    check = check_on_rig(spec, generated_step(spec, tmp_path, "c"))
+    slow = check.moves[0]
+    assert slow.final_mm > 3.0 and 2 in slow.at_bound
+    assert "θ̂2 at its bound" in check.warning()
+    model = tmp_path / "drifting.yaml"
+    model.write_text(DRIFTING)
+    out = tmp_path / "designed.yaml"
+    assert main(["design", str(model), "--out", str(out), "--quiet"]) == 0
+    captured = capsys.readouterr()
+    assert "on the simulated rig (arcgen sim, ARC, seed 1): RMS slow" in captured.out
+    (warning,) = [line for line in captured.err.splitlines() if "simulated rig" in line]
+    assert warning.startswith("arcgen: warning: on the simulated rig the designed law") and "θ̂2" in warning
+    assert out.exists()
