@@ -28,6 +28,7 @@ from arcgen.sim.experiments import (
     fast_move,
     metrics_table,
     paper_experiments,
+    reference_order,
     run_experiments,
     simulate_cases,
     sine_experiments,
@@ -62,7 +63,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
                             "sine: sinusoids of 0.1, 0.2 and 0.4 Hz")
     which.add_argument("--trajectory", type=Path, metavar="FILE.csv",
                        help="a reference from a CSV file with columns t,x or t,x,dx,ddx,dddx (SI), or "
-                            "t,x1d,dx1d,ddx1d,dddx1d as `arcgen identify --plan` writes them")
+                            "t,x1d,dx1d,ddx1d,dddx1d as `arcgen identify --plan` writes them (the valve step's "
+                            "law needs t,x: its x1d^(4), x1d^(5) come from the smoothing)")
     parser.add_argument("--backend", choices=("python", "c"), default="python",
                         help="backend of the generated controllers in the numpy loop (default: python; the "
                              "compiled loop runs their C step)")
@@ -200,7 +202,7 @@ def run(args: argparse.Namespace) -> int:
         return 2
     if args.trajectory is not None:
         try:
-            trajectory = from_csv(args.trajectory, ts)
+            trajectory = from_csv(args.trajectory, ts, order=reference_order(spec))
         except (OSError, ValueError) as exc:
             print(f"arcgen: {exc}", file=sys.stderr)
             return 2

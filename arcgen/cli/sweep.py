@@ -31,7 +31,8 @@ def _common(parser: argparse.ArgumentParser) -> None:
     which.add_argument("--experiment", choices=("paper", "sine"), default="paper",
                        help="the experiments of `arcgen sim` (default: paper)")
     which.add_argument("--trajectory", type=Path, metavar="FILE.csv",
-                       help="a reference from a CSV file with columns t,x or t,x,dx,ddx,dddx (SI)")
+                       help="a reference from a CSV file with columns t,x or t,x,dx,ddx,dddx (SI; the valve "
+                            "step's law needs t,x: its x1d^(4), x1d^(5) come from the smoothing)")
     parser.add_argument("--draws", type=int, required=True, metavar="N", help="number of draws of the rig")
     parser.add_argument("--vary", action="append", default=[], metavar="NAME=DIST",
                         help=f"a rig parameter and its distribution (repeat for more); DIST: "

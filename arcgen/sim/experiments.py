@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from arcgen.hydraulics.interface import REF, REF_VALVE, REF_VALVE2
 from arcgen.hydraulics.model import ModelSpec
 from arcgen.sim.closed_loop import Run, RunLog, simulate
 from arcgen.sim.controllers import Controller
@@ -130,6 +131,14 @@ def fast_move(spec: ModelSpec | None = None) -> Trajectory:
     m = moves(spec)
     v, a, j = m.fast
     return for_law(spec, point_to_point("fast", m.positions, vmax=v, amax=a, jmax=j, dwell=1.5, dwell_start=0.5))
+
+
+def reference_order(spec: ModelSpec | None) -> int:
+    """The highest derivative of x1d the law of `spec` takes (arcgen.hydraulics.interface): 3, the
+    paper's; with the valve step 4 (x1d⁽⁴⁾) on a first-order valve, 5 (x1d⁽⁵⁾) on a second-order one."""
+    if spec is None or spec.controller.valve_step is None:
+        return len(REF) - 1
+    return len(REF_VALVE if spec.plant.valve.order == 1 else REF_VALVE2) - 1
 
 
 def for_law(spec: ModelSpec | None, move: JerkProfile) -> Trajectory:

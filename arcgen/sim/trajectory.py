@@ -176,7 +176,8 @@ class Step:
 
 @dataclass(frozen=True)
 class Sinusoid:
-    """x1d = offset − amplitude·cos(2π·frequency·t): at rest at offset − amplitude when t = 0."""
+    """x1d = offset − amplitude·cos(2π·frequency·t): at rest at offset − amplitude when t = 0; with its
+    first five derivatives (the valve step's law takes up to x1d⁽⁵⁾; the paper's the first four columns)."""
 
     name: str
     offset: float
@@ -189,7 +190,8 @@ class Sinusoid:
         w = 2.0 * math.pi * self.frequency
         c, s = np.cos(w * t), np.sin(w * t)
         a = self.amplitude
-        return np.stack((self.offset - a * c, a * w * s, a * w * w * c, -a * w**3 * s), axis=-1)
+        return np.stack((self.offset - a * c, a * w * s, a * w**2 * c, -a * w**3 * s, -a * w**4 * c, a * w**5 * s),
+                        axis=-1)
 
 
 @dataclass(frozen=True)
@@ -207,19 +209,23 @@ class SampledTrajectory:
 
     def evaluate(self, t: np.ndarray) -> np.ndarray:
         t = np.asarray(t, dtype=float) + self.t[0]
-        return np.stack([np.interp(t, self.t, self.values[:, i]) for i in range(4)], axis=-1)
+        return np.stack([np.interp(t, self.t, self.values[:, i]) for i in range(self.values.shape[1])], axis=-1)
 
 
-def gaussian_derivatives(x: np.ndarray, dt: float, sigma: float) -> np.ndarray:
-    """x and its first three derivatives, smoothed with a Gaussian kernel of width `sigma` [s].
+def gaussian_derivatives(x: np.ndarray, dt: float, sigma: float, order: int = 3) -> np.ndarray:
+    """x and its first `order` derivatives (3 to 5), smoothed with a Gaussian kernel of width `sigma` [s].
 
     Convolution with a Gaussian commutes with differentiation, so the derivatives are those of
-    one smooth (C∞) curve: the samples convolved with g, g', g'' and g''' (cut at ±4σ, each
+    one smooth (C∞) curve: the samples convolved with g, g', g'', ... (cut at ±4σ, each
     derivative kernel scaled to be exact on polynomials of its order). The ends are extended with
     constant values (the reference is taken to be at rest before and after the data).
     scipy.ndimage.gaussian_filter1d(order=k) samples the same kernels without the moment
     corrections: cut at 4σ, its third derivative of t³/6 is off by a factor of hundreds (tested).
+    The fourth and fifth (the valve step's x1d⁽⁴⁾, x1d⁽⁵⁾): g⁽ⁿ⁾ = (−1)ⁿ·Heₙ(τ/σ)·g/σⁿ, its moments
+    below n removed by a polynomial multiple of g, then scaled as the others.
     """
+    if order not in (3, 4, 5):
+        raise ValueError(f"order must be 3, 4 or 5, got {order}")
     half = math.ceil(4.0 * sigma / dt)
     tau = np.arange(-half, half + 1) * dt
     g = np.exp(-0.5 * (tau / sigma) ** 2)
@@ -227,28 +233,40 @@ def gaussian_derivatives(x: np.ndarray, dt: float, sigma: float) -> np.ndarray:
     u = tau / sigma**2
     kernels = [g, -u * g, (u * u - 1.0 / sigma**2) * g, (3.0 * u / sigma**2 - u**3) * g]
     # Sampling and truncation spoil the moments: restore the vanishing ones (g'' must not see a
-    # constant, g''' not a ramp), then scale each kernel to be exact on t, t²/2, t³/6.
+    # constant, g''' not a ramp), then scale each kernel to be exact on t, t²/2, t³/6 (and t⁴/4!, t⁵/5!).
     kernels[2] = kernels[2] - np.sum(kernels[2]) * g
     kernels[3] = kernels[3] - np.sum(kernels[3] * tau) / np.sum(kernels[1] * tau) * kernels[1]
-    for order in (1, 2, 3):
-        kernels[order] /= np.sum(kernels[order] * (-tau) ** order) / math.factorial(order)
+    kernels += [_higher_kernel(n, tau, sigma, g) for n in range(4, order + 1)]
+    for n in range(1, order + 1):
+        kernels[n] /= np.sum(kernels[n] * (-tau) ** n) / math.factorial(n)
     padded = np.concatenate((np.full(half, x[0]), x, np.full(half, x[-1])))
     out = [np.convolve(padded, k, mode="valid") for k in kernels]
     return np.stack(out, axis=-1)
 
 
+def _higher_kernel(n: int, tau: np.ndarray, sigma: float, g: np.ndarray) -> np.ndarray:
+    """g⁽ⁿ⁾ sampled, blind to every polynomial of degree below n (before its scaling)."""
+    s = tau / sigma
+    kernel = (-1.0) ** n * np.polynomial.hermite_e.hermeval(s, [0.0] * n + [1.0]) * g / sigma**n
+    powers = np.stack([s**j for j in range(n)], axis=1)  # in τ/σ: the moment equations stay well scaled
+    correction = np.linalg.solve(powers.T @ (g[:, None] * powers), -(powers.T @ kernel))
+    return kernel + g * (powers @ correction)
+
+
 PLAN_COLUMNS = ["t", "x1d", "dx1d", "ddx1d", "dddx1d"]
 
 
-def from_csv(path: str | Path, dt: float, sigma: float | None = None) -> SampledTrajectory:
+def from_csv(path: str | Path, dt: float, sigma: float | None = None, order: int = 3) -> SampledTrajectory:
     """Read a trajectory from a CSV with a header row: columns t,x or t,x,dx,ddx,dddx (SI), or the
     same named as the step's reference (t,x1d or t,x1d,dx1d,ddx1d,dddx1d, as `arcgen identify --plan`
     writes them).
 
     With all five columns the values are used as given. With t,x only, x is resampled linearly
-    onto a uniform grid of step `dt` and all four values are taken from Gaussian-kernel
-    smoothing (`gaussian_derivatives`); `sigma` defaults to the larger of 10 ms and twice the
-    median sample spacing of the file, which removes the corners of the linear resampling.
+    onto a uniform grid of step `dt` and x with its first `order` derivatives are taken from
+    Gaussian-kernel smoothing (`gaussian_derivatives`; order 4 or 5 for the valve step's law, which
+    takes x1d⁽⁴⁾ and with a second-order valve x1d⁽⁵⁾); `sigma` defaults to the larger of 10 ms and
+    twice the median sample spacing of the file, which removes the corners of the linear resampling.
+    A file of five columns gives three derivatives: asked for more, a one-line ValueError.
     """
     path = Path(path)
     every = csv_rows(path, "trajectory")  # as logs are read: UTF-8, a BOM allowed, one-line errors
@@ -276,10 +294,13 @@ def from_csv(path: str | Path, dt: float, sigma: float | None = None) -> Sampled
         raise ValueError(f"{path}: times must increase strictly")
     name = path.stem
     if len(header) == 5:
+        if order > 3:
+            raise ValueError(f"{path}: this law takes x1d's derivatives up to order {order} (the valve step's), "
+                             "a file of t,x,dx,ddx,dddx gives three: give t,x and they are taken from its smoothing")
         return SampledTrajectory(name=name, t=t, values=data[:, 1:], method="given")
     spacing = float(np.median(np.diff(t)))
     sigma = max(0.01, 2.0 * spacing) if sigma is None else sigma
     grid = t[0] + np.arange(math.floor((t[-1] - t[0]) / dt + 1e-9) + 1) * dt
-    values = gaussian_derivatives(np.interp(grid, t, data[:, 1]), dt, sigma)
+    values = gaussian_derivatives(np.interp(grid, t, data[:, 1]), dt, sigma, order)
     return SampledTrajectory(name=name, t=grid, values=values,
                              method=f"Gaussian-kernel smoothing, sigma = {sigma * 1e3:.3g} ms")

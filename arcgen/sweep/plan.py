@@ -10,7 +10,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from arcgen.hydraulics.model import ModelSpec
-from arcgen.sim.experiments import Experiment, paper_experiments, sine_experiments
+from arcgen.sim.experiments import Experiment, paper_experiments, reference_order, sine_experiments
 from arcgen.sim.pid import PIVFGains
 from arcgen.sim.rig import valve_option
 from arcgen.hydraulics.plant import PlantConfig
@@ -43,7 +43,7 @@ def experiments_of(spec: ModelSpec, experiment: str, trajectory: Path | None) ->
     """The experiment set's name and experiments, seeds as offsets from a draw's noise seed."""
     if trajectory is not None:
         try:
-            reference = from_csv(trajectory, spec.controller.Ts)
+            reference = from_csv(trajectory, spec.controller.Ts, order=reference_order(spec))
         except (OSError, ValueError) as exc:
             raise SetupError(str(exc)) from None
         return "trajectory", (Experiment(reference.name, reference, spec.plant.m, 0),)

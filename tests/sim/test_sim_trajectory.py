@@ -91,9 +91,11 @@ def test_sinusoid_starts_at_rest_and_its_derivatives_are_consistent() -> None:
     s = Sinusoid("s", offset=0.02, amplitude=0.1, frequency=0.4, duration=5.0)
     np.testing.assert_allclose(s.evaluate(np.array([0.0]))[0, :2], [0.02 - 0.1, 0.0], atol=1e-15)
     t = np.linspace(0.1, 4.9, 200)
-    for order in range(3):
+    assert s.evaluate(t).shape == (len(t), 6)  # x1d to x1d⁽⁵⁾: the valve step's law takes them all
+    for order in range(5):
         numeric = _finite_difference(lambda u: s.evaluate(u)[:, order], t, 1e-5)
-        np.testing.assert_allclose(numeric, s.evaluate(t)[:, order + 1], rtol=0, atol=1e-6)
+        scale = 0.1 * (2 * np.pi * 0.4) ** (order + 1)
+        np.testing.assert_allclose(numeric, s.evaluate(t)[:, order + 1], rtol=0, atol=1e-5 * scale)
 
 
 def test_csv_with_all_columns_is_used_as_given(tmp_path) -> None:
@@ -150,6 +152,47 @@ def test_gaussian_derivatives_of_a_cubic_are_exact_where_scipys_filter_is_not() 
     np.testing.assert_allclose(out[inside, 3], 1.0, atol=1e-8)
     scipys = gaussian_filter1d(t**3 / 6.0, sigma / dt, order=3, mode="nearest", truncate=4.0) / dt**3
     assert np.abs(scipys[inside] - 1.0).max() > 1.0
+
+
+@pytest.mark.parametrize("n", [4, 5])
+def test_the_fourth_and_fifth_gaussian_derivatives_are_exact_on_their_polynomials_and_blind_below(n: int) -> None:
+    """For the valve step's x1d⁽⁴⁾, x1d⁽⁵⁾ from a file of positions: the n-th derivative of tⁿ/n! is 1
+    inside, of every lower power 0; asking for more derivatives leaves the first four as they were."""
+    dt, sigma = 1e-3, 0.01
+    t = np.arange(-1.0, 1.0, dt)
+    inside = slice(100, -100)
+    out = gaussian_derivatives(t**n / math.factorial(n), dt, sigma, order=n)
+    assert out.shape == (len(t), n + 1)
+    np.testing.assert_allclose(out[inside, n], 1.0, atol=1e-6)
+    np.testing.assert_allclose(out[inside, n - 1], t[inside], atol=1e-6)
+    for power in range(n):
+        lower = gaussian_derivatives(t**power, dt, sigma, order=n)[inside, n]
+        assert np.abs(lower).max() < 1e-4, power
+    x = np.sin(2.0 * np.pi * t)
+    np.testing.assert_array_equal(gaussian_derivatives(x, dt, sigma, order=n)[:, :4], gaussian_derivatives(x, dt, sigma))
+
+
+def test_gaussian_derivatives_of_a_sinusoid_are_its_derivatives_attenuated_as_the_kernel_says() -> None:
+    """Smoothing by g multiplies a sinusoid of ω by exp(−(ωσ)²/2), every derivative alike (to 1e-4 of its
+    amplitude: the kernels are sampled, cut at 4σ and corrected for their moments)."""
+    dt, sigma, w = 1e-3, 0.01, 2.0 * np.pi * 0.5
+    t = np.arange(0.0, 2.0, dt)
+    inside = slice(100, -100)
+    out = gaussian_derivatives(np.sin(w * t), dt, sigma, order=5)
+    attenuation = math.exp(-0.5 * (w * sigma) ** 2)
+    for k in range(6):
+        exact = w**k * np.sin(w * t + k * np.pi / 2) * attenuation
+        np.testing.assert_allclose(out[inside, k], exact[inside], rtol=0, atol=1e-4 * w**k)
+
+
+def test_a_file_of_positions_gives_the_valve_steps_derivatives_and_one_of_five_columns_cannot(tmp_path) -> None:
+    rows = ["t,x"] + [f"{k * 0.01:.2f},{0.1 * math.sin(k * 0.01):.9f}" for k in range(200)]
+    (tmp_path / "x.csv").write_text("\n".join(rows) + "\n")
+    for order in (3, 4, 5):
+        assert from_csv(tmp_path / "x.csv", 1e-3, order=order).evaluate(np.array([0.5])).shape == (1, order + 1)
+    (tmp_path / "given.csv").write_text("t,x,dx,ddx,dddx\n0,0,0,0,0\n1,0.1,0,0,0\n")
+    with pytest.raises(ValueError, match=r"given\.csv: this law takes x1d's derivatives up to order 4"):
+        from_csv(tmp_path / "given.csv", 1e-3, order=4)
 
 
 @pytest.mark.parametrize("text, problem", [

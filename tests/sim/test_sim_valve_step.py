@@ -4,6 +4,7 @@ on the simulated rig; a reference without x1d⁽⁴⁾ is refused in one line.""
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -84,3 +85,28 @@ def test_the_compiled_loop_runs_the_valve_step_as_the_numpy_loop_does(order, tmp
     for numpy_log, compiled_log in zip(logs["numpy"], logs["compiled"]):
         assert not numpy_log.diverged
         np.testing.assert_allclose(compiled_log.error * 1e3, numpy_log.error * 1e3, rtol=0, atol=1e-9)
+
+
+def test_arcgen_sim_feeds_the_valve_step_a_file_of_positions_and_sinusoids(tmp_path, capsys):
+    """`--trajectory` of t,x: x1d⁽⁴⁾ from the file's Gaussian smoothing, as its lower derivatives; the
+    sinusoids carry theirs; a file of t,x,dx,ddx,dddx, which has no x1d⁽⁴⁾, is refused in one line."""
+    from arcgen.cli import main
+
+    model = tmp_path / "vs.yaml"
+    model.write_text(EXAMPLE.replace("controller:\n", 'controller:\n  valve_step: {k4: "60 1/s"}\n', 1))
+    positions = tmp_path / "move.csv"
+    t = np.arange(0.0, 3.0, 0.01)
+    x = -0.05 + 0.05 * np.tanh(4.0 * (t - 1.5))
+    positions.write_text("t,x\n" + "".join(f"{a:.2f},{b:.9f}\n" for a, b in zip(t, x)))
+    for source in (["--trajectory", str(positions)], ["--experiment", "sine"]):
+        out = tmp_path / source[-1].replace("/", "_")
+        assert main(["sim", str(model), *source, "--controllers", "ARC", "--quiet", "--out", str(out)]) == 0
+        metrics = json.loads((out / "metrics.json").read_text())
+        assert all(row["ARC"]["rms_error_mm"] < 2.0 for row in metrics.values()), metrics
+    given = tmp_path / "given.csv"
+    given.write_text("t,x,dx,ddx,dddx\n0,0,0,0,0\n1,0.01,0,0,0\n")
+    assert main(["sim", str(model), "--trajectory", str(given), "--controllers", "ARC", "--quiet",
+                 "--out", str(tmp_path / "refused")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "derivatives up to order 4" in err
+    assert not (tmp_path / "refused").exists()
