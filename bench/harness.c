@@ -18,6 +18,8 @@
 #include <stdlib.h>
 #include <time.h>
 
+#include "points.h"
+
 #define N_VALUES 14
 #define N_OUT 13 /* xv, xv_raw, e1, z2, z3, alpha2, alpha3, theta_next[6] */
 #define MAX_ROUNDS 1024
@@ -88,43 +90,22 @@ static double time_loop(const impl *m, const double *pd, const float *pf, long n
 
 int main(int argc, char **argv)
 {
-  FILE *file;
   long n, k, steps;
   int rounds, r, j;
   double *pd, *ref_xv, times[N_IMPLS][MAX_ROUNDS];
   int *ref_status;
   float *pf;
 
-  if (argc != 4) {
-    fprintf(stderr, "usage: %s POINTS_FILE ROUNDS STEPS\n", argv[0]);
+  pd = harness_points(argc, argv, N_VALUES, MAX_ROUNDS, &rounds, &steps, &n);
+  if (!pd)
     return 2;
-  }
-  rounds = atoi(argv[2]);
-  steps = atol(argv[3]);
-  if (rounds < 1 || rounds > MAX_ROUNDS || steps < 1) {
-    fprintf(stderr, "ROUNDS must be in 1..%d and STEPS positive\n", MAX_ROUNDS);
-    return 2;
-  }
-  file = fopen(argv[1], "rb");
-  if (!file || fseek(file, 0, SEEK_END) != 0) {
-    fprintf(stderr, "cannot read %s\n", argv[1]);
-    return 2;
-  }
-  n = ftell(file) / (long)(N_VALUES * sizeof(double));
-  rewind(file);
-  if (n < 1 || (n & (n - 1)) != 0) {
-    fprintf(stderr, "%s: the number of points must be a power of two\n", argv[1]);
-    return 2;
-  }
-  pd = malloc((size_t)(n * N_VALUES) * sizeof *pd);
   pf = malloc((size_t)(n * N_VALUES) * sizeof *pf);
   ref_xv = malloc((size_t)n * sizeof *ref_xv);
   ref_status = malloc((size_t)n * sizeof *ref_status);
-  if (!pd || !pf || !ref_xv || !ref_status || fread(pd, sizeof *pd, (size_t)(n * N_VALUES), file) != (size_t)(n * N_VALUES)) {
-    fprintf(stderr, "cannot read %s\n", argv[1]);
+  if (!pf || !ref_xv || !ref_status) {
+    fprintf(stderr, "out of memory\n");
     return 2;
   }
-  fclose(file);
   for (k = 0; k < n * N_VALUES; ++k)
     pf[k] = (float)pd[k];
   bench_hand_init();

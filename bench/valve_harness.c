@@ -22,6 +22,7 @@
 #include <stdlib.h>
 #include <time.h>
 
+#include "points.h"
 #include "swing_arm.h"
 #include "valve_arm.h"
 #include "valve_arm2.h"
@@ -102,38 +103,13 @@ static double time_loop(int law, const double *p, long n, long steps)
 int main(int argc, char **argv)
 {
   static double times[N_LAWS][MAX_ROUNDS];
-  FILE *file;
   long n, steps;
   int rounds, r, j;
   double *points;
 
-  if (argc != 4) {
-    fprintf(stderr, "usage: %s POINTS_FILE ROUNDS STEPS\n", argv[0]);
+  points = harness_points(argc, argv, N_VALUES, MAX_ROUNDS, &rounds, &steps, &n);
+  if (!points)
     return 2;
-  }
-  rounds = atoi(argv[2]);
-  steps = atol(argv[3]);
-  if (rounds < 1 || rounds > MAX_ROUNDS || steps < 1) {
-    fprintf(stderr, "ROUNDS must be in 1..%d and STEPS positive\n", MAX_ROUNDS);
-    return 2;
-  }
-  file = fopen(argv[1], "rb");
-  if (!file || fseek(file, 0, SEEK_END) != 0) {
-    fprintf(stderr, "cannot read %s\n", argv[1]);
-    return 2;
-  }
-  n = ftell(file) / (long)(N_VALUES * sizeof(double));
-  rewind(file);
-  if (n < 1 || (n & (n - 1)) != 0) {
-    fprintf(stderr, "%s: the number of points must be a power of two\n", argv[1]);
-    return 2;
-  }
-  points = malloc((size_t)(n * N_VALUES) * sizeof *points);
-  if (!points || fread(points, sizeof *points, (size_t)(n * N_VALUES), file) != (size_t)(n * N_VALUES)) {
-    fprintf(stderr, "cannot read %s\n", argv[1]);
-    return 2;
-  }
-  fclose(file);
   swing_arm_init(&paper_state);
   valve_arm_init(&valve1_state);
   valve_arm2_init(&valve2_state);
