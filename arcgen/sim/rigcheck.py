@@ -60,18 +60,15 @@ class RigCheck:
         bound = sorted({j for m in self.moves for j in m.at_bound})
         if not off and not bound:
             return None
-        parts = []
-        if off:
-            worst = max(off, key=lambda m: m.final_mm)
-            parts.append(f"ends the {worst.name} move {worst.final_mm:.3g} mm off")
-        if bound:
-            parts.append(f"{', '.join(f'θ̂{j}' for j in bound)} at {'its bound' if len(bound) == 1 else 'their bounds'}")
-        if bound:
-            return (f"on the simulated rig the designed law {' with '.join(parts)}: the margins hold about θ0, the "
-                    "adaptation drifts at large errors (docs/beyond-the-paper.md); check it with arcgen sim "
-                    "(theta.png) before the rig, or lower the γ of that θ")
-        return (f"on the simulated rig the designed law {parts[0]} at rest: the margins hold, the tracking does "
-                "not settle; check it with arcgen sim before the rig")
+        worst = max(off, key=lambda m: m.final_mm) if off else None
+        offset = f"ends the {worst.name} move {worst.final_mm:.3g} mm off" if worst else ""
+        if not bound:
+            return (f"on the simulated rig the designed law {offset} at rest: the margins hold, the tracking does "
+                    "not settle; check it with arcgen sim before the rig")
+        at = f"{', '.join(f'θ̂{j}' for j in bound)} at {'its bound' if len(bound) == 1 else 'their bounds'}"
+        return (f"on the simulated rig the designed law {offset + ' with ' if offset else ''}{at}: the margins hold "
+                "about θ0, the adaptation drifts (docs/beyond-the-paper.md); check it with arcgen sim (theta.png) "
+                "before the rig, or lower that θ's γ (with the valve step, or raise k4)")
 
 
 def check_on_rig(spec: ModelSpec, step: Any) -> RigCheck:
