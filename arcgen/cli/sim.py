@@ -340,7 +340,8 @@ def _finish(args, spec, out, stage, cache, name, experiments, logs, metrics, tun
     write_into(final_out, {p.name: p.read_bytes() for p in sorted(stage.iterdir()) if p.is_file()})
     for experiment, row in metrics.items():
         say(f"{experiment}: " + "; ".join(
-            f"{c} RMS {v['rms_error_mm']:.3f} mm, max {v['max_abs_error_mm']:.2f} mm" for c, v in row.items()))
+            f"{c} diverged" if v["diverged"] else f"{c} RMS {v['rms_error_mm']:.3f} mm, max {v['max_abs_error_mm']:.2f} mm"
+            for c, v in row.items()))
     say(f"wrote {final_out / 'metrics.json'}, {final_out / 'report.md'} and {len(written)} figures "
         f"in {time.perf_counter() - started:.1f} s")
     return 0

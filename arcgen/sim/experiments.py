@@ -260,7 +260,8 @@ def run_metrics(log: RunLog, xv_max: float = 10.0) -> dict[str, float | None]:
 
     max |e| and RMS e over the whole run; max |e| while the reference cruises at its peak speed
     (None when it never does); the final error is |mean e| over the last 0.5 s (the offset that
-    remains at rest).
+    remains at rest); `diverged`: the plant's state stopped being finite (the run is frozen at its
+    last finite state, so its errors say nothing).
     """
     e = log.error
     theta = log.theta
@@ -275,6 +276,7 @@ def run_metrics(log: RunLog, xv_max: float = 10.0) -> dict[str, float | None]:
         "saturated_fraction": common["saturated_fraction"],
         "theta1_initial": None if theta is None else float(theta[0, 0]),
         "theta1_final": None if theta is None else float(theta[-1, 0]),
+        "diverged": bool(log.diverged),
     }
 
 

@@ -228,8 +228,15 @@ def context(report: SimReport) -> dict[str, Any]:
 
 
 def _result_rows(metrics: Metrics) -> list[list[str]]:
-    return [[e, ctrl, _fmt(v["max_abs_error_mm"]), _fmt(v.get("cruise_max_error_mm")), _fmt(v["rms_error_mm"]),
-             _fmt(v["final_error_mm"], 4), f"{100 * float(v['saturated_fraction'] or 0.0):.1f} %",
+    """A row a run; a run whose plant diverged (its errors those of a frozen, overflowing state) says so
+    in its error columns instead."""
+    def errors(v: dict) -> list[str]:
+        if v.get("diverged"):
+            return ["diverged"] * 4
+        return [_fmt(v["max_abs_error_mm"]), _fmt(v.get("cruise_max_error_mm")), _fmt(v["rms_error_mm"]),
+                _fmt(v["final_error_mm"], 4)]
+
+    return [[e, ctrl, *errors(v), f"{100 * float(v['saturated_fraction'] or 0.0):.1f} %",
              _fmt(v["theta1_initial"], 4), _fmt(v["theta1_final"], 4)]
             for e, row in metrics.items() for ctrl, v in row.items()]
 

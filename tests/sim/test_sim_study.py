@@ -50,13 +50,15 @@ def metrics(study: Path) -> dict:
 
 def test_metrics_file_has_every_experiment_controller_and_figure(metrics: dict) -> None:
     keys = {"max_abs_error_mm", "cruise_max_error_mm", "final_error_mm", "rms_error_mm", "saturated_fraction",
-            "theta1_initial", "theta1_final"}
+            "theta1_initial", "theta1_final", "diverged"}
     assert list(metrics) == list(EXPERIMENTS)
     for row in metrics.values():
         assert list(row) == list(CONTROLLERS)
         for name, values in row.items():
             assert set(values) == keys
-            assert all(np.isfinite(values[k]) and values[k] >= 0 for k in keys - {"theta1_initial", "theta1_final"})
+            assert values["diverged"] is False
+            assert all(np.isfinite(values[k]) and values[k] >= 0
+                       for k in keys - {"theta1_initial", "theta1_final", "diverged"})
             assert values["saturated_fraction"] <= 1.0
             adaptive = name in ("ARC", "DRC")
             assert (values["theta1_initial"] is not None) == adaptive
@@ -170,3 +172,18 @@ def test_cli_rejects_a_bad_valve_with_one_line(tmp_path, capsys, value: str) -> 
     assert main(["sim", str(MODEL), "--valve", value, "--out", str(tmp_path), "--quiet"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("arcgen: --valve: ")
+
+
+def test_a_run_whose_plant_diverged_says_so_instead_of_its_errors() -> None:
+    """A frozen, overflowing state's errors (1e131 mm, once) are not numbers to print: the report's row
+    says `diverged` in its error columns and keeps the rest."""
+    from arcgen.sim.report import _result_rows
+
+    row = {"max_abs_error_mm": 1.5e131, "cruise_max_error_mm": None, "final_error_mm": 1.5e131,
+           "rms_error_mm": 1.5e131, "saturated_fraction": 0.5, "theta1_initial": 2.5874, "theta1_final": 2.5899,
+           "diverged": True}
+    ((experiment, controller, *cells),) = _result_rows({"slow": {"ARC": row}})
+    assert (experiment, controller) == ("slow", "ARC")
+    assert cells[:4] == ["diverged"] * 4 and cells[4] == "50.0 %" and cells[5:] == ["2.5874", "2.5899"]
+    ((*_, rms, _final, _sat, _t0, _t1),) = _result_rows({"slow": {"ARC": {**row, "diverged": False}}})
+    assert rms != "diverged"
