@@ -298,7 +298,11 @@ def test_plant_command_line_builds_with_a_changed_parameter_and_refuses_bad_ones
     assert manifest["truth"]["mass"] == 4000.0
     assert main(["plant", str(MODEL), "--out", str(tmp_path), "--set", "Fc=600"]) == 0
     truth = json.loads((tmp_path / "swing_arm_plant" / "manifest.json").read_text())["truth"]
-    assert (truth["Fc"], truth["Fs"]) == (600.0, 800.0)  # the realistic rig's 400/300 stiction ratio kept
+    # the realistic rig's 400/300 stiction ratio kept, and its bristles' σ0, σ1 scaled alike (PlantConfig.with_coulomb)
+    assert (truth["Fc"], truth["Fs"], truth["sigma0"], truth["sigma1"]) == (600.0, 800.0, 4.0e6, 4.0e3)
+    assert main(["plant", str(MODEL), "--out", str(tmp_path), "--set", "Fc=600", "--set", "sigma0=3e6"]) == 0
+    truth = json.loads((tmp_path / "swing_arm_plant" / "manifest.json").read_text())["truth"]
+    assert (truth["Fs"], truth["sigma0"], truth["sigma1"]) == (800.0, 3.0e6, 4.0e3)  # a value set is kept as set
     assert sorted(p.name for p in tmp_path.iterdir()) == ["swing_arm_plant"]  # no staging left
     capsys.readouterr()
     for setting, problem in (("colour=red", "expected NAME=VALUE with NAME one of"), ("mass", "expected NAME=VALUE"),
