@@ -81,20 +81,39 @@ def run(args) -> int:
         print(f"arcgen: warning: {DEFAULT_PHASE_MARGIN:g}° is out of reach at {spec.name}'s corners (the most is "
               f"{exc.reachable:.1f}°): designed for {target:g}°; narrow the θ bounds{more}", file=sys.stderr)
         result = design(spec, valves, target, say, search)  # the same corners and law: no second derivation
-    out_text = designed_model(text, args.model.name, result, valves)
-    designed = parse_model(out_text, source=args.out.name)
-    # the generated code of the designed file, checked at the same corners: the margins printed are its own
+    # the generated code of the designed file, checked at the same corners (the margins printed are its
+    # own), then on the simulated rig; a valve step that does not settle there is designed again on
+    # faster inner rays, and the first that holds the target and settles is taken
     from arcgen.hydraulics.pipeline import build
-    from arcgen.sim.loopcheck import check_build
-
     from arcgen.runtime import load
+    from arcgen.sim.loopcheck import check_build
     from arcgen.sim.rigcheck import check_on_rig
 
-    with tempfile.TemporaryDirectory(prefix=".arcgen-design-") as folder:
-        built = build(designed, folder)
-        check = check_build(designed, built.path, valves)
-        say("design: the designed law on the simulated rig (the paper's three moves, compiled loop)")
-        on_rig = check_on_rig(designed, load(built.path, backend="c"))
+    def checked(result):
+        out_text = designed_model(text, args.model.name, result, valves)
+        designed = parse_model(out_text, source=args.out.name)
+        with tempfile.TemporaryDirectory(prefix=".arcgen-design-") as folder:
+            built = build(designed, folder)
+            check = check_build(designed, built.path, valves)
+            say("design: the designed law on the simulated rig (the paper's three moves, compiled loop)")
+            return out_text, check, check_on_rig(designed, load(built.path, backend="c"))
+
+    out_text, check, on_rig = checked(result)
+    inner = result.gains.keys() - set(design_module.GAINS)
+    if on_rig.warning() is not None and inner:
+        for ray in design_module.SETTLING_RAYS[len(inner)]:
+            try:
+                faster = design(spec, valves, target, say, search, rays=(ray,))
+            except DesignError:
+                continue
+            candidate = checked(faster)
+            if candidate[1].passes(target) and candidate[2].warning() is None:
+                rays = ", ".join(f"{n} = {r:g}·ω" for n, r in zip(sorted(inner), ray))
+                print(f"arcgen: the design on the usual rays does not settle on the simulated rig "
+                      f"({on_rig.warning().split(': ')[0].removeprefix('on the simulated rig the designed law ')}); "
+                      f"with faster inner steps ({rays}) it does and holds {target:g}°: designed so", file=sys.stderr)
+                result, (out_text, check, on_rig) = faster, candidate
+                break
     write_file(args.out, out_text)
     worst = check.worst
     print(", ".join(f"{n} = {v:.3g} 1/s" for n, v in result.gains.items())

@@ -76,6 +76,10 @@ class Design:
 
 # the rays of the valve step's gains, (k4/ω[, k5/ω]), by how many there are (none: the paper's law)
 VALVE_RAYS = {0: ((),), 1: ((1.0,), (2.0,), (3.0,)), 2: ((1.0, 1.0), (1.0, 3.0), (2.0, 4.0), (3.0, 8.0))}
+# faster inner steps, tried in this order when the design on VALVE_RAYS does not settle on the simulated
+# rig (arcgen.sim.rigcheck): a larger k4 leaves less of the rate u̇dc cannot see in z4, which the
+# adaptation otherwise follows (docs/beyond-the-paper.md)
+SETTLING_RAYS = {0: (), 1: ((4.0,), (6.0,)), 2: ((4.0, 12.0), (6.0, 18.0))}
 
 
 def gain_names(spec: ModelSpec) -> tuple[str, ...]:
@@ -253,10 +257,12 @@ def round_down(value: float) -> float:
 
 
 def design(spec: ModelSpec, valves: Sequence[ValveSpec], phase_margin: float = DEFAULT_PHASE_MARGIN,
-           progress: Callable[[str], None] = lambda _: None, search: Search | None = None) -> Design:
+           progress: Callable[[str], None] = lambda _: None, search: Search | None = None,
+           rays: Sequence[tuple[float, ...]] | None = None) -> Design:
     """kp, k2, k3 for `spec` at every corner of `valves` (module docstring); DesignError when even
     ω = OMEGA_LOW does not reach `phase_margin`. `search`: one made for the same spec and valves
-    before (a design for another target), else a new one."""
+    before (a design for another target), else a new one. `rays`: the valve step's rays to search
+    (default VALVE_RAYS)."""
     if search is None:
         search = Search(spec, valves)
     asked = search.evaluations
@@ -270,7 +276,7 @@ def design(spec: ModelSpec, valves: Sequence[ValveSpec], phase_margin: float = D
     names = search.gains
     # the valve step's inner gains on rays k4 = r4·ω, k5 = r5·ω (its steps want to be faster than the
     # outer ones); the paper's law has the one ray kp = k2 = k3 = ω
-    rays = VALVE_RAYS[len(names) - len(GAINS)]
+    rays = tuple(VALVE_RAYS[len(names) - len(GAINS)] if rays is None else rays)
 
     def on_ray(omega: float, ray: tuple[float, ...]) -> dict[str, float]:
         return {**dict.fromkeys(GAINS, omega), **{n: r * omega for n, r in zip(names[len(GAINS):], ray)}}

@@ -70,9 +70,11 @@ def test_the_warning_names_what_the_margins_did_not_show(moves, says) -> None:
     assert warning == says if says is None else says in warning
 
 
-def test_a_design_whose_adaptation_drifts_is_written_with_a_warning_saying_so(tmp_path: Path, capsys) -> None:
-    """The valve step's 43.7° design on the second-order valve (DRIFTING): `arcgen design` writes it and
-    prints its moves on the simulated rig, warning that θ̂2 ends at its bound and the slow move off."""
+def test_a_design_that_drifts_on_the_rig_is_designed_again_with_faster_inner_steps(tmp_path: Path, capsys) -> None:
+    """The valve step's 43.7° design on the second-order valve (DRIFTING at kp 15.3, k2 = k3 = k4 = 15,
+    k5 = 180): on the simulated rig θ̂2 ends at its bound and the slow move millimetres off. `arcgen
+    design` sees it, designs again on the faster inner rays (k4 = 4·ω, k5 = 12·ω) and takes that one: it
+    holds the target at every corner and settles, with no warning left."""
     spec = parse_model(_with(DRIFTING, kp="15.3 1/s", k2="15 1/s", k3="15 1/s"), source="drifting.yaml")
     assert spec.plant.valve is not None and spec.plant.valve.order == 2
     check = check_on_rig(spec, generated_step(spec, tmp_path, "c"))
@@ -85,6 +87,10 @@ def test_a_design_whose_adaptation_drifts_is_written_with_a_warning_saying_so(tm
     assert main(["design", str(model), "--out", str(out), "--quiet"]) == 0
     captured = capsys.readouterr()
     assert "on the simulated rig (arcgen sim, ARC, seed 1): RMS slow" in captured.out
-    (warning,) = [line for line in captured.err.splitlines() if "simulated rig" in line]
-    assert warning.startswith("arcgen: warning: on the simulated rig the designed law") and "θ̂2" in warning
-    assert out.exists()
+    (said,) = [line for line in captured.err.splitlines() if "simulated rig" in line]
+    assert "does not settle on the simulated rig" in said and "with faster inner steps (k4 = 4·ω, k5 = 12·ω)" in said
+    designed = load_model(out)
+    c = designed.controller
+    assert c.valve_step.k4 == pytest.approx(4 * min(c.kp, c.k2, c.k3), rel=0.35) and c.kp > 15.3
+    again = check_on_rig(designed, generated_step(designed, tmp_path / "again", "c"))
+    assert again.warning() is None and max(m.rms_mm for m in again.moves) < 1.0
