@@ -216,13 +216,13 @@ def gaussian_derivatives(x: np.ndarray, dt: float, sigma: float, order: int = 3)
     """x and its first `order` derivatives (3 to 5), smoothed with a Gaussian kernel of width `sigma` [s].
 
     Convolution with a Gaussian commutes with differentiation, so the derivatives are those of
-    one smooth (C∞) curve: the samples convolved with g, g', g'', ... (cut at ±4σ, each
-    derivative kernel scaled to be exact on polynomials of its order). The ends are extended with
-    constant values (the reference is taken to be at rest before and after the data).
-    scipy.ndimage.gaussian_filter1d(order=k) samples the same kernels without the moment
-    corrections: cut at 4σ, its third derivative of t³/6 is off by a factor of hundreds (tested).
-    The fourth and fifth (the valve step's x1d⁽⁴⁾, x1d⁽⁵⁾): g⁽ⁿ⁾ = (−1)ⁿ·Heₙ(τ/σ)·g/σⁿ, its moments
-    below n removed by a polynomial multiple of g, then scaled as the others.
+    one smooth (C∞) curve: the samples convolved with g and its derivatives g⁽ⁿ⁾ = (−1)ⁿ·Heₙ(τ/σ)·g/σⁿ
+    (cut at ±4σ). Sampling and truncation spoil their moments, so each g⁽ⁿ⁾ has its moments below n
+    removed by a polynomial multiple of g (g'' must not see a constant, g''' not a ramp, ...) and is
+    then scaled to be exact on tⁿ/n!. The ends are extended with constant values (the reference is
+    taken to be at rest before and after the data). scipy.ndimage.gaussian_filter1d(order=k) samples
+    the same kernels without the moment corrections: cut at 4σ, its third derivative of t³/6 is off by
+    a factor of hundreds (tested). Orders 4 and 5 are the valve step's x1d⁽⁴⁾, x1d⁽⁵⁾.
     """
     if order not in (3, 4, 5):
         raise ValueError(f"order must be 3, 4 or 5, got {order}")
@@ -230,27 +230,19 @@ def gaussian_derivatives(x: np.ndarray, dt: float, sigma: float, order: int = 3)
     tau = np.arange(-half, half + 1) * dt
     g = np.exp(-0.5 * (tau / sigma) ** 2)
     g /= g.sum()
-    u = tau / sigma**2
-    kernels = [g, -u * g, (u * u - 1.0 / sigma**2) * g, (3.0 * u / sigma**2 - u**3) * g]
-    # Sampling and truncation spoil the moments: restore the vanishing ones (g'' must not see a
-    # constant, g''' not a ramp), then scale each kernel to be exact on t, t²/2, t³/6 (and t⁴/4!, t⁵/5!).
-    kernels[2] = kernels[2] - np.sum(kernels[2]) * g
-    kernels[3] = kernels[3] - np.sum(kernels[3] * tau) / np.sum(kernels[1] * tau) * kernels[1]
-    kernels += [_higher_kernel(n, tau, sigma, g) for n in range(4, order + 1)]
-    for n in range(1, order + 1):
-        kernels[n] /= np.sum(kernels[n] * (-tau) ** n) / math.factorial(n)
+    kernels = [g, *(_derivative_kernel(n, tau, sigma, g) for n in range(1, order + 1))]
     padded = np.concatenate((np.full(half, x[0]), x, np.full(half, x[-1])))
     out = [np.convolve(padded, k, mode="valid") for k in kernels]
     return np.stack(out, axis=-1)
 
 
-def _higher_kernel(n: int, tau: np.ndarray, sigma: float, g: np.ndarray) -> np.ndarray:
-    """g⁽ⁿ⁾ sampled, blind to every polynomial of degree below n (before its scaling)."""
+def _derivative_kernel(n: int, tau: np.ndarray, sigma: float, g: np.ndarray) -> np.ndarray:
+    """g⁽ⁿ⁾ sampled, blind to every polynomial of degree below n and exact on tⁿ/n!."""
     s = tau / sigma
     kernel = (-1.0) ** n * np.polynomial.hermite_e.hermeval(s, [0.0] * n + [1.0]) * g / sigma**n
     powers = np.stack([s**j for j in range(n)], axis=1)  # in τ/σ: the moment equations stay well scaled
-    correction = np.linalg.solve(powers.T @ (g[:, None] * powers), -(powers.T @ kernel))
-    return kernel + g * (powers @ correction)
+    kernel = kernel + g * (powers @ np.linalg.solve(powers.T @ (g[:, None] * powers), -(powers.T @ kernel)))
+    return kernel / (np.sum(kernel * (-tau) ** n) / math.factorial(n))
 
 
 PLAN_COLUMNS = ["t", "x1d", "dx1d", "ddx1d", "dddx1d"]
