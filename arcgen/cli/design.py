@@ -100,18 +100,18 @@ def run(args) -> int:
 
     out_text, check, on_rig = checked(result)
     inner = result.gains.keys() - set(design_module.GAINS)
-    if on_rig.warning() is not None and inner:
+    if on_rig.problem() is not None and inner:
         for ray in design_module.SETTLING_RAYS[len(inner)]:
             try:
                 faster = design(spec, valves, target, say, search, rays=(ray,))
             except DesignError:
                 continue
             candidate = checked(faster)
-            if candidate[1].passes(target) and candidate[2].warning() is None:
+            if candidate[1].passes(target) and candidate[2].problem() is None:
                 rays = ", ".join(f"{n} = {r:g}·ω" for n, r in zip(sorted(inner), ray))
                 print(f"arcgen: the design on the usual rays does not settle on the simulated rig "
-                      f"({on_rig.warning().split(': ')[0].removeprefix('on the simulated rig the designed law ')}); "
-                      f"with faster inner steps ({rays}) it does and holds {target:g}°: designed so", file=sys.stderr)
+                      f"({on_rig.problem()}); with faster inner steps ({rays}) it does and holds {target:g}°: "
+                      "designed so", file=sys.stderr)
                 result, (out_text, check, on_rig) = faster, candidate
                 break
     write_file(args.out, out_text)

@@ -48,11 +48,9 @@ def run(args: argparse.Namespace) -> int:
             changes[name] = number(value)
         except NumberError as exc:
             raise UsageError(f"--set {name}: {exc}") from None
-    if "Fc" in changes and config.Fc > 0:  # Fs, σ0 and σ1 keep their ratios unless given, as arcgen sim --rig Fc=
+    if "Fc" in changes:  # Fs, σ0 and σ1 scaled with it unless given, as arcgen sim --rig Fc= (with_coulomb)
         scaled = config.with_coulomb(changes["Fc"])
         changes = {"Fs": scaled.Fs, "sigma0": scaled.sigma0, "sigma1": scaled.sigma1} | changes
-    elif "Fc" in changes and "Fs" not in changes:
-        changes["Fs"] = changes["Fc"]
     try:
         config = config.replace(**changes)
         config.check()

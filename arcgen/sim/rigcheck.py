@@ -50,25 +50,34 @@ class RigCheck:
                 + ", ".join(f"{m.name} {m.rms_mm:.3g}" for m in self.moves)
                 + f" mm; at rest {worst.final_mm:.3g} mm off at most ({worst.name})")
 
-    def warning(self) -> str | None:
-        """What the margins did not show, in one line, or None."""
+    def problem(self) -> str | None:
+        """What went wrong on the rig, as a phrase ("ends the slow move 7.04 mm off with θ̂2 at its
+        bound"), or None when every move settles inside the bounds."""
         diverged = [m.name for m in self.moves if m.diverged]
         if diverged:
-            return (f"on the simulated rig the designed law diverges on the {', '.join(diverged)} move(s): the margins "
-                    "hold about θ0 but not along the moves; check it with arcgen sim before the rig")
+            return f"diverges on the {', '.join(diverged)} move(s)"
         off = [m for m in self.moves if m.final_mm > self.offset_limit_mm]
         bound = sorted({j for m in self.moves for j in m.at_bound})
-        if not off and not bound:
-            return None
         worst = max(off, key=lambda m: m.final_mm) if off else None
-        offset = f"ends the {worst.name} move {worst.final_mm:.3g} mm off" if worst else ""
-        if not bound:
-            return (f"on the simulated rig the designed law {offset} at rest: the margins hold, the tracking does "
-                    "not settle; check it with arcgen sim before the rig")
-        at = f"{', '.join(f'θ̂{j}' for j in bound)} at {'its bound' if len(bound) == 1 else 'their bounds'}"
-        return (f"on the simulated rig the designed law {offset + ' with ' if offset else ''}{at}: the margins hold "
-                "about θ0, the adaptation drifts (docs/beyond-the-paper.md); check it with arcgen sim (theta.png) "
-                "before the rig, or lower that θ's γ (with the valve step, or raise k4)")
+        parts = [f"ends the {worst.name} move {worst.final_mm:.3g} mm off"] if worst else []
+        if bound:
+            parts.append(f"{', '.join(f'θ̂{j}' for j in bound)} at {'its bound' if len(bound) == 1 else 'their bounds'}")
+        return " with ".join(parts) or None
+
+    def warning(self) -> str | None:
+        """What the margins did not show, in one line, or None."""
+        problem = self.problem()
+        if problem is None:
+            return None
+        if any(m.diverged for m in self.moves):
+            why = "the margins hold about θ0 but not along the moves; check it with arcgen sim before the rig"
+        elif any(m.at_bound for m in self.moves):
+            why = ("the margins hold about θ0, the adaptation drifts (docs/beyond-the-paper.md); check it with "
+                   "arcgen sim (theta.png) before the rig, or lower that θ's γ (with the valve step, or raise k4)")
+        else:
+            problem += " at rest"
+            why = "the margins hold, the tracking does not settle; check it with arcgen sim before the rig"
+        return f"on the simulated rig the designed law {problem}: {why}"
 
 
 def check_on_rig(spec: ModelSpec, step: Any) -> RigCheck:

@@ -66,8 +66,11 @@ def test_the_rig_check_is_arc_on_the_paper_moves_as_the_numpy_loop_runs_them(tmp
     ((MoveResult("slow", 0.1, 0.0, False, ()), MoveResult("fast", 1e3, 9.0, True, (2,))), "diverges on the fast move"),
 ])
 def test_the_warning_names_what_the_margins_did_not_show(moves, says) -> None:
-    warning = RigCheck(moves, 0.977).warning()
+    check = RigCheck(moves, 0.977)
+    warning, problem = check.warning(), check.problem()
     assert warning == says if says is None else says in warning
+    # the phrase `arcgen design` quotes when it designs again is the warning's own
+    assert problem is None if says is None else warning.startswith(f"on the simulated rig the designed law {problem}")
 
 
 def test_a_design_that_drifts_on_the_rig_is_designed_again_with_faster_inner_steps(tmp_path: Path, capsys) -> None:
