@@ -110,3 +110,10 @@ def matrix_rows(matrix: tuple[tuple[float, ...], ...], literal, entry) -> list[s
         terms = [f"{literal(m)} * {entry(j)}" for j, m in enumerate(row) if m != 0.0]
         rows.append(" + ".join(f"({t})" for t in terms) if len(terms) > 1 else (terms[0] if terms else literal(0.0)))
     return rows
+
+
+def fallback_rows(ir, state: str, literal, entry) -> list[str] | None:
+    """The fallback's map of `state` (arcgen.codegen.ir.Fallback.maps) as `matrix_rows`, or None where
+    the state is only projected."""
+    matrix = ir.fallback.map_of(state) if ir.fallback is not None else None
+    return None if matrix is None else matrix_rows(matrix, literal, entry)

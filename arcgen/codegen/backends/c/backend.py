@@ -8,7 +8,7 @@ from collections.abc import Mapping
 from arcgen.codegen.backends.c.misra import STEP_RULES, deviation_record
 from arcgen.codegen.backends.c.printer import CPrinter, c_bound_literal, c_literal, float_inward, helpers_used
 from arcgen.codegen.backends.c.stepcode import balanced_sum, step_code
-from arcgen.codegen.backends.printing import matrix_rows
+from arcgen.codegen.backends.printing import fallback_rows
 from arcgen.codegen.ir import DIAGNOSTIC, NONFINITE_INPUT, NUMERIC_FAULT, PROJECT, StepIR
 from arcgen.codegen.render import render, template_path
 
@@ -43,16 +43,8 @@ def state_names(ir: StepIR, precision: str) -> list[dict]:
              "init": float_inward(s.init, s.min, s.max, precision),
              "min": [c_bound_literal(v, precision, 1) for v in s.min],
              "max": [c_bound_literal(v, precision, -1) for v in s.max],
-             "map": fallback_map(ir, s.name, precision)} for s in ir.states]
-
-
-def fallback_map(ir: StepIR, state: str, precision: str) -> list[str] | None:
-    """Each entry of `state` after a fault as C, from its projected value `p` (the fallback's map,
-    arcgen.codegen.backends.printing.matrix_rows), or None where the state is only projected."""
-    matrix = ir.fallback.map_of(state) if ir.fallback is not None else None
-    if matrix is None:
-        return None
-    return matrix_rows(matrix, lambda m: c_literal(m, precision), lambda j: f"p[{j}]")
+             "map": fallback_rows(ir, s.name, lambda m: c_literal(m, precision), "p[{}]".format)}
+            for s in ir.states]
 
 
 def render_c(ir: StepIR, precision: str = "double") -> dict[str, str]:
@@ -103,7 +95,8 @@ def render_c(ir: StepIR, precision: str = "double") -> dict[str, str]:
         "state_loops": any(len(s.entries) > 1 for s in ir.states),  # a state of one entry is copied without one
         "input_sum": balanced_sum(entries),
         "finite_inputs": " || ".join(finite[:2]) + "".join(f"\n            || {f}" for f in finite[2:]),
-        "uses": helpers_used(ir.name, step.text + "".join(f"{ir.name}_clamp(" for st in states if st["map"])),
+        # a fault's map clamps each entry of its state again (c/step.c.j2)
+        "uses": helpers_used(ir.name, step.text) | ({"clamp": True} if any(st["map"] for st in states) else {}),
     }
     templates = {f"{ir.name}.h": "c/step.h.j2", f"{ir.name}.c": "c/step.c.j2", f"{ir.name}_batch.c": "c/batch.c.j2"}
     files = {path: render(t, context | {"template": template_path(t)}) for path, t in templates.items()}

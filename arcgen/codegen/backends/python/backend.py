@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 
-from arcgen.codegen.backends.printing import matrix_rows
+from arcgen.codegen.backends.printing import fallback_rows
 from arcgen.codegen.backends.python.printer import ScalarPrinter, VectorPrinter, float32_of, python_literal
 from arcgen.codegen.ir import NONFINITE_INPUT, NUMERIC_FAULT, PROJECT, State, StepIR
 from arcgen.codegen.render import render, template_path
@@ -64,18 +64,9 @@ def state_names(ir: StepIR, precision: str) -> list[dict]:
              "next_tuple": python_tuple([f"out_{n}" for n in s.next_outputs]),
              "safe": "_safe_state" if single else f"_safe_{s.base}", "safe_value": "safe" if single else f"safe_{s.base}",
              "constants": state_constants(s, precision),
-             "map": fallback_map(ir, s.name, precision, "p[{}]"),
-             "vector_map": fallback_map(ir, s.name, precision, "p[:, {}]")} for s in ir.states]
-
-
-def fallback_map(ir: StepIR, state: str, precision: str, entry: str) -> list[str] | None:
-    """Each entry of `state` after a fault, from its projected value (`entry` with the index: the
-    fallback's map, arcgen.codegen.backends.printing.matrix_rows), or None where the state is only
-    projected (as the C backend's)."""
-    matrix = ir.fallback.map_of(state) if ir.fallback is not None else None
-    if matrix is None:
-        return None
-    return matrix_rows(matrix, lambda m: python_literal(m, precision), entry.format)
+             "map": fallback_rows(ir, s.name, lambda m: python_literal(m, precision), "p[{}]".format),
+             "vector_map": fallback_rows(ir, s.name, lambda m: python_literal(m, precision), "p[:, {}]".format)}
+            for s in ir.states]
 
 
 def render_python(ir: StepIR, precision: str = "double") -> dict[str, str]:
