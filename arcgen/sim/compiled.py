@@ -43,8 +43,8 @@ from arcgen.codegen.render import render
 from arcgen.sim import user_cache
 from arcgen.sim.closed_loop import Run, RunLog
 from arcgen.hydraulics.plant import STATE_ROWS, STATE_SIZE, Plant, PlantConfig
-from arcgen.hydraulics.velocity import observer_gains
-from arcgen.sim.sensors import SensorConfig, butterworth2
+from arcgen.hydraulics.velocity import butterworth2, observer_gains
+from arcgen.sim.sensors import SensorConfig
 
 RECORDS = ("outcome", "full")  # what a run keeps: the error and saturation, or every signal
 SENSOR_SIZE = 22

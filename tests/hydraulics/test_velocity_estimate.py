@@ -140,3 +140,11 @@ def test_arcgen_build_writes_the_estimate_beside_the_controller(tmp_path: Path, 
     out = capsys.readouterr().out
     assert "swing_arm_velocity: the velocity estimate y[1] the loop check assumes: pressure-aided observer at 40 Hz " \
            "(controller.velocity_observer)" in out
+
+
+def test_no_model_may_be_named_as_another_models_estimate() -> None:
+    """The estimate's folder and C prefix `<name>_velocity` is a name the model file refuses."""
+    from arcgen.hydraulics.model import COMPANION_SUFFIXES
+    from arcgen.hydraulics.velocity import SUFFIX
+
+    assert SUFFIX in COMPANION_SUFFIXES
